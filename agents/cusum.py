@@ -1,0 +1,267 @@
+"""``cusum``: ARX residuals, a two-sided CUSUM per residual, and a signature isolation rule.
+
+Per component (distributed: each sees only its own inputs and outputs):
+
+1. an ARX model fitted by least squares on fault-free runs predicts the outputs one step ahead;
+2. each output's residual, divided by its fault-free standard deviation, feeds a two-sided
+   CUSUM with reference ``k``; the threshold is the larger of Siegmund's threshold for the
+   target false-alarm rate and 1.1 times the largest statistic seen on fault-free
+   calibration runs (the residuals are not quite white, so the analytic value alone is low);
+3. from a few samples before the alarm the ARX model is run on the inputs alone; its
+   output error ``e`` is regressed on its output ``y_s``, ``e = alpha + beta y_s``: a bias
+   leaves ``alpha``, a gain fault ``beta``. The direction ``(|alpha|, beta std(y_s))`` in
+   noise units, over the first ``window`` samples after the alarm, is matched to each fault
+   mode's signature, learnt from simulated runs of that mode; no match above
+   ``unknown_below`` (cosine) gives ``unknown``;
+4. the label returns to healthy when both CUSUM statistics, capped at ``cap`` times the
+   threshold, have decayed to 0.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from agents.arx import ArxModel
+from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker
+from agents.rollout import collect
+from agents.stats import cusum_path, cusum_threshold
+from fdd_envs import FaultSpec
+
+
+def isolation_features(r: np.ndarray, p_x: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """``(|alpha|, beta std(p_x))`` per output, in noise units, from ``r = alpha + beta p_x``.
+
+    ``r`` is an output error and ``p_x`` the model output it is measured against.
+    """
+    feats = []
+    for o in range(r.shape[1]):
+        ok = np.isfinite(r[:, o]) & np.isfinite(p_x[:, o])
+        ro, po = r[ok, o], p_x[ok, o]
+        if len(ro) < 2:
+            feats += [0.0, 0.0]
+            continue
+        spread = po.std()
+        if spread < 1e-9:  # one operating point: a gain fault looks like a bias
+            feats += [abs(ro.mean()) / sigma[o], 0.0]
+            continue
+        beta = np.cov(po, ro, bias=True)[0, 1] / spread**2
+        alpha = ro.mean() - beta * po.mean()
+        feats += [abs(alpha) / sigma[o], beta * spread / sigma[o]]
+    return np.array(feats)
+
+
+PRE_ALARM = 3  # samples before the alarm where the fault may already have begun
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v)
+    return v / n if n > 0 else v
+
+
+class CusumDiagnoser(BaseDiagnoser):
+    """Statistical baseline: ARX residual, two-sided CUSUM, signature isolation.
+
+    Args:
+        na: output lags of the ARX models.
+        nb: input lags (0..nb) of the ARX models.
+        k: CUSUM reference in noise units (half the smallest shift to detect fast).
+        false_alarm_rate: target false alarms per healthy sample per component.
+        window: samples of residual used for isolation.
+        cap: statistics are capped at ``cap * h`` so the label clears soon after a fault ends.
+        unknown_below: cosine to the best signature below which a fault is ``unknown``.
+        train_episodes: fault-free runs for the ARX fit.
+        calib_episodes: fault-free runs for the threshold.
+        signature_episodes: runs per fault mode for the isolation signatures.
+        seed: offset of the training seeds.
+    """
+
+    name = "cusum"
+
+    def __init__(
+        self,
+        na: int = 3,
+        nb: int = 3,
+        k: float = 0.5,
+        false_alarm_rate: float = 1e-5,
+        window: int = 100,
+        cap: float = 2.0,
+        unknown_below: float = 0.3,
+        train_episodes: int = 8,
+        calib_episodes: int = 16,
+        signature_episodes: int = 1,
+        seed: int = 0,
+    ):
+        super().__init__(
+            na=na, nb=nb, k=k, false_alarm_rate=false_alarm_rate, window=window, cap=cap,
+            unknown_below=unknown_below, train_episodes=train_episodes, calib_episodes=calib_episodes,
+            signature_episodes=signature_episodes, seed=seed,
+        )  # fmt: skip
+        for name in ("na", "nb", "window", "train_episodes", "calib_episodes", "signature_episodes"):
+            value = self.params[name]
+            if not isinstance(value, int) or value < (0 if name in ("na", "nb") else 1):
+                raise ValueError(
+                    f"{name} must be a {'non-negative' if name in ('na', 'nb') else 'positive'} integer, got {value!r}"
+                )
+        if not 0 < false_alarm_rate < 1:
+            raise ValueError(f"false_alarm_rate must be in (0, 1), got {false_alarm_rate!r}")
+        if not k >= 0 or not cap >= 1:
+            raise ValueError(f"need k >= 0 and cap >= 1, got k={k!r}, cap={cap!r}")
+        self.models: list[ArxModel] = []
+        self.sigma: list[np.ndarray] = []
+        self.h: np.ndarray = np.zeros(0)
+        self.signatures: list[np.ndarray] = []  # per component: (n_faults, n_features)
+
+    # -- training ---------------------------------------------------------------------------
+    def train(self, make: EnvMaker, budget: Budget) -> None:
+        schema = self._schema()
+        p = self.params
+        counts = np.array([p["train_episodes"], p["calib_episodes"]])
+        if budget.episodes is not None:
+            counts = np.maximum(1, np.round(counts * budget.episodes / counts.sum())).astype(int)
+        base = TRAIN_SEED_BASE + 1000 * p["seed"]
+        n = int(counts.sum())
+        healthy = collect(make, range(base, base + n), [[]] * n)
+        fit, calib = slice(0, int(counts[0])), slice(int(counts[0]), n)
+        arl0 = 1.0 / p["false_alarm_rate"]
+        self.models, self.sigma, h = [], [], []
+        for component in schema.components:
+            x_idx, y_idx = schema.signal_index(component.inputs), schema.signal_index(component.outputs)
+            xs, ys = healthy.signals[..., x_idx], healthy.signals[..., y_idx]
+            model = ArxModel(p["na"], p["nb"]).fit(list(xs[fit]), list(ys[fit]), start=schema.warmup)
+            r_fit = np.concatenate(
+                [model.residual(x, y)[schema.warmup :] for x, y in zip(xs[fit], ys[fit], strict=True)]
+            )
+            sigma = np.nanstd(r_fit, axis=0)
+            sigma = np.where(sigma > 0, sigma, 1e-12)
+            peak = 0.0
+            for x, y in zip(xs[calib], ys[calib], strict=True):
+                z = model.residual(x, y)[schema.warmup :] / sigma
+                up, down = cusum_path(z, p["k"])
+                peak = max(peak, float(np.max(up)), float(np.max(down)))
+            m = len(component.outputs)
+            h.append(max(cusum_threshold(p["k"], 2 * m * arl0), 1.1 * peak))
+            self.models.append(model)
+            self.sigma.append(sigma)
+        self.h = np.array(h)
+        self._learn_signatures(make, base + n)
+
+    def _learn_signatures(self, make: EnvMaker, seed: int) -> None:
+        schema = self._schema()
+        n_sig = self.params["signature_episodes"]
+        specs = [FaultSpec(c, m) for c, m in schema.system_states[1:]]
+        scenarios = [[s] for s in specs for _ in range(n_sig)]
+        runs = collect(make, range(seed, seed + len(scenarios)), scenarios)
+        self.signatures = [np.zeros((len(c.faults), 2 * len(c.outputs))) for c in schema.components]
+        names = schema.component_names
+        for i, scenario in enumerate(runs.scenarios):
+            spec = scenario[0]
+            c = names.index(spec.component)
+            x, y = self._split(c, runs.signals[i])
+            feats = self._features(c, x, y, max(spec.onset - PRE_ALARM, 0), spec.end)
+            self.signatures[c][schema.components[c].mode_index(spec.mode) - 1] += _unit(feats)
+        self.signatures = [np.array([_unit(s) for s in sig]) for sig in self.signatures]
+
+    def _split(self, c: int, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        component = self._schema().components[c]
+        return signals[:, self.schema.signal_index(component.inputs)], signals[
+            :, self.schema.signal_index(component.outputs)
+        ]
+
+    def _features(self, c: int, x: np.ndarray, y: np.ndarray, start: int, stop: int) -> np.ndarray:
+        """Isolation features of rows ``start`` to ``stop`` (at most ``window`` + a few)."""
+        stop = min(stop, start + PRE_ALARM + self.params["window"], len(y))
+        start = max(start, self.models[c].max_lag)
+        sim = self.models[c].simulate(x[:stop], y[:stop], start)
+        return isolation_features((y[:stop] - sim)[start:], sim[start:], self.sigma[c])
+
+    # -- diagnosis --------------------------------------------------------------------------
+    def reset(self) -> None:
+        super().reset()
+        C = self.n_components
+        self._history = np.zeros((0, len(self._schema().signals)))
+        self._t = 0
+        self._g = [np.zeros((2, len(c.outputs))) for c in self.schema.components]
+        self._alarm_at: list[int | None] = [None] * C
+        self._labels = np.zeros(C, np.int64)
+        self._cos = [np.zeros(len(c.faults)) for c in self.schema.components]
+
+    def predict(self, obs: np.ndarray) -> np.ndarray:
+        schema = self._schema()
+        K, window = schema.decision_interval, self.params["window"]
+        new = np.asarray(obs, dtype=np.float64)[-K:]
+        keep = max(m.max_lag for m in self.models) + PRE_ALARM + window + K
+        self._history = np.vstack([self._history, new])[-keep:]
+        t_new = self._t + np.arange(K)  # sample index of each new row
+        self._t += K
+        first = self._t - len(self._history)  # sample index of the first history row
+        for c, component in enumerate(schema.components):
+            x, y = self._split(c, self._history)
+            z = self.models[c].residual(x, y)[-K:] / self.sigma[c]
+            z[t_new < schema.warmup] = np.nan
+            h = self.h[c]
+            up, down = cusum_path(z, self.params["k"], self._g[c], cap=self.params["cap"] * h)
+            self._g[c] = np.stack([up[-1], down[-1]])
+            over = np.flatnonzero(np.maximum(up, down).max(axis=1) > h)
+            if self._alarm_at[c] is None and len(over):
+                self._alarm_at[c] = int(t_new[over[0]])
+            elif self._alarm_at[c] is not None and self._g[c].max() == 0.0:
+                self._alarm_at[c] = None
+            alarm = self._alarm_at[c]
+            if alarm is None:
+                self._labels[c] = 0
+            elif self._t - alarm <= window + K:  # isolate on the first `window` samples, then hold
+                feats = self._features(c, x, y, max(alarm - PRE_ALARM - first, 0), len(y))
+                self._cos[c] = self.signatures[c] @ _unit(feats)
+                best = int(np.argmax(self._cos[c]))
+                self._labels[c] = best + 1 if self._cos[c][best] >= self.params["unknown_below"] else component.unknown
+        self.last_labels = self._labels.copy()
+        return self.last_labels
+
+    def confidence(self) -> list[np.ndarray]:
+        out = []
+        for c, component in enumerate(self._schema().components):
+            probs = np.zeros(len(component.labels))
+            if self._alarm_at[c] is None:
+                fault = min(1.0, self._g[c].max() / self.h[c])
+                probs[0] = 1.0 - 0.5 * fault
+                probs[1:-1] = 0.5 * fault / len(component.faults)
+            else:
+                w = np.clip(self._cos[c], 0.0, None) ** 4
+                probs[1:-1] = w / w.sum() if w.sum() > 0 else 0.0
+                probs[-1] = 1.0 - probs[1:-1].sum()
+            out.append(probs)
+        return out
+
+    def explain(self) -> str:
+        parts = []
+        for c, component in enumerate(self._schema().components):
+            g, h = self._g[c].max(), self.h[c]
+            if self._alarm_at[c] is None:
+                parts.append(f"{component.name}: healthy (CUSUM {g:.1f} < h {h:.1f})")
+            else:
+                cos = ", ".join(f"{f.name} {v:.2f}" for f, v in zip(component.faults, self._cos[c], strict=True))
+                label = component.labels[self._labels[c]]
+                parts.append(
+                    f"{component.name}: {label} (alarm at sample {self._alarm_at[c]}, CUSUM {g:.1f} >= h {h:.1f}; signature cosine {cos})"
+                )
+        return "; ".join(parts)
+
+    # -- persistence ------------------------------------------------------------------------
+    def get_state(self) -> dict[str, np.ndarray]:
+        state: dict[str, Any] = {"h": self.h}
+        for c, model in enumerate(self.models):
+            state[f"theta{c}"], state[f"sigma{c}"], state[f"signature{c}"] = (
+                model.theta,
+                self.sigma[c],
+                self.signatures[c],
+            )
+        return state
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        self.h = state["h"]
+        n = len(self.h)
+        self.models = [ArxModel(self.params["na"], self.params["nb"], state[f"theta{c}"]) for c in range(n)]
+        self.sigma = [state[f"sigma{c}"] for c in range(n)]
+        self.signatures = [state[f"signature{c}"] for c in range(n)]

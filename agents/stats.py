@@ -1,0 +1,49 @@
+"""CUSUM statistics: the recursion and its threshold at a target average run length.
+
+Siegmund's approximation of the average run length of a one-sided CUSUM with reference
+``k`` and threshold ``h`` on unit-variance Gaussian data of mean ``mu``::
+
+    ARL(mu) = (exp(-2 D b) + 2 D b - 1) / (2 D^2),   D = mu - k,  b = h + 1.166
+
+(``b^2`` at ``D = 0``); it matches Monte Carlo to about 1%.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import brentq
+
+
+def siegmund_arl(mu: float, k: float, h: float) -> float:
+    """Average run length of a one-sided CUSUM on N(mu, 1) data."""
+    d, b = mu - k, h + 1.166
+    if abs(d) < 1e-9:
+        return b * b
+    return float((np.exp(min(-2 * d * b, 700.0)) + 2 * d * b - 1) / (2 * d * d))  # no overflow: ARL ~ 1e300
+
+
+def cusum_threshold(k: float, arl0: float) -> float:
+    """Threshold ``h`` whose in-control ARL (mu = 0) is ``arl0``."""
+    if arl0 <= 1:
+        raise ValueError(f"arl0 must be > 1, got {arl0}")
+    return float(brentq(lambda h: siegmund_arl(0.0, k, h) - arl0, 0.0, 1e3))
+
+
+def cusum_path(
+    z: np.ndarray, k: float, start: np.ndarray | None = None, cap: float = np.inf
+) -> tuple[np.ndarray, np.ndarray]:
+    """Two-sided CUSUM ``g+`` and ``g-`` over samples of ``z`` ``(T, m)``, capped at ``cap``.
+
+    NaN samples leave the statistics unchanged. ``start`` is ``(2, m)``: the statistics before
+    the first sample (zeros by default). Returns two ``(T, m)`` arrays.
+    """
+    T, m = z.shape
+    gp, gm = (np.zeros(m), np.zeros(m)) if start is None else (start[0].copy(), start[1].copy())
+    up, down = np.empty((T, m)), np.empty((T, m))
+    for t in range(T):
+        zt = z[t]
+        ok = np.isfinite(zt)
+        gp = np.where(ok, np.minimum(np.maximum(0.0, gp + zt - k), cap), gp)
+        gm = np.where(ok, np.minimum(np.maximum(0.0, gm - zt - k), cap), gm)
+        up[t], down[t] = gp, gm
+    return up, down

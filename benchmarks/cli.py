@@ -1,0 +1,184 @@
+"""``fdd-bench``: list envs and diagnosers, run a diagnoser on an env and score it."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+from pathlib import Path
+from typing import Any, NoReturn
+
+import gymnasium as gym
+
+import fdd_envs
+from agents import Budget, available
+from benchmarks.results import write_json
+from benchmarks.runner import DiagnoserError, evaluate, train
+from benchmarks.table import fault_row, render_rows
+from fdd_envs import schema_of
+from fdd_envs.core.faults import parse_fault_list
+
+
+class UsageError(ValueError):
+    """A bad argument: reported in one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(message)
+
+
+def key_values(items: list[str], flag: str) -> dict[str, Any]:
+    """``key=value`` pairs; values are read as JSON when they parse (numbers, lists, null)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or not key:
+            raise UsageError(f"{flag} takes key=value, got {item!r}")
+        try:
+            out[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            out[key] = raw
+    return out
+
+
+#: Modules that add subcommands: each has ``add_parser(subparsers)`` setting ``func``.
+COMMAND_MODULES: tuple[str, ...] = ()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="fdd-bench", description="Fault detection and diagnosis benchmark.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub.add_parser("list", help="envs with their components and modes; diagnosers").set_defaults(func=cmd_list)
+    run = sub.add_parser("run", help="train a diagnoser, run it on every fault and score it")
+    run.set_defaults(func=cmd_run)
+    run.add_argument("--env", default="fdd_envs/SeriesPlant-v0", help="env id (see `fdd-bench list`)")
+    run.add_argument("--agent", default="cusum", help="diagnoser: short name or module:Class")
+    run.add_argument(
+        "--snr",
+        type=float,
+        default=None,
+        metavar="DB",
+        help="SNR in dB for every noise group (env default if left out)",
+    )
+    run.add_argument("--seeds", type=int, default=5, metavar="N", help="evaluation seeds 0..N-1 per fault (default 5)")
+    run.add_argument("--faults", default="all", metavar="all|LIST", help="'all' or component.mode,... (default all)")
+    run.add_argument(
+        "--budget", type=int, default=None, metavar="EPISODES", help="training episodes (diagnoser default if left out)"
+    )
+    run.add_argument(
+        "--env-param", action="append", default=[], metavar="KEY=VALUE", help="env config override (repeatable)"
+    )
+    run.add_argument(
+        "--agent-param", action="append", default=[], metavar="KEY=VALUE", help="diagnoser argument (repeatable)"
+    )
+    run.add_argument("--out", type=Path, default=None, metavar="DIR", help="write results.json and episode.png here")
+    run.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the results as JSON")
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).add_parser(sub)
+    return parser
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    envs = Table(title="envs", title_justify="left")
+    for name in ("id", "component", "inputs -> outputs", "modes"):
+        envs.add_column(name)
+    for env_id in fdd_envs.ENV_IDS:
+        env = gym.make(env_id, disable_env_checker=True)
+        schema = schema_of(env)
+        env.close()
+        for i, c in enumerate(schema.components):
+            envs.add_row(
+                env_id if i == 0 else "", c.name, f"{', '.join(c.inputs)} -> {', '.join(c.outputs)}", ", ".join(c.modes)
+            )
+    console.print(envs)
+    agents = Table(title="diagnosers", title_justify="left")
+    agents.add_column("name")
+    agents.add_column("class")
+    for name, target in available().items():
+        agents.add_row(name, target)
+    console.print(agents)
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    if args.env not in gym.registry:
+        raise UsageError(f"unknown env {args.env!r}; known: {', '.join(fdd_envs.ENV_IDS)}")
+    if args.seeds < 1:
+        raise UsageError(f"--seeds must be >= 1, got {args.seeds}")
+    if args.budget is not None and args.budget < 1:
+        raise UsageError(f"--budget must be >= 1, got {args.budget}")
+    env_kwargs = key_values(args.env_param, "--env-param")
+    if args.snr is not None:
+        env_kwargs["snr_db"] = args.snr
+    probe = gym.make(args.env, disable_env_checker=True, **env_kwargs)  # checks the env arguments
+    schema = schema_of(probe)
+    snr_db = probe.unwrapped.config.get("snr_db")
+    probe.close()
+    faults = parse_fault_list(args.faults, schema)
+    scenarios = [[], *([f] for f in faults)]
+    seeds = list(range(args.seeds))
+    err = Console(stderr=True)
+    with err.status(f"training {args.agent} on {args.env}"):
+        trained = train(
+            args.agent,
+            args.env,
+            env_kwargs,
+            Budget(episodes=args.budget),
+            key_values(args.agent_param, "--agent-param"),
+        )
+    err.print(f"trained {args.agent} in {trained.train_seconds:.1f} s")
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, console=err, transient=True) as bar:
+        task = bar.add_task("episodes", total=len(scenarios) * len(seeds))
+        records = evaluate(args.env, trained.diagnoser, scenarios, seeds, env_kwargs, lambda: bar.advance(task))
+    rows = [fault_row(r, schema) for r in records]
+    result = {
+        "env": args.env,
+        "agent": args.agent,
+        "snr_db": snr_db,
+        "seeds": seeds,
+        "env_kwargs": env_kwargs,
+        "train_seconds": trained.train_seconds,
+        "diagnose_seconds": sum(r.diagnose_seconds for row in records for r in row),
+        "rows": rows,
+    }
+    Console().print(render_rows(rows, f"{args.agent} on {args.env} (SNR {snr_db} dB, {len(seeds)} seeds)"))
+    if args.json is not None:
+        write_json(args.json, result)
+    if args.out is not None:
+        write_json(args.out / "results.json", result)
+        from benchmarks.plots import plot_episode
+
+        shown = records[1][0] if len(records) > 1 else records[0][0]
+        png = plot_episode(shown, schema, args.out / "episode.png", f"{args.agent} on {args.env}")
+        err.print(f"wrote {args.out / 'results.json'} and {png}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        return args.func(args)
+    except (UsageError, ValueError) as exc:
+        print(f"fdd-bench: error: {exc}", file=sys.stderr)
+        return 2
+    except DiagnoserError as exc:
+        print(f"fdd-bench: diagnoser failed: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("fdd-bench: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

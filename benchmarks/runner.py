@@ -1,0 +1,140 @@
+"""Play a diagnoser on an env: one episode, or a set of scenarios over seeds."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents import Budget, EnvMaker, make_diagnoser
+from benchmarks.metrics import ComponentScore, score_episode
+from fdd_envs import FaultSpec, PlantSchema, schema_of
+from fdd_envs.core.schema import check_same_plant
+
+
+@dataclass
+class EpisodeRecord:
+    """One played episode: what was measured, the truth, and the labels, sample by sample."""
+
+    seed: int
+    scenario: tuple[FaultSpec, ...]
+    signals: np.ndarray  # (T, S); NaN past a plant failure
+    truth: np.ndarray  # (T, C)
+    labels: np.ndarray  # (T, C) per sample, as the decisions were held
+    length: int  # samples simulated (T unless the plant failed)
+    diagnose_seconds: float  # wall time spent in the diagnoser
+    env_seconds: float  # wall time spent in the env
+    scores: list[ComponentScore] = field(default_factory=list)
+
+
+class DiagnoserError(RuntimeError):
+    """The diagnoser raised or gave an action outside the env's action space."""
+
+
+def run_episode(env: gym.Env, diagnoser: Any, faults: Sequence[FaultSpec] | None, seed: int) -> EpisodeRecord:
+    """Play one episode; ``faults=None`` lets the env draw the scenario."""
+    schema = schema_of(env)
+    fitted = getattr(diagnoser, "schema", None)
+    if isinstance(fitted, PlantSchema):
+        check_same_plant(fitted, schema, f"diagnoser {type(diagnoser).__name__}")
+    T, K, S, C = schema.episode_length, schema.decision_interval, len(schema.signals), len(schema.components)
+    signals = np.full((T, S), np.nan)
+    truth = np.zeros((T, C), np.int64)
+    labels = np.zeros((T, C), np.int64)
+    t_env = time.perf_counter()
+    obs, info = env.reset(seed=seed, options={"faults": None if faults is None else list(faults)})
+    scenario = tuple(info["scenario"])
+    diagnose = 0.0
+    length = 0
+    try:
+        diagnoser.reset()
+    except Exception as exc:
+        raise DiagnoserError(f"{type(diagnoser).__name__}.reset() failed: {exc!r}") from exc
+    while True:
+        if int(info["t"]) == length:
+            signals[length : length + K], truth[length : length + K] = obs[-K:], info["modes"]
+            length += K
+        t0 = time.perf_counter()
+        try:
+            action = diagnoser.predict(obs)
+        except Exception as exc:
+            raise DiagnoserError(
+                f"{type(diagnoser).__name__}.predict() failed after sample {length - 1}: {exc!r}"
+            ) from exc
+        diagnose += time.perf_counter() - t0
+        try:
+            obs, _, terminated, truncated, info = env.step(action)
+        except ValueError as exc:
+            raise DiagnoserError(f"{type(diagnoser).__name__} gave an invalid action: {exc}") from exc
+        start, stop = info["labelled"]
+        labels[start:stop] = action
+        if terminated and int(info["t"]) == length:
+            signals[length : length + K], truth[length : length + K] = obs[-K:], info["modes"]
+            length += K
+        if terminated or truncated:
+            break
+    record = EpisodeRecord(
+        seed=seed,
+        scenario=scenario,
+        signals=signals,
+        truth=truth,
+        labels=labels,
+        length=length,
+        diagnose_seconds=diagnose,
+        env_seconds=time.perf_counter() - t_env - diagnose,
+    )
+    record.scores = score_episode(truth[:length], labels[:length], min(schema.warmup, length))
+    return record
+
+
+@dataclass
+class Trained:
+    """A diagnoser ready to run, with what training cost."""
+
+    name: str
+    diagnoser: Any
+    train_seconds: float
+
+
+def train(
+    agent: str | Any, env_id: str, env_kwargs: dict[str, Any], budget: Budget | None = None, params: dict | None = None
+) -> Trained:
+    """Make (by name) or take a diagnoser and fit it on the env."""
+    diagnoser = make_diagnoser(agent, **(params or {})) if isinstance(agent, str) else agent
+    name = agent if isinstance(agent, str) else type(agent).__name__
+    t0 = time.perf_counter()
+    try:
+        diagnoser.fit(EnvMaker(env_id, **env_kwargs), budget)
+    except ValueError:
+        raise
+    except Exception as exc:
+        raise DiagnoserError(f"{name}.fit() failed: {exc!r}") from exc
+    return Trained(name, diagnoser, time.perf_counter() - t0)
+
+
+def evaluate(
+    env_id: str,
+    diagnoser: Any,
+    scenarios: Sequence[Sequence[FaultSpec]],
+    seeds: Sequence[int],
+    env_kwargs: dict[str, Any] | None = None,
+    progress: Callable[[], None] | None = None,
+) -> list[list[EpisodeRecord]]:
+    """Every scenario at every seed: ``records[scenario][seed]``."""
+    env = gym.make(env_id, disable_env_checker=True, **(env_kwargs or {}))
+    try:
+        out = []
+        for scenario in scenarios:
+            row = []
+            for seed in seeds:
+                row.append(run_episode(env, diagnoser, scenario, int(seed)))
+                if progress is not None:
+                    progress()
+            out.append(row)
+        return out
+    finally:
+        env.close()

@@ -1,0 +1,120 @@
+"""``FaultEnv``: the Gymnasium env of a sampled plant with injected faults.
+
+A plant module subclasses it with ``plant_cls`` set and its docstring in Gymnasium's format;
+the episode engine (:mod:`fdd_envs.core.simulation`) does the rest.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from fdd_envs.core.plant import Plant
+from fdd_envs.core.schema import Component, PlantSchema, Signal
+from fdd_envs.core.simulation import Simulation, build
+
+RESET_OPTIONS = ("faults",)
+_ONE = np.array([0])
+
+
+def check_reset_options(options: Mapping[str, Any] | None) -> dict[str, Any]:
+    """``options`` of ``reset``: only ``faults`` (a list of FaultSpecs or dicts) is known."""
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise ValueError(f"reset options must be a dict, got {options!r}")
+    unknown = set(options) - set(RESET_OPTIONS)
+    if unknown:
+        raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: {', '.join(RESET_OPTIONS)}")
+    return dict(options)
+
+
+def check_labels(action: Any, schema: PlantSchema, batch: int | None = None) -> np.ndarray:
+    """An action as int labels, shape ``(C,)`` (or ``(batch, C)``), each within its component's labels."""
+    C = len(schema.components)
+    shape = (C,) if batch is None else (batch, C)
+    labels = np.asarray(action)
+    if labels.shape != shape:
+        raise ValueError(f"action must have shape {shape} (one label per component), got {labels.shape}: {action!r}")
+    if not np.issubdtype(labels.dtype, np.integer) and not (
+        np.issubdtype(labels.dtype, np.floating) and np.all(np.isfinite(labels)) and np.all(labels == np.round(labels))
+    ):
+        raise ValueError(f"action must hold integer labels, got {action!r}")
+    labels = labels.astype(np.int64)
+    nvec = np.array(schema.n_labels)
+    bad = (labels < 0) | (labels >= nvec)
+    if bad.any():
+        where = np.argwhere(bad)[0]
+        c = schema.components[where[-1]]
+        raise ValueError(
+            f"action {action!r}: label {labels[tuple(where)]} is not one of the labels of component "
+            f"{c.name!r}: 0..{len(c.labels) - 1} ({', '.join(c.labels)})"
+        )
+    return labels
+
+
+class FaultEnv(gym.Env[np.ndarray, np.ndarray]):
+    """Base of the sampled-plant envs; see a plant's env for the full documentation."""
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    plant_cls: ClassVar[type[Plant]]
+
+    def __init__(self, render_mode: str | None = None, **config: Any):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes'] or 'none'}, got {render_mode!r}"
+            )
+        self.render_mode = render_mode
+        self.plant, self.config, self.schema = build(self.plant_cls, config, self.plant_cls.name)
+        self._sim = Simulation(self.plant, self.config, self.schema, 1)
+        shape = (self.schema.window, len(self.schema.signals))
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape, np.float32)
+        self.action_space = spaces.MultiDiscrete(self.schema.n_labels)
+        self._running = False
+
+    @property
+    def components(self) -> tuple[Component, ...]:
+        return self.schema.components
+
+    @property
+    def signals(self) -> tuple[Signal, ...]:
+        return self.schema.signals
+
+    @property
+    def scenario(self):
+        """The resolved faults of the current episode."""
+        return self._sim.scenarios[0]
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        faults = check_reset_options(options).get("faults")
+        modes, in_effect = self._sim.start(_ONE, [self.np_random], [faults])
+        self._running = True
+        return self._sim.observation(_ONE)[0], self._info(modes[0], in_effect[0])
+
+    def step(self, action: Any):
+        if not self._running:
+            raise RuntimeError("the episode is over (or never began): call reset() first")
+        labels = check_labels(action, self.schema)
+        result = self._sim.step(_ONE, labels[None])
+        terminated, truncated = bool(result.terminated[0]), bool(result.truncated[0])
+        self._running = not (terminated or truncated)
+        info = self._info(result.modes[0], result.in_effect[0])
+        info["labelled"] = result.labelled[0]
+        info["reward_components"] = result.reward_components[0]
+        reward = float(result.reward_components[0].mean())
+        return self._sim.observation(_ONE)[0], reward, terminated, truncated, info
+
+    def _info(self, modes: np.ndarray, in_effect: np.ndarray) -> dict[str, Any]:
+        scenario = self.scenario
+        K = self.schema.decision_interval
+        return {
+            "t": int(self._sim.t[0]) - K,
+            "modes": modes,
+            "scenario": scenario,
+            "active_faults": tuple(s for s, on in zip(scenario, in_effect, strict=False) if on),
+        }

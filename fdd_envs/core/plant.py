@@ -1,0 +1,88 @@
+"""The physics interface a sampled plant implements, and the config every plant env shares.
+
+A plant is batched pure functions over a frozen parameter dataclass: the leading axis of every
+array is the env copy, so the single env (a batch of one) and the vector env run the very same
+code and agree sample for sample.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any, ClassVar
+
+import numpy as np
+
+from fdd_envs.core.faults import RANDOM_FAULTS_DEFAULTS
+from fdd_envs.core.schema import Component, Signal
+
+#: Keys every sampled-plant env understands; a plant's default config overrides the values.
+BASE_CONFIG: dict[str, Any] = {
+    "episode_length": 1000,  # samples per episode
+    "decision_interval": 1,  # samples per step (K): one label per component per K samples
+    "window": None,  # samples per observation (>= K); None = K
+    "warmup": 0,  # samples at the episode start that are never scored (start-up, settling)
+    "snr_db": None,  # dB against each signal's full scale: a number, {group: dB}, or None (noise-free)
+    "faults": None,  # fixed scenario (list of FaultSpec or dicts); None = draw one per episode
+    "fault_onset": 400,  # samples: onset of a FaultSpec that gives none
+    "fault_duration": 400,  # samples: duration of a FaultSpec that gives none
+    "random_faults": RANDOM_FAULTS_DEFAULTS,  # how scenarios are drawn when none is given
+    "reward": {
+        "false_alarm": 0.0,  # penalty per (sample, component) labelled faulty while healthy
+        "missed": 0.0,  # penalty per (sample, component) labelled healthy while faulty
+    },
+}
+
+
+class Plant(ABC):
+    """Batched physics of one plant.
+
+    Subclasses declare ``name``, ``dt``, ``components`` and ``signals`` and implement the three
+    functions below; everything else (faults, noise, windows, truth, reward) is shared.
+    """
+
+    name: ClassVar[str]
+    dt: float  # seconds per sample
+    components: tuple[Component, ...]
+    signals: tuple[Signal, ...]
+
+    @classmethod
+    @abstractmethod
+    def default_config(cls) -> dict[str, Any]:
+        """The env's default config: :data:`BASE_CONFIG` with the plant's values and keys."""
+
+    @classmethod
+    @abstractmethod
+    def from_config(cls, config: dict[str, Any]) -> Plant:
+        """Build the plant from a merged config; raise ``ValueError`` on a bad plant key."""
+
+    @abstractmethod
+    def exogenous(self, rng: np.random.Generator, length: int) -> np.ndarray:
+        """Exogenous inputs of one episode (e.g. the excitation), shape ``(length, n_exo)``."""
+
+    @abstractmethod
+    def initial_state(self, batch: int) -> np.ndarray:
+        """Plant state at the first sample, shape ``(batch, n_state)``."""
+
+    @abstractmethod
+    def simulate(
+        self,
+        state: np.ndarray,
+        exo: np.ndarray,
+        modes: np.ndarray,
+        values: np.ndarray,
+        noise: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Advance a block of samples.
+
+        Args:
+            state: ``(batch, n_state)`` at the block's first sample.
+            exo: ``(batch, n, n_exo)`` exogenous inputs of the block's samples.
+            modes: ``(batch, n, n_components)`` true mode of every component (0 = healthy).
+            values: ``(batch, n, n_components)`` effective fault magnitude.
+            noise: ``(batch, n, n_signals)`` noise already scaled by each signal's sigma;
+                the plant adds it where the signal's noise enters (measurement or process).
+
+        Returns:
+            The state after the block, the measured signals ``(batch, n, n_signals)``, and
+            ``failed`` ``(batch,)``: the plant has failed (the episode terminates).
+        """

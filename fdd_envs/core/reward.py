@@ -1,0 +1,47 @@
+"""The per-component diagnosis reward shared by every env.
+
+For each component ``c`` and each scored sample ``t`` that a decision labels::
+
+    r_c(t) = 1[label_c == m_c(t)]
+             - false_alarm * 1[m_c(t) == healthy and label_c != healthy]
+             - missed      * 1[m_c(t) != healthy and label_c == healthy]
+
+A decision labels the K samples from the last sample it saw on (see ``FaultEnv``); the step's
+per-component reward is the sum of ``r_c(t)`` over those samples divided by K, and the step
+reward is the mean over components. Warm-up samples score 0. So a step's reward is at most 1,
+and an episode's return is the share of correctly labelled (sample, component) pairs times the
+number of steps. ``"unknown"`` counts as a detection that isolates nothing.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+
+def label_reward(
+    labels: np.ndarray,
+    truth: np.ndarray,
+    scored: np.ndarray,
+    weights: Mapping[str, float],
+    interval: int,
+) -> np.ndarray:
+    """Per-component reward of a batch of decisions.
+
+    Args:
+        labels: ``(batch, C)`` labels given.
+        truth: ``(batch, n, C)`` true modes of the samples the labels apply to.
+        scored: ``(batch, n)`` samples past the warm-up.
+        weights: ``{"false_alarm": ..., "missed": ...}`` penalties.
+        interval: the decision interval K (the normaliser).
+
+    Returns:
+        ``(batch, C)`` rewards.
+    """
+    given = labels[:, None, :]
+    healthy_truth, healthy_label = truth == 0, given == 0
+    r = (given == truth).astype(np.float64)
+    r -= weights["false_alarm"] * (healthy_truth & ~healthy_label)
+    r -= weights["missed"] * (~healthy_truth & healthy_label)
+    return (r * scored[:, :, None]).sum(axis=1) / interval

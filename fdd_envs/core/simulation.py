@@ -1,0 +1,186 @@
+"""The episode engine shared by the single and the vector env of every sampled plant.
+
+It keeps a batch of env copies, each with its own episode (scenario, exogenous inputs, noise
+stream), advances them a decision interval at a time through the plant's batched physics,
+and scores decisions against the truth.
+
+Timing of a decision (the reason the labels are causal): the observation of step n ends at
+sample ``e = (n + 1) K - 1``. The action given next labels samples ``e .. e + K - 1``: the
+state *as of* the last sample seen, held until the next decision. At K = 1 a label at sample t
+uses samples up to t; at any K, no label uses a sample after its own.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from fdd_envs.core.config import check_float, check_int, merge_config
+from fdd_envs.core.faults import FaultSpec, FaultTable, check_random_faults, draw_scenario, resolve_scenario
+from fdd_envs.core.noise import NoiseStream, signal_sigmas
+from fdd_envs.core.plant import Plant
+from fdd_envs.core.reward import label_reward
+from fdd_envs.core.schema import PlantSchema
+
+Scenario = tuple[FaultSpec, ...]
+
+
+@dataclass
+class StepResult:
+    """What one step did to a subset of copies (arrays over that subset)."""
+
+    reward_components: np.ndarray  # (b, C)
+    labelled: np.ndarray  # (b, 2) first and one-past-last sample the labels apply to
+    truncated: np.ndarray  # (b,) the episode's last sample has been labelled
+    terminated: np.ndarray  # (b,) the plant failed in this step
+    modes: np.ndarray  # (b, K, C) truth of the newest K samples of the observation
+    in_effect: np.ndarray  # (b, slots) scenario entries on in the new observation
+
+
+def build(plant_cls: type[Plant], overrides: Mapping[str, Any], where: str) -> tuple[Plant, dict, PlantSchema]:
+    """Merge and check a config; return the plant, the config and the schema."""
+    config = merge_config(plant_cls.default_config(), overrides, where)
+    T = config["episode_length"] = check_int("episode_length", config["episode_length"], 2)
+    K = config["decision_interval"] = check_int("decision_interval", config["decision_interval"], 1, T)
+    if T % K:
+        raise ValueError(f"episode_length {T} must be a multiple of decision_interval {K}")
+    window = K if config["window"] is None else config["window"]
+    config["window"] = check_int("window", window, K, T)
+    config["warmup"] = check_int("warmup", config["warmup"], 0, T - 1)
+    config["fault_onset"] = check_int("fault_onset", config["fault_onset"], 0)
+    config["fault_duration"] = check_int("fault_duration", config["fault_duration"], 1)
+    for key, value in config["reward"].items():
+        config["reward"][key] = check_float(f"reward.{key}", value, 0.0)
+    plant = plant_cls.from_config(config)
+    schema = PlantSchema(
+        name=plant.name,
+        components=plant.components,
+        signals=plant.signals,
+        dt=plant.dt,
+        episode_length=T,
+        decision_interval=K,
+        window=config["window"],
+        warmup=config["warmup"],
+    )
+    signal_sigmas(plant.signals, config["snr_db"])  # checks snr_db
+    config["random_faults"] = check_random_faults(config["random_faults"], schema)
+    if config["faults"] is not None:
+        config["faults"] = resolve_scenario(config["faults"], schema, config["fault_onset"], config["fault_duration"])
+    return plant, config, schema
+
+
+class Simulation:
+    """A batch of copies of one plant env."""
+
+    def __init__(self, plant: Plant, config: dict[str, Any], schema: PlantSchema, batch: int):
+        self.plant, self.config, self.schema, self.batch = plant, config, schema, batch
+        self.sigma = signal_sigmas(plant.signals, config["snr_db"])
+        S, C, W = len(schema.signals), len(schema.components), schema.window
+        self.t = np.zeros(batch, np.int64)  # samples simulated so far
+        self.state = plant.initial_state(batch)
+        self.buffer = np.zeros((batch, W, S))  # the observation window of each copy
+        self.window_modes = np.zeros((batch, schema.decision_interval, C), np.int64)  # truth of the last K samples
+        self.failed = np.zeros(batch, bool)
+        self.exo: np.ndarray | None = None  # (batch, T, n_exo), allocated at the first start
+        self.scenarios: list[Scenario] = [()] * batch
+        self.noise: list[NoiseStream | None] = [None] * batch
+        self.table = FaultTable.build(self.scenarios, schema)
+
+    def resolve(self, faults: Any) -> Scenario:
+        return resolve_scenario(faults, self.schema, self.config["fault_onset"], self.config["fault_duration"])
+
+    def start(
+        self, idx: np.ndarray, rngs: Sequence[np.random.Generator], faults: Sequence[Any]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Begin a new episode in copies ``idx``, simulate their first window.
+
+        Returns the truth of the window's samples ``(b, K, C)`` and the scenario entries on
+        in it ``(b, slots)``.
+
+        Each copy's generator gives three child seeds, for the scenario, the exogenous
+        inputs and the noise; so a given seed has the same excitation and noise whatever
+        scenario is passed, and a faulty run can be compared with its fault-free twin.
+        """
+        T = self.schema.episode_length
+        for i, rng, fault in zip(idx, rngs, faults, strict=True):
+            seeds = rng.integers(0, 2**63, size=3)
+            if fault is None:
+                fault = self.config["faults"]
+            if fault is None:
+                fault = draw_scenario(
+                    np.random.default_rng(seeds[0]),
+                    self.schema,
+                    self.config["random_faults"],
+                    self.config["fault_duration"],
+                )
+            self.scenarios[i] = self.resolve(fault)
+            exo = self.plant.exogenous(np.random.default_rng(seeds[1]), T)
+            if self.exo is None:
+                self.exo = np.zeros((self.batch, *exo.shape))
+            self.exo[i] = exo
+            self.noise[i] = NoiseStream(np.random.default_rng(seeds[2]), len(self.schema.signals))
+        self.table = FaultTable.build(self.scenarios, self.schema)
+        self.t[idx] = 0
+        self.state[idx] = self.plant.initial_state(len(idx))
+        self.failed[idx] = False
+        measured, modes, in_effect = self._advance(idx)
+        # Before the first sample the plant is taken to have been as at its first sample.
+        self.buffer[idx] = measured[:, :1, :]
+        self.buffer[idx, -measured.shape[1] :] = measured
+        return modes, in_effect
+
+    def step(self, idx: np.ndarray, labels: np.ndarray) -> StepResult:
+        """Score ``labels`` (one per component, per copy in ``idx``) and advance those copies."""
+        K, T = self.schema.decision_interval, self.schema.episode_length
+        first = self.t[idx] - 1
+        held = np.repeat(self.window_modes[idx, -1:], K, axis=1)
+        at_end = self.t[idx] >= T
+        go = ~at_end
+        modes = self.window_modes[idx]  # the final step re-shows the last window
+        in_effect = np.zeros((len(idx), self.table.mode.shape[1]), bool)
+        if go.any():
+            _, modes[go], in_effect[go] = self._advance(idx[go])
+            held[go, 1:] = modes[go, : K - 1]
+        sample = first[:, None] + np.arange(K)[None, :]
+        scored = (sample >= self.schema.warmup) & (sample < T)
+        reward = label_reward(labels, held, scored, self.config["reward"], K)
+        stop = np.minimum(first + K, T)
+        return StepResult(
+            reward_components=reward,
+            labelled=np.stack([first, stop], axis=1),
+            truncated=at_end,
+            terminated=self.failed[idx] & go,
+            modes=modes,
+            in_effect=in_effect,
+        )
+
+    def _advance(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Simulate the next K samples of copies ``idx``; push them into the window."""
+        K, C = self.schema.decision_interval, len(self.schema.components)
+        t0 = self.t[idx]
+        table = self._table_rows(idx)
+        modes, values, in_effect = table.state(t0, K, C)
+        noise = np.stack([self.noise[i].take(K) for i in idx]) * self.sigma
+        window = t0[:, None] + np.arange(K)[None, :]
+        exo = self.exo[idx[:, None], window]
+        state, measured, failed = self.plant.simulate(self.state[idx], exo, modes, values, noise)
+        self.state[idx] = state
+        self.failed[idx] |= failed
+        self.t[idx] = t0 + K
+        self.window_modes[idx] = modes
+        W = self.schema.window
+        if W > K:
+            self.buffer[idx, : W - K] = self.buffer[idx, K:]
+        self.buffer[idx, W - K :] = measured
+        return measured, modes, in_effect
+
+    def _table_rows(self, idx: np.ndarray) -> FaultTable:
+        if len(idx) == self.batch:
+            return self.table
+        return FaultTable(**{k: v[idx] for k, v in vars(self.table).items()})
+
+    def observation(self, idx: np.ndarray) -> np.ndarray:
+        return self.buffer[idx].astype(np.float32)

@@ -1,0 +1,135 @@
+"""``FaultVectorEnv``: many copies of a sampled-plant env stepped in one numpy batch.
+
+Copy ``i`` reset with seed ``s`` is the single env reset with seed ``s + i`` (the seeding
+convention of Gymnasium's ``SyncVectorEnv``), sample for sample, episode after episode.
+Autoreset follows Gymnasium's ``NEXT_STEP`` mode: the step after a copy's episode ends resets
+that copy, ignores its action and returns reward 0.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from fdd_envs.core.config import check_int
+from fdd_envs.core.env import check_labels, check_reset_options
+from fdd_envs.core.faults import FaultSpec
+from fdd_envs.core.plant import Plant
+from fdd_envs.core.schema import Component, Signal
+from fdd_envs.core.simulation import Simulation, StepResult, build
+
+
+class FaultVectorEnv(VectorEnv):
+    """Base of the sampled-plant vector envs."""
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+    plant_cls: ClassVar[type[Plant]]
+
+    def __init__(self, num_envs: int = 1, render_mode: str | None = None, **config: Any):
+        self.num_envs = check_int("num_envs", num_envs, 1)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes'] or 'none'}, got {render_mode!r}"
+            )
+        self.render_mode = render_mode
+        self.plant, self.config, self.schema = build(self.plant_cls, config, self.plant_cls.name)
+        self._sim = Simulation(self.plant, self.config, self.schema, self.num_envs)
+        shape = (self.schema.window, len(self.schema.signals))
+        self.single_observation_space = spaces.Box(-np.inf, np.inf, shape, np.float32)
+        self.single_action_space = spaces.MultiDiscrete(self.schema.n_labels)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._all = np.arange(self.num_envs)
+        self._rngs: list[np.random.Generator] = []
+        self._done = np.zeros(self.num_envs, bool)
+
+    @property
+    def components(self) -> tuple[Component, ...]:
+        return self.schema.components
+
+    @property
+    def signals(self) -> tuple[Signal, ...]:
+        return self.schema.signals
+
+    def reset(self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None):
+        """Reset every copy.
+
+        Args:
+            seed: an int ``s`` (copy ``i`` gets ``s + i``), one seed per copy, or ``None``.
+            options: ``{"faults": scenario}`` for every copy, or ``{"faults": [scenario, ...]}``
+                with one scenario per copy (``None`` in it: that copy draws its own).
+        """
+        super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
+        if seed is None or isinstance(seed, (int, np.integer)):
+            seeds = [None if seed is None else int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed must be an int or {self.num_envs} seeds (one per copy), got {len(seeds)}")
+        self._rngs = [seeding.np_random(s)[0] for s in seeds]
+        faults = self._per_copy_faults(check_reset_options(options).get("faults"))
+        modes, in_effect = self._sim.start(self._all, self._rngs, faults)
+        self._done[:] = False
+        return self._sim.observation(self._all), self._infos(self._all, modes, in_effect)
+
+    def step(self, actions: Any):
+        if not self._rngs:
+            raise RuntimeError("call reset() before step()")
+        labels = check_labels(actions, self.schema, self.num_envs)
+        B, C = self.num_envs, len(self.schema.components)
+        reward_components = np.zeros((B, C))
+        labelled = np.zeros((B, 2), np.int64)
+        terminated, truncated = np.zeros(B, bool), np.zeros(B, bool)
+        modes = np.zeros((B, self.schema.decision_interval, C), np.int64)
+        in_effect = np.zeros((B, self._sim.table.mode.shape[1]), bool)
+        running, restart = self._all[~self._done], self._all[self._done]
+        if len(restart):
+            rmodes, reff = self._sim.start(restart, [self._rngs[i] for i in restart], [None] * len(restart))
+            in_effect = np.zeros((B, self._sim.table.mode.shape[1]), bool)  # the table may have grown
+            modes[restart], in_effect[restart] = rmodes, reff
+        if len(running):
+            result: StepResult = self._sim.step(running, labels[running])
+            reward_components[running] = result.reward_components
+            labelled[running] = result.labelled
+            terminated[running], truncated[running] = result.terminated, result.truncated
+            modes[running] = result.modes
+            in_effect[running, : result.in_effect.shape[1]] = result.in_effect
+        self._done = terminated | truncated
+        infos = self._infos(self._all, modes, in_effect)
+        infos["labelled"], infos["reward_components"] = labelled, reward_components
+        rewards = reward_components.mean(axis=1)
+        return self._sim.observation(self._all), rewards, terminated, truncated, infos
+
+    def _per_copy_faults(self, faults: Any) -> list[Any]:
+        if faults is None:
+            return [None] * self.num_envs
+        per_copy = (
+            all(f is None or isinstance(f, (list, tuple)) for f in faults)
+            if isinstance(faults, (list, tuple))
+            else False
+        )
+        if faults and per_copy:
+            if len(faults) != self.num_envs:
+                raise ValueError(f"faults per copy: need {self.num_envs} scenarios, got {len(faults)}")
+            return list(faults)
+        return [faults] * self.num_envs
+
+    def _infos(self, idx: np.ndarray, modes: np.ndarray, in_effect: np.ndarray) -> dict[str, Any]:
+        scenarios = np.empty(len(idx), dtype=object)
+        active = np.empty(len(idx), dtype=object)
+        for k, i in enumerate(idx):
+            scenario: tuple[FaultSpec, ...] = self._sim.scenarios[i]
+            scenarios[k] = scenario
+            active[k] = tuple(s for s, on in zip(scenario, in_effect[k], strict=False) if on)
+        return {
+            "t": self._sim.t[idx] - self.schema.decision_interval,
+            "modes": modes,
+            "scenario": scenarios,
+            "active_faults": active,
+        }

@@ -1,0 +1,260 @@
+"""Two transfer functions in series with bias and gain faults (seed chapter 4)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+import scipy.signal
+
+from fdd_envs.core.config import check_range
+from fdd_envs.core.env import FaultEnv
+from fdd_envs.core.excitation import aprbs
+from fdd_envs.core.plant import BASE_CONFIG, Plant
+from fdd_envs.core.schema import Component, FaultMode, Signal
+from fdd_envs.core.vector_env import FaultVectorEnv
+
+
+@dataclass(frozen=True)
+class SeriesPlantParams:
+    """``G1(s) = k1 / (s + a1)`` feeding ``G2(s) = num2(s) / den2(s)``."""
+
+    k1: float = 2.0  # G1 numerator [1/s]
+    a1: float = 0.5  # G1 pole [1/s]
+    num2: tuple[float, ...] = (1.0, 4.0)  # G2 numerator, highest power first: s + 4
+    den2: tuple[float, ...] = (1.0, 2.0, 3.0)  # G2 denominator: s^2 + 2 s + 3
+    dt: float = 0.1  # sample time [s]
+    u_low: float = -1.0  # excitation range, low [-]
+    u_high: float = 1.0  # excitation range, high [-]
+    hold_min: float = 1.0  # excitation hold time, shortest [s]
+    hold_max: float = 8.0  # excitation hold time, longest [s]
+
+    @property
+    def u_scale(self) -> float:
+        return max(abs(self.u_low), abs(self.u_high))
+
+    @property
+    def dc_gains(self) -> tuple[float, float]:
+        """Static gains of G1 and of the series G1 G2."""
+        g1 = self.k1 / self.a1
+        return g1, g1 * self.num2[-1] / self.den2[-1]
+
+
+def continuous_series(p: SeriesPlantParams, g1: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """State space of the series with tf1's gain ``g1`` in the coupling.
+
+    State ``[x1, x2...]`` (x1: G1's state, x2: G2's controllable canonical form), inputs
+    ``[u, b1]`` (b1: tf1's bias, which G2 receives with tf1's output). Returns ``A, B`` and the
+    healthy output rows ``c1`` (y1 = g1 c1 x + b1) and ``c2, d2`` (y2 = c2 x + d2 z1).
+    """
+    a2, b2, c2, d2 = scipy.signal.tf2ss(p.num2, p.den2)
+    n2 = a2.shape[0]
+    A = np.zeros((1 + n2, 1 + n2))
+    A[0, 0] = -p.a1
+    A[1:, 0] = b2[:, 0] * g1
+    A[1:, 1:] = a2
+    B = np.zeros((1 + n2, 2))
+    B[0, 0] = p.k1
+    B[1:, 1] = b2[:, 0]
+    c1 = np.zeros(1 + n2)
+    c1[0] = 1.0
+    return A, B, c1, np.concatenate([[0.0], c2[0]]), float(d2[0, 0])
+
+
+def discretize(p: SeriesPlantParams, g1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation for each value of ``g1`` (batched ``expm``)."""
+    mats = []
+    for g in np.atleast_1d(g1):
+        A, B, *_ = continuous_series(p, float(g))
+        n, m = B.shape
+        M = np.zeros((n + m, n + m))
+        M[:n, :n], M[:n, n:] = A, B
+        mats.append(M * p.dt)
+    E = scipy.linalg.expm(np.stack(mats))
+    n = mats[0].shape[0] - 2
+    return E[:, :n, :n], E[:, :n, n:]
+
+
+class SeriesPlant(Plant):
+    """Batched physics of the series plant."""
+
+    name = "SeriesPlant"
+
+    def __init__(self, params: SeriesPlantParams):
+        self.params = params
+        self.dt = params.dt
+        _, _, self._c1, self._c2, self._d2 = continuous_series(params, 1.0)
+        self._cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        fs1, fs2 = (g * params.u_scale for g in params.dc_gains)
+        self.components = (
+            Component("tf1", _faults(fs1), inputs=("u",), outputs=("y1",), doc="G1 = 2/(s+0.5)"),
+            Component("tf2", _faults(fs2), inputs=("y1",), outputs=("y2",), doc="G2 = (s+4)/(s^2+2s+3)"),
+        )
+        self.signals = (
+            Signal("u", "-", params.u_scale, "input", "excitation (APRBS), input of tf1"),
+            Signal("y1", "-", fs1, "sensor", "output of tf1 (with its fault), input of tf2"),
+            Signal("y2", "-", fs2, "sensor", "output of tf2 (with its fault)"),
+        )
+
+    @classmethod
+    def default_config(cls) -> dict[str, Any]:
+        return {
+            **BASE_CONFIG,
+            "episode_length": 1000,  # samples (100 s)
+            "warmup": 50,  # samples (5 s): model lags filled, start-up transient past
+            "snr_db": 60.0,  # dB against full scale, groups "input" (u) and "sensor" (y1, y2)
+            "fault_onset": 400,  # samples (40 s)
+            "fault_duration": 400,  # samples (40 s)
+            "params": asdict(SeriesPlantParams()),  # see SeriesPlantParams for units
+        }
+
+    @classmethod
+    def from_config(cls, config: dict[str, Any]) -> SeriesPlant:
+        values = dict(config["params"])
+        for name in ("num2", "den2"):
+            values[name] = tuple(float(v) for v in values[name])
+        params = SeriesPlantParams(**{f.name: values[f.name] for f in fields(SeriesPlantParams)})
+        check_range("params.(u_low, u_high)", (params.u_low, params.u_high))
+        check_range("params.(hold_min, hold_max)", (params.hold_min, params.hold_max), params.dt)
+        if params.a1 <= 0 or len(params.den2) <= len(params.num2) - 1 or params.dt <= 0:
+            raise ValueError(f"params must give stable, proper G1 and G2 and dt > 0, got {params}")
+        return cls(params)
+
+    def exogenous(self, rng: np.random.Generator, length: int) -> np.ndarray:
+        p = self.params
+        hold = (round(p.hold_min / p.dt), round(p.hold_max / p.dt))
+        return aprbs(rng, length, (p.u_low, p.u_high), hold)[:, None]
+
+    def initial_state(self, batch: int) -> np.ndarray:
+        return np.zeros((batch, len(self._c1)))
+
+    def simulate(self, state, exo, modes, values, noise):
+        # Mode 1 is bias and mode 2 gain for both components (see _faults).
+        bias = np.where(modes == 1, values, 0.0)
+        gain = np.where(modes == 2, values, 1.0)
+        u = exo[..., 0]
+        Ad, Bd, index = self._matrices(gain[..., 0])
+        batch, n = u.shape
+        measured = np.empty((batch, n, 3))
+        x = state
+        rows = np.arange(batch)
+        for j in range(n):
+            z1 = gain[:, j, 0] * (x @ self._c1) + bias[:, j, 0]
+            y2 = gain[:, j, 1] * (x @ self._c2 + self._d2 * z1) + bias[:, j, 1]
+            measured[:, j] = np.stack([u[:, j], z1, y2], axis=1)
+            k = index[rows, j]
+            x = np.einsum("bij,bj->bi", Ad[k], x) + np.einsum(
+                "bij,bj->bi", Bd[k], np.stack([u[:, j], bias[:, j, 0]], 1)
+            )
+        return x, measured + noise, np.zeros(batch, bool)
+
+    def _matrices(self, g1: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Discretised matrices for every distinct tf1 gain in the block, and their index."""
+        unique, index = np.unique(g1, return_inverse=True)
+        missing = [g for g in unique.tolist() if g not in self._cache]
+        if missing:
+            if len(self._cache) > 4096:  # incipient gain faults make a new gain every sample
+                self._cache.clear()
+            for g, Ad, Bd in zip(missing, *discretize(self.params, np.array(missing)), strict=True):
+                self._cache[g] = (Ad, Bd)
+        Ad = np.stack([self._cache[g][0] for g in unique.tolist()])
+        Bd = np.stack([self._cache[g][1] for g in unique.tolist()])
+        return Ad, Bd, index.reshape(g1.shape)
+
+
+def _faults(full_scale: float) -> tuple[FaultMode, ...]:
+    return (
+        FaultMode("bias", 0.1 * full_scale, -full_scale, full_scale, 0.0, "output units", "added to the output"),
+        FaultMode("gain", 1.25, 0.0, 3.0, 1.0, "x", "multiplies the output"),
+    )
+
+
+class SeriesPlantEnv(FaultEnv):
+    """
+    ## Description
+
+    Two linear blocks in series, the simple plant of the seed's chapter 4:
+    ``G1(s) = 2/(s+0.5)`` (component ``tf1``) feeds ``G2(s) = (s+4)/(s^2+2s+3)`` (component
+    ``tf2``). Each block can suffer a bias fault (a constant added to its output) or a gain fault
+    (its output multiplied). The fault sits in the coupling: tf1's faulty output ``g1 y1 + b1``
+    is both what is measured as ``y1`` and what G2 receives. The continuous series is
+    discretised exactly (zero-order hold on the input, ``expm``) with the fault in the coupling,
+    once per tf1 gain (cached), so the samples are exact, not a chain of separately discretised
+    blocks. Sample time 0.1 s; DC gain of the series 5.33; 2% settling about 8 s. The input is an
+    APRBS: levels uniform in [-1, 1], held 1 to 8 s.
+
+    | component | inputs | outputs | modes (default magnitude, range) |
+    |-----------|--------|---------|----------------------------------|
+    | tf1 | u  | y1 | healthy; bias (+0.4, [-4, 4]); gain (x1.25, [0, 3]) |
+    | tf2 | y1 | y2 | healthy; bias (+0.533, [-5.33, 5.33]); gain (x1.25, [0, 3]) |
+
+    ## Observation Space
+
+    ``Box(-inf, inf, (window, 3), float32)``: the last ``window`` samples (default the decision
+    interval K) of the measured signals, oldest first, newest last:
+
+    | column | signal | unit | full scale | noise group |
+    |--------|--------|------|------------|-------------|
+    | 0 | u  | - | 1.0  | input |
+    | 1 | y1 | - | 4.0  | sensor |
+    | 2 | y2 | - | 5.33 | sensor |
+
+    White noise of ``sigma = full_scale * 10**(-snr_db/20)`` is added to each measurement.
+
+    ## Action Space
+
+    ``MultiDiscrete([4, 4])``: one label per component: 0 healthy, 1 bias, 2 gain, 3 unknown
+    (a novel fault). The label given after an observation is the diagnosis as of its last sample
+    and holds for the next K samples (so no label uses a sample after its own).
+
+    ## Rewards
+
+    Per component and labelled sample past the warm-up: 1 if the label equals the true mode,
+    minus ``reward.false_alarm`` if healthy but labelled faulty, minus ``reward.missed`` if faulty but
+    labelled healthy (both 0 by default); summed over the K samples, divided by K, averaged over
+    the components. ``info["reward_components"]`` has the per-component values.
+
+    ## Starting State
+
+    Both blocks at rest (zero state). Without a given scenario one is drawn from the env's
+    ``np_random``: fault-free with probability 0.2, else one fault of a random component and
+    mode, onset uniform in [warmup, 600], 400 samples long, at the default magnitude
+    (see ``random_faults``).
+
+    ## Episode End
+
+    Truncation after 1000 samples (100 s): the step that labels the last sample returns
+    ``truncated=True``. The plant never fails, so the episode never terminates.
+
+    ## Info
+
+    ``t`` (first sample of the newest K), ``modes`` (``(K, 2)`` true mode of each component at
+    each of those samples), ``scenario`` (the resolved FaultSpecs), ``active_faults`` (those
+    on in the newest K samples); after a step also ``labelled`` (first and one-past-last sample
+    the action labelled) and ``reward_components``.
+
+    ## Arguments
+
+    ```python
+    gym.make("fdd_envs/SeriesPlant-v0", snr_db=60.0, decision_interval=1, window=None,
+             faults=None, episode_length=1000, warmup=50, fault_onset=400, fault_duration=400,
+             random_faults={...}, reward={"false_alarm": 0.0, "missed": 0.0}, params={...})
+    ```
+    ``faults`` fixes the scenario (a list of ``FaultSpec`` or dicts; ``[]`` is fault-free);
+    ``reset(options={"faults": [...]})`` sets it for one episode. ``snr_db=None`` is noise-free;
+    ``{"input": None, "sensor": 40}`` sets groups apart. Unknown keys are errors.
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    plant_cls = SeriesPlant
+
+
+class SeriesPlantVectorEnv(FaultVectorEnv):
+    """Vector version of :class:`SeriesPlantEnv`: ``num_envs`` copies in one numpy batch."""
+
+    plant_cls = SeriesPlant

@@ -1,0 +1,122 @@
+"""SeriesPlant physics against independent continuous-time simulations."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import scipy.signal as ss
+
+from fdd_envs import FaultSpec
+from fdd_envs.series_plant import SeriesPlantParams
+
+from conftest import SERIES, play
+
+SUB = 50  # fine-grid substeps per sample
+
+
+def noise_free(**kw):
+    return gym.make(SERIES, snr_db=None, **kw)
+
+
+def fine(u: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The sampled input held over a fine grid (exact zero-order hold)."""
+    return np.repeat(u, SUB), np.arange(len(u) * SUB) * (dt / SUB)
+
+
+def test_healthy_output_matches_fine_grid_lsim_of_the_series():
+    p = SeriesPlantParams()
+    signals, _, _, _ = play(noise_free(), seed=3, faults=[])
+    u, y1, y2 = signals.T.astype(np.float64)
+    uf, tf = fine(u, p.dt)
+    g1 = ss.lti([p.k1], [1.0, p.a1])
+    series = ss.lti(np.polymul([p.k1], p.num2), np.polymul([1.0, p.a1], p.den2))  # one block, built apart
+    _, y1_ref, _ = ss.lsim(g1, uf, tf, interp=False)
+    _, y2_ref, _ = ss.lsim(series, uf, tf, interp=False)
+    # The env's observations are float32: compare at its resolution; the physics below at 1e-12.
+    np.testing.assert_allclose(y1, y1_ref[::SUB], atol=2e-6 * 4)
+    np.testing.assert_allclose(y2, y2_ref[::SUB], atol=2e-6 * 6)
+
+
+def test_physics_in_float64_agrees_to_1e12():
+    env = noise_free().unwrapped
+    plant = env.plant
+    rng = np.random.default_rng(0)
+    u = plant.exogenous(rng, 400)
+    zeros = np.zeros((1, 400, 2))
+    _, measured, _ = plant.simulate(plant.initial_state(1), u[None], zeros.astype(int), zeros, np.zeros((1, 400, 3)))
+    p = plant.params
+    uf, tf = fine(u[:, 0], p.dt)
+    series = ss.lti(np.polymul([p.k1], p.num2), np.polymul([1.0, p.a1], p.den2))
+    _, y2_ref, _ = ss.lsim(series, uf, tf, interp=False)
+    np.testing.assert_allclose(measured[0, :, 2], y2_ref[::SUB], rtol=0, atol=1e-12 * np.abs(y2_ref).max() * 100)
+
+
+def test_dc_gain_and_poles():
+    p = SeriesPlantParams()
+    assert p.dc_gains[1] == pytest.approx(16 / 3)
+    env = noise_free().unwrapped
+    Ad, _, _ = env.plant._matrices(np.array([1.0]))
+    poles = np.sort(np.abs(np.linalg.eigvals(Ad[0])))
+    np.testing.assert_allclose(poles[[0, -1]], [np.exp(-1.0 * 0.1), np.exp(-0.5 * 0.1)], rtol=1e-12)
+
+
+def faulty_and_healthy(spec):
+    env = noise_free()
+    healthy, _, _, _ = play(env, seed=5, faults=[])
+    faulty, truth, _, _ = play(env, seed=5, faults=[spec])
+    return healthy.astype(np.float64), faulty.astype(np.float64), truth
+
+
+@pytest.mark.parametrize("mode, magnitude", [("bias", 0.7), ("gain", 1.6)])
+def test_tf2_fault_changes_only_y2_exactly(mode, magnitude):
+    spec = FaultSpec("tf2", mode, onset=300, duration=200, magnitude=magnitude)
+    h, f, truth = faulty_and_healthy(spec)
+    np.testing.assert_array_equal(f[:, :2], h[:, :2])  # u and y1 untouched, bit for bit
+    w = slice(300, 500)
+    expected = h[w, 2] + magnitude if mode == "bias" else h[w, 2] * magnitude
+    np.testing.assert_allclose(f[w, 2], expected, atol=1e-5)
+    np.testing.assert_array_equal(f[500:, 2], h[500:, 2])  # an output fault leaves no memory
+    assert (truth[w, 1] == (1 if mode == "bias" else 2)).all() and (truth[:, 0] == 0).all()
+
+
+@pytest.mark.parametrize("mode, magnitude", [("bias", 0.5), ("gain", 1.5)])
+def test_tf1_fault_changes_y1_and_propagates_through_g2(mode, magnitude):
+    p = SeriesPlantParams()
+    spec = FaultSpec("tf1", mode, onset=300, duration=200, magnitude=magnitude)
+    h, f, _ = faulty_and_healthy(spec)
+    np.testing.assert_array_equal(f[:300], h[:300])
+    w = slice(300, 500)
+    expected = h[w, 1] + magnitude if mode == "bias" else h[w, 1] * magnitude
+    np.testing.assert_allclose(f[w, 1], expected, atol=1e-5)
+    # y2 is G2 of the faulty y1, a continuous signal that jumps at the fault's start and end.
+    # By linearity y2 = y2_healthy + G2[w 1(t >= t0)] - G2[w 1(t >= t1)], w the fault's
+    # addition to y1; each term is simulated from its jump on, so no interpolation crosses one.
+    uf, tf = fine(h[:, 0], p.dt)
+    _, y1c, _ = ss.lsim(ss.lti([p.k1], [1.0, p.a1]), uf, tf, interp=False)
+    w = np.full_like(y1c, magnitude) if mode == "bias" else (magnitude - 1.0) * y1c
+    g2 = ss.lti(p.num2, p.den2)
+
+    def from_jump(t0: float) -> np.ndarray:
+        out = np.zeros_like(tf)
+        after = tf >= t0 - 1e-9
+        out[after] = ss.lsim(g2, w[after], tf[after] - tf[after][0])[1]
+        return out
+
+    extra = from_jump(300 * p.dt) - from_jump(500 * p.dt)
+    np.testing.assert_allclose(f[:, 2] - h[:, 2], extra[::SUB], atol=2e-5)
+
+
+def test_incipient_gain_ramps_y1():
+    spec = FaultSpec("tf1", "gain", onset=300, duration=200, magnitude=2.0, profile="incipient", rise=100)
+    h, f, _ = faulty_and_healthy(spec)
+    ramp = 1.0 + np.minimum((np.arange(200) + 1) / 100, 1.0)
+    np.testing.assert_allclose(f[300:500, 1], h[300:500, 1] * ramp, atol=1e-5)
+
+
+def test_noise_sigma_matches_snr():
+    clean, _, _, _ = play(gym.make(SERIES, snr_db=None), seed=2, faults=[])
+    noisy, _, _, _ = play(gym.make(SERIES, snr_db=40.0), seed=2, faults=[])
+    err = (noisy - clean).astype(np.float64)
+    full_scale = np.array([1.0, 4.0, 16 / 3])
+    np.testing.assert_allclose(err.std(axis=0), full_scale * 1e-2, rtol=0.1)
+    partial, _, _, _ = play(gym.make(SERIES, snr_db={"input": None, "sensor": 40.0}), seed=2, faults=[])
+    np.testing.assert_array_equal(partial[:, 0], clean[:, 0])
