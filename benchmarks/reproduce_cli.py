@@ -12,7 +12,7 @@ from benchmarks import reproduce
 def add_parser(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser("reproduce", help="reproduce a table of the seed, ours beside the seed's numbers")
     parser.set_defaults(func=_run)
-    names = sub.add_subparsers(dest="table", required=True, parser_class=type(parser), metavar="TABLE")
+    names = parser.add_subparsers(dest="table", required=True, parser_class=type(parser), metavar="TABLE")
     for name, module_name in reproduce.available().items():
         module = importlib.import_module(module_name)
         table = names.add_parser(name, help=(module.__doc__ or "").strip().splitlines()[0])
