@@ -81,10 +81,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_list(args: argparse.Namespace) -> int:
-    from rich.console import Console
     from rich.table import Table
 
-    console = Console()
+    console = _stdout_console()
     envs = Table(title="envs", title_justify="left")
     for name in ("id", "component", "inputs -> outputs", "modes"):
         envs.add_column(name)
@@ -137,9 +136,17 @@ def cmd_run(args: argparse.Namespace) -> int:
         )
     err.print(f"trained {args.agent} in {trained.train_seconds:.1f} s")
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    records: list = []
+    interrupted = False
     with Progress(*columns, console=err, transient=True) as bar:
         task = bar.add_task("episodes", total=len(scenarios) * len(seeds))
-        records = evaluate(args.env, trained.diagnoser, scenarios, seeds, env_kwargs, lambda: bar.advance(task))
+        try:
+            for scenario in scenarios:
+                records += evaluate(
+                    args.env, trained.diagnoser, [scenario], seeds, env_kwargs, lambda: bar.advance(task)
+                )
+        except KeyboardInterrupt:
+            interrupted = True  # keep the finished scenarios: write them, marked incomplete
     rows = [fault_row(r, schema) for r in records]
     result = {
         "env": args.env,
@@ -147,21 +154,37 @@ def cmd_run(args: argparse.Namespace) -> int:
         "snr_db": snr_db,
         "seeds": seeds,
         "env_kwargs": env_kwargs,
+        "complete": not interrupted,
         "train_seconds": trained.train_seconds,
         "diagnose_seconds": sum(r.diagnose_seconds for row in records for r in row),
         "rows": rows,
     }
-    Console().print(render_rows(rows, f"{args.agent} on {args.env} (SNR {snr_db} dB, {len(seeds)} seeds)"))
+    title = f"{args.agent} on {args.env} (SNR {snr_db} dB, {len(seeds)} seeds)" + (
+        " - INTERRUPTED" if interrupted else ""
+    )
+    if rows:
+        _stdout_console().print(render_rows(rows, title))
     if args.json is not None:
         write_json(args.json, result)
     if args.out is not None:
         write_json(args.out / "results.json", result)
-        from benchmarks.plots import plot_episode
+        if records:
+            from benchmarks.plots import plot_episode
 
-        shown = records[1][0] if len(records) > 1 else records[0][0]
-        png = plot_episode(shown, schema, args.out / "episode.png", f"{args.agent} on {args.env}")
-        err.print(f"wrote {args.out / 'results.json'} and {png}")
+            shown = records[1][0] if len(records) > 1 else records[0][0]
+            png = plot_episode(shown, schema, args.out / "episode.png", f"{args.agent} on {args.env}")
+            err.print(f"wrote {args.out / 'results.json'} and {png}")
+    if interrupted:
+        err.print(f"interrupted: {len(rows)} of {len(scenarios)} rows finished and written")
+        return 130
     return 0
+
+
+def _stdout_console():
+    """A console for tables; wide when the output is a file or a pipe, where nothing wraps it."""
+    from rich.console import Console
+
+    return Console() if sys.stdout.isatty() else Console(width=120)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -123,3 +123,38 @@ def test_list_shows_envs_and_diagnosers():
     assert proc.returncode == 0
     for text in ("SeriesPlant", "tf1", "healthy, bias, gain", "cusum", "always-healthy"):
         assert text in proc.stdout
+
+
+class InterruptsOnTheThirdEpisode:
+    """Stands in for a user pressing Ctrl-C part-way through a run."""
+
+    episodes = 0
+
+    def fit(self, env, budget=None):
+        pass
+
+    def reset(self):
+        type(self).episodes += 1
+        if type(self).episodes == 3:
+            raise KeyboardInterrupt
+
+    def predict(self, obs):
+        return [0, 0]
+
+
+def test_an_interrupt_keeps_the_finished_rows(tmp_path):
+    code = main(
+        [
+            "run",
+            "--agent",
+            f"{__name__}:InterruptsOnTheThirdEpisode",
+            "--seeds",
+            "1",
+            "--json",
+            str(tmp_path / "r.json"),
+        ]
+    )
+    assert code == 130
+    result = json.loads((tmp_path / "r.json").read_text())
+    assert result["complete"] is False
+    assert [r["scenario"] for r in result["rows"]] == ["healthy", "tf1.bias"]
