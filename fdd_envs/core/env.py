@@ -57,24 +57,26 @@ def check_labels(action: Any, schema: PlantSchema, batch: int | None = None) -> 
     return labels
 
 
-class FaultEnv(gym.Env[np.ndarray, np.ndarray]):
-    """Base of the sampled-plant envs; see a plant's env for the full documentation."""
+class PlantEnvSetup:
+    """What the single and the vector env of a plant share: config, schema, engine, spaces."""
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
     plant_cls: ClassVar[type[Plant]]
+    schema: PlantSchema
 
-    def __init__(self, render_mode: str | None = None, **config: Any):
+    def _setup(
+        self, render_mode: str | None, config: dict[str, Any], batch: int
+    ) -> tuple[spaces.Box, spaces.MultiDiscrete]:
+        """Check and build everything; return the single copy's observation and action spaces."""
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be one of {self.metadata['render_modes'] or 'none'}, got {render_mode!r}"
             )
         self.render_mode = render_mode
         self.plant, self.config, self.schema = build(self.plant_cls, config, self.plant_cls.name)
-        self._sim = Simulation(self.plant, self.config, self.schema, 1)
+        self._sim = Simulation(self.plant, self.config, self.schema, batch)
         shape = (self.schema.window, len(self.schema.signals))
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape, np.float32)
-        self.action_space = spaces.MultiDiscrete(self.schema.n_labels)
-        self._running = False
+        return spaces.Box(-np.inf, np.inf, shape, np.float32), spaces.MultiDiscrete(self.schema.n_labels)
 
     @property
     def components(self) -> tuple[Component, ...]:
@@ -83,6 +85,14 @@ class FaultEnv(gym.Env[np.ndarray, np.ndarray]):
     @property
     def signals(self) -> tuple[Signal, ...]:
         return self.schema.signals
+
+
+class FaultEnv(PlantEnvSetup, gym.Env[np.ndarray, np.ndarray]):
+    """Base of the sampled-plant envs; see a plant's env for the full documentation."""
+
+    def __init__(self, render_mode: str | None = None, **config: Any):
+        self.observation_space, self.action_space = self._setup(render_mode, config, 1)
+        self._running = False
 
     @property
     def scenario(self):

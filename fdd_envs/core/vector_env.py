@@ -12,50 +12,29 @@ from collections.abc import Sequence
 from typing import Any, ClassVar
 
 import numpy as np
-from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from fdd_envs.core.config import check_int
-from fdd_envs.core.env import check_labels, check_reset_options
+from fdd_envs.core.env import PlantEnvSetup, check_labels, check_reset_options
 from fdd_envs.core.faults import FaultSpec
-from fdd_envs.core.plant import Plant
-from fdd_envs.core.schema import Component, Signal
-from fdd_envs.core.simulation import Simulation, StepResult, build
+from fdd_envs.core.simulation import StepResult
 
 
-class FaultVectorEnv(VectorEnv):
+class FaultVectorEnv(PlantEnvSetup, VectorEnv):
     """Base of the sampled-plant vector envs."""
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
-    plant_cls: ClassVar[type[Plant]]
 
     def __init__(self, num_envs: int = 1, render_mode: str | None = None, **config: Any):
         self.num_envs = check_int("num_envs", num_envs, 1)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be one of {self.metadata['render_modes'] or 'none'}, got {render_mode!r}"
-            )
-        self.render_mode = render_mode
-        self.plant, self.config, self.schema = build(self.plant_cls, config, self.plant_cls.name)
-        self._sim = Simulation(self.plant, self.config, self.schema, self.num_envs)
-        shape = (self.schema.window, len(self.schema.signals))
-        self.single_observation_space = spaces.Box(-np.inf, np.inf, shape, np.float32)
-        self.single_action_space = spaces.MultiDiscrete(self.schema.n_labels)
+        self.single_observation_space, self.single_action_space = self._setup(render_mode, config, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._all = np.arange(self.num_envs)
         self._rngs: list[np.random.Generator] = []
         self._done = np.zeros(self.num_envs, bool)
-
-    @property
-    def components(self) -> tuple[Component, ...]:
-        return self.schema.components
-
-    @property
-    def signals(self) -> tuple[Signal, ...]:
-        return self.schema.signals
 
     def reset(self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None):
         """Reset every copy.
