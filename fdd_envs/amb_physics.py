@@ -9,8 +9,6 @@ is the reference the compiled one is tested and timed against.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
-
 import numpy as np
 
 try:  # numba is a dependency; the numpy backend keeps the env usable where it cannot install
@@ -106,58 +104,62 @@ class AMBParams:
         return min(self.u0, self.i_sat / self.k_pa - self.u0)
 
 
-class Kernel(NamedTuple):
-    """The constants one plant step needs, as a flat tuple numba can take."""
+# Constants of one plant step, as a float array (numba takes an array ~10x faster than a
+# named tuple: it matters at one call per decision interval), indexed by these names.
+(
+    P_MASS,
+    P_GRAVITY,
+    P_GAP,
+    P_CLEARANCE,
+    P_K_M,
+    P_L_COEF,  # L = l_coef / gap [H m]
+    P_U0,
+    P_K_PA,
+    P_I_SAT,
+    P_RESISTANCE,
+    P_K_C,
+    P_V_BUS,
+    P_KP,
+    P_KI_TC,  # ki times the controller period
+    P_KD_TC,  # kd over the controller period
+    P_D_POLE,  # derivative filter pole per controller sample
+    P_U_MAX,
+    P_DT,
+    P_CTRL_EVERY,
+    P_K_CONTACT,
+    P_D_CONTACT,
+    P_LIFT_MARGIN,
+) = range(22)
 
-    mass: float
-    gravity: float
-    gap: float
-    clearance: float
-    k_m: float
-    l_coef: float  # L = l_coef / gap_j [H m]
-    u0: float
-    k_pa: float
-    i_sat: float
-    resistance: float
-    k_c: float
-    v_bus: float
-    kp: float
-    ki_tc: float  # ki * controller period
-    kd_tc: float  # kd / controller period
-    d_pole: float  # derivative filter pole per controller sample
-    u_max: float
-    dt: float
-    ctrl_every: float
-    k_contact: float
-    d_contact: float
-    lift_margin: float
 
-
-def kernel(p: AMBParams) -> Kernel:
+def kernel(p: AMBParams) -> np.ndarray:
+    """The step constants of ``p`` (see the ``P_*`` indices)."""
     tc = p.dt * p.ctrl_every
-    return Kernel(
-        p.mass,
-        p.gravity,
-        p.gap,
-        p.clearance,
-        p.k_m,
-        2 * p.k_m / np.cos(np.radians(p.pole_angle)),
-        p.u0,
-        p.k_pa,
-        p.i_sat,
-        p.resistance,
-        p.k_c,
-        p.v_bus,
-        p.kp,
-        p.ki * tc,
-        p.kd / tc,
-        float(np.exp(-2 * np.pi * p.f_d * tc)),
-        p.u_c_max,
-        p.dt,
-        float(p.ctrl_every),
-        p.k_contact,
-        p.d_contact,
-        p.lift_margin,
+    return np.array(
+        [
+            p.mass,
+            p.gravity,
+            p.gap,
+            p.clearance,
+            p.k_m,
+            2 * p.k_m / np.cos(np.radians(p.pole_angle)),
+            p.u0,
+            p.k_pa,
+            p.i_sat,
+            p.resistance,
+            p.k_c,
+            p.v_bus,
+            p.kp,
+            p.ki * tc,
+            p.kd / tc,
+            float(np.exp(-2 * np.pi * p.f_d * tc)),
+            p.u_c_max,
+            p.dt,
+            float(p.ctrl_every),
+            p.k_contact,
+            p.d_contact,
+            p.lift_margin,
+        ]
     )
 
 
@@ -199,7 +201,7 @@ def _coil(psi, L, R, i_ref, kc, vmax, w_i, w_v, dt):
 
 
 @register_jitable
-def plant_sample(s, m, val, w, r, y, P: Kernel) -> None:
+def plant_sample(s, m, val, w, r, y, P: np.ndarray) -> None:
     """Advance one plant step in place: state ``s``, measurements into ``y``.
 
     ``m``/``val``: mode and magnitude per component, ``w``: noise per signal (already scaled),
@@ -216,63 +218,63 @@ def plant_sample(s, m, val, w, r, y, P: Kernel) -> None:
     # Controller: every ctrl_every steps it applies the output computed one sample before
     # and computes the next from this measurement (one controller sample of delay).
     tick = s[PHASE] == 0.0
-    s[PHASE] = s[PHASE] + 1.0 - (s[PHASE] + 1.0 >= P.ctrl_every) * P.ctrl_every
+    s[PHASE] = s[PHASE] + 1.0 - (s[PHASE] + 1.0 >= P[P_CTRL_EVERY]) * P[P_CTRL_EVERY]
     u_app = s[U_APPLIED] + tick * (s[U_PENDING] - s[U_APPLIED])
     e = r - x_m
-    d_new = P.d_pole * s[DFILT] - (1.0 - P.d_pole) * P.kd_tc * (x_m - s[XM_PREV])
-    integ = s[INTEG] + P.ki_tc * e
-    u_raw = P.kp * e + integ + d_new
-    u_new = _clip(u_raw, -P.u_max, P.u_max)
+    d_new = P[P_D_POLE] * s[DFILT] - (1.0 - P[P_D_POLE]) * P[P_KD_TC] * (x_m - s[XM_PREV])
+    integ = s[INTEG] + P[P_KI_TC] * e
+    u_raw = P[P_KP] * e + integ + d_new
+    u_new = _clip(u_raw, -P[P_U_MAX], P[P_U_MAX])
     windup = (u_raw != u_new) & (e * u_raw > 0.0)  # anti-windup: hold the integral at the rail
-    integ = _clip(integ - windup * P.ki_tc * e, -P.u_max, P.u_max)
+    integ = _clip(integ - windup * P[P_KI_TC] * e, -P[P_U_MAX], P[P_U_MAX])
     s[INTEG] = s[INTEG] + tick * (integ - s[INTEG])
     s[DFILT] = s[DFILT] + tick * (d_new - s[DFILT])
     s[XM_PREV] = s[XM_PREV] + tick * (x_m - s[XM_PREV])
     s[U_PENDING] = s[U_PENDING] + tick * (u_new - s[U_PENDING])
     s[U_APPLIED] = u_app
-    u1 = P.u0 + u_app + w[1]  # the amplifiers receive (and we measure) the noisy command
-    u2 = P.u0 - u_app + w[2]
+    u1 = P[P_U0] + u_app + w[1]  # the amplifiers receive (and we measure) the noisy command
+    u2 = P[P_U0] - u_app + w[2]
 
     # Rotor: magnets pull up (coil 1, gap s0 - x) and down (coil 2), gravity, backup bearing.
     i1, i2 = s[I1], s[I2]
     n1 = 1.0 - (ma1 == SHORT) * val[ACT1]  # a short of a fraction f of the turns leaves 1 - f
     n2 = 1.0 - (ma2 == SHORT) * val[ACT2]
     ks1, ks2 = n1 * n1, n2 * n2  # k_m and L go with the turns squared, R with the turns
-    g_min = 0.05 * P.gap  # no real state comes near; keeps any input finite
-    g1, g2 = np.maximum(P.gap - x, g_min), np.maximum(P.gap + x, g_min)
-    pen_lo, pen_hi = np.maximum(-P.clearance - x, 0.0), np.maximum(x - P.clearance, 0.0)
-    f_bb = (pen_lo > 0.0) * np.maximum(P.k_contact * pen_lo - P.d_contact * vel, 0.0)
-    f_bb = f_bb + (pen_hi > 0.0) * np.minimum(-P.k_contact * pen_hi - P.d_contact * vel, 0.0)
-    force = P.k_m * (ks1 * i1 * i1 / (g1 * g1) - ks2 * i2 * i2 / (g2 * g2)) + f_bb
-    vel = vel + P.dt * (force / P.mass - P.gravity)
-    x_new = x + P.dt * vel
+    g_min = 0.05 * P[P_GAP]  # no real state comes near; keeps any input finite
+    g1, g2 = np.maximum(P[P_GAP] - x, g_min), np.maximum(P[P_GAP] + x, g_min)
+    pen_lo, pen_hi = np.maximum(-P[P_CLEARANCE] - x, 0.0), np.maximum(x - P[P_CLEARANCE], 0.0)
+    f_bb = (pen_lo > 0.0) * np.maximum(P[P_K_CONTACT] * pen_lo - P[P_D_CONTACT] * vel, 0.0)
+    f_bb = f_bb + (pen_hi > 0.0) * np.minimum(-P[P_K_CONTACT] * pen_hi - P[P_D_CONTACT] * vel, 0.0)
+    force = P[P_K_M] * (ks1 * i1 * i1 / (g1 * g1) - ks2 * i2 * i2 / (g2 * g2)) + f_bb
+    vel = vel + P[P_DT] * (force / P[P_MASS] - P[P_GRAVITY])
+    x_new = x + P[P_DT] * vel
     s[V], s[X] = vel, x_new
 
     # Coils on their amplifiers.
-    ref1 = _clip(P.k_pa * (1.0 + (mp1 == GAIN) * (val[PA1] - 1.0)) * u1 + (mp1 == BIAS) * val[PA1], 0.0, P.i_sat)
-    ref2 = _clip(P.k_pa * (1.0 + (mp2 == GAIN) * (val[PA2] - 1.0)) * u2 + (mp2 == BIAS) * val[PA2], 0.0, P.i_sat)
+    ref1 = _clip(P[P_K_PA] * (1.0 + (mp1 == GAIN) * (val[PA1] - 1.0)) * u1 + (mp1 == BIAS) * val[PA1], 0.0, P[P_I_SAT])
+    ref2 = _clip(P[P_K_PA] * (1.0 + (mp2 == GAIN) * (val[PA2] - 1.0)) * u2 + (mp2 == BIAS) * val[PA2], 0.0, P[P_I_SAT])
     out1, out2 = 1.0 - (mp1 == FAILURE) * val[PA1], 1.0 - (mp2 == FAILURE) * val[PA2]
-    R1 = P.resistance * n1 / np.maximum(1.0 - (ma1 == OPEN) * val[ACT1], 1e-12)
-    R2 = P.resistance * n2 / np.maximum(1.0 - (ma2 == OPEN) * val[ACT2], 1e-12)
-    L1_old, L2_old = ks1 * P.l_coef / g1, ks2 * P.l_coef / g2
-    L1 = ks1 * P.l_coef / np.maximum(P.gap - x_new, g_min)
-    L2 = ks2 * P.l_coef / np.maximum(P.gap + x_new, g_min)
-    i1, v1 = _coil(L1_old * i1, L1, R1, ref1, out1 * P.k_c, out1 * P.v_bus, w[3], w[5], P.dt)
-    i2, v2 = _coil(L2_old * i2, L2, R2, ref2, out2 * P.k_c, out2 * P.v_bus, w[4], w[6], P.dt)
+    R1 = P[P_RESISTANCE] * n1 / np.maximum(1.0 - (ma1 == OPEN) * val[ACT1], 1e-12)
+    R2 = P[P_RESISTANCE] * n2 / np.maximum(1.0 - (ma2 == OPEN) * val[ACT2], 1e-12)
+    L1_old, L2_old = ks1 * P[P_L_COEF] / g1, ks2 * P[P_L_COEF] / g2
+    L1 = ks1 * P[P_L_COEF] / np.maximum(P[P_GAP] - x_new, g_min)
+    L2 = ks2 * P[P_L_COEF] / np.maximum(P[P_GAP] + x_new, g_min)
+    i1, v1 = _coil(L1_old * i1, L1, R1, ref1, out1 * P[P_K_C], out1 * P[P_V_BUS], w[3], w[5], P[P_DT])
+    i2, v2 = _coil(L2_old * i2, L2, R2, ref2, out2 * P[P_K_C], out2 * P[P_V_BUS], w[4], w[6], P[P_DT])
     s[I1], s[I2] = i1, i2
 
     # Lift-off, then the first touchdown on either backup bearing after it.
     contact = (pen_lo > 0.0) | (pen_hi > 0.0)
     first = (s[LIFTED] > 0.0) & contact & (s[TOUCHDOWN] < 0.0)
     s[TOUCHDOWN] = s[TOUCHDOWN] + first * (s[SAMPLE] - s[TOUCHDOWN])
-    s[LIFTED] = np.maximum(s[LIFTED], 1.0 * (x > -P.clearance + P.lift_margin))
+    s[LIFTED] = np.maximum(s[LIFTED], 1.0 * (x > -P[P_CLEARANCE] + P[P_LIFT_MARGIN]))
     s[SAMPLE] = s[SAMPLE] + 1.0
 
     y[0], y[1], y[2], y[3], y[4] = x_m, u1, u2, i1 + w[3], i2 + w[4]
     y[5], y[6], y[7] = v1 + w[5], v2 + w[6], r + w[7]
 
 
-def simulate_numpy(state, r, modes, values, noise, P: Kernel) -> tuple[np.ndarray, np.ndarray]:
+def simulate_numpy(state, r, modes, values, noise, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A block of samples, the batch vectorised in numpy (the reference backend)."""
     batch, n = r.shape
     s = np.ascontiguousarray(state.T)
@@ -286,7 +288,6 @@ def simulate_numpy(state, r, modes, values, noise, P: Kernel) -> tuple[np.ndarra
 
 
 if numba is not None:
-
     # error_model="numpy": no ZeroDivisionError check per division (2.6x faster, measured).
     @numba.njit(cache=True, error_model="numpy")
     def _simulate_jit(state, r, modes, values, noise, P):  # pragma: no cover (compiled)
@@ -300,7 +301,7 @@ if numba is not None:
         return s, out
 
 
-def simulate_numba(state, r, modes, values, noise, P: Kernel) -> tuple[np.ndarray, np.ndarray]:
+def simulate_numba(state, r, modes, values, noise, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A block of samples, each copy stepped in a compiled loop (the fast backend)."""
     if numba is None:  # pragma: no cover
         raise ValueError("backend 'numba' needs numba installed (pip install numba); or use backend='numpy'")
