@@ -122,13 +122,12 @@ def touchdown_info(state: np.ndarray) -> dict[str, np.ndarray]:
 
 def render_frame(params: AMBParams, state: np.ndarray, measured: np.ndarray, t: int) -> np.ndarray:
     """The rotor in its gap between the two magnets, with the coil currents, as RGB."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from matplotlib.patches import Circle, Rectangle
 
     fig = Figure(figsize=(4, 4), dpi=100)
+    canvas = FigureCanvasAgg(fig)
     ax, bars = fig.add_axes((0.05, 0.1, 0.6, 0.8)), fig.add_axes((0.75, 0.1, 0.2, 0.8))
     s0, c, x = params.gap * 1e3, params.clearance * 1e3, state[phys.X] * 1e3  # mm
     ax.add_patch(Rectangle((-1, s0), 2, 0.3, color="0.4"))
@@ -142,8 +141,8 @@ def render_frame(params: AMBParams, state: np.ndarray, measured: np.ndarray, t: 
     i = measured[[3, 4]]
     bars.bar([0, 1], i, color=["tab:green", "tab:purple"])
     bars.set(xticks=[0, 1], xticklabels=["i1", "i2"], ylim=(0, params.i_sat), ylabel="A")
-    fig.canvas.draw()
-    return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
 
 class AMBEnv(FaultEnv):

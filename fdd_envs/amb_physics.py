@@ -9,6 +9,7 @@ is the reference the compiled one is tested and timed against.
 from __future__ import annotations
 
 from dataclasses import dataclass
+
 import numpy as np
 
 try:  # numba is a dependency; the numpy backend keeps the env usable where it cannot install

@@ -1,0 +1,288 @@
+"""AMB-v0: the physics against DESIGN 3.2's analytic values, fault signatures, the env contract."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import scipy.optimize
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from fdd_envs import FaultSpec
+from fdd_envs import amb_physics as phys
+from fdd_envs.amb import AMB
+from fdd_envs.amb_physics import AMBParams
+
+from conftest import play
+
+AMB_ID = "fdd_envs/AMB-v0"
+P = AMBParams()
+X_M, U1, U2, I1, I2, V1, V2 = range(7)
+LOOP = P.k_c / (P.k_c + P.resistance)  # steady current / reference of the current loop
+
+
+def run(faults=(), seed=0, **kw):
+    """One episode: signals (T, 8), truth, the last info and the final plant state."""
+    env = gym.make(AMB_ID, **{"snr_db": None, **kw})
+    signals, truth, _, infos = play(env, seed=seed, faults=list(faults))
+    return signals.astype(np.float64), truth, infos[-1], env.unwrapped._sim.state[0]
+
+
+@pytest.fixture(scope="module")
+def healthy():
+    return run()
+
+
+def one_step(x: float, i1: float, i2: float) -> float:
+    """Acceleration of the rotor at position ``x`` and currents ``i1, i2`` (one plant step)."""
+    s = phys.initial_state(P, 1)[0]
+    s[phys.X], s[phys.V], s[phys.I1], s[phys.I2] = x, 0.0, i1, i2
+    s[phys.PHASE] = 1.0  # not a controller tick
+    y = np.zeros(len(phys.SIGNALS))
+    phys.plant_sample(s, np.zeros(5, np.int64), np.zeros(5), np.zeros(8), 0.0, y, phys.kernel(P))
+    return s[phys.V] / P.dt
+
+
+def test_linearised_model_matches_design_values():
+    assert P.k_m == pytest.approx(7.84e-6, rel=1e-3)
+    assert P.inductance == pytest.approx(33.9e-3, rel=1e-3)
+    assert P.k_i == pytest.approx(188.0, rel=0.01)
+    assert P.open_loop_pole == pytest.approx(341.0, rel=0.01)
+    assert P.i_c == pytest.approx(0.261, rel=0.01)
+    # The nonlinear force of the plant step, differentiated numerically at the levitated point.
+    ia, ib, h = P.i0 + P.i_c, P.i0 - P.i_c, 1e-7
+    assert one_step(0.0, ia, ib) == pytest.approx(0.0, abs=1e-6)  # the weight is carried
+    k_x = P.mass * (one_step(h, ia, ib) - one_step(-h, ia, ib)) / (2 * h)
+    assert np.sqrt(k_x / P.mass) == pytest.approx(341.0, rel=0.01)
+    dc = 1e-6
+    k_i = P.mass * (one_step(0.0, ia + dc, ib - dc) - one_step(0.0, ia - dc, ib + dc)) / (2 * dc)  # dF/di_c
+    assert k_i == pytest.approx(188.0, rel=0.01)
+
+
+def test_healthy_steady_currents_match_the_force_balance(healthy):
+    signals = healthy[0]
+    i1, i2 = signals[-2000:, I1].mean(), signals[-2000:, I2].mean()
+    # i_j = LOOP (i0 +- u_c) and k_m LOOP^2 4 i0 u_c / s0^2 = m g: i1 - i2 = 2 i_c / LOOP.
+    assert i1 - i2 == pytest.approx(2 * P.i_c / LOOP, rel=0.01)
+    assert i1 + i2 == pytest.approx(2 * LOOP * P.i0, rel=0.01)
+    assert i1 == pytest.approx(P.i0 + P.i_c, rel=0.01) and i2 == pytest.approx(P.i0 - P.i_c, rel=0.01)
+
+
+@pytest.mark.parametrize("snr_db", [80.0, 55.0])
+def test_healthy_lift_off_settles_without_touchdown(snr_db):
+    signals, _, info, state = run(snr_db=snr_db)
+    x = signals[:, X_M]
+    lift = np.argmax(x > -P.clearance + 5e-6)
+    assert 700 < lift < 1200  # ~9.5 ms: leaves the backup bearing as the reference ramps
+    assert info["lifted"] and info["touchdown"] == -1
+    assert np.abs(x[5000:].mean()) < 0.5e-6  # settled at the reference by the warm-up's end
+    assert np.abs(x[5000:]).max() < 4e-6 if snr_db == 55 else np.abs(x[5000:]).max() < 1e-6
+    assert abs(state[phys.X]) < 2e-6
+
+
+def signature(component, mode, magnitude=None, **kw):
+    spec = FaultSpec(component, mode, onset=6000, duration=9000, magnitude=magnitude)
+    return run([spec], **kw)
+
+
+@pytest.mark.parametrize("fault", [("pa1", "failure"), ("act1", "open_circuit")])
+def test_amplifier_failure_and_open_coil_drop_the_rotor(fault):
+    signals, truth, info, _ = signature(*fault)
+    assert 6000 < info["touchdown"] < 9000 and info["lifted"]
+    end = min(info["touchdown"], len(signals))  # the terminating step's window is not shown
+    if fault[0] == "pa1":  # the dead amplifier gives no voltage; the coil current decays
+        assert np.abs(signals[6000:end, V1]).max() < 1e-9
+        assert signals[end - 1, I1] > 0.3
+    else:  # the open coil carries no current; the amplifier's loop sits at its rail
+        assert np.abs(signals[6100:end, I1]).max() < 1e-3
+        np.testing.assert_allclose(signals[6100:end, V1], P.v_bus)
+    assert (truth[6000:end, 1 if fault[0] == "pa1" else 3] == 1).all()
+
+
+def test_touchdown_terminates_unless_told_not_to():
+    spec = [FaultSpec("pa1", "failure", onset=6000, duration=9000)]
+    env = gym.make(AMB_ID, snr_db=None)
+    signals, _, _, infos = play(env, faults=spec)
+    assert len(signals) < 9000 and infos[-1]["touchdown"] > 0
+    env = gym.make(AMB_ID, snr_db=None, terminate_on_touchdown=False)
+    signals, _, _, infos = play(env, faults=spec)
+    assert len(signals) == 15000 and infos[-1]["touchdown"] > 0
+    assert signals[-1, X_M] == pytest.approx(-P.clearance, abs=20e-6)  # resting on the bearing
+
+
+def test_pa_gain_and_equal_short_differ_only_in_the_current():
+    gain, *_ = signature("pa1", "gain", 0.8)
+    short, *_ = signature("act1", "short_circuit", 0.2)
+    w = slice(8000, 15000)
+    for k in (X_M, U1, U2, I2):
+        assert gain[w, k].mean() == pytest.approx(short[w, k].mean(), rel=2e-3, abs=1e-8)
+    # Same force: k_m (0.8 i)^2 with the gain fault, (1 - 0.2)^2 k_m i^2 with the short.
+    assert gain[w, I1].mean() / short[w, I1].mean() == pytest.approx(0.8, rel=2e-3)
+
+
+def test_pa_bias_in_either_amplifier_same_currents_opposite_commands(healthy):
+    b1, *_ = signature("pa1", "bias", 0.3)
+    b2, *_ = signature("pa2", "bias", 0.3)
+    w, h = slice(10000, 15000), healthy[0]
+    # Either way i_ref = (u0 + u_c + b, u0 - u_c) or (u0 + u_c, u0 - u_c + b): the force balance
+    # fixes i1 - i2 and the sum carries the bias, so the currents agree and u_c differs by b.
+    for k in (I1, I2):
+        assert b1[w, k].mean() == pytest.approx(b2[w, k].mean(), rel=1e-4)
+    assert (b1[w, I1] + b1[w, I2]).mean() == pytest.approx(LOOP * (2 * P.i0 + 0.3), rel=1e-3)
+    assert b2[w, U1].mean() - b1[w, U1].mean() == pytest.approx(0.3, rel=1e-3)
+    assert b1[w, U1].mean() < h[w, U1].mean() < b2[w, U1].mean()
+    # The transient goes the other way: up with PA1's extra current, down with PA2's.
+    assert b1[6000:6500, X_M].max() > 5e-6 and b2[6000:6500, X_M].min() < -5e-6
+
+
+def test_sensor_bias_shifts_the_true_position_not_the_measured(healthy):
+    signals, _, _, state = signature("sensor", "bias", 20e-6)
+    assert state[phys.X] == pytest.approx(-20e-6, abs=0.5e-6)
+    assert np.abs(signals[12000:, X_M]).max() < 0.5e-6
+    # Off the centre the force balance needs other currents: that is what gives it away.
+    assert abs(signals[12000:, I1].mean() - healthy[0][12000:, I1].mean()) > 0.01
+
+
+def test_moderate_sensor_gain_shows_only_in_the_dynamics(healthy):
+    signals, _, info, state = signature("sensor", "gain", 1.3)
+    h, w = healthy[0], slice(12000, 15000)
+    assert info["touchdown"] == -1 and abs(state[phys.X]) < 1e-7
+    for k in (X_M, U1, I1, V1):
+        assert signals[w, k].mean() == pytest.approx(h[w, k].mean(), rel=1e-4, abs=1e-9)
+    assert np.abs(signals[6000:7000, X_M] - h[6000:7000, X_M]).max() > 0  # a transient at onset
+
+
+def test_sensor_malfunction_opens_the_loop():
+    signals, _, info, _ = signature("sensor", "malfunction")
+    assert np.abs(signals[6000 : info["touchdown"], X_M]).max() < 1e-9
+    assert 6000 < info["touchdown"] < 10000
+
+
+def test_incipient_short_ramps_to_the_force_balance_of_the_short():
+    f = 0.4
+    spec = FaultSpec("act1", "short_circuit", onset=6000, duration=9000, magnitude=f, profile="incipient", rise=6000)
+    ramp, *_ = run([spec])
+    abrupt, *_ = signature("act1", "short_circuit", f)
+    # Steady state with a short: (1-f)^2 (i0 + u)^2 - (i0 - u)^2 = m g s0^2 / (k_m LOOP^2).
+    c = P.mass * P.gravity * P.gap**2 / (P.k_m * LOOP**2)
+    u = scipy.optimize.brentq(lambda u: (1 - f) ** 2 * (P.i0 + u) ** 2 - (P.i0 - u) ** 2 - c, 0.0, P.i0)
+    assert ramp[-1000:, I1].mean() == pytest.approx(LOOP * (P.i0 + u), rel=0.01)
+    assert ramp[6000, I1] < ramp[8000, I1] < ramp[10000, I1] < ramp[12000, I1]
+    assert np.abs(ramp[6000:, X_M]).max() < np.abs(abrupt[6000:, X_M]).max() / 4  # no jolt, unlike the step
+
+
+def test_numpy_and_numba_backends_agree():
+    faults = [FaultSpec("pa2", "gain", onset=1200, duration=500, magnitude=1.4), FaultSpec("act1", "short_circuit")]
+    kw = {"episode_length": 2000, "warmup": 1000, "fault_onset": 1500, "fault_duration": 300, "snr_db": 55.0}
+    fast, *_ = run(faults, **kw)
+    slow, *_ = run(faults, backend="numpy", **kw)
+    np.testing.assert_allclose(fast, slow, rtol=1e-9, atol=1e-12)
+
+
+def test_single_and_vector_env_agree_sample_for_sample():
+    kw = {"episode_length": 3000, "warmup": 1000, "fault_onset": 1500, "fault_duration": 1000, "snr_db": 60.0}
+    kw["random_faults"] = {"p_healthy": 0.0}
+    vec = gym.make_vec(AMB_ID, num_envs=3, vectorization_mode="vector_entry_point", **kw)
+    obs, infos = vec.reset(seed=7)
+    singles = [gym.make(AMB_ID, **kw) for _ in range(3)]
+    first = [env.reset(seed=7 + i) for i, env in enumerate(singles)]
+    for i in range(3):
+        np.testing.assert_array_equal(obs[i], first[i][0])
+        assert infos["scenario"][i] == first[i][1]["scenario"]
+    labels, done = np.zeros((3, 5), np.int64), [False] * 3
+    for _ in range(40):  # 4000 samples: every copy ends (and autoresets) on the way
+        obs, rewards, term, trunc, infos = vec.step(labels)
+        for i, env in enumerate(singles):
+            if done[i]:  # NEXT_STEP autoreset: the copy restarts from its own generator
+                (o, inf), r, t, tr = env.reset(), 0.0, False, False
+            else:
+                o, r, t, tr, inf = env.step(labels[i])
+            done[i] = t or tr
+            np.testing.assert_array_equal(obs[i], o)
+            assert rewards[i] == r and term[i] == t and trunc[i] == tr
+            assert infos["touchdown"][i] == inf["touchdown"]
+
+
+def test_same_seed_same_episode():
+    a = run(seed=3, snr_db=55.0)[0]
+    b = run(seed=3, snr_db=55.0)[0]
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, run(seed=4, snr_db=55.0)[0])
+
+
+def test_noise_sigma_per_group_matches_snr(healthy):
+    w = slice(8000, 15000)
+    for group, k, full_scale in (("amplifier", U1, P.i_sat / P.k_pa), ("reference", -1, P.clearance)):
+        signals, _, _, state = run(snr_db={group: 40.0})
+        # The noise is measured as it enters; what the loop does with it is far smaller.
+        err = signals[w, k] - healthy[0][w, k]
+        assert err.std() == pytest.approx(full_scale * 1e-2, rel=0.1)
+        # The reference's noise is measurement only, the others' are process noise too.
+        assert (state[phys.X] == healthy[3][phys.X]) == (group == "reference")
+
+
+def test_schema():
+    env = gym.make(AMB_ID).unwrapped
+    assert env.schema.system_states[0] == ("", "healthy") and len(env.schema.system_states) == 14
+    assert [c.name for c in env.components] == ["sensor", "pa1", "pa2", "act1", "act2"]
+    assert list(env.action_space.nvec) == [5, 5, 5, 4, 4]
+    assert env.signals[0].name == "x_m" and env.observation_space.shape == (100, 8)
+    assert env.components[3].inputs == ("v1", "x_m") and env.components[3].outputs == ("i1",)
+
+
+def test_render_rgb_array():
+    env = gym.make(AMB_ID, render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.shape == (400, 400, 3)
+    assert frame.std() > 10  # something is drawn
+    env = gym.make(AMB_ID)
+    env.reset(seed=0)
+    assert env.render() is None
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"backend": "cuda"}, "backend"),
+        ({"terminate_on_touchdown": "yes"}, "terminate_on_touchdown"),
+        ({"params": {"mass": -1.0}}, "params.mass"),
+        ({"params": {"k_c": 0.0}}, "params.k_c must be > 0"),
+        ({"params": {"turns": 1.5}}, "params.turns"),
+        ({"params": {"clearance": 0.6e-3}}, "params.clearance"),
+        ({"params": {"u0": 3.0}}, "params.u0"),
+        ({"params": {"pole_angle": 90.0}}, "params.pole_angle"),
+        ({"params": {"mas": 5.0}}, "unknown AMB.params option 'mas'"),
+        ({"faults": [{"component": "act1", "mode": "bias"}]}, "has no mode 'bias'"),
+        ({"faults": [{"component": "act1", "mode": "short_circuit", "magnitude": 1.0}]}, "outside [0.0, 0.9]"),
+        ({"snr_db": {"plant": 40}}, "unknown noise groups"),
+    ],
+)
+def test_bad_arguments(kwargs, message):
+    with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("(", r"\(")):
+        gym.make(AMB_ID, **kwargs)
+
+
+COMPONENTS = AMB(AMBParams()).components
+
+
+@st.composite
+def scenarios(draw):
+    picked = draw(st.lists(st.sampled_from(range(5)), min_size=1, max_size=5, unique=True))
+    specs = []
+    for c in picked:
+        name, mode = COMPONENTS[c].name, draw(st.sampled_from(COMPONENTS[c].faults))
+        magnitude = draw(st.floats(mode.low, mode.high))
+        profile = draw(st.sampled_from(["abrupt", "incipient", "intermittent"]))
+        onset = draw(st.integers(0, 2500))
+        specs.append(FaultSpec(name, mode.name, onset=onset, duration=2000, magnitude=magnitude, profile=profile))
+    return specs
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(faults=scenarios(), snr=st.one_of(st.none(), st.floats(0.0, 200.0)))
+def test_no_nan_for_any_faults_magnitudes_and_snr(faults, snr):
+    env = gym.make(AMB_ID, episode_length=3000, warmup=1000, snr_db=snr, terminate_on_touchdown=False)
+    signals, *_ = play(env, faults=faults)
+    assert np.isfinite(signals).all() and len(signals) == 3000
+    state = env.unwrapped._sim.state[0]
+    assert np.isfinite(state).all() and abs(state[phys.X]) < P.clearance + 1e-4
