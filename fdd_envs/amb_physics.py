@@ -18,8 +18,8 @@ try:  # numba is a dependency; the numpy backend keeps the env usable where it c
 except ImportError:  # pragma: no cover
     numba = None
 
-    def register_jitable(fn):
-        return fn
+    def register_jitable(fn=None, **_):
+        return fn if fn is not None else (lambda f: f)
 
 
 MU0 = 4e-7 * np.pi  # vacuum permeability [H/m]
@@ -130,11 +130,13 @@ class AMBParams:
     P_K_CONTACT,
     P_D_CONTACT,
     P_LIFT_MARGIN,
-) = range(22)
+    P_INV_MASS,
+    P_INV_DT,
+) = range(24)
 
 
 def kernel(p: AMBParams) -> np.ndarray:
-    """The step constants of ``p`` (see the ``P_*`` indices)."""
+    """The step constants of ``p`` (see the ``P_*`` indices; reciprocals spare divisions)."""
     tc = p.dt * p.ctrl_every
     return np.array(
         [
@@ -160,6 +162,8 @@ def kernel(p: AMBParams) -> np.ndarray:
             p.k_contact,
             p.d_contact,
             p.lift_margin,
+            1.0 / p.mass,
+            1.0 / p.dt,
         ]
     )
 
@@ -185,43 +189,47 @@ def _clip(x, lo, hi):
 
 
 @register_jitable
-def _coil(psi, L, R, i_ref, kc, vmax, w_i, w_v, dt):
+def _coil(psi, L, R, g, i_ref, kc, vmax, w_i, w_v, dt, inv_dt):
     """One step of a coil on its amplifier's current loop; returns current and voltage.
 
     The loop is analog (far faster than the 10 us step for a shorted coil), so it is solved
     implicitly, with the flux ``psi = L i`` carried over (``L di/dt + i dL/dt = v - R i``):
-    stable for any L, R and loop gain, where an explicit step would ring for a small L.
-    The amplifier is unipolar: its freewheeling diode stops the current at zero.
+    stable for any L, R and loop gain, where an explicit step would ring for a small L. ``g``
+    is the share of the coil's conductance left (an open circuit: resistance ``R / g``, taken
+    as ``g`` times both sides so that ``g = 0`` is exact). The amplifier is unipolar: its
+    freewheeling diode stops the current at zero.
     """
-    i_lin = (psi + dt * (kc * (i_ref - w_i) + w_v)) / (L + dt * (R + kc))
+    i_lin = g * (psi + dt * (kc * (i_ref - w_i) + w_v)) / (g * L + dt * (R + g * kc))
     v = _clip(kc * (i_ref - i_lin - w_i), -vmax, vmax)
-    i = (psi + dt * (v + w_v)) / (L + dt * R)
+    i = g * (psi + dt * (v + w_v)) / (g * L + dt * R)
     blocked = i < 0.0
-    v = v - blocked * (v + w_v + psi / dt)
+    v = v - blocked * (v + w_v + psi * inv_dt)
     return np.maximum(i, 0.0), v
 
 
-@register_jitable
-def plant_sample(s, m, val, w, r, y, P: np.ndarray) -> None:
-    """Advance one plant step in place: state ``s``, measurements into ``y``.
+@register_jitable(inline="always")  # inlined in numba IR: 1.3x faster than a call per sample
+def plant_sample(s, m, val, w, r, y, j, P: np.ndarray) -> None:
+    """Advance sample ``j`` in place: state ``s``, measurements into ``y[j]``.
 
-    ``m``/``val``: mode and magnitude per component, ``w``: noise per signal (already scaled),
-    ``r``: reference. Leading axis of each: the state/component/signal index; the rest (if
-    any) is the batch. Measured ``x_m`` is the sensor at the step's start, the controller's
-    input; ``u``, ``v`` hold over the step; ``i`` is at its end.
+    ``s[k]``: state variable k; ``m[j, c]``/``val[j, c]``: mode and magnitude of component c,
+    ``w[j, k]``: noise of signal k (already scaled), ``r[j]``: reference, ``y[j, k]``: signal
+    k. Each item is a scalar (one copy, compiled) or a batch array (numpy): indexing never
+    makes per-sample views, which cost the compiled loop a reference count each. Measured
+    ``x_m`` is the sensor at the step's start, the controller's input; ``u``, ``v`` hold over
+    the step; ``i`` is at its end.
     """
     x, vel = s[X], s[V]
     # Faults: one mode per component at a time, so each parameter reads its own mode.
-    ms, mp1, mp2, ma1, ma2 = m[SENSOR], m[PA1], m[PA2], m[ACT1], m[ACT2]
-    x_m = (1.0 - (ms == MALFUNCTION) * val[SENSOR]) * (1.0 + (ms == GAIN) * (val[SENSOR] - 1.0)) * x
-    x_m = x_m + (ms == BIAS) * val[SENSOR] + w[0]
+    ms, mp1, mp2, ma1, ma2 = m[j, SENSOR], m[j, PA1], m[j, PA2], m[j, ACT1], m[j, ACT2]
+    x_m = (1.0 - (ms == MALFUNCTION) * val[j, SENSOR]) * (1.0 + (ms == GAIN) * (val[j, SENSOR] - 1.0)) * x
+    x_m = x_m + (ms == BIAS) * val[j, SENSOR] + w[j, 0]
 
     # Controller: every ctrl_every steps it applies the output computed one sample before
     # and computes the next from this measurement (one controller sample of delay).
     tick = s[PHASE] == 0.0
     s[PHASE] = s[PHASE] + 1.0 - (s[PHASE] + 1.0 >= P[P_CTRL_EVERY]) * P[P_CTRL_EVERY]
     u_app = s[U_APPLIED] + tick * (s[U_PENDING] - s[U_APPLIED])
-    e = r - x_m
+    e = r[j] - x_m
     d_new = P[P_D_POLE] * s[DFILT] - (1.0 - P[P_D_POLE]) * P[P_KD_TC] * (x_m - s[XM_PREV])
     integ = s[INTEG] + P[P_KI_TC] * e
     u_raw = P[P_KP] * e + integ + d_new
@@ -233,35 +241,40 @@ def plant_sample(s, m, val, w, r, y, P: np.ndarray) -> None:
     s[XM_PREV] = s[XM_PREV] + tick * (x_m - s[XM_PREV])
     s[U_PENDING] = s[U_PENDING] + tick * (u_new - s[U_PENDING])
     s[U_APPLIED] = u_app
-    u1 = P[P_U0] + u_app + w[1]  # the amplifiers receive (and we measure) the noisy command
-    u2 = P[P_U0] - u_app + w[2]
+    u1 = P[P_U0] + u_app + w[j, 1]  # the amplifiers receive (and we measure) the noisy command
+    u2 = P[P_U0] - u_app + w[j, 2]
 
     # Rotor: magnets pull up (coil 1, gap s0 - x) and down (coil 2), gravity, backup bearing.
     i1, i2 = s[I1], s[I2]
-    n1 = 1.0 - (ma1 == SHORT) * val[ACT1]  # a short of a fraction f of the turns leaves 1 - f
-    n2 = 1.0 - (ma2 == SHORT) * val[ACT2]
+    n1 = 1.0 - (ma1 == SHORT) * val[j, ACT1]  # a short of a fraction f of the turns leaves 1 - f
+    n2 = 1.0 - (ma2 == SHORT) * val[j, ACT2]
     ks1, ks2 = n1 * n1, n2 * n2  # k_m and L go with the turns squared, R with the turns
     g_min = 0.05 * P[P_GAP]  # no real state comes near; keeps any input finite
-    g1, g2 = np.maximum(P[P_GAP] - x, g_min), np.maximum(P[P_GAP] + x, g_min)
+    ig1, ig2 = 1.0 / np.maximum(P[P_GAP] - x, g_min), 1.0 / np.maximum(P[P_GAP] + x, g_min)
     pen_lo, pen_hi = np.maximum(-P[P_CLEARANCE] - x, 0.0), np.maximum(x - P[P_CLEARANCE], 0.0)
     f_bb = (pen_lo > 0.0) * np.maximum(P[P_K_CONTACT] * pen_lo - P[P_D_CONTACT] * vel, 0.0)
     f_bb = f_bb + (pen_hi > 0.0) * np.minimum(-P[P_K_CONTACT] * pen_hi - P[P_D_CONTACT] * vel, 0.0)
-    force = P[P_K_M] * (ks1 * i1 * i1 / (g1 * g1) - ks2 * i2 * i2 / (g2 * g2)) + f_bb
-    vel = vel + P[P_DT] * (force / P[P_MASS] - P[P_GRAVITY])
+    force = P[P_K_M] * (ks1 * i1 * i1 * ig1 * ig1 - ks2 * i2 * i2 * ig2 * ig2) + f_bb
+    vel = vel + P[P_DT] * (force * P[P_INV_MASS] - P[P_GRAVITY])
     x_new = x + P[P_DT] * vel
     s[V], s[X] = vel, x_new
 
     # Coils on their amplifiers.
-    ref1 = _clip(P[P_K_PA] * (1.0 + (mp1 == GAIN) * (val[PA1] - 1.0)) * u1 + (mp1 == BIAS) * val[PA1], 0.0, P[P_I_SAT])
-    ref2 = _clip(P[P_K_PA] * (1.0 + (mp2 == GAIN) * (val[PA2] - 1.0)) * u2 + (mp2 == BIAS) * val[PA2], 0.0, P[P_I_SAT])
-    out1, out2 = 1.0 - (mp1 == FAILURE) * val[PA1], 1.0 - (mp2 == FAILURE) * val[PA2]
-    R1 = P[P_RESISTANCE] * n1 / np.maximum(1.0 - (ma1 == OPEN) * val[ACT1], 1e-12)
-    R2 = P[P_RESISTANCE] * n2 / np.maximum(1.0 - (ma2 == OPEN) * val[ACT2], 1e-12)
-    L1_old, L2_old = ks1 * P[P_L_COEF] / g1, ks2 * P[P_L_COEF] / g2
+    ref1 = _clip(
+        P[P_K_PA] * (1.0 + (mp1 == GAIN) * (val[j, PA1] - 1.0)) * u1 + (mp1 == BIAS) * val[j, PA1], 0.0, P[P_I_SAT]
+    )
+    ref2 = _clip(
+        P[P_K_PA] * (1.0 + (mp2 == GAIN) * (val[j, PA2] - 1.0)) * u2 + (mp2 == BIAS) * val[j, PA2], 0.0, P[P_I_SAT]
+    )
+    out1, out2 = 1.0 - (mp1 == FAILURE) * val[j, PA1], 1.0 - (mp2 == FAILURE) * val[j, PA2]
+    R1, R2 = P[P_RESISTANCE] * n1, P[P_RESISTANCE] * n2
+    c1, c2 = 1.0 - (ma1 == OPEN) * val[j, ACT1], 1.0 - (ma2 == OPEN) * val[j, ACT2]
+    L1_old, L2_old = ks1 * P[P_L_COEF] * ig1, ks2 * P[P_L_COEF] * ig2
     L1 = ks1 * P[P_L_COEF] / np.maximum(P[P_GAP] - x_new, g_min)
     L2 = ks2 * P[P_L_COEF] / np.maximum(P[P_GAP] + x_new, g_min)
-    i1, v1 = _coil(L1_old * i1, L1, R1, ref1, out1 * P[P_K_C], out1 * P[P_V_BUS], w[3], w[5], P[P_DT])
-    i2, v2 = _coil(L2_old * i2, L2, R2, ref2, out2 * P[P_K_C], out2 * P[P_V_BUS], w[4], w[6], P[P_DT])
+    dt, inv_dt, kc, vb = P[P_DT], P[P_INV_DT], P[P_K_C], P[P_V_BUS]
+    i1, v1 = _coil(L1_old * i1, L1, R1, c1, ref1, out1 * kc, out1 * vb, w[j, 3], w[j, 5], dt, inv_dt)
+    i2, v2 = _coil(L2_old * i2, L2, R2, c2, ref2, out2 * kc, out2 * vb, w[j, 4], w[j, 6], dt, inv_dt)
     s[I1], s[I2] = i1, i2
 
     # Lift-off, then the first touchdown on either backup bearing after it.
@@ -271,20 +284,18 @@ def plant_sample(s, m, val, w, r, y, P: np.ndarray) -> None:
     s[LIFTED] = np.maximum(s[LIFTED], 1.0 * (x > -P[P_CLEARANCE] + P[P_LIFT_MARGIN]))
     s[SAMPLE] = s[SAMPLE] + 1.0
 
-    y[0], y[1], y[2], y[3], y[4] = x_m, u1, u2, i1 + w[3], i2 + w[4]
-    y[5], y[6], y[7] = v1 + w[5], v2 + w[6], r + w[7]
+    y[j, 0], y[j, 1], y[j, 2], y[j, 3], y[j, 4] = x_m, u1, u2, i1 + w[j, 3], i2 + w[j, 4]
+    y[j, 5], y[j, 6], y[j, 7] = v1 + w[j, 5], v2 + w[j, 6], r[j] + w[j, 7]
 
 
 def simulate_numpy(state, r, modes, values, noise, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A block of samples, the batch vectorised in numpy (the reference backend)."""
     batch, n = r.shape
     s = np.ascontiguousarray(state.T)
-    y = np.empty((len(SIGNALS), batch))
     out = np.empty((batch, n, len(SIGNALS)))
-    m, v, w = modes.transpose(1, 2, 0), values.transpose(1, 2, 0), noise.transpose(1, 2, 0)
+    m, v, w, y = (a.transpose(1, 2, 0) for a in (modes, values, noise, out))  # y: a view, fills out
     for j in range(n):
-        plant_sample(s, m[j], v[j], w[j], r[:, j], y, P)
-        out[:, j] = y.T
+        plant_sample(s, m, v, w, r.T, y, j, P)
     return s.T.copy(), out
 
 
@@ -298,7 +309,7 @@ if numba is not None:
         for b in range(batch):
             sb, mb, vb, wb, rb, ob = s[b], modes[b], values[b], noise[b], r[b], out[b]
             for j in range(n):
-                plant_sample(sb, mb[j], vb[j], wb[j], rb[j], ob[j], P)
+                plant_sample(sb, mb, vb, wb, rb, ob, j, P)
         return s, out
 
 

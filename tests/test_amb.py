@@ -37,8 +37,8 @@ def one_step(x: float, i1: float, i2: float) -> float:
     s = phys.initial_state(P, 1)[0]
     s[phys.X], s[phys.V], s[phys.I1], s[phys.I2] = x, 0.0, i1, i2
     s[phys.PHASE] = 1.0  # not a controller tick
-    y = np.zeros(len(phys.SIGNALS))
-    phys.plant_sample(s, np.zeros(5, np.int64), np.zeros(5), np.zeros(8), 0.0, y, phys.kernel(P))
+    y = np.zeros((1, len(phys.SIGNALS)))
+    phys.plant_sample(s, np.zeros((1, 5), np.int64), np.zeros((1, 5)), np.zeros((1, 8)), np.zeros(1), y, 0, phys.kernel(P))
     return s[phys.V] / P.dt
 
 
