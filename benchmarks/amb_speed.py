@@ -138,7 +138,7 @@ def render(rows: list[dict], first: dict[str, float]) -> None:
     for r in rows:
         wall, cpu = r["samples_per_s"], r["samples_per_cpu_s"]
         table.add_row(r["what"], str(r["copies"]), f"{wall:.3g}", f"{wall / 1e5:.3g}", f"{cpu:.3g}", f"{cpu / 1e5:.3g}")
-    console = Console()
+    console = Console(width=120)
     console.print(table)
     by = {(r["what"], r["copies"]): r["samples_per_s"] for r in rows}
     for b in BATCHES:

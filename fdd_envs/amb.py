@@ -124,17 +124,17 @@ def render_frame(params: AMBParams, state: np.ndarray, measured: np.ndarray, t: 
     """The rotor in its gap between the two magnets, with the coil currents, as RGB."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    from matplotlib.patches import Circle, Rectangle
+    from matplotlib.patches import Rectangle
 
     fig = Figure(figsize=(4, 4), dpi=100)
     canvas = FigureCanvasAgg(fig)
-    ax, bars = fig.add_axes((0.05, 0.1, 0.6, 0.8)), fig.add_axes((0.75, 0.1, 0.2, 0.8))
+    ax, bars = fig.add_axes((0.17, 0.1, 0.5, 0.8)), fig.add_axes((0.8, 0.1, 0.16, 0.8))
     s0, c, x = params.gap * 1e3, params.clearance * 1e3, state[phys.X] * 1e3  # mm
     ax.add_patch(Rectangle((-1, s0), 2, 0.3, color="0.4"))
     ax.add_patch(Rectangle((-1, -s0 - 0.3), 2, 0.3, color="0.4"))
     for y in (c, -c):
         ax.axhline(y, color="tab:orange", ls="--", lw=1)
-    ax.add_patch(Circle((0, x), 0.12, color="tab:red" if state[phys.TOUCHDOWN] >= 0 else "tab:blue"))
+    ax.plot([0], [x], "o", ms=30, color="tab:red" if state[phys.TOUCHDOWN] >= 0 else "tab:blue")
     ax.set(
         xlim=(-1, 1), ylim=(-s0 - 0.3, s0 + 0.3), xticks=[], ylabel="x [mm]", title=f"t = {t * params.dt * 1e3:.1f} ms"
     )
