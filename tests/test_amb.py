@@ -4,6 +4,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import scipy.optimize
+import scipy.signal
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -288,3 +289,29 @@ def test_no_nan_for_any_faults_magnitudes_and_snr(faults, snr):
     assert np.isfinite(signals).all() and len(signals) == 3000
     state = env.unwrapped._sim.state[0]
     assert np.isfinite(state).all() and abs(state[phys.X]) < P.clearance + 1e-4
+
+
+def linear_loop(w: np.ndarray) -> np.ndarray:
+    """Loop gain of the linearised bearing: PID (filtered derivative), one controller sample of
+    delay, zero-order hold, rotor ``k_i / (m s^2 - k_x)``; the current loop taken as ideal."""
+    tc = P.dt * P.ctrl_every
+    num, den, _ = scipy.signal.cont2discrete(([P.k_i], [P.mass, 0.0, -P.k_x]), tc, method="zoh")
+    z = np.exp(1j * w * tc)
+    a = np.exp(-2 * np.pi * P.f_d * tc)
+    pid = P.kp + P.ki * tc / (1 - 1 / z) + P.kd / tc * (1 - 1 / z) * (1 - a) / (1 - a / z)
+    return pid * P.k_pa / z * np.polyval(np.squeeze(num), z) / np.polyval(den, z)
+
+
+def test_margins_of_the_simulated_loop_match_the_linear_analysis():
+    w = np.logspace(1, np.log10(np.pi / (P.dt * P.ctrl_every)), 20000)
+    loop = linear_loop(w)
+    crossover = np.argmin(np.abs(np.abs(loop) - 1))
+    assert w[crossover] / (2 * np.pi) == pytest.approx(100, rel=0.05)  # DESIGN: ~100 Hz
+    assert 180 + np.degrees(np.angle(loop[crossover])) == pytest.approx(44, abs=3)  # DESIGN: 41-44 deg
+    low = w < w[crossover]
+    margin = 1 / np.abs(loop[low][np.argmin(np.abs(np.angle(loop[low]) % (2 * np.pi) - np.pi))])
+    # A sensor gain scales the loop: just below the lower gain margin the oscillation grows.
+    for scale, grows in ((0.93, True), (1.07, False)):
+        spec = FaultSpec("sensor", "gain", onset=6000, duration=9000, magnitude=margin * scale)
+        x = run([spec])[0][:, X_M]
+        assert (np.abs(x[13000:]).max() > np.abs(x[9000:11000]).max()) == grows
