@@ -79,8 +79,16 @@ def single_env(samples: int, K: int = 100) -> Callable[[], int]:
     return run
 
 
-def vector_env(batch: int, samples: int, K: int = 100) -> Callable[[], int]:
+def _no_physics(state, r, modes, values, noise, P):
+    return state, np.zeros(noise.shape)
+
+
+def vector_env(batch: int, samples: int, K: int = 100, physics: bool = True) -> Callable[[], int]:
+    """The vector env; ``physics=False`` swaps the plant step for a no-op: what is left is
+    the core's own cost, the ceiling for any plant."""
     env = gym.make_vec(AMB_ID, num_envs=batch, vectorization_mode="vector_entry_point", decision_interval=K)
+    if not physics:
+        env.unwrapped.plant._simulate = _no_physics
     env.reset(seed=0)
     actions = np.zeros((batch, 5), np.int64)
     steps = max(1, samples // (batch * K))
@@ -125,6 +133,7 @@ def measure(repeats: int, samples: int) -> list[dict]:
     # interval spreads it over more samples.
     add("single env K=1000", 1, single_env(samples, 1000))
     add("vector env K=1000", 1024, vector_env(1024, samples * 2, 1000))
+    add("core only (no-op plant)", 1024, vector_env(1024, samples, physics=False))
     return rows
 
 

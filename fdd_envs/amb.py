@@ -69,7 +69,7 @@ class AMB(Plant):
             **BASE_CONFIG,
             "episode_length": 15000,  # samples of 10 us (0.15 s)
             "decision_interval": 100,  # samples (1 ms) per step
-            "warmup": 5000,  # samples (50 ms): lift-off ~10 ms, settled within 1 um by ~45 ms
+            "warmup": 5000,  # samples (50 ms): lift-off ~9 ms, settled within 1 um by ~49 ms
             "snr_db": 80.0,  # dB against full scale; groups sensor, amplifier, actuator, reference
             "fault_onset": 6000,  # samples (60 ms)
             "fault_duration": 4000,  # samples (40 ms)
@@ -203,8 +203,8 @@ class AMBEnv(FaultEnv):
     ## Starting State
 
     The rotor rests on the lower backup bearing (x = -0.25 mm), the coils carry the bias current
-    and the reference ramps to the centre over 20 ms: lift-off at ~9.5 ms, ~50 um overshoot,
-    within 1 um of the centre by ~45 ms (the 5000-sample warm-up). Without a given scenario one
+    and the reference ramps to the centre over 20 ms: lift-off at ~9.3 ms, ~80 um overshoot,
+    within 1 um of the centre by ~49 ms (the 5000-sample warm-up). Without a given scenario one
     is drawn from ``np_random`` (fault-free with probability 0.2, else one fault, onset uniform
     in [warmup, 9000], 4000 samples, default magnitude; see ``random_faults``).
 
