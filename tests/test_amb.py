@@ -281,14 +281,25 @@ def scenarios(draw):
     return specs
 
 
+def check_finite(faults, snr, length):
+    env = gym.make(AMB_ID, episode_length=length, warmup=1000, snr_db=snr, terminate_on_touchdown=False)
+    signals, *_ = play(env, faults=faults)
+    assert np.isfinite(signals).all() and len(signals) == length
+    state = env.unwrapped._sim.state[0]
+    assert np.isfinite(state).all() and abs(state[phys.X]) < P.clearance + 1e-4
+
+
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(faults=scenarios(), snr=st.one_of(st.none(), st.floats(0.0, 200.0)))
 def test_no_nan_for_any_faults_magnitudes_and_snr(faults, snr):
-    env = gym.make(AMB_ID, episode_length=3000, warmup=1000, snr_db=snr, terminate_on_touchdown=False)
-    signals, *_ = play(env, faults=faults)
-    assert np.isfinite(signals).all() and len(signals) == 3000
-    state = env.unwrapped._sim.state[0]
-    assert np.isfinite(state).all() and abs(state[phys.X]) < P.clearance + 1e-4
+    check_finite(faults, snr, 3000)
+
+
+@pytest.mark.slow
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(faults=scenarios(), snr=st.one_of(st.none(), st.floats(0.0, 200.0)))
+def test_no_nan_in_full_episodes(faults, snr):
+    check_finite(faults, snr, 15000)
 
 
 def linear_loop(w: np.ndarray) -> np.ndarray:
