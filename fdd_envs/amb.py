@@ -81,6 +81,8 @@ class AMB(Plant):
     @classmethod
     def from_config(cls, config: dict[str, Any]) -> AMB:
         backend = check_choice("backend", config["backend"], tuple(phys.BACKENDS))
+        if backend == "numba" and phys.numba is None:
+            raise ValueError("backend 'numba' needs numba installed (pip install numba); or pass backend='numpy'")
         terminate = config["terminate_on_touchdown"]
         if not isinstance(terminate, (bool, np.bool_)):
             raise ValueError(f"terminate_on_touchdown must be True or False, got {terminate!r}")

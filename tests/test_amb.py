@@ -1,10 +1,13 @@
 """AMB-v0: the physics against DESIGN 3.2's analytic values, fault signatures, the env contract."""
 
+import warnings
+
 import gymnasium as gym
 import numpy as np
 import pytest
 import scipy.optimize
 import scipy.signal
+from gymnasium.utils.env_checker import check_env as gym_check_env
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -238,6 +241,10 @@ def test_render_rgb_array():
     frame = env.render()
     assert frame.dtype == np.uint8 and frame.shape == (400, 400, 3)
     assert frame.std() > 10  # something is drawn
+    with warnings.catch_warnings(record=True) as caught:  # the checker's render checks too
+        warnings.simplefilter("always")
+        gym_check_env(gym.make(AMB_ID, render_mode="rgb_array").unwrapped)
+    assert [str(w.message) for w in caught if "infinity" not in str(w.message)] == []
     env = gym.make(AMB_ID)
     env.reset(seed=0)
     assert env.render() is None
