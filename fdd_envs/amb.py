@@ -184,7 +184,7 @@ class AMBEnv(FaultEnv):
     | 0 | x_m | m | 2.5e-4 | sensor | the controller's input (process noise too) |
     | 1, 2 | u1, u2 | V | 3 | amplifier | the amplifier's command input |
     | 3, 4 | i1, i2 | A | 3 | actuator | the current sensor, inside the current loop |
-    | 5, 6 | v1, v2 | V | 100 | amplifier | the coil voltage |
+    | 5, 6 | v1, v2 | V | 100 | amplifier | the coil voltage (times a failed stage's remaining share) and its sensor |
     | 7 | r | m | 2.5e-4 | reference | the measurement only |
 
     ``sigma = full_scale * 10**(-snr_db/20)`` per group. ``x_m`` is sampled at the start of a

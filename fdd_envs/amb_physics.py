@@ -273,8 +273,9 @@ def plant_sample(s, m, val, w, r, y, j, P: np.ndarray) -> None:
     L1 = ks1 * P[P_L_COEF] / np.maximum(P[P_GAP] - x_new, g_min)
     L2 = ks2 * P[P_L_COEF] / np.maximum(P[P_GAP] + x_new, g_min)
     dt, inv_dt, kc, vb = P[P_DT], P[P_INV_DT], P[P_K_C], P[P_V_BUS]
-    i1, v1 = _coil(L1_old * i1, L1, R1, c1, ref1, out1 * kc, out1 * vb, w[j, 3], w[j, 5], dt, inv_dt)
-    i2, v2 = _coil(L2_old * i2, L2, R2, c2, ref2, out2 * kc, out2 * vb, w[j, 4], w[j, 6], dt, inv_dt)
+    # The output-voltage noise comes from the output stage (a failed one drives none of it).
+    i1, v1 = _coil(L1_old * i1, L1, R1, c1, ref1, out1 * kc, out1 * vb, w[j, 3], out1 * w[j, 5], dt, inv_dt)
+    i2, v2 = _coil(L2_old * i2, L2, R2, c2, ref2, out2 * kc, out2 * vb, w[j, 4], out2 * w[j, 6], dt, inv_dt)
     s[I1], s[I2] = i1, i2
 
     # Lift-off, then the first touchdown on either backup bearing after it.
@@ -285,7 +286,7 @@ def plant_sample(s, m, val, w, r, y, j, P: np.ndarray) -> None:
     s[SAMPLE] = s[SAMPLE] + 1.0
 
     y[j, 0], y[j, 1], y[j, 2], y[j, 3], y[j, 4] = x_m, u1, u2, i1 + w[j, 3], i2 + w[j, 4]
-    y[j, 5], y[j, 6], y[j, 7] = v1 + w[j, 5], v2 + w[j, 6], r[j] + w[j, 7]
+    y[j, 5], y[j, 6], y[j, 7] = v1 + w[j, 5], v2 + w[j, 6], r[j] + w[j, 7]  # the voltage sensor: full noise
 
 
 def simulate_numpy(state, r, modes, values, noise, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
