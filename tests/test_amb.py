@@ -176,6 +176,18 @@ def test_incipient_short_ramps_to_the_force_balance_of_the_short():
     assert np.abs(ramp[6000:, X_M]).max() < np.abs(abrupt[6000:, X_M]).max() / 4  # no jolt, unlike the step
 
 
+def test_intermittent_short_comes_and_goes(healthy):
+    spec = FaultSpec("act1", "short_circuit", onset=6000, duration=8000, profile="intermittent", period=2000)
+    signals, truth, *_ = run([spec])
+    on = (np.arange(15000) >= 6000) & (np.arange(15000) < 14000) & ((np.arange(15000) - 6000) % 2000 < 1000)
+    np.testing.assert_array_equal(truth[:, 3], np.where(on, 2, 0))  # healthy truth in the off parts
+    extra = signals[:, I1] - healthy[0][:, I1]
+    ends_on, ends_off = extra[[6990, 8990, 10990, 12990]], extra[[7990, 9990, 11990, 13990]]
+    assert (ends_on > 0.3).all() and (ends_off < 0).all()  # more current while shorted, then the integral's tail
+    np.testing.assert_allclose(ends_on, ends_on[0], atol=0.02)  # the same each cycle
+    assert abs(extra[-1]) < 0.01  # the short is gone: back to healthy
+
+
 def test_numpy_and_numba_backends_agree():
     faults = [FaultSpec("pa2", "gain", onset=1200, duration=500, magnitude=1.4), FaultSpec("act1", "short_circuit")]
     kw = {"episode_length": 2000, "warmup": 1000, "fault_onset": 1500, "fault_duration": 300, "snr_db": 55.0}
