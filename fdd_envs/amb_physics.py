@@ -269,6 +269,8 @@ def plant_sample(s, m, val, w, r, y, j, P: np.ndarray) -> None:
     out1, out2 = 1.0 - (mp1 == FAILURE) * val[j, PA1], 1.0 - (mp2 == FAILURE) * val[j, PA2]
     R1, R2 = P[P_RESISTANCE] * n1, P[P_RESISTANCE] * n2
     c1, c2 = 1.0 - (ma1 == OPEN) * val[j, ACT1], 1.0 - (ma2 == OPEN) * val[j, ACT2]
+    # L before and after the rotor's move, both with this sample's faults: a fault's onset
+    # keeps the current continuous (the shorted turns' own currents are not modelled).
     L1_old, L2_old = ks1 * P[P_L_COEF] * ig1, ks2 * P[P_L_COEF] * ig2
     L1 = ks1 * P[P_L_COEF] / np.maximum(P[P_GAP] - x_new, g_min)
     L2 = ks2 * P[P_L_COEF] / np.maximum(P[P_GAP] + x_new, g_min)
