@@ -44,7 +44,7 @@ def key_values(items: list[str], flag: str) -> dict[str, Any]:
 
 
 #: Modules that add subcommands: each has ``add_parser(subparsers)`` setting ``func``.
-COMMAND_MODULES: tuple[str, ...] = ("benchmarks.reproduce_cli", "benchmarks.amb_speed")
+COMMAND_MODULES: tuple[str, ...] = ("benchmarks.reproduce_cli", "benchmarks.amb_speed", "benchmarks.amb_signatures")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -3,6 +3,7 @@
 import warnings
 
 import gymnasium as gym
+import matplotlib.image
 import numpy as np
 import pytest
 import scipy.optimize
@@ -345,3 +346,12 @@ def test_margins_of_the_simulated_loop_match_the_linear_analysis():
         spec = FaultSpec("sensor", "gain", onset=6000, duration=9000, magnitude=margin * scale)
         x = run([spec])[0][:, X_M]
         assert (np.abs(x[13000:]).max() > np.abs(x[9000:11000]).max()) == grows
+
+
+@pytest.mark.slow
+def test_signatures_figure(tmp_path):
+    from benchmarks.cli import main
+
+    assert main(["amb-signatures", "--out", str(tmp_path)]) == 0
+    image = matplotlib.image.imread(tmp_path / "amb_signatures.png")
+    assert image.shape[0] > 1000 and image.std() > 0.05
