@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from fdd_envs.core.noise import NoiseStream, resolve_snr, snr_to_sigma
+from fdd_envs.core.noise import NoiseBank, resolve_snr, snr_to_sigma
 
 
 def test_sigma_from_snr():
@@ -23,8 +23,17 @@ def test_resolve_snr_forms_and_errors():
         resolve_snr(float("nan"), ("sensor",))
 
 
-def test_stream_is_independent_of_block_sizes():
-    a = NoiseStream(np.random.default_rng(3), 2, chunk=7)
-    b = NoiseStream(np.random.default_rng(3), 2, chunk=7)
-    blocks = np.concatenate([a.take(n) for n in (1, 5, 9, 2, 13)])
-    np.testing.assert_array_equal(blocks, b.take(30))
+def test_noise_does_not_depend_on_block_size_chunk_or_neighbours():
+    """A copy's noise is its generator's normals in order, however the bank cuts them."""
+    reference = np.random.default_rng(3).standard_normal((60, 2))
+    for block, rows in ((1, 7), (5, 12), (6, 1024)):
+        bank = NoiseBank(3, 2, block, rows)
+        bank.restart(np.arange(3), [np.random.default_rng(s) for s in (9, 3, 4)])
+        got = np.concatenate([bank.take(slice(None))[1] for _ in range(60 // block)])
+        np.testing.assert_array_equal(got, reference)
+    bank = NoiseBank(3, 2, 5, 12)  # copies out of step: one restarted later
+    bank.restart(np.arange(3), [np.random.default_rng(s) for s in (9, 3, 4)])
+    bank.take(slice(None))
+    bank.restart(np.array([1]), [np.random.default_rng(3)])
+    got = np.concatenate([bank.take(np.array([0, 1]))[1] for _ in range(12)])
+    np.testing.assert_array_equal(got, reference)

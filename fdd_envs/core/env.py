@@ -38,15 +38,17 @@ def check_labels(action: Any, schema: PlantSchema, batch: int | None = None) -> 
     C = len(schema.components)
     shape = (C,) if batch is None else (batch, C)
     labels = np.asarray(action)
+    nvec = schema.n_labels
+    if labels.shape == shape and labels.dtype.kind in "iu" and (labels >= 0).all() and (labels < nvec).all():
+        return labels.astype(np.int64, copy=False)  # the common case, checked cheaply
     if labels.shape != shape:
         raise ValueError(f"action must have shape {shape} (one label per component), got {labels.shape}: {action!r}")
-    if not np.issubdtype(labels.dtype, np.integer) and not (
-        np.issubdtype(labels.dtype, np.floating) and np.all(np.isfinite(labels)) and np.all(labels == np.round(labels))
+    if labels.dtype.kind not in "iu" and not (
+        labels.dtype.kind == "f" and np.all(np.isfinite(labels)) and np.all(labels == np.round(labels))
     ):
         raise ValueError(f"action must hold integer labels, got {action!r}")
     labels = labels.astype(np.int64)
-    nvec = np.array(schema.n_labels)
-    bad = (labels < 0) | (labels >= nvec)
+    bad = (labels < 0) | (labels >= np.array(nvec))
     if bad.any():
         where = np.argwhere(bad)[0]
         c = schema.components[where[-1]]

@@ -190,6 +190,18 @@ class FaultTable:
             and ``in_effect`` (bool, ``(batch, slots)``: the slot's fault is on at some sample).
         """
         batch = len(t0)
+        modes = np.zeros((batch, n, n_components), np.int64)
+        values = np.zeros((batch, n, n_components))
+        near = (self.mode > 0) & (self.onset < (t0 + n)[:, None]) & (self.end > t0[:, None])  # (batch, slots)
+        rows = np.flatnonzero(near.any(axis=1))
+        if len(rows) == 0:  # most blocks: no fault anywhere near
+            return modes, values, near
+        if len(rows) < batch:
+            sub = FaultTable(**{k: v[rows] for k, v in vars(self).items()})
+            m, v, on = sub.state(t0[rows], n, n_components)
+            modes[rows], values[rows] = m, v
+            near[rows] = on
+            return modes, values, near
         t = t0[:, None, None] + np.arange(n)[None, :, None]  # (batch, n, 1)
         since = t - self.onset[:, None, :]  # (batch, n, slots)
         active = (self.mode[:, None, :] > 0) & (since >= 0) & (t < self.end[:, None, :])
@@ -199,8 +211,6 @@ class FaultTable:
         active &= ~((self.profile[:, None, :] == 2) & off)
         neutral = self.neutral[:, None, :]
         value = neutral + severity * (self.magnitude[:, None, :] - neutral)
-        modes = np.zeros((batch, n, n_components), np.int64)
-        values = np.zeros((batch, n, n_components))
         b_idx, t_idx, s_idx = np.nonzero(active)
         c_idx = self.component[b_idx, s_idx]
         modes[b_idx, t_idx, c_idx] = self.mode[b_idx, s_idx]

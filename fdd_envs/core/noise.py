@@ -47,29 +47,38 @@ def signal_sigmas(signals: Sequence[Signal], snr_db: Any) -> np.ndarray:
     return np.array([snr_to_sigma(s.full_scale, snr[s.group]) for s in signals], dtype=np.float64)
 
 
-class NoiseStream:
-    """Standard-normal draws for one env copy, taken in blocks of any size.
+class NoiseBank:
+    """Standard-normal noise for a batch of copies, each from its own generator.
 
-    Draws are made ``chunk`` rows at a time and handed out in order, so a copy sees the same
-    noise whatever the decision interval or the number of copies beside it, at one
-    generator call per ``chunk`` samples rather than one per step.
+    Each copy draws ``chunk`` rows at a time into one shared buffer, and blocks are taken from
+    it in order. A generator's normals do not depend on how the draws are split, so a copy
+    sees the same noise whatever the chunk, the decision interval or the copies beside it;
+    the chunk is a multiple of the block size, so a block never straddles two draws, and one
+    draw per copy serves many steps.
     """
 
-    def __init__(self, rng: np.random.Generator, width: int, chunk: int = 4096):
-        self._rng, self._width, self._chunk = rng, width, chunk
-        self._buffer = np.empty((0, width))
-        self._pos = 0
+    def __init__(self, batch: int, width: int, block: int, rows: int = 1024):
+        self.block, self.chunk = block, block * -(-rows // block)
+        self.buffer = np.zeros((batch, self.chunk, width))
+        self.pos = np.full(batch, self.chunk)  # rows used; == chunk: empty
+        self.rngs: list[np.random.Generator | None] = [None] * batch
 
-    def take(self, n: int) -> np.ndarray:
-        """The next ``n`` rows, shape ``(n, width)``."""
-        out = np.empty((n, self._width))
-        filled = 0
-        while filled < n:
-            if self._pos == len(self._buffer):
-                self._buffer = self._rng.standard_normal((self._chunk, self._width))
-                self._pos = 0
-            k = min(n - filled, len(self._buffer) - self._pos)
-            out[filled : filled + k] = self._buffer[self._pos : self._pos + k]
-            filled += k
-            self._pos += k
-        return out
+    def restart(self, idx: np.ndarray, rngs: Sequence[np.random.Generator]) -> None:
+        """New generators for copies ``idx``, their buffers emptied."""
+        for i, rng in zip(idx, rngs, strict=True):
+            self.rngs[i] = rng
+        self.pos[idx] = self.chunk
+
+    def take(self, idx: np.ndarray | slice, scale: np.ndarray | float = 1.0) -> np.ndarray:
+        """The next ``block`` rows of copies ``idx`` times ``scale``, a new ``(b, block, width)`` array."""
+        pos = self.pos[idx]
+        for i in np.arange(len(self.pos))[idx][pos >= self.chunk]:
+            self.buffer[i] = self.rngs[i].standard_normal(self.buffer.shape[1:])
+            self.pos[i] = 0
+        pos = self.pos[idx].copy()  # a slice would give a view that the next line moves
+        self.pos[idx] = pos + self.block
+        p = int(pos[0])
+        if (pos == p).all():
+            return self.buffer[idx, p : p + self.block] * scale
+        rows = pos[:, None] + np.arange(self.block)[None, :]
+        return self.buffer[np.arange(len(self.pos))[idx][:, None], rows] * scale

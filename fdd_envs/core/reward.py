@@ -23,7 +23,7 @@ import numpy as np
 def label_reward(
     labels: np.ndarray,
     truth: np.ndarray,
-    scored: np.ndarray,
+    scored: np.ndarray | None,
     weights: Mapping[str, float],
     interval: int,
 ) -> np.ndarray:
@@ -32,7 +32,7 @@ def label_reward(
     Args:
         labels: ``(batch, C)`` labels given.
         truth: ``(batch, n, C)`` true modes of the samples the labels apply to.
-        scored: ``(batch, n)`` samples past the warm-up.
+        scored: ``(batch, n)`` samples past the warm-up and within the episode; ``None``: all.
         weights: ``{"false_alarm": ..., "missed": ...}`` penalties.
         interval: the decision interval K (the normaliser).
 
@@ -44,4 +44,6 @@ def label_reward(
     r = (given == truth).astype(np.float64)
     r -= weights["false_alarm"] * (healthy_truth & ~healthy_label)
     r -= weights["missed"] * (~healthy_truth & healthy_label)
-    return (r * scored[:, :, None]).sum(axis=1) / interval
+    if scored is not None:
+        r *= scored[:, :, None]
+    return r.sum(axis=1) / interval

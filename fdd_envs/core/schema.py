@@ -124,7 +124,7 @@ class PlantSchema:
     def component_names(self) -> tuple[str, ...]:
         return tuple(c.name for c in self.components)
 
-    @property
+    @cached_property
     def n_labels(self) -> tuple[int, ...]:
         """Labels per component (the ``nvec`` of the action space)."""
         return tuple(len(c.labels) for c in self.components)

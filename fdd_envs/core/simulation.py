@@ -20,7 +20,7 @@ import numpy as np
 
 from fdd_envs.core.config import check_float, check_int, merge_config
 from fdd_envs.core.faults import FaultSpec, FaultTable, check_random_faults, draw_scenario, resolve_scenario
-from fdd_envs.core.noise import NoiseStream, signal_sigmas
+from fdd_envs.core.noise import NoiseBank, signal_sigmas
 from fdd_envs.core.plant import Plant
 from fdd_envs.core.reward import label_reward
 from fdd_envs.core.schema import PlantSchema
@@ -86,7 +86,7 @@ class Simulation:
         self.failed = np.zeros(batch, bool)
         self.exo: np.ndarray | None = None  # (batch, T, n_exo), allocated at the first start
         self.scenarios: list[Scenario] = [()] * batch
-        self.noise: list[NoiseStream | None] = [None] * batch
+        self.noise = NoiseBank(batch, S, schema.decision_interval)
         self.table = FaultTable.build(self.scenarios, schema)
 
     def resolve(self, faults: Any) -> Scenario:
@@ -105,6 +105,7 @@ class Simulation:
         scenario is passed, and a faulty run can be compared with its fault-free twin.
         """
         T = self.schema.episode_length
+        noise_rngs = []
         for i, rng, fault in zip(idx, rngs, faults, strict=True):
             seeds = rng.integers(0, 2**63, size=3)
             if fault is None:
@@ -121,7 +122,8 @@ class Simulation:
             if self.exo is None:
                 self.exo = np.zeros((self.batch, *exo.shape))
             self.exo[i] = exo
-            self.noise[i] = NoiseStream(np.random.default_rng(seeds[2]), len(self.schema.signals))
+            noise_rngs.append(np.random.default_rng(seeds[2]))
+        self.noise.restart(idx, noise_rngs)
         self.table = FaultTable.build(self.scenarios, self.schema)
         self.t[idx] = 0
         self.state[idx] = self.plant.initial_state(len(idx))
@@ -134,47 +136,54 @@ class Simulation:
 
     def step(self, idx: np.ndarray, labels: np.ndarray) -> StepResult:
         """Score ``labels`` (one per component, per copy in ``idx``) and advance those copies."""
-        K, T = self.schema.decision_interval, self.schema.episode_length
-        first = self.t[idx] - 1
-        held = np.repeat(self.window_modes[idx, -1:], K, axis=1)
-        at_end = self.t[idx] >= T
-        go = ~at_end
-        modes = self.window_modes[idx]  # the final step re-shows the last window
-        in_effect = np.zeros((len(idx), self.table.mode.shape[1]), bool)
-        if go.any():
-            _, modes[go], in_effect[go] = self._advance(idx[go])
-            held[go, 1:] = modes[go, : K - 1]
-        sample = first[:, None] + np.arange(K)[None, :]
-        scored = (sample >= self.schema.warmup) & (sample < T)
+        K, T, warmup = self.schema.decision_interval, self.schema.episode_length, self.schema.warmup
+        sel = self._select(idx)
+        first = self.t[sel] - 1
+        last = self.window_modes[sel, -1:].copy()  # truth at the last sample seen, which the labels cover
+        at_end = first + 1 >= T
+        if at_end.any():  # the final step of some copies: it re-shows their last window
+            go = ~at_end
+            modes, in_effect = self.window_modes[sel].copy(), np.zeros((len(first), self.table.mode.shape[1]), bool)
+            if go.any():
+                _, modes[go], in_effect[go] = self._advance(idx[go])
+        else:
+            _, modes, in_effect = self._advance(idx)
+        held = np.concatenate([last, modes[:, : K - 1]], axis=1)
+        if first.min() >= warmup and first.max() + K <= T:
+            scored = None
+        else:
+            sample = first[:, None] + np.arange(K)[None, :]
+            scored = (sample >= warmup) & (sample < T)
         reward = label_reward(labels, held, scored, self.config["reward"], K)
-        stop = np.minimum(first + K, T)
         return StepResult(
             reward_components=reward,
-            labelled=np.stack([first, stop], axis=1),
+            labelled=np.stack([first, np.minimum(first + K, T)], axis=1),
             truncated=at_end,
-            terminated=self.failed[idx] & go,
+            terminated=self.failed[sel] & ~at_end,
             modes=modes,
             in_effect=in_effect,
         )
 
+    def _select(self, idx: np.ndarray) -> np.ndarray | slice:
+        """``idx`` as a slice when it is every copy in order: views instead of copies."""
+        return slice(None) if len(idx) == self.batch else idx
+
     def _advance(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Simulate the next K samples of copies ``idx``; push them into the window."""
-        K, C = self.schema.decision_interval, len(self.schema.components)
-        t0 = self.t[idx]
-        table = self._table_rows(idx)
-        modes, values, in_effect = table.state(t0, K, C)
-        noise = np.stack([self.noise[i].take(K) for i in idx]) * self.sigma
-        window = t0[:, None] + np.arange(K)[None, :]
-        exo = self.exo[idx[:, None], window]
-        state, measured, failed = self.plant.simulate(self.state[idx], exo, modes, values, noise)
-        self.state[idx] = state
-        self.failed[idx] |= failed
-        self.t[idx] = t0 + K
-        self.window_modes[idx] = modes
-        W = self.schema.window
+        K, C, W = self.schema.decision_interval, len(self.schema.components), self.schema.window
+        sel = self._select(idx)
+        t0 = self.t[sel].copy()
+        modes, values, in_effect = self._table_rows(idx).state(t0, K, C)
+        noise = self.noise.take(sel, self.sigma)
+        exo = self.exo[idx[:, None], t0[:, None] + np.arange(K)[None, :]]
+        state, measured, failed = self.plant.simulate(self.state[sel], exo, modes, values, noise)
+        self.state[sel] = state
+        self.failed[sel] |= failed
+        self.t[sel] = t0 + K
+        self.window_modes[sel] = modes
         if W > K:
-            self.buffer[idx, : W - K] = self.buffer[idx, K:]
-        self.buffer[idx, W - K :] = measured
+            self.buffer[sel, : W - K] = self.buffer[sel, K:]
+        self.buffer[sel, W - K :] = measured
         return measured, modes, in_effect
 
     def _table_rows(self, idx: np.ndarray) -> FaultTable:
