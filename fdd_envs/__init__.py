@@ -15,10 +15,11 @@ from fdd_envs.core import Component, FaultMode, FaultSpec, PlantSchema, Signal
 __version__ = "0.1.0"
 
 #: Registered ids, each with a ``vector_entry_point`` (``gym.make_vec``).
-ENV_IDS: tuple[str, ...] = ("fdd_envs/SeriesPlant-v0",)
+ENV_IDS: tuple[str, ...] = ("fdd_envs/SeriesPlant-v0", "fdd_envs/IntruderWall-v0")
 
 _ENTRY_POINTS = {
     "fdd_envs/SeriesPlant-v0": "fdd_envs.series_plant:SeriesPlant",
+    "fdd_envs/IntruderWall-v0": "fdd_envs.intruder_wall:IntruderWall",
 }
 
 for _id, _target in _ENTRY_POINTS.items():
