@@ -17,6 +17,7 @@ BUILTIN: dict[str, str] = {
     "always-healthy": "agents.baselines:AlwaysHealthy",
     "random": "agents.baselines:RandomDiagnoser",
     "cusum": "agents.cusum:CusumDiagnoser",
+    "intruder": "agents.intruder:IntruderDiagnoser",
 }
 
 

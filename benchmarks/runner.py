@@ -56,7 +56,7 @@ def run_episode(env: gym.Env, diagnoser: Any, faults: Sequence[FaultSpec] | None
         raise DiagnoserError(f"{type(diagnoser).__name__}.reset() failed: {exc!r}") from exc
     while True:
         if int(info["t"]) == length:
-            signals[length : length + K], truth[length : length + K] = obs[-K:], info["modes"]
+            signals[length : length + K], truth[length : length + K] = _samples(obs, K, S), info["modes"]
             length += K
         t0 = time.perf_counter()
         try:
@@ -73,7 +73,7 @@ def run_episode(env: gym.Env, diagnoser: Any, faults: Sequence[FaultSpec] | None
         start, stop = info["labelled"]
         labels[start:stop] = action
         if terminated and int(info["t"]) == length:
-            signals[length : length + K], truth[length : length + K] = obs[-K:], info["modes"]
+            signals[length : length + K], truth[length : length + K] = _samples(obs, K, S), info["modes"]
             length += K
         if terminated or truncated:
             break
@@ -89,6 +89,12 @@ def run_episode(env: gym.Env, diagnoser: Any, faults: Sequence[FaultSpec] | None
     )
     record.scores = score_episode(truth[:length], labels[:length], min(schema.warmup, length))
     return record
+
+
+def _samples(obs: np.ndarray, K: int, S: int) -> np.ndarray:
+    """The newest K samples of an observation window; NaN for an image observation."""
+    obs = np.asarray(obs)
+    return obs[-K:] if obs.ndim == 2 and obs.shape[1] == S else np.full((K, S), np.nan)
 
 
 @dataclass

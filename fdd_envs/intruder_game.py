@@ -290,6 +290,17 @@ def _scene(wall: Sequence[Obj], geometry: dict[str, np.ndarray], pick: np.ndarra
     )
 
 
+def _fit_regions(scene: Scene, cfg: Mapping[str, Any]) -> Scene:
+    """Move objects (a swapped one keeps its size) back inside their regions."""
+    P, (H, W) = cfg["positions"], cfg["image_shape"]
+    region = W / P
+    margin = 1.2 * scene.size + 2
+    left = np.arange(P)[None] * region
+    x = np.clip(scene.x, left + margin, left + region - margin)
+    y = np.clip(scene.y, margin, H - margin)
+    return Scene(**{**vars(scene), "x": x.astype(np.float32), "y": y.astype(np.float32)})
+
+
 def _views(rng: np.random.Generator, light: str) -> tuple[View, View]:
     lp = LIGHTS[light]
     u = rng.uniform
@@ -347,6 +358,7 @@ def new_game(rng: np.random.Generator, cfg: Mapping[str, Any], schema: PlantSche
         size = detect.size.copy()
         size[0, moved] = learn.size[0, moved[::-1]]
         detect = Scene(**{**vars(detect), "size": size})
+        detect = _fit_regions(detect, cfg)
     scenario = tuple(
         FaultSpec(schema.components[p].name, schema.components[p].modes[m], onset=1, duration=1)
         for p, m in enumerate(modes)
