@@ -70,7 +70,8 @@ def check_config(overrides: Mapping[str, Any]) -> dict[str, Any]:
     check_choice("light", cfg["light"], (*CONDITIONS, "random"))
     check_choice("obs_mode", cfg["obs_mode"], OBS_MODES)
     H, W = cfg["image_shape"] = check_range("image_shape", cfg["image_shape"], 16, 1024, integer=True)
-    lo, hi = cfg["size"] = check_range("size", cfg["size"], 2.0)
+    cfg["size"] = check_range("size", cfg["size"], 2.0)
+    hi = cfg["size"][1]
     if 2 * 1.2 * hi + 4 > min(H, W / cfg["positions"]):
         raise ValueError(
             f"size {cfg['size']} does not fit {cfg['positions']} regions of a {H}x{W} image: "

@@ -1,0 +1,222 @@
+"""Table 6.1: the intruder game (IntruderWall-v0, agent intruder), ours beside the seed's.
+
+First the seed's 12 games (its walls and changes, the other positions filled at random),
+each played at ``--seeds`` seeds in normal light; then ``--games`` random games per light
+condition: intruders found (a changed position labelled as changed) and diagnosed (labelled
+with its true mode), false positives per game (unchanged positions labelled changed),
+accuracy per kind of change, and the wall time of a game (learn view, change, detect view,
+labels) in the env and the agent.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents import Budget, EnvMaker, make_diagnoser
+from benchmarks.results import write_json
+
+ENV = "fdd_envs/IntruderWall-v0"
+LIGHTS = ("normal", "dim", "bright", "artificial")
+
+#: The seed's Table 6.1: (position, before, after) per change, its classifier output and the
+#: positions it marked falsely.
+SEED_GAMES: tuple[tuple[tuple[tuple[int, str | None, str | None], ...], str, tuple[int, ...]], ...] = (
+    (((1, "green square", None),), "Col. don't match", ()),
+    (((1, None, "green square"),), "Col. don't match", (3,)),
+    (((2, "red circle", "red square"),), "Pat. don't match", ()),
+    (((1, "green square", "red square"), (2, "red square", "green square")), "Col. don't match (x2)", ()),
+    (((3, "green square", None),), "Col. don't match", ()),
+    (((3, None, "red circle"),), "Col. don't match", ()),
+    (((1, "red square", "green circle"),), "Col. don't match", ()),
+    (((3, "red circle", "red square"),), "Pat. don't match", (1,)),
+    (((2, "green square", "green circle"),), "Pat. don't match", (1,)),
+    ((), "No intruder found", ()),
+    ((), "Pat. don't match", (3,)),
+    ((), "No intruder found", ()),
+)
+SEED_FALSE_POSITIVES = 4  # in the 12 games
+SEED_INTRUDERS = 10  # changed positions in the 12 games, all found
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--games", type=int, default=1000, metavar="N", help="random games per light (default 1000)")
+    parser.add_argument("--light", nargs="+", default=list(LIGHTS), choices=LIGHTS, help="light conditions")
+    parser.add_argument("--obs-mode", default="rgb", choices=("rgb", "symbolic"), help="observation mode")
+    parser.add_argument("--train-games", type=int, default=200, metavar="N", help="walls the classifiers learn on")
+
+
+def seed_walls(game: int, rng: np.random.Generator) -> tuple[list, list]:
+    """Learn and detect walls of the seed's game ``game`` (0-based); positions it does not
+    name hold random objects that do not change."""
+    objects = [f"{c} {p}" for c in ("red", "green") for p in ("square", "circle")]
+    before = [objects[int(i)] for i in rng.integers(len(objects), size=3)]
+    after = list(before)
+    for position, was, now in SEED_GAMES[game][0]:
+        before[position - 1], after[position - 1] = was, now
+    return before, after
+
+
+def play(
+    env: gym.Env, agent: Any, seed: int, options: dict | None = None
+) -> tuple[np.ndarray, np.ndarray, dict, tuple[float, float]]:
+    """One game: the labels, the truth, the last info and the (wall, CPU) time [s]."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    obs, info = env.reset(seed=seed, options=options)
+    agent.reset()
+    labels = agent.predict(obs)
+    while True:
+        obs, _, terminated, truncated, info = env.step(labels)
+        if terminated or truncated:
+            break
+        labels = agent.predict(obs)
+    return labels, info["modes"][-1], info, (time.perf_counter() - t0, time.process_time() - c0)
+
+
+def tally(results: list[tuple[np.ndarray, np.ndarray, str]]) -> dict[str, Any]:
+    """Found/diagnosed/false-positive counts and per-change accuracy of played games."""
+    changed = found = diagnosed = false_pos = 0
+    kinds: dict[str, list[bool]] = {}
+    for labels, modes, kind in results:
+        change = modes > 0
+        changed += int(change.sum())
+        found += int((change & (labels > 0)).sum())
+        diagnosed += int((change & (labels == modes)).sum())
+        false_pos += int((~change & (labels > 0)).sum())
+        kinds.setdefault(kind, []).append(bool(np.all(labels == modes)))
+    n = len(results)
+    return {
+        "games": n,
+        "intruders": changed,
+        "found": found,
+        "diagnosed": diagnosed,
+        "found_pct": 100.0 * found / changed if changed else None,
+        "diagnosed_pct": 100.0 * diagnosed / changed if changed else None,
+        "false_positives": false_pos,
+        "false_positives_per_100_games": 100.0 * false_pos / n if n else None,
+        "accuracy_by_change_pct": {k: 100.0 * float(np.mean(v)) for k, v in sorted(kinds.items())},
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.table import Table
+
+    if args.games < 0 or args.train_games < 1:
+        raise ValueError(f"--games must be >= 0 and --train-games >= 1, got {args.games}, {args.train_games}")
+    err, out = Console(stderr=True), Console()
+    kwargs = {"obs_mode": args.obs_mode}
+    agent = make_diagnoser("intruder")
+    t0 = time.perf_counter()
+    with err.status("training the intruder agent's classifiers"):
+        agent.fit(EnvMaker(ENV, **kwargs), Budget(episodes=args.train_games))
+    err.print(f"trained in {time.perf_counter() - t0:.1f} s on {args.train_games} rendered walls")
+    names = agent.schema.components[0].modes
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    seed_rows, times = [], []
+    random_rows: dict[str, dict[str, Any]] = {}
+    with Progress(*columns, console=err, transient=True) as bar:
+        env = gym.make(ENV, disable_env_checker=True, light="normal", **kwargs)
+        task = bar.add_task("the seed's 12 games", total=12 * args.seeds)
+        for game in range(12):
+            played = []
+            for seed in range(args.seeds):
+                before, after = seed_walls(game, np.random.default_rng([game, seed]))
+                labels, modes, info, _ = play(env, agent, seed, {"wall": before, "after": after})
+                played.append((labels, modes, info))
+                bar.advance(task)
+            labels, modes, info = played[0]
+            fp = [sum(int((m == 0) & (lab > 0)) for lab, m in zip(p[0], p[1], strict=True)) for p in played]
+            seed_rows.append(
+                {
+                    "game": game + 1,
+                    "wall": list(info["wall"]),
+                    "wall_after": list(info["wall_after"]),
+                    "ours": [names[i] for i in labels],
+                    "truth": [names[i] for i in modes],
+                    "all_correct_runs": sum(bool(np.all(p[0] == p[1])) for p in played),
+                    "false_positives": sum(fp),
+                    "runs": args.seeds,
+                    "seed_output": SEED_GAMES[game][1],
+                    "seed_false_positive_positions": list(SEED_GAMES[game][2]),
+                }
+            )
+        env.close()
+        for light in args.light:
+            env = gym.make(ENV, disable_env_checker=True, light=light, **kwargs)
+            task = bar.add_task(f"random games, {light} light", total=args.games)
+            results = []
+            for g in range(args.games):
+                labels, modes, info, seconds = play(env, agent, g)
+                results.append((labels, modes, info["change"]))
+                times.append(seconds)
+                bar.advance(task)
+            env.close()
+            random_rows[light] = tally(results)
+
+    table = Table(title=f"Table 6.1: the seed's 12 games ({args.seeds} seeds each, normal light)", title_justify="left")
+    for name in ("game", "change (position: before -> after)", "ours (first seed)", "all right", "our FPs",
+                 "seed's output", "seed's FPs"):  # fmt: skip
+        table.add_column(name)
+    for row, (changes, _, seed_fp) in zip(seed_rows, SEED_GAMES, strict=True):
+        text = ", ".join(f"{p}: {b or 'empty'} -> {a or 'empty'}" for p, b, a in changes) or "none"
+        ours = ", ".join(f"{i + 1}: {lab}" for i, lab in enumerate(row["ours"]) if lab != "healthy") or "no intruder"
+        table.add_row(
+            str(row["game"]),
+            text,
+            ours,
+            f"{row['all_correct_runs']}/{row['runs']}",
+            str(row["false_positives"]),
+            row["seed_output"],
+            ", ".join(map(str, seed_fp)) or "-",
+        )
+    out.print(table)
+    total_fp = sum(r["false_positives"] for r in seed_rows)
+    intruders = sum(len(g[0]) for g in SEED_GAMES) * args.seeds
+    found = sum(r["all_correct_runs"] for r in seed_rows if SEED_GAMES[r["game"] - 1][0])
+    out.print(
+        f"ours: {found}/{9 * args.seeds} changed games fully diagnosed, {total_fp} false positives in "
+        f"{12 * args.seeds} games ({intruders} intruders); seed: all {SEED_INTRUDERS} intruders found, "
+        f"{SEED_FALSE_POSITIVES} false positives in 12 games"
+    )
+    if random_rows:
+        summary = Table(title=f"{args.games} random games per light ({args.obs_mode})", title_justify="left")
+        kinds = ("add", "remove", "recolour", "repattern", "swap", "none")
+        for name in ("light", "intruders", "found %", "diagnosed %", "FP/100 games", *kinds):
+            summary.add_column(name)
+        for light, r in random_rows.items():
+            acc = [_pct(r["accuracy_by_change_pct"].get(k)) for k in kinds]
+            fp = r["false_positives_per_100_games"]
+            summary.add_row(light, str(r["intruders"]), _pct(r["found_pct"]), _pct(r["diagnosed_pct"]), _pct(fp), *acc)
+        out.print(summary)
+        out.print("(by change: % of games with every position right)")
+        wall, cpu = (1e3 * np.array(t) for t in zip(*times, strict=True))
+        out.print(
+            f"a game (env + agent, learn view to labels), {len(wall)} games: CPU time median {np.median(cpu):.1f} ms "
+            f"(90th percentile {np.percentile(cpu, 90):.1f}); wall time median {np.median(wall):.1f} ms"
+        )
+    if args.json is not None:
+        write_json(
+            args.json,
+            {
+                "env": ENV,
+                "agent": "intruder",
+                "obs_mode": args.obs_mode,
+                "seeds": args.seeds,
+                "seed_games": seed_rows,
+                "random_games": random_rows,
+                "game_cpu_ms_median": 1e3 * float(np.median([c for _, c in times])) if times else None,
+                "game_wall_ms_median": 1e3 * float(np.median([w for w, _ in times])) if times else None,
+                "seed": {"intruders": SEED_INTRUDERS, "found": SEED_INTRUDERS, "false_positives": SEED_FALSE_POSITIVES},
+            },
+        )
+    return 0
+
+
+def _pct(value: float | None) -> str:
+    return "-" if value is None else f"{value:.2f}"
