@@ -14,14 +14,22 @@ from gymnasium.vector.utils import batch_space
 
 from fdd_envs.core.config import check_int
 from fdd_envs.core.env import check_labels
-from fdd_envs.core.schema import Component, Signal
+from fdd_envs.core.schema import Component, PlantSchema, Signal
 from fdd_envs.intruder_game import MODES, Games, check_config, check_options, make_schema, new_game
 
 #: Keys of ``gymnasium.utils.play``: a position's digit with a label's letter.
 LABEL_KEYS: dict[str, int] = {"c": 1, "p": 2, "a": 3, "r": 4, "u": 5}
 
 
-def _spaces(cfg: dict[str, Any], schema) -> tuple[spaces.Box, spaces.MultiDiscrete]:
+def _build(config: dict[str, Any]) -> tuple[dict[str, Any], PlantSchema]:
+    cfg = check_config(config)
+    schema = make_schema(cfg)
+    if cfg["faults"] is not None:  # checked now rather than at the first reset
+        new_game(np.random.default_rng(0), cfg, schema, {})
+    return cfg, schema
+
+
+def _spaces(cfg: dict[str, Any], schema: PlantSchema) -> tuple[spaces.Box, spaces.MultiDiscrete]:
     if cfg["obs_mode"] == "rgb":
         obs = spaces.Box(0, 255, (*cfg["image_shape"], 3), np.uint8)
     else:
@@ -138,10 +146,7 @@ class IntruderWallEnv(gym.Env[np.ndarray, np.ndarray]):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
-        self.config = check_config(config)
-        self.schema = make_schema(self.config)
-        if self.config["faults"] is not None:  # checked now rather than at the first reset
-            new_game(np.random.default_rng(0), self.config, self.schema, {})
+        self.config, self.schema = _build(config)
         self.observation_space, self.action_space = _spaces(self.config, self.schema)
         self._games = Games(self.config, self.schema, 1)
         self._running = False
@@ -222,8 +227,7 @@ class IntruderWallVectorEnv(VectorEnv):
         if render_mode is not None:
             raise ValueError(f"the vector env does not render; render_mode must be None, got {render_mode!r}")
         self.render_mode = None
-        self.config = check_config(config)
-        self.schema = make_schema(self.config)
+        self.config, self.schema = _build(config)
         self.single_observation_space, self.single_action_space = _spaces(self.config, self.schema)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
