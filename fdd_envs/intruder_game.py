@@ -95,7 +95,8 @@ def make_schema(cfg: Mapping[str, Any]) -> PlantSchema:
     )
     if cfg["obs_mode"] == "rgb":
         signals = tuple(
-            Signal(c, "DN", 255.0, "sensor", f"{c} channel of the camera") for c in ("red", "green", "blue")
+            Signal(c, "DN", 255.0, "sensor", f"{name} channel of the camera")
+            for c, name in (("R", "red"), ("G", "green"), ("B", "blue"))
         )
         outputs = [tuple(s.name for s in signals)] * P
     else:

@@ -119,7 +119,7 @@ def test_bad_arguments_exit_2_with_one_line(args, message):
 
 
 def test_list_shows_envs_and_diagnosers():
-    proc = run_cli("list")
+    proc = run_cli("list", env_extra={"COLUMNS": "200"})  # a wide table: no wrapped ids or modes
     assert proc.returncode == 0
     for text in ("SeriesPlant", "tf1", "healthy, bias, gain", "cusum", "always-healthy"):
         assert text in proc.stdout

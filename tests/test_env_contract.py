@@ -20,6 +20,8 @@ KNOWN_WARNINGS = ("infinity", "unconventional shape")
 @pytest.mark.parametrize("env_id", fdd_envs.ENV_IDS)
 @pytest.mark.parametrize("kwargs", [{}, {"decision_interval": 10, "window": 20}])
 def test_checkers_pass(env_id, kwargs):
+    if kwargs and "decision_interval" not in gym.make(env_id).unwrapped.config:
+        pytest.skip(f"{env_id} is not a sampled plant: no decision interval or window to set")
     env = gym.make(env_id, **kwargs).unwrapped
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
