@@ -32,8 +32,6 @@ import numpy as np
 from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker
 from agents.intruder_vision import Blobs, read_symbolic, see
 
-EMPTY = -1
-
 
 def fit_gaussians(x: np.ndarray, y: np.ndarray, n: int, ridge: float) -> tuple[np.ndarray, np.ndarray]:
     """Per class mean ``(n, d)`` and inverse covariance ``(n, d, d)`` (ridge-regularised)."""
@@ -69,6 +67,9 @@ class IntruderDiagnoser(BaseDiagnoser):
         floor, k, min_area: segmentation threshold floor (chromaticity), noise multiple of
             the ambient-adaptive threshold, smallest blob (px); see :func:`see`.
         train_games: rendered walls the classifiers are trained on (``budget.episodes`` wins).
+        segmentation: ``"ambient"`` (thresholds from the observed light) or ``"fixed"`` (the
+            seed's fixed colour ranges: the wall as in normal light, a fixed threshold), to
+            measure what the ambient thresholds buy.
     """
 
     name = "intruder"
@@ -81,8 +82,21 @@ class IntruderDiagnoser(BaseDiagnoser):
         k: float = 8.0,
         min_area: int = 20,
         train_games: int = 200,
+        segmentation: str = "ambient",
     ):
-        super().__init__(alpha=alpha, presence=presence, floor=floor, k=k, min_area=min_area, train_games=train_games)
+        super().__init__(
+            alpha=alpha,
+            presence=presence,
+            floor=floor,
+            k=k,
+            min_area=min_area,
+            train_games=train_games,
+            segmentation=segmentation,
+        )
+        if segmentation not in ("ambient", "fixed"):
+            raise ValueError(f"segmentation must be 'ambient' or 'fixed', got {segmentation!r}")
+        self.segmentation = segmentation
+        self.fixed_wall: np.ndarray | None = None  # "fixed": the wall's DN in normal light (set by train)
         self.alpha, self.presence = float(alpha), float(presence)
         self.floor, self.k, self.min_area, self.train_games = float(floor), float(k), int(min_area), int(train_games)
         if not 0 < self.presence < 1 or self.alpha <= 0:
@@ -96,11 +110,16 @@ class IntruderDiagnoser(BaseDiagnoser):
     def train(self, make: EnvMaker, budget: Budget) -> None:
         """Fit the colour and pattern classifiers on learn views of rendered walls.
 
-        The walls are drawn under every light condition; their object names (``info["wall"]``)
-        are the training labels.
+        The walls are drawn under every light condition (``"fixed"``: in normal light, where the
+        seed set its ranges, and the wall's median colour there becomes the fixed reference);
+        their object names (``info["wall"]``) are the training labels.
         """
-        env = make(light="random", p_occupied=1.0)
+        fixed = self.segmentation == "fixed"
+        env = make(light="normal" if fixed else "random", p_occupied=1.0)
         try:
+            if fixed:
+                views = [env.reset(seed=TRAIN_SEED_BASE - 1 - g)[0] for g in range(10)]
+                self.fixed_wall = np.median(np.stack(views).reshape(-1, 3), axis=0).astype(np.float32)
             cfg = env.unwrapped.config
             self.colours, self.patterns = tuple(cfg["colours"]), tuple(cfg["patterns"])
             games = budget.episodes or self.train_games
@@ -149,7 +168,7 @@ class IntruderDiagnoser(BaseDiagnoser):
     def _see(self, obs: np.ndarray) -> Blobs:
         positions = len(self._schema().components)
         if obs.ndim == 3:
-            return see(obs, positions, self.floor, self.k, self.min_area)
+            return see(obs, positions, self.floor, self.k, self.min_area, self.fixed_wall)
         return read_symbolic(obs, positions)
 
     def observe(self, obs: np.ndarray) -> np.ndarray:
@@ -229,6 +248,7 @@ class IntruderDiagnoser(BaseDiagnoser):
             "pattern_precisions": self.pattern_model[1],
             "colours": np.array(self.colours),
             "patterns": np.array(self.patterns),
+            **({} if self.fixed_wall is None else {"fixed_wall": self.fixed_wall}),
         }
 
     def set_state(self, state: dict[str, Any]) -> None:
@@ -238,4 +258,5 @@ class IntruderDiagnoser(BaseDiagnoser):
         self.pattern_model = (state["pattern_means"], state["pattern_precisions"])
         self.colours = tuple(str(c) for c in state["colours"])
         self.patterns = tuple(str(p) for p in state["patterns"])
+        self.fixed_wall = state.get("fixed_wall")
         self._build_rule()

@@ -59,15 +59,29 @@ def shape_features(mask: np.ndarray) -> tuple[float, float]:
     return area / (np.pi * r_max**2), area * area / (2 * np.pi * moment)
 
 
-def see(image: np.ndarray, positions: int, floor: float = 0.06, k: float = 8.0, min_area: int = 20) -> Blobs:
-    """Find the object of each of ``positions`` equal-width regions of an RGB image."""
+def see(
+    image: np.ndarray,
+    positions: int,
+    floor: float = 0.06,
+    k: float = 8.0,
+    min_area: int = 20,
+    fixed_wall: np.ndarray | None = None,
+) -> Blobs:
+    """Find the object of each of ``positions`` equal-width regions of an RGB image.
+
+    ``fixed_wall`` (DN per channel) replaces the ambient estimate with a fixed reference and
+    the threshold with ``floor``: the seed's fixed colour ranges, for comparison.
+    """
     img = image.astype(np.float32)
-    wall = np.maximum(np.median(img.reshape(-1, 3), axis=0), 1.0)
+    wall = np.maximum(np.median(img.reshape(-1, 3), axis=0), 1.0) if fixed_wall is None else fixed_wall
     smooth = ndi.uniform_filter(img / wall, size=(3, 3, 1), mode="nearest")
     xy = chroma_xy(smooth)
     distance = np.sqrt((xy * xy).sum(axis=-1))
-    spread = 1.4826 * np.median(np.abs(distance - np.median(distance)))
-    threshold = max(floor, float(np.median(distance) + k * spread))
+    if fixed_wall is None:
+        spread = 1.4826 * np.median(np.abs(distance - np.median(distance)))
+        threshold = max(floor, float(np.median(distance) + k * spread))
+    else:
+        threshold = floor
     labels, n = ndi.label(distance > threshold, structure=_EIGHT)
     present = np.zeros(positions, bool)
     area = np.zeros(positions)

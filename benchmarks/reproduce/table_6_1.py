@@ -48,6 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--light", nargs="+", default=list(LIGHTS), choices=LIGHTS, help="light conditions")
     parser.add_argument("--obs-mode", default="rgb", choices=("rgb", "symbolic"), help="observation mode")
     parser.add_argument("--train-games", type=int, default=200, metavar="N", help="walls the classifiers learn on")
+    parser.add_argument(
+        "--no-fixed", action="store_true", help="skip the comparison with fixed thresholds (the seed's segmentation)"
+    )
 
 
 def seed_walls(game: int, rng: np.random.Generator) -> tuple[list, list]:
@@ -113,13 +116,17 @@ def run(args: argparse.Namespace) -> int:
     kwargs = {"obs_mode": args.obs_mode}
     agent = make_diagnoser("intruder")
     t0 = time.perf_counter()
+    fixed = None if args.no_fixed or args.obs_mode == "symbolic" else make_diagnoser("intruder", segmentation="fixed")
     with err.status("training the intruder agent's classifiers"):
         agent.fit(EnvMaker(ENV, **kwargs), Budget(episodes=args.train_games))
+        if fixed is not None:
+            fixed.fit(EnvMaker(ENV, **kwargs), Budget(episodes=args.train_games))
     err.print(f"trained in {time.perf_counter() - t0:.1f} s on {args.train_games} rendered walls")
     names = agent.schema.components[0].modes
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     seed_rows, times = [], []
     random_rows: dict[str, dict[str, Any]] = {}
+    fixed_rows: dict[str, dict[str, Any]] = {}
     with Progress(*columns, console=err, transient=True) as bar:
         env = gym.make(ENV, disable_env_checker=True, light="normal", **kwargs)
         task = bar.add_task("the seed's 12 games", total=12 * args.seeds)
@@ -150,14 +157,18 @@ def run(args: argparse.Namespace) -> int:
         for light in args.light:
             env = gym.make(ENV, disable_env_checker=True, light=light, **kwargs)
             task = bar.add_task(f"random games, {light} light", total=args.games)
-            results = []
+            results, baseline = [], []
             for g in range(args.games):
                 labels, modes, info, seconds = play(env, agent, g)
                 results.append((labels, modes, info["change"]))
                 times.append(seconds)
+                if fixed is not None:  # the same game seen with the seed's fixed thresholds
+                    baseline.append((play(env, fixed, g)[0], modes, info["change"]))
                 bar.advance(task)
             env.close()
             random_rows[light] = tally(results)
+            if fixed is not None:
+                fixed_rows[light] = tally(baseline)
 
     table = Table(title=f"Table 6.1: the seed's 12 games ({args.seeds} seeds each, normal light)", title_justify="left")
     for name in ("game", "change (position: before -> after)", "ours (first seed)", "all right", "our FPs",
@@ -195,6 +206,20 @@ def run(args: argparse.Namespace) -> int:
             summary.add_row(light, str(r["intruders"]), _pct(r["found_pct"]), _pct(r["diagnosed_pct"]), _pct(fp), *acc)
         out.print(summary)
         out.print("(by change: % of games with every position right)")
+        if fixed_rows:
+            versus = Table(title="thresholds from the ambient light (ours) vs fixed (the seed's)", title_justify="left")
+            for name in ("light", "found % ambient", "found % fixed", "FP/100 ambient", "FP/100 fixed"):
+                versus.add_column(name)
+            for light, r in random_rows.items():
+                f = fixed_rows[light]
+                versus.add_row(
+                    light,
+                    _pct(r["found_pct"]),
+                    _pct(f["found_pct"]),
+                    _pct(r["false_positives_per_100_games"]),
+                    _pct(f["false_positives_per_100_games"]),
+                )
+            out.print(versus)
         wall, cpu = (1e3 * np.array(t) for t in zip(*times, strict=True))
         out.print(
             f"a game (env + agent, learn view to labels), {len(wall)} games: CPU time median {np.median(cpu):.1f} ms "
@@ -210,6 +235,7 @@ def run(args: argparse.Namespace) -> int:
                 "seeds": args.seeds,
                 "seed_games": seed_rows,
                 "random_games": random_rows,
+                "random_games_fixed_thresholds": fixed_rows,
                 "game_cpu_ms_median": 1e3 * float(np.median([c for _, c in times])) if times else None,
                 "game_wall_ms_median": 1e3 * float(np.median([w for w, _ in times])) if times else None,
                 "seed": {"intruders": SEED_INTRUDERS, "found": SEED_INTRUDERS, "false_positives": SEED_FALSE_POSITIVES},
