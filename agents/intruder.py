@@ -3,8 +3,9 @@
 Per view (see :mod:`agents.intruder_vision`): segmentation with thresholds from the ambient
 light, blobs, then per region a colour class and a pattern class from Gaussian classifiers
 (quadratic discriminants) trained on rendered walls: colour on the white-balanced
-chromaticity, pattern on two rotation-invariant shape measures (no network needed: the
-measures separate the rendered patterns by more than 7 standard deviations, see the tests).
+chromaticity, pattern on two rotation-invariant shape measures (no network needed: on
+rendered walls in every light, square and circle lie more than 8 standard deviations apart in
+roundness, triangle and square more than 5 in each measure; see the tests).
 
 On the learn view the seed's three models are fitted (section 6.3, figure 6.1):
 ``M1`` position -> colour, ``M2`` colour -> pattern, ``M3`` position -> pattern, with "empty"
