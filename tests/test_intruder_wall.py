@@ -54,7 +54,7 @@ def test_schema_and_spaces():
         "object_removed",
     )
     assert env.components[0].labels[-1] == "unknown" and list(env.action_space.nvec) == [6, 6, 6]
-    assert env.schema.signal_names == ("red", "green", "blue")
+    assert env.schema.signal_names == ("R", "G", "B")
     assert env.observation_space.shape == (96, 128, 3) and env.observation_space.dtype == np.uint8
     sym = make(obs_mode="symbolic", positions=2)
     assert sym.observation_space.shape == (1, 16)
