@@ -22,6 +22,7 @@ from fdd_envs.intruder_render import (
     LIGHTS,
     PALETTE,
     PATTERNS,
+    REACH,
     Scene,
     View,
     apparent_colour,
@@ -37,6 +38,7 @@ CHANGES: tuple[str, ...] = ("add", "remove", "recolour", "repattern", "swap")
 FEATURES: tuple[str, ...] = ("present", "red", "green", "blue", "area", "roundness", "x", "y")
 OBS_MODES: tuple[str, ...] = ("rgb", "symbolic")
 RESET_OPTIONS: tuple[str, ...] = ("faults", "wall", "after", "light")
+CHUNK = 4  # games rendered per numpy batch
 
 DEFAULT_CONFIG: dict[str, Any] = {
     "positions": 3,  # wall regions, left to right (components pos1..posN)
@@ -45,7 +47,7 @@ DEFAULT_CONFIG: dict[str, Any] = {
     "light": "normal",  # light condition of every game (intruder_render.LIGHTS) or "random"
     "obs_mode": "rgb",  # "rgb": camera image; "symbolic": noisy blob features per position
     "image_shape": (96, 128),  # camera image height, width [px]
-    "size": (6.0, 12.0),  # object size range: radius / half side / circumradius / 1.2 [px]
+    "size": (6.0, 12.0),  # object size range: circle radius / square half side / triangle apothem x 2 [px]
     "p_occupied": 0.75,  # chance that a position of a drawn wall holds an object
     "p_no_change": 0.25,  # chance that a drawn game changes nothing
     "changes": CHANGES,  # kinds of change a drawn game picks from
@@ -72,10 +74,10 @@ def check_config(overrides: Mapping[str, Any]) -> dict[str, Any]:
     H, W = cfg["image_shape"] = check_range("image_shape", cfg["image_shape"], 16, 1024, integer=True)
     cfg["size"] = check_range("size", cfg["size"], 2.0)
     hi = cfg["size"][1]
-    if 2 * 1.2 * hi + 4 > min(H, W / cfg["positions"]):
+    if 2 * REACH * hi + 4 > min(H, W / cfg["positions"]):
         raise ValueError(
             f"size {cfg['size']} does not fit {cfg['positions']} regions of a {H}x{W} image: "
-            f"the largest object needs 2.4*{hi:g}+4 px <= min(height, width/positions)"
+            f"the largest object needs {2 * REACH:g}*{hi:g}+4 px <= min(height, width/positions)"
         )
     for key in ("p_occupied", "p_no_change"):
         cfg[key] = check_float(key, cfg[key], 0.0, 1.0)
@@ -275,7 +277,7 @@ def _geometry(rng: np.random.Generator, cfg: Mapping[str, Any]) -> dict[str, np.
     P, (H, W), (lo, hi) = cfg["positions"], cfg["image_shape"], cfg["size"]
     region = W / P
     size = rng.uniform(lo, hi, (2, P))
-    margin = 1.2 * size + 2
+    margin = REACH * size + 2
     x = (np.arange(P) + 0.5) * region + rng.uniform(-1, 1, (2, P)) * np.maximum(region / 2 - margin, 0)
     y = H / 2 + rng.uniform(-1, 1, (2, P)) * np.maximum(H / 2 - margin - 0.1 * H, 0)
     return {"x": x, "y": y, "size": size, "angle": rng.uniform(0, 2 * np.pi, (2, P))}
@@ -296,7 +298,7 @@ def _fit_regions(scene: Scene, cfg: Mapping[str, Any]) -> Scene:
     """Move objects (a swapped one keeps its size) back inside their regions."""
     P, (H, W) = cfg["positions"], cfg["image_shape"]
     region = W / P
-    margin = 1.2 * scene.size + 2
+    margin = REACH * scene.size + 2
     left = np.arange(P)[None] * region
     x = np.clip(scene.x, left + margin, left + region - margin)
     y = np.clip(scene.y, margin, H - margin)
@@ -375,11 +377,18 @@ def _stack(items: Sequence[Any]) -> Any:
 
 
 def observe(games: Sequence[Game], view: int, cfg: Mapping[str, Any]) -> np.ndarray:
-    """Observations of view ``view`` (0 learn, 1 detect) of several games, rendered in one batch.
+    """Observations of view ``view`` (0 learn, 1 detect) of several games, rendered in numpy
+    batches of :data:`CHUNK` games.
 
     Each game draws its noise from its own stream, so a game's images do not depend on the
     batch it is rendered in. ``rgb``: ``(B, H, W, 3)`` uint8; ``symbolic``: ``(B, 1, P * 8)`` float32.
     """
+    # The image arithmetic is per pixel and memory-bound: batches of 4 stay in cache (measured,
+    # 64 copies: 3.4 ms CPU a game in batches of 4, 4.5 ms in one batch of 64).
+    return np.concatenate([_observe(games[i : i + CHUNK], view, cfg) for i in range(0, len(games), CHUNK)])
+
+
+def _observe(games: Sequence[Game], view: int, cfg: Mapping[str, Any]) -> np.ndarray:
     scene = _stack([g.scenes[view] for g in games])
     light = _stack([g.views[view] for g in games])
     colours = np.array([PALETTE[c] for c in cfg["colours"]], np.float32)

@@ -83,42 +83,83 @@ class View:
     noise: np.ndarray  # sensor noise sigma [DN]
 
 
-def coverage(
-    scene: Scene, shape: tuple[int, int], dx: float | np.ndarray = 0.0, dy: float | np.ndarray = 0.0, soft: float = 1.0
-) -> np.ndarray:
-    """Fraction of every pixel that each object covers, ``(B, P, H, W)`` in [0, 1].
+REACH = 1.5  # farthest point of any shape from its centre, in sizes (square corner: sqrt 2)
 
-    Each shape is a signed distance (positive inside, in px) blurred linearly over ``soft`` px;
-    ``dx, dy`` shift the shapes (``(B, 1)`` arrays or scalars), for drop shadows.
+
+def crops(
+    scene: Scene,
+    shape: tuple[int, int],
+    dx: float | np.ndarray = 0.0,
+    dy: float | np.ndarray = 0.0,
+    soft: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each object's coverage of the pixels of a square crop around it.
+
+    Returns ``alpha`` ``(B, P, S, S)`` in [0, 1] and the crops' top-left rows and columns
+    ``(B, P)``. Each shape is a signed distance (positive inside, px) blurred linearly over
+    ``soft`` px; ``dx, dy`` shift the shapes (scalars or ``(B, 1)``), for drop shadows. Only
+    the crop is computed (not the whole image): ~7x less work at the default sizes.
     """
     H, W = shape
-    ys = np.arange(H, dtype=np.float32)[None, None, :, None] + 0.5
-    xs = np.arange(W, dtype=np.float32)[None, None, None, :] + 0.5
-    u = xs - (scene.x + dx)[..., None, None]
-    v = ys - (scene.y + dy)[..., None, None]
+    S = min(H, W, int(np.ceil(2 * (REACH * float(scene.size.max(initial=1.0)) + soft))) + 2)
+    cx, cy = scene.x + dx, scene.y + dy
+    x0 = np.clip(np.floor(cx - S / 2).astype(np.int64), 0, W - S)
+    y0 = np.clip(np.floor(cy - S / 2).astype(np.int64), 0, H - S)
+    local = np.arange(S, dtype=np.float32) + 0.5
+    u = (x0[..., None] + local)[..., None, :] - cx[..., None, None]
+    v = (y0[..., None] + local)[..., :, None] - cy[..., None, None]
     c, s = np.cos(scene.angle)[..., None, None], np.sin(scene.angle)[..., None, None]
     ru, rv = c * u + s * v, -s * u + c * v
     size = scene.size[..., None, None]
     square = size - np.maximum(np.abs(ru), np.abs(rv))
     circle = size - np.sqrt(ru * ru + rv * rv)
-    # Equilateral triangle: inside the three edges, each at the apothem (half the circumradius).
+    # Equilateral triangle: inside the three edges, each at the apothem (half the size).
     edges = [np.cos(a) * ru + np.sin(a) * rv for a in (np.pi / 2, np.pi / 2 + 2 * np.pi / 3, np.pi / 2 + 4 * np.pi / 3)]
     triangle = size / 2 - np.maximum(np.maximum(edges[0], edges[1]), edges[2])
     pattern = scene.pattern[..., None, None]
     distance = np.where(pattern == 0, square, np.where(pattern == 1, circle, triangle))
-    alpha = np.clip(distance / soft + 0.5, 0.0, 1.0)
-    return alpha * scene.present[..., None, None]
+    alpha = np.clip(distance / soft + 0.5, 0.0, 1.0) * scene.present[..., None, None]
+    return alpha, y0, x0
+
+
+def _index(y0: np.ndarray, x0: np.ndarray, S: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Fancy indices ``(B, S, S)`` of position ``p``'s crops, for ``y0, x0`` of shape ``(B,)``."""
+    r = np.arange(S)
+    b = np.arange(len(y0))[:, None, None]
+    return b, (y0[:, None] + r)[:, :, None], (x0[:, None] + r)[:, None, :]
+
+
+def coverage(scene: Scene, shape: tuple[int, int], soft: float = 1.0) -> np.ndarray:
+    """Each object's coverage of every pixel, ``(B, P, H, W)`` (for analysis and tests)."""
+    alpha, y0, x0 = crops(scene, shape, soft=soft)
+    B, P, S, _ = alpha.shape
+    full = np.zeros((B, P, *shape), np.float32)
+    for p in range(P):
+        b, yi, xi = _index(y0[:, p], x0[:, p], S)
+        full[b, p, yi, xi] = alpha[:, p]
+    return full
+
+
+def _union(alpha: np.ndarray, y0: np.ndarray, x0: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """The largest coverage of any object per pixel, ``(B, H, W)``."""
+    B, P, S, _ = alpha.shape
+    union = np.zeros((B, *shape), np.float32)
+    for p in range(P):
+        b, yi, xi = _index(y0[:, p], x0[:, p], S)
+        union[b, yi, xi] = np.maximum(union[b, yi, xi], alpha[:, p])
+    return union
 
 
 def reflectance(scene: Scene, colours: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """The wall's reflectance with the objects painted on ``(B, H, W, 3)`` and their union cover ``(B, H, W)``."""
-    alpha = coverage(scene, shape)
-    B = alpha.shape[0]
+    alpha, y0, x0 = crops(scene, shape)
+    B, P, S, _ = alpha.shape
     refl = np.broadcast_to(np.asarray(WALL, np.float32), (B, *shape, 3)).copy()
-    for p in range(alpha.shape[1]):  # objects never overlap (one per region); order is immaterial
+    for p in range(P):  # objects never overlap (one per region); a crop may reach a neighbour's
+        b, yi, xi = _index(y0[:, p], x0[:, p], S)
         a = alpha[:, p, :, :, None]
-        refl = refl * (1 - a) + colours[scene.colour[:, p]][:, None, None, :] * a
-    return refl, alpha.max(axis=1)
+        refl[b, yi, xi] = refl[b, yi, xi] * (1 - a) + colours[scene.colour[:, p]][:, None, None, :] * a
+    return refl, _union(alpha, y0, x0, shape)
 
 
 def illumination(view: View, scene: Scene, cover: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -130,7 +171,7 @@ def illumination(view: View, scene: Scene, cover: np.ndarray, shape: tuple[int, 
     rows = 1 + view.banding[:, None] * np.sin(2 * np.pi * np.arange(H)[None, :] / 12.0 + view.phase[:, None])
     dx = np.where(view.lamp_left, view.offset[:, 0], -view.offset[:, 0])[:, None]
     dy = view.offset[:, 1][:, None]
-    cast_shadow = coverage(scene, shape, dx, dy, soft=3.0).max(axis=1)  # (B, H, W)
+    cast_shadow = _union(*crops(scene, shape, dx, dy, soft=3.0), shape)  # (B, H, W)
     shade = 1 - view.shadow[:, None, None] * cast_shadow * (1 - cover)
     total = rows[:, :, None] * light[:, None, :] * shade
     return total[..., None] * view.cast[:, None, None, :]
