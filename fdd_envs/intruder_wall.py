@@ -217,7 +217,8 @@ class IntruderWallVectorEnv(VectorEnv):
 
     Copy ``i`` reset with seed ``s`` is the single env reset with seed ``s + i``, view for view;
     autoreset is Gymnasium's ``NEXT_STEP`` (the step after a copy's game ends starts a new one,
-    ignores its action and returns reward 0). ``options`` as the single env's, for every copy.
+    ignores its action and returns reward 0). ``options`` as the single env's, for every copy;
+    ``faults`` may also give one scenario per copy (``[scenario, None, ...]``).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -254,9 +255,21 @@ class IntruderWallVectorEnv(VectorEnv):
                 raise ValueError(f"seed must be an int or {self.num_envs} seeds (one per copy), got {len(seeds)}")
         self._rngs = [seeding.np_random(s)[0] for s in seeds]
         self._options = check_options(options)
-        obs = self._games.start(self._all, self._rngs, [self._options] * self.num_envs)
+        obs = self._games.start(self._all, self._rngs, self._per_copy(self._options))
         self._done[:] = False
         return obs, self._infos()
+
+    def _per_copy(self, options: dict[str, Any]) -> list[dict[str, Any]]:
+        """``faults`` may hold one scenario per copy (as the core's vector env): a list of
+        lists or ``None`` (that copy draws its own)."""
+        faults = options.get("faults")
+        per_copy = isinstance(faults, (list, tuple)) and bool(faults)
+        per_copy = per_copy and all(f is None or isinstance(f, (list, tuple)) for f in faults)
+        if not per_copy:
+            return [options] * self.num_envs
+        if len(faults) != self.num_envs:
+            raise ValueError(f"faults per copy: need {self.num_envs} scenarios, got {len(faults)}")
+        return [{**options, "faults": f} for f in faults]
 
     def step(self, actions: Any):
         if not self._rngs:
@@ -269,7 +282,8 @@ class IntruderWallVectorEnv(VectorEnv):
         restart = [i for i in self._all if self._done[i]]
         running = [i for i in self._all if not self._done[i]]
         if restart:
-            self._games.start(restart, [self._rngs[i] for i in restart], [self._options] * len(restart))
+            options = self._per_copy(self._options)
+            self._games.start(restart, [self._rngs[i] for i in restart], [options[i] for i in restart])
         if running:
             _, reward[running], labelled[running], truncated[running] = self._games.step(running, labels[running])
         self._done = truncated.copy()

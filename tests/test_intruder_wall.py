@@ -269,3 +269,18 @@ def test_bad_actions():
         env.step([0, 6, 0])
     with pytest.raises(ValueError, match="one label per component"):
         env.step([0, 0])
+
+
+def test_vector_env_scenarios_per_copy_and_rollout():
+    from agents.base import EnvMaker
+    from agents.rollout import collect
+
+    scenarios = [[], [FaultSpec("pos1", "object_removed")], None]
+    episodes = collect(EnvMaker(ENV, obs_mode="symbolic"), [0, 1, 2], scenarios)
+    assert episodes.signals.shape == (3, 2, 24) and episodes.modes[:2, 1].tolist() == [[0, 0, 0], [4, 0, 0]]
+    single = make(obs_mode="symbolic")
+    obs, _ = single.reset(seed=2)
+    np.testing.assert_array_equal(episodes.signals[2, 0], obs[0])  # copy 2 drew its own game
+    vec = IntruderWallVectorEnv(2)
+    with pytest.raises(ValueError, match="need 2 scenarios, got 3"):
+        vec.reset(seed=0, options={"faults": scenarios})
