@@ -47,7 +47,7 @@ DEFAULT_CONFIG: dict[str, Any] = {
     "light": "normal",  # light condition of every game (intruder_render.LIGHTS) or "random"
     "obs_mode": "rgb",  # "rgb": camera image; "symbolic": noisy blob features per position
     "image_shape": (96, 128),  # camera image height, width [px]
-    "size": (6.0, 12.0),  # object size range: circle radius / square half side / triangle apothem x 2 [px]
+    "size": (6.0, 12.0),  # object size range: circle radius / square half side / triangle circumradius [px]
     "p_occupied": 0.75,  # chance that a position of a drawn wall holds an object
     "p_no_change": 0.25,  # chance that a drawn game changes nothing
     "changes": CHANGES,  # kinds of change a drawn game picks from
