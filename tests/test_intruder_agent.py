@@ -149,8 +149,8 @@ def test_bad_parameters():
 def test_reproduce_table_6_1_cli(tmp_path, capsys):
     out = tmp_path / "t61.json"
     code = main(["reproduce", "table-6.1", "--seeds", "1", "--games", "4", "--light", "dim", "--train-games", "40",
-                 "--json", str(out)])  # fmt: skip
-    assert code == 0
+                 "--json", str(out), "--out", str(tmp_path)])  # fmt: skip
+    assert code == 0 and (tmp_path / "intruder-views.png").stat().st_size > 10_000
     data = json.loads(out.read_text())
     assert len(data["seed_games"]) == 12 and set(data["random_games"]) == {"dim"}
     assert data["random_games"]["dim"]["games"] == 4 and data["seed"]["false_positives"] == 4

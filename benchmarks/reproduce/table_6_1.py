@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -195,7 +196,7 @@ def run(args: argparse.Namespace) -> int:
         f"{12 * args.seeds} games ({intruders} intruders); seed: all {SEED_INTRUDERS} intruders found, "
         f"{SEED_FALSE_POSITIVES} false positives in 12 games"
     )
-    if random_rows:
+    if args.games and random_rows:
         summary = Table(title=f"{args.games} random games per light ({args.obs_mode})", title_justify="left")
         kinds = ("add", "remove", "recolour", "repattern", "swap", "none")
         for name in ("light", "intruders", "found %", "diagnosed %", "FP/100 games", *kinds):
@@ -220,11 +221,14 @@ def run(args: argparse.Namespace) -> int:
                     _pct(f["false_positives_per_100_games"]),
                 )
             out.print(versus)
+    if times:
         wall, cpu = (1e3 * np.array(t) for t in zip(*times, strict=True))
         out.print(
             f"a game (env + agent, learn view to labels), {len(wall)} games: CPU time median {np.median(cpu):.1f} ms "
             f"(90th percentile {np.percentile(cpu, 90):.1f}); wall time median {np.median(wall):.1f} ms"
         )
+    if args.out is not None:
+        err.print(f"wrote {plot_views(args.out / 'intruder-views.png', agent)}")
     if args.json is not None:
         write_json(
             args.json,
@@ -242,6 +246,40 @@ def run(args: argparse.Namespace) -> int:
             },
         )
     return 0
+
+
+def plot_views(path: Path, agent: Any) -> Path:
+    """The seed's game 4 (a swap) in every light: learn and detect views, with our labels."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    before, after = seed_walls(3, np.random.default_rng([3, 0]))
+    fig, axes = plt.subplots(len(LIGHTS), 2, figsize=(6.4, 2.4 * len(LIGHTS)), squeeze=False)
+    for row, light in zip(axes, LIGHTS, strict=True):
+        env = gym.make(ENV, disable_env_checker=True, light=light)
+        learn, _ = env.reset(seed=0, options={"wall": before, "after": after})
+        agent.reset()
+        labels = agent.predict(learn)
+        detect, *_ = env.step(labels)
+        labels = agent.predict(detect)
+        env.close()
+        names = agent.schema.components[0].modes
+        row[0].imshow(learn)
+        row[0].set_title(f"{light}: learn view", fontsize=9)
+        row[1].imshow(detect)
+        row[1].set_title(
+            "detect view, ours: " + ", ".join(names[i].replace("_mismatch", "") for i in labels), fontsize=8
+        )
+        for ax in row:
+            ax.set_xticks([])
+            ax.set_yticks([])
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def _pct(value: float | None) -> str:
