@@ -50,6 +50,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--obs-mode", default="rgb", choices=("rgb", "symbolic"), help="observation mode")
     parser.add_argument("--train-games", type=int, default=200, metavar="N", help="walls the classifiers learn on")
     parser.add_argument(
+        "--env-param", action="append", default=[], metavar="KEY=VALUE", help="env config override (repeatable)"
+    )
+    parser.add_argument(
+        "--agent-param", action="append", default=[], metavar="KEY=VALUE", help="agent argument (repeatable)"
+    )
+    parser.add_argument(
         "--no-fixed", action="store_true", help="skip the comparison with fixed thresholds (the seed's segmentation)"
     )
 
@@ -113,11 +119,15 @@ def run(args: argparse.Namespace) -> int:
 
     if args.games < 0 or args.train_games < 1:
         raise ValueError(f"--games must be >= 0 and --train-games >= 1, got {args.games}, {args.train_games}")
+    from benchmarks.cli import key_values
+
     err, out = Console(stderr=True), Console()
-    kwargs = {"obs_mode": args.obs_mode}
-    agent = make_diagnoser("intruder")
+    kwargs = {**key_values(args.env_param, "--env-param"), "obs_mode": args.obs_mode}
+    params = key_values(args.agent_param, "--agent-param")
+    agent = make_diagnoser("intruder", **params)
     t0 = time.perf_counter()
-    fixed = None if args.no_fixed or args.obs_mode == "symbolic" else make_diagnoser("intruder", segmentation="fixed")
+    skip_fixed = args.no_fixed or args.obs_mode == "symbolic"
+    fixed = None if skip_fixed else make_diagnoser("intruder", **{**params, "segmentation": "fixed"})
     with err.status("training the intruder agent's classifiers"):
         agent.fit(EnvMaker(ENV, **kwargs), Budget(episodes=args.train_games))
         if fixed is not None:
@@ -129,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
     random_rows: dict[str, dict[str, Any]] = {}
     fixed_rows: dict[str, dict[str, Any]] = {}
     with Progress(*columns, console=err, transient=True) as bar:
-        env = gym.make(ENV, disable_env_checker=True, light="normal", **kwargs)
+        env = gym.make(ENV, disable_env_checker=True, **{**kwargs, "light": "normal"})
         task = bar.add_task("the seed's 12 games", total=12 * args.seeds)
         for game in range(12):
             played = []
@@ -156,7 +166,7 @@ def run(args: argparse.Namespace) -> int:
             )
         env.close()
         for light in args.light:
-            env = gym.make(ENV, disable_env_checker=True, light=light, **kwargs)
+            env = gym.make(ENV, disable_env_checker=True, **{**kwargs, "light": light})
             task = bar.add_task(f"random games, {light} light", total=args.games)
             results, baseline = [], []
             for g in range(args.games):
@@ -236,6 +246,8 @@ def run(args: argparse.Namespace) -> int:
                 "env": ENV,
                 "agent": "intruder",
                 "obs_mode": args.obs_mode,
+                "env_kwargs": kwargs,
+                "agent_params": params,
                 "seeds": args.seeds,
                 "seed_games": seed_rows,
                 "random_games": random_rows,
