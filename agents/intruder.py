@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker
+from agents.intruder_nets import train_mlp
 from agents.intruder_vision import Blobs, read_symbolic, see
 
 
@@ -71,6 +72,8 @@ class IntruderDiagnoser(BaseDiagnoser):
         segmentation: ``"ambient"`` (thresholds from the observed light) or ``"fixed"`` (the
             seed's fixed colour ranges: the wall as in normal light, a fixed threshold), to
             measure what the ambient thresholds buy.
+        models, epochs, hidden: ``"exact"`` (closed form) or ``"mlp"``: the seed's networks,
+            ``hidden`` sigmoid units trained ``epochs`` full-batch steps on the learn view.
     """
 
     name = "intruder"
@@ -84,6 +87,9 @@ class IntruderDiagnoser(BaseDiagnoser):
         min_area: int = 20,
         train_games: int = 200,
         segmentation: str = "ambient",
+        models: str = "exact",
+        epochs: int = 10000,
+        hidden: int = 5,
     ):
         super().__init__(
             alpha=alpha,
@@ -93,7 +99,15 @@ class IntruderDiagnoser(BaseDiagnoser):
             min_area=min_area,
             train_games=train_games,
             segmentation=segmentation,
+            models=models,
+            epochs=epochs,
+            hidden=hidden,
         )
+        if models not in ("exact", "mlp"):
+            raise ValueError(f"models must be 'exact' or 'mlp', got {models!r}")
+        if int(epochs) < 1 or int(hidden) < 1:
+            raise ValueError(f"epochs and hidden must be >= 1, got epochs={epochs}, hidden={hidden}")
+        self.models, self.epochs, self.hidden = models, int(epochs), int(hidden)
         if segmentation not in ("ambient", "fixed"):
             raise ValueError(f"segmentation must be 'ambient' or 'fixed', got {segmentation!r}")
         self.segmentation = segmentation
@@ -194,6 +208,13 @@ class IntruderDiagnoser(BaseDiagnoser):
         self._m3 = (pattern + a) / (1 + a * pattern.shape[1])
         counts = q.sum(axis=0)  # expected (colour, pattern) co-occurrences on the wall
         self._m2 = (counts + a) / (counts.sum(axis=1, keepdims=True) + a * pattern.shape[1])
+        if self.models == "mlp":  # the seed's way: the same three maps, back-propagated
+            rng = np.random.default_rng(0)
+            P, nc = colour.shape
+            fit = lambda x, y: train_mlp(x, y, self.hidden, self.epochs, 0.5, rng)  # noqa: E731
+            self._m1 = fit(np.eye(P), colour)(np.eye(P))
+            self._m3 = fit(np.eye(P), pattern)(np.eye(P))
+            self._m2 = fit(colour, pattern)(np.eye(nc))
 
     def label_probabilities(self, q: np.ndarray) -> np.ndarray:
         """``(P, 6)`` probability of each label per position (the last, unknown, is 0)."""

@@ -15,7 +15,7 @@ from gymnasium.vector.utils import batch_space
 from fdd_envs.core.config import check_int
 from fdd_envs.core.env import check_labels
 from fdd_envs.core.schema import Component, PlantSchema, Signal
-from fdd_envs.intruder_game import MODES, Games, check_config, check_options, make_schema, new_game
+from fdd_envs.intruder_game import MODES, Game, Games, check_config, check_options, make_schema, new_game, observe
 
 #: Keys of ``gymnasium.utils.play``: a position's digit with a label's letter.
 LABEL_KEYS: dict[str, int] = {"c": 1, "p": 2, "a": 3, "r": 4, "u": 5}
@@ -205,9 +205,7 @@ class IntruderWallEnv(gym.Env[np.ndarray, np.ndarray]):
         return mapping
 
 
-def _picture(game, view: int, cfg: dict[str, Any], rng: np.random.Generator) -> np.ndarray:
-    from fdd_envs.intruder_game import observe
-
+def _picture(game: Game, view: int, cfg: dict[str, Any], rng: np.random.Generator) -> np.ndarray:
     shown = type(game)(**{**vars(game), "noise": rng})
     return observe([shown], view, {**cfg, "obs_mode": "rgb"})[0]
 

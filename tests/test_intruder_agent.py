@@ -156,3 +156,21 @@ def test_reproduce_table_6_1_cli(tmp_path, capsys):
     assert data["random_games"]["dim"]["games"] == 4 and data["seed"]["false_positives"] == 4
     assert "4 false positives in 12 games" in capsys.readouterr().out
     assert main(["reproduce", "table-6.1", "--games", "-1"]) == 2
+
+
+def test_seed_networks_fit_and_play():
+    from agents.intruder_nets import train_mlp
+
+    x, y = np.eye(3), np.array([[1.0, 0, 0], [0, 0, 1], [0, 1, 0]])
+    net = train_mlp(x, y, hidden=5, epochs=3000, lr=0.5, rng=np.random.default_rng(0))
+    assert np.all(net(x).argmax(axis=1) == [0, 2, 1]) and net(x).max(axis=1).min() > 0.9
+    mlp = make_diagnoser("intruder", models="mlp", epochs=300).fit(ENV, Budget(episodes=40))
+    env = make()
+    for game in (0, 3, 8, 10):
+        before, after = seed_walls(game, np.random.default_rng([game, 1]))
+        labels, modes, *_ = play(env, mlp, 1, {"wall": before, "after": after})
+        assert list(labels) == list(modes)
+    with pytest.raises(ValueError, match="models must be"):
+        IntruderDiagnoser(models="svm")
+    with pytest.raises(ValueError, match="epochs and hidden must be >= 1"):
+        IntruderDiagnoser(epochs=0)
