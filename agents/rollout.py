@@ -58,6 +58,16 @@ def collect(make: EnvMaker, seeds: Sequence[int], scenarios: Sequence[Any] | Non
     )
 
 
+def check_signal_window(space, schema) -> None:
+    """Refuse an env whose observations are not a window of its signals (e.g. camera images)."""
+    shape = getattr(space, "shape", None)
+    if shape is None or len(shape) != 2 or shape[1] != len(schema.signals):
+        raise ValueError(
+            f"{schema.name} observations have shape {shape}, not (window, {len(schema.signals)} signals): "
+            "this diagnoser needs signal observations"
+        )
+
+
 def _allocate(schema, n: int) -> tuple[np.ndarray, np.ndarray]:
     T, S, C = schema.episode_length, len(schema.signals), len(schema.components)
     return np.full((n, T, S), np.nan), np.zeros((n, T, C), np.int64)
@@ -65,6 +75,7 @@ def _allocate(schema, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _collect_single(env, seed: int, scenario: Any) -> Episodes:
     schema = schema_of(env)
+    check_signal_window(env.observation_space, schema)
     K = schema.decision_interval
     signals, modes = _allocate(schema, 1)
     obs, info = env.reset(seed=int(seed), options={"faults": scenario})
@@ -86,6 +97,7 @@ def _collect_single(env, seed: int, scenario: Any) -> Episodes:
 
 def _collect_vector(vec, seeds: Sequence[int], scenarios: list[Any]) -> Episodes:
     schema = schema_of(vec)
+    check_signal_window(vec.single_observation_space, schema)
     n, K, T = len(seeds), schema.decision_interval, schema.episode_length
     signals, modes = _allocate(schema, n)
     obs, info = vec.reset(seed=[int(s) for s in seeds], options={"faults": scenarios})

@@ -116,3 +116,8 @@ def test_bad_parameters():
         CusumDiagnoser(false_alarm_rate=2)
     with pytest.raises(ValueError, match="window must be a positive integer"):
         CusumDiagnoser(window=0)
+
+
+def test_refuses_an_env_without_signal_observations():
+    with pytest.raises(ValueError, match=r"observations have shape \(96, 128, 3\).*needs signal observations"):
+        CusumDiagnoser().fit("fdd_envs/IntruderWall-v0")
