@@ -1,0 +1,105 @@
+"""The oracle bound of DESIGN section 4: the shortest detection delay a false-alarm rate allows.
+
+For a residual of i.i.d. Gaussian noise and a known mean shift the matched CUSUM is optimal
+(Lorden, Moustakides); its delay at average run length ``gamma`` follows from Siegmund's
+approximation (``agents.stats``). A vector shift ``d`` in noise of covariance ``Sigma`` is the
+scalar case with ``theta = sqrt(d^T Sigma^-1 d)`` (the log-likelihood ratio's increments have
+mean ``theta^2 / 2`` and variance ``theta^2``). A transient signature ``d_k`` (a plant's
+response to a fault) is detected no sooner than the first ``n`` with
+``sum_{k<=n} 0.5 d_k^T Sigma^-1 d_k >= log gamma``.
+
+Delays here are *run lengths*: samples seen from the onset up to and including the alarm, so a
+detection delay ``D`` of ``benchmarks.metrics`` (0 at the onset sample) is ``D + 1`` samples.
+
+The oracle knows the plant, the fault and its onset's signature: the signature of a scenario is
+the difference of the noise-free faulty run and its fault-free twin (the same seed gives the same
+excitation), and the noise is the env's white measurement noise, ``Sigma = diag(sigma_s^2)``.
+Knowing the true input makes it a bound, not an achievable rate.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents.stats import cusum_threshold, siegmund_arl
+from fdd_envs import FaultSpec, schema_of
+from fdd_envs.core.noise import signal_sigmas
+
+
+def _check_gamma(gamma: float) -> float:
+    if not gamma > 1:
+        raise ValueError(f"gamma (the in-control average run length) must be > 1, got {gamma!r}")
+    return float(gamma)
+
+
+def shift_run_length(theta: float, gamma: float) -> float:
+    """Mean samples to alarm of the matched CUSUM for a shift of ``theta`` noise sigmas at ARL0 ``gamma``."""
+    gamma = _check_gamma(gamma)
+    if not theta > 0:
+        raise ValueError(f"theta (shift / sigma) must be > 0, got {theta!r}")
+    k = theta / 2
+    return siegmund_arl(theta, k, cusum_threshold(k, gamma))
+
+
+def vector_run_length(d: np.ndarray, sigma: np.ndarray, gamma: float) -> float:
+    """:func:`shift_run_length` for a constant vector shift ``d`` in noise of covariance ``sigma`` (m, m)."""
+    d = np.asarray(d, dtype=np.float64)
+    theta = float(np.sqrt(d @ np.linalg.solve(np.asarray(sigma, dtype=np.float64), d)))
+    return shift_run_length(theta, gamma)
+
+
+def transient_run_length(info: np.ndarray, gamma: float) -> int | None:
+    """Samples until the cumulative information ``info`` (non-decreasing, from the onset) reaches
+    ``log gamma``; ``None`` if it never does within the fault."""
+    gamma = _check_gamma(gamma)
+    hit = np.flatnonzero(np.asarray(info) >= np.log(gamma))
+    return int(hit[0]) + 1 if len(hit) else None
+
+
+def signature_information(
+    env_id: str, env_kwargs: dict[str, Any], scenario: Sequence[FaultSpec], seed: int
+) -> tuple[np.ndarray, int]:
+    """Cumulative information ``sum_k 0.5 d_k^T Sigma^-1 d_k`` over the fault window of ``scenario``.
+
+    Returns the curve (one value per sample from the first onset to the end of the last fault)
+    and the first onset. The noise is that of ``env_kwargs`` (its ``snr_db``); the runs are noise-free.
+    """
+    quiet = {**env_kwargs, "snr_db": None, "decision_interval": 1, "window": None}
+    env = gym.make(env_id, disable_env_checker=True, **quiet)
+    try:
+        schema = schema_of(env)
+        noisy = gym.make(env_id, disable_env_checker=True, **env_kwargs)
+        sigmas = signal_sigmas(schema.signals, noisy.unwrapped.config.get("snr_db"))
+        noisy.close()
+        healthy, _ = _noise_free(env, [], seed)
+        faulty, resolved = _noise_free(env, list(scenario), seed)
+    finally:
+        env.close()
+    if not resolved:
+        raise ValueError("signature_information needs a scenario with at least one fault")
+    onset, end = min(s.onset for s in resolved), max(s.end for s in resolved)
+    n = min(len(faulty), len(healthy), end)  # a run may stop early when the plant fails
+    d = (faulty[:n] - healthy[:n])[onset:]
+    seen = sigmas > 0  # noise-free signals: the oracle would see any change at once
+    if not seen.all() and np.any(np.abs(d[:, ~seen]) > 0):
+        return np.full(len(d), np.inf), onset
+    step = 0.5 * np.sum((d[:, seen] / sigmas[seen]) ** 2, axis=1)
+    return np.cumsum(step), onset
+
+
+def _noise_free(env: gym.Env, faults: list[FaultSpec], seed: int) -> tuple[np.ndarray, tuple[FaultSpec, ...]]:
+    """Signals ``(T, S)`` of one run with decision interval 1 (labels all healthy)."""
+    schema = schema_of(env)
+    obs, info = env.reset(seed=seed, options={"faults": faults})
+    rows = [obs[-1]]
+    action = np.zeros(len(schema.components), np.int64)
+    while True:
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            break
+        rows.append(obs[-1])
+    return np.asarray(rows, dtype=np.float64), tuple(info["scenario"])

@@ -1,0 +1,230 @@
+"""A sweep: the grid of tasks (envs x agents x SNR x magnitudes x faults x seeds) and how one runs.
+
+Everything a result depends on is in :class:`Settings` (the store's manifest); the backend and the
+worker count are not, because no task reads anything but its own description and its trained
+diagnoser:
+
+- evaluation seeds come from one root ``numpy.random.SeedSequence``; seed ``i`` is the same for
+  every env, agent, SNR and fault (common random numbers: the agents see the same episodes);
+- a diagnoser is trained once per (env, agent variant, env settings, training SNR, budget) by
+  :func:`train_job`, which returns it pickled; every task unpickles its own fresh copy, so the
+  diagnoser's state never carries from one task to the next (the order tasks run in is free);
+- an ``oracle`` task per faulty scenario and seed computes the signature information of
+  :mod:`benchmarks.oracle` (agent-independent, so once, not per agent).
+
+Magnitudes are relative: ``X`` gives each mode ``neutral + X (default - neutral)``, so ``1`` is
+the env's default magnitude and ``0.5`` half its deviation from no fault.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import itertools
+import json
+import pickle
+import time
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import fdd_envs
+from agents import TRAIN_SEED_BASE, Budget
+from agents.registry import diagnoser_class
+from benchmarks.runner import DiagnoserError, run_episode, train
+from benchmarks.table import scenario_name
+from fdd_envs import FaultSpec, schema_of
+from fdd_envs.core.faults import parse_fault_list
+
+
+@dataclass(frozen=True)
+class Settings:
+    """What a sweep's results depend on (written to, and checked against, the store's manifest)."""
+
+    envs: tuple[str, ...] = ("fdd_envs/SeriesPlant-v0",)
+    agents: tuple[str, ...] = ("cusum",)
+    snrs: tuple[float | None, ...] = (None,)  # None: the env's default
+    magnitudes: tuple[float, ...] = (1.0,)  # relative to each mode's default
+    faults: str = "all"
+    seeds: int = 5
+    root_seed: int = 0
+    env_params: dict[str, Any] = field(default_factory=dict)
+    agent_params: dict[str, Any] = field(default_factory=dict)  # to every agent that takes them
+    agent_grid: dict[str, list[Any]] = field(default_factory=dict)  # one variant per combination
+    train_snr: float | None = None  # None: train at each evaluation SNR
+    budget: int | None = None  # training episodes; None: the diagnoser's default
+    oracle: bool = True
+
+    def to_dict(self) -> dict[str, Any]:
+        return json.loads(json.dumps(asdict(self)))
+
+
+@dataclass(frozen=True)
+class TrainJob:
+    """Fit one diagnoser; ``key`` names it for the tasks that use it."""
+
+    key: str
+    agent: str
+    params: dict[str, Any]
+    env: str
+    env_kwargs: dict[str, Any]
+    budget: int | None
+
+
+@dataclass(frozen=True)
+class Task:
+    """One episode of one agent variant (``kind="episode"``) or one oracle signature (``"oracle"``)."""
+
+    kind: str
+    env: str
+    agent: str | None  # variant label, e.g. cusum[false_alarm_rate=0.001]; None for the oracle
+    train_key: str | None
+    snr: float | None
+    magnitude: float | None  # None for the fault-free scenario
+    scenario: tuple[FaultSpec, ...]
+    seed_index: int
+    seed: int
+    env_kwargs: dict[str, Any]
+
+    @property
+    def scenario_name(self) -> str:
+        return scenario_name(self.scenario)
+
+    @property
+    def id(self) -> str:
+        """Stable over runs and machines: a hash of what the task is."""
+        ident = [self.kind, self.env, self.agent, self.snr, self.magnitude, self.scenario_name, self.seed_index]
+        return hashlib.sha1(json.dumps(ident).encode()).hexdigest()[:16]
+
+
+def eval_seeds(root_seed: int, n: int) -> list[int]:
+    """``n`` distinct episode seeds from ``SeedSequence(root_seed)``, all below the training seeds."""
+    if n < 1:
+        raise ValueError(f"seeds must be >= 1, got {n}")
+    words = np.random.SeedSequence(root_seed).generate_state(4 * n + 16, np.uint32)
+    return list(dict.fromkeys(int(w) % TRAIN_SEED_BASE for w in words))[:n]
+
+
+def _accepted(agent: str) -> set[str]:
+    """Named constructor arguments of a diagnoser (not ``**kwargs``)."""
+    params = inspect.signature(diagnoser_class(agent).__init__).parameters.values()
+    return {p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY) and p.name != "self"}
+
+
+def variants(settings: Settings) -> list[tuple[str, str, dict[str, Any]]]:
+    """``(label, agent, params)`` per agent variant: each agent takes the params it accepts."""
+    out, used = [], set()
+    for agent in settings.agents:
+        takes = _accepted(agent)
+        fixed = {k: v for k, v in settings.agent_params.items() if k in takes}
+        grid = {k: v for k, v in settings.agent_grid.items() if k in takes}
+        used |= set(fixed) | set(grid)
+        for combo in itertools.product(*grid.values()):
+            chosen = dict(zip(grid, combo, strict=True))
+            label = agent + (f"[{','.join(f'{k}={v}' for k, v in chosen.items())}]" if chosen else "")
+            out.append((label, agent, {**fixed, **chosen}))
+    unused = (set(settings.agent_params) | set(settings.agent_grid)) - used
+    if unused:
+        raise ValueError(f"agent parameters {sorted(unused)} are taken by none of the agents {list(settings.agents)}")
+    return out
+
+
+def scaled_fault(spec: FaultSpec, scale: float, schema: Any) -> FaultSpec:
+    """``spec`` at ``scale`` times its mode's default deviation from neutral."""
+    mode = schema.component(spec.component).fault(spec.mode)
+    value = mode.neutral + scale * (mode.default - mode.neutral)
+    if not mode.low <= value <= mode.high:
+        raise ValueError(
+            f"--magnitude {scale} gives {spec.component}.{spec.mode} magnitude {value:g}, outside "
+            f"[{mode.low:g}, {mode.high:g}] {mode.unit}".rstrip()
+        )
+    return replace(spec, magnitude=float(value))
+
+
+def build_grid(settings: Settings) -> tuple[dict[str, TrainJob], list[Task]]:
+    """The training jobs (by key) and every task of the sweep, in a fixed order."""
+    if not settings.magnitudes:
+        raise ValueError("give at least one --magnitude")
+    seeds = eval_seeds(settings.root_seed, settings.seeds)
+    agent_variants = variants(settings)
+    jobs: dict[str, TrainJob] = {}
+    tasks: list[Task] = []
+    for env_id in settings.envs:
+        if env_id not in gym.registry:
+            raise ValueError(f"unknown env {env_id!r}; known: {', '.join(fdd_envs.ENV_IDS)}")
+        for snr in settings.snrs:
+            env_kwargs = dict(settings.env_params) | ({} if snr is None else {"snr_db": snr})
+            probe = gym.make(env_id, disable_env_checker=True, **env_kwargs)  # checks the env arguments
+            schema = schema_of(probe)
+            probe.close()
+            faults = parse_fault_list(settings.faults, schema)
+            scenarios: list[tuple[float | None, tuple[FaultSpec, ...]]] = [(None, ())]
+            scenarios += [(m, (scaled_fault(f, m, schema),)) for m in settings.magnitudes for f in faults]
+            train_kwargs = dict(settings.env_params) | (
+                {"snr_db": settings.train_snr} if settings.train_snr is not None else env_kwargs
+            )
+            for label, agent, params in agent_variants:
+                ident = [env_id, agent, params, train_kwargs, settings.budget]
+                key = hashlib.sha1(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
+                jobs.setdefault(key, TrainJob(key, agent, params, env_id, train_kwargs, settings.budget))
+                for (magnitude, scenario), (i, seed) in itertools.product(scenarios, enumerate(seeds)):
+                    tasks.append(Task("episode", env_id, label, key, snr, magnitude, scenario, i, seed, env_kwargs))
+            if settings.oracle:
+                for (magnitude, scenario), (i, seed) in itertools.product(scenarios[1:], enumerate(seeds)):
+                    tasks.append(Task("oracle", env_id, None, None, snr, magnitude, scenario, i, seed, env_kwargs))
+    ids = [t.id for t in tasks]
+    if len(set(ids)) != len(ids):
+        raise ValueError("the sweep lists a task twice (a repeated --env, --agent, --snr or --magnitude?)")
+    return jobs, tasks
+
+
+# -- running (in whichever process the backend chooses) --------------------------------------
+
+INFO_CAP = float(np.log(1e15))  # oracle curves are kept up to ARL0 1e15
+_ENVS: dict[str, gym.Env] = {}  # per process: one env per (id, kwargs), reused by its tasks
+
+
+def train_job(job: TrainJob) -> dict[str, Any]:
+    """Fit the diagnoser; ``{"status": "done", "blob": pickled diagnoser, "seconds"}`` or failed."""
+    try:
+        budget = Budget(episodes=job.budget)
+        trained = train(job.agent, job.env, job.env_kwargs, budget, job.params)
+        return {"status": "done", "blob": pickle.dumps(trained.diagnoser), "seconds": trained.train_seconds}
+    except Exception as exc:  # recorded against every task that needs it
+        return {"status": "failed", "error": f"training {job.agent} failed: {exc}"}
+
+
+def run_task(task: Task, blob: bytes | None) -> dict[str, Any]:
+    """Play or compute one task; never raises for a diagnoser's failure (it is recorded)."""
+    t0 = time.perf_counter()
+    try:
+        if task.kind == "oracle":
+            from benchmarks.oracle import signature_information
+
+            info, onset = signature_information(task.env, task.env_kwargs, task.scenario, task.seed)
+            reach = np.flatnonzero(info >= INFO_CAP)
+            info = info[: reach[0] + 1] if len(reach) else info  # no false-alarm rate needs more
+            result = {"onset": onset, "info": [float(f"{x:.6g}") for x in info]}
+        else:
+            assert blob is not None, "an episode task needs its trained diagnoser"
+            diagnoser = pickle.loads(blob)  # a fresh copy: no state from other tasks
+            name = json.dumps([task.env, task.env_kwargs], sort_keys=True)
+            env = _ENVS.get(name)
+            if env is None:
+                env = _ENVS[name] = gym.make(task.env, disable_env_checker=True, **task.env_kwargs)
+            record = run_episode(env, diagnoser, task.scenario, task.seed)
+            result = {
+                "scenario": [s.to_dict() for s in record.scenario],
+                "length": record.length,
+                "warmup": schema_of(env).warmup,
+                "scores": [asdict(s) for s in record.scores],
+                "env_seconds": record.env_seconds,
+                "diagnose_seconds": record.diagnose_seconds,
+            }
+        result["status"] = "done"
+    except (DiagnoserError, ValueError) as exc:
+        result = {"status": "failed", "error": str(exc)}
+    result["task_seconds"] = time.perf_counter() - t0
+    return result
