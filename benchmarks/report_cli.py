@@ -1,2 +1,136 @@
-"""placeholder"""
-def add_parser(sub): pass
+"""``fdd-bench report DIR`` (markdown and PNG of a sweep) and ``fdd-bench compare DIR1 DIR2``."""
+
+from __future__ import annotations
+
+import argparse
+import re
+from pathlib import Path
+
+from benchmarks.report import Sweep, fault_table, markdown_table, smallest_detectable
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    report = sub.add_parser("report", help="markdown tables and PNG plots of a sweep folder")
+    report.set_defaults(func=cmd_report)
+    report.add_argument("folder", type=Path, metavar="DIR", help="a folder written by fdd-bench sweep")
+    report.add_argument("--out", type=Path, default=None, metavar="DIR", help="where to write (default DIR/report)")
+    compare = sub.add_parser("compare", help="two sweeps side by side (per env, agent, SNR, magnitude and fault)")
+    compare.set_defaults(func=cmd_compare)
+    compare.add_argument("folders", type=Path, nargs=2, metavar="DIR")
+    compare.add_argument("--out", type=Path, default=None, metavar="FILE", help="also write the markdown here")
+
+
+def _slug(*parts: object) -> str:
+    return re.sub(r"[^A-Za-z0-9.=-]+", "_", "-".join(str(p) for p in parts)).strip("_")
+
+
+def _snr(snr: float | None) -> str:
+    return "default SNR" if snr is None else f"SNR {snr:g} dB"
+
+
+def write_report(folder: Path, out: Path) -> Path:
+    """Write ``report.md`` and its PNGs to ``out``; returns the markdown's path."""
+    from benchmarks.report_plots import magnitude_plot, mse_bars, trade_off_plot
+
+    sweep = Sweep(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    groups = sorted(sweep.runs, key=lambda g: (g[0], g[2] is not None, g[2] or 0, g[1]))
+    envs = list(dict.fromkeys(g[0] for g in groups))
+    snrs = {env: list(dict.fromkeys(g[2] for g in groups if g[0] == env)) for env in envs}
+    s = sweep.settings
+    lines = [
+        f"# Sweep report: {folder}",
+        "",
+        f"Envs {', '.join(s['envs'])}; agents {', '.join(s['agents'])}; {s['seeds']} seeds (root {s['root_seed']}); "
+        f"magnitudes x{', x'.join(f'{m:g}' for m in s['magnitudes'])}; env parameters {s['env_params'] or 'default'}.",
+        "Delays in samples; `delay / oracle` is the median of each run's detection run length over the oracle "
+        "bound's at the variant's false-alarm rate (`<=`: no false alarm seen, an upper bound).",
+        "",
+    ]
+    if sweep.failed:
+        lines += [f"**{len(sweep.failed)} tasks failed**, e.g. `{sweep.failed[0]['error']}`", ""]
+    for env in envs:
+        lines.append(f"## {env}")
+        for snr in snrs[env]:
+            for magnitude in sweep.magnitudes:
+                for group in (g for g in groups if g[0] == env and g[2] == snr):
+                    rows = fault_table(sweep, group, magnitude)
+                    lines += [
+                        f"### {group[1]}, {_snr(snr)}, magnitude x{magnitude:g}",
+                        "",
+                        markdown_table(rows, exact=sweep.gamma(group)[1]),
+                        "",
+                    ]
+                png = trade_off_plot(sweep, env, snr, magnitude, out / f"tradeoff-{_slug(env, snr, magnitude)}.png")
+                if png:
+                    lines += [f"![delay vs false-alarm rate]({png.name})", ""]
+            png = magnitude_plot(sweep, env, snr, out / f"magnitude-{_slug(env, snr)}.png")
+            if png:
+                lines += [f"![delay and accuracy vs magnitude]({png.name})", ""]
+                lines += [f"Smallest magnitude (x default) detected in every run, {_snr(snr)}:", ""]
+                table = {g[1]: smallest_detectable(sweep, g) for g in groups if g[0] == env and g[2] == snr}
+                names = list(dict.fromkeys(n for v in table.values() for n in v))
+                lines += ["| agent | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+                for agent, found in table.items():
+                    lines.append(f"| {agent} | " + " | ".join("ND" if found.get(n) is None else f"{found[n]:g}" for n in names) + " |")
+                lines.append("")
+        for magnitude in sweep.magnitudes:
+            png = mse_bars(sweep, env, magnitude, out / f"mse-{_slug(env, magnitude)}.png")
+            if png:
+                lines += [f"![mean squared delay and error]({png.name})", ""]
+    path = out / "report.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from rich.console import Console
+
+    path = write_report(args.folder, args.out or args.folder / "report")
+    Console(stderr=True).print(f"wrote {path} and its figures")
+    return 0
+
+
+def compare_markdown(a: Path, b: Path) -> str:
+    """Both sweeps' rows side by side where env, agent, SNR, magnitude and fault match."""
+    sweeps = Sweep(a), Sweep(b)
+    lines = [
+        f"A = {a}, B = {b}",
+        "",
+        "| env | agent | SNR | magnitude | fault | detected A / B | delay A / B | accuracy % A / B | false-alarm rate A / B |",
+        "|" + "---|" * 9,
+    ]
+    for group in sorted(set(sweeps[0].runs) & set(sweeps[1].runs), key=str):
+        for magnitude in sorted(set(sweeps[0].magnitudes) & set(sweeps[1].magnitudes)):
+            ra, rb = (
+                {r["scenario"]: r for r in fault_table(s, group, magnitude)} for s in sweeps
+            )
+            for name in (n for n in ra if n in rb):
+                x, y = ra[name], rb[name]
+                rate = f"{x['false_alarm_rate'] or 0:.2e} / {y['false_alarm_rate'] or 0:.2e}"
+                if name == "healthy":
+                    cells = ["-", "-", "-", rate]
+                else:
+                    cells = [
+                        f"{x['detected_runs']}/{x['runs']} / {y['detected_runs']}/{y['runs']}",
+                        f"{_num(x['detection_delay'])} / {_num(y['detection_delay'])}",
+                        f"{x['diagnostic_accuracy']:.1f} / {y['diagnostic_accuracy']:.1f}",
+                        rate,
+                    ]
+                lines.append(f"| {group[0]} | {group[1]} | {_snr(group[2])} | x{magnitude:g} | {name} | " + " | ".join(cells) + " |")
+    if len(lines) == 4:
+        raise ValueError(f"{a} and {b} share no env, agent and SNR to compare")
+    return "\n".join(lines)
+
+
+def _num(value: float | None) -> str:
+    return "ND" if value is None else f"{value:.1f}"
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    text = compare_markdown(*args.folders)
+    print(text)
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text)
+    return 0
