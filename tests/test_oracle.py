@@ -1,0 +1,92 @@
+"""The oracle bound against a Monte Carlo matched CUSUM, and the signature of a known fault."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.stats import cusum_threshold
+from benchmarks.oracle import shift_run_length, signature_information, transient_run_length, vector_run_length
+from fdd_envs import FaultSpec
+
+SERIES = "fdd_envs/SeriesPlant-v0"
+
+
+def mc_run_length(theta: float, h: float, mu: float, runs: int, rng: np.random.Generator, limit: int = 100_000) -> float:
+    """Mean samples to alarm of the one-sided CUSUM (k = theta/2, threshold h) on N(mu, 1) data."""
+    k = theta / 2
+    g = np.zeros(runs)
+    stop = np.zeros(runs, np.int64)
+    alive = np.ones(runs, bool)
+    for n in range(1, limit):
+        g[alive] = np.maximum(0.0, g[alive] + rng.standard_normal(alive.sum()) + mu - k)
+        hit = alive & (g > h)
+        stop[hit] = n
+        alive &= ~hit
+        if not alive.any():
+            break
+    assert not alive.any()
+    return float(stop.mean())
+
+
+@pytest.mark.parametrize(("theta", "gamma"), [(1.0, 200.0), (0.5, 200.0), (2.0, 1000.0)])
+def test_shift_bound_matches_monte_carlo_cusum(theta, gamma):
+    rng = np.random.default_rng(1)
+    h = cusum_threshold(theta / 2, gamma)
+    arl0 = mc_run_length(theta, h, 0.0, 4000, rng)
+    delay = mc_run_length(theta, h, theta, 20000, rng)
+    assert arl0 == pytest.approx(gamma, rel=0.06)  # 4000 runs: ~1.6% standard error
+    assert shift_run_length(theta, gamma) == pytest.approx(delay, rel=0.03)
+
+
+def test_vector_bound_is_the_likelihood_ratio_cusum():
+    d, cov = np.array([0.3, -0.2]), np.array([[0.04, 0.01], [0.01, 0.09]])
+    theta = float(np.sqrt(d @ np.linalg.solve(cov, d)))
+    assert vector_run_length(d, cov, 500.0) == pytest.approx(shift_run_length(theta, 500.0))
+    # Monte Carlo: the CUSUM of the log-likelihood ratio of N(d, cov) against N(0, cov).
+    rng = np.random.default_rng(2)
+    w, runs = np.linalg.solve(cov, d), 20000
+    h = cusum_threshold(theta / 2, 500.0)
+    chol = np.linalg.cholesky(cov)
+    g, stop, alive = np.zeros(runs), np.zeros(runs, np.int64), np.ones(runs, bool)
+    for n in range(1, 10_000):
+        x = d + rng.standard_normal((alive.sum(), 2)) @ chol.T
+        g[alive] = np.maximum(0.0, g[alive] + (x @ w - 0.5 * d @ w) / theta)  # unit-variance LLR
+        hit = alive & (g > h)
+        stop[hit], alive = n, alive & ~hit
+        if not alive.any():
+            break
+    assert vector_run_length(d, cov, 500.0) == pytest.approx(stop.mean(), rel=0.03)
+
+
+def test_transient_run_length_hand_computed():
+    info = np.cumsum(np.full(50, 0.5))  # 0.5 nats a sample
+    assert transient_run_length(info, np.exp(3.0)) == 6  # 6 * 0.5 = 3
+    assert transient_run_length(info, np.exp(3.01)) == 7
+    assert transient_run_length(info, np.exp(30.0)) is None  # never within the fault
+    with pytest.raises(ValueError, match="gamma .* must be > 1, got 0.5"):
+        transient_run_length(info, 0.5)
+    with pytest.raises(ValueError, match="theta .* must be > 0, got 0"):
+        shift_run_length(0, 100.0)
+
+
+def test_signature_of_an_output_bias_is_a_constant_shift():
+    # A tf2 bias adds b to y2 only, at once: 0.5 (b / sigma_y2)^2 nats a sample from the onset.
+    b, snr = 0.1, 40.0
+    sigma = (16 / 3) * 10 ** (-snr / 20)  # y2 full scale: the DC gain 5.33
+    kwargs = {"snr_db": snr, "episode_length": 300}
+    info, onset = signature_information(SERIES, kwargs, [FaultSpec("tf2", "bias", onset=100, duration=50, magnitude=b)], 3)
+    assert onset == 100 and len(info) == 50
+    np.testing.assert_allclose(np.diff(info, prepend=0.0), 0.5 * (b / sigma) ** 2, rtol=1e-4)  # float32 observations
+    # then the bound is the first n with n * I >= log gamma
+    assert transient_run_length(info, 1e4) == int(np.ceil(np.log(1e4) / (0.5 * (b / sigma) ** 2)))
+
+
+def test_signature_of_a_tf1_gain_grows_with_the_input():
+    kwargs = {"snr_db": 60.0, "episode_length": 300}
+    small, _ = signature_information(SERIES, kwargs, [FaultSpec("tf1", "gain", onset=100, magnitude=1.05)], 0)
+    large, _ = signature_information(SERIES, kwargs, [FaultSpec("tf1", "gain", onset=100, magnitude=1.2)], 0)
+    assert np.all(np.diff(small) >= 0)
+    np.testing.assert_allclose(large, 16 * small, rtol=1e-4)  # the signature is linear in (g - 1)
+    with pytest.raises(ValueError, match="at least one fault"):
+        signature_information(SERIES, kwargs, [], 0)
