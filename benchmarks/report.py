@@ -83,7 +83,9 @@ class Sweep:
                 env_seconds=res["env_seconds"],
                 scores=[ComponentScore(**s) for s in res["scores"]],
             )
-            self.runs[(r["env"], r["agent"], r["snr"])][r["scenario"]].append(Run(r["magnitude"], r["seed_index"], record))
+            self.runs[(r["env"], r["agent"], r["snr"])][r["scenario"]].append(
+                Run(r["magnitude"], r["seed_index"], record)
+            )
         self._schemas: dict[str, PlantSchema] = {}
 
     def schema(self, env_id: str) -> PlantSchema:
@@ -151,7 +153,9 @@ def markdown_table(rows: Sequence[dict[str, Any]], exact: bool = True) -> str:
         fps = ", ".join(row["false_positives"]) or "-"
         if row["mode"] == "healthy":
             arl = f"> {row['healthy_samples']}" if row["arl0"] is None else f"{row['arl0']:.0f}"
-            lines.append(f"| healthy | - | false-alarm rate {row['false_alarm_rate']:.2e} | ARL0 {arl} | - | {fps} | - |")
+            lines.append(
+                f"| healthy | - | false-alarm rate {row['false_alarm_rate']:.2e} | ARL0 {arl} | - | {fps} | - |"
+            )
             continue
         spread = row["detection_delay_range"]
         delay = _num(row["detection_delay"]) + (f" [{spread[0]}-{spread[1]}]" if spread else "")
@@ -175,7 +179,9 @@ def mse_by_seed(sweep: Sweep, group: Group, magnitude: float) -> tuple[np.ndarra
     return values[:, 0], values[:, 1]
 
 
-def trade_off(sweep: Sweep, env: str, snr: float | None, magnitude: float) -> dict[str, list[tuple[float, float, bool]]]:
+def trade_off(
+    sweep: Sweep, env: str, snr: float | None, magnitude: float
+) -> dict[str, list[tuple[float, float, bool]]]:
     """Per agent (variants pooled by base name): ``(false-alarm rate, mean run length, exact)`` per variant.
 
     The run length is ``delay + 1`` (ND: the fault duration), averaged over faults and seeds; a
@@ -186,7 +192,9 @@ def trade_off(sweep: Sweep, env: str, snr: float | None, magnitude: float) -> di
         if group[0] != env or group[2] != snr:
             continue
         lengths = [
-            r.duration if r.delay is None else r.delay + 1 for runs in sweep.fault_runs(group, magnitude).values() for r in runs
+            r.duration if r.delay is None else r.delay + 1
+            for runs in sweep.fault_runs(group, magnitude).values()
+            for r in runs
         ]
         if not lengths:
             continue
@@ -201,7 +209,9 @@ def oracle_curve(sweep: Sweep, env: str, snr: float | None, magnitude: float, ra
     for (e, s, m, name, _), info in sweep.oracle.items():
         if e != env or s != snr or m != magnitude:
             continue
-        duration = next((r.duration for g, by in sweep.runs.items() if g[0] == env for r in by.get(name, [])), len(info))
+        duration = next(
+            (r.duration for g, by in sweep.runs.items() if g[0] == env for r in by.get(name, [])), len(info)
+        )
         curves.append([transient_run_length(info, 1.0 / q) or duration for q in rates])
     return np.mean(curves, axis=0) if curves else None
 
@@ -212,6 +222,8 @@ def smallest_detectable(sweep: Sweep, group: Group) -> dict[str, float | None]:
     for name, runs in sweep.runs[group].items():
         if name == "healthy":
             continue
-        ok = [m for m in sorted({r.magnitude for r in runs}) if all(r.delay is not None for r in runs if r.magnitude == m)]
+        ok = [
+            m for m in sorted({r.magnitude for r in runs}) if all(r.delay is not None for r in runs if r.magnitude == m)
+        ]
         out[name] = ok[0] if ok else None
     return out

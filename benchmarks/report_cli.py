@@ -72,7 +72,11 @@ def write_report(folder: Path, out: Path) -> Path:
                 names = list(dict.fromkeys(n for v in table.values() for n in v))
                 lines += ["| agent | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
                 for agent, found in table.items():
-                    lines.append(f"| {agent} | " + " | ".join("ND" if found.get(n) is None else f"{found[n]:g}" for n in names) + " |")
+                    lines.append(
+                        f"| {agent} | "
+                        + " | ".join("ND" if found.get(n) is None else f"{found[n]:g}" for n in names)
+                        + " |"
+                    )
                 lines.append("")
         for magnitude in sweep.magnitudes:
             png = mse_bars(sweep, env, magnitude, out / f"mse-{_slug(env, magnitude)}.png")
@@ -102,9 +106,7 @@ def compare_markdown(a: Path, b: Path) -> str:
     ]
     for group in sorted(set(sweeps[0].runs) & set(sweeps[1].runs), key=str):
         for magnitude in sorted(set(sweeps[0].magnitudes) & set(sweeps[1].magnitudes)):
-            ra, rb = (
-                {r["scenario"]: r for r in fault_table(s, group, magnitude)} for s in sweeps
-            )
+            ra, rb = ({r["scenario"]: r for r in fault_table(s, group, magnitude)} for s in sweeps)
             for name in (n for n in ra if n in rb):
                 x, y = ra[name], rb[name]
                 rate = f"{x['false_alarm_rate'] or 0:.2e} / {y['false_alarm_rate'] or 0:.2e}"
@@ -117,7 +119,11 @@ def compare_markdown(a: Path, b: Path) -> str:
                         f"{x['diagnostic_accuracy']:.1f} / {y['diagnostic_accuracy']:.1f}",
                         rate,
                     ]
-                lines.append(f"| {group[0]} | {group[1]} | {_snr(group[2])} | x{magnitude:g} | {name} | " + " | ".join(cells) + " |")
+                lines.append(
+                    f"| {group[0]} | {group[1]} | {_snr(group[2])} | x{magnitude:g} | {name} | "
+                    + " | ".join(cells)
+                    + " |"
+                )
     if len(lines) == 4:
         raise ValueError(f"{a} and {b} share no env, agent and SNR to compare")
     return "\n".join(lines)

@@ -30,7 +30,11 @@ def mse_bars(sweep: Sweep, env: str, magnitude: float, path: Path) -> Path | Non
         for which, ax in enumerate(axes):
             means, stds = [], []
             for snr in snrs:
-                values = mse_by_seed(sweep, (env, agent, snr), magnitude)[which] if (env, agent, snr) in sweep.runs else np.array([])
+                values = (
+                    mse_by_seed(sweep, (env, agent, snr), magnitude)[which]
+                    if (env, agent, snr) in sweep.runs
+                    else np.array([])
+                )
                 means.append(values.mean() if len(values) else np.nan)
                 stds.append(values.std() if len(values) else 0.0)
             ax.bar(np.arange(len(snrs)) + a * width, means, width, yerr=stds, capsize=3, label=agent)
@@ -85,7 +89,9 @@ def magnitude_plot(sweep: Sweep, env: str, snr: float | None, path: Path) -> Pat
         for j, name in enumerate(names):
             runs = sweep.runs[group].get(name, [])
             mags = sorted({r.magnitude for r in runs})
-            delay = [np.median([r.duration if r.delay is None else r.delay for r in runs if r.magnitude == m]) for m in mags]
+            delay = [
+                np.median([r.duration if r.delay is None else r.delay for r in runs if r.magnitude == m]) for m in mags
+            ]
             acc = [np.mean([r.accuracy for r in runs if r.magnitude == m]) for m in mags]
             axes[0, j].plot(mags, delay, "o-", label=group[1])
             axes[1, j].plot(mags, acc, "o-", label=group[1])

@@ -8,6 +8,7 @@ folder started with other settings is refused rather than mixed.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import platform
 import sqlite3
@@ -35,10 +36,8 @@ def versions() -> dict[str, str]:
     """Versions of what produced the results (recorded, not compared)."""
     out = {"python": platform.python_version()}
     for dist in ("fdd-bench", "numpy", "scipy", "gymnasium", "torch"):
-        try:
+        with contextlib.suppress(metadata.PackageNotFoundError):
             out[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            pass
     return out
 
 
@@ -62,7 +61,11 @@ class SweepStore:
                     self.db.execute("INSERT INTO manifest VALUES ('versions', ?)", (json.dumps(versions()),))
                     self.db.execute("INSERT INTO manifest VALUES ('started', ?)", (json.dumps(time.time()),))
             elif stored != settings:
-                diff = [f"{k}: {stored.get(k)!r} there, {settings.get(k)!r} now" for k in settings if stored.get(k) != settings.get(k)]
+                diff = [
+                    f"{k}: {stored.get(k)!r} there, {settings.get(k)!r} now"
+                    for k in settings
+                    if stored.get(k) != settings.get(k)
+                ]
                 self.db.close()
                 raise ValueError(
                     f"{self.folder} holds a sweep started with other settings ({'; '.join(diff)}); "
@@ -90,7 +93,11 @@ class SweepStore:
 
     def rows(self, kind: str | None = None) -> Iterator[dict[str, Any]]:
         """Every stored task as a dict of its columns, ``result`` parsed, in a stable order."""
-        query = "SELECT * FROM tasks" + (" WHERE kind = ?" if kind else "") + " ORDER BY env, agent, snr, magnitude, scenario, seed_index"
+        query = (
+            "SELECT * FROM tasks"
+            + (" WHERE kind = ?" if kind else "")
+            + " ORDER BY env, agent, snr, magnitude, scenario, seed_index"
+        )
         cursor = self.db.execute(query, (kind,) if kind else ())
         names = [c[0] for c in cursor.description]
         for values in cursor:

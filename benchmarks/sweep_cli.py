@@ -36,8 +36,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sweep", help="run a grid of envs x agents x SNR x magnitudes x faults x seeds into a folder")
     p.set_defaults(func=cmd_sweep)
     p.add_argument("--env", nargs="+", default=["fdd_envs/SeriesPlant-v0"], metavar="ID", help="env ids")
-    p.add_argument("--agent", nargs="+", default=["cusum"], metavar="NAME", help="diagnosers (short name or module:Class)")
-    p.add_argument("--snr", nargs="+", type=float, default=None, metavar="DB", help="SNRs in dB (env default if left out)")
+    p.add_argument(
+        "--agent", nargs="+", default=["cusum"], metavar="NAME", help="diagnosers (short name or module:Class)"
+    )
+    p.add_argument(
+        "--snr", nargs="+", type=float, default=None, metavar="DB", help="SNRs in dB (env default if left out)"
+    )
     p.add_argument(
         "--magnitude",
         nargs="+",
@@ -51,7 +55,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--root-seed", type=int, default=0, metavar="S", help="root of every episode seed (default 0)")
     p.add_argument("--env-param", action="append", default=[], metavar="KEY=VALUE", help="env config override")
     p.add_argument(
-        "--agent-param", action="append", default=[], metavar="KEY=VALUE", help="diagnoser argument, to each agent that takes it"
+        "--agent-param",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="diagnoser argument, to each agent that takes it",
     )
     p.add_argument(
         "--agent-grid",
@@ -60,13 +68,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="KEY=V1,V2",
         help="one agent variant per value, e.g. false_alarm_rate=1e-2,1e-4,1e-6 (the delay/false-alarm trade-off)",
     )
-    p.add_argument("--train-snr", type=float, default=None, metavar="DB", help="train at this SNR (default: each --snr)")
+    p.add_argument(
+        "--train-snr", type=float, default=None, metavar="DB", help="train at this SNR (default: each --snr)"
+    )
     p.add_argument("--budget", type=int, default=None, metavar="EPISODES", help="training episodes")
     p.add_argument("--no-oracle", action="store_true", help="skip the oracle-bound tasks")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="results folder (resumed if it exists)")
     p.add_argument("--backend", choices=BACKENDS, default="serial", help="where tasks run (default serial)")
     p.add_argument("--workers", type=int, default=None, metavar="N", help="processes / Ray CPUs (default: all cores)")
-    p.add_argument("--ray-address", default=None, metavar="ADDR", help="existing Ray cluster (default: RAY_ADDRESS or a local Ray)")
+    p.add_argument(
+        "--ray-address", default=None, metavar="ADDR", help="existing Ray cluster (default: RAY_ADDRESS or a local Ray)"
+    )
 
 
 def settings_from_args(args: argparse.Namespace) -> Settings:
@@ -97,7 +109,14 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     settings = settings_from_args(args)
     jobs, tasks = build_grid(settings)
@@ -110,7 +129,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             f"{len(pending)} to run on {args.backend}"
         )
         failed = 0
-        columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
+        columns = (
+            TextColumn("{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            TimeRemainingColumn(),
+        )
         t0 = time.perf_counter()
         with Progress(*columns, console=err, transient=True) as bar:
             progress = bar.add_task("tasks", total=len(pending))
@@ -123,7 +148,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
             def on_trained(job: TrainJob, result: dict[str, Any]) -> None:
                 if result["status"] == "done":
-                    bar.console.print(f"trained {job.agent} {job.params or ''} on {job.env} in {result['seconds']:.1f} s")
+                    bar.console.print(
+                        f"trained {job.agent} {job.params or ''} on {job.env} in {result['seconds']:.1f} s"
+                    )
                 else:
                     bar.console.print(f"[red]{result['error']}[/red]")
 

@@ -9,7 +9,16 @@ import numpy as np
 from agents import BaseDiagnoser
 from benchmarks.store import SweepStore
 
-TINY = ["--seeds", "2", "--env-param", "episode_length=200", "--env-param", "fault_onset=80", "--env-param", "fault_duration=100"]
+TINY = [
+    "--seeds",
+    "2",
+    "--env-param",
+    "episode_length=200",
+    "--env-param",
+    "fault_onset=80",
+    "--env-param",
+    "fault_duration=100",
+]
 
 
 class FailsOnHighInput(BaseDiagnoser):
@@ -28,6 +37,9 @@ def results(folder) -> dict[str, tuple[str, str]]:
     """Task id -> (status, result JSON without timings)."""
     with SweepStore(folder) as store:
         return {
-            r["id"]: (r["status"], json.dumps({k: v for k, v in r["result"].items() if "seconds" not in k}, sort_keys=True))
+            r["id"]: (
+                r["status"],
+                json.dumps({k: v for k, v in r["result"].items() if "seconds" not in k}, sort_keys=True),
+            )
             for r in store.rows()
         }

@@ -12,7 +12,9 @@ from fdd_envs import FaultSpec
 SERIES = "fdd_envs/SeriesPlant-v0"
 
 
-def mc_run_length(theta: float, h: float, mu: float, runs: int, rng: np.random.Generator, limit: int = 100_000) -> float:
+def mc_run_length(
+    theta: float, h: float, mu: float, runs: int, rng: np.random.Generator, limit: int = 100_000
+) -> float:
     """Mean samples to alarm of the one-sided CUSUM (k = theta/2, threshold h) on N(mu, 1) data."""
     k = theta / 2
     g = np.zeros(runs)
@@ -75,7 +77,9 @@ def test_signature_of_an_output_bias_is_a_constant_shift():
     b, snr = 0.1, 40.0
     sigma = (16 / 3) * 10 ** (-snr / 20)  # y2 full scale: the DC gain 5.33
     kwargs = {"snr_db": snr, "episode_length": 300}
-    info, onset = signature_information(SERIES, kwargs, [FaultSpec("tf2", "bias", onset=100, duration=50, magnitude=b)], 3)
+    info, onset = signature_information(
+        SERIES, kwargs, [FaultSpec("tf2", "bias", onset=100, duration=50, magnitude=b)], 3
+    )
     assert onset == 100 and len(info) == 50
     np.testing.assert_allclose(np.diff(info, prepend=0.0), 0.5 * (b / sigma) ** 2, rtol=1e-4)  # float32 observations
     # then the bound is the first n with n * I >= log gamma

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from sweep_helpers import TINY
 
 from benchmarks.cli import main
 from benchmarks.report import Sweep, fault_table, mse_by_seed, smallest_detectable
@@ -12,8 +13,7 @@ from benchmarks.runner import evaluate, train
 from benchmarks.store import SweepStore
 from benchmarks.sweep import Task, eval_seeds
 from benchmarks.table import fault_row
-from fdd_envs import FaultSpec, schema_of
-from sweep_helpers import TINY
+from fdd_envs import FaultSpec
 
 SERIES = "fdd_envs/SeriesPlant-v0"
 KWARGS = {"episode_length": 200, "fault_onset": 80, "fault_duration": 100, "snr_db": 40.0}

@@ -10,12 +10,12 @@ import sys
 import time
 
 import pytest
+from sweep_helpers import TINY, results
 
 from agents import TRAIN_SEED_BASE
 from benchmarks.cli import main
 from benchmarks.store import SweepStore
 from benchmarks.sweep import Settings, build_grid, eval_seeds, variants
-from sweep_helpers import TINY, results
 
 
 def test_eval_seeds_come_from_the_root_seed():
@@ -34,15 +34,25 @@ def test_grid_counts_and_training_once_per_setting():
     assert len(tasks) == 2 * (2 * 9 * 3 + 24)
     assert len(jobs) == 4  # one diagnoser per agent and training SNR
     assert {t.train_key for t in tasks if t.kind == "episode"} == set(jobs)
-    same = build_grid(Settings(agents=("cusum", "always-healthy"), snrs=(40.0, 60.0), magnitudes=(0.5, 1.0), seeds=3, train_snr=50.0))[0]
+    same = build_grid(
+        Settings(agents=("cusum", "always-healthy"), snrs=(40.0, 60.0), magnitudes=(0.5, 1.0), seeds=3, train_snr=50.0)
+    )[0]
     assert len(same) == 2  # trained at one SNR: one diagnoser per agent
-    half = [t for t in tasks if t.magnitude == 0.5 and t.scenario and t.scenario[0].mode == "bias" and t.scenario[0].component == "tf1"]
+    half = [
+        t
+        for t in tasks
+        if t.magnitude == 0.5 and t.scenario and t.scenario[0].mode == "bias" and t.scenario[0].component == "tf1"
+    ]
     assert half[0].scenario[0].magnitude == pytest.approx(0.2)  # half of the default bias 0.4
 
 
 def test_agent_grid_variants_and_bad_parameters():
     s = Settings(agents=("cusum", "always-healthy"), agent_grid={"false_alarm_rate": [1e-3, 1e-5]})
-    assert [v[0] for v in variants(s)] == ["cusum[false_alarm_rate=0.001]", "cusum[false_alarm_rate=1e-05]", "always-healthy"]
+    assert [v[0] for v in variants(s)] == [
+        "cusum[false_alarm_rate=0.001]",
+        "cusum[false_alarm_rate=1e-05]",
+        "always-healthy",
+    ]
     with pytest.raises(ValueError, match=r"agent parameters \['nope'\] are taken by none of the agents"):
         variants(Settings(agent_params={"nope": 1}))
     with pytest.raises(ValueError, match=r"--magnitude 20.0 gives tf1.bias magnitude 8, outside \[-4, 4\]"):
