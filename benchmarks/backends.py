@@ -57,7 +57,8 @@ def run_process(
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(["benchmarks.sweep"])
     groups = _by_key(tasks)
-    with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+    pool = ProcessPoolExecutor(workers, mp_context=ctx)
+    try:
         pending: dict[Future, tuple[str, Any]] = {}
         for key in groups:
             if key is not None:
@@ -78,6 +79,10 @@ def run_process(
                     continue
                 for task in groups[item]:
                     pending[pool.submit(run_task, task, trained["blob"])] = ("task", task)
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)  # Ctrl-C: do not wait for the queued tasks
+        raise
+    pool.shutdown()
 
 
 def run_ray(

@@ -107,7 +107,7 @@ def compare_markdown(a: Path, b: Path) -> str:
     for group in sorted(set(sweeps[0].runs) & set(sweeps[1].runs), key=str):
         for magnitude in sorted(set(sweeps[0].magnitudes) & set(sweeps[1].magnitudes)):
             ra, rb = ({r["scenario"]: r for r in fault_table(s, group, magnitude)} for s in sweeps)
-            for name in (n for n in ra if n in rb):
+            for name in (n for n in ra if n in rb and (n != "healthy" or magnitude == min(sweeps[0].magnitudes))):
                 x, y = ra[name], rb[name]
                 rate = f"{x['false_alarm_rate'] or 0:.2e} / {y['false_alarm_rate'] or 0:.2e}"
                 if name == "healthy":

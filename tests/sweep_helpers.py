@@ -43,3 +43,10 @@ def results(folder) -> dict[str, tuple[str, str]]:
             )
             for r in store.rows()
         }
+
+
+class FailsToFit(BaseDiagnoser):
+    """Its training raises: every task that needs it is recorded as failed."""
+
+    def train(self, make, budget) -> None:
+        raise RuntimeError("no data")

@@ -104,16 +104,25 @@ def test_refuses_a_folder_started_with_other_settings(tmp_path, serial, capsys):
         SweepStore(tmp_path / "empty")
 
 
-def test_a_failing_diagnoser_is_recorded_and_the_sweep_goes_on(tmp_path):
-    args = ["sweep", "--agent", "sweep_helpers:FailsOnHighInput", "always-healthy", "--seeds", "6", "--no-oracle"]
+@pytest.mark.parametrize("backend", ["serial", "process"])
+def test_a_failing_diagnoser_is_recorded_and_the_sweep_goes_on(tmp_path, backend):
+    agents = ["sweep_helpers:FailsOnHighInput", "sweep_helpers:FailsToFit", "always-healthy"]
+    args = ["sweep", "--agent", *agents, "--seeds", "6", "--no-oracle", "--backend", backend, "--workers", "2"]
     assert main([*args, *TINY[2:], "--out", str(tmp_path)]) == 0
     with SweepStore(tmp_path) as store:
         rows = list(store.rows())
-    assert len(rows) == 2 * 5 * 6
-    failed = [r for r in rows if r["status"] == "failed"]
-    assert failed and all(r["agent"] == "sweep_helpers:FailsOnHighInput" for r in failed)
-    assert "FailsOnHighInput.predict() failed" in failed[0]["error"] and "too high" in failed[0]["error"]
-    assert len(failed) < 30  # the seeds where the input stays low finished
+    assert len(rows) == 3 * 5 * 6
+    by_agent = {a: [r for r in rows if r["agent"] == a] for a in agents}
+    assert all(r["status"] == "done" for r in by_agent["always-healthy"])
+    assert all(
+        r["status"] == "failed" and "training sweep_helpers:FailsToFit failed" in r["error"]
+        for r in by_agent[agents[1]]
+    )
+    assert all("no data" in r["error"] for r in by_agent[agents[1]])
+    flaky = by_agent[agents[0]]
+    failed = [r for r in flaky if r["status"] == "failed"]
+    assert failed and "FailsOnHighInput.predict() failed" in failed[0]["error"] and "too high" in failed[0]["error"]
+    assert len(failed) < len(flaky)  # the seeds where the input stays low finished
 
 
 def _done(folder) -> int:
