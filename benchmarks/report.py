@@ -2,10 +2,10 @@
 magnitude curves, and detection delays as ratios to the oracle bound.
 
 Delays against the oracle are compared as run lengths (samples seen up to the alarm:
-``delay + 1``), at the false-alarm rate the agent variant showed at that env and SNR (pooled
-over its healthy samples). When it showed none, the oracle is taken at an ARL0 equal to the
-healthy samples watched, a lower ARL0 than the truth, so the ratio shown is an upper bound
-(marked ``<=``).
+``delay + 1``), at the false-alarm rate the agent variant showed at that env and SNR in its
+fault-free episodes (the table's healthy row). When it showed none, the oracle is taken at an
+ARL0 equal to the healthy samples watched, a lower ARL0 than the truth, so the ratio shown is
+an upper bound (marked ``<=``).
 """
 
 from __future__ import annotations
@@ -109,7 +109,7 @@ class Sweep:
 
     def gamma(self, group: Group) -> tuple[float, bool]:
         """ARL0 the oracle is held to for a group, and whether it is exact (a false alarm was seen)."""
-        scores = [s for runs in self.runs[group].values() for r in runs for s in r.record.scores]
+        scores = [s for r in self.runs[group].get("healthy", []) for s in r.record.scores]
         rate = false_alarm_rate(scores)
         healthy = sum(s.healthy_samples for s in scores)
         if rate:

@@ -76,7 +76,7 @@ def hand_made(tmp_path):
             "scores": [_score(False, healthy=1000, false=10 * (i == 0)), _score(False, healthy=1000)]})  # fmt: skip
         delays = {0.5: (None, None), 1.0: (4, None), 2.0: (1, 2)}
         for magnitude, d in delays.items():
-            scores = [_score(True, d[i], (90.0, 50.0)[i]), _score(False)]
+            scores = [_score(True, d[i], (90.0, 50.0)[i]), _score(False, healthy=500, false=5)]  # not in gamma
             put("episode", magnitude, (spec,), i, {"scenario": [spec.to_dict()], "length": 400, "warmup": 50,
                 "env_seconds": 0, "diagnose_seconds": 0, "scores": scores})  # fmt: skip
             put("oracle", magnitude, (spec,), i, {"onset": 100, "info": list(np.cumsum(np.full(100, 0.5)))})
@@ -90,7 +90,8 @@ def test_hand_computed_aggregates(hand_made):
     delay2, error2 = mse_by_seed(sweep, group, 1.0)
     np.testing.assert_allclose(delay2, [4.0**2, 100.0**2])  # a missed fault counts as its duration
     np.testing.assert_allclose(error2, [10.0**2, 50.0**2])
-    # false-alarm rate 10 / 4000 healthy samples -> gamma 400 -> oracle run length ceil(log 400 / 0.5) = 12
+    # false-alarm rate 10 / 4000 healthy samples of the fault-free runs -> gamma 400
+    # -> oracle run length ceil(log 400 / 0.5) = 12
     assert sweep.gamma(group) == (pytest.approx(400.0), True)
     rows = fault_table(sweep, group, 1.0)
     assert rows[1]["oracle_ratio"] == pytest.approx(np.median([5 / 12, 100 / 12]))
