@@ -4,9 +4,10 @@ For a residual of i.i.d. Gaussian noise and a known mean shift the matched CUSUM
 (Lorden, Moustakides); its delay at average run length ``gamma`` follows from Siegmund's
 approximation (``agents.stats``). A vector shift ``d`` in noise of covariance ``Sigma`` is the
 scalar case with ``theta = sqrt(d^T Sigma^-1 d)`` (the log-likelihood ratio's increments have
-mean ``theta^2 / 2`` and variance ``theta^2``). A transient signature ``d_k`` (a plant's
-response to a fault) is detected no sooner than the first ``n`` with
-``sum_{k<=n} 0.5 d_k^T Sigma^-1 d_k >= log gamma``.
+mean ``theta^2 / 2`` and variance ``theta^2``). For a transient signature ``d_k`` (a plant's
+response to a fault) DESIGN gives the first ``n`` with ``sum_{k<=n} 0.5 d_k^T Sigma^-1 d_k >= log gamma``;
+that is the asymptotic rule, which overestimates at finite gamma, so :func:`transient_run_length`
+corrects it as Siegmund does a constant shift.
 
 Delays here are *run lengths*: samples seen from the onset up to and including the alarm, so a
 detection delay ``D`` of ``benchmarks.metrics`` (0 at the onset sample) is ``D + 1`` samples.
@@ -42,7 +43,9 @@ def shift_run_length(theta: float, gamma: float) -> float:
     if not theta > 0:
         raise ValueError(f"theta (shift / sigma) must be > 0, got {theta!r}")
     k = theta / 2
-    return siegmund_arl(theta, k, cusum_threshold(k, gamma))
+    # A shift so large that even h = 0 keeps ARL0 above gamma: alarm at the first sample or so.
+    h = 0.0 if siegmund_arl(0.0, k, 0.0) >= gamma else cusum_threshold(k, gamma)
+    return max(1.0, siegmund_arl(theta, k, h))
 
 
 def vector_run_length(d: np.ndarray, sigma: np.ndarray, gamma: float) -> float:
@@ -52,12 +55,27 @@ def vector_run_length(d: np.ndarray, sigma: np.ndarray, gamma: float) -> float:
     return shift_run_length(theta, gamma)
 
 
-def transient_run_length(info: np.ndarray, gamma: float) -> int | None:
-    """Samples until the cumulative information ``info`` (non-decreasing, from the onset) reaches
-    ``log gamma``; ``None`` if it never does within the fault."""
+def information_run_length(info: np.ndarray, gamma: float) -> int | None:
+    """First ``n`` with the cumulative information ``info[n-1] >= log gamma`` (DESIGN's rule for a
+    transient signature); ``None`` if it never gets there within the fault."""
     gamma = _check_gamma(gamma)
     hit = np.flatnonzero(np.asarray(info) >= np.log(gamma))
     return int(hit[0]) + 1 if len(hit) else None
+
+
+def transient_run_length(info: np.ndarray, gamma: float) -> float | None:
+    """The oracle's run length for a signature with cumulative information ``info`` (from the onset).
+
+    :func:`information_run_length` is the asymptotic ``log(gamma) / I`` in disguise and overestimates
+    at finite gamma (for theta = 1, gamma = 200: 10.6 samples against the matched CUSUM's 7.3), so
+    it would not bound a good detector. The bound is the matched CUSUM's run length for the mean
+    information per sample up to that point, ``theta^2 = 2 info[n-1] / n``: exact (Siegmund) for a
+    constant shift, the same finite-gamma correction for a changing one.
+    """
+    n = information_run_length(info, gamma)
+    if n is None:
+        return None
+    return min(float(n), shift_run_length(float(np.sqrt(2.0 * info[n - 1] / n)), gamma))
 
 
 def signature_information(

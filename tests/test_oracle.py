@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from agents.stats import cusum_threshold
-from benchmarks.oracle import shift_run_length, signature_information, transient_run_length, vector_run_length
+from benchmarks.oracle import (
+    information_run_length,
+    shift_run_length,
+    signature_information,
+    transient_run_length,
+    vector_run_length,
+)
 from fdd_envs import FaultSpec
 
 SERIES = "fdd_envs/SeriesPlant-v0"
@@ -61,15 +67,25 @@ def test_vector_bound_is_the_likelihood_ratio_cusum():
     assert vector_run_length(d, cov, 500.0) == pytest.approx(stop.mean(), rel=0.03)
 
 
-def test_transient_run_length_hand_computed():
+def test_information_rule_hand_computed():
     info = np.cumsum(np.full(50, 0.5))  # 0.5 nats a sample
-    assert transient_run_length(info, np.exp(3.0)) == 6  # 6 * 0.5 = 3
-    assert transient_run_length(info, np.exp(3.01)) == 7
-    assert transient_run_length(info, np.exp(30.0)) is None  # never within the fault
+    assert information_run_length(info, np.exp(3.0)) == 6  # 6 * 0.5 = 3
+    assert information_run_length(info, np.exp(3.01)) == 7
+    assert information_run_length(info, np.exp(30.0)) is None  # never within the fault
     with pytest.raises(ValueError, match="gamma .* must be > 1, got 0.5"):
-        transient_run_length(info, 0.5)
+        information_run_length(info, 0.5)
     with pytest.raises(ValueError, match="theta .* must be > 0, got 0"):
         shift_run_length(0, 100.0)
+
+
+def test_transient_bound_of_a_constant_signature_is_the_matched_cusum():
+    # 0.5 nats a sample is a shift of theta = 1: the bound is Siegmund's, not the asymptotic log(gamma) / I
+    info = np.cumsum(np.full(200, 0.5))
+    assert transient_run_length(info, 200.0) == pytest.approx(shift_run_length(1.0, 200.0))
+    assert transient_run_length(info, 200.0) < information_run_length(info, 200.0) == 11
+    assert transient_run_length(info, np.exp(200.0)) is None
+    # a huge shift: alarm at the first sample
+    assert transient_run_length(np.cumsum(np.full(5, 1e4)), 1e6) == 1.0
 
 
 def test_signature_of_an_output_bias_is_a_constant_shift():
@@ -82,8 +98,8 @@ def test_signature_of_an_output_bias_is_a_constant_shift():
     )
     assert onset == 100 and len(info) == 50
     np.testing.assert_allclose(np.diff(info, prepend=0.0), 0.5 * (b / sigma) ** 2, rtol=1e-4)  # float32 observations
-    # then the bound is the first n with n * I >= log gamma
-    assert transient_run_length(info, 1e4) == int(np.ceil(np.log(1e4) / (0.5 * (b / sigma) ** 2)))
+    # so the bound is the matched CUSUM's for theta = b / sigma
+    assert transient_run_length(info, 1e4) == pytest.approx(shift_run_length(b / sigma, 1e4), rel=1e-4)
 
 
 def test_signature_of_a_tf1_gain_grows_with_the_input():

@@ -7,6 +7,7 @@ import pytest
 from sweep_helpers import TINY
 
 from benchmarks.cli import main
+from benchmarks.oracle import shift_run_length
 from benchmarks.report import Sweep, fault_table, mse_by_seed, smallest_detectable
 from benchmarks.report_cli import compare_markdown, write_report
 from benchmarks.runner import evaluate, train
@@ -90,11 +91,12 @@ def test_hand_computed_aggregates(hand_made):
     delay2, error2 = mse_by_seed(sweep, group, 1.0)
     np.testing.assert_allclose(delay2, [4.0**2, 100.0**2])  # a missed fault counts as its duration
     np.testing.assert_allclose(error2, [10.0**2, 50.0**2])
-    # false-alarm rate 10 / 4000 healthy samples of the fault-free runs -> gamma 400
-    # -> oracle run length ceil(log 400 / 0.5) = 12
+    # false-alarm rate 10 / 4000 healthy samples of the fault-free runs -> gamma 400; 0.5 nats a
+    # sample is theta = 1, so the oracle's run length is the matched CUSUM's
     assert sweep.gamma(group) == (pytest.approx(400.0), True)
     rows = fault_table(sweep, group, 1.0)
-    assert rows[1]["oracle_ratio"] == pytest.approx(np.median([5 / 12, 100 / 12]))
+    bound = shift_run_length(1.0, 400.0)
+    assert rows[1]["oracle_ratio"] == pytest.approx(np.median([5 / bound, 100 / bound]))
     assert smallest_detectable(sweep, group) == {"tf1.bias": 2.0}
 
 
