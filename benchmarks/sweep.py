@@ -198,7 +198,7 @@ def train_job(job: TrainJob) -> dict[str, Any]:
 
 def run_task(task: Task, blob: bytes | None) -> dict[str, Any]:
     """Play or compute one task; never raises for a diagnoser's failure (it is recorded)."""
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     try:
         if task.kind == "oracle":
             from benchmarks.oracle import signature_information
@@ -227,4 +227,5 @@ def run_task(task: Task, blob: bytes | None) -> dict[str, Any]:
     except (DiagnoserError, ValueError) as exc:
         result = {"status": "failed", "error": str(exc)}
     result["task_seconds"] = time.perf_counter() - t0
+    result["cpu_seconds"] = time.process_time() - cpu0  # beside the wall time: how loaded the worker was
     return result

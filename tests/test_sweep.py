@@ -145,3 +145,16 @@ def test_a_killed_sweep_resumes_to_the_same_results(tmp_path, serial):
         assert kill_after <= _done(tmp_path) < 28  # killed mid-way
     subprocess.run(args, check=True, capture_output=True)
     assert results(tmp_path) == serial[1]
+
+
+@pytest.mark.slow
+def test_ray_joins_an_existing_cluster(tmp_path, serial):
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False)  # the "cluster": this process's local Ray
+    try:
+        address = ray.get_runtime_context().gcs_address
+        args = [sys.executable, "-m", "benchmarks.cli", *ARGS, "--out", str(tmp_path), "--backend", "ray"]
+        subprocess.run([*args, "--ray-address", address], check=True, capture_output=True, timeout=300)
+    finally:
+        ray.shutdown()
+    assert results(tmp_path) == serial[1]
