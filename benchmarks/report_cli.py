@@ -98,16 +98,20 @@ def cmd_report(args: argparse.Namespace) -> int:
 def compare_markdown(a: Path, b: Path) -> str:
     """Both sweeps' rows side by side where env, agent, SNR, magnitude and fault match."""
     sweeps = Sweep(a), Sweep(b)
+    sa, sb = sweeps[0].settings, sweeps[1].settings
+    differ = "; ".join(f"{k} {sa[k]} / {sb.get(k)}" for k in sa if sa[k] != sb.get(k))
     lines = [
-        f"A = {a}, B = {b}",
+        f"A = {a}, B = {b}" + (f" (settings that differ: {differ})" if differ else ""),
         "",
         "| env | agent | SNR | magnitude | fault | detected A / B | delay A / B | accuracy % A / B | false-alarm rate A / B |",
         "|" + "---|" * 9,
     ]
+    magnitudes = sorted(set(sweeps[0].magnitudes) & set(sweeps[1].magnitudes))
+    compared = 0
     for group in sorted(set(sweeps[0].runs) & set(sweeps[1].runs), key=str):
-        for magnitude in sorted(set(sweeps[0].magnitudes) & set(sweeps[1].magnitudes)):
+        for magnitude in magnitudes:
             ra, rb = ({r["scenario"]: r for r in fault_table(s, group, magnitude)} for s in sweeps)
-            for name in (n for n in ra if n in rb and (n != "healthy" or magnitude == min(sweeps[0].magnitudes))):
+            for name in (n for n in ra if n in rb and (n != "healthy" or magnitude == magnitudes[0])):
                 x, y = ra[name], rb[name]
                 rate = f"{x['false_alarm_rate'] or 0:.2e} / {y['false_alarm_rate'] or 0:.2e}"
                 if name == "healthy":
@@ -119,12 +123,13 @@ def compare_markdown(a: Path, b: Path) -> str:
                         f"{x['diagnostic_accuracy']:.1f} / {y['diagnostic_accuracy']:.1f}",
                         rate,
                     ]
+                compared += 1
                 lines.append(
                     f"| {group[0]} | {group[1]} | {_snr(group[2])} | x{magnitude:g} | {name} | "
                     + " | ".join(cells)
                     + " |"
                 )
-    if len(lines) == 4:
+    if not compared:
         raise ValueError(f"{a} and {b} share no env, agent and SNR to compare")
     return "\n".join(lines)
 

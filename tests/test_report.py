@@ -102,6 +102,7 @@ def test_hand_computed_aggregates(hand_made):
 
 def test_compare_side_by_side(folder, hand_made):
     text = compare_markdown(folder, folder)
+    assert "settings that differ" not in text
     assert "| fdd_envs/SeriesPlant-v0 | cusum[false_alarm_rate=0.001] | SNR 40 dB | x1 | tf1.bias |" in text
     with pytest.raises(ValueError, match="share no env, agent and SNR"):
         compare_markdown(folder, hand_made)
