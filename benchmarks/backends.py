@@ -80,7 +80,12 @@ def run_process(
                 for task in groups[item]:
                     pending[pool.submit(run_task, task, trained["blob"])] = ("task", task)
     except BaseException:
-        pool.shutdown(wait=False, cancel_futures=True)  # Ctrl-C: do not wait for the queued tasks
+        # Ctrl-C: stop now. shutdown() alone lets the workers run what is queued (Python < 3.14
+        # has no public terminate_workers), and what they finish would not be stored anyway.
+        workers_now = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for process in workers_now:
+            process.terminate()
         raise
     pool.shutdown()
 

@@ -158,3 +158,15 @@ def test_ray_joins_an_existing_cluster(tmp_path, serial):
     finally:
         ray.shutdown()
     assert results(tmp_path) == serial[1]
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_a_process_sweep_at_once(tmp_path):
+    args = [sys.executable, "-m", "benchmarks.cli", *ARGS, "--out", str(tmp_path), "--backend", "process"]
+    proc = subprocess.Popen([*args, "--workers", "2"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while _done(tmp_path) < 2 and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=10) == 130
+    assert _done(tmp_path) < 28
