@@ -17,6 +17,9 @@ BUILTIN: dict[str, str] = {
     "always-healthy": "agents.baselines:AlwaysHealthy",
     "random": "agents.baselines:RandomDiagnoser",
     "cusum": "agents.cusum:CusumDiagnoser",
+    "sb3-ppo": "agents.sb3:PPODiagnoser",
+    "sb3-a2c": "agents.sb3:A2CDiagnoser",
+    "sb3-dqn": "agents.sb3:DQNDiagnoser",
 }
 
 
@@ -52,7 +55,11 @@ def diagnoser_class(name: str) -> type:
 
 
 def make_diagnoser(name: str, **params: Any) -> Any:
-    """An instance of the diagnoser ``name`` built with ``params``."""
+    """An instance of the diagnoser ``name`` built with ``params``; ``sb3:PATH`` loads a trained policy."""
+    if name.startswith("sb3:"):
+        from agents.sb3 import load_policy
+
+        return load_policy(name[4:], **params)
     cls = diagnoser_class(name)
     try:
         return cls(**params)

@@ -44,7 +44,7 @@ def key_values(items: list[str], flag: str) -> dict[str, Any]:
 
 
 #: Modules that add subcommands: each has ``add_parser(subparsers)`` setting ``func``.
-COMMAND_MODULES: tuple[str, ...] = ("benchmarks.reproduce_cli",)
+COMMAND_MODULES: tuple[str, ...] = ("benchmarks.reproduce_cli", "benchmarks.train_cli")
 
 
 def build_parser() -> argparse.ArgumentParser:

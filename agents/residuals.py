@@ -1,0 +1,92 @@
+"""Residual generators: a window of measured signals -> per-component residuals in noise units.
+
+A reinforcement-learning diagnoser can act on residuals instead of raw signals (a hybrid: the
+learned decision sits on top of analytic redundancy). Anything with the small
+:class:`ResidualModel` interface serves; :class:`ArxResiduals` (one ARX model per component,
+fitted on fault-free runs, as the CUSUM baseline does) is the one built in. A trained fault
+model bank can plug in the same way.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from agents.arx import ArxModel
+from agents.base import EnvMaker
+from agents.rollout import collect
+from fdd_envs import PlantSchema
+
+
+@runtime_checkable
+class ResidualModel(Protocol):
+    """Maps a window of signals to residuals; fitted before use."""
+
+    n_residuals: int  # residual channels (columns of :meth:`residuals`)
+
+    def residuals(self, window: np.ndarray) -> np.ndarray:
+        """``(W, n_signals)`` signals -> ``(W, n_residuals)`` residuals in noise units (NaN where
+        a row has too little history)."""
+        ...
+
+    def get_state(self) -> dict[str, np.ndarray]: ...
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None: ...
+
+
+class ArxResiduals:
+    """One-step ARX residual of every output of every component (distributed: a component's
+    model sees only its own inputs), divided by its fault-free standard deviation.
+
+    Args:
+        schema: the plant.
+        na: output lags; nb: input lags (0..nb).
+    """
+
+    def __init__(self, schema: PlantSchema, na: int = 2, nb: int = 2):
+        for name, value in (("na", na), ("nb", nb)):
+            if not isinstance(value, int) or value < 0:
+                raise ValueError(f"ArxResiduals {name} must be a non-negative integer, got {value!r}")
+        self.schema = schema
+        self.models = [ArxModel(na, nb) for _ in schema.components]
+        self.sigma: list[np.ndarray] = []
+        self._x = [schema.signal_index(c.inputs) for c in schema.components]
+        self._y = [schema.signal_index(c.outputs) for c in schema.components]
+
+    @property
+    def n_residuals(self) -> int:
+        return sum(len(c.outputs) for c in self.schema.components)
+
+    def fit(self, make: EnvMaker, seeds: range) -> ArxResiduals:
+        """Fit on fault-free runs of the given seeds (past the warm-up)."""
+        runs = collect(make, seeds, [[]] * len(seeds))
+        warmup = self.schema.warmup
+        self.sigma = []
+        for model, x, y in zip(self.models, self._x, self._y, strict=True):
+            xs, ys = list(runs.signals[..., x]), list(runs.signals[..., y])
+            model.fit(xs, ys, start=warmup)
+            r = np.concatenate([model.residual(a, b)[warmup:] for a, b in zip(xs, ys, strict=True)])
+            sigma = np.nanstd(r, axis=0)
+            self.sigma.append(np.where(sigma > 0, sigma, 1e-12))
+        return self
+
+    def residuals(self, window: np.ndarray) -> np.ndarray:
+        if not self.sigma:
+            raise RuntimeError("fit the residual model first")
+        parts = [
+            m.residual(window[:, x], window[:, y]) / s
+            for m, x, y, s in zip(self.models, self._x, self._y, self.sigma, strict=True)
+        ]
+        return np.hstack(parts)
+
+    def get_state(self) -> dict[str, np.ndarray]:
+        state = {}
+        for c, (model, sigma) in enumerate(zip(self.models, self.sigma, strict=True)):
+            state[f"arx_theta{c}"], state[f"arx_sigma{c}"] = model.theta, sigma
+        return state
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        for c, model in enumerate(self.models):
+            model.theta = state[f"arx_theta{c}"]
+        self.sigma = [state[f"arx_sigma{c}"] for c in range(len(self.models))]

@@ -1,0 +1,420 @@
+"""Reinforcement-learning diagnosers: stable-baselines3 policies trained on the env's reward.
+
+The env's action is the diagnosis and its reward the per-component agreement with the truth,
+so a policy learns to diagnose from the reward alone. The pieces:
+
+- :class:`WindowEncoder` and :class:`EncodedObservation`: the observation the policy sees, flat and
+  scaled: ``"raw"`` is the window of signals divided by each signal's full scale;
+  ``"residuals"`` adds, per component output, a residual in noise units from a
+  :class:`~agents.residuals.ResidualModel` (ARX models fitted on fault-free runs; a model bank
+  can plug in), clipped, beside the scaled window (a gain fault's residual grows with the
+  signal level, so the policy needs both to tell a gain from a bias).
+- :class:`SystemStateActions`: a ``Discrete`` action over the collected system states
+  (``schema.system_states``: healthy, then every single fault) mapped to per-component labels
+  with ``schema.state_labels``, for DQN (which needs a ``Discrete`` action). It cannot say
+  ``unknown`` nor two faults at once.
+- :class:`Sb3Diagnoser`: trains PPO or A2C on the ``MultiDiscrete`` labels, or DQN on the
+  system states, through SB3 vec envs; saved as the usual ``config.json`` + ``state.npz`` plus
+  SB3's own ``policy.zip``; :func:`load_policy` reads it back for ``--agent sb3:PATH``.
+
+Why ``gamma = 0`` by default: a label does not act on the plant, so the future observations and
+rewards do not depend on it; the discounted future return only adds variance to each action's
+credit (a contextual bandit). History comes from the observation window instead: the policy
+decides every ``decision_interval`` samples on the last ``window`` samples.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import replace
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker, EnvSource
+from agents.residuals import ArxResiduals, ResidualModel
+from fdd_envs import PlantSchema, schema_of
+from fdd_envs.core.schema import check_same_plant
+
+OBSERVATIONS = ("raw", "residuals")
+ALGORITHMS = ("ppo", "a2c", "dqn")
+VEC_ENVS = ("dummy", "subproc")
+RESIDUAL_CLIP = 30.0  # noise units: a larger residual tells nothing more, and would swamp the input layer
+#: Seeds for validation during training: apart from training (TRAIN_SEED_BASE up) and evaluation (0..N-1).
+VALIDATION_SEED_BASE = TRAIN_SEED_BASE // 2
+
+#: Per-algorithm defaults (SB3 names); ``algo_kwargs`` overrides them.
+ALGO_DEFAULTS: dict[str, dict[str, Any]] = {
+    "ppo": {"n_steps": 256, "batch_size": 256, "n_epochs": 10, "learning_rate": 3e-4, "ent_coef": 0.0},
+    "a2c": {"n_steps": 8, "learning_rate": 7e-4, "ent_coef": 0.0},
+    "dqn": {
+        "learning_rate": 5e-4,
+        "buffer_size": 100_000,
+        "learning_starts": 2_000,
+        "batch_size": 128,
+        "train_freq": 4,
+        "target_update_interval": 2_000,
+        "exploration_fraction": 0.3,
+        "exploration_final_eps": 0.02,
+    },
+}
+
+
+class WindowEncoder:
+    """A window of signals ``(W, S)`` -> the flat float32 vector the policy sees."""
+
+    def __init__(self, schema: PlantSchema, window: int, residual_model: ResidualModel | None = None):
+        self.window = window
+        self.scale = np.array([s.full_scale for s in schema.signals])
+        self.residual_model = residual_model
+        per_row = len(schema.signals) + (residual_model.n_residuals if residual_model else 0)
+        self.space = spaces.Box(-np.inf, np.inf, (window * per_row,), np.float32)
+
+    def __call__(self, window: np.ndarray) -> np.ndarray:
+        window = np.asarray(window, np.float64)[-self.window :]
+        parts = [window / self.scale]
+        if self.residual_model is not None:
+            r = np.nan_to_num(self.residual_model.residuals(window), nan=0.0)
+            parts.insert(0, np.clip(r, -RESIDUAL_CLIP, RESIDUAL_CLIP) / 10.0)
+        return np.hstack(parts).astype(np.float32).ravel()
+
+
+class EncodedObservation(gym.ObservationWrapper):
+    """The env's observation window through a :class:`WindowEncoder`."""
+
+    def __init__(self, env: gym.Env, encoder: WindowEncoder):
+        super().__init__(env)
+        if env.observation_space.shape[0] < encoder.window:
+            raise ValueError(f"env window {env.observation_space.shape[0]} < encoder window {encoder.window}")
+        self.encoder = encoder
+        self.observation_space = encoder.space
+
+    def observation(self, observation: np.ndarray) -> np.ndarray:
+        return self.encoder(observation)
+
+
+class SystemStateActions(gym.ActionWrapper):
+    """``Discrete(n_states)`` over ``schema.system_states`` -> per-component labels.
+
+    State 0 labels every component healthy; state ``s`` labels one component with one fault
+    mode (``schema.state_labels(s)``). The collected view of the seed's chapter 4: one fault at
+    a time, no ``unknown``.
+    """
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        schema = schema_of(env)
+        self.table = np.stack([schema.state_labels(s) for s in range(len(schema.system_states))])
+        self.action_space = spaces.Discrete(len(self.table))
+
+    def action(self, action: Any) -> np.ndarray:
+        return self.table[int(action)]
+
+
+class _StopAfter:
+    """SB3 callback that ends training after ``seconds`` of wall time (made lazily: SB3 import)."""
+
+    @staticmethod
+    def make(seconds: float):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        class StopAfter(BaseCallback):
+            def _on_training_start(self) -> None:
+                self.t0 = time.perf_counter()
+
+            def _on_step(self) -> bool:
+                return time.perf_counter() - self.t0 < seconds
+
+        return StopAfter()
+
+
+def _check_choice(name: str, value: Any, allowed: tuple[str, ...]) -> None:
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {', '.join(allowed)}, got {value!r}")
+
+
+class Sb3Diagnoser(BaseDiagnoser):
+    """A stable-baselines3 policy as a diagnoser.
+
+    Args:
+        algorithm: ``ppo``, ``a2c`` (MultiDiscrete labels) or ``dqn`` (Discrete system states).
+        observation: ``raw`` or ``residuals`` (see the module docstring).
+        decision_interval: samples per training decision (the training env's K).
+        window: samples the policy sees (the training env's window, >= K).
+        timesteps: training decisions in all (over the vec env copies).
+        n_envs: env copies stepped together.
+        gamma: discount (0: a label does not act on the plant).
+        reward: the training env's ``reward`` config (``false_alarm``, ``missed``), ``None``: the env's.
+        net_arch: hidden layer sizes of the policy (and value) network.
+        residual_episodes: fault-free runs to fit the residual models on.
+        arx_na, arx_nb: ARX output and input lags of the residual models.
+        algo_kwargs: further SB3 arguments (override :data:`ALGO_DEFAULTS`).
+        vec_env: ``dummy`` (one process) or ``subproc``.
+        torch_threads: torch threads while training (1 is fastest for these small networks).
+        seed: seed of the policy and offset of the training seeds.
+
+    It decides on its own buffer of the last ``window`` samples, so it runs on an env of any
+    decision interval (at K = 1 it decides every sample). A diagnoser read by :meth:`load`
+    is trained: its ``fit`` only checks that the env is the same plant.
+    """
+
+    name = "sb3"
+
+    def __init__(
+        self,
+        algorithm: str = "ppo",
+        observation: str = "raw",
+        decision_interval: int = 10,
+        window: int = 40,
+        timesteps: int = 200_000,
+        n_envs: int = 8,
+        gamma: float = 0.0,
+        reward: dict[str, float] | None = None,
+        net_arch: tuple[int, ...] | list[int] = (64, 64),
+        residual_episodes: int = 20,
+        arx_na: int = 2,
+        arx_nb: int = 2,
+        algo_kwargs: dict[str, Any] | None = None,
+        vec_env: str = "dummy",
+        torch_threads: int = 1,
+        seed: int = 0,
+    ):
+        super().__init__(
+            algorithm=algorithm, observation=observation, decision_interval=decision_interval, window=window,
+            timesteps=timesteps, n_envs=n_envs, gamma=gamma, reward=reward, net_arch=list(net_arch),
+            residual_episodes=residual_episodes, arx_na=arx_na, arx_nb=arx_nb, algo_kwargs=algo_kwargs,
+            vec_env=vec_env, torch_threads=torch_threads, seed=seed,
+        )  # fmt: skip
+        _check_choice("algorithm", algorithm, ALGORITHMS)
+        _check_choice("observation", observation, OBSERVATIONS)
+        _check_choice("vec_env", vec_env, VEC_ENVS)
+        for key in ("decision_interval", "window", "timesteps", "n_envs", "residual_episodes", "torch_threads"):
+            value = self.params[key]
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"{key} must be a positive integer, got {value!r}")
+        if window < decision_interval:
+            raise ValueError(f"window must be >= decision_interval {decision_interval}, got {window}")
+        if not 0.0 <= gamma <= 1.0:
+            raise ValueError(f"gamma must be in [0, 1], got {gamma!r}")
+        if not net_arch or not all(isinstance(n, int) and n > 0 for n in net_arch):
+            raise ValueError(f"net_arch must be positive layer sizes, got {net_arch!r}")
+        if algo_kwargs is not None and not isinstance(algo_kwargs, dict):
+            raise ValueError(f"algo_kwargs must be a dict of {algorithm} arguments, got {algo_kwargs!r}")
+        self.model: Any = None
+        self.residual_model: ResidualModel | None = None
+        self.loaded = False
+        self._buffer: np.ndarray | None = None
+
+    # -- training ---------------------------------------------------------------------------
+    def fit(self, env: EnvSource, budget: Budget | None = None, callback: Any = None) -> Sb3Diagnoser:
+        """Train (``callback``: extra SB3 callbacks), or for a loaded policy check the plant."""
+        if not self.loaded:
+            self._callback = callback
+            return super().fit(env, budget)
+        probe = EnvMaker(env)()
+        try:
+            self.attach(schema_of(probe))
+        finally:
+            probe.close()
+        return self
+
+    def attach(self, schema: PlantSchema) -> None:
+        """Run on envs of ``schema``: the same plant at any decision interval and window."""
+        saved = replace(self._schema(), decision_interval=schema.decision_interval, window=schema.window)
+        check_same_plant(saved, schema, "the SB3 policy")
+        self.schema = schema
+
+    def train(self, make: EnvMaker, budget: Budget) -> None:
+        import torch
+
+        schema, p = self._schema(), self.params
+        timesteps = p["timesteps"]
+        if budget.episodes is not None:
+            timesteps = budget.episodes * (schema.episode_length // p["decision_interval"])
+        base = TRAIN_SEED_BASE + 1000 * p["seed"]
+        if p["observation"] == "residuals":
+            model = ArxResiduals(schema, p["arx_na"], p["arx_nb"])
+            self.residual_model = model.fit(make, range(base, base + p["residual_episodes"]))
+        callbacks = [] if getattr(self, "_callback", None) is None else [self._callback]
+        if budget.seconds is not None:
+            callbacks.append(_StopAfter.make(budget.seconds))
+        threads = torch.get_num_threads()
+        torch.set_num_threads(p["torch_threads"])
+        try:
+            vec = self.make_vec_env(make, p["n_envs"], base + p["residual_episodes"])
+            self.model = self._new_model(vec)
+            self.model.learn(timesteps, callback=callbacks or None)
+            vec.close()
+        finally:
+            torch.set_num_threads(threads)
+
+    def training_overrides(self) -> dict[str, Any]:
+        """Env config of training: this diagnoser's K and window (and reward, if given)."""
+        p = self.params
+        out: dict[str, Any] = {"decision_interval": p["decision_interval"], "window": p["window"]}
+        if p["reward"] is not None:
+            out["reward"] = dict(p["reward"])
+        return out
+
+    def wrap(self, env: gym.Env) -> gym.Env:
+        """An env as the policy sees it (encoded observation; system-state actions for DQN)."""
+        env = EncodedObservation(env, self.encoder())
+        return SystemStateActions(env) if self.params["algorithm"] == "dqn" else env
+
+    def make_vec_env(self, make: EnvMaker, n: int, seed: int):
+        """``n`` wrapped training envs in an SB3 vec env, copy i seeded ``seed + i``."""
+        from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+        train_make = EnvMaker(make, **self.training_overrides())
+        fns = [partial(_wrapped, self, train_make) for _ in range(n)]
+        vec = DummyVecEnv(fns) if self.params["vec_env"] == "dummy" else SubprocVecEnv(fns)
+        vec.seed(seed)
+        return vec
+
+    def _new_model(self, vec: Any) -> Any:
+        p = self.params
+        kwargs = {**ALGO_DEFAULTS[p["algorithm"]], **(p["algo_kwargs"] or {}), "gamma": p["gamma"]}
+        try:
+            return _algorithm(p["algorithm"])(
+                "MlpPolicy",
+                vec,
+                policy_kwargs={"net_arch": list(p["net_arch"])},
+                seed=p["seed"],
+                device="cpu",
+                verbose=0,
+                **kwargs,
+            )
+        except TypeError as exc:
+            raise ValueError(f"algo_kwargs {p['algo_kwargs']} do not suit {p['algorithm']}: {exc}") from None
+
+    def encoder(self) -> WindowEncoder:
+        return WindowEncoder(self._schema(), self.params["window"], self.residual_model)
+
+    # -- diagnosis --------------------------------------------------------------------------
+    def reset(self) -> None:
+        super().reset()
+        self._buffer = None
+        self._encoder = self.encoder()
+
+    def predict(self, obs: np.ndarray) -> np.ndarray:
+        if self.model is None:
+            raise RuntimeError("Sb3Diagnoser must be fit (or loaded) before predict")
+        new = np.asarray(obs, np.float64)[-self._schema().decision_interval :]
+        if self._buffer is None:  # as the env does: before the first sample, the plant was as at it
+            self._buffer = np.repeat(new[:1], self.params["window"], axis=0)
+        self._buffer = np.vstack([self._buffer, new])[-self.params["window"] :]
+        self._x = self._encoder(self._buffer)
+        action, _ = self.model.predict(self._x, deterministic=True)
+        labels = np.asarray(action, np.int64).reshape(-1)
+        if self.params["algorithm"] == "dqn":
+            labels = self._schema().state_labels(int(labels[0]))
+        self.last_labels = labels
+        return labels
+
+    def confidence(self) -> list[np.ndarray]:
+        """The policy's label probabilities (PPO, A2C); one-hot on the labels for DQN."""
+        if self.params["algorithm"] == "dqn" or self.last_labels is None:
+            return super().confidence()
+        import torch
+
+        with torch.no_grad():
+            obs, _ = self.model.policy.obs_to_tensor(self._x)
+            dist = self.model.policy.get_distribution(obs)
+        return [d.probs[0].numpy() for d in dist.distribution]
+
+    def explain(self) -> str:
+        if self.last_labels is None:
+            return ""
+        schema = self._schema()
+        labels = [f"{c.name}: {c.labels[k]}" for c, k in zip(schema.components, self.last_labels, strict=True)]
+        reason = f"{self.params['algorithm']} policy on the {self.params['observation']} window"
+        if self.params["algorithm"] != "dqn":
+            probs = [f"p={c[k]:.2f}" for c, k in zip(self.confidence(), self.last_labels, strict=True)]
+            labels = [f"{a} ({b})" for a, b in zip(labels, probs, strict=True)]
+        return f"{'; '.join(labels)} [{reason}]"
+
+    # -- persistence ------------------------------------------------------------------------
+    def get_state(self) -> dict[str, np.ndarray]:
+        return {} if self.residual_model is None else self.residual_model.get_state()
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        if self.params["observation"] == "residuals":
+            self.residual_model = ArxResiduals(self._schema(), self.params["arx_na"], self.params["arx_nb"])
+            self.residual_model.set_state(state)
+
+    def save(self, path: str | Path) -> Path:
+        """``config.json`` and ``state.npz`` (see BaseDiagnoser) and SB3's ``policy.zip``."""
+        if self.model is None:
+            raise RuntimeError("nothing to save: fit the diagnoser first")
+        folder = super().save(path)
+        self.model.save(folder / "policy.zip")
+        return folder
+
+    @classmethod
+    def load(cls, path: str | Path) -> Sb3Diagnoser:
+        diagnoser = super().load(path)
+        zip_path = Path(path) / "policy.zip"
+        if not zip_path.exists():
+            raise ValueError(f"{path} holds no SB3 policy (policy.zip is missing)")
+        # Inference only: replace the pickled schedules instead of unpickling them.
+        schedules = {k: _zero for k in ("lr_schedule", "clip_range", "exploration_schedule")}
+        diagnoser.model = _algorithm(diagnoser.params["algorithm"]).load(
+            zip_path, device="cpu", custom_objects={"learning_rate": 0.0, **schedules}
+        )
+        diagnoser.loaded = True
+        return diagnoser
+
+
+def _zero(_: float) -> float:
+    return 0.0
+
+
+def _wrapped(diagnoser: Sb3Diagnoser, make: EnvMaker) -> gym.Env:
+    return diagnoser.wrap(make())
+
+
+def _algorithm(name: str) -> type:
+    from stable_baselines3 import A2C, DQN, PPO
+
+    return {"ppo": PPO, "a2c": A2C, "dqn": DQN}[name]
+
+
+class PPODiagnoser(Sb3Diagnoser):
+    """:class:`Sb3Diagnoser` with PPO (``sb3-ppo``)."""
+
+    def __init__(self, **params: Any):
+        super().__init__(**{"algorithm": "ppo", **params})
+
+
+class A2CDiagnoser(Sb3Diagnoser):
+    """:class:`Sb3Diagnoser` with A2C (``sb3-a2c``)."""
+
+    def __init__(self, **params: Any):
+        super().__init__(**{"algorithm": "a2c", **params})
+
+
+class DQNDiagnoser(Sb3Diagnoser):
+    """:class:`Sb3Diagnoser` with DQN over the system states (``sb3-dqn``)."""
+
+    def __init__(self, **params: Any):
+        super().__init__(**{"algorithm": "dqn", **params})
+
+
+def load_policy(path: str | Path, **params: Any) -> Sb3Diagnoser:
+    """The trained diagnoser saved in folder ``path`` (by ``fdd-bench train --out`` or ``save``)."""
+    if params:
+        raise ValueError(f"sb3:{path} is a trained policy and takes no parameters, got {params}")
+    folder = Path(path)
+    try:
+        target = json.loads((folder / "config.json").read_text()).get("class", "")
+    except FileNotFoundError:
+        raise ValueError(f"sb3:{path}: no saved diagnoser there (config.json is missing)") from None
+    classes = {f"{c.__module__}:{c.__qualname__}": c for c in (Sb3Diagnoser, PPODiagnoser, A2CDiagnoser, DQNDiagnoser)}
+    if target not in classes:
+        raise ValueError(f"sb3:{path} holds a {target or 'diagnoser of no class'}, not an SB3 policy")
+    return classes[target].load(folder)
