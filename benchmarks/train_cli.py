@@ -164,10 +164,11 @@ def _monitor(validate: Any, kwargs: dict[str, Any], every: int, console: Any) ->
             columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
             self.bar = Progress(*columns, console=console, transient=False)
             self.bar.start()
-            self.task = self.bar.add_task("training", total=self.locals["total_timesteps"])
+            self.total = self.locals["total_timesteps"]
+            self.task = self.bar.add_task("training", total=self.total)
 
         def _on_step(self) -> bool:
-            self.bar.update(self.task, completed=self.num_timesteps)
+            self.bar.update(self.task, completed=self.num_timesteps, total=max(self.num_timesteps, self.total))
             if self.num_timesteps >= self._next:
                 self._next += every
                 self._validate()
@@ -181,10 +182,9 @@ def _monitor(validate: Any, kwargs: dict[str, Any], every: int, console: Any) ->
             if self.best is None or key > self.best:
                 self.best, self.best_step = key, int(self.num_timesteps)
                 self._best_params = copy.deepcopy(self.model.policy.state_dict())
-            self.bar.update(
-                self.task,
-                description=f"training (val. accuracy {summary['accuracy']:.1f}%, FP scenarios {summary['fp_rows']})",
-            )
+            text = f"val. accuracy {summary['accuracy']:.1f}%, FP scenarios {summary['fp_rows']}"
+            self.bar.update(self.task, description=f"training ({text})")
+            self.bar.console.log(f"step {self.num_timesteps}, {entry['seconds']:.0f} s: {text}")
 
         def _on_training_end(self) -> None:
             if not self.history or self.history[-1]["timesteps"] != self.num_timesteps:

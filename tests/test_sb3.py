@@ -1,0 +1,238 @@
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3.common.env_checker import check_env
+
+from agents import EnvMaker, make_diagnoser
+from agents.baselines import AlwaysHealthy
+from agents.residuals import ArxResiduals, ResidualModel
+from agents.sb3 import (
+    VALIDATION_SEED_BASE,
+    EncodedObservation,
+    PPODiagnoser,
+    Sb3Diagnoser,
+    SystemStateActions,
+    WindowEncoder,
+    load_policy,
+)
+from benchmarks.cli import main
+from benchmarks.runner import evaluate
+from benchmarks.table import fault_row
+from fdd_envs import FaultSpec, schema_of
+
+from conftest import SERIES
+
+SCENARIOS = [[], *([FaultSpec(c, m)] for c, m in (("tf1", "bias"), ("tf1", "gain"), ("tf2", "bias"), ("tf2", "gain")))]
+
+
+@pytest.fixture(scope="module")
+def schema():
+    env = gym.make(SERIES)
+    yield schema_of(env)
+    env.close()
+
+
+@pytest.fixture(scope="module")
+def arx(schema):
+    return ArxResiduals(schema).fit(EnvMaker(SERIES), range(2_000_000, 2_000_010))
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """A PPO policy on residuals after a tiny budget, saved."""
+    d = PPODiagnoser(observation="residuals", timesteps=4096, n_envs=4, residual_episodes=5).fit(SERIES)
+    path = d.save(tmp_path_factory.mktemp("ppo"))
+    return d, path
+
+
+def test_arx_residuals_are_unit_noise_and_isolate(schema, arx):
+    assert isinstance(arx, ResidualModel) and arx.n_residuals == 2
+    env = gym.make(SERIES, decision_interval=1000, window=1000)
+    healthy, _ = env.reset(seed=7, options={"faults": []})
+    r = arx.residuals(healthy)[60:]
+    np.testing.assert_allclose(np.nanstd(r, axis=0), 1.0, atol=0.15)  # held-out run, noise units
+    faulty, _ = env.reset(seed=7, options={"faults": [FaultSpec("tf1", "bias", onset=400, duration=400)]})
+    r = arx.residuals(faulty)
+    # A bias b on y1 leaves (1 - a) b in tf1's one-step residual; tf2 sees the faulty y1 it is driven by.
+    a = arx.models[0].theta[:2, 0].sum()
+    expected = (1 - a) * 0.4 / arx.sigma[0][0]
+    assert abs(np.mean(r[403:800, 0]) - expected) < 0.3 * expected
+    assert expected > 3
+    assert abs(np.mean(r[403:800, 1])) < 0.5
+    env.close()
+
+
+def test_encoder_scales_by_full_scale(schema, arx):
+    window = np.tile(np.array([1.0, 4.0, -5.333]), (40, 1))
+    raw = WindowEncoder(schema, 40)
+    x = raw(window)
+    assert x.dtype == np.float32 and x.shape == raw.space.shape == (120,)
+    np.testing.assert_allclose(x.reshape(40, 3), np.tile([1.0, 1.0, -1.0], (40, 1)), atol=1e-3)
+    res = WindowEncoder(schema, 40, arx)
+    x = res(window).reshape(40, 5)
+    assert res.space.shape == (200,)
+    assert np.all(np.isfinite(x)) and np.all(x[:2, :2] == 0)  # no residual before the lags fill
+    assert np.abs(x[:, :2]).max() <= 3.0  # clipped at 30 noise units, divided by 10
+
+
+def test_wrapped_envs_pass_sb3_check_env(schema, arx):
+    env = gym.make(SERIES, decision_interval=10, window=40)
+    check_env(EncodedObservation(env, WindowEncoder(schema, 40, arx)))
+    dqn_env = SystemStateActions(
+        EncodedObservation(gym.make(SERIES, decision_interval=10, window=40), WindowEncoder(schema, 40))
+    )
+    check_env(dqn_env)
+    assert dqn_env.action_space.n == 5
+    table = [tuple(dqn_env.action(s)) for s in range(5)]
+    assert table == [(0, 0), (1, 0), (2, 0), (0, 1), (0, 2)]  # schema.system_states order
+    with pytest.raises(ValueError, match="env window 10 < encoder window 40"):
+        EncodedObservation(gym.make(SERIES, decision_interval=10), WindowEncoder(schema, 40))
+
+
+@pytest.mark.parametrize(
+    ("params", "message"),
+    [
+        ({"algorithm": "sac"}, "algorithm must be one of ppo, a2c, dqn, got 'sac'"),
+        ({"observation": "pixels"}, "observation must be one of raw, residuals, got 'pixels'"),
+        ({"vec_env": "ray"}, "vec_env must be one of dummy, subproc"),
+        ({"window": 5}, "window must be >= decision_interval 10, got 5"),
+        ({"timesteps": 0}, "timesteps must be a positive integer, got 0"),
+        ({"n_envs": 1.5}, "n_envs must be a positive integer, got 1.5"),
+        ({"gamma": 1.5}, r"gamma must be in \[0, 1\], got 1.5"),
+        ({"net_arch": [64, 0]}, "net_arch must be positive layer sizes"),
+        ({"algo_kwargs": 3}, "algo_kwargs must be a dict"),
+    ],
+)
+def test_bad_params(params, message):
+    with pytest.raises(ValueError, match=message):
+        Sb3Diagnoser(**params)
+
+
+def test_bad_algo_kwargs_named():
+    d = Sb3Diagnoser(algo_kwargs={"n_stepz": 4}, timesteps=10, n_envs=1)
+    with pytest.raises(ValueError, match=r"algo_kwargs \{'n_stepz': 4\} do not suit ppo"):
+        d.fit(SERIES)
+
+
+def test_tiny_budget_already_learns_a_bias(tiny):
+    d, _ = tiny
+    fast = {"decision_interval": 10, "window": 40}
+    d.attach(schema_of(gym.make(SERIES, **fast)))
+    records = evaluate(SERIES, d, SCENARIOS[:2], [VALIDATION_SEED_BASE], fast)
+    d.attach(schema_of(gym.make(SERIES)))
+    row = fault_row(records[1], d.schema)
+    assert row["diagnostic_accuracy"] > 25.0  # tf1 bias (47.5% here): always-healthy scores 0
+
+
+def test_save_load_round_trip_and_registry(tiny, schema):
+    d, path = tiny
+    assert {p.name for p in path.iterdir()} == {"config.json", "state.npz", "policy.zip"}
+    loaded = make_diagnoser(f"sb3:{path}")
+    assert isinstance(loaded, PPODiagnoser) and loaded.loaded
+    loaded.fit(SERIES)  # a loaded policy is not retrained: fit only checks the plant
+    assert loaded.model.num_timesteps == d.model.num_timesteps
+    env = gym.make(SERIES)
+    obs, _ = env.reset(seed=3, options={"faults": [FaultSpec("tf1", "bias", onset=100)]})
+    d.attach(schema)
+    d.reset()
+    loaded.reset()
+    for _ in range(200):
+        a, b = d.predict(obs), loaded.predict(obs)
+        np.testing.assert_array_equal(a, b)
+        obs, *_ = env.step(a)
+    assert len(loaded.confidence()) == 2 and np.isclose(loaded.confidence()[0].sum(), 1.0)
+    assert "ppo policy on the residuals window" in loaded.explain()
+    env.close()
+
+
+def test_loaded_policy_runs_at_any_decision_interval_but_only_on_its_plant(tiny, tmp_path):
+    _, path = tiny
+    loaded = load_policy(path).fit(EnvMaker(SERIES, decision_interval=5))
+    assert loaded.schema.decision_interval == 5
+    rows = [
+        fault_row(r, loaded.schema) for r in evaluate(SERIES, loaded, SCENARIOS[1:2], [0], {"decision_interval": 5})
+    ]
+    assert rows[0]["runs"] == 1
+    config = json.loads((path / "config.json").read_text())
+    config["schema"]["name"] = "OtherPlant"
+    bad = tmp_path / "other"
+    bad.mkdir()
+    for name in ("state.npz", "policy.zip"):
+        (bad / name).write_bytes((path / name).read_bytes())
+    (bad / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ValueError, match="the SB3 policy does not match the env: plant 'OtherPlant' != 'SeriesPlant'"):
+        load_policy(bad).fit(SERIES)
+
+
+def test_load_policy_errors(tmp_path):
+    with pytest.raises(ValueError, match="no saved diagnoser there"):
+        load_policy(tmp_path)
+    AlwaysHealthy().fit(SERIES).save(tmp_path / "h")
+    with pytest.raises(ValueError, match="holds a agents.baselines:AlwaysHealthy, not an SB3 policy"):
+        make_diagnoser(f"sb3:{tmp_path / 'h'}")
+    with pytest.raises(ValueError, match="takes no parameters"):
+        make_diagnoser(f"sb3:{tmp_path / 'h'}", gamma=0.5)
+    with pytest.raises(RuntimeError, match="fit the diagnoser first"):
+        Sb3Diagnoser().save(tmp_path / "x")
+
+
+def test_dqn_labels_through_system_states_and_a2c_trains(schema):
+    dqn = make_diagnoser("sb3-dqn", timesteps=600, n_envs=2, algo_kwargs={"learning_starts": 100}).fit(SERIES)
+    a2c = make_diagnoser("sb3-a2c", timesteps=600, n_envs=2).fit(SERIES)
+    states = [tuple(schema.state_labels(s)) for s in range(5)]
+    for d in (dqn, a2c):
+        d.reset()
+        labels = d.predict(np.zeros((1, 3), np.float32))
+        assert labels.shape == (2,) and d.model.num_timesteps >= 600
+    assert tuple(dqn.predict(np.ones((1, 3), np.float32))) in states
+    assert type(dqn.model).__name__ == "DQN" and dqn.model.action_space.n == 5
+
+
+def test_train_cli_writes_policy_and_history(tmp_path, capsys):
+    out = tmp_path / "run"
+    fast = ["--env-param", "decision_interval=10"]  # runs at the policy's K: 10x fewer predictions
+    code = main(["train", "--timesteps", "512", "--n-envs", "2", "--eval-every", "256", "--eval-seeds", "1",
+                 "--missed", "0.5", "--out", str(out), *fast])  # fmt: skip
+    assert code == 0
+    meta = json.loads((out / "train.json").read_text())
+    assert meta["params"]["reward"] == {"false_alarm": 0.0, "missed": 0.5}
+    assert [h["timesteps"] for h in meta["history"]] == [256, 512]  # PPO rollouts of 2 x 256
+    assert meta["timesteps"] == 512 and len(meta["rows"]) == 5 and len(meta["load_average"]) == 2
+    assert main(["run", "--agent", f"sb3:{out}", "--seeds", "1", "--faults", "tf1.bias", *fast]) == 0
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["train", "--timesteps", "0"], "--timesteps must be >= 1, got 0"),
+        (["train", "--timesteps", "10", "--obs", "pixels"], "invalid choice: 'pixels'"),
+        (["train", "--timesteps", "10", "--agent", "cusum"], "invalid choice: 'cusum'"),
+        (["train", "--timesteps", "10", "--env", "nope"], "unknown env 'nope'"),
+        (["train", "--timesteps", "10", "--window", "3"], "window must be >= decision_interval 10, got 3"),
+    ],
+)
+def test_train_cli_bad_arguments(argv, message, capsys):
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err
+
+
+def _agreement(records) -> float:
+    """Share of (sample, component) pairs past the warm-up labelled with the true mode."""
+    return float(np.mean([np.mean(r.labels[50:] == r.truth[50:]) for row in records for r in row]))
+
+
+@pytest.mark.slow
+def test_trained_policy_beats_always_healthy_on_held_out_seeds():
+    ppo = PPODiagnoser(observation="residuals", timesteps=60_000).fit(SERIES)
+    healthy = AlwaysHealthy().fit(SERIES)
+    seeds = range(5)  # evaluation seeds: never used in training
+    scores = {}
+    for name, d in (("ppo", ppo), ("healthy", healthy)):
+        records = evaluate(SERIES, d, SCENARIOS, seeds)
+        rows = [fault_row(r, d.schema) for r in records]
+        scores[name] = (np.mean([r["diagnostic_accuracy"] for r in rows[1:]]), _agreement(records))
+    assert scores["healthy"][0] == 0.0
+    assert scores["ppo"][0] > 40.0
+    assert scores["ppo"][1] > scores["healthy"][1] + 0.05
