@@ -43,7 +43,7 @@ from fdd_envs.core.schema import check_same_plant
 
 OBSERVATIONS = ("raw", "residuals")
 ALGORITHMS = ("ppo", "a2c", "dqn")
-VEC_ENVS = ("dummy", "subproc")
+VEC_ENVS = ("fault", "dummy", "subproc")
 RESIDUAL_CLIP = 30.0  # noise units: a larger residual tells nothing more, and would swamp the input layer
 #: Seeds for validation during training: apart from training (TRAIN_SEED_BASE up) and evaluation (0..N-1).
 VALIDATION_SEED_BASE = TRAIN_SEED_BASE // 2
@@ -154,7 +154,9 @@ class Sb3Diagnoser(BaseDiagnoser):
         residual_episodes: fault-free runs to fit the residual models on.
         arx_na, arx_nb: ARX output and input lags of the residual models.
         algo_kwargs: further SB3 arguments (override :data:`ALGO_DEFAULTS`).
-        vec_env: ``dummy`` (one process) or ``subproc``.
+        vec_env: ``fault`` (the env's own numpy-batched vector env through
+            :class:`~agents.sb3_vec.FaultVecEnvAdapter`; ``dummy`` if the env has none), ``dummy``
+            (SB3's, one Python env per copy) or ``subproc`` (one process per copy).
         torch_threads: torch threads while training (1 is fastest for these small networks).
         seed: seed of the policy and offset of the training seeds.
 
@@ -180,7 +182,7 @@ class Sb3Diagnoser(BaseDiagnoser):
         arx_na: int = 2,
         arx_nb: int = 2,
         algo_kwargs: dict[str, Any] | None = None,
-        vec_env: str = "dummy",
+        vec_env: str = "fault",
         torch_threads: int = 1,
         seed: int = 0,
     ):
@@ -270,9 +272,18 @@ class Sb3Diagnoser(BaseDiagnoser):
         """``n`` wrapped training envs in an SB3 vec env, copy i seeded ``seed + i``."""
         from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
+        from agents.sb3_vec import FaultVecEnvAdapter
+
         train_make = EnvMaker(make, **self.training_overrides())
-        fns = [partial(_wrapped, self, train_make) for _ in range(n)]
-        vec = DummyVecEnv(fns) if self.params["vec_env"] == "dummy" else SubprocVecEnv(fns)
+        kind = self.params["vec_env"]
+        batched = train_make.vector(n) if kind == "fault" else None
+        if batched is not None:
+            encoder = self.encoder()
+            table = SystemStateActions(train_make()).table if self.params["algorithm"] == "dqn" else None
+            vec = FaultVecEnvAdapter(batched, encoder, encoder.space, table)
+        else:
+            fns = [partial(_wrapped, self, train_make) for _ in range(n)]
+            vec = SubprocVecEnv(fns) if kind == "subproc" else DummyVecEnv(fns)
         vec.seed(seed)
         return vec
 

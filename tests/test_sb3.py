@@ -91,12 +91,39 @@ def test_wrapped_envs_pass_sb3_check_env(schema, arx):
         EncodedObservation(gym.make(SERIES, decision_interval=10), WindowEncoder(schema, 40))
 
 
+def test_fault_vec_adapter_matches_dummy_vec_env_sample_for_sample(schema):
+    """The batched adapter and SB3's DummyVecEnv of single envs see the same episodes."""
+    rng = np.random.default_rng(0)
+    actions = rng.integers(0, 5, (205, 3))
+    out = {}
+    for kind in ("dummy", "fault"):
+        d = Sb3Diagnoser(vec_env=kind, algorithm="dqn")
+        d.schema = schema
+        vec = d.make_vec_env(EnvMaker(SERIES), 3, 77)
+        obs, steps = [vec.reset()], []
+        for a in actions:
+            o, r, done, infos = vec.step(a)
+            obs.append(o)
+            steps.append((r, done, infos))
+        out[kind] = obs, steps
+        vec.close()
+    assert type(vec).__name__ == "FaultVecEnvAdapter"
+    np.testing.assert_array_equal(np.array(out["dummy"][0]), np.array(out["fault"][0]))
+    for (r1, d1, i1), (r2, d2, i2) in zip(out["dummy"][1], out["fault"][1], strict=True):
+        np.testing.assert_array_equal(r1, r2)
+        np.testing.assert_array_equal(d1, d2)
+        if d1.any():  # episodes of 100 decisions end together; the last window is kept
+            np.testing.assert_array_equal(i1[0]["terminal_observation"], i2[0]["terminal_observation"])
+            assert i2[0]["TimeLimit.truncated"]
+    assert [k for k, (_, d, _) in enumerate(out["fault"][1]) if d.any()] == [99, 199]
+
+
 @pytest.mark.parametrize(
     ("params", "message"),
     [
         ({"algorithm": "sac"}, "algorithm must be one of ppo, a2c, dqn, got 'sac'"),
         ({"observation": "pixels"}, "observation must be one of raw, residuals, got 'pixels'"),
-        ({"vec_env": "ray"}, "vec_env must be one of dummy, subproc"),
+        ({"vec_env": "ray"}, "vec_env must be one of fault, dummy, subproc"),
         ({"window": 5}, "window must be >= decision_interval 10, got 5"),
         ({"timesteps": 0}, "timesteps must be a positive integer, got 0"),
         ({"n_envs": 1.5}, "n_envs must be a positive integer, got 1.5"),

@@ -1,0 +1,94 @@
+"""An SB3 ``VecEnv`` over the project's numpy-batched ``FaultVectorEnv``.
+
+SB3's ``DummyVecEnv`` steps one Python env per copy; a ``FaultVectorEnv`` steps every copy in
+one numpy batch (about 8x faster at 8 copies on SeriesPlant, measured in the README). The
+adapter encodes each copy's observation window for the policy and maps DQN's system-state
+actions to labels.
+
+Autoreset: SB3 expects a finished copy to return its next episode's first observation at
+once (the last one in ``info["terminal_observation"]``); ``FaultVectorEnv`` restarts a
+finished copy at the next step (Gymnasium's ``NEXT_STEP`` mode). When every copy ends at the
+same step (fixed-length episodes of a plant that never fails, e.g. SeriesPlant) the adapter
+takes that next step at once; copies ending apart are refused (use ``vec_env="dummy"``).
+Copy ``i`` seeded ``s + i`` gives the episodes of the single env seeded ``s + i``, so the
+adapter and a ``DummyVecEnv`` of single envs see the same data.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env import VecEnv
+
+
+class FaultVecEnvAdapter(VecEnv):
+    """``FaultVectorEnv`` -> SB3 ``VecEnv``.
+
+    Args:
+        vec: the batched env (``gym.make_vec(id, vectorization_mode="vector_entry_point")``).
+        encode: one copy's observation window -> the policy's flat observation.
+        observation_space: the space of ``encode``'s output.
+        action_table: ``(n_actions, C)`` labels of each Discrete action (DQN); ``None``: labels.
+    """
+
+    def __init__(
+        self,
+        vec: gym.vector.VectorEnv,
+        encode: Callable[[np.ndarray], np.ndarray],
+        observation_space: spaces.Space,
+        action_table: np.ndarray | None = None,
+    ):
+        self.vec, self.encode, self.table = vec, encode, action_table
+        actions = vec.single_action_space if action_table is None else spaces.Discrete(len(action_table))
+        self._actions: np.ndarray | None = None
+        super().__init__(vec.num_envs, observation_space, actions)
+
+    def _encoded(self, obs: np.ndarray) -> np.ndarray:
+        return np.stack([self.encode(o) for o in obs])
+
+    def reset(self) -> np.ndarray:
+        seeds = None if all(s is None for s in self._seeds) else list(self._seeds)
+        obs, _ = self.vec.reset(seed=seeds)
+        self._reset_seeds()
+        return self._encoded(obs)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+
+    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        labels = self._actions if self.table is None else self.table[self._actions.astype(np.int64)]
+        obs, rewards, terminated, truncated, _ = self.vec.step(labels)
+        done = terminated | truncated
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        if done.any():
+            if not done.all():
+                raise RuntimeError("copies ended at different steps; FaultVecEnvAdapter needs vec_env='dummy' here")
+            for i, info in enumerate(infos):
+                info["terminal_observation"] = self.encode(obs[i])
+                info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+            obs, *_ = self.vec.step(labels)  # NEXT_STEP autoreset: every copy starts its next episode
+        return self._encoded(obs), rewards.astype(np.float32), done, infos
+
+    def close(self) -> None:
+        self.vec.close()
+
+    def _indices(self, indices: Any) -> Sequence[int]:
+        if indices is None:
+            return range(self.num_envs)
+        return [indices] if isinstance(indices, int) else list(indices)
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        return [getattr(self.vec, attr_name) for _ in self._indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        raise AttributeError(f"FaultVecEnvAdapter cannot set {attr_name!r} on single copies")
+
+    def env_method(self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any) -> list[Any]:
+        raise AttributeError(f"FaultVecEnvAdapter has no per-copy method {method_name!r}")
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: Any = None) -> list[bool]:
+        return [False for _ in self._indices(indices)]
