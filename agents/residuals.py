@@ -36,8 +36,16 @@ class ResidualModel(Protocol):
 
 
 class ArxResiduals:
-    """One-step ARX residual of every output of every component (distributed: a component's
-    model sees only its own inputs), divided by its fault-free standard deviation.
+    """Two residuals per output of every component, from ARX models fitted on fault-free runs
+    (distributed: a component's model sees only its own inputs), in noise units:
+
+    - the one-step prediction error, divided by its fault-free standard deviation: white-ish,
+      fast to react, but a gain fault shows in it only as much as the input moves;
+    - the output error over the window (the model driven by the inputs alone from the
+      window's start), divided by the same sigma: a gain fault leaves ``(g - 1)`` times the
+      forced response, a bias a step response, both far above the noise.
+
+    Columns: the one-step residuals of all outputs, then their output errors.
 
     Args:
         schema: the plant.
@@ -56,7 +64,7 @@ class ArxResiduals:
 
     @property
     def n_residuals(self) -> int:
-        return sum(len(c.outputs) for c in self.schema.components)
+        return 2 * sum(len(c.outputs) for c in self.schema.components)
 
     def fit(self, make: EnvMaker, seeds: range) -> ArxResiduals:
         """Fit on fault-free runs of the given seeds (past the warm-up)."""
@@ -74,11 +82,14 @@ class ArxResiduals:
     def residuals(self, window: np.ndarray) -> np.ndarray:
         if not self.sigma:
             raise RuntimeError("fit the residual model first")
-        parts = [
-            m.residual(window[:, x], window[:, y]) / s
-            for m, x, y, s in zip(self.models, self._x, self._y, self.sigma, strict=True)
-        ]
-        return np.hstack(parts)
+        one_step, output_error = [], []
+        for m, x, y, s in zip(self.models, self._x, self._y, self.sigma, strict=True):
+            inputs, outputs = window[:, x], window[:, y]
+            one_step.append(m.residual(inputs, outputs) / s)
+            e = outputs - m.simulate(inputs, outputs, m.max_lag)
+            e[: m.max_lag] = np.nan
+            output_error.append(e / s)
+        return np.hstack(one_step + output_error)
 
     def get_state(self) -> dict[str, np.ndarray]:
         state = {}

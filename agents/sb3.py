@@ -7,7 +7,7 @@ so a policy learns to diagnose from the reward alone. The pieces:
   scaled: ``"raw"`` is the window of signals divided by each signal's full scale;
   ``"residuals"`` adds, per component output, a residual in noise units from a
   :class:`~agents.residuals.ResidualModel` (ARX models fitted on fault-free runs; a model bank
-  can plug in), clipped, beside the scaled window (a gain fault's residual grows with the
+  can plug in), compressed by ``arcsinh``, beside the scaled window (a gain fault's residual grows with the
   signal level, so the policy needs both to tell a gain from a bias).
 - :class:`SystemStateActions`: a ``Discrete`` action over the collected system states
   (``schema.system_states``: healthy, then every single fault) mapped to per-component labels
@@ -44,7 +44,6 @@ from fdd_envs.core.schema import check_same_plant
 OBSERVATIONS = ("raw", "residuals")
 ALGORITHMS = ("ppo", "a2c", "dqn")
 VEC_ENVS = ("fault", "dummy", "subproc")
-RESIDUAL_CLIP = 30.0  # noise units: a larger residual tells nothing more, and would swamp the input layer
 #: Seeds for validation during training: apart from training (TRAIN_SEED_BASE up) and evaluation (0..N-1).
 VALIDATION_SEED_BASE = TRAIN_SEED_BASE // 2
 
@@ -80,7 +79,9 @@ class WindowEncoder:
         parts = [window / self.scale]
         if self.residual_model is not None:
             r = np.nan_to_num(self.residual_model.residuals(window), nan=0.0)
-            parts.insert(0, np.clip(r, -RESIDUAL_CLIP, RESIDUAL_CLIP) / 10.0)
+            # Residuals span 1 to ~1000 noise units: arcsinh keeps the sign and every scale in view
+            # without a large fault swamping the input layer (2 at 4 sigma, 6 at 200 sigma, /3).
+            parts.insert(0, np.arcsinh(r) / 3.0)
         return np.hstack(parts).astype(np.float32).ravel()
 
 

@@ -182,9 +182,9 @@ def _monitor(validate: Any, kwargs: dict[str, Any], every: int, console: Any) ->
             if self.best is None or key > self.best:
                 self.best, self.best_step = key, int(self.num_timesteps)
                 self._best_params = copy.deepcopy(self.model.policy.state_dict())
-            text = f"val. accuracy {summary['accuracy']:.1f}%, FP scenarios {summary['fp_rows']}"
+            text = f"accuracy {summary['accuracy']:.1f}%, FP scenarios {summary['fp_rows']}"
             self.bar.update(self.task, description=f"training ({text})")
-            self.bar.console.log(f"step {self.num_timesteps}, {entry['seconds']:.0f} s: {text}")
+            self.bar.console.print(f"validation at step {self.num_timesteps} ({entry['seconds']:.0f} s): {text}")
 
         def _on_training_end(self) -> None:
             if not self.history or self.history[-1]["timesteps"] != self.num_timesteps:

@@ -48,11 +48,11 @@ def tiny(tmp_path_factory):
 
 
 def test_arx_residuals_are_unit_noise_and_isolate(schema, arx):
-    assert isinstance(arx, ResidualModel) and arx.n_residuals == 2
+    assert isinstance(arx, ResidualModel) and arx.n_residuals == 4
     env = gym.make(SERIES, decision_interval=1000, window=1000)
     healthy, _ = env.reset(seed=7, options={"faults": []})
     r = arx.residuals(healthy)[60:]
-    np.testing.assert_allclose(np.nanstd(r, axis=0), 1.0, atol=0.15)  # held-out run, noise units
+    np.testing.assert_allclose(np.nanstd(r[:, :2], axis=0), 1.0, atol=0.15)  # held-out run, noise units
     faulty, _ = env.reset(seed=7, options={"faults": [FaultSpec("tf1", "bias", onset=400, duration=400)]})
     r = arx.residuals(faulty)
     # A bias b on y1 leaves (1 - a) b in tf1's one-step residual; tf2 sees the faulty y1 it is driven by.
@@ -61,6 +61,11 @@ def test_arx_residuals_are_unit_noise_and_isolate(schema, arx):
     assert abs(np.mean(r[403:800, 0]) - expected) < 0.3 * expected
     assert expected > 3
     assert abs(np.mean(r[403:800, 1])) < 0.5
+    # Output error over a window: tf1's model driven by u alone misses the whole bias (its
+    # step response from the window start); tf2's stays at the noise.
+    w = arx.residuals(faulty[500:540])
+    assert np.nanmean(w[-10:, 2]) > 0.8 * 0.4 / arx.sigma[0][0] * (1 - np.exp(-0.5 * 3))
+    assert np.nanmean(np.abs(w[:, 3])) < 5
     env.close()
 
 
@@ -71,10 +76,12 @@ def test_encoder_scales_by_full_scale(schema, arx):
     assert x.dtype == np.float32 and x.shape == raw.space.shape == (120,)
     np.testing.assert_allclose(x.reshape(40, 3), np.tile([1.0, 1.0, -1.0], (40, 1)), atol=1e-3)
     res = WindowEncoder(schema, 40, arx)
-    x = res(window).reshape(40, 5)
-    assert res.space.shape == (200,)
-    assert np.all(np.isfinite(x)) and np.all(x[:2, :2] == 0)  # no residual before the lags fill
-    assert np.abs(x[:, :2]).max() <= 3.0  # clipped at 30 noise units, divided by 10
+    x = res(window).reshape(40, 7)
+    assert res.space.shape == (280,)
+    assert np.all(np.isfinite(x)) and np.all(x[:2, :4] == 0)  # no residual before the lags fill
+    np.testing.assert_allclose(x[:, 4:], raw(window).reshape(40, 3))
+    r = np.nan_to_num(arx.residuals(window))
+    np.testing.assert_allclose(x[:, :4], np.arcsinh(r) / 3, rtol=1e-5)
 
 
 def test_wrapped_envs_pass_sb3_check_env(schema, arx):
