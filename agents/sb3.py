@@ -49,8 +49,8 @@ VALIDATION_SEED_BASE = TRAIN_SEED_BASE // 2
 
 #: Per-algorithm defaults (SB3 names); ``algo_kwargs`` overrides them.
 ALGO_DEFAULTS: dict[str, dict[str, Any]] = {
-    "ppo": {"n_steps": 256, "batch_size": 256, "n_epochs": 10, "learning_rate": 3e-4, "ent_coef": 0.0},
-    "a2c": {"n_steps": 8, "learning_rate": 7e-4, "ent_coef": 0.0},
+    "ppo": {"n_steps": 256, "batch_size": 256, "n_epochs": 10, "learning_rate": 1e-3, "ent_coef": 0.01},
+    "a2c": {"n_steps": 8, "learning_rate": 7e-4, "ent_coef": 0.01},
     "dqn": {
         "learning_rate": 5e-4,
         "buffer_size": 100_000,
