@@ -100,17 +100,17 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     err = Console(stderr=True)
     load = [os.getloadavg()[0]]
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     monitor = _monitor(validate, fast_kwargs, args.eval_every or max(1, args.timesteps // 10), err)
     diagnoser.fit(EnvMaker(args.env, **env_kwargs), callback=monitor)
-    train_seconds = time.perf_counter() - t0
+    train_seconds, cpu_seconds = time.perf_counter() - t0, time.process_time() - cpu0
     load.append(os.getloadavg()[0])
     with err.status("validating the kept policy at the env's own decision interval"):
         rows = validate(env_kwargs)
     Console().print(render_rows(rows, f"{args.agent} ({args.obs}) on {args.env}: validation seeds"))
     summary = _summary(rows)
     err.print(
-        f"{diagnoser.model.num_timesteps} timesteps in {train_seconds:.0f} s (load average {load[0]:.1f} -> "
+        f"{diagnoser.model.num_timesteps} timesteps in {train_seconds:.0f} s, {cpu_seconds:.0f} s CPU (load average {load[0]:.1f} -> "
         f"{load[1]:.1f} on {os.cpu_count()} cores); kept the policy of step {monitor.best_step}: "
         f"accuracy {summary['accuracy']:.1f}%, {summary['fp_rows']} scenarios with false positives"
     )
@@ -125,6 +125,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                 "env_kwargs": env_kwargs,
                 "timesteps": int(diagnoser.model.num_timesteps),
                 "train_seconds": train_seconds,
+                "cpu_seconds": cpu_seconds,
                 "load_average": load,
                 "cpu_count": os.cpu_count(),
                 "validation_seeds": seeds,
