@@ -117,21 +117,18 @@ class SystemStateActions(gym.ActionWrapper):
         return self.table[int(action)]
 
 
-class _StopAfter:
-    """SB3 callback that ends training after ``seconds`` of wall time (made lazily: SB3 import)."""
+def _stop_after(seconds: float) -> Any:
+    """An SB3 callback that ends training after ``seconds`` of wall time (``Budget.seconds``)."""
+    from stable_baselines3.common.callbacks import BaseCallback
 
-    @staticmethod
-    def make(seconds: float):
-        from stable_baselines3.common.callbacks import BaseCallback
+    class StopAfter(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.t0 = time.perf_counter()
 
-        class StopAfter(BaseCallback):
-            def _on_training_start(self) -> None:
-                self.t0 = time.perf_counter()
+        def _on_step(self) -> bool:
+            return time.perf_counter() - self.t0 < seconds
 
-            def _on_step(self) -> bool:
-                return time.perf_counter() - self.t0 < seconds
-
-        return StopAfter()
+    return StopAfter()
 
 
 def _check_choice(name: str, value: Any, allowed: tuple[str, ...]) -> None:
@@ -245,7 +242,7 @@ class Sb3Diagnoser(BaseDiagnoser):
             self.residual_model = model.fit(make, range(base, base + p["residual_episodes"]))
         callbacks = [] if getattr(self, "_callback", None) is None else [self._callback]
         if budget.seconds is not None:
-            callbacks.append(_StopAfter.make(budget.seconds))
+            callbacks.append(_stop_after(budget.seconds))
         threads = torch.get_num_threads()
         torch.set_num_threads(p["torch_threads"])
         try:

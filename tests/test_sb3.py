@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from stable_baselines3.common.env_checker import check_env
 
-from agents import EnvMaker, make_diagnoser
+from agents import Budget, EnvMaker, make_diagnoser
 from agents.baselines import AlwaysHealthy
 from agents.residuals import ArxResiduals, ResidualModel
 from agents.sb3 import (
@@ -222,6 +222,13 @@ def test_dqn_labels_through_system_states_and_a2c_trains(schema):
         assert labels.shape == (2,) and d.model.num_timesteps >= 600
     assert tuple(dqn.predict(np.ones((1, 3), np.float32))) in states
     assert type(dqn.model).__name__ == "DQN" and dqn.model.action_space.n == 5
+
+
+def test_budget_seconds_stops_training_and_episodes_set_timesteps():
+    d = PPODiagnoser(timesteps=10**6, n_envs=2).fit(SERIES, Budget(seconds=1.0))
+    assert d.model.num_timesteps < 10**5
+    d = PPODiagnoser(n_envs=2, algo_kwargs={"n_steps": 50, "batch_size": 100}).fit(SERIES, Budget(episodes=2))
+    assert d.model.num_timesteps == 200  # 2 episodes of 100 decisions at K = 10
 
 
 def test_train_cli_writes_policy_and_history(tmp_path, capsys):
