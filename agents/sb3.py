@@ -99,6 +99,11 @@ class EncodedObservation(gym.ObservationWrapper):
         return self.encoder(observation)
 
 
+def state_table(schema: PlantSchema) -> np.ndarray:
+    """``(n_states, C)``: the per-component labels of every system state."""
+    return np.stack([schema.state_labels(s) for s in range(len(schema.system_states))])
+
+
 class SystemStateActions(gym.ActionWrapper):
     """``Discrete(n_states)`` over ``schema.system_states`` -> per-component labels.
 
@@ -109,8 +114,7 @@ class SystemStateActions(gym.ActionWrapper):
 
     def __init__(self, env: gym.Env):
         super().__init__(env)
-        schema = schema_of(env)
-        self.table = np.stack([schema.state_labels(s) for s in range(len(schema.system_states))])
+        self.table = state_table(schema_of(env))
         self.action_space = spaces.Discrete(len(self.table))
 
     def action(self, action: Any) -> np.ndarray:
@@ -208,6 +212,7 @@ class Sb3Diagnoser(BaseDiagnoser):
         self.model: Any = None
         self.residual_model: ResidualModel | None = None
         self.loaded = False
+        self._callback: Any = None
         self._buffer: np.ndarray | None = None
 
     # -- training ---------------------------------------------------------------------------
@@ -240,17 +245,17 @@ class Sb3Diagnoser(BaseDiagnoser):
         if p["observation"] == "residuals":
             model = ArxResiduals(schema, p["arx_na"], p["arx_nb"])
             self.residual_model = model.fit(make, range(base, base + p["residual_episodes"]))
-        callbacks = [] if getattr(self, "_callback", None) is None else [self._callback]
+        callbacks = [] if self._callback is None else [self._callback]
         if budget.seconds is not None:
             callbacks.append(_stop_after(budget.seconds))
         threads = torch.get_num_threads()
         torch.set_num_threads(p["torch_threads"])
+        vec = self.make_vec_env(make, p["n_envs"], base + p["residual_episodes"])
         try:
-            vec = self.make_vec_env(make, p["n_envs"], base + p["residual_episodes"])
             self.model = self._new_model(vec)
             self.model.learn(timesteps, callback=callbacks or None)
-            vec.close()
         finally:
+            vec.close()
             torch.set_num_threads(threads)
 
     def training_overrides(self) -> dict[str, Any]:
@@ -277,7 +282,7 @@ class Sb3Diagnoser(BaseDiagnoser):
         batched = train_make.vector(n) if kind == "fault" else None
         if batched is not None:
             encoder = self.encoder()
-            table = SystemStateActions(train_make()).table if self.params["algorithm"] == "dqn" else None
+            table = state_table(self._schema()) if self.params["algorithm"] == "dqn" else None
             vec = FaultVecEnvAdapter(batched, encoder, encoder.space, table)
         else:
             fns = [partial(_wrapped, self, train_make) for _ in range(n)]
