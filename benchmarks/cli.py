@@ -48,6 +48,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "benchmarks.reproduce_cli",
     "benchmarks.sweep_cli",
     "benchmarks.report_cli",
+    "benchmarks.train_cli",
     "benchmarks.amb_speed",
     "benchmarks.amb_signatures",
 )
