@@ -1,0 +1,476 @@
+"""``bank`` and ``bank-collected``: fault model bank diagnosers (seed sections 2.2.2, 4.2.1, 5.3.2).
+
+A *unit* is what one bank explains: a component with its own input and output signals
+(``bank``, distributed) or the whole plant, exogenous inputs to all outputs, with one mode per
+system state (``bank-collected``). Per unit and mode a small time-delay network
+(:mod:`agents.networks`) predicts the unit's outputs ``horizon`` samples ahead from its inputs
+and its own older outputs; all models of all units train at once. At every sample, causally:
+
+1. residuals of every model, in units of the healthy model's noise;
+2. the healthy residual ``e`` is denoised (sliding-window Haar shrinkage,
+   :class:`~agents.residuals.WaveletDenoiser`); each fault model contributes its signature
+   ``d_m = (y_m - y_0) / sigma``, the change the fault makes to the prediction;
+3. per fault model the magnitude ``a_m`` that best explains ``e`` as ``a_m d_m`` is fitted over
+   a moving window (``a_m = 1`` is the trained magnitude; ``|a_m|`` is kept in
+   ``[a_min, a_max]``, so a fault of half or double the trained size is still that fault and
+   the healthy state is never a zero-size fault); the windowed mean square of
+   ``e - a_m d_m`` is the model's residual energy ``J_m`` (``J_0`` the healthy one's), divided
+   by its calibrated fault-free level (``x_m``, about 1 when the model is right);
+4. ``x_m``, its distance to the smallest ``x`` (the residual nearest zero) and its trend go into
+   a Mamdani classifier (:mod:`agents.fuzzy`) that gives each mode a likelihood;
+5. the label is the most likely mode, switched only when a new mode beats the current one by
+   ``margin`` (hysteresis); no mode likelier than ``unknown_below`` gives ``unknown``.
+
+Set ``adapt=False`` for the seed's fixed-magnitude bank (``a_m = 1``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker
+from agents.fuzzy import INF, Mamdani
+from agents.networks import BatchedTDNN, tapped, train_bank
+from agents.residuals import MovingMean, Trend, WaveletDenoiser
+from agents.rollout import collect
+from fdd_envs import FaultSpec, PlantSchema
+from fdd_envs.core.schema import HEALTHY, UNKNOWN
+
+# Terms of the fuzzy inputs: x (residual energy over its fault-free level), the gap to the
+# smallest x (log2 of (x + 1) / (min x + 1)), the trend of log2 x per window; and the likelihood output on [0, 1].
+FUZZY_INPUTS = {
+    "residual": {"small": (-INF, -INF, 1.0, 2.0), "medium": (1.0, 2.0, 4.0, 8.0), "large": (4.0, 8.0, INF, INF)},
+    "gap": {"near": (-INF, -INF, 0.25, 1.0)},
+    "trend": {"falling": (-INF, -INF, -1.0, -0.25), "rising": (0.25, 1.0, INF, INF)},
+}
+FUZZY_OUTPUT = {"low": (-INF, -INF, 0.1, 0.4), "medium": (0.25, 0.5, 0.5, 0.75), "high": (0.6, 0.9, INF, INF)}
+FUZZY_RULES = (
+    "residual small and gap near -> high",
+    "residual small and gap not near -> medium",
+    "residual medium and gap near and trend falling -> medium",
+    "residual medium and trend not falling -> low",
+    "residual large -> low",
+)
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One bank: the signals it explains and its modes."""
+
+    name: str
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    modes: tuple[str, ...]
+    component: int | None  # the component it labels; None: the whole plant (system states)
+
+
+def distributed_units(schema: PlantSchema) -> list[Unit]:
+    """A unit per component, seeing only its own signals."""
+    return [Unit(c.name, c.inputs, c.outputs, c.modes, i) for i, c in enumerate(schema.components)]
+
+
+def collected_units(schema: PlantSchema) -> list[Unit]:
+    """One unit for the plant: the exogenous inputs (inputs of components, outputs of none)
+    to every component output, one mode per system state."""
+    outputs = tuple(dict.fromkeys(o for c in schema.components for o in c.outputs))
+    inputs = tuple(dict.fromkeys(i for c in schema.components for i in c.inputs if i not in outputs))
+    if not inputs:
+        raise ValueError(f"plant {schema.name!r} has no exogenous input signal for a collected bank")
+    modes = tuple(HEALTHY if not c else f"{c}.{m}" for c, m in schema.system_states)
+    return [Unit("plant", inputs, outputs, modes, None)]
+
+
+def unit_modes(unit: Unit, schema: PlantSchema, modes: np.ndarray) -> np.ndarray:
+    """The unit's mode at every sample of the truth ``modes (..., T, C)``; -1 for several faults."""
+    if unit.component is not None:
+        return modes[..., unit.component]
+    flat = modes.reshape(-1, modes.shape[-1])
+    keys, inverse = np.unique(flat, axis=0, return_inverse=True)
+    states = np.array([schema.labels_state(k) for k in keys])
+    return states[inverse.ravel()].reshape(modes.shape[:-1])
+
+
+def settled(mode: np.ndarray, samples: int) -> np.ndarray:
+    """True where ``mode (E, T)`` has not changed over the last ``samples`` samples."""
+    changes = np.concatenate([np.zeros_like(mode[:, :1]), np.cumsum(np.diff(mode, axis=1) != 0, axis=1)], axis=1)
+    out = np.zeros(mode.shape, bool)
+    out[:, samples:] = changes[:, samples:] == changes[:, :-samples] if samples else True
+    return out
+
+
+class ModelBankDiagnoser(BaseDiagnoser):
+    """Fault model bank: a network per (unit, mode), residual energies, fuzzy likelihoods.
+
+    Args:
+        collected: one bank for the whole plant (system states) instead of one per component.
+        horizon: samples ahead each model predicts (its newest output tap is ``horizon`` old).
+        in_taps: input taps ``0 .. in_taps - 1``.
+        out_taps: output taps ``horizon .. horizon + out_taps - 1``.
+        hidden: tanh units per network (beside the linear part).
+        epochs: full-batch Adam steps after the least-squares start.
+        episodes: training episodes per system state (each with the state throughout).
+        calib_episodes: calibration episodes per system state.
+        max_rows: training rows per model (sampled).
+        train_snr_db: SNR of the training data (``None``: the env's).
+        wavelet: ``"haar"`` etc., or ``"none"`` to skip the denoiser.
+        wavelet_length, wavelet_level: the sliding window and its decomposition depth.
+        window: samples of the moving window of the residual energies (and the trend's span).
+        adapt: fit each fault's magnitude (else the trained magnitude only).
+        a_min, a_max: allowed ``|a_m|`` (fault size relative to the trained one).
+        prior: added to ``x_m`` per octave squared of ``|a_m|`` away from 1: where the data
+            cannot tell two faults apart (one operating point: a gain looks like a bias), the
+            one nearer its trained size wins.
+        margin: likelihood a new mode must gain over the current label to replace it.
+        unknown_below: below this best likelihood the label is ``unknown``.
+        quantile: of the fault-free residual energy, taken as its level (``x = 1``).
+        seed: training seeds and network initialisation.
+    """
+
+    name: ClassVar[str] = "bank"
+    collected_default: ClassVar[bool] = False
+
+    def __init__(
+        self,
+        collected: bool | None = None,
+        horizon: int = 5,
+        in_taps: int = 10,
+        out_taps: int = 3,
+        hidden: int = 10,
+        epochs: int = 300,
+        episodes: int = 4,
+        calib_episodes: int = 2,
+        max_rows: int = 4000,
+        train_snr_db: float | None = None,
+        wavelet: str = "haar",
+        wavelet_length: int = 32,
+        wavelet_level: int = 4,
+        window: int = 10,
+        adapt: bool = True,
+        a_min: float = 0.25,
+        a_max: float = 4.0,
+        prior: float = 0.5,
+        margin: float = 0.1,
+        unknown_below: float = 0.4,
+        quantile: float = 0.999,
+        seed: int = 0,
+    ):
+        collected = self.collected_default if collected is None else bool(collected)
+        super().__init__(
+            collected=collected, horizon=horizon, in_taps=in_taps, out_taps=out_taps, hidden=hidden, epochs=epochs,
+            episodes=episodes, calib_episodes=calib_episodes, max_rows=max_rows, train_snr_db=train_snr_db,
+            wavelet=wavelet, wavelet_length=wavelet_length, wavelet_level=wavelet_level, window=window, adapt=adapt,
+            a_min=a_min, a_max=a_max, prior=prior, margin=margin, unknown_below=unknown_below, quantile=quantile, seed=seed,
+        )  # fmt: skip
+        for key, low in (("horizon", 1), ("in_taps", 1), ("out_taps", 0), ("hidden", 0), ("epochs", 0),
+                         ("episodes", 1), ("calib_episodes", 1), ("max_rows", 10)):  # fmt: skip
+            value = self.params[key]
+            if not isinstance(value, int) or isinstance(value, bool) or value < low:
+                raise ValueError(f"{key} must be an integer >= {low}, got {value!r}")
+        if not 0 < a_min < a_max:
+            raise ValueError(f"need 0 < a_min < a_max, got a_min={a_min!r}, a_max={a_max!r}")
+        if not 0 < quantile < 1 or not 0 <= margin < 1 or not 0 < unknown_below < 1:
+            raise ValueError(
+                f"quantile, unknown_below must be in (0, 1) and margin in [0, 1), got {quantile!r}, {unknown_below!r}, {margin!r}"
+            )
+        self._denoiser_args()  # checks the wavelet settings
+        MovingMean(window)  # checks window
+        self.fuzzy = Mamdani(FUZZY_INPUTS, FUZZY_OUTPUT, FUZZY_RULES)
+        self.net: BatchedTDNN | None = None
+        self.sigma = np.zeros((0, 0))  # (U, O) healthy residual std per unit output
+        self.level = np.zeros(0)  # (M,) fault-free residual energy level of each model
+        self.trace: list[dict[str, np.ndarray]] | None = None  # set to [] to record every step
+
+    # -- layout -----------------------------------------------------------------------------
+    def _denoiser_args(self) -> WaveletDenoiser | None:
+        p = self.params
+        if p["wavelet"] == "none":
+            return None
+        return WaveletDenoiser(p["wavelet_length"], p["wavelet"], p["wavelet_level"])
+
+    def _layout(self) -> None:
+        schema = self._schema()
+        p = self.params
+        self.units = collected_units(schema) if p["collected"] else distributed_units(schema)
+        self.in_lags = list(range(p["in_taps"]))
+        self.out_lags = list(range(p["horizon"], p["horizon"] + p["out_taps"]))
+        self.max_lag = max(self.in_lags[-1], self.out_lags[-1] if self.out_lags else 0)
+        self.unit_of = np.array([u for u, unit in enumerate(self.units) for _ in unit.modes])
+        self._mode_of = np.array([i for unit in self.units for i in range(len(unit.modes))])
+        self.base = np.array([np.flatnonzero(self.unit_of == u)[0] for u in range(len(self.units))])
+        self.n_out = max(len(u.outputs) for u in self.units)
+        self.n_feat = max(len(self.in_lags) * len(u.inputs) + len(self.out_lags) * len(u.outputs) for u in self.units)
+        self.out_mask = np.zeros((len(self.units), self.n_out))
+        for u, unit in enumerate(self.units):
+            self.out_mask[u, : len(unit.outputs)] = 1.0
+        scale = np.array([s.full_scale for s in schema.signals])
+        self.scale = np.where(scale > 0, scale, 1.0)
+
+    def _features(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per unit padded features ``(U, ..., T, F)`` and targets ``(U, ..., T, O)`` of scaled signals."""
+        schema = self._schema()
+        x = signals / self.scale
+        feats = np.zeros((len(self.units), *x.shape[:-1], self.n_feat))
+        targets = np.zeros((len(self.units), *x.shape[:-1], self.n_out))
+        for u, unit in enumerate(self.units):
+            inputs, outputs = schema.signal_index(unit.inputs), schema.signal_index(unit.outputs)
+            f = tapped(x, inputs, outputs, self.in_lags, self.out_lags)
+            feats[u, ..., : f.shape[-1]] = f
+            targets[u, ..., : len(outputs)] = x[..., outputs]
+        return feats, targets
+
+    # -- training ---------------------------------------------------------------------------
+    def train(self, make: EnvMaker, budget: Budget) -> None:
+        """Per system state, episodes with it from a random onset on (so other components'
+        models see its onset, e.g. a jump in their input); models learn from the samples
+        where their unit has been in their mode for all their taps."""
+        schema = self._schema()
+        self._layout()
+        p = self.params
+        if p["train_snr_db"] is not None:
+            make = EnvMaker(make, snr_db=p["train_snr_db"])
+        n_states = len(schema.system_states)
+        n_fit, n_cal = p["episodes"], p["calib_episodes"]
+        if budget.episodes is not None:
+            per_state = max(2, budget.episodes // n_states)
+            n_fit, n_cal = per_state - per_state // 3, per_state // 3
+        rng = np.random.default_rng(p["seed"])
+        T, warmup = schema.episode_length, schema.warmup
+        scenarios = []
+        for s in range(n_states):
+            name, mode = schema.system_states[s]
+            for _ in range(n_fit + n_cal):
+                onset = int(rng.integers(warmup, max(warmup + 1, T // 3)))
+                scenarios.append([FaultSpec(name, mode, onset=onset, duration=T - onset)] if s else [])
+        base = TRAIN_SEED_BASE + 100_000 * p["seed"]
+        runs = collect(make, range(base, base + len(scenarios)), scenarios)
+        fit = np.tile(np.r_[np.ones(n_fit, bool), np.zeros(n_cal, bool)], n_states)
+        self._fit_models(runs.signals[fit], runs.modes[fit], rng)
+        self._calibrate(runs.signals[~fit], runs.modes[~fit])
+
+    def _fit_models(self, signals: np.ndarray, modes: np.ndarray, rng: np.random.Generator) -> None:
+        p, schema = self.params, self._schema()
+        feats, targets = self._features(signals)  # (U, E, T, F), (U, E, T, O)
+        M = len(self.unit_of)
+        x = np.zeros((M, p["max_rows"], self.n_feat))
+        y = np.zeros((M, p["max_rows"], self.n_out))
+        m = 0
+        for u, unit in enumerate(self.units):
+            mode = unit_modes(unit, schema, modes)
+            steady = settled(mode, self.max_lag)
+            steady[:, : schema.warmup] = False
+            for i, name in enumerate(unit.modes):
+                rows = steady & (mode == i) & np.isfinite(feats[u]).all(-1) & np.isfinite(targets[u]).all(-1)
+                f, t = feats[u][rows], targets[u][rows]
+                if len(f) == 0:
+                    raise ValueError(f"no training samples for {unit.name}.{name}: episodes too short for the taps")
+                pick = rng.choice(len(f), size=p["max_rows"], replace=len(f) < p["max_rows"])
+                x[m], y[m] = f[pick], t[pick]
+                m += 1
+        self.net = BatchedTDNN(M, self.n_feat, p["hidden"], self.n_out, seed=p["seed"])
+        self.train_mse = train_bank(self.net, x, y, self.out_mask[self.unit_of], epochs=p["epochs"])
+
+    def _calibrate(self, signals: np.ndarray, modes: np.ndarray) -> None:
+        """Noise of the healthy residuals, then each model's residual energy level in its own mode."""
+        schema = self._schema()
+        pred, target = self._predict_all(signals)  # (M, E, T, O), (U, E, T, O)
+        resid = target - pred[self.base]
+        own = [unit_modes(unit, schema, modes) for unit in self.units]
+        sigma = np.ones((len(self.units), self.n_out))
+        for u in range(len(self.units)):
+            rows = settled(own[u], self.max_lag) & (own[u] == 0)
+            rows[:, : schema.warmup] = False
+            sigma[u] = np.nanstd(resid[u][rows], axis=0)
+        self.sigma = np.where(sigma > 0, sigma, 1.0)
+        self.level = np.ones(len(self.unit_of))
+        energy = self._energies(pred, target)["J"]  # (E, T, M)
+        level = np.ones(len(self.unit_of))
+        memory = self.max_lag + self.params["window"] + self.params["wavelet_length"]
+        for m, (u, i) in enumerate(zip(self.unit_of, self._mode_of, strict=True)):
+            rows = settled(own[u], memory) & (own[u] == i)
+            rows[:, : schema.warmup] = False
+            if rows.any():
+                level[m] = np.quantile(energy[rows, m], self.params["quantile"])
+        self.level = np.where(level > 0, level, 1.0)
+
+    # -- the residual pipeline (one code path for calibration and diagnosis) ----------------
+    def _predict_all(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Predictions of every model ``(M, ..., T, O)`` and unit targets ``(U, ..., T, O)``."""
+        feats, targets = self._features(signals)
+        lead = feats.shape[1:-1]
+        x = feats[self.unit_of].reshape(len(self.unit_of), -1, self.n_feat)
+        pred = self.net.predict(np.nan_to_num(x)).reshape(len(self.unit_of), *lead, self.n_out)
+        invalid = ~np.isfinite(feats).all(axis=-1)[self.unit_of]
+        pred[invalid] = np.nan
+        return pred, targets
+
+    def _new_filters(self) -> dict[str, Any]:
+        window = self.params["window"]
+        return {
+            "denoise": self._denoiser_args(),
+            "ee": MovingMean(window),
+            "ed": MovingMean(window),
+            "dd": MovingMean(window),
+            "trend": Trend(window),
+        }
+
+    def _energies(
+        self, pred: np.ndarray, target: np.ndarray, filters: dict[str, Any] | None = None
+    ) -> dict[str, np.ndarray]:
+        """Causal residual energies of a block: ``pred (M, B, n, O)``, ``target (U, B, n, O)``.
+
+        Returns arrays ``(B, n, M)``: ``J`` (energy), ``x`` (J over its level), ``a`` (fitted
+        magnitude), ``trend`` (of x), and ``e`` ``(B, n, U, O)`` (denoised healthy residual).
+        """
+        filters = self._new_filters() if filters is None else filters
+        sigma = self.sigma[self.unit_of][:, None, None, :]
+        mask = self.out_mask[self.unit_of][:, None, None, :]
+        r = np.moveaxis(np.nan_to_num((target[self.unit_of] - pred) / sigma) * mask, 0, 2)  # (B, n, M, O)
+        if filters["denoise"] is not None:
+            r = filters["denoise"].step(r)
+        e = r[:, :, self.base]  # (B, n, U, O) the healthy residuals
+        e_m = e[:, :, self.unit_of]
+        d = e_m - r  # each fault model's signature: how far it moves the prediction
+        ee = filters["ee"].step((e**2).sum(-1))[:, :, self.unit_of]
+        ed = filters["ed"].step((e_m * d).sum(-1))
+        dd = filters["dd"].step((d**2).sum(-1))
+        p = self.params
+        if p["adapt"]:
+            a = np.divide(ed, dd, out=np.zeros_like(ed), where=dd > 1e-12)
+            a = np.sign(a + (a == 0)) * np.clip(np.abs(a), p["a_min"], p["a_max"])
+        else:
+            a = np.ones_like(ed)
+        a[:, :, self.base] = 0.0
+        J = np.maximum(ee - 2 * a * ed + a**2 * dd, 0.0)
+        x = J / self.level + p["prior"] * np.log2(np.abs(np.where(a == 0, 1.0, a))) ** 2
+        return {"J": J, "x": x, "a": a, "trend": filters["trend"].step(x), "e": e}
+
+    # -- diagnosis --------------------------------------------------------------------------
+    def reset(self) -> None:
+        super().reset()
+        if self.net is None:
+            raise RuntimeError(f"{type(self).__name__} must be fit(env) or loaded before use")
+        self._history = np.zeros((0, len(self._schema().signals)))
+        self._t = 0
+        self._filters = self._new_filters()
+        self._unit_labels = np.zeros(len(self.units), np.int64)
+        self._likelihood = np.zeros(len(self.unit_of))
+        self._last: dict[str, np.ndarray] = {}
+
+    def predict(self, obs: np.ndarray) -> np.ndarray:
+        schema = self._schema()
+        K = schema.decision_interval
+        new = np.asarray(obs, dtype=np.float64)[-K:]
+        self._history = np.vstack([self._history, new])[-(self.max_lag + K) :]
+        self._t += K
+        pred, target = self._predict_all(self._history)
+        pred, target = pred[:, None, -K:], target[:, None, -K:]
+        out = self._energies(pred, target, self._filters)
+        last = {k: v[0, -1] for k, v in out.items()}
+        if self._t > max(self.max_lag, schema.warmup):
+            self._decide(last)
+        self._last = last
+        self.last_labels = self._component_labels()
+        if self.trace is not None:
+            self.trace.append({**last, "likelihood": self._likelihood.copy(), "labels": self.last_labels.copy()})
+        return self.last_labels
+
+    def _decide(self, last: dict[str, np.ndarray]) -> None:
+        x, trend = last["x"], last["trend"]
+        gap = np.zeros_like(x)
+        for u in range(len(self.units)):
+            own = self.unit_of == u
+            gap[own] = np.log2((x[own] + 1.0) / (x[own].min() + 1.0))
+        self._likelihood, self._strengths = self.fuzzy.infer(residual=x, gap=gap, trend=trend)
+        p = self.params
+        for u, unit in enumerate(self.units):
+            like = self._likelihood[self.unit_of == u]
+            best = int(np.argmax(like))
+            candidate = best if like[best] >= p["unknown_below"] else len(unit.modes)
+            current = self._unit_labels[u]
+            held = like[current] if current < len(unit.modes) else p["unknown_below"]
+            challenger = like[candidate] if candidate < len(unit.modes) else p["unknown_below"] + p["margin"]
+            if candidate != current and (challenger >= held + p["margin"] or held < p["unknown_below"]):
+                self._unit_labels[u] = candidate
+
+    def _component_labels(self) -> np.ndarray:
+        schema = self._schema()
+        if not self.params["collected"]:
+            return self._unit_labels.copy()
+        state = int(self._unit_labels[0])
+        if state < len(schema.system_states):
+            return schema.state_labels(state)
+        # Unknown to the plant's bank: blame the component whose outputs stray most.
+        labels = np.zeros(len(schema.components), np.int64)
+        e = np.abs(self._last["e"][0]) if "e" in self._last else np.zeros(self.n_out)
+        worst = self.units[0].outputs[int(np.argmax(e))]
+        c = next(i for i, comp in enumerate(schema.components) if worst in comp.outputs)
+        labels[c] = schema.components[c].unknown
+        return labels
+
+    def confidence(self) -> list[np.ndarray]:
+        """Per component, the likelihoods (and ``1 - best`` for unknown), normalised."""
+        schema = self._schema()
+        like = self._likelihood
+        out = []
+        for c, comp in enumerate(schema.components):
+            if self.params["collected"]:
+                w = np.zeros(len(comp.labels))
+                for s, (name, mode) in enumerate(schema.system_states):
+                    i = comp.mode_index(mode) if name == comp.name else 0  # a fault elsewhere: c healthy
+                    w[i] = max(w[i], like[s])
+            else:
+                w = np.r_[like[self.unit_of == c], 0.0]
+            w[-1] = max(0.0, 1.0 - w[:-1].max())
+            out.append(w / w.sum() if w.sum() > 0 else np.eye(len(comp.labels))[0])
+        return out
+
+    def explain(self) -> str:
+        if not self._last:
+            return "no samples seen yet"
+        parts = []
+        rules = self.fuzzy.rules
+        for u, unit in enumerate(self.units):
+            own = np.flatnonzero(self.unit_of == u)
+            label = self._unit_labels[u]
+            name = unit.modes[label] if label < len(unit.modes) else UNKNOWN
+            ranked = ", ".join(
+                f"{unit.modes[i]} x={self._last['x'][m]:.2g}"
+                + (f" a={self._last['a'][m]:+.2f}" if i else "")
+                + f" L={self._likelihood[m]:.2f}"
+                for i, m in enumerate(own)
+            )
+            why = ""
+            if label < len(unit.modes) and hasattr(self, "_strengths"):
+                w = self._strengths[own[label]]
+                why = f"; rule: {rules[int(np.argmax(w))]} ({w.max():.2f})"
+            parts.append(f"{unit.name}: {name} ({ranked}{why})")
+        return "; ".join(parts)
+
+    # -- persistence ------------------------------------------------------------------------
+    def get_state(self) -> dict[str, np.ndarray]:
+        if self.net is None:
+            return {}
+        return {**self.net.arrays("net."), "sigma": self.sigma, "level": self.level}
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        if not state:
+            return
+        self._layout()
+        net = BatchedTDNN.from_arrays(state, "net.")
+        expected = (len(self.unit_of), self.n_feat, self.params["hidden"])
+        if tuple(net.w1.shape) != expected or state["sigma"].shape != (len(self.units), self.n_out):
+            raise ValueError(
+                f"saved bank has networks {tuple(net.w1.shape)} and sigma {state['sigma'].shape}; "
+                f"the plant and settings need {expected} and {(len(self.units), self.n_out)}"
+            )
+        self.net, self.sigma, self.level = net, state["sigma"], state["level"]
+
+
+class CollectedBankDiagnoser(ModelBankDiagnoser):
+    """The collected fault model bank: one bank over the system states of the whole plant."""
+
+    name: ClassVar[str] = "bank-collected"
+    collected_default: ClassVar[bool] = True

@@ -1,0 +1,139 @@
+"""Causal residual processing: a sliding-window wavelet denoiser, EWMAs and trends.
+
+All filters here are streaming: ``step(block)`` takes the next ``(B, n, ...)`` samples of
+``B`` parallel streams (episodes) and carries its state, so one code path serves offline
+calibration (one call over whole episodes) and online diagnosis (a call per env step), and
+the output at sample t never uses a sample after t.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pywt
+from numpy.lib.stride_tricks import sliding_window_view
+from scipy.signal import lfilter
+
+
+class WaveletDenoiser:
+    """Causal wavelet shrinkage: at each sample, denoise the last ``length`` samples and keep
+    the newest one.
+
+    Soft thresholding of the detail coefficients at the universal threshold
+    ``sigma * sqrt(2 ln length)``; the input is expected in noise units (``sigma`` = 1 for a
+    normalised residual). Keeping only the window's last sample is what makes it causal (the
+    seed filtered whole records, looking ahead); its price is a lag, see :func:`step_lag`.
+    """
+
+    def __init__(self, length: int = 32, wavelet: str = "db4", level: int = 2, sigma: float = 1.0):
+        if not isinstance(length, int) or length < 4:
+            raise ValueError(f"wavelet window length must be an integer >= 4, got {length!r}")
+        if wavelet not in pywt.wavelist(kind="discrete"):
+            raise ValueError(f"unknown discrete wavelet {wavelet!r}; e.g. haar, db2, db4, sym4")
+        max_level = int(np.log2(length))
+        if not isinstance(level, int) or not 1 <= level <= max(1, max_level):
+            raise ValueError(f"wavelet level must be in [1, {max(1, max_level)}] for length {length}, got {level!r}")
+        self.length, self.wavelet, self.level, self.sigma = length, wavelet, level, sigma
+        self.threshold = sigma * np.sqrt(2 * np.log(length))
+        self._buffer: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self._buffer = None
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        """Denoise the next samples ``x`` of shape ``(B, n, ...)``; same shape out."""
+        if self._buffer is None:
+            self._buffer = np.zeros((x.shape[0], self.length - 1, *x.shape[2:]))
+        data = np.concatenate([self._buffer, x], axis=1)
+        self._buffer = data[:, -(self.length - 1) :]
+        windows = sliding_window_view(data, self.length, axis=1)  # (B, n, ..., length)
+        coeffs = pywt.wavedec(windows, self.wavelet, mode="smooth", level=self.level, axis=-1)
+        coeffs[1:] = [pywt.threshold(c, self.threshold, mode="soft") for c in coeffs[1:]]
+        return pywt.waverec(coeffs, self.wavelet, mode="smooth", axis=-1)[..., self.length - 1]
+
+
+class Ewma:
+    """Exponentially weighted moving average with time constant ``span`` samples (streaming)."""
+
+    def __init__(self, span: float):
+        if not span >= 1:
+            raise ValueError(f"EWMA span must be >= 1 sample, got {span!r}")
+        self.alpha = 1.0 / span
+        self._zi: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self._zi = None
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        """Filter ``(B, n, ...)`` along axis 1."""
+        if self._zi is None:
+            self._zi = np.zeros((x.shape[0], 1, *x.shape[2:]))
+        out, self._zi = lfilter([self.alpha], [1.0, self.alpha - 1.0], x, axis=1, zi=self._zi)
+        return out
+
+
+class MovingMean:
+    """Mean over the last ``length`` samples (streaming; zeros before the first sample).
+
+    Unlike an EWMA it forgets exactly: ``length`` samples after a change nothing from before
+    it is left, which is what isolation after a fault onset needs (an EWMA needs
+    ``span * ln(ratio)`` samples to forget a residual ``ratio`` times its noise level).
+    """
+
+    def __init__(self, length: int):
+        if not isinstance(length, int) or length < 1:
+            raise ValueError(f"moving-mean length must be an integer >= 1, got {length!r}")
+        self.length = length
+        self._buffer: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self._buffer = None
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        if self._buffer is None:
+            self._buffer = np.zeros((x.shape[0], self.length - 1, *x.shape[2:]))
+        data = np.concatenate([self._buffer, x], axis=1)
+        self._buffer = data[:, data.shape[1] - (self.length - 1) :]
+        csum = np.cumsum(data, axis=1)
+        head = np.concatenate([np.zeros_like(csum[:, :1]), csum[:, : -self.length]], axis=1)
+        return (csum[:, self.length - 1 :] - head) / self.length
+
+
+class Trend:
+    """Slope of a positive signal on a log2 scale, per ``span`` samples (-1: halving per span),
+    from the EWMA of its log differences."""
+
+    def __init__(self, span: float, floor: float = 1e-3):
+        self.span, self.floor = span, floor
+        self._ewma = Ewma(span)
+        self._last: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self._ewma.reset()
+        self._last = None
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        log = np.log2(np.maximum(x, self.floor))
+        previous = log[:, :1] if self._last is None else self._last
+        self._last = log[:, -1:]
+        diff = np.diff(np.concatenate([previous, log], axis=1), axis=1)
+        return self.span * self._ewma.step(diff)
+
+
+def step_lag(filt: WaveletDenoiser | Ewma, height: float = 10.0, length: int = 200) -> int:
+    """Samples from a step of ``height`` (noise units) until the filter output passes half of it."""
+    filt.reset()
+    x = np.zeros((1, length, 1))
+    x[:, length // 2 :] = height
+    y = filt.step(x)[0, length // 2 :, 0]
+    filt.reset()
+    above = np.flatnonzero(y >= height / 2)
+    return int(above[0]) if len(above) else length
+
+
+def noise_gain(filt: WaveletDenoiser | Ewma, samples: int = 20000, seed: int = 0) -> float:
+    """Output std of the filter for unit white Gaussian noise (1 = no reduction)."""
+    filt.reset()
+    x = np.random.default_rng(seed).standard_normal((1, samples, 1))
+    y = filt.step(x)[0, 100:, 0]
+    filt.reset()
+    return float(y.std())
