@@ -21,6 +21,12 @@ and its own older outputs; all models of all units train at once. At every sampl
 5. the label is the most likely mode, switched only when a new mode beats the current one by
    ``margin`` (hysteresis); no mode likelier than ``unknown_below`` gives ``unknown``.
 
+A unit labelled healthy leaves healthy only when its healthy model clearly stops explaining
+its residual (``x_0 >= detect``; a medium residual with no better model is not a fault). It is labelled ``unknown`` (detected, not yet isolated) and its
+energy windows restart once every tap of the models has passed the change: a window that
+still held samples from before the fault would favour whichever fault model happens to
+fit the mixture (and an EWMA would need many samples to forget them).
+
 Set ``adapt=False`` for the seed's fixed-magnitude bank (``a_m = 1``).
 """
 
@@ -43,7 +49,7 @@ from fdd_envs.core.schema import HEALTHY, UNKNOWN
 # smallest x (log2 of (x + 1) / (min x + 1)), the trend of log2 x per window; and the likelihood output on [0, 1].
 FUZZY_INPUTS = {
     "residual": {"small": (-INF, -INF, 1.0, 2.0), "medium": (1.0, 2.0, 4.0, 8.0), "large": (4.0, 8.0, INF, INF)},
-    "gap": {"near": (-INF, -INF, 0.25, 1.0)},
+    "gap": {"near": (-INF, -INF, 1.0, 2.0)},
     "trend": {"falling": (-INF, -INF, -1.0, -0.25), "rising": (0.25, 1.0, INF, INF)},
 }
 FUZZY_OUTPUT = {"low": (-INF, -INF, 0.1, 0.4), "medium": (0.25, 0.5, 0.5, 0.75), "high": (0.6, 0.9, INF, INF)}
@@ -54,6 +60,9 @@ FUZZY_RULES = (
     "residual medium and trend not falling -> low",
     "residual large -> low",
 )
+
+
+MIN_WINDOW = 3  # samples in a restarted energy window before it decides
 
 
 @dataclass(frozen=True)
@@ -123,6 +132,7 @@ class ModelBankDiagnoser(BaseDiagnoser):
         prior: added to ``x_m`` per octave squared of ``|a_m|`` away from 1: where the data
             cannot tell two faults apart (one operating point: a gain looks like a bias), the
             one nearer its trained size wins.
+        detect: healthy residual energy (over its level) that starts isolation.
         margin: likelihood a new mode must gain over the current label to replace it.
         unknown_below: below this best likelihood the label is ``unknown``.
         quantile: of the fault-free residual energy, taken as its level (``x = 1``).
@@ -136,7 +146,7 @@ class ModelBankDiagnoser(BaseDiagnoser):
         self,
         collected: bool | None = None,
         horizon: int = 5,
-        in_taps: int = 10,
+        in_taps: int = 6,
         out_taps: int = 3,
         hidden: int = 10,
         epochs: int = 300,
@@ -145,13 +155,14 @@ class ModelBankDiagnoser(BaseDiagnoser):
         max_rows: int = 4000,
         train_snr_db: float | None = None,
         wavelet: str = "haar",
-        wavelet_length: int = 32,
-        wavelet_level: int = 4,
+        wavelet_length: int = 16,
+        wavelet_level: int = 2,
         window: int = 10,
         adapt: bool = True,
         a_min: float = 0.25,
         a_max: float = 4.0,
         prior: float = 0.5,
+        detect: float = 8.0,
         margin: float = 0.1,
         unknown_below: float = 0.4,
         quantile: float = 0.999,
@@ -162,7 +173,7 @@ class ModelBankDiagnoser(BaseDiagnoser):
             collected=collected, horizon=horizon, in_taps=in_taps, out_taps=out_taps, hidden=hidden, epochs=epochs,
             episodes=episodes, calib_episodes=calib_episodes, max_rows=max_rows, train_snr_db=train_snr_db,
             wavelet=wavelet, wavelet_length=wavelet_length, wavelet_level=wavelet_level, window=window, adapt=adapt,
-            a_min=a_min, a_max=a_max, prior=prior, margin=margin, unknown_below=unknown_below, quantile=quantile, seed=seed,
+            a_min=a_min, a_max=a_max, prior=prior, detect=detect, margin=margin, unknown_below=unknown_below, quantile=quantile, seed=seed,
         )  # fmt: skip
         for key, low in (("horizon", 1), ("in_taps", 1), ("out_taps", 0), ("hidden", 0), ("epochs", 0),
                          ("episodes", 1), ("calib_episodes", 1), ("max_rows", 10)):  # fmt: skip
@@ -357,6 +368,8 @@ class ModelBankDiagnoser(BaseDiagnoser):
         self._filters = self._new_filters()
         self._unit_labels = np.zeros(len(self.units), np.int64)
         self._likelihood = np.zeros(len(self.unit_of))
+        self._restart_at = np.full(len(self.units), -1)  # sample at which a unit's windows restart
+        self._hold_until = np.zeros(len(self.units), np.int64)  # no decision before this sample
         self._last: dict[str, np.ndarray] = {}
 
     def predict(self, obs: np.ndarray) -> np.ndarray:
@@ -364,7 +377,15 @@ class ModelBankDiagnoser(BaseDiagnoser):
         K = schema.decision_interval
         new = np.asarray(obs, dtype=np.float64)[-K:]
         self._history = np.vstack([self._history, new])[-(self.max_lag + K) :]
+        first = self._t  # sample index of the block's first row
         self._t += K
+        due = (self._restart_at >= 0) & (self._restart_at <= first)
+        if due.any():
+            models = np.isin(self.unit_of, np.flatnonzero(due))
+            for key in ("ed", "dd"):
+                self._filters[key].restart(models)
+            self._filters["ee"].restart(due)
+            self._restart_at[due] = -1
         pred, target = self._predict_all(self._history)
         pred, target = pred[:, None, -K:], target[:, None, -K:]
         out = self._energies(pred, target, self._filters)
@@ -386,10 +407,19 @@ class ModelBankDiagnoser(BaseDiagnoser):
         self._likelihood, self._strengths = self.fuzzy.infer(residual=x, gap=gap, trend=trend)
         p = self.params
         for u, unit in enumerate(self.units):
-            like = self._likelihood[self.unit_of == u]
-            best = int(np.argmax(like))
-            candidate = best if like[best] >= p["unknown_below"] else len(unit.modes)
+            own = self.unit_of == u
+            like = self._likelihood[own]
             current = self._unit_labels[u]
+            if self._t < self._hold_until[u]:
+                continue  # isolating: wait for the restarted windows to fill a little
+            if current == 0:  # a healthy unit leaves healthy only on a clear detection
+                if x[self.base[u]] >= p["detect"]:
+                    self._unit_labels[u] = len(unit.modes)  # unknown until isolated
+                    self._restart_at[u] = self._t + self.max_lag
+                    self._hold_until[u] = self._t + self.max_lag + MIN_WINDOW
+                continue
+            best = int(np.argmax(like - 0.01 * np.minimum(gap[own], 10.0)))  # ties: the smallest residual
+            candidate = best if like[best] >= p["unknown_below"] else len(unit.modes)
             held = like[current] if current < len(unit.modes) else p["unknown_below"]
             challenger = like[candidate] if candidate < len(unit.modes) else p["unknown_below"] + p["margin"]
             if candidate != current and (challenger >= held + p["margin"] or held < p["unknown_below"]):

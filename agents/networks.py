@@ -57,12 +57,12 @@ class BatchedTDNN(nn.Module):
     def __init__(self, n_models: int, n_features: int, n_hidden: int, n_outputs: int, seed: int = 0):
         super().__init__()
         g = torch.Generator().manual_seed(seed)
-        M, F, H, O = n_models, n_features, n_hidden, n_outputs
-        self.lin_w = nn.Parameter(torch.zeros(M, F, O, dtype=DTYPE))
-        self.lin_b = nn.Parameter(torch.zeros(M, 1, O, dtype=DTYPE))
+        M, F, H, n_out = n_models, n_features, n_hidden, n_outputs
+        self.lin_w = nn.Parameter(torch.zeros(M, F, n_out, dtype=DTYPE))
+        self.lin_b = nn.Parameter(torch.zeros(M, 1, n_out, dtype=DTYPE))
         self.w1 = nn.Parameter(torch.randn(M, F, H, generator=g, dtype=DTYPE) / max(F, 1) ** 0.5)
         self.b1 = nn.Parameter(torch.zeros(M, 1, H, dtype=DTYPE))
-        self.w2 = nn.Parameter(torch.zeros(M, H, O, dtype=DTYPE))
+        self.w2 = nn.Parameter(torch.zeros(M, H, n_out, dtype=DTYPE))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``x``: ``(M, N, F)`` -> ``(M, N, O)``."""

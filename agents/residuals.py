@@ -84,18 +84,31 @@ class MovingMean:
             raise ValueError(f"moving-mean length must be an integer >= 1, got {length!r}")
         self.length = length
         self._buffer: np.ndarray | None = None
+        self._count: np.ndarray | None = None  # samples since the (re)start, per stream and channel
 
     def reset(self) -> None:
-        self._buffer = None
+        self._buffer = self._count = None
+
+    def restart(self, where: np.ndarray) -> None:
+        """Forget the past of the channels ``where`` (a bool mask over the trailing shape):
+        their mean then runs over the samples since, up to ``length``."""
+        if self._buffer is not None:
+            self._buffer[:, :, where] = 0.0
+            self._count[:, where] = 0
 
     def step(self, x: np.ndarray) -> np.ndarray:
         if self._buffer is None:
             self._buffer = np.zeros((x.shape[0], self.length - 1, *x.shape[2:]))
+            self._count = np.full((x.shape[0], *x.shape[2:]), self.length, np.int64)
+        n = x.shape[1]
         data = np.concatenate([self._buffer, x], axis=1)
         self._buffer = data[:, data.shape[1] - (self.length - 1) :]
         csum = np.cumsum(data, axis=1)
         head = np.concatenate([np.zeros_like(csum[:, :1]), csum[:, : -self.length]], axis=1)
-        return (csum[:, self.length - 1 :] - head) / self.length
+        ahead = np.arange(1, n + 1).reshape(1, n, *([1] * (x.ndim - 2)))
+        count = np.clip(self._count[:, None] + ahead, 1, self.length)
+        self._count = np.minimum(self._count + n, self.length)
+        return (csum[:, self.length - 1 :] - head) / count
 
 
 class Trend:
