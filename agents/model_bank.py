@@ -161,7 +161,7 @@ class ModelBankDiagnoser(BaseDiagnoser):
         adapt: bool = True,
         a_min: float = 0.25,
         a_max: float = 4.0,
-        prior: float = 0.5,
+        prior: float = 1.5,
         detect: float = 8.0,
         margin: float = 0.1,
         unknown_below: float = 0.4,
@@ -489,13 +489,13 @@ class ModelBankDiagnoser(BaseDiagnoser):
         if not state:
             return
         self._layout()
+        M, F, H, O = len(self.unit_of), self.n_feat, self.params["hidden"], self.n_out  # noqa: E741
+        expected = {"net.lin_w": (M, F, O), "net.lin_b": (M, 1, O), "net.w1": (M, F, H), "net.b1": (M, 1, H),
+                    "net.w2": (M, H, O), "sigma": (len(self.units), O), "level": (M,)}  # fmt: skip
+        found = {k: tuple(state[k].shape) if k in state else None for k in expected}
+        if found != expected:
+            raise ValueError(f"saved bank has arrays {found}; the plant and settings need {expected}")
         net = BatchedTDNN.from_arrays(state, "net.")
-        expected = (len(self.unit_of), self.n_feat, self.params["hidden"])
-        if tuple(net.w1.shape) != expected or state["sigma"].shape != (len(self.units), self.n_out):
-            raise ValueError(
-                f"saved bank has networks {tuple(net.w1.shape)} and sigma {state['sigma'].shape}; "
-                f"the plant and settings need {expected} and {(len(self.units), self.n_out)}"
-            )
         self.net, self.sigma, self.level = net, state["sigma"], state["level"]
 
 

@@ -17,6 +17,8 @@ BUILTIN: dict[str, str] = {
     "always-healthy": "agents.baselines:AlwaysHealthy",
     "random": "agents.baselines:RandomDiagnoser",
     "cusum": "agents.cusum:CusumDiagnoser",
+    "bank": "agents.model_bank:ModelBankDiagnoser",
+    "bank-collected": "agents.model_bank:CollectedBankDiagnoser",
 }
 
 

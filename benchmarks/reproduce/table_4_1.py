@@ -1,0 +1,197 @@
+"""Table 4.1 (SeriesPlant): the fault model bank rows, distributed and collected, beside the seed's.
+
+Each bank is trained ``--train-runs`` times (the median training time is reported: the
+machine may be shared) and run causally on every fault and a fault-free run at seeds
+0..N-1. Detection is the share of fault runs detected, diagnostic accuracy the mean over
+fault runs (DESIGN section 4). ``--robustness`` adds runs the banks were not trained on:
+half and double fault magnitudes, incipient faults, early and late onsets. ``--out DIR``
+writes the seed's figures 4.7 and 4.8 (residual energies and labels of one episode with a
+fault in each block).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from benchmarks.results import write_json
+from benchmarks.runner import evaluate, run_episode, train
+from benchmarks.table import fault_row, render_rows
+from fdd_envs import FaultSpec
+
+ENV = "fdd_envs/SeriesPlant-v0"
+SEED_ROWS = {  # seed Table 4.1: training time (s), detection (%), diagnostic accuracy (%)
+    "bank": (486, 100, 70),
+    "bank-collected": (397, 100, 70),
+}
+FIGURES = {"bank": "figure-4.7", "bank-collected": "figure-4.8"}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--train-runs", type=int, default=3, metavar="N", help="trainings timed per bank (median)")
+    parser.add_argument("--robustness", action="store_true", help="also: magnitudes x0.5 and x2, incipient, onsets")
+    parser.add_argument("--agents", default="bank,bank-collected", help="banks to run (default both)")
+
+
+def variants(schema: Any) -> dict[str, list[list[FaultSpec]]]:
+    """Scenario sets the banks were not trained on, by name."""
+    base = [FaultSpec(c, m) for c, m in schema.system_states[1:]]
+
+    def scaled(spec: FaultSpec, k: float) -> FaultSpec:
+        mode = schema.component(spec.component).fault(spec.mode)
+        return replace(spec, magnitude=mode.neutral + k * (mode.default - mode.neutral))
+
+    return {
+        "magnitude x0.5": [[scaled(s, 0.5)] for s in base],
+        "magnitude x2": [[scaled(s, 2.0)] for s in base],
+        "incipient (rise 100)": [[replace(s, profile="incipient", rise=100)] for s in base],
+        "onset 150": [[replace(s, onset=150)] for s in base],
+        "onset 580": [[replace(s, onset=580)] for s in base],
+    }
+
+
+def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    faults = [r for r in rows if r["mode"] != "healthy"]
+    runs = sum(r["runs"] for r in faults)
+    return {
+        "detection_pct": 100.0 * sum(r["detected_runs"] for r in faults) / runs,
+        "diagnostic_accuracy": float(np.mean([r["diagnostic_accuracy"] for r in faults])),
+        "false_positive_rows": sum(bool(r["false_positives"]) for r in rows),
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    if args.train_runs < 1:
+        raise ValueError(f"--train-runs must be >= 1, got {args.train_runs}")
+    agents = [a.strip() for a in args.agents.split(",") if a.strip()]
+    unknown = [a for a in agents if a not in SEED_ROWS]
+    if unknown:
+        raise ValueError(f"--agents: unknown {unknown}; allowed: {', '.join(SEED_ROWS)}")
+    err, out = Console(stderr=True), Console()
+    seeds = list(range(args.seeds))
+    results: dict[str, Any] = {"env": ENV, "seeds": seeds, "agents": {}}
+    table = Table(title=f"Table 4.1, fault model bank on {ENV} ({len(seeds)} seeds; ours | seed)", title_justify="left")
+    for name in ("approach", "training time (s)", "detection (%)", "diagnostic accuracy (%)", "false-positive rows"):
+        table.add_column(name, justify="left" if name == "approach" else "right")
+    for agent in agents:
+        times = []
+        for _ in range(args.train_runs):
+            with err.status(f"training {agent}"):
+                trained = train(agent, ENV, {})
+            times.append(trained.train_seconds)
+        diagnoser = trained.diagnoser
+        schema = diagnoser.schema
+        scenarios = [[], *([FaultSpec(c, m)] for c, m in schema.system_states[1:])]
+        t0 = time.perf_counter()
+        with err.status(f"running {agent} on {len(scenarios) * len(seeds)} episodes"):
+            records = evaluate(ENV, diagnoser, scenarios, seeds)
+        err.print(
+            f"{agent}: trained in {statistics.median(times):.1f} s (median of {len(times)}), ran in {time.perf_counter() - t0:.0f} s"
+        )
+        rows = [fault_row(r, schema) for r in records]
+        s = summary(rows)
+        entry: dict[str, Any] = {
+            "train_seconds": times,
+            "train_seconds_median": statistics.median(times),
+            "rows": rows,
+            **s,
+            "diagnose_seconds": sum(r.diagnose_seconds for row in records for r in row),
+            "samples": sum(r.length for row in records for r in row),
+        }
+        out.print(render_rows(rows, f"{agent} on {ENV}"))
+        if args.robustness:
+            entry["robustness"] = {}
+            for label, scen in variants(schema).items():
+                with err.status(f"{agent}: {label}"):
+                    vrows = [fault_row(r, schema) for r in evaluate(ENV, diagnoser, scen, seeds)]
+                entry["robustness"][label] = {"rows": vrows, **summary(vrows)}
+                err.print(
+                    f"{agent} {label}: detection {entry['robustness'][label]['detection_pct']:.0f}%, accuracy {entry['robustness'][label]['diagnostic_accuracy']:.1f}%"
+                )
+        seed_time, seed_det, seed_acc = SEED_ROWS[agent]
+        table.add_row(
+            agent,
+            f"{statistics.median(times):.1f} | {seed_time}",
+            f"{s['detection_pct']:.0f} | {seed_det}",
+            f"{s['diagnostic_accuracy']:.1f} | {seed_acc}",
+            f"{s['false_positive_rows']} of {len(rows)} | -",
+        )
+        results["agents"][agent] = entry
+        if args.out is not None:
+            path = plot_bank_episode(diagnoser, args.out / f"{FIGURES[agent]}.png", f"{FIGURES[agent]}: {agent}")
+            err.print(f"wrote {path}")
+    out.print(table)
+    if args.robustness:
+        rob = Table(title="Robustness (not trained on): diagnostic accuracy % (detection %)", title_justify="left")
+        rob.add_column("variant")
+        for agent in agents:
+            rob.add_column(agent, justify="right")
+        for label in variants(schema):
+            cells = [results["agents"][a]["robustness"][label] for a in agents]
+            rob.add_row(label, *(f"{c['diagnostic_accuracy']:.1f} ({c['detection_pct']:.0f})" for c in cells))
+        out.print(rob)
+    if args.json is not None:
+        write_json(args.json, results)
+    return 0
+
+
+def plot_bank_episode(diagnoser: Any, path: Any, title: str) -> Any:
+    """The seed's figures 4.7/4.8: per bank the residual energy of every model (log scale)
+    and the label against the truth, for one episode with a fault in each block."""
+    import gymnasium as gym
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    env = gym.make(ENV, disable_env_checker=True)
+    faults = [
+        FaultSpec("tf1", "gain", onset=150, duration=250, profile="incipient", rise=40),
+        FaultSpec("tf2", "bias", onset=550, duration=250),
+    ]
+    diagnoser.trace = []
+    try:
+        record = run_episode(env, diagnoser, faults, seed=0)
+    finally:
+        env.close()
+    trace, diagnoser.trace = diagnoser.trace, None
+    schema = diagnoser.schema
+    t = np.arange(len(trace)) * schema.dt
+    x = np.array([step["x"] for step in trace])
+    units = diagnoser.units
+    fig, axes = plt.subplots(
+        len(units) + len(schema.components),
+        1,
+        sharex=True,
+        figsize=(10, 2.2 * (len(units) + len(schema.components))),
+        constrained_layout=True,
+    )
+    for ax, (u, unit) in zip(axes, enumerate(units), strict=False):
+        for i, m in enumerate(np.flatnonzero(diagnoser.unit_of == u)):
+            ax.semilogy(t, np.maximum(x[:, m], 1e-3), lw=0.9, label=unit.modes[i])
+        ax.axhline(1.0, color="k", lw=0.5, ls=":")
+        ax.set_ylabel(f"{unit.name}\nresidual energy x")
+        ax.legend(loc="upper right", fontsize=7, ncol=len(unit.modes))
+    for ax, (c, comp) in zip(axes[len(units) :], enumerate(schema.components), strict=True):
+        ax.step(t, record.truth[: len(t), c], where="post", color="k", lw=1.5, label="truth")
+        ax.step(t, record.labels[: len(t), c], where="post", color="tab:orange", lw=1, label="label")
+        ax.set_yticks(range(len(comp.labels)), comp.labels, fontsize=7)
+        ax.set_ylabel(comp.name)
+        ax.legend(loc="upper left", fontsize=7)
+    for ax in axes:
+        for spec in faults:
+            ax.axvspan(spec.onset * schema.dt, spec.end * schema.dt, color="tab:red", alpha=0.08, lw=0)
+    axes[-1].set_xlabel("time [s]  (red: fault; tf1 gain incipient, tf2 bias abrupt)")
+    fig.suptitle(title)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,140 @@
+"""The fault model bank diagnosers on SeriesPlant: accuracy, causality, novel faults, persistence."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from agents import make_diagnoser
+from agents.base import BaseDiagnoser
+from agents.model_bank import CollectedBankDiagnoser, ModelBankDiagnoser, collected_units, distributed_units
+from benchmarks.runner import DiagnoserError, evaluate, run_episode
+from fdd_envs import FaultSpec
+
+from conftest import SERIES
+
+
+@pytest.fixture(scope="module")
+def bank():
+    return ModelBankDiagnoser().fit(SERIES)
+
+
+@pytest.fixture(scope="module")
+def collected():
+    return CollectedBankDiagnoser().fit(SERIES)
+
+
+def _faults(schema):
+    return [[FaultSpec(c, m)] for c, m in schema.system_states[1:]]
+
+
+def test_units_follow_the_schema(bank):
+    schema = bank.schema
+    dist = distributed_units(schema)
+    assert [(u.name, u.inputs, u.outputs, u.modes) for u in dist] == [
+        ("tf1", ("u",), ("y1",), ("healthy", "bias", "gain")),
+        ("tf2", ("y1",), ("y2",), ("healthy", "bias", "gain")),
+    ]
+    (plant,) = collected_units(schema)
+    assert plant.inputs == ("u",) and plant.outputs == ("y1", "y2") and len(plant.modes) == 5
+
+
+def test_distributed_bank_detects_and_isolates_every_fault(bank):
+    schema = bank.schema
+    scenarios = [[], *_faults(schema)]
+    records = evaluate(SERIES, bank, scenarios, seeds=[2])
+    assert not any(s.false_positive for r in records[0] for s in r.scores)
+    for (spec,), runs in zip(scenarios[1:], records[1:], strict=True):
+        c = schema.component_names.index(spec.component)
+        for r in runs:
+            assert r.scores[c].detection_delay is not None and r.scores[c].detection_delay <= 2
+            assert r.scores[c].accuracy >= 90, (spec, r.seed, r.scores[c])
+            assert not r.scores[1 - c].false_positive
+
+
+def test_collected_bank_maps_system_states_to_components(collected):
+    env = gym.make(SERIES)
+    record = run_episode(env, collected, [FaultSpec("tf2", "bias")], seed=4)
+    labels = record.labels[420:800]
+    assert (labels[:, 1] == 1).mean() > 0.9  # tf2 bias
+    assert (labels[:, 0] == 0).mean() > 0.9  # tf1 healthy
+    assert record.scores[1].accuracy > 90
+    probs = collected.confidence()
+    assert all(p.sum() == pytest.approx(1.0) for p in probs)
+
+
+def _labels_for(diagnoser, signals):
+    diagnoser.reset()
+    return np.array([diagnoser.predict(signals[t : t + 1]) for t in range(len(signals))])
+
+
+def test_labels_are_causal(bank):
+    env = gym.make(SERIES)
+    record = run_episode(env, bank, [FaultSpec("tf1", "gain", onset=300)], seed=0)
+    signals = record.signals.astype(np.float32)
+    before = _labels_for(bank, signals)
+    changed = signals.copy()
+    changed[500:, 1:] += 3.0  # a different future
+    after = _labels_for(bank, changed)
+    np.testing.assert_array_equal(before[:500], after[:500])
+    assert (after[500:510] != before[500:510]).any()  # and the change is seen once it happens
+    np.testing.assert_array_equal(before, record.labels)  # the same as through the env
+
+
+def test_a_fault_no_model_explains_is_unknown(bank):
+    # tf1 with another pole (same DC gain): neither a bias nor a gain of the trained plant.
+    env = gym.make(SERIES, params={"a1": 0.25, "k1": 1.0})
+    record = run_episode(env, bank, [], seed=0)
+    tf1 = record.labels[100:, 0]
+    assert (tf1 == 3).mean() > 0.4 and (tf1 == 3).mean() > (tf1 == 1).mean() + (tf1 == 2).mean()
+    assert (record.labels[100:, 1] == 0).all()  # tf2 still explained by its healthy model
+    env = gym.make(SERIES)
+    huge = run_episode(env, bank, [FaultSpec("tf1", "bias", magnitude=4.0)], seed=0)
+    assert (huge.labels[420:800, 0] == 3).all()  # 10x the trained bias: not forced into "bias"
+
+
+def test_a_fault_of_the_other_sign_is_still_that_fault(bank):
+    env = gym.make(SERIES)
+    record = run_episode(env, bank, [FaultSpec("tf1", "bias", magnitude=-0.4)], seed=0)
+    assert (record.labels[420:800, 0] == 1).mean() > 0.9
+    assert record.scores[0].accuracy > 90
+
+
+def test_explain_and_confidence(bank):
+    env = gym.make(SERIES, faults=[FaultSpec("tf2", "bias", onset=100, duration=900)])
+    run_episode(env, bank, None, seed=0)
+    text = bank.explain()
+    assert text.startswith("tf1: healthy") and "tf2: bias" in text and "rule: IF residual is small" in text
+    tf1, tf2 = bank.confidence()
+    assert tf1.sum() == pytest.approx(1.0) and tf2.sum() == pytest.approx(1.0)
+    assert np.argmax(tf1) == 0 and np.argmax(tf2) == 1
+
+
+def test_save_load_round_trip_and_mismatch(bank, tmp_path):
+    folder = bank.save(tmp_path / "bank")
+    loaded = BaseDiagnoser.load.__func__(ModelBankDiagnoser, folder)
+    env = gym.make(SERIES)
+    a = run_episode(env, bank, [FaultSpec("tf1", "bias")], seed=5)
+    b = run_episode(env, loaded, [FaultSpec("tf1", "bias")], seed=5)
+    np.testing.assert_array_equal(a.labels, b.labels)
+    with pytest.raises(ValueError, match="does not match the env: decision_interval 1 != 5"):
+        run_episode(gym.make(SERIES, decision_interval=5), loaded, [], seed=0)
+    with pytest.raises(ValueError, match="holds a agents.model_bank:ModelBankDiagnoser, not a"):
+        CollectedBankDiagnoser.load(folder)
+    state = dict(np.load(folder / "state.npz"))
+    state["net.w1"] = state["net.w1"][:, :-1]
+    np.savez(folder / "state.npz", **state)
+    with pytest.raises(ValueError, match="saved bank has arrays"):
+        ModelBankDiagnoser.load(folder)
+
+
+def test_registry_and_errors():
+    assert isinstance(make_diagnoser("bank"), ModelBankDiagnoser)
+    assert make_diagnoser("bank-collected").params["collected"] is True
+    with pytest.raises(ValueError, match="horizon must be an integer >= 1, got 0"):
+        ModelBankDiagnoser(horizon=0)
+    with pytest.raises(ValueError, match="need 0 < a_min < a_max"):
+        ModelBankDiagnoser(a_min=2.0, a_max=1.0)
+    with pytest.raises(ValueError, match="unknown discrete wavelet"):
+        ModelBankDiagnoser(wavelet="bogus")
+    with pytest.raises(DiagnoserError, match="must be fit"):
+        run_episode(gym.make(SERIES), ModelBankDiagnoser(), [], seed=0)

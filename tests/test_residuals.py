@@ -1,0 +1,92 @@
+"""Causal residual filters, the batched TDNN and the Mamdani classifier."""
+
+import numpy as np
+import pytest
+import torch
+
+from agents.fuzzy import INF, Mamdani, rule, trapezoid
+from agents.networks import BatchedTDNN, tapped, train_bank
+from agents.residuals import Ewma, MovingMean, Trend, WaveletDenoiser, noise_gain, step_lag
+
+
+@pytest.mark.parametrize("make", [lambda: WaveletDenoiser(16, "haar", 2), lambda: Ewma(4.0), lambda: MovingMean(5)])
+def test_filters_are_causal_and_stream_like_one_pass(make):
+    x = np.random.default_rng(0).standard_normal((2, 60, 3))
+    whole = make().step(x)
+    f = make()
+    parts = np.concatenate([f.step(x[:, i : i + 7]) for i in range(0, 60, 7)], axis=1)
+    np.testing.assert_allclose(parts, whole, atol=1e-12)
+    changed = x.copy()
+    changed[:, 40:] += 100.0  # the future must not move the past
+    np.testing.assert_allclose(make().step(changed)[:, :40], whole[:, :40], atol=1e-12)
+
+
+def test_moving_mean_by_hand_and_restart():
+    m = MovingMean(3)
+    np.testing.assert_allclose(m.step(np.array([[[3.0], [6.0], [9.0], [12.0]]]))[0, :, 0], [1, 3, 6, 9])
+    m.restart(np.array([True]))
+    np.testing.assert_allclose(m.step(np.array([[[2.0], [4.0], [6.0], [8.0]]]))[0, :, 0], [2, 3, 4, 6])
+
+
+def test_ewma_and_trend_by_hand():
+    np.testing.assert_allclose(Ewma(2.0).step(np.ones((1, 3, 1)))[0, :, 0], [0.5, 0.75, 0.875])
+    doubling = 2.0 ** np.arange(40.0)[None, :, None]
+    assert Trend(4.0).step(doubling)[0, -1, 0] == pytest.approx(4.0, rel=1e-3)  # +1 octave a sample
+
+
+def test_wavelet_denoiser_beats_an_ewma_of_equal_noise_on_a_large_step():
+    wavelet, ewma = WaveletDenoiser(32, "haar", 4), Ewma(8.0)
+    assert noise_gain(wavelet) == pytest.approx(noise_gain(ewma), abs=0.03)  # both ~0.25
+    assert step_lag(wavelet, 10.0) == 0 < step_lag(ewma, 10.0) == 5
+
+
+def test_filter_arguments_are_checked():
+    with pytest.raises(ValueError, match="wavelet window length must be an integer >= 4, got 2"):
+        WaveletDenoiser(2)
+    with pytest.raises(ValueError, match="unknown discrete wavelet 'nope'"):
+        WaveletDenoiser(16, "nope")
+    with pytest.raises(ValueError, match=r"wavelet level must be in \[1, 4\] for length 16, got 9"):
+        WaveletDenoiser(16, "haar", 9)
+    with pytest.raises(ValueError, match="EWMA span must be >= 1 sample, got 0.5"):
+        Ewma(0.5)
+    with pytest.raises(ValueError, match="moving-mean length must be an integer >= 1, got 0"):
+        MovingMean(0)
+
+
+def test_tapped_rows():
+    s = np.arange(12.0).reshape(4, 3)  # columns u, y1, y2
+    f = tapped(s, np.array([0]), np.array([2]), [0, 1], [2])
+    np.testing.assert_allclose(f[3], [9.0, 6.0, 5.0])
+    assert np.isnan(f[1]).sum() == 1 and np.isnan(f[0]).sum() == 2
+
+
+def test_batched_tdnn_learns_two_different_maps_at_once_and_round_trips():
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-1, 1, (2, 800, 2))
+    y = np.stack([x[0] @ [[1.0], [-2.0]] + 0.3, np.tanh(3 * x[1, :, :1]) * x[1, :, 1:]])
+    net = BatchedTDNN(2, 2, 12, 1, seed=0)
+    mse = train_bank(net, x, y, np.ones((2, 1)), epochs=400, lr=1e-2)
+    assert mse[0] < 1e-8  # linear: exact from the least-squares start
+    assert mse[1] < 0.02 * y[1].var()  # nonlinear: the hidden layer does the work
+    copy = BatchedTDNN.from_arrays(net.arrays("n."), "n.")
+    np.testing.assert_array_equal(copy.predict(x), net.predict(x))
+    assert torch.get_num_threads() == 1
+
+
+def test_trapezoid_and_mamdani_by_hand():
+    np.testing.assert_allclose(trapezoid(np.array([0, 1, 2, 3, 4, 5]), 1, 2, 3, 4), [0, 0, 1, 1, 0, 0])
+    np.testing.assert_allclose(trapezoid(np.array([-9.0, 1.5, 9.0]), -INF, -INF, 1, 2), [1, 0.5, 0])
+    fz = Mamdani(
+        {"r": {"small": (-INF, -INF, 0.0, 1.0)}},
+        {"low": (-INF, -INF, 0.0, 0.0), "high": (1.0, 1.0, INF, INF)},
+        ["r small -> high", "r not small -> low"],
+        resolution=3,
+    )
+    out, w = fz.infer(r=np.array([0.0, 1.0, 0.5]))
+    np.testing.assert_allclose(w, [[1, 0], [0, 1], [0.5, 0.5]])
+    np.testing.assert_allclose(out, [1.0, 0.0, 0.5])  # universe {0, .5, 1}: centroids by hand
+    assert str(rule("a x and b not y -> z")) == "IF a is x AND b is not y THEN likelihood is z"
+    with pytest.raises(ValueError, match="unknown input term r.big"):
+        Mamdani({"r": {"small": (0, 0, 1, 1)}}, {"low": (0, 0, 1, 1)}, ["r big -> low"])
+    with pytest.raises(ValueError, match="needs '-> term'"):
+        rule("r small")
