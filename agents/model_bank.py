@@ -7,15 +7,17 @@ system state (``bank-collected``). Per unit and mode a small time-delay network
 and its own older outputs; all models of all units train at once. At every sample, causally:
 
 1. residuals of every model, in units of the healthy model's noise;
-2. the healthy residual ``e`` is denoised (sliding-window Haar shrinkage,
-   :class:`~agents.residuals.WaveletDenoiser`); each fault model contributes its signature
-   ``d_m = (y_m - y_0) / sigma``, the change the fault makes to the prediction;
-3. per fault model the magnitude ``a_m`` that best explains ``e`` as ``a_m d_m`` is fitted over
-   a moving window (``a_m = 1`` is the trained magnitude; ``|a_m|`` is kept in
-   ``[a_min, a_max]``, so a fault of half or double the trained size is still that fault and
-   the healthy state is never a zero-size fault); the windowed mean square of
-   ``e - a_m d_m`` is the model's residual energy ``J_m`` (``J_0`` the healthy one's), divided
-   by its calibrated fault-free level (``x_m``, about 1 when the model is right);
+2. every model's residual is denoised (sliding-window Haar shrinkage,
+   :class:`~agents.residuals.WaveletDenoiser`); ``e`` is the healthy model's, and each fault
+   model's signature ``d_m = e - r_m`` is the change the fault makes to the prediction;
+3. per fault model the size ``a_m`` that best explains ``e`` as ``a_m d_m`` is fitted over
+   the last ``memory`` samples (several operating points: over a few samples a gain and a bias
+   of free sizes look alike); ``a_m = 1`` is the trained size and ``|a_m|`` is kept in
+   ``[a_min, a_max]``, so a fault of another size or sign is still that fault and the healthy
+   state is never a zero-size fault. The mean square of ``e - a_m d_m`` over the last
+   ``window`` samples is the model's residual energy ``J_m`` (``J_0`` the healthy one's);
+   over its calibrated fault-free level, plus ``prior`` per octave squared of ``|a_m|``, it
+   is ``x_m`` (about 1 when the model is right);
 4. ``x_m``, its distance to the smallest ``x`` (the residual nearest zero) and its trend go into
    a Mamdani classifier (:mod:`agents.fuzzy`) that gives each mode a likelihood;
 5. the label is the most likely mode, switched only when a new mode beats the current one by
@@ -127,6 +129,9 @@ class ModelBankDiagnoser(BaseDiagnoser):
         wavelet: ``"haar"`` etc., or ``"none"`` to skip the denoiser.
         wavelet_length, wavelet_level: the sliding window and its decomposition depth.
         window: samples of the moving window of the residual energies (and the trend's span).
+        memory: samples over which each fault's size is fitted (default: the energy window;
+            400 fits other sizes better, 64% vs 20% accuracy at x0.5/x2, but then a novel
+            dynamics change is taken for a known fault: see the README).
         adapt: fit each fault's magnitude (else the trained magnitude only).
         a_min, a_max: allowed ``|a_m|`` (fault size relative to the trained one).
         prior: added to ``x_m`` per octave squared of ``|a_m|`` away from 1: where the data
@@ -158,6 +163,7 @@ class ModelBankDiagnoser(BaseDiagnoser):
         wavelet_length: int = 16,
         wavelet_level: int = 2,
         window: int = 10,
+        memory: int = 10,
         adapt: bool = True,
         a_min: float = 0.25,
         a_max: float = 4.0,
@@ -172,7 +178,7 @@ class ModelBankDiagnoser(BaseDiagnoser):
         super().__init__(
             collected=collected, horizon=horizon, in_taps=in_taps, out_taps=out_taps, hidden=hidden, epochs=epochs,
             episodes=episodes, calib_episodes=calib_episodes, max_rows=max_rows, train_snr_db=train_snr_db,
-            wavelet=wavelet, wavelet_length=wavelet_length, wavelet_level=wavelet_level, window=window, adapt=adapt,
+            wavelet=wavelet, wavelet_length=wavelet_length, wavelet_level=wavelet_level, window=window, memory=memory, adapt=adapt,
             a_min=a_min, a_max=a_max, prior=prior, detect=detect, margin=margin, unknown_below=unknown_below, quantile=quantile, seed=seed,
         )  # fmt: skip
         for key, low in (("horizon", 1), ("in_taps", 1), ("out_taps", 0), ("hidden", 0), ("epochs", 0),
@@ -187,7 +193,7 @@ class ModelBankDiagnoser(BaseDiagnoser):
                 f"quantile, unknown_below must be in (0, 1) and margin in [0, 1), got {quantile!r}, {unknown_below!r}, {margin!r}"
             )
         self._denoiser_args()  # checks the wavelet settings
-        MovingMean(window)  # checks window
+        MovingMean(window), MovingMean(memory)  # check the windows
         self.fuzzy = Mamdani(FUZZY_INPUTS, FUZZY_OUTPUT, FUZZY_RULES)
         self.net: BatchedTDNN | None = None
         self.sigma = np.zeros((0, 0))  # (U, O) healthy residual std per unit output
@@ -298,9 +304,9 @@ class ModelBankDiagnoser(BaseDiagnoser):
         self.level = np.ones(len(self.unit_of))
         energy = self._energies(pred, target)["J"]  # (E, T, M)
         level = np.ones(len(self.unit_of))
-        memory = self.max_lag + self.params["window"] + self.params["wavelet_length"]
+        settle = self.max_lag + self.params["window"] + self.params["wavelet_length"]
         for m, (u, i) in enumerate(zip(self.unit_of, self._mode_of, strict=True)):
-            rows = settled(own[u], memory) & (own[u] == i)
+            rows = settled(own[u], settle) & (own[u] == i)
             rows[:, : schema.warmup] = False
             if rows.any():
                 level[m] = np.quantile(energy[rows, m], self.params["quantile"])
@@ -324,6 +330,8 @@ class ModelBankDiagnoser(BaseDiagnoser):
             "ee": MovingMean(window),
             "ed": MovingMean(window),
             "dd": MovingMean(window),
+            "ed_long": MovingMean(self.params["memory"]),
+            "dd_long": MovingMean(self.params["memory"]),
             "trend": Trend(window),
         }
 
@@ -347,9 +355,13 @@ class ModelBankDiagnoser(BaseDiagnoser):
         ee = filters["ee"].step((e**2).sum(-1))[:, :, self.unit_of]
         ed = filters["ed"].step((e_m * d).sum(-1))
         dd = filters["dd"].step((d**2).sum(-1))
+        ed_long = filters["ed_long"].step((e_m * d).sum(-1))
+        dd_long = filters["dd_long"].step((d**2).sum(-1))
         p = self.params
         if p["adapt"]:
-            a = np.divide(ed, dd, out=np.zeros_like(ed), where=dd > 1e-12)
+            # The size from everything since the (re)start: a short window sees one operating
+            # point, where a gain and a bias of free sizes look alike.
+            a = np.divide(ed_long, dd_long, out=np.zeros_like(ed), where=dd_long > 1e-12)
             a = np.sign(a + (a == 0)) * np.clip(np.abs(a), p["a_min"], p["a_max"])
         else:
             a = np.ones_like(ed)
@@ -382,7 +394,7 @@ class ModelBankDiagnoser(BaseDiagnoser):
         due = (self._restart_at >= 0) & (self._restart_at <= first)
         if due.any():
             models = np.isin(self.unit_of, np.flatnonzero(due))
-            for key in ("ed", "dd"):
+            for key in ("ed", "dd", "ed_long", "dd_long"):
                 self._filters[key].restart(models)
             self._filters["ee"].restart(due)
             self._restart_at[due] = -1
