@@ -268,41 +268,54 @@ class ModelBankDiagnoser(BaseDiagnoser):
         self._calibrate(runs.signals[~fit], runs.modes[~fit])
 
     def _fit_models(self, signals: np.ndarray, modes: np.ndarray, rng: np.random.Generator) -> None:
+        """Sample ``max_rows`` rows per model, an episode at a time (long episodes, many taps)."""
         p, schema = self.params, self._schema()
-        feats, targets = self._features(signals)  # (U, E, T, F), (U, E, T, O)
-        M = len(self.unit_of)
+        M, E = len(self.unit_of), len(signals)
+        per_episode = -(-2 * p["max_rows"] // E)
+        parts: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in range(M)]
+        for e in range(E):
+            feats, targets = self._features(signals[e])  # (U, T, F), (U, T, O)
+            m = 0
+            for u, unit in enumerate(self.units):
+                mode = unit_modes(unit, schema, modes[e : e + 1])
+                steady = settled(mode, self.max_lag)[0]
+                steady[: schema.warmup] = False
+                ok = steady & np.isfinite(feats[u]).all(-1) & np.isfinite(targets[u]).all(-1)
+                for i in range(len(unit.modes)):
+                    rows = np.flatnonzero(ok & (mode[0] == i))
+                    if len(rows) > per_episode:
+                        rows = rng.choice(rows, size=per_episode, replace=False)
+                    parts[m].append((feats[u][rows], targets[u][rows]))
+                    m += 1
         x = np.zeros((M, p["max_rows"], self.n_feat))
         y = np.zeros((M, p["max_rows"], self.n_out))
-        m = 0
-        for u, unit in enumerate(self.units):
-            mode = unit_modes(unit, schema, modes)
-            steady = settled(mode, self.max_lag)
-            steady[:, : schema.warmup] = False
-            for i, name in enumerate(unit.modes):
-                rows = steady & (mode == i) & np.isfinite(feats[u]).all(-1) & np.isfinite(targets[u]).all(-1)
-                f, t = feats[u][rows], targets[u][rows]
-                if len(f) == 0:
-                    raise ValueError(f"no training samples for {unit.name}.{name}: episodes too short for the taps")
-                pick = rng.choice(len(f), size=p["max_rows"], replace=len(f) < p["max_rows"])
-                x[m], y[m] = f[pick], t[pick]
-                m += 1
+        for m in range(M):
+            f = np.concatenate([f for f, _ in parts[m]])
+            t = np.concatenate([t for _, t in parts[m]])
+            if len(f) == 0:
+                unit = self.units[self.unit_of[m]]
+                raise ValueError(
+                    f"no training samples for {unit.name}.{unit.modes[self._mode_of[m]]}: episodes too short for the taps"
+                )
+            pick = rng.choice(len(f), size=p["max_rows"], replace=len(f) < p["max_rows"])
+            x[m], y[m] = f[pick], t[pick]
         self.net = BatchedTDNN(M, self.n_feat, p["hidden"], self.n_out, seed=p["seed"])
         self.train_mse = train_bank(self.net, x, y, self.out_mask[self.unit_of], epochs=p["epochs"])
 
     def _calibrate(self, signals: np.ndarray, modes: np.ndarray) -> None:
         """Noise of the healthy residuals, then each model's residual energy level in its own mode."""
         schema = self._schema()
-        pred, target = self._predict_all(signals)  # (M, E, T, O), (U, E, T, O)
-        resid = target - pred[self.base]
-        own = [unit_modes(unit, schema, modes) for unit in self.units]
+        runs = [self._predict_all(signals[e]) for e in range(len(signals))]  # (M, T, O), (U, T, O)
+        own = [unit_modes(unit, schema, modes) for unit in self.units]  # (E, T) each
         sigma = np.ones((len(self.units), self.n_out))
         for u in range(len(self.units)):
             rows = settled(own[u], self.max_lag) & (own[u] == 0)
             rows[:, : schema.warmup] = False
-            sigma[u] = np.nanstd(resid[u][rows], axis=0)
+            resid = [(target[u] - pred[self.base[u]])[rows[e]] for e, (pred, target) in enumerate(runs)]
+            sigma[u] = np.nanstd(np.concatenate(resid), axis=0)
         self.sigma = np.where(sigma > 0, sigma, 1.0)
         self.level = np.ones(len(self.unit_of))
-        energy = self._energies(pred, target)["J"]  # (E, T, M)
+        energy = np.concatenate([self._energies(pred[:, None], target[:, None])["J"] for pred, target in runs])
         level = np.ones(len(self.unit_of))
         settle = self.max_lag + self.params["window"] + self.params["wavelet_length"]
         for m, (u, i) in enumerate(zip(self.unit_of, self._mode_of, strict=True)):
