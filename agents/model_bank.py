@@ -141,6 +141,9 @@ class ModelBankDiagnoser(BaseDiagnoser):
         margin: likelihood a new mode must gain over the current label to replace it.
         unknown_below: below this best likelihood the label is ``unknown``.
         quantile: of the fault-free residual energy, taken as its level (``x = 1``).
+        level_on: a healthy model's level from every sample its unit is healthy (``"healthy"``,
+            the other units' faults included) or from fault-free runs only (``"fault-free"``:
+            more sensitive where other units' faults drive the plant far from normal).
         seed: training seeds and network initialisation.
     """
 
@@ -172,6 +175,7 @@ class ModelBankDiagnoser(BaseDiagnoser):
         margin: float = 0.1,
         unknown_below: float = 0.4,
         quantile: float = 0.999,
+        level_on: str = "healthy",
         seed: int = 0,
     ):
         collected = self.collected_default if collected is None else bool(collected)
@@ -179,7 +183,7 @@ class ModelBankDiagnoser(BaseDiagnoser):
             collected=collected, horizon=horizon, in_taps=in_taps, out_taps=out_taps, hidden=hidden, epochs=epochs,
             episodes=episodes, calib_episodes=calib_episodes, max_rows=max_rows, train_snr_db=train_snr_db,
             wavelet=wavelet, wavelet_length=wavelet_length, wavelet_level=wavelet_level, window=window, memory=memory, adapt=adapt,
-            a_min=a_min, a_max=a_max, prior=prior, detect=detect, margin=margin, unknown_below=unknown_below, quantile=quantile, seed=seed,
+            a_min=a_min, a_max=a_max, prior=prior, detect=detect, margin=margin, unknown_below=unknown_below, quantile=quantile, level_on=level_on, seed=seed,
         )  # fmt: skip
         for key, low in (("horizon", 1), ("in_taps", 1), ("out_taps", 0), ("hidden", 0), ("epochs", 0),
                          ("episodes", 1), ("calib_episodes", 1), ("max_rows", 10)):  # fmt: skip
@@ -192,6 +196,8 @@ class ModelBankDiagnoser(BaseDiagnoser):
             raise ValueError(
                 f"quantile, unknown_below must be in (0, 1) and margin in [0, 1), got {quantile!r}, {unknown_below!r}, {margin!r}"
             )
+        if level_on not in ("healthy", "fault-free"):
+            raise ValueError(f"level_on must be 'healthy' or 'fault-free', got {level_on!r}")
         self._denoiser_args()  # checks the wavelet settings
         MovingMean(window), MovingMean(memory)  # check the windows
         self.fuzzy = Mamdani(FUZZY_INPUTS, FUZZY_OUTPUT, FUZZY_RULES)
@@ -318,8 +324,11 @@ class ModelBankDiagnoser(BaseDiagnoser):
         energy = np.concatenate([self._energies(pred[:, None], target[:, None])["J"] for pred, target in runs])
         level = np.ones(len(self.unit_of))
         settle = self.max_lag + self.params["window"] + self.params["wavelet_length"]
+        fault_free = ~modes.any(axis=-1)  # (E, T)
         for m, (u, i) in enumerate(zip(self.unit_of, self._mode_of, strict=True)):
             rows = settled(own[u], settle) & (own[u] == i)
+            if i == 0 and self.params["level_on"] == "fault-free":
+                rows &= fault_free
             rows[:, : schema.warmup] = False
             if rows.any():
                 level[m] = np.quantile(energy[rows, m], self.params["quantile"])

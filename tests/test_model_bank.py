@@ -136,5 +136,7 @@ def test_registry_and_errors():
         ModelBankDiagnoser(a_min=2.0, a_max=1.0)
     with pytest.raises(ValueError, match="unknown discrete wavelet"):
         ModelBankDiagnoser(wavelet="bogus")
+    with pytest.raises(ValueError, match="level_on must be 'healthy' or 'fault-free', got 'x'"):
+        ModelBankDiagnoser(level_on="x")
     with pytest.raises(DiagnoserError, match="must be fit"):
         run_episode(gym.make(SERIES), ModelBankDiagnoser(), [], seed=0)
