@@ -140,3 +140,19 @@ def test_registry_and_errors():
         ModelBankDiagnoser(level_on="x")
     with pytest.raises(DiagnoserError, match="must be fit"):
         run_episode(gym.make(SERIES), ModelBankDiagnoser(), [], seed=0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("table", ["table-4.1", "table-5.1"])
+def test_reproduce_tables_write_rows(table, tmp_path):
+    import json
+
+    from benchmarks.cli import main
+
+    extra = ["--train-runs", "1", "--agents", "bank", "--out", str(tmp_path)] if table == "table-4.1" else []
+    assert main(["reproduce", table, "--seeds", "1", "--json", str(tmp_path / "t.json"), *extra]) == 0
+    data = json.loads((tmp_path / "t.json").read_text())
+    rows = data["agents"]["bank"]["rows"] if table == "table-4.1" else data["rows"]
+    assert rows[0]["mode"] == "healthy" and len(rows) == (5 if table == "table-4.1" else 14)
+    if table == "table-4.1":
+        assert (tmp_path / "figure-4.7.png").stat().st_size > 10_000

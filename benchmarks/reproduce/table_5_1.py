@@ -1,0 +1,95 @@
+"""Table 5.1 (AMB, SNR 80): the distributed fault model bank per fault, beside the seed's.
+
+The bank runs causally with input taps only (``AMB_PARAMS``: the SeriesPlant defaults detect
+3 of 13 faults on AMB). Not tuned for AMB: it falls well short of the seed (see the README).
+``table-5.2`` (SNR 55) and ``table-5.3`` (SNR 55, trained at 55) use this module.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Any
+
+from benchmarks.results import write_json
+from benchmarks.runner import evaluate, train
+from benchmarks.table import fault_row
+from fdd_envs import FaultSpec
+
+ENV = "fdd_envs/AMB-v0"
+AMB_PARAMS: dict[str, Any] = {
+    "out_taps": 0,
+    "in_taps": 30,
+    "level_on": "fault-free",
+    "episodes": 2,
+    "calib_episodes": 1,
+}
+ND = None
+# Seed Tables 5.1-5.3: per fault (detection delay in steps or ND, diagnostic accuracy %, false positives).
+SEED: dict[str, dict[str, tuple[int | None, int, str]]] = {
+    "5.1": {
+        "sensor.malfunction": (13, 100, "PA2, ACT1"), "sensor.bias": (13, 0, "ACT2"), "sensor.gain": (11, 100, "ACT2"),
+        "pa1.failure": (6, 100, "PA2"), "pa1.bias": (10, 100, ""), "pa1.gain": (589, 100, ""),
+        "pa2.failure": (91, 100, ""), "pa2.bias": (182, 100, ""), "pa2.gain": (332, 100, ""),
+        "act1.open_circuit": (11, 100, "PA2"), "act1.short_circuit": (15, 100, ""),
+        "act2.open_circuit": (121, 100, ""), "act2.short_circuit": (69, 100, ""),
+    },
+    "5.2": {
+        "sensor.malfunction": (10, 100, "PA2, ACT1"), "sensor.bias": (18, 0, ""), "sensor.gain": (10, 100, ""),
+        "pa1.failure": (7, 100, "PA2"), "pa1.bias": (ND, 0, ""), "pa1.gain": (ND, 0, ""),
+        "pa2.failure": (7, 100, ""), "pa2.bias": (ND, 0, ""), "pa2.gain": (ND, 0, ""),
+        "act1.open_circuit": (20, 100, "PA2"), "act1.short_circuit": (ND, 0, ""),
+        "act2.open_circuit": (614, 100, "PA1"), "act2.short_circuit": (ND, 0, ""),
+    },
+    "5.3": {
+        "sensor.malfunction": (12, 100, "PA2, ACT2"), "sensor.bias": (18, 0, "ACT2"), "sensor.gain": (10, 100, "ACT2"),
+        "pa1.failure": (2, 100, "PA2"), "pa1.bias": (ND, 0, ""), "pa1.gain": (ND, 0, ""),
+        "pa2.failure": (9, 100, ""), "pa2.bias": (ND, 0, ""), "pa2.gain": (519, 12, ""),
+        "act1.open_circuit": (17, 100, ""), "act1.short_circuit": (16, 82, ""),
+        "act2.open_circuit": (635, 100, "PA1"), "act2.short_circuit": (413, 100, ""),
+    },
+}  # fmt: skip
+PRESETS = {"5.1": (80.0, None), "5.2": (55.0, None), "5.3": (55.0, 55.0)}  # (env SNR, training SNR)
+
+
+def reproduce(table: str, args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    snr, train_snr = PRESETS[table]
+    err, out = Console(stderr=True), Console()
+    env_kwargs = {"snr_db": snr}
+    with err.status(f"training bank on {ENV} at SNR {train_snr or snr}"):
+        trained = train("bank", ENV, env_kwargs, params={**AMB_PARAMS, "train_snr_db": train_snr})
+    schema = trained.diagnoser.schema
+    scenarios = [[], *([FaultSpec(c, m)] for c, m in schema.system_states[1:])]
+    seeds = list(range(args.seeds))
+    t0 = time.perf_counter()
+    with err.status(f"running {len(scenarios) * len(seeds)} episodes"):
+        records = evaluate(ENV, trained.diagnoser, scenarios, seeds, env_kwargs)
+    err.print(f"trained in {trained.train_seconds:.1f} s, ran in {time.perf_counter() - t0:.0f} s")
+    rows = [fault_row(r, schema) for r in records]
+    view = Table(
+        title=f"Table {table}: bank on {ENV}, SNR {snr} ({len(seeds)} seeds; ours | seed)", title_justify="left"
+    )
+    for name in ("fault", "detected", "detection delay", "diagnostic accuracy %", "false positives"):
+        view.add_column(name, justify="left" if name in ("fault", "false positives") else "right")
+    for row in rows[1:]:
+        delay, acc, fps = SEED[table][row["scenario"]]
+        ours = "ND" if row["detection_delay"] is None else f"{row['detection_delay']:.0f}"
+        view.add_row(
+            row["scenario"],
+            f"{row['detected_runs']}/{row['runs']}",
+            f"{ours} | {'ND' if delay is None else delay}",
+            f"{row['diagnostic_accuracy']:.1f} | {acc}",
+            f"{', '.join(row['false_positives']) or '-'} | {fps or '-'}",
+        )
+    out.print(view)
+    if args.json is not None:
+        write_json(args.json, {"env": ENV, "table": table, "snr_db": snr, "train_snr_db": train_snr, "agent": "bank",
+                               "params": AMB_PARAMS, "seeds": seeds, "train_seconds": trained.train_seconds, "rows": rows})  # fmt: skip
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    return reproduce("5.1", args)
