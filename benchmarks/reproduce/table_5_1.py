@@ -49,7 +49,7 @@ SEED: dict[str, dict[str, tuple[int | None, int, str]]] = {
         "act2.open_circuit": (635, 100, "PA1"), "act2.short_circuit": (413, 100, ""),
     },
 }  # fmt: skip
-PRESETS = {"5.1": (80.0, None), "5.2": (55.0, None), "5.3": (55.0, 55.0)}  # (env SNR, training SNR)
+PRESETS = {"5.1": (80.0, 80.0), "5.2": (55.0, 80.0), "5.3": (55.0, 55.0)}  # (test SNR, training SNR)
 
 
 def reproduce(table: str, args: argparse.Namespace) -> int:
@@ -59,8 +59,8 @@ def reproduce(table: str, args: argparse.Namespace) -> int:
     snr, train_snr = PRESETS[table]
     err, out = Console(stderr=True), Console()
     env_kwargs = {"snr_db": snr}
-    with err.status(f"training bank on {ENV} at SNR {train_snr or snr}"):
-        trained = train("bank", ENV, env_kwargs, params={**AMB_PARAMS, "train_snr_db": train_snr})
+    with err.status(f"training bank on {ENV} at SNR {train_snr}"):
+        trained = train("bank", ENV, {"snr_db": train_snr}, params=AMB_PARAMS)
     schema = trained.diagnoser.schema
     scenarios = [[], *([FaultSpec(c, m)] for c, m in schema.system_states[1:])]
     seeds = list(range(args.seeds))
