@@ -21,6 +21,8 @@ BUILTIN: dict[str, str] = {
     "sb3-ppo": "agents.sb3:PPODiagnoser",
     "sb3-a2c": "agents.sb3:A2CDiagnoser",
     "sb3-dqn": "agents.sb3:DQNDiagnoser",
+    "bank": "agents.model_bank:ModelBankDiagnoser",
+    "bank-collected": "agents.model_bank:CollectedBankDiagnoser",
 }
 
 

@@ -1,0 +1,540 @@
+"""``bank`` and ``bank-collected``: fault model bank diagnosers (seed sections 2.2.2, 4.2.1, 5.3.2).
+
+A *unit* is what one bank explains: a component with its own input and output signals
+(``bank``, distributed) or the whole plant, exogenous inputs to all outputs, with one mode per
+system state (``bank-collected``). Per unit and mode a small time-delay network
+(:mod:`agents.networks`) predicts the unit's outputs ``horizon`` samples ahead from its inputs
+and its own older outputs; all models of all units train at once. At every sample, causally:
+
+1. residuals of every model, in units of the healthy model's noise;
+2. every model's residual is denoised (sliding-window Haar shrinkage,
+   :class:`~agents.residuals.WaveletDenoiser`); ``e`` is the healthy model's, and each fault
+   model's signature ``d_m = e - r_m`` is the change the fault makes to the prediction;
+3. per fault model the size ``a_m`` that best explains ``e`` as ``a_m d_m`` is fitted over
+   the last ``memory`` samples (several operating points: over a few samples a gain and a bias
+   of free sizes look alike); ``a_m = 1`` is the trained size and ``|a_m|`` is kept in
+   ``[a_min, a_max]``, so a fault of another size or sign is still that fault and the healthy
+   state is never a zero-size fault. The mean square of ``e - a_m d_m`` over the last
+   ``window`` samples is the model's residual energy ``J_m`` (``J_0`` the healthy one's);
+   over its calibrated fault-free level, plus ``prior`` per octave squared of ``|a_m|``, it
+   is ``x_m`` (about 1 when the model is right);
+4. ``x_m``, its distance to the smallest ``x`` (the residual nearest zero) and its trend go into
+   a Mamdani classifier (:mod:`agents.fuzzy`) that gives each mode a likelihood;
+5. the label is the most likely mode, switched only when a new mode beats the current one by
+   ``margin`` (hysteresis); no mode likelier than ``unknown_below`` gives ``unknown``.
+
+A unit labelled healthy leaves healthy only when its healthy model clearly stops explaining
+its residual (``x_0 >= detect``; a medium residual with no better model is not a fault). It is labelled ``unknown`` (detected, not yet isolated) and its
+energy windows restart once every tap of the models has passed the change: a window that
+still held samples from before the fault would favour whichever fault model happens to
+fit the mixture (and an EWMA would need many samples to forget them).
+
+Set ``adapt=False`` for the seed's fixed-magnitude bank (``a_m = 1``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker
+from agents.fuzzy import INF, Mamdani
+from agents.networks import BatchedTDNN, tapped, train_bank
+from agents.residuals import MovingMean, Trend, WaveletDenoiser
+from agents.rollout import collect
+from fdd_envs import FaultSpec, PlantSchema
+from fdd_envs.core.schema import HEALTHY, UNKNOWN
+
+# Terms of the fuzzy inputs: x (residual energy over its fault-free level), the gap to the
+# smallest x (log2 of (x + 1) / (min x + 1)), the trend of log2 x per window; and the likelihood output on [0, 1].
+FUZZY_INPUTS = {
+    "residual": {"small": (-INF, -INF, 1.0, 2.0), "medium": (1.0, 2.0, 4.0, 8.0), "large": (4.0, 8.0, INF, INF)},
+    "gap": {"near": (-INF, -INF, 1.0, 2.0)},
+    "trend": {"falling": (-INF, -INF, -1.0, -0.25), "rising": (0.25, 1.0, INF, INF)},
+}
+FUZZY_OUTPUT = {"low": (-INF, -INF, 0.1, 0.4), "medium": (0.25, 0.5, 0.5, 0.75), "high": (0.6, 0.9, INF, INF)}
+FUZZY_RULES = (
+    "residual small and gap near -> high",
+    "residual small and gap not near -> medium",
+    "residual medium and gap near and trend falling -> medium",
+    "residual medium and trend not falling -> low",
+    "residual large -> low",
+)
+
+
+MIN_WINDOW = 3  # samples in a restarted energy window before it decides
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One bank: the signals it explains and its modes."""
+
+    name: str
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    modes: tuple[str, ...]
+    component: int | None  # the component it labels; None: the whole plant (system states)
+
+
+def distributed_units(schema: PlantSchema) -> list[Unit]:
+    """A unit per component, seeing only its own signals."""
+    return [Unit(c.name, c.inputs, c.outputs, c.modes, i) for i, c in enumerate(schema.components)]
+
+
+def collected_units(schema: PlantSchema) -> list[Unit]:
+    """One unit for the plant: the exogenous inputs (inputs of components, outputs of none)
+    to every component output, one mode per system state."""
+    outputs = tuple(dict.fromkeys(o for c in schema.components for o in c.outputs))
+    inputs = tuple(dict.fromkeys(i for c in schema.components for i in c.inputs if i not in outputs))
+    if not inputs:
+        raise ValueError(f"plant {schema.name!r} has no exogenous input signal for a collected bank")
+    modes = tuple(HEALTHY if not c else f"{c}.{m}" for c, m in schema.system_states)
+    return [Unit("plant", inputs, outputs, modes, None)]
+
+
+def unit_modes(unit: Unit, schema: PlantSchema, modes: np.ndarray) -> np.ndarray:
+    """The unit's mode at every sample of the truth ``modes (..., T, C)``; -1 for several faults."""
+    if unit.component is not None:
+        return modes[..., unit.component]
+    flat = modes.reshape(-1, modes.shape[-1])
+    keys, inverse = np.unique(flat, axis=0, return_inverse=True)
+    states = np.array([schema.labels_state(k) for k in keys])
+    return states[inverse.ravel()].reshape(modes.shape[:-1])
+
+
+def settled(mode: np.ndarray, samples: int) -> np.ndarray:
+    """True where ``mode (E, T)`` has not changed over the last ``samples`` samples."""
+    changes = np.concatenate([np.zeros_like(mode[:, :1]), np.cumsum(np.diff(mode, axis=1) != 0, axis=1)], axis=1)
+    out = np.zeros(mode.shape, bool)
+    out[:, samples:] = changes[:, samples:] == changes[:, :-samples] if samples else True
+    return out
+
+
+class ModelBankDiagnoser(BaseDiagnoser):
+    """Fault model bank: a network per (unit, mode), residual energies, fuzzy likelihoods.
+
+    Args:
+        collected: one bank for the whole plant (system states) instead of one per component.
+        horizon: samples ahead each model predicts (its newest output tap is ``horizon`` old).
+        in_taps: input taps ``0 .. in_taps - 1``.
+        out_taps: output taps ``horizon .. horizon + out_taps - 1``.
+        hidden: tanh units per network (beside the linear part).
+        epochs: full-batch Adam steps after the least-squares start.
+        episodes: training episodes per system state (each with the state throughout).
+        calib_episodes: calibration episodes per system state.
+        max_rows: training rows per model (sampled).
+        train_snr_db: SNR of the training data (``None``: the env's).
+        wavelet: ``"haar"`` etc., or ``"none"`` to skip the denoiser.
+        wavelet_length, wavelet_level: the sliding window and its decomposition depth.
+        window: samples of the moving window of the residual energies (and the trend's span).
+        memory: samples over which each fault's size is fitted (default: the energy window;
+            400 fits other sizes better, 64% vs 20% accuracy at x0.5/x2, but then a novel
+            dynamics change is taken for a known fault: see the README).
+        adapt: fit each fault's magnitude (else the trained magnitude only).
+        a_min, a_max: allowed ``|a_m|`` (fault size relative to the trained one).
+        prior: added to ``x_m`` per octave squared of ``|a_m|`` away from 1: where the data
+            cannot tell two faults apart (one operating point: a gain looks like a bias), the
+            one nearer its trained size wins.
+        detect: healthy residual energy (over its level) that starts isolation.
+        margin: likelihood a new mode must gain over the current label to replace it.
+        unknown_below: below this best likelihood the label is ``unknown``.
+        quantile: of the fault-free residual energy, taken as its level (``x = 1``).
+        level_on: a healthy model's level from every sample its unit is healthy (``"healthy"``,
+            the other units' faults included) or from fault-free runs only (``"fault-free"``:
+            more sensitive where other units' faults drive the plant far from normal).
+        seed: training seeds and network initialisation.
+    """
+
+    name: ClassVar[str] = "bank"
+    collected_default: ClassVar[bool] = False
+
+    def __init__(
+        self,
+        collected: bool | None = None,
+        horizon: int = 5,
+        in_taps: int = 6,
+        out_taps: int = 3,
+        hidden: int = 10,
+        epochs: int = 300,
+        episodes: int = 4,
+        calib_episodes: int = 2,
+        max_rows: int = 4000,
+        train_snr_db: float | None = None,
+        wavelet: str = "haar",
+        wavelet_length: int = 16,
+        wavelet_level: int = 2,
+        window: int = 10,
+        memory: int = 10,
+        adapt: bool = True,
+        a_min: float = 0.25,
+        a_max: float = 4.0,
+        prior: float = 1.5,
+        detect: float = 8.0,
+        margin: float = 0.1,
+        unknown_below: float = 0.4,
+        quantile: float = 0.999,
+        level_on: str = "healthy",
+        seed: int = 0,
+    ):
+        collected = self.collected_default if collected is None else bool(collected)
+        super().__init__(
+            collected=collected, horizon=horizon, in_taps=in_taps, out_taps=out_taps, hidden=hidden, epochs=epochs,
+            episodes=episodes, calib_episodes=calib_episodes, max_rows=max_rows, train_snr_db=train_snr_db,
+            wavelet=wavelet, wavelet_length=wavelet_length, wavelet_level=wavelet_level, window=window, memory=memory, adapt=adapt,
+            a_min=a_min, a_max=a_max, prior=prior, detect=detect, margin=margin, unknown_below=unknown_below, quantile=quantile, level_on=level_on, seed=seed,
+        )  # fmt: skip
+        for key, low in (("horizon", 1), ("in_taps", 1), ("out_taps", 0), ("hidden", 0), ("epochs", 0),
+                         ("episodes", 1), ("calib_episodes", 1), ("max_rows", 10)):  # fmt: skip
+            value = self.params[key]
+            if not isinstance(value, int) or isinstance(value, bool) or value < low:
+                raise ValueError(f"{key} must be an integer >= {low}, got {value!r}")
+        if not 0 < a_min < a_max:
+            raise ValueError(f"need 0 < a_min < a_max, got a_min={a_min!r}, a_max={a_max!r}")
+        if not 0 < quantile < 1 or not 0 <= margin < 1 or not 0 < unknown_below < 1:
+            raise ValueError(
+                f"quantile, unknown_below must be in (0, 1) and margin in [0, 1), got {quantile!r}, {unknown_below!r}, {margin!r}"
+            )
+        if level_on not in ("healthy", "fault-free"):
+            raise ValueError(f"level_on must be 'healthy' or 'fault-free', got {level_on!r}")
+        self._denoiser_args()  # checks the wavelet settings
+        MovingMean(window), MovingMean(memory)  # check the windows
+        self.fuzzy = Mamdani(FUZZY_INPUTS, FUZZY_OUTPUT, FUZZY_RULES)
+        self.net: BatchedTDNN | None = None
+        self.sigma = np.zeros((0, 0))  # (U, O) healthy residual std per unit output
+        self.level = np.zeros(0)  # (M,) fault-free residual energy level of each model
+        self.trace: list[dict[str, np.ndarray]] | None = None  # set to [] to record every step
+
+    # -- layout -----------------------------------------------------------------------------
+    def _denoiser_args(self) -> WaveletDenoiser | None:
+        p = self.params
+        if p["wavelet"] == "none":
+            return None
+        return WaveletDenoiser(p["wavelet_length"], p["wavelet"], p["wavelet_level"])
+
+    def _layout(self) -> None:
+        schema = self._schema()
+        p = self.params
+        self.units = collected_units(schema) if p["collected"] else distributed_units(schema)
+        self.in_lags = list(range(p["in_taps"]))
+        self.out_lags = list(range(p["horizon"], p["horizon"] + p["out_taps"]))
+        self.max_lag = max(self.in_lags[-1], self.out_lags[-1] if self.out_lags else 0)
+        self.unit_of = np.array([u for u, unit in enumerate(self.units) for _ in unit.modes])
+        self._mode_of = np.array([i for unit in self.units for i in range(len(unit.modes))])
+        self.base = np.array([np.flatnonzero(self.unit_of == u)[0] for u in range(len(self.units))])
+        self.n_out = max(len(u.outputs) for u in self.units)
+        self.n_feat = max(len(self.in_lags) * len(u.inputs) + len(self.out_lags) * len(u.outputs) for u in self.units)
+        self.out_mask = np.zeros((len(self.units), self.n_out))
+        for u, unit in enumerate(self.units):
+            self.out_mask[u, : len(unit.outputs)] = 1.0
+        scale = np.array([s.full_scale for s in schema.signals])
+        self.scale = np.where(scale > 0, scale, 1.0)
+
+    def _features(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per unit padded features ``(U, ..., T, F)`` and targets ``(U, ..., T, O)`` of scaled signals."""
+        schema = self._schema()
+        x = signals / self.scale
+        feats = np.zeros((len(self.units), *x.shape[:-1], self.n_feat))
+        targets = np.zeros((len(self.units), *x.shape[:-1], self.n_out))
+        for u, unit in enumerate(self.units):
+            inputs, outputs = schema.signal_index(unit.inputs), schema.signal_index(unit.outputs)
+            f = tapped(x, inputs, outputs, self.in_lags, self.out_lags)
+            feats[u, ..., : f.shape[-1]] = f
+            targets[u, ..., : len(outputs)] = x[..., outputs]
+        return feats, targets
+
+    # -- training ---------------------------------------------------------------------------
+    def train(self, make: EnvMaker, budget: Budget) -> None:
+        """Per system state, episodes with it from a random onset on (so other components'
+        models see its onset, e.g. a jump in their input); models learn from the samples
+        where their unit has been in their mode for all their taps."""
+        schema = self._schema()
+        self._layout()
+        p = self.params
+        if p["train_snr_db"] is not None:
+            make = EnvMaker(make, snr_db=p["train_snr_db"])
+        n_states = len(schema.system_states)
+        n_fit, n_cal = p["episodes"], p["calib_episodes"]
+        if budget.episodes is not None:
+            per_state = max(2, budget.episodes // n_states)
+            n_fit, n_cal = per_state - per_state // 3, per_state // 3
+        rng = np.random.default_rng(p["seed"])
+        T, warmup = schema.episode_length, schema.warmup
+        scenarios = []
+        for s in range(n_states):
+            name, mode = schema.system_states[s]
+            for _ in range(n_fit + n_cal):
+                onset = int(rng.integers(warmup, max(warmup + 1, T // 3)))
+                scenarios.append([FaultSpec(name, mode, onset=onset, duration=T - onset)] if s else [])
+        base = TRAIN_SEED_BASE + 100_000 * p["seed"]
+        runs = collect(make, range(base, base + len(scenarios)), scenarios)
+        fit = np.tile(np.r_[np.ones(n_fit, bool), np.zeros(n_cal, bool)], n_states)
+        self._fit_models(runs.signals[fit], runs.modes[fit], rng)
+        self._calibrate(runs.signals[~fit], runs.modes[~fit])
+
+    def _fit_models(self, signals: np.ndarray, modes: np.ndarray, rng: np.random.Generator) -> None:
+        """Sample ``max_rows`` rows per model, an episode at a time (long episodes, many taps)."""
+        p, schema = self.params, self._schema()
+        M, E = len(self.unit_of), len(signals)
+        per_episode = -(-2 * p["max_rows"] // E)
+        parts: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in range(M)]
+        for e in range(E):
+            feats, targets = self._features(signals[e])  # (U, T, F), (U, T, O)
+            m = 0
+            for u, unit in enumerate(self.units):
+                mode = unit_modes(unit, schema, modes[e : e + 1])
+                steady = settled(mode, self.max_lag)[0]
+                steady[: schema.warmup] = False
+                ok = steady & np.isfinite(feats[u]).all(-1) & np.isfinite(targets[u]).all(-1)
+                for i in range(len(unit.modes)):
+                    rows = np.flatnonzero(ok & (mode[0] == i))
+                    if len(rows) > per_episode:
+                        rows = rng.choice(rows, size=per_episode, replace=False)
+                    parts[m].append((feats[u][rows], targets[u][rows]))
+                    m += 1
+        x = np.zeros((M, p["max_rows"], self.n_feat))
+        y = np.zeros((M, p["max_rows"], self.n_out))
+        for m in range(M):
+            f = np.concatenate([f for f, _ in parts[m]])
+            t = np.concatenate([t for _, t in parts[m]])
+            if len(f) == 0:
+                unit = self.units[self.unit_of[m]]
+                raise ValueError(
+                    f"no training samples for {unit.name}.{unit.modes[self._mode_of[m]]}: episodes too short for the taps"
+                )
+            pick = rng.choice(len(f), size=p["max_rows"], replace=len(f) < p["max_rows"])
+            x[m], y[m] = f[pick], t[pick]
+        self.net = BatchedTDNN(M, self.n_feat, p["hidden"], self.n_out, seed=p["seed"])
+        self.train_mse = train_bank(self.net, x, y, self.out_mask[self.unit_of], epochs=p["epochs"])
+
+    def _calibrate(self, signals: np.ndarray, modes: np.ndarray) -> None:
+        """Noise of the healthy residuals, then each model's residual energy level in its own mode."""
+        schema = self._schema()
+        runs = [self._predict_all(signals[e]) for e in range(len(signals))]  # (M, T, O), (U, T, O)
+        own = [unit_modes(unit, schema, modes) for unit in self.units]  # (E, T) each
+        sigma = np.ones((len(self.units), self.n_out))
+        for u in range(len(self.units)):
+            rows = settled(own[u], self.max_lag) & (own[u] == 0)
+            rows[:, : schema.warmup] = False
+            resid = [(target[u] - pred[self.base[u]])[rows[e]] for e, (pred, target) in enumerate(runs)]
+            sigma[u] = np.nanstd(np.concatenate(resid), axis=0)
+        self.sigma = np.where(sigma > 0, sigma, 1.0)
+        self.level = np.ones(len(self.unit_of))
+        energy = np.concatenate([self._energies(pred[:, None], target[:, None])["J"] for pred, target in runs])
+        level = np.ones(len(self.unit_of))
+        settle = self.max_lag + self.params["window"] + self.params["wavelet_length"]
+        fault_free = ~modes.any(axis=-1)  # (E, T)
+        for m, (u, i) in enumerate(zip(self.unit_of, self._mode_of, strict=True)):
+            rows = settled(own[u], settle) & (own[u] == i)
+            if i == 0 and self.params["level_on"] == "fault-free":
+                rows &= fault_free
+            rows[:, : schema.warmup] = False
+            if rows.any():
+                level[m] = np.quantile(energy[rows, m], self.params["quantile"])
+        self.level = np.where(level > 0, level, 1.0)
+
+    # -- the residual pipeline (one code path for calibration and diagnosis) ----------------
+    def _predict_all(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Predictions of every model ``(M, ..., T, O)`` and unit targets ``(U, ..., T, O)``."""
+        feats, targets = self._features(signals)
+        lead = feats.shape[1:-1]
+        x = feats[self.unit_of].reshape(len(self.unit_of), -1, self.n_feat)
+        pred = self.net.predict(np.nan_to_num(x)).reshape(len(self.unit_of), *lead, self.n_out)
+        invalid = ~np.isfinite(feats).all(axis=-1)[self.unit_of]
+        pred[invalid] = np.nan
+        return pred, targets
+
+    def _new_filters(self) -> dict[str, Any]:
+        window = self.params["window"]
+        return {
+            "denoise": self._denoiser_args(),
+            "ee": MovingMean(window),
+            "ed": MovingMean(window),
+            "dd": MovingMean(window),
+            "ed_long": MovingMean(self.params["memory"]),
+            "dd_long": MovingMean(self.params["memory"]),
+            "trend": Trend(window),
+        }
+
+    def _energies(
+        self, pred: np.ndarray, target: np.ndarray, filters: dict[str, Any] | None = None
+    ) -> dict[str, np.ndarray]:
+        """Causal residual energies of a block: ``pred (M, B, n, O)``, ``target (U, B, n, O)``.
+
+        Returns arrays ``(B, n, M)``: ``J`` (energy), ``x`` (J over its level), ``a`` (fitted
+        magnitude), ``trend`` (of x), and ``e`` ``(B, n, U, O)`` (denoised healthy residual).
+        """
+        filters = self._new_filters() if filters is None else filters
+        sigma = self.sigma[self.unit_of][:, None, None, :]
+        mask = self.out_mask[self.unit_of][:, None, None, :]
+        r = np.moveaxis(np.nan_to_num((target[self.unit_of] - pred) / sigma) * mask, 0, 2)  # (B, n, M, O)
+        if filters["denoise"] is not None:
+            r = filters["denoise"].step(r)
+        e = r[:, :, self.base]  # (B, n, U, O) the healthy residuals
+        e_m = e[:, :, self.unit_of]
+        d = e_m - r  # each fault model's signature: how far it moves the prediction
+        ee = filters["ee"].step((e**2).sum(-1))[:, :, self.unit_of]
+        ed = filters["ed"].step((e_m * d).sum(-1))
+        dd = filters["dd"].step((d**2).sum(-1))
+        ed_long = filters["ed_long"].step((e_m * d).sum(-1))
+        dd_long = filters["dd_long"].step((d**2).sum(-1))
+        p = self.params
+        if p["adapt"]:
+            # The size from everything since the (re)start: a short window sees one operating
+            # point, where a gain and a bias of free sizes look alike.
+            a = np.divide(ed_long, dd_long, out=np.zeros_like(ed), where=dd_long > 1e-12)
+            a = np.sign(a + (a == 0)) * np.clip(np.abs(a), p["a_min"], p["a_max"])
+        else:
+            a = np.ones_like(ed)
+        a[:, :, self.base] = 0.0
+        J = np.maximum(ee - 2 * a * ed + a**2 * dd, 0.0)
+        x = J / self.level + p["prior"] * np.log2(np.abs(np.where(a == 0, 1.0, a))) ** 2
+        return {"J": J, "x": x, "a": a, "trend": filters["trend"].step(x), "e": e}
+
+    # -- diagnosis --------------------------------------------------------------------------
+    def reset(self) -> None:
+        super().reset()
+        if self.net is None:
+            raise RuntimeError(f"{type(self).__name__} must be fit(env) or loaded before use")
+        self._history = np.zeros((0, len(self._schema().signals)))
+        self._t = 0
+        self._filters = self._new_filters()
+        self._unit_labels = np.zeros(len(self.units), np.int64)
+        self._likelihood = np.zeros(len(self.unit_of))
+        self._restart_at = np.full(len(self.units), -1)  # sample at which a unit's windows restart
+        self._hold_until = np.zeros(len(self.units), np.int64)  # no decision before this sample
+        self._last: dict[str, np.ndarray] = {}
+
+    def predict(self, obs: np.ndarray) -> np.ndarray:
+        schema = self._schema()
+        K = schema.decision_interval
+        new = np.asarray(obs, dtype=np.float64)[-K:]
+        self._history = np.vstack([self._history, new])[-(self.max_lag + K) :]
+        first = self._t  # sample index of the block's first row
+        self._t += K
+        due = (self._restart_at >= 0) & (self._restart_at <= first)
+        if due.any():
+            models = np.isin(self.unit_of, np.flatnonzero(due))
+            for key in ("ed", "dd", "ed_long", "dd_long"):
+                self._filters[key].restart(models)
+            self._filters["ee"].restart(due)
+            self._restart_at[due] = -1
+        pred, target = self._predict_all(self._history)
+        pred, target = pred[:, None, -K:], target[:, None, -K:]
+        out = self._energies(pred, target, self._filters)
+        last = {k: v[0, -1] for k, v in out.items()}
+        if self._t > max(self.max_lag, schema.warmup):
+            self._decide(last)
+        self._last = last
+        self.last_labels = self._component_labels()
+        if self.trace is not None:
+            self.trace.append({**last, "likelihood": self._likelihood.copy(), "labels": self.last_labels.copy()})
+        return self.last_labels
+
+    def _decide(self, last: dict[str, np.ndarray]) -> None:
+        x, trend = last["x"], last["trend"]
+        gap = np.zeros_like(x)
+        for u in range(len(self.units)):
+            own = self.unit_of == u
+            gap[own] = np.log2((x[own] + 1.0) / (x[own].min() + 1.0))
+        self._likelihood, self._strengths = self.fuzzy.infer(residual=x, gap=gap, trend=trend)
+        p = self.params
+        for u, unit in enumerate(self.units):
+            own = self.unit_of == u
+            like = self._likelihood[own]
+            current = self._unit_labels[u]
+            if self._t < self._hold_until[u]:
+                continue  # isolating: wait for the restarted windows to fill a little
+            if current == 0:  # a healthy unit leaves healthy only on a clear detection
+                if x[self.base[u]] >= p["detect"]:
+                    self._unit_labels[u] = len(unit.modes)  # unknown until isolated
+                    self._restart_at[u] = self._t + self.max_lag
+                    self._hold_until[u] = self._t + self.max_lag + MIN_WINDOW
+                continue
+            best = int(np.argmax(like - 0.01 * np.minimum(gap[own], 10.0)))  # ties: the smallest residual
+            candidate = best if like[best] >= p["unknown_below"] else len(unit.modes)
+            held = like[current] if current < len(unit.modes) else p["unknown_below"]
+            challenger = like[candidate] if candidate < len(unit.modes) else p["unknown_below"] + p["margin"]
+            if candidate != current and (challenger >= held + p["margin"] or held < p["unknown_below"]):
+                self._unit_labels[u] = candidate
+
+    def _component_labels(self) -> np.ndarray:
+        schema = self._schema()
+        if not self.params["collected"]:
+            return self._unit_labels.copy()
+        state = int(self._unit_labels[0])
+        if state < len(schema.system_states):
+            return schema.state_labels(state)
+        # Unknown to the plant's bank: blame the component whose outputs stray most.
+        labels = np.zeros(len(schema.components), np.int64)
+        e = np.abs(self._last["e"][0]) if "e" in self._last else np.zeros(self.n_out)
+        worst = self.units[0].outputs[int(np.argmax(e))]
+        c = next(i for i, comp in enumerate(schema.components) if worst in comp.outputs)
+        labels[c] = schema.components[c].unknown
+        return labels
+
+    def confidence(self) -> list[np.ndarray]:
+        """Per component, the likelihoods (and ``1 - best`` for unknown), normalised."""
+        schema = self._schema()
+        like = self._likelihood
+        out = []
+        for c, comp in enumerate(schema.components):
+            if self.params["collected"]:
+                w = np.zeros(len(comp.labels))
+                for s, (name, mode) in enumerate(schema.system_states):
+                    i = comp.mode_index(mode) if name == comp.name else 0  # a fault elsewhere: c healthy
+                    w[i] = max(w[i], like[s])
+            else:
+                w = np.r_[like[self.unit_of == c], 0.0]
+            w[-1] = max(0.0, 1.0 - w[:-1].max())
+            out.append(w / w.sum() if w.sum() > 0 else np.eye(len(comp.labels))[0])
+        return out
+
+    def explain(self) -> str:
+        if not self._last:
+            return "no samples seen yet"
+        parts = []
+        rules = self.fuzzy.rules
+        for u, unit in enumerate(self.units):
+            own = np.flatnonzero(self.unit_of == u)
+            label = self._unit_labels[u]
+            name = unit.modes[label] if label < len(unit.modes) else UNKNOWN
+            ranked = ", ".join(
+                f"{unit.modes[i]} x={self._last['x'][m]:.2g}"
+                + (f" a={self._last['a'][m]:+.2f}" if i else "")
+                + f" L={self._likelihood[m]:.2f}"
+                for i, m in enumerate(own)
+            )
+            why = ""
+            if label < len(unit.modes) and hasattr(self, "_strengths"):
+                w = self._strengths[own[label]]
+                why = f"; rule: {rules[int(np.argmax(w))]} ({w.max():.2f})"
+            parts.append(f"{unit.name}: {name} ({ranked}{why})")
+        return "; ".join(parts)
+
+    # -- persistence ------------------------------------------------------------------------
+    def get_state(self) -> dict[str, np.ndarray]:
+        if self.net is None:
+            return {}
+        return {**self.net.arrays("net."), "sigma": self.sigma, "level": self.level}
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        if not state:
+            return
+        self._layout()
+        M, F, H, O = len(self.unit_of), self.n_feat, self.params["hidden"], self.n_out  # noqa: E741
+        expected = {"net.lin_w": (M, F, O), "net.lin_b": (M, 1, O), "net.w1": (M, F, H), "net.b1": (M, 1, H),
+                    "net.w2": (M, H, O), "sigma": (len(self.units), O), "level": (M,)}  # fmt: skip
+        found = {k: tuple(state[k].shape) if k in state else None for k in expected}
+        if found != expected:
+            raise ValueError(f"saved bank has arrays {found}; the plant and settings need {expected}")
+        net = BatchedTDNN.from_arrays(state, "net.")
+        self.net, self.sigma, self.level = net, state["sigma"], state["level"]
+
+
+class CollectedBankDiagnoser(ModelBankDiagnoser):
+    """The collected fault model bank: one bank over the system states of the whole plant."""
+
+    name: ClassVar[str] = "bank-collected"
+    collected_default: ClassVar[bool] = True
