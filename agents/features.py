@@ -29,24 +29,24 @@ def _levels(length: int, wavelet: str) -> int:
 
 
 def window_features(r: np.ndarray, y: np.ndarray, length: int, wavelet: str = "db2") -> np.ndarray:
-    """Features of every window of ``length`` samples, shape ``(T, n_features)``.
+    """Features of every window of ``length`` samples, shape ``(..., T, n_features)``.
 
     Args:
-        r: ``(T, n_out)`` residuals.
-        y: ``(T, n_out)`` the outputs they were measured on.
+        r: ``(..., T, n_out)`` residuals (leading axes: e.g. episodes).
+        y: ``(..., T, n_out)`` the outputs they were measured on.
         length: window length ``L`` (samples).
         wavelet: PyWavelets wavelet name.
     """
-    if r.shape != y.shape or r.ndim != 2:
-        raise ValueError(f"r and y must both be (T, n_out), got {r.shape} and {y.shape}")
+    if r.shape != y.shape or r.ndim < 2:
+        raise ValueError(f"r and y must both be (..., T, n_out), got {r.shape} and {y.shape}")
     if length < 4:
         raise ValueError(f"window length must be >= 4 samples, got {length}")
-    T, n_out = r.shape
-    out = np.full((T, n_features(n_out, length, wavelet)), np.nan)
-    if T < length:
+    *lead, T, n_out = r.shape
+    out = np.full((*lead, T, n_features(n_out, length, wavelet)), np.nan)
+    if length > T:
         return out
-    rw = sliding_window_view(np.nan_to_num(r), length, axis=0)  # (T-L+1, n_out, L)
-    yw = sliding_window_view(np.nan_to_num(y), length, axis=0)
+    rw = sliding_window_view(np.nan_to_num(r), length, axis=-2)  # (..., T-L+1, n_out, L)
+    yw = sliding_window_view(np.nan_to_num(y), length, axis=-2)
     tau = np.arange(length) - (length - 1) / 2
     mean = rw.mean(-1)
     std = rw.std(-1)
@@ -57,9 +57,10 @@ def window_features(r: np.ndarray, y: np.ndarray, length: int, wavelet: str = "d
     yvar = ((yw - ym) ** 2).mean(-1)
     b = np.where(yvar > 1e-12, ((yw - ym) * (rw - mean[..., None])).mean(-1) / np.maximum(yvar, 1e-12), 0.0)
     a = mean - b * ym[..., 0]
-    stacked = np.stack([mean, std, slope, *energies, a, b], axis=-1)  # (T-L+1, n_out, f)
-    out[length - 1 :] = stacked.reshape(len(stacked), -1)
-    valid = np.isfinite(r).all(axis=1) & np.isfinite(y).all(axis=1)
-    bad = ~sliding_window_view(valid, length).all(-1)
-    out[length - 1 :][bad] = np.nan
+    stacked = np.stack([mean, std, slope, *energies, a, b], axis=-1)  # (..., T-L+1, n_out, f)
+    windows = out[..., length - 1 :, :]
+    windows[...] = stacked.reshape(*stacked.shape[:-2], -1)
+    valid = np.isfinite(r).all(-1) & np.isfinite(y).all(-1)
+    bad = ~sliding_window_view(valid, length, axis=-1).all(-1)
+    windows[bad] = np.nan
     return out

@@ -17,6 +17,8 @@ BUILTIN: dict[str, str] = {
     "always-healthy": "agents.baselines:AlwaysHealthy",
     "random": "agents.baselines:RandomDiagnoser",
     "cusum": "agents.cusum:CusumDiagnoser",
+    "pattern": "agents.pattern:PatternDiagnoser",
+    "pattern-collected": "agents.pattern:CollectedPatternDiagnoser",
 }
 
 

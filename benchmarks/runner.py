@@ -13,6 +13,7 @@ import numpy as np
 from agents import Budget, EnvMaker, make_diagnoser
 from benchmarks.metrics import ComponentScore, score_episode
 from fdd_envs import FaultSpec, PlantSchema, schema_of
+from fdd_envs.core.env import check_labels
 from fdd_envs.core.schema import check_same_plant
 
 
@@ -35,48 +36,76 @@ class DiagnoserError(RuntimeError):
     """The diagnoser raised or gave an action outside the env's action space."""
 
 
-def run_episode(env: gym.Env, diagnoser: Any, faults: Sequence[FaultSpec] | None, seed: int) -> EpisodeRecord:
-    """Play one episode; ``faults=None`` lets the env draw the scenario."""
+def run_episode(
+    env: gym.Env, diagnoser: Any, faults: Sequence[FaultSpec] | None, seed: int, batch: bool | None = None
+) -> EpisodeRecord:
+    """Play one episode; ``faults=None`` lets the env draw the scenario.
+
+    ``batch`` (default: when the diagnoser has ``predict_episode``) plays the env first and
+    then asks for all decisions at once; a diagnosis does not act on the plant, and
+    ``predict_episode`` promises the labels of step-by-step ``predict``, so the scores are the
+    same, only faster.
+    """
     schema = schema_of(env)
     fitted = getattr(diagnoser, "schema", None)
     if isinstance(fitted, PlantSchema):
         check_same_plant(fitted, schema, f"diagnoser {type(diagnoser).__name__}")
+    batch = hasattr(diagnoser, "predict_episode") if batch is None else batch
     T, K, S, C = schema.episode_length, schema.decision_interval, len(schema.signals), len(schema.components)
     signals = np.full((T, S), np.nan)
     truth = np.zeros((T, C), np.int64)
     labels = np.zeros((T, C), np.int64)
+    name = type(diagnoser).__name__
     t_env = time.perf_counter()
     obs, info = env.reset(seed=seed, options={"faults": None if faults is None else list(faults)})
     scenario = tuple(info["scenario"])
     diagnose = 0.0
     length = 0
-    try:
-        diagnoser.reset()
-    except Exception as exc:
-        raise DiagnoserError(f"{type(diagnoser).__name__}.reset() failed: {exc!r}") from exc
+    labelled: list[tuple[int, int]] = []
+    action = np.zeros(C, np.int64)
+    if not batch:
+        try:
+            diagnoser.reset()
+        except Exception as exc:
+            raise DiagnoserError(f"{name}.reset() failed: {exc!r}") from exc
     while True:
         if int(info["t"]) == length:
             signals[length : length + K], truth[length : length + K] = obs[-K:], info["modes"]
             length += K
-        t0 = time.perf_counter()
-        try:
-            action = diagnoser.predict(obs)
-        except Exception as exc:
-            raise DiagnoserError(
-                f"{type(diagnoser).__name__}.predict() failed after sample {length - 1}: {exc!r}"
-            ) from exc
-        diagnose += time.perf_counter() - t0
+        if not batch:
+            t0 = time.perf_counter()
+            try:
+                action = diagnoser.predict(obs)
+            except Exception as exc:
+                raise DiagnoserError(f"{name}.predict() failed after sample {length - 1}: {exc!r}") from exc
+            diagnose += time.perf_counter() - t0
         try:
             obs, _, terminated, truncated, info = env.step(action)
         except ValueError as exc:
-            raise DiagnoserError(f"{type(diagnoser).__name__} gave an invalid action: {exc}") from exc
+            raise DiagnoserError(f"{name} gave an invalid action: {exc}") from exc
         start, stop = info["labelled"]
         labels[start:stop] = action
+        labelled.append((int(start), int(stop)))
         if terminated and int(info["t"]) == length:
             signals[length : length + K], truth[length : length + K] = obs[-K:], info["modes"]
             length += K
         if terminated or truncated:
             break
+    if batch:
+        t0 = time.perf_counter()
+        try:
+            decisions = np.asarray(diagnoser.predict_episode(signals[:length]))
+        except Exception as exc:
+            raise DiagnoserError(f"{name}.predict_episode() failed: {exc!r}") from exc
+        diagnose = time.perf_counter() - t0
+        if decisions.ndim != 2 or len(decisions) < len(labelled):
+            raise DiagnoserError(f"{name}.predict_episode() gave shape {decisions.shape}, need ({len(labelled)}, {C})")
+        try:
+            decisions = check_labels(decisions[: len(labelled)], schema, len(labelled))
+        except ValueError as exc:
+            raise DiagnoserError(f"{name} gave an invalid action: {exc}") from exc
+        for (start, stop), decision in zip(labelled, decisions, strict=True):
+            labels[start:stop] = decision
     record = EpisodeRecord(
         seed=seed,
         scenario=scenario,

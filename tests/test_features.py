@@ -35,5 +35,11 @@ def test_nan_inputs_and_bad_arguments():
     assert np.isnan(f[100:108]).all() and np.isfinite(f[108]).all()
     with pytest.raises(ValueError, match=">= 4"):
         window_features(r, Y, 2)
-    with pytest.raises(ValueError, match=r"\(T, n_out\)"):
+    with pytest.raises(ValueError, match=r"\(..., T, n_out\)"):
         window_features(r[:, 0], Y, 8)
+
+
+def test_leading_axes_are_episodes():
+    r = np.stack([np.full((T, 1), 0.3), 0.25 * Y])
+    f = window_features(r, np.stack([Y, Y]), 32)
+    np.testing.assert_array_equal(f[1], window_features(0.25 * Y, Y, 32))

@@ -1,0 +1,367 @@
+"""``pattern`` and ``pattern-collected``: pattern-recognition diagnosers (seed 2.2.1, 4.2.2).
+
+One model of the *healthy* unit (a component, or the whole plant for the collected twin), its
+residual, causal window features of the residual (:mod:`agents.features`), and a trained
+classifier from features to the unit's mode (a component's modes, or the system states).
+The healthy models are the model bank's time-delay networks (:mod:`agents.networks`), the
+units its layout (:mod:`agents.model_bank`); the training data come from the envs, and making
+them counts in the training time, as in the seed.
+
+At every sample, causally: the healthy model's residual (in noise units) and the unit's
+output over the last ``feature_window`` samples give the features; the classifier gives a
+probability per mode; the label changes only when another mode has been the most probable
+for ``hold`` decisions in a row (hysteresis against flicker); a best probability below
+``unknown_below`` gives ``unknown``.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+from torch import nn
+
+from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker
+from agents.features import window_features
+from agents.model_bank import collected_units, distributed_units, settled, unit_modes
+from agents.networks import BatchedTDNN, tapped, train_bank
+from agents.rollout import collect
+from fdd_envs import FaultSpec
+
+
+class PatternDiagnoser(BaseDiagnoser):
+    """Healthy model + residual features + trained classifier, per component or for the plant.
+
+    Args:
+        collected: one model and one classifier for the whole plant (over the system states).
+        horizon: samples ahead the healthy model predicts (its newest output tap).
+        in_taps: input taps ``0 .. in_taps - 1``.
+        out_taps: output taps ``horizon .. horizon + out_taps - 1``.
+        hidden: tanh units of the healthy model (beside its linear part).
+        epochs: Adam steps of the healthy model.
+        feature_window: samples of residual per feature vector.
+        classifier_hidden: hidden units of the classifier (two layers).
+        classifier_epochs: full-batch Adam steps of the classifier.
+        episodes: training episodes per system state, half for the model, half for the classifier.
+        max_rows: training rows per model and per classifier class.
+        hold: decisions a new mode must stay the most probable before the label changes.
+        unknown_below: below this best probability the label is ``unknown``.
+        healthy_weight: loss weight of the healthy class against 1 for each fault mode (None:
+            twice the number of fault modes, so that healthy outweighs all faults together: a
+            healthy plant is the common case, and equal weights gave false positives).
+        seed: training seeds and initialisation.
+    """
+
+    name: ClassVar[str] = "pattern"
+    collected_default: ClassVar[bool] = False
+
+    def __init__(
+        self,
+        collected: bool | None = None,
+        horizon: int = 5,
+        in_taps: int = 10,
+        out_taps: int = 3,
+        hidden: int = 8,
+        epochs: int = 200,
+        feature_window: int = 32,
+        classifier_hidden: int = 20,
+        classifier_epochs: int = 400,
+        episodes: int = 6,
+        max_rows: int = 4000,
+        hold: int = 5,
+        unknown_below: float = 0.4,
+        healthy_weight: float | None = None,
+        seed: int = 0,
+    ):
+        collected = self.collected_default if collected is None else bool(collected)
+        super().__init__(
+            collected=collected, horizon=horizon, in_taps=in_taps, out_taps=out_taps, hidden=hidden, epochs=epochs,
+            feature_window=feature_window, classifier_hidden=classifier_hidden, classifier_epochs=classifier_epochs,
+            episodes=episodes, max_rows=max_rows, hold=hold, unknown_below=unknown_below,
+            healthy_weight=healthy_weight, seed=seed,
+        )  # fmt: skip
+        for key, low in (("horizon", 1), ("in_taps", 1), ("out_taps", 0), ("hidden", 0), ("epochs", 0),
+                         ("feature_window", 4), ("classifier_hidden", 1), ("classifier_epochs", 1),
+                         ("episodes", 2), ("max_rows", 10), ("hold", 1)):  # fmt: skip
+            value = self.params[key]
+            if not isinstance(value, int) or isinstance(value, bool) or value < low:
+                raise ValueError(f"{key} must be an integer >= {low}, got {value!r}")
+        if not 0 <= unknown_below < 1:
+            raise ValueError(f"unknown_below must be in [0, 1), got {unknown_below!r}")
+        if healthy_weight is not None and not healthy_weight > 0:
+            raise ValueError(f"healthy_weight must be > 0, got {healthy_weight!r}")
+        self.net: BatchedTDNN | None = None
+        self.classifiers: list[nn.Module] = []
+        self.timing: dict[str, float] = {}
+
+    # -- layout -----------------------------------------------------------------------------
+    def _layout(self) -> None:
+        schema, p = self._schema(), self.params
+        self.units = collected_units(schema) if p["collected"] else distributed_units(schema)
+        self.in_lags = list(range(p["in_taps"]))
+        self.out_lags = list(range(p["horizon"], p["horizon"] + p["out_taps"]))
+        self.max_lag = max(self.in_lags[-1], self.out_lags[-1] if self.out_lags else 0)
+        self.n_out = max(len(u.outputs) for u in self.units)
+        self.n_feat = max(len(self.in_lags) * len(u.inputs) + len(self.out_lags) * len(u.outputs) for u in self.units)
+        self.out_mask = np.zeros((len(self.units), self.n_out))
+        for u, unit in enumerate(self.units):
+            self.out_mask[u, : len(unit.outputs)] = 1.0
+        scale = np.array([s.full_scale for s in schema.signals])
+        self.scale = np.where(scale > 0, scale, 1.0)
+
+    def _taps(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per unit padded taps ``(U, ..., T, F)`` and outputs ``(U, ..., T, O)`` of scaled signals."""
+        schema = self._schema()
+        x = signals / self.scale
+        feats = np.zeros((len(self.units), *x.shape[:-1], self.n_feat))
+        targets = np.zeros((len(self.units), *x.shape[:-1], self.n_out))
+        for u, unit in enumerate(self.units):
+            inputs, outputs = schema.signal_index(unit.inputs), schema.signal_index(unit.outputs)
+            f = tapped(x, inputs, outputs, self.in_lags, self.out_lags)
+            feats[u, ..., : f.shape[-1]] = f
+            targets[u, ..., : len(outputs)] = x[..., outputs]
+        return feats, targets
+
+    def _residuals(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Healthy-model residuals in noise units and the outputs, each ``(U, ..., T, O)``."""
+        feats, targets = self._taps(signals)
+        lead = feats.shape[1:-1]
+        pred = self.net.predict(np.nan_to_num(feats.reshape(len(self.units), -1, self.n_feat)))
+        pred = pred.reshape(len(self.units), *lead, self.n_out)
+        pred[~np.isfinite(feats).all(axis=-1)] = np.nan
+        return (targets - pred) / self.sigma[:, *([None] * len(lead)), :], targets
+
+    def _unit_features(self, u: int, r: np.ndarray, y: np.ndarray) -> np.ndarray:
+        n = len(self.units[u].outputs)
+        return window_features(r[..., :n], y[..., :n], self.params["feature_window"])
+
+    # -- training ---------------------------------------------------------------------------
+    def train(self, make: EnvMaker, budget: Budget) -> None:
+        """Runs per system state (its fault from a random onset on), half to fit the healthy
+        models on their healthy samples, half to label features for the classifiers."""
+        schema, p = self._schema(), self.params
+        self._layout()
+        t0 = time.perf_counter()
+        n_states = len(schema.system_states)
+        per_state = p["episodes"] if budget.episodes is None else max(2, budget.episodes // n_states)
+        rng = np.random.default_rng(p["seed"])
+        T, warmup = schema.episode_length, schema.warmup
+        scenarios = []
+        for s, (name, mode) in enumerate(schema.system_states):
+            for _ in range(per_state):
+                onset = int(rng.integers(warmup, max(warmup + 1, T // 3)))
+                scenarios.append([FaultSpec(name, mode, onset=onset, duration=T - onset)] if s else [])
+        base = TRAIN_SEED_BASE + 200_000 + 100_000 * p["seed"]
+        runs = collect(make, range(base, base + len(scenarios)), scenarios)
+        model_half = np.tile(np.arange(per_state) < per_state // 2, n_states)
+        self.timing["data_seconds"] = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        self._fit_models(runs.signals[model_half], runs.modes[model_half], rng)
+        self.timing["model_seconds"] = time.perf_counter() - t1
+        t2 = time.perf_counter()
+        self._fit_classifiers(runs.signals[~model_half], runs.modes[~model_half], rng)
+        self.timing["classifier_seconds"] = time.perf_counter() - t2
+
+    def _fit_models(self, signals: np.ndarray, modes: np.ndarray, rng: np.random.Generator) -> None:
+        schema, p = self._schema(), self.params
+        feats, targets = self._taps(signals)
+        U = len(self.units)
+        x, y = np.zeros((U, p["max_rows"], self.n_feat)), np.zeros((U, p["max_rows"], self.n_out))
+        for u, unit in enumerate(self.units):
+            mode = unit_modes(unit, schema, modes)
+            rows = settled(mode, self.max_lag) & (mode == 0) & np.isfinite(feats[u]).all(-1)
+            rows[:, : schema.warmup] = False
+            f, t = feats[u][rows], targets[u][rows]
+            pick = rng.choice(len(f), size=p["max_rows"], replace=len(f) < p["max_rows"])
+            x[u], y[u] = f[pick], t[pick]
+        self.net = BatchedTDNN(U, self.n_feat, p["hidden"], self.n_out, seed=p["seed"])
+        self.sigma = np.ones((U, self.n_out))
+        self.train_mse = train_bank(self.net, x, y, self.out_mask, epochs=p["epochs"])
+        # Noise units from the healthy training rows (the network has seen them; good enough
+        # for scaling, the classifier learns the real spread).
+        resid = y - self.net.predict(x)
+        sigma = resid.std(axis=1)
+        self.sigma = np.where(sigma > 0, sigma, 1.0)
+
+    def _fit_classifiers(self, signals: np.ndarray, modes: np.ndarray, rng: np.random.Generator) -> None:
+        schema, p = self._schema(), self.params
+        r, y = self._residuals(signals)
+        self.classifiers, self.feature_mean, self.feature_std = [], [], []
+        for u, unit in enumerate(self.units):
+            feats = self._unit_features(u, r[u], y[u])  # (E, T, F)
+            mode = unit_modes(unit, schema, modes)
+            ok = np.isfinite(feats).all(-1) & (mode >= 0)
+            ok[:, : schema.warmup] = False
+            xs, ys = [], []
+            for m in range(len(unit.modes)):
+                rows = np.flatnonzero((ok & (mode == m)).ravel())
+                if len(rows) == 0:
+                    raise ValueError(f"no classifier samples for {unit.name}.{unit.modes[m]}")
+                pick = rng.choice(rows, size=p["max_rows"], replace=len(rows) < p["max_rows"])
+                xs.append(feats.reshape(-1, feats.shape[-1])[pick])
+                ys.append(np.full(len(pick), m))
+            x, labels = np.concatenate(xs), np.concatenate(ys)
+            mean, std = x.mean(0), x.std(0)
+            std = np.where(std > 1e-12, std, 1.0)
+            self.feature_mean.append(mean)
+            self.feature_std.append(std)
+            self.classifiers.append(self._train_classifier((x - mean) / std, labels, len(unit.modes), u))
+
+    def _new_classifier(self, n_in: int, n_out: int) -> nn.Module:
+        h = self.params["classifier_hidden"]
+        return nn.Sequential(nn.Linear(n_in, h), nn.Tanh(), nn.Linear(h, h), nn.Tanh(), nn.Linear(h, n_out))
+
+    def _train_classifier(self, x: np.ndarray, labels: np.ndarray, n_modes: int, u: int) -> nn.Module:
+        torch.manual_seed(self.params["seed"] + u)
+        net = self._new_classifier(x.shape[1], n_modes)
+        xt, yt = torch.from_numpy(x.astype(np.float32)), torch.from_numpy(labels)
+        weight = torch.ones(n_modes)
+        weight[0] = 2.0 * (n_modes - 1) if self.params["healthy_weight"] is None else self.params["healthy_weight"]
+        optimiser = torch.optim.Adam(net.parameters(), lr=1e-2)
+        for _ in range(self.params["classifier_epochs"]):
+            optimiser.zero_grad()
+            loss = nn.functional.cross_entropy(net(xt), yt, weight=weight)
+            loss.backward()
+            optimiser.step()
+        return net.eval()
+
+    # -- diagnosis --------------------------------------------------------------------------
+    def reset(self) -> None:
+        super().reset()
+        if self.net is None:
+            raise RuntimeError(f"{type(self).__name__} must be fit(env) or loaded before use")
+        self._history = np.zeros((0, len(self._schema().signals)))
+        self._t = 0
+        self._unit_labels = np.zeros(len(self.units), np.int64)
+        self._streak = np.zeros(len(self.units), np.int64)
+        self._candidate = np.zeros(len(self.units), np.int64)
+        self._probs = [np.eye(len(u.modes))[0] for u in self.units]
+
+    def predict(self, obs: np.ndarray) -> np.ndarray:
+        schema, p = self._schema(), self.params
+        K, L = schema.decision_interval, p["feature_window"]
+        new = np.asarray(obs, dtype=np.float64)[-K:]
+        self._history = np.vstack([self._history, new])[-(self.max_lag + L + K) :]
+        self._t += K
+        if self._t > schema.warmup:
+            r, y = self._residuals(self._history)
+            for u in range(len(self.units)):
+                f = self._unit_features(u, r[u][-L:], y[u][-L:])[-1:]
+                if np.isfinite(f).all():
+                    self._update(u, self._classify(u, f)[0])
+        self.last_labels = self._component_labels()
+        return self.last_labels
+
+    def predict_episode(self, signals: np.ndarray) -> np.ndarray:
+        """All decisions of an episode at once, ``(T // K, C)``: the same labels as ``reset()``
+        and ``predict()`` on each window, computed in one vectorised causal pass."""
+        schema = self._schema()
+        K = schema.decision_interval
+        self.reset()
+        r, y = self._residuals(np.asarray(signals, dtype=np.float64))
+        ends = np.arange(K - 1, len(signals), K)  # the last sample of each decision's window
+        scored = ends >= schema.warmup
+        decisions = np.zeros((len(ends), len(schema.components)), np.int64)
+        probs, usable = [], []
+        for u in range(len(self.units)):
+            f = self._unit_features(u, r[u], y[u])[ends]
+            ok = np.isfinite(f).all(-1) & scored
+            usable.append(ok)
+            probs.append(np.zeros((len(ends), len(self.units[u].modes))))
+            if ok.any():
+                probs[u][ok] = self._classify(u, f[ok])
+        for n in range(len(ends)):
+            for u in range(len(self.units)):
+                if usable[u][n]:
+                    self._update(u, probs[u][n])
+            decisions[n] = self._component_labels()
+        self.last_labels = decisions[-1].copy()
+        return decisions
+
+    def _classify(self, u: int, feats: np.ndarray) -> np.ndarray:
+        """Mode probabilities of unit ``u`` for feature rows ``(N, F)``."""
+        z = ((feats - self.feature_mean[u]) / self.feature_std[u]).astype(np.float32)
+        with torch.no_grad():
+            return torch.softmax(self.classifiers[u](torch.from_numpy(z)), dim=-1).numpy().astype(np.float64)
+
+    def _update(self, u: int, probs: np.ndarray) -> None:
+        """One decision of unit ``u``: hysteresis over the most probable mode."""
+        p = self.params
+        self._probs[u] = probs
+        best = int(np.argmax(probs))
+        candidate = best if probs[best] >= p["unknown_below"] else len(self.units[u].modes)
+        self._streak[u] = self._streak[u] + 1 if candidate == self._candidate[u] else 1
+        self._candidate[u] = candidate
+        if self._streak[u] >= p["hold"]:
+            self._unit_labels[u] = candidate
+
+    def _component_labels(self) -> np.ndarray:
+        schema = self._schema()
+        if not self.params["collected"]:
+            return self._unit_labels.copy()
+        state = int(self._unit_labels[0])
+        if state < len(schema.system_states):
+            return schema.state_labels(state)
+        return np.array([c.unknown for c in schema.components])  # the plant's classifier knows no more
+
+    def confidence(self) -> list[np.ndarray]:
+        schema = self._schema()
+        out = []
+        for c, comp in enumerate(schema.components):
+            w = np.zeros(len(comp.labels))
+            if self.params["collected"]:
+                for s, (name, mode) in enumerate(schema.system_states):
+                    w[comp.mode_index(mode) if name == comp.name else 0] += self._probs[0][s]
+            else:
+                w[:-1] = self._probs[c]
+            out.append(w / w.sum())
+        return out
+
+    def explain(self) -> str:
+        parts = []
+        for u, unit in enumerate(self.units):
+            probs = ", ".join(f"{m} {v:.2f}" for m, v in zip(unit.modes, self._probs[u], strict=True))
+            label = (*unit.modes, "unknown")[self._unit_labels[u]]
+            parts.append(f"{unit.name}: {label} (classifier: {probs})")
+        return "; ".join(parts)
+
+    @property
+    def n_parameters(self) -> dict[str, int]:
+        """Trainable parameters of the healthy models and of the classifiers."""
+        model = sum(int(np.prod(v.shape)) for v in self.net.state_dict().values()) if self.net is not None else 0
+        clf = sum(sum(q.numel() for q in c.parameters()) for c in self.classifiers)
+        return {"models": model, "classifiers": clf}
+
+    # -- persistence ------------------------------------------------------------------------
+    def get_state(self) -> dict[str, np.ndarray]:
+        state: dict[str, Any] = {"sigma": self.sigma, **self.net.arrays("net.")}
+        for u, clf in enumerate(self.classifiers):
+            state[f"mean{u}"], state[f"std{u}"] = self.feature_mean[u], self.feature_std[u]
+            for k, v in clf.state_dict().items():
+                state[f"clf{u}.{k}"] = v.numpy()
+        return state
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        self._layout()
+        self.sigma = state["sigma"]
+        self.net = BatchedTDNN.from_arrays(state, "net.")
+        self.classifiers, self.feature_mean, self.feature_std = [], [], []
+        for u, unit in enumerate(self.units):
+            self.feature_mean.append(state[f"mean{u}"])
+            self.feature_std.append(state[f"std{u}"])
+            clf = self._new_classifier(len(state[f"mean{u}"]), len(unit.modes))
+            prefix = f"clf{u}."
+            clf.load_state_dict(
+                {k[len(prefix) :]: torch.from_numpy(v) for k, v in state.items() if k.startswith(prefix)}
+            )
+            self.classifiers.append(clf.eval())
+
+
+class CollectedPatternDiagnoser(PatternDiagnoser):
+    """``pattern-collected``: one healthy model of the whole plant and one classifier over its
+    system states (5 on SeriesPlant), mapped back to per-component labels."""
+
+    name: ClassVar[str] = "pattern-collected"
+    collected_default: ClassVar[bool] = True

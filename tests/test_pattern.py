@@ -1,0 +1,85 @@
+"""Pattern-recognition diagnosers: causal, batch == step by step, learns the faults, persists."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from agents.pattern import CollectedPatternDiagnoser, PatternDiagnoser
+from benchmarks.runner import evaluate, run_episode
+from fdd_envs import FaultSpec
+
+from conftest import SERIES
+
+SMALL = {"episodes": 2, "epochs": 50, "classifier_epochs": 150, "max_rows": 1500}
+
+
+@pytest.fixture(scope="module")
+def pattern():
+    return PatternDiagnoser(**SMALL).fit(SERIES)
+
+
+def play_steps(diagnoser, faults, seed):
+    env = gym.make(SERIES)
+    obs, _ = env.reset(seed=seed, options={"faults": faults})
+    diagnoser.reset()
+    signals, labels = [obs[-1:]], []
+    while True:
+        action = diagnoser.predict(obs)
+        labels.append(action.copy())
+        obs, _, _, truncated, _ = env.step(action)
+        if truncated:
+            return np.concatenate(signals), np.array(labels)
+        signals.append(obs[-1:])
+
+
+def test_batch_decisions_equal_step_by_step(pattern):
+    signals, labels = play_steps(pattern, [FaultSpec("tf2", "gain", onset=300)], seed=4)
+    np.testing.assert_array_equal(pattern.predict_episode(signals), labels)
+
+
+def test_causal_a_later_change_leaves_earlier_labels(pattern):
+    signals, _ = play_steps(pattern, [], seed=5)
+    changed = signals.copy()
+    changed[600:, 1] += 1.0
+    a, b = pattern.predict_episode(signals), pattern.predict_episode(changed)
+    np.testing.assert_array_equal(a[:600], b[:600])
+    assert (b[620:700, 0] != 0).any()  # and it does notice the change
+
+
+def test_detects_and_isolates_on_held_out_seeds(pattern):
+    scenarios = [[FaultSpec("tf1", "bias")], [FaultSpec("tf2", "gain")]]
+    for (spec,), records in zip(scenarios, evaluate(SERIES, pattern, scenarios, seeds=[0, 1]), strict=True):
+        c = ("tf1", "tf2").index(spec.component)
+        for r in records:
+            assert r.scores[c].detection_delay is not None and r.scores[c].detection_delay < 40
+            assert r.scores[c].accuracy > 70
+
+
+def test_collected_maps_system_states_to_components():
+    d = CollectedPatternDiagnoser(**SMALL).fit(SERIES)
+    assert [u.name for u in d.units] == ["plant"] and len(d.units[0].modes) == 5
+    record = run_episode(gym.make(SERIES), d, [FaultSpec("tf2", "bias")], seed=2)
+    window = record.labels[450:800]
+    assert (window[:, 1] == 1).mean() > 0.7 and (window[:, 0] == 0).mean() > 0.7
+    conf = d.confidence()
+    assert [len(c) for c in conf] == [4, 4] and all(abs(c.sum() - 1) < 1e-9 for c in conf)
+
+
+def test_save_load_and_explain(pattern, tmp_path):
+    signals, _ = play_steps(pattern, [FaultSpec("tf1", "gain", onset=200)], seed=7)
+    pattern.save(tmp_path / "p")
+    loaded = PatternDiagnoser.load(tmp_path / "p")
+    np.testing.assert_array_equal(loaded.predict_episode(signals), pattern.predict_episode(signals))
+    assert "tf1:" in loaded.explain() and "classifier:" in loaded.explain()
+    assert set(pattern.timing) == {"data_seconds", "model_seconds", "classifier_seconds"}
+    assert pattern.n_parameters["classifiers"] > 0
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [({"hold": 0}, "hold must be an integer >= 1"), ({"healthy_weight": 0}, "healthy_weight must be > 0"),
+     ({"feature_window": 2}, "feature_window")],
+)  # fmt: skip
+def test_bad_parameters(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        PatternDiagnoser(**kwargs)
