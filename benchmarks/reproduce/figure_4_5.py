@@ -1,0 +1,34 @@
+"""Figure 4.5: distributed pattern recognition, classifier output and plant output per component."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import gymnasium as gym
+
+from benchmarks.plots import plot_diagnosis
+from benchmarks.runner import run_episode, train
+from fdd_envs import FaultSpec
+
+ENV = "fdd_envs/SeriesPlant-v0"
+#: Faults in both blocks, as in the seed's figures: an abrupt bias, then an incipient gain fault.
+SCENARIO = [
+    FaultSpec("tf1", "bias", onset=250, duration=250),
+    FaultSpec("tf2", "gain", onset=600, duration=300, profile="incipient", rise=100),
+]
+AGENT, TITLE = "pattern", "Figure 4.5: distributed pattern recognition"
+
+
+def figure(agent: str, title: str, out: Path | None, seed: int = 0) -> Path:
+    trained = train(agent, ENV, {})
+    record = run_episode(gym.make(ENV, disable_env_checker=True), trained.diagnoser, SCENARIO, seed)
+    name = title.split(":")[0].lower().replace(" ", "-").replace(".", "-")
+    return plot_diagnosis(
+        record, trained.diagnoser.schema, (out or Path("results")) / f"{name}.png", f"{title} (seed {seed})"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    print(f"wrote {figure(AGENT, TITLE, args.out)}")
+    return 0
