@@ -7,19 +7,27 @@ system state (``bank-collected``). Per unit and mode a small time-delay network
 and its own older outputs; all models of all units train at once. At every sample, causally:
 
 1. residuals of every model, in units of the healthy model's noise;
-2. the healthy residual ``e`` is denoised (sliding-window Haar shrinkage,
-   :class:`~agents.residuals.WaveletDenoiser`); each fault model contributes its signature
-   ``d_m = (y_m - y_0) / sigma``, the change the fault makes to the prediction;
-3. per fault model the magnitude ``a_m`` that best explains ``e`` as ``a_m d_m`` is fitted over
-   a moving window (``a_m = 1`` is the trained magnitude; ``|a_m|`` is kept in
-   ``[a_min, a_max]``, so a fault of half or double the trained size is still that fault and
-   the healthy state is never a zero-size fault); the windowed mean square of
-   ``e - a_m d_m`` is the model's residual energy ``J_m`` (``J_0`` the healthy one's), divided
-   by its calibrated fault-free level (``x_m``, about 1 when the model is right);
+2. every model's residual is denoised (sliding-window Haar shrinkage,
+   :class:`~agents.residuals.WaveletDenoiser`); ``e`` is the healthy model's, and each fault
+   model's signature ``d_m = e - r_m`` is the change the fault makes to the prediction;
+3. per fault model the size ``a_m`` that best explains ``e`` as ``a_m d_m`` is fitted over
+   the last ``memory`` samples (several operating points: over a few samples a gain and a bias
+   of free sizes look alike); ``a_m = 1`` is the trained size and ``|a_m|`` is kept in
+   ``[a_min, a_max]``, so a fault of another size or sign is still that fault and the healthy
+   state is never a zero-size fault. The mean square of ``e - a_m d_m`` over the last
+   ``window`` samples is the model's residual energy ``J_m`` (``J_0`` the healthy one's);
+   over its calibrated fault-free level, plus ``prior`` per octave squared of ``|a_m|``, it
+   is ``x_m`` (about 1 when the model is right);
 4. ``x_m``, its distance to the smallest ``x`` (the residual nearest zero) and its trend go into
    a Mamdani classifier (:mod:`agents.fuzzy`) that gives each mode a likelihood;
 5. the label is the most likely mode, switched only when a new mode beats the current one by
    ``margin`` (hysteresis); no mode likelier than ``unknown_below`` gives ``unknown``.
+
+A unit labelled healthy leaves healthy only when its healthy model clearly stops explaining
+its residual (``x_0 >= detect``; a medium residual with no better model is not a fault). It is labelled ``unknown`` (detected, not yet isolated) and its
+energy windows restart once every tap of the models has passed the change: a window that
+still held samples from before the fault would favour whichever fault model happens to
+fit the mixture (and an EWMA would need many samples to forget them).
 
 Set ``adapt=False`` for the seed's fixed-magnitude bank (``a_m = 1``).
 """
@@ -43,7 +51,7 @@ from fdd_envs.core.schema import HEALTHY, UNKNOWN
 # smallest x (log2 of (x + 1) / (min x + 1)), the trend of log2 x per window; and the likelihood output on [0, 1].
 FUZZY_INPUTS = {
     "residual": {"small": (-INF, -INF, 1.0, 2.0), "medium": (1.0, 2.0, 4.0, 8.0), "large": (4.0, 8.0, INF, INF)},
-    "gap": {"near": (-INF, -INF, 0.25, 1.0)},
+    "gap": {"near": (-INF, -INF, 1.0, 2.0)},
     "trend": {"falling": (-INF, -INF, -1.0, -0.25), "rising": (0.25, 1.0, INF, INF)},
 }
 FUZZY_OUTPUT = {"low": (-INF, -INF, 0.1, 0.4), "medium": (0.25, 0.5, 0.5, 0.75), "high": (0.6, 0.9, INF, INF)}
@@ -54,6 +62,9 @@ FUZZY_RULES = (
     "residual medium and trend not falling -> low",
     "residual large -> low",
 )
+
+
+MIN_WINDOW = 3  # samples in a restarted energy window before it decides
 
 
 @dataclass(frozen=True)
@@ -118,14 +129,21 @@ class ModelBankDiagnoser(BaseDiagnoser):
         wavelet: ``"haar"`` etc., or ``"none"`` to skip the denoiser.
         wavelet_length, wavelet_level: the sliding window and its decomposition depth.
         window: samples of the moving window of the residual energies (and the trend's span).
+        memory: samples over which each fault's size is fitted (default: the energy window;
+            400 fits other sizes better, 64% vs 20% accuracy at x0.5/x2, but then a novel
+            dynamics change is taken for a known fault: see the README).
         adapt: fit each fault's magnitude (else the trained magnitude only).
         a_min, a_max: allowed ``|a_m|`` (fault size relative to the trained one).
         prior: added to ``x_m`` per octave squared of ``|a_m|`` away from 1: where the data
             cannot tell two faults apart (one operating point: a gain looks like a bias), the
             one nearer its trained size wins.
+        detect: healthy residual energy (over its level) that starts isolation.
         margin: likelihood a new mode must gain over the current label to replace it.
         unknown_below: below this best likelihood the label is ``unknown``.
         quantile: of the fault-free residual energy, taken as its level (``x = 1``).
+        level_on: a healthy model's level from every sample its unit is healthy (``"healthy"``,
+            the other units' faults included) or from fault-free runs only (``"fault-free"``:
+            more sensitive where other units' faults drive the plant far from normal).
         seed: training seeds and network initialisation.
     """
 
@@ -136,7 +154,7 @@ class ModelBankDiagnoser(BaseDiagnoser):
         self,
         collected: bool | None = None,
         horizon: int = 5,
-        in_taps: int = 10,
+        in_taps: int = 6,
         out_taps: int = 3,
         hidden: int = 10,
         epochs: int = 300,
@@ -145,24 +163,27 @@ class ModelBankDiagnoser(BaseDiagnoser):
         max_rows: int = 4000,
         train_snr_db: float | None = None,
         wavelet: str = "haar",
-        wavelet_length: int = 32,
-        wavelet_level: int = 4,
+        wavelet_length: int = 16,
+        wavelet_level: int = 2,
         window: int = 10,
+        memory: int = 10,
         adapt: bool = True,
         a_min: float = 0.25,
         a_max: float = 4.0,
-        prior: float = 0.5,
+        prior: float = 1.5,
+        detect: float = 8.0,
         margin: float = 0.1,
         unknown_below: float = 0.4,
         quantile: float = 0.999,
+        level_on: str = "healthy",
         seed: int = 0,
     ):
         collected = self.collected_default if collected is None else bool(collected)
         super().__init__(
             collected=collected, horizon=horizon, in_taps=in_taps, out_taps=out_taps, hidden=hidden, epochs=epochs,
             episodes=episodes, calib_episodes=calib_episodes, max_rows=max_rows, train_snr_db=train_snr_db,
-            wavelet=wavelet, wavelet_length=wavelet_length, wavelet_level=wavelet_level, window=window, adapt=adapt,
-            a_min=a_min, a_max=a_max, prior=prior, margin=margin, unknown_below=unknown_below, quantile=quantile, seed=seed,
+            wavelet=wavelet, wavelet_length=wavelet_length, wavelet_level=wavelet_level, window=window, memory=memory, adapt=adapt,
+            a_min=a_min, a_max=a_max, prior=prior, detect=detect, margin=margin, unknown_below=unknown_below, quantile=quantile, level_on=level_on, seed=seed,
         )  # fmt: skip
         for key, low in (("horizon", 1), ("in_taps", 1), ("out_taps", 0), ("hidden", 0), ("epochs", 0),
                          ("episodes", 1), ("calib_episodes", 1), ("max_rows", 10)):  # fmt: skip
@@ -175,8 +196,10 @@ class ModelBankDiagnoser(BaseDiagnoser):
             raise ValueError(
                 f"quantile, unknown_below must be in (0, 1) and margin in [0, 1), got {quantile!r}, {unknown_below!r}, {margin!r}"
             )
+        if level_on not in ("healthy", "fault-free"):
+            raise ValueError(f"level_on must be 'healthy' or 'fault-free', got {level_on!r}")
         self._denoiser_args()  # checks the wavelet settings
-        MovingMean(window)  # checks window
+        MovingMean(window), MovingMean(memory)  # check the windows
         self.fuzzy = Mamdani(FUZZY_INPUTS, FUZZY_OUTPUT, FUZZY_RULES)
         self.net: BatchedTDNN | None = None
         self.sigma = np.zeros((0, 0))  # (U, O) healthy residual std per unit output
@@ -251,45 +274,61 @@ class ModelBankDiagnoser(BaseDiagnoser):
         self._calibrate(runs.signals[~fit], runs.modes[~fit])
 
     def _fit_models(self, signals: np.ndarray, modes: np.ndarray, rng: np.random.Generator) -> None:
+        """Sample ``max_rows`` rows per model, an episode at a time (long episodes, many taps)."""
         p, schema = self.params, self._schema()
-        feats, targets = self._features(signals)  # (U, E, T, F), (U, E, T, O)
-        M = len(self.unit_of)
+        M, E = len(self.unit_of), len(signals)
+        per_episode = -(-2 * p["max_rows"] // E)
+        parts: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in range(M)]
+        for e in range(E):
+            feats, targets = self._features(signals[e])  # (U, T, F), (U, T, O)
+            m = 0
+            for u, unit in enumerate(self.units):
+                mode = unit_modes(unit, schema, modes[e : e + 1])
+                steady = settled(mode, self.max_lag)[0]
+                steady[: schema.warmup] = False
+                ok = steady & np.isfinite(feats[u]).all(-1) & np.isfinite(targets[u]).all(-1)
+                for i in range(len(unit.modes)):
+                    rows = np.flatnonzero(ok & (mode[0] == i))
+                    if len(rows) > per_episode:
+                        rows = rng.choice(rows, size=per_episode, replace=False)
+                    parts[m].append((feats[u][rows], targets[u][rows]))
+                    m += 1
         x = np.zeros((M, p["max_rows"], self.n_feat))
         y = np.zeros((M, p["max_rows"], self.n_out))
-        m = 0
-        for u, unit in enumerate(self.units):
-            mode = unit_modes(unit, schema, modes)
-            steady = settled(mode, self.max_lag)
-            steady[:, : schema.warmup] = False
-            for i, name in enumerate(unit.modes):
-                rows = steady & (mode == i) & np.isfinite(feats[u]).all(-1) & np.isfinite(targets[u]).all(-1)
-                f, t = feats[u][rows], targets[u][rows]
-                if len(f) == 0:
-                    raise ValueError(f"no training samples for {unit.name}.{name}: episodes too short for the taps")
-                pick = rng.choice(len(f), size=p["max_rows"], replace=len(f) < p["max_rows"])
-                x[m], y[m] = f[pick], t[pick]
-                m += 1
+        for m in range(M):
+            f = np.concatenate([f for f, _ in parts[m]])
+            t = np.concatenate([t for _, t in parts[m]])
+            if len(f) == 0:
+                unit = self.units[self.unit_of[m]]
+                raise ValueError(
+                    f"no training samples for {unit.name}.{unit.modes[self._mode_of[m]]}: episodes too short for the taps"
+                )
+            pick = rng.choice(len(f), size=p["max_rows"], replace=len(f) < p["max_rows"])
+            x[m], y[m] = f[pick], t[pick]
         self.net = BatchedTDNN(M, self.n_feat, p["hidden"], self.n_out, seed=p["seed"])
         self.train_mse = train_bank(self.net, x, y, self.out_mask[self.unit_of], epochs=p["epochs"])
 
     def _calibrate(self, signals: np.ndarray, modes: np.ndarray) -> None:
         """Noise of the healthy residuals, then each model's residual energy level in its own mode."""
         schema = self._schema()
-        pred, target = self._predict_all(signals)  # (M, E, T, O), (U, E, T, O)
-        resid = target - pred[self.base]
-        own = [unit_modes(unit, schema, modes) for unit in self.units]
+        runs = [self._predict_all(signals[e]) for e in range(len(signals))]  # (M, T, O), (U, T, O)
+        own = [unit_modes(unit, schema, modes) for unit in self.units]  # (E, T) each
         sigma = np.ones((len(self.units), self.n_out))
         for u in range(len(self.units)):
             rows = settled(own[u], self.max_lag) & (own[u] == 0)
             rows[:, : schema.warmup] = False
-            sigma[u] = np.nanstd(resid[u][rows], axis=0)
+            resid = [(target[u] - pred[self.base[u]])[rows[e]] for e, (pred, target) in enumerate(runs)]
+            sigma[u] = np.nanstd(np.concatenate(resid), axis=0)
         self.sigma = np.where(sigma > 0, sigma, 1.0)
         self.level = np.ones(len(self.unit_of))
-        energy = self._energies(pred, target)["J"]  # (E, T, M)
+        energy = np.concatenate([self._energies(pred[:, None], target[:, None])["J"] for pred, target in runs])
         level = np.ones(len(self.unit_of))
-        memory = self.max_lag + self.params["window"] + self.params["wavelet_length"]
+        settle = self.max_lag + self.params["window"] + self.params["wavelet_length"]
+        fault_free = ~modes.any(axis=-1)  # (E, T)
         for m, (u, i) in enumerate(zip(self.unit_of, self._mode_of, strict=True)):
-            rows = settled(own[u], memory) & (own[u] == i)
+            rows = settled(own[u], settle) & (own[u] == i)
+            if i == 0 and self.params["level_on"] == "fault-free":
+                rows &= fault_free
             rows[:, : schema.warmup] = False
             if rows.any():
                 level[m] = np.quantile(energy[rows, m], self.params["quantile"])
@@ -313,6 +352,8 @@ class ModelBankDiagnoser(BaseDiagnoser):
             "ee": MovingMean(window),
             "ed": MovingMean(window),
             "dd": MovingMean(window),
+            "ed_long": MovingMean(self.params["memory"]),
+            "dd_long": MovingMean(self.params["memory"]),
             "trend": Trend(window),
         }
 
@@ -336,9 +377,13 @@ class ModelBankDiagnoser(BaseDiagnoser):
         ee = filters["ee"].step((e**2).sum(-1))[:, :, self.unit_of]
         ed = filters["ed"].step((e_m * d).sum(-1))
         dd = filters["dd"].step((d**2).sum(-1))
+        ed_long = filters["ed_long"].step((e_m * d).sum(-1))
+        dd_long = filters["dd_long"].step((d**2).sum(-1))
         p = self.params
         if p["adapt"]:
-            a = np.divide(ed, dd, out=np.zeros_like(ed), where=dd > 1e-12)
+            # The size from everything since the (re)start: a short window sees one operating
+            # point, where a gain and a bias of free sizes look alike.
+            a = np.divide(ed_long, dd_long, out=np.zeros_like(ed), where=dd_long > 1e-12)
             a = np.sign(a + (a == 0)) * np.clip(np.abs(a), p["a_min"], p["a_max"])
         else:
             a = np.ones_like(ed)
@@ -357,6 +402,8 @@ class ModelBankDiagnoser(BaseDiagnoser):
         self._filters = self._new_filters()
         self._unit_labels = np.zeros(len(self.units), np.int64)
         self._likelihood = np.zeros(len(self.unit_of))
+        self._restart_at = np.full(len(self.units), -1)  # sample at which a unit's windows restart
+        self._hold_until = np.zeros(len(self.units), np.int64)  # no decision before this sample
         self._last: dict[str, np.ndarray] = {}
 
     def predict(self, obs: np.ndarray) -> np.ndarray:
@@ -364,7 +411,15 @@ class ModelBankDiagnoser(BaseDiagnoser):
         K = schema.decision_interval
         new = np.asarray(obs, dtype=np.float64)[-K:]
         self._history = np.vstack([self._history, new])[-(self.max_lag + K) :]
+        first = self._t  # sample index of the block's first row
         self._t += K
+        due = (self._restart_at >= 0) & (self._restart_at <= first)
+        if due.any():
+            models = np.isin(self.unit_of, np.flatnonzero(due))
+            for key in ("ed", "dd", "ed_long", "dd_long"):
+                self._filters[key].restart(models)
+            self._filters["ee"].restart(due)
+            self._restart_at[due] = -1
         pred, target = self._predict_all(self._history)
         pred, target = pred[:, None, -K:], target[:, None, -K:]
         out = self._energies(pred, target, self._filters)
@@ -386,10 +441,19 @@ class ModelBankDiagnoser(BaseDiagnoser):
         self._likelihood, self._strengths = self.fuzzy.infer(residual=x, gap=gap, trend=trend)
         p = self.params
         for u, unit in enumerate(self.units):
-            like = self._likelihood[self.unit_of == u]
-            best = int(np.argmax(like))
-            candidate = best if like[best] >= p["unknown_below"] else len(unit.modes)
+            own = self.unit_of == u
+            like = self._likelihood[own]
             current = self._unit_labels[u]
+            if self._t < self._hold_until[u]:
+                continue  # isolating: wait for the restarted windows to fill a little
+            if current == 0:  # a healthy unit leaves healthy only on a clear detection
+                if x[self.base[u]] >= p["detect"]:
+                    self._unit_labels[u] = len(unit.modes)  # unknown until isolated
+                    self._restart_at[u] = self._t + self.max_lag
+                    self._hold_until[u] = self._t + self.max_lag + MIN_WINDOW
+                continue
+            best = int(np.argmax(like - 0.01 * np.minimum(gap[own], 10.0)))  # ties: the smallest residual
+            candidate = best if like[best] >= p["unknown_below"] else len(unit.modes)
             held = like[current] if current < len(unit.modes) else p["unknown_below"]
             challenger = like[candidate] if candidate < len(unit.modes) else p["unknown_below"] + p["margin"]
             if candidate != current and (challenger >= held + p["margin"] or held < p["unknown_below"]):
@@ -459,13 +523,13 @@ class ModelBankDiagnoser(BaseDiagnoser):
         if not state:
             return
         self._layout()
+        M, F, H, O = len(self.unit_of), self.n_feat, self.params["hidden"], self.n_out  # noqa: E741
+        expected = {"net.lin_w": (M, F, O), "net.lin_b": (M, 1, O), "net.w1": (M, F, H), "net.b1": (M, 1, H),
+                    "net.w2": (M, H, O), "sigma": (len(self.units), O), "level": (M,)}  # fmt: skip
+        found = {k: tuple(state[k].shape) if k in state else None for k in expected}
+        if found != expected:
+            raise ValueError(f"saved bank has arrays {found}; the plant and settings need {expected}")
         net = BatchedTDNN.from_arrays(state, "net.")
-        expected = (len(self.unit_of), self.n_feat, self.params["hidden"])
-        if tuple(net.w1.shape) != expected or state["sigma"].shape != (len(self.units), self.n_out):
-            raise ValueError(
-                f"saved bank has networks {tuple(net.w1.shape)} and sigma {state['sigma'].shape}; "
-                f"the plant and settings need {expected} and {(len(self.units), self.n_out)}"
-            )
         self.net, self.sigma, self.level = net, state["sigma"], state["level"]
 
 

@@ -19,6 +19,8 @@ BUILTIN: dict[str, str] = {
     "cusum": "agents.cusum:CusumDiagnoser",
     "pattern": "agents.pattern:PatternDiagnoser",
     "pattern-collected": "agents.pattern:CollectedPatternDiagnoser",
+    "bank": "agents.model_bank:ModelBankDiagnoser",
+    "bank-collected": "agents.model_bank:CollectedBankDiagnoser",
 }
 
 

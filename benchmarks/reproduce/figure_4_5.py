@@ -20,13 +20,15 @@ SCENARIO = [
 AGENT, TITLE = "pattern", "Figure 4.5: distributed pattern recognition"
 
 
-def figure(agent: str, title: str, out: Path | None, seed: int = 0) -> Path:
-    trained = train(agent, ENV, {})
-    record = run_episode(gym.make(ENV, disable_env_checker=True), trained.diagnoser, SCENARIO, seed)
+def plot_pattern_episode(diagnoser, path: Path, title: str, seed: int = 0) -> Path:
+    """Play :data:`SCENARIO` with a trained diagnoser and draw it the seed's way."""
+    record = run_episode(gym.make(ENV, disable_env_checker=True), diagnoser, SCENARIO, seed)
+    return plot_diagnosis(record, diagnoser.schema, path, f"{title} (seed {seed})")
+
+
+def figure(agent: str, title: str, out: Path | None) -> Path:
     name = title.split(":")[0].lower().replace(" ", "-").replace(".", "-")
-    return plot_diagnosis(
-        record, trained.diagnoser.schema, (out or Path("results")) / f"{name}.png", f"{title} (seed {seed})"
-    )
+    return plot_pattern_episode(train(agent, ENV, {}).diagnoser, (out or Path("results")) / f"{name}.png", title)
 
 
 def run(args: argparse.Namespace) -> int:
