@@ -83,3 +83,25 @@ def test_save_load_and_explain(pattern, tmp_path):
 def test_bad_parameters(kwargs, message):
     with pytest.raises(ValueError, match=message):
         PatternDiagnoser(**kwargs)
+
+
+def test_table_4_2_splits_the_training_time(tmp_path, capsys):
+    from benchmarks.cli import main
+
+    assert main(["reproduce", "table-4.2", "--agents", "pattern-collected", "--json", str(tmp_path / "t.json")]) == 0
+    printed = capsys.readouterr().out
+    assert "pattern recognition, collected" in printed and "3877" in printed
+    import json
+
+    (entry,) = json.loads((tmp_path / "t.json").read_text())["approaches"]
+    assert set(entry["timing"]) == {"data_seconds", "model_seconds", "classifier_seconds"}
+    assert entry["train_seconds"] >= sum(entry["timing"].values()) * 0.99
+    assert entry["learned_numbers"] > 100
+
+
+@pytest.mark.slow
+def test_figure_4_5_is_drawn(tmp_path):
+    from benchmarks.cli import main
+
+    assert main(["reproduce", "figure-4.5", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "figure-4-5.png").stat().st_size > 20_000
