@@ -21,6 +21,8 @@ BUILTIN: dict[str, str] = {
     "sb3-ppo": "agents.sb3:PPODiagnoser",
     "sb3-a2c": "agents.sb3:A2CDiagnoser",
     "sb3-dqn": "agents.sb3:DQNDiagnoser",
+    "pattern": "agents.pattern:PatternDiagnoser",
+    "pattern-collected": "agents.pattern:CollectedPatternDiagnoser",
     "bank": "agents.model_bank:ModelBankDiagnoser",
     "bank-collected": "agents.model_bank:CollectedBankDiagnoser",
 }

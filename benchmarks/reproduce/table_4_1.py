@@ -1,4 +1,4 @@
-"""Table 4.1 (SeriesPlant): the fault model bank rows, distributed and collected, beside the seed's.
+"""Table 4.1 (SeriesPlant): the four chapter-4 approaches beside the seed's rows.
 
 Each bank is trained ``--train-runs`` times (the median training time is reported: the
 machine may be shared) and run causally on every fault and a fault-free run at seeds
@@ -19,23 +19,30 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks.reproduce import chapter4
+from benchmarks.reproduce.common import console
+from benchmarks.reproduce.figure_4_5 import plot_pattern_episode
 from benchmarks.results import write_json
 from benchmarks.runner import evaluate, run_episode, train
 from benchmarks.table import fault_row, render_rows
 from fdd_envs import FaultSpec
 
-ENV = "fdd_envs/SeriesPlant-v0"
-SEED_ROWS = {  # seed Table 4.1: training time (s), detection (%), diagnostic accuracy (%)
-    "bank": (486, 100, 70),
-    "bank-collected": (397, 100, 70),
+ENV = chapter4.ENV
+SEED_ROWS = {a: (r["train"], r["detection"], r["accuracy"]) for a, r in chapter4.SEED.items()}
+FIGURES = {
+    "bank": "figure-4.7",
+    "bank-collected": "figure-4.8",
+    "pattern": "figure-4.5",
+    "pattern-collected": "figure-4.6",
 }
-FIGURES = {"bank": "figure-4.7", "bank-collected": "figure-4.8"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--train-runs", type=int, default=3, metavar="N", help="trainings timed per bank (median)")
     parser.add_argument("--robustness", action="store_true", help="also: magnitudes x0.5 and x2, incipient, onsets")
-    parser.add_argument("--agents", default="bank,bank-collected", help="banks to run (default both)")
+    parser.add_argument(
+        "--agents", default=",".join(chapter4.SEED), help=f"approaches to run (default {','.join(chapter4.SEED)})"
+    )
 
 
 def variants(schema: Any) -> dict[str, list[list[FaultSpec]]]:
@@ -75,12 +82,15 @@ def run(args: argparse.Namespace) -> int:
     unknown = [a for a in agents if a not in SEED_ROWS]
     if unknown:
         raise ValueError(f"--agents: unknown {unknown}; allowed: {', '.join(SEED_ROWS)}")
-    err, out = Console(stderr=True), Console()
+    err, out = Console(stderr=True), console()
     seeds = list(range(args.seeds))
     results: dict[str, Any] = {"env": ENV, "seeds": seeds, "agents": {}}
-    table = Table(title=f"Table 4.1, fault model bank on {ENV} ({len(seeds)} seeds; ours | seed)", title_justify="left")
-    for name in ("approach", "training time (s)", "detection (%)", "diagnostic accuracy (%)", "false-positive rows"):
-        table.add_column(name, justify="left" if name == "approach" else "right")
+    table = Table(
+        title=f"Table 4.1 on {ENV} ({len(seeds)} seeds, SNR 60 dB; ours | seed, noise-free)", title_justify="left"
+    )
+    for name in ("approach", "training time (s)", "detection (%)", "diagnostic accuracy (%)", "false-positive rows",
+                 "learned numbers", "settings"):  # fmt: skip
+        table.add_column(name, justify="left" if name == "approach" else "right", no_wrap=name == "approach")
     for agent in agents:
         times = []
         for _ in range(args.train_runs):
@@ -117,18 +127,30 @@ def run(args: argparse.Namespace) -> int:
                     f"{agent} {label}: detection {entry['robustness'][label]['detection_pct']:.0f}%, accuracy {entry['robustness'][label]['diagnostic_accuracy']:.1f}%"
                 )
         seed_time, seed_det, seed_acc = SEED_ROWS[agent]
+        approach = chapter4.Approach(agent, diagnoser, statistics.median(times), {}, rows)
+        entry["learned_numbers"], entry["settings"] = approach.learned_numbers, approach.settings
         table.add_row(
-            agent,
+            chapter4.SEED[agent]["approach"],
             f"{statistics.median(times):.1f} | {seed_time}",
             f"{s['detection_pct']:.0f} | {seed_det}",
             f"{s['diagnostic_accuracy']:.1f} | {seed_acc}",
             f"{s['false_positive_rows']} of {len(rows)} | -",
+            str(approach.learned_numbers),
+            str(approach.settings),
         )
         results["agents"][agent] = entry
         if args.out is not None:
-            path = plot_bank_episode(diagnoser, args.out / f"{FIGURES[agent]}.png", f"{FIGURES[agent]}: {agent}")
+            path = args.out / f"{FIGURES[agent]}.png"
+            if agent.startswith("bank"):
+                plot_bank_episode(diagnoser, path, f"{FIGURES[agent]}: {agent}")
+            else:
+                plot_pattern_episode(diagnoser, path, f"{FIGURES[agent]}: {agent}")
             err.print(f"wrote {path}")
     out.print(table)
+    out.print(
+        "'learned numbers' (the arrays a trained diagnoser keeps) and 'settings' (its constructor arguments) "
+        "replace the seed's subjective 'simplicity' column."
+    )
     if args.robustness:
         rob = Table(title="Robustness (not trained on): diagnostic accuracy % (detection %)", title_justify="left")
         rob.add_column("variant")
