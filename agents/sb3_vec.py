@@ -66,7 +66,11 @@ class FaultVecEnvAdapter(VecEnv):
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         if done.any():
             if not done.all():
-                raise RuntimeError("copies ended at different steps; FaultVecEnvAdapter needs vec_env='dummy' here")
+                raise ValueError(
+                    "env copies ended at different steps (a plant failed, e.g. an AMB touchdown): the batched "
+                    "adapter needs episodes of one length; use --agent-param vec_env=dummy, or an env setting "
+                    "that runs on (AMB: --env-param terminate_on_touchdown=false)"
+                )
             for i, info in enumerate(infos):
                 info["terminal_observation"] = self.encode(obs[i])
                 info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
