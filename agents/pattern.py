@@ -4,7 +4,7 @@ One model of the *healthy* unit (a component, or the whole plant for the collect
 residual, causal window features of the residual (:mod:`agents.features`), and a trained
 classifier from features to the unit's mode (a component's modes, or the system states).
 The healthy models are the model bank's time-delay networks (:mod:`agents.networks`), the
-units its layout (:mod:`agents.model_bank`); the training data come from the envs, and making
+units its layout (:mod:`agents.units`); the training data come from the envs, and making
 them counts in the training time, as in the seed.
 
 At every sample, causally: the healthy model's residual (in noise units) and the unit's
@@ -25,13 +25,13 @@ from torch import nn
 
 from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker
 from agents.features import window_features
-from agents.model_bank import collected_units, distributed_units, settled, unit_modes
-from agents.networks import BatchedTDNN, tapped, train_bank
+from agents.networks import BatchedTDNN, train_bank
 from agents.rollout import collect
+from agents.units import UnitTaps, settled, unit_modes
 from fdd_envs import FaultSpec
 
 
-class PatternDiagnoser(BaseDiagnoser):
+class PatternDiagnoser(UnitTaps, BaseDiagnoser):
     """Healthy model + residual features + trained classifier, per component or for the plant.
 
     Args:
@@ -98,35 +98,11 @@ class PatternDiagnoser(BaseDiagnoser):
 
     # -- layout -----------------------------------------------------------------------------
     def _layout(self) -> None:
-        schema, p = self._schema(), self.params
-        self.units = collected_units(schema) if p["collected"] else distributed_units(schema)
-        self.in_lags = list(range(p["in_taps"]))
-        self.out_lags = list(range(p["horizon"], p["horizon"] + p["out_taps"]))
-        self.max_lag = max(self.in_lags[-1], self.out_lags[-1] if self.out_lags else 0)
-        self.n_out = max(len(u.outputs) for u in self.units)
-        self.n_feat = max(len(self.in_lags) * len(u.inputs) + len(self.out_lags) * len(u.outputs) for u in self.units)
-        self.out_mask = np.zeros((len(self.units), self.n_out))
-        for u, unit in enumerate(self.units):
-            self.out_mask[u, : len(unit.outputs)] = 1.0
-        scale = np.array([s.full_scale for s in schema.signals])
-        self.scale = np.where(scale > 0, scale, 1.0)
-
-    def _taps(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per unit padded taps ``(U, ..., T, F)`` and outputs ``(U, ..., T, O)`` of scaled signals."""
-        schema = self._schema()
-        x = signals / self.scale
-        feats = np.zeros((len(self.units), *x.shape[:-1], self.n_feat))
-        targets = np.zeros((len(self.units), *x.shape[:-1], self.n_out))
-        for u, unit in enumerate(self.units):
-            inputs, outputs = schema.signal_index(unit.inputs), schema.signal_index(unit.outputs)
-            f = tapped(x, inputs, outputs, self.in_lags, self.out_lags)
-            feats[u, ..., : f.shape[-1]] = f
-            targets[u, ..., : len(outputs)] = x[..., outputs]
-        return feats, targets
+        self._layout_units()
 
     def _residuals(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Healthy-model residuals in noise units and the outputs, each ``(U, ..., T, O)``."""
-        feats, targets = self._taps(signals)
+        feats, targets = self._features(signals)
         lead = feats.shape[1:-1]
         pred = self.net.predict(np.nan_to_num(feats.reshape(len(self.units), -1, self.n_feat)))
         pred = pred.reshape(len(self.units), *lead, self.n_out)
@@ -166,7 +142,7 @@ class PatternDiagnoser(BaseDiagnoser):
 
     def _fit_models(self, signals: np.ndarray, modes: np.ndarray, rng: np.random.Generator) -> None:
         schema, p = self._schema(), self.params
-        feats, targets = self._taps(signals)
+        feats, targets = self._features(signals)
         U = len(self.units)
         x, y = np.zeros((U, p["max_rows"], self.n_feat)), np.zeros((U, p["max_rows"], self.n_out))
         for u, unit in enumerate(self.units):

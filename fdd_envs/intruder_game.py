@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from fdd_envs.core.config import check_choice, check_float, check_int, check_range, merge_config
+from fdd_envs.core.env import check_reset_options
 from fdd_envs.core.faults import FaultSpec
 from fdd_envs.core.reward import label_reward
 from fdd_envs.core.schema import Component, FaultMode, PlantSchema, Signal
@@ -484,11 +485,4 @@ class Games:
 
 
 def check_options(options: Mapping[str, Any] | None) -> dict[str, Any]:
-    if options is None:
-        return {}
-    if not isinstance(options, Mapping):
-        raise ValueError(f"reset options must be a dict, got {options!r}")
-    unknown = set(options) - set(RESET_OPTIONS)
-    if unknown:
-        raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: {', '.join(RESET_OPTIONS)}")
-    return dict(options)
+    return check_reset_options(options, RESET_OPTIONS)

@@ -8,13 +8,13 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from fdd_envs.core.config import check_int
-from fdd_envs.core.env import check_labels
-from fdd_envs.core.schema import Component, PlantSchema, Signal
+from fdd_envs.core.env import SchemaProperties, check_labels
+from fdd_envs.core.schema import PlantSchema
+from fdd_envs.core.vector_env import copy_generators
 from fdd_envs.intruder_game import MODES, Game, Games, check_config, check_options, make_schema, new_game, observe
 
 #: Keys of ``gymnasium.utils.play``: a position's digit with a label's letter.
@@ -37,7 +37,7 @@ def _spaces(cfg: dict[str, Any], schema: PlantSchema) -> tuple[spaces.Box, space
     return obs, spaces.MultiDiscrete(schema.n_labels)
 
 
-class IntruderWallEnv(gym.Env[np.ndarray, np.ndarray]):
+class IntruderWallEnv(SchemaProperties, gym.Env[np.ndarray, np.ndarray]):
     """
     ## Description
 
@@ -152,14 +152,6 @@ class IntruderWallEnv(gym.Env[np.ndarray, np.ndarray]):
         self._running = False
 
     @property
-    def components(self) -> tuple[Component, ...]:
-        return self.schema.components
-
-    @property
-    def signals(self) -> tuple[Signal, ...]:
-        return self.schema.signals
-
-    @property
     def scenario(self):
         return self._games.games[0].scenario
 
@@ -210,7 +202,7 @@ def _picture(game: Game, view: int, cfg: dict[str, Any], rng: np.random.Generato
     return observe([shown], view, {**cfg, "obs_mode": "rgb"})[0]
 
 
-class IntruderWallVectorEnv(VectorEnv):
+class IntruderWallVectorEnv(SchemaProperties, VectorEnv):
     """``num_envs`` intruder games at once, their views rendered in one numpy batch.
 
     Copy ``i`` reset with seed ``s`` is the single env reset with seed ``s + i``, view for view;
@@ -235,23 +227,9 @@ class IntruderWallVectorEnv(VectorEnv):
         self._rngs: list[np.random.Generator] = []
         self._done = np.zeros(self.num_envs, bool)
 
-    @property
-    def components(self) -> tuple[Component, ...]:
-        return self.schema.components
-
-    @property
-    def signals(self) -> tuple[Signal, ...]:
-        return self.schema.signals
-
     def reset(self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
-        if seed is None or isinstance(seed, (int, np.integer)):
-            seeds = [None if seed is None else int(seed) + i for i in range(self.num_envs)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"seed must be an int or {self.num_envs} seeds (one per copy), got {len(seeds)}")
-        self._rngs = [seeding.np_random(s)[0] for s in seeds]
+        self._rngs = copy_generators(seed, self.num_envs)
         self._options = check_options(options)
         obs = self._games.start(self._all, self._rngs, self._per_copy(self._options))
         self._done[:] = False

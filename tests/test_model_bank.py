@@ -6,7 +6,8 @@ import pytest
 
 from agents import make_diagnoser
 from agents.base import BaseDiagnoser
-from agents.model_bank import CollectedBankDiagnoser, ModelBankDiagnoser, collected_units, distributed_units
+from agents.model_bank import CollectedBankDiagnoser, ModelBankDiagnoser
+from agents.units import collected_units, distributed_units
 from benchmarks.runner import DiagnoserError, evaluate, run_episode
 from fdd_envs import FaultSpec
 

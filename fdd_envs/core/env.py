@@ -21,15 +21,15 @@ RESET_OPTIONS = ("faults",)
 _ONE = np.array([0])
 
 
-def check_reset_options(options: Mapping[str, Any] | None) -> dict[str, Any]:
-    """``options`` of ``reset``: only ``faults`` (a list of FaultSpecs or dicts) is known."""
+def check_reset_options(options: Mapping[str, Any] | None, allowed: tuple[str, ...] = RESET_OPTIONS) -> dict[str, Any]:
+    """``options`` of ``reset``, with keys from ``allowed`` (sampled plants: only ``faults``)."""
     if options is None:
         return {}
     if not isinstance(options, Mapping):
         raise ValueError(f"reset options must be a dict, got {options!r}")
-    unknown = set(options) - set(RESET_OPTIONS)
+    unknown = set(options) - set(allowed)
     if unknown:
-        raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: {', '.join(RESET_OPTIONS)}")
+        raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: {', '.join(allowed)}")
     return dict(options)
 
 
@@ -59,7 +59,21 @@ def check_labels(action: Any, schema: PlantSchema, batch: int | None = None) -> 
     return labels
 
 
-class PlantEnvSetup:
+class SchemaProperties:
+    """``components`` and ``signals`` of an env's :class:`PlantSchema` (the contract's names)."""
+
+    schema: PlantSchema
+
+    @property
+    def components(self) -> tuple[Component, ...]:
+        return self.schema.components
+
+    @property
+    def signals(self) -> tuple[Signal, ...]:
+        return self.schema.signals
+
+
+class PlantEnvSetup(SchemaProperties):
     """What the single and the vector env of a plant share: config, schema, engine, spaces."""
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
@@ -79,14 +93,6 @@ class PlantEnvSetup:
         self._sim = Simulation(self.plant, self.config, self.schema, batch)
         shape = (self.schema.window, len(self.schema.signals))
         return spaces.Box(-np.inf, np.inf, shape, np.float32), spaces.MultiDiscrete(self.schema.n_labels)
-
-    @property
-    def components(self) -> tuple[Component, ...]:
-        return self.schema.components
-
-    @property
-    def signals(self) -> tuple[Signal, ...]:
-        return self.schema.signals
 
 
 class FaultEnv(PlantEnvSetup, gym.Env[np.ndarray, np.ndarray]):

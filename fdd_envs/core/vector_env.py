@@ -22,6 +22,17 @@ from fdd_envs.core.faults import FaultSpec
 from fdd_envs.core.simulation import StepResult
 
 
+def copy_generators(seed: int | Sequence[int | None] | None, n: int) -> list[np.random.Generator]:
+    """One generator per copy: copy ``i`` of seed ``s`` gets ``s + i`` (SyncVectorEnv's rule)."""
+    if seed is None or isinstance(seed, (int, np.integer)):
+        seeds = [None if seed is None else int(seed) + i for i in range(n)]
+    else:
+        seeds = list(seed)
+        if len(seeds) != n:
+            raise ValueError(f"seed must be an int or {n} seeds (one per copy), got {len(seeds)}")
+    return [seeding.np_random(s)[0] for s in seeds]
+
+
 class FaultVectorEnv(PlantEnvSetup, VectorEnv):
     """Base of the sampled-plant vector envs."""
 
@@ -45,13 +56,7 @@ class FaultVectorEnv(PlantEnvSetup, VectorEnv):
                 with one scenario per copy (``None`` in it: that copy draws its own).
         """
         super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
-        if seed is None or isinstance(seed, (int, np.integer)):
-            seeds = [None if seed is None else int(seed) + i for i in range(self.num_envs)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"seed must be an int or {self.num_envs} seeds (one per copy), got {len(seeds)}")
-        self._rngs = [seeding.np_random(s)[0] for s in seeds]
+        self._rngs = copy_generators(seed, self.num_envs)
         faults = self._per_copy_faults(check_reset_options(options).get("faults"))
         modes, in_effect = self._sim.start(self._all, self._rngs, faults)
         self._done[:] = False

@@ -1,0 +1,97 @@
+"""Units: what one bank or one healthy model explains, and the tapped inputs of its networks.
+
+A unit is a component with its own input and output signals (distributed diagnosers) or the
+whole plant, exogenous inputs to all outputs, with one mode per system state (collected ones).
+Shared by the fault model bank and pattern recognition.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from agents.networks import tapped
+from fdd_envs import PlantSchema
+from fdd_envs.core.schema import HEALTHY
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One bank: the signals it explains and its modes."""
+
+    name: str
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    modes: tuple[str, ...]
+    component: int | None  # the component it labels; None: the whole plant (system states)
+
+
+def distributed_units(schema: PlantSchema) -> list[Unit]:
+    """A unit per component, seeing only its own signals."""
+    return [Unit(c.name, c.inputs, c.outputs, c.modes, i) for i, c in enumerate(schema.components)]
+
+
+def collected_units(schema: PlantSchema) -> list[Unit]:
+    """One unit for the plant: the exogenous inputs (inputs of components, outputs of none)
+    to every component output, one mode per system state."""
+    outputs = tuple(dict.fromkeys(o for c in schema.components for o in c.outputs))
+    inputs = tuple(dict.fromkeys(i for c in schema.components for i in c.inputs if i not in outputs))
+    if not inputs:
+        raise ValueError(f"plant {schema.name!r} has no exogenous input signal for a collected bank")
+    modes = tuple(HEALTHY if not c else f"{c}.{m}" for c, m in schema.system_states)
+    return [Unit("plant", inputs, outputs, modes, None)]
+
+
+def unit_modes(unit: Unit, schema: PlantSchema, modes: np.ndarray) -> np.ndarray:
+    """The unit's mode at every sample of the truth ``modes (..., T, C)``; -1 for several faults."""
+    if unit.component is not None:
+        return modes[..., unit.component]
+    flat = modes.reshape(-1, modes.shape[-1])
+    keys, inverse = np.unique(flat, axis=0, return_inverse=True)
+    states = np.array([schema.labels_state(k) for k in keys])
+    return states[inverse.ravel()].reshape(modes.shape[:-1])
+
+
+def settled(mode: np.ndarray, samples: int) -> np.ndarray:
+    """True where ``mode (E, T)`` has not changed over the last ``samples`` samples."""
+    changes = np.concatenate([np.zeros_like(mode[:, :1]), np.cumsum(np.diff(mode, axis=1) != 0, axis=1)], axis=1)
+    out = np.zeros(mode.shape, bool)
+    out[:, samples:] = changes[:, samples:] == changes[:, :-samples] if samples else True
+    return out
+
+
+class UnitTaps:
+    """Mixin for diagnosers with ``collected``, ``in_taps``, ``horizon`` and ``out_taps`` params:
+    the unit layout and each unit's tapped, scaled network inputs."""
+
+    params: dict[str, Any]
+
+    def _layout_units(self) -> None:
+        schema = self._schema()
+        p = self.params
+        self.units = collected_units(schema) if p["collected"] else distributed_units(schema)
+        self.in_lags = list(range(p["in_taps"]))
+        self.out_lags = list(range(p["horizon"], p["horizon"] + p["out_taps"]))
+        self.max_lag = max(self.in_lags[-1], self.out_lags[-1] if self.out_lags else 0)
+        self.n_out = max(len(u.outputs) for u in self.units)
+        self.n_feat = max(len(self.in_lags) * len(u.inputs) + len(self.out_lags) * len(u.outputs) for u in self.units)
+        self.out_mask = np.zeros((len(self.units), self.n_out))
+        for u, unit in enumerate(self.units):
+            self.out_mask[u, : len(unit.outputs)] = 1.0
+        scale = np.array([s.full_scale for s in schema.signals])
+        self.scale = np.where(scale > 0, scale, 1.0)
+
+    def _features(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per unit padded features ``(U, ..., T, F)`` and targets ``(U, ..., T, O)`` of scaled signals."""
+        schema = self._schema()
+        x = signals / self.scale
+        feats = np.zeros((len(self.units), *x.shape[:-1], self.n_feat))
+        targets = np.zeros((len(self.units), *x.shape[:-1], self.n_out))
+        for u, unit in enumerate(self.units):
+            inputs, outputs = schema.signal_index(unit.inputs), schema.signal_index(unit.outputs)
+            f = tapped(x, inputs, outputs, self.in_lags, self.out_lags)
+            feats[u, ..., : f.shape[-1]] = f
+            targets[u, ..., : len(outputs)] = x[..., outputs]
+        return feats, targets
