@@ -5,23 +5,29 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.envs.registration import load_env_creator
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import fdd_envs
 import fdd_envs.series_plant
 from fdd_envs import FaultSpec
+from fdd_envs.core.env import FaultEnv
 
 from conftest import SERIES, play
 
 KNOWN_WARNINGS = ("infinity", "unconventional shape")
 
 
-@pytest.mark.parametrize("env_id", fdd_envs.ENV_IDS)
-@pytest.mark.parametrize("kwargs", [{}, {"decision_interval": 10, "window": 20}])
+# Sampled plants (FaultEnv) also take a decision interval and a longer window; the intruder game does not.
+SAMPLED = [i for i in fdd_envs.ENV_IDS if issubclass(load_env_creator(gym.spec(i).entry_point), FaultEnv)]
+
+
+@pytest.mark.parametrize(
+    ("env_id", "kwargs"),
+    [(i, {}) for i in fdd_envs.ENV_IDS] + [(i, {"decision_interval": 10, "window": 20}) for i in SAMPLED],
+)
 def test_checkers_pass(env_id, kwargs):
-    if kwargs and "decision_interval" not in gym.make(env_id).unwrapped.config:
-        pytest.skip(f"{env_id} is not a sampled plant: no decision interval or window to set")
     env = gym.make(env_id, **kwargs).unwrapped
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
