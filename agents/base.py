@@ -119,6 +119,13 @@ class BaseDiagnoser:
         self.train(make, budget or Budget())
         return self
 
+    def check_int_params(self, lows: dict[str, int]) -> None:
+        """Each named parameter must be an integer at least its low bound."""
+        for key, low in lows.items():
+            value = self.params[key]
+            if not isinstance(value, int) or isinstance(value, bool) or value < low:
+                raise ValueError(f"{key} must be an integer >= {low}, got {value!r}")
+
     def train(self, make: EnvMaker, budget: Budget) -> None:
         """Learn from envs made by ``make``; the default learns nothing."""
 

@@ -140,11 +140,9 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
             wavelet=wavelet, wavelet_length=wavelet_length, wavelet_level=wavelet_level, window=window, memory=memory, adapt=adapt,
             a_min=a_min, a_max=a_max, prior=prior, detect=detect, margin=margin, unknown_below=unknown_below, quantile=quantile, level_on=level_on, seed=seed,
         )  # fmt: skip
-        for key, low in (("horizon", 1), ("in_taps", 1), ("out_taps", 0), ("hidden", 0), ("epochs", 0),
-                         ("episodes", 1), ("calib_episodes", 1), ("max_rows", 10)):  # fmt: skip
-            value = self.params[key]
-            if not isinstance(value, int) or isinstance(value, bool) or value < low:
-                raise ValueError(f"{key} must be an integer >= {low}, got {value!r}")
+        self.check_int_params(
+            {"horizon": 1, "in_taps": 1, "out_taps": 0, "hidden": 0, "epochs": 0, "episodes": 1, "calib_episodes": 1, "max_rows": 10}
+        )  # fmt: skip
         if not 0 < a_min < a_max:
             raise ValueError(f"need 0 < a_min < a_max, got a_min={a_min!r}, a_max={a_max!r}")
         if not 0 < quantile < 1 or not 0 <= margin < 1 or not 0 < unknown_below < 1:

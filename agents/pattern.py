@@ -82,12 +82,9 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
             episodes=episodes, max_rows=max_rows, hold=hold, unknown_below=unknown_below,
             healthy_weight=healthy_weight, seed=seed,
         )  # fmt: skip
-        for key, low in (("horizon", 1), ("in_taps", 1), ("out_taps", 0), ("hidden", 0), ("epochs", 0),
-                         ("feature_window", 4), ("classifier_hidden", 1), ("classifier_epochs", 1),
-                         ("episodes", 2), ("max_rows", 10), ("hold", 1)):  # fmt: skip
-            value = self.params[key]
-            if not isinstance(value, int) or isinstance(value, bool) or value < low:
-                raise ValueError(f"{key} must be an integer >= {low}, got {value!r}")
+        self.check_int_params(
+            {"horizon": 1, "in_taps": 1, "out_taps": 0, "hidden": 0, "epochs": 0, "feature_window": 4, "classifier_hidden": 1, "classifier_epochs": 1, "episodes": 2, "max_rows": 10, "hold": 1}
+        )  # fmt: skip
         if not 0 <= unknown_below < 1:
             raise ValueError(f"unknown_below must be in [0, 1), got {unknown_below!r}")
         if healthy_weight is not None and not healthy_weight > 0:
