@@ -320,6 +320,33 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
         x = J / self.level + p["prior"] * np.log2(np.abs(np.where(a == 0, 1.0, a))) ** 2
         return {"J": J, "x": x, "a": a, "trend": filters["trend"].step(x), "e": e}
 
+    def residual_series(self, signals: np.ndarray) -> dict[str, Any]:
+        """Every model's residual over one episode ``signals (T, S)``, for plots (seed fig. 5.4).
+
+        Returns ``names`` (``unit.mode`` per model), ``unit`` (its unit index per model),
+        ``raw`` and ``denoised`` ``(M, T)``: the residual of each model in units of its unit's
+        healthy noise (root sum of squares over the unit's outputs; NaN before the taps fill).
+        """
+        if self.net is None:
+            raise RuntimeError(f"{type(self).__name__} must be fit(env) or loaded before use")
+        pred, target = self._predict_all(np.asarray(signals, dtype=np.float64))
+        sigma = self.sigma[self.unit_of][:, None, :]
+        mask = self.out_mask[self.unit_of][:, None, :]
+        r = (target[self.unit_of] - pred) / sigma * mask  # (M, T, O)
+        valid = np.isfinite(r).all(-1)
+        denoiser = self._denoiser_args()
+        smooth = (
+            np.nan_to_num(r)
+            if denoiser is None
+            else denoiser.step(np.nan_to_num(r)[None].transpose(0, 2, 1, 3))[0].transpose(1, 0, 2)
+        )
+        names = [
+            f"{self.units[u].name}.{self.units[u].modes[i]}" for u, i in zip(self.unit_of, self._mode_of, strict=True)
+        ]
+        raw = np.where(valid, np.sqrt((np.nan_to_num(r) ** 2).sum(-1)), np.nan)
+        return {"names": names, "unit": self.unit_of.copy(), "raw": raw,
+                "denoised": np.where(valid, np.sqrt((smooth**2).sum(-1)), np.nan)}  # fmt: skip
+
     # -- diagnosis --------------------------------------------------------------------------
     def reset(self) -> None:
         super().reset()

@@ -9,14 +9,16 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import dataclass
 from typing import Any
 
 from benchmarks.results import write_json
-from benchmarks.runner import evaluate, train
+from benchmarks.runner import EpisodeRecord, Trained, evaluate, train
 from benchmarks.table import fault_row
 from fdd_envs import FaultSpec
 
 ENV = "fdd_envs/AMB-v0"
+ENV_KWARGS: dict[str, Any] = {}  # beside the SNR, for training and the runs
 AMB_PARAMS: dict[str, Any] = {
     "out_taps": 0,
     "in_taps": 30,
@@ -52,23 +54,47 @@ SEED: dict[str, dict[str, tuple[int | None, int, str]]] = {
 PRESETS = {"5.1": (80.0, 80.0), "5.2": (55.0, 80.0), "5.3": (55.0, 55.0)}  # (test SNR, training SNR)
 
 
+@dataclass
+class TableRun:
+    """One AMB table's runs: the trained bank, ``records[scenario][seed]`` (fault-free first)
+    and the rows of :func:`~benchmarks.table.fault_row`."""
+
+    table: str
+    snr_db: float
+    train_snr_db: float
+    trained: Trained
+    records: list[list[EpisodeRecord]]
+    rows: list[dict[str, Any]]
+    seeds: list[int]
+
+
+def run_table(table: str, seeds: list[int], params: dict[str, Any] | None = None, quiet: bool = False) -> TableRun:
+    """Train the bank at the table's training SNR and run every fault (and fault-free) per seed."""
+    from rich.console import Console
+
+    if table not in PRESETS:
+        raise ValueError(f"table must be one of {sorted(PRESETS)}, got {table!r}")
+    snr, train_snr = PRESETS[table]
+    err = Console(stderr=True, quiet=quiet)
+    with err.status(f"training bank on {ENV} at SNR {train_snr}"):
+        trained = train("bank", ENV, {"snr_db": train_snr, **ENV_KWARGS}, params={**AMB_PARAMS, **(params or {})})
+    schema = trained.diagnoser.schema
+    scenarios = [[], *([FaultSpec(c, m)] for c, m in schema.system_states[1:])]
+    t0 = time.perf_counter()
+    with err.status(f"running {len(scenarios) * len(seeds)} episodes"):
+        records = evaluate(ENV, trained.diagnoser, scenarios, seeds, {"snr_db": snr, **ENV_KWARGS})
+    err.print(f"trained in {trained.train_seconds:.1f} s, ran in {time.perf_counter() - t0:.0f} s")
+    rows = [fault_row(r, schema) for r in records]
+    return TableRun(table, snr, train_snr, trained, records, rows, list(seeds))
+
+
 def reproduce(table: str, args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    snr, train_snr = PRESETS[table]
-    err, out = Console(stderr=True), Console()
-    env_kwargs = {"snr_db": snr}
-    with err.status(f"training bank on {ENV} at SNR {train_snr}"):
-        trained = train("bank", ENV, {"snr_db": train_snr}, params=AMB_PARAMS)
-    schema = trained.diagnoser.schema
-    scenarios = [[], *([FaultSpec(c, m)] for c, m in schema.system_states[1:])]
-    seeds = list(range(args.seeds))
-    t0 = time.perf_counter()
-    with err.status(f"running {len(scenarios) * len(seeds)} episodes"):
-        records = evaluate(ENV, trained.diagnoser, scenarios, seeds, env_kwargs)
-    err.print(f"trained in {trained.train_seconds:.1f} s, ran in {time.perf_counter() - t0:.0f} s")
-    rows = [fault_row(r, schema) for r in records]
+    out = Console()
+    result = run_table(table, list(range(args.seeds)))
+    snr, train_snr, trained, rows, seeds = result.snr_db, result.train_snr_db, result.trained, result.rows, result.seeds
     view = Table(
         title=f"Table {table}: bank on {ENV}, SNR {snr} ({len(seeds)} seeds; ours | seed)", title_justify="left"
     )
