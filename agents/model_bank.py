@@ -34,6 +34,7 @@ Set ``adapt=False`` for the seed's fixed-magnitude bank (``a_m = 1``).
 
 from __future__ import annotations
 
+import copy
 from typing import Any, ClassVar
 
 import numpy as np
@@ -65,6 +66,7 @@ FUZZY_RULES = (
 
 
 MIN_WINDOW = 3  # samples in a restarted energy window before it decides
+CHUNK = 64  # decisions per vectorised pass of predict_episode (a restart redoes at most one)
 
 
 class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
@@ -75,12 +77,21 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
         horizon: samples ahead each model predicts (its newest output tap is ``horizon`` old).
         in_taps: input taps ``0 .. in_taps - 1``.
         out_taps: output taps ``horizon .. horizon + out_taps - 1``.
+        unit_taps: per unit name, overrides of ``horizon``, ``in_taps``, ``out_taps`` (the
+            seed's step 3: a static network where the data show no time dependence, a
+            time-delay one where they do; e.g. ``{"pa1": {"in_taps": 1, "out_taps": 0}}``).
         hidden: tanh units per network (beside the linear part).
         epochs: full-batch Adam steps after the least-squares start.
         episodes: training episodes per system state (each with the state throughout).
         calib_episodes: calibration episodes per system state.
         max_rows: training rows per model (sampled).
         train_snr_db: SNR of the training data (``None``: the env's).
+        train_env: other env settings for the training and calibration runs, e.g. a test
+            signal (``{"excitation": {"amplitude": 3e-5}}`` on AMB-v0): closed-loop data at one
+            operating point cannot tell a model's inputs apart; the models stay valid without it.
+        trim: robust fit of the networks' linear part (drop rows over ``trim`` robust sigmas,
+            e.g. at a saturation); ``None``: plain least squares.
+        clip_outputs: saturate each model's outputs at the range of its training targets.
         wavelet: ``"haar"`` etc., or ``"none"`` to skip the denoiser.
         wavelet_length, wavelet_level: the sliding window and its decomposition depth.
         window: samples of the moving window of the residual energies (and the trend's span).
@@ -111,12 +122,16 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
         horizon: int = 5,
         in_taps: int = 6,
         out_taps: int = 3,
+        unit_taps: dict[str, dict[str, int]] | None = None,
         hidden: int = 10,
         epochs: int = 300,
         episodes: int = 4,
         calib_episodes: int = 2,
         max_rows: int = 4000,
         train_snr_db: float | None = None,
+        train_env: dict[str, Any] | None = None,
+        trim: float | None = None,
+        clip_outputs: bool = False,
         wavelet: str = "haar",
         wavelet_length: int = 16,
         wavelet_level: int = 2,
@@ -135,8 +150,10 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
     ):
         collected = self.collected_default if collected is None else bool(collected)
         super().__init__(
-            collected=collected, horizon=horizon, in_taps=in_taps, out_taps=out_taps, hidden=hidden, epochs=epochs,
+            collected=collected, horizon=horizon, in_taps=in_taps, out_taps=out_taps,
+            unit_taps={k: dict(v) for k, v in (unit_taps or {}).items()}, hidden=hidden, epochs=epochs,
             episodes=episodes, calib_episodes=calib_episodes, max_rows=max_rows, train_snr_db=train_snr_db,
+            train_env=dict(train_env or {}), trim=trim, clip_outputs=bool(clip_outputs),
             wavelet=wavelet, wavelet_length=wavelet_length, wavelet_level=wavelet_level, window=window, memory=memory, adapt=adapt,
             a_min=a_min, a_max=a_max, prior=prior, detect=detect, margin=margin, unknown_below=unknown_below, quantile=quantile, level_on=level_on, seed=seed,
         )  # fmt: skip
@@ -196,10 +213,14 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
                 onset = int(rng.integers(warmup, max(warmup + 1, T // 3)))
                 scenarios.append([FaultSpec(name, mode, onset=onset, duration=T - onset)] if s else [])
         base = TRAIN_SEED_BASE + 100_000 * p["seed"]
-        runs = collect(make, range(base, base + len(scenarios)), scenarios)
+        seeds = np.arange(base, base + len(scenarios))
         fit = np.tile(np.r_[np.ones(n_fit, bool), np.zeros(n_cal, bool)], n_states)
-        self._fit_models(runs.signals[fit], runs.modes[fit], rng)
-        self._calibrate(runs.signals[~fit], runs.modes[~fit])
+        pick = [scenarios[i] for i in np.flatnonzero(fit)], [scenarios[i] for i in np.flatnonzero(~fit)]
+        # The models learn from the training signal (if any); the levels come from the plant as it runs.
+        runs = collect(EnvMaker(make, **p["train_env"]) if p["train_env"] else make, seeds[fit].tolist(), pick[0])
+        self._fit_models(runs.signals, runs.modes, rng)
+        runs = collect(make, seeds[~fit].tolist(), pick[1])
+        self._calibrate(runs.signals, runs.modes)
 
     def _fit_models(self, signals: np.ndarray, modes: np.ndarray, rng: np.random.Generator) -> None:
         """Sample ``max_rows`` rows per model, an episode at a time (long episodes, many taps)."""
@@ -234,7 +255,9 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
             pick = rng.choice(len(f), size=p["max_rows"], replace=len(f) < p["max_rows"])
             x[m], y[m] = f[pick], t[pick]
         self.net = BatchedTDNN(M, self.n_feat, p["hidden"], self.n_out, seed=p["seed"])
-        self.train_mse = train_bank(self.net, x, y, self.out_mask[self.unit_of], epochs=p["epochs"])
+        self.train_mse = train_bank(
+            self.net, x, y, self.out_mask[self.unit_of], epochs=p["epochs"], trim=p["trim"], clip=p["clip_outputs"]
+        )
 
     def _calibrate(self, signals: np.ndarray, modes: np.ndarray) -> None:
         """Noise of the healthy residuals, then each model's residual energy level in its own mode."""
@@ -245,8 +268,9 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
         for u in range(len(self.units)):
             rows = settled(own[u], self.max_lag) & (own[u] == 0)
             rows[:, : schema.warmup] = False
-            resid = [(target[u] - pred[self.base[u]])[rows[e]] for e, (pred, target) in enumerate(runs)]
-            sigma[u] = np.nanstd(np.concatenate(resid), axis=0)
+            resid = np.concatenate([(target[u] - pred[self.base[u]])[rows[e]] for e, (pred, target) in enumerate(runs)])
+            # Robust (MAD): a few transients of other units' faults must not inflate the noise unit.
+            sigma[u] = 1.4826 * np.nanmedian(np.abs(resid - np.nanmedian(resid, axis=0)), axis=0)
         self.sigma = np.where(sigma > 0, sigma, 1.0)
         self.level = np.ones(len(self.unit_of))
         energy = np.concatenate([self._energies(pred[:, None], target[:, None])["J"] for pred, target in runs])
@@ -267,9 +291,10 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
         """Predictions of every model ``(M, ..., T, O)`` and unit targets ``(U, ..., T, O)``."""
         feats, targets = self._features(signals)
         lead = feats.shape[1:-1]
-        x = feats[self.unit_of].reshape(len(self.unit_of), -1, self.n_feat)
-        pred = self.net.predict(np.nan_to_num(x)).reshape(len(self.unit_of), *lead, self.n_out)
-        invalid = ~np.isfinite(feats).all(axis=-1)[self.unit_of]
+        invalid = ~np.isfinite(feats).all(axis=-1)
+        x = np.nan_to_num(feats, copy=False).reshape(len(self.units), -1, self.n_feat)
+        pred = self.net.predict(x, self.unit_of).reshape(len(self.unit_of), *lead, self.n_out)
+        invalid = invalid[self.unit_of]
         pred[invalid] = np.nan
         return pred, targets
 
@@ -366,8 +391,71 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
         K = schema.decision_interval
         new = np.asarray(obs, dtype=np.float64)[-K:]
         self._history = np.vstack([self._history, new])[-(self.max_lag + K) :]
-        first = self._t  # sample index of the block's first row
+        self._restart_due(self._t)
         self._t += K
+        pred, target = self._predict_all(self._history)
+        out = self._energies(pred[:, None, -K:], target[:, None, -K:], self._filters)
+        last = {k: v[0, -1] for k, v in out.items()}
+        if self._t > max(self.max_lag, schema.warmup):
+            self._likelihood, self._strengths, gap = self._fuzzy(last["x"], last["trend"])
+            self._update(last["x"], self._likelihood, gap)
+        self._last = last
+        self.last_labels = self._component_labels()
+        self._record()
+        return self.last_labels
+
+    def predict_episode(self, signals: np.ndarray) -> np.ndarray:
+        """All decisions of an episode ``signals (T, S)`` at once, ``(T // K, C)``: the labels
+        of ``reset()`` and ``predict()`` on each window, ~50x faster.
+
+        The networks run once over the episode, the filters and the fuzzy classifier over
+        ``CHUNK`` decisions at a time: a detection restarts some windows at a later sample, so
+        the filters are rewound to that sample (from the chunk's snapshot) and go on from there.
+        """
+        schema = self._schema()
+        K = schema.decision_interval
+        self.reset()
+        signals = np.asarray(signals, dtype=np.float64)
+        n = len(signals) // K
+        decisions = np.zeros((n, len(schema.components)), np.int64)
+        pred, target = self._predict_all(signals[: n * K])
+        gate = max(self.max_lag, schema.warmup)
+        b = 0
+        while b < n:
+            self._restart_due(b * K)
+            stop = min(n, b + CHUNK)
+            start, snapshot = b * K, copy.deepcopy(self._filters)
+            out = self._energies(pred[:, None, start : stop * K], target[:, None, start : stop * K], self._filters)
+            ends = np.arange(1, stop - b + 1) * K - 1  # each block's last sample in the chunk
+            x = out["x"][0, ends]
+            like, strengths, gap = self._fuzzy(x, out["trend"][0, ends])
+            restart = None
+            for i, block in enumerate(range(b, stop)):
+                if i and ((self._restart_at >= 0) & (self._restart_at <= block * K)).any():
+                    restart = block
+                    break
+                self._t = (block + 1) * K
+                if self._t > gate:
+                    self._likelihood, self._strengths = like[i], strengths[i]
+                    self._update(x[i], like[i], gap[i])
+                self._last = {k: v[0, ends[i]] for k, v in out.items()}
+                decisions[block] = self._component_labels()
+                self.last_labels = decisions[block]
+                self._record()
+            if restart is None:
+                b = stop
+                continue
+            self._filters = snapshot  # rewind to the restart's sample
+            self._energies(pred[:, None, start : restart * K], target[:, None, start : restart * K], self._filters)
+            b = restart
+        return decisions
+
+    def _record(self) -> None:
+        if self.trace is not None:
+            self.trace.append({**self._last, "likelihood": self._likelihood.copy(), "labels": self.last_labels.copy()})
+
+    def _restart_due(self, first: int) -> None:
+        """Restart the energy windows of the units due by sample ``first`` (a block's first)."""
         due = (self._restart_at >= 0) & (self._restart_at <= first)
         if due.any():
             models = np.isin(self.unit_of, np.flatnonzero(due))
@@ -375,38 +463,31 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
                 self._filters[key].restart(models)
             self._filters["ee"].restart(due)
             self._restart_at[due] = -1
-        pred, target = self._predict_all(self._history)
-        pred, target = pred[:, None, -K:], target[:, None, -K:]
-        out = self._energies(pred, target, self._filters)
-        last = {k: v[0, -1] for k, v in out.items()}
-        if self._t > max(self.max_lag, schema.warmup):
-            self._decide(last)
-        self._last = last
-        self.last_labels = self._component_labels()
-        if self.trace is not None:
-            self.trace.append({**last, "likelihood": self._likelihood.copy(), "labels": self.last_labels.copy()})
-        return self.last_labels
 
-    def _decide(self, last: dict[str, np.ndarray]) -> None:
-        x, trend = last["x"], last["trend"]
-        gap = np.zeros_like(x)
+    def _fuzzy(self, x: np.ndarray, trend: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Likelihoods, rule strengths and gaps of ``x (..., M)`` (vectorised over blocks)."""
+        gap = np.empty_like(x)
         for u in range(len(self.units)):
             own = self.unit_of == u
-            gap[own] = np.log2((x[own] + 1.0) / (x[own].min() + 1.0))
-        self._likelihood, self._strengths = self.fuzzy.infer(residual=x, gap=gap, trend=trend)
+            gap[..., own] = np.log2((x[..., own] + 1.0) / (x[..., own].min(axis=-1, keepdims=True) + 1.0))
+        like, strengths = self.fuzzy.infer(residual=x, gap=gap, trend=trend)
+        return like, strengths, gap
+
+    def _update(self, x: np.ndarray, likelihood: np.ndarray, gap: np.ndarray) -> None:
+        """One decision per unit (the sequential part: detection, holds and hysteresis)."""
         p = self.params
         for u, unit in enumerate(self.units):
-            own = self.unit_of == u
-            like = self._likelihood[own]
-            current = self._unit_labels[u]
             if self._t < self._hold_until[u]:
                 continue  # isolating: wait for the restarted windows to fill a little
+            current = self._unit_labels[u]
             if current == 0:  # a healthy unit leaves healthy only on a clear detection
                 if x[self.base[u]] >= p["detect"]:
                     self._unit_labels[u] = len(unit.modes)  # unknown until isolated
-                    self._restart_at[u] = self._t + self.max_lag
-                    self._hold_until[u] = self._t + self.max_lag + MIN_WINDOW
+                    self._restart_at[u] = self._t + self.unit_lag[u]
+                    self._hold_until[u] = self._t + self.unit_lag[u] + MIN_WINDOW
                 continue
+            own = self.unit_of == u
+            like = likelihood[own]
             best = int(np.argmax(like - 0.01 * np.minimum(gap[own], 10.0)))  # ties: the smallest residual
             candidate = best if like[best] >= p["unknown_below"] else len(unit.modes)
             held = like[current] if current < len(unit.modes) else p["unknown_below"]

@@ -41,14 +41,14 @@ def tapped(
         NaN where a tap reaches before the first sample.
     """
     T = signals.shape[-2]
-    cols = []
-    for idx, lags in ((inputs, in_lags), (outputs, out_lags)):
-        for lag in lags:
-            block = np.full((*signals.shape[:-2], T, len(idx)), np.nan)
-            if lag < T:
-                block[..., lag:, :] = signals[..., : T - lag, idx]
-            cols.append(block)
-    return np.concatenate(cols, axis=-1)
+    plan = [(idx, lag) for idx, lags in ((inputs, in_lags), (outputs, out_lags)) for lag in lags]
+    out = np.full((*signals.shape[:-2], T, sum(len(idx) for idx, _ in plan)), np.nan)
+    col = 0
+    for idx, lag in plan:  # one slice assignment per tap, straight into the result
+        if lag < T:
+            out[..., lag:, col : col + len(idx)] = signals[..., : T - lag, idx]
+        col += len(idx)
+    return out
 
 
 class BatchedTDNN(nn.Module):
@@ -63,16 +63,36 @@ class BatchedTDNN(nn.Module):
         self.w1 = nn.Parameter(torch.randn(M, F, H, generator=g, dtype=DTYPE) / max(F, 1) ** 0.5)
         self.b1 = nn.Parameter(torch.zeros(M, 1, H, dtype=DTYPE))
         self.w2 = nn.Parameter(torch.zeros(M, H, n_out, dtype=DTYPE))
+        # The range of each output seen in training: predictions saturate there as the real
+        # signals do (an amplifier at its rails), so no smooth model has to bend to fit a clip.
+        self.register_buffer("y_lo", torch.full((M, 1, n_out), -torch.inf, dtype=DTYPE))
+        self.register_buffer("y_hi", torch.full((M, 1, n_out), torch.inf, dtype=DTYPE))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``x``: ``(M, N, F)`` -> ``(M, N, O)``."""
         hidden = torch.tanh(torch.baddbmm(self.b1, x, self.w1))
-        return torch.baddbmm(self.lin_b, x, self.lin_w) + torch.bmm(hidden, self.w2)
+        out = torch.baddbmm(self.lin_b, x, self.lin_w) + torch.bmm(hidden, self.w2)
+        return torch.minimum(torch.maximum(out, self.y_lo), self.y_hi)
 
-    def predict(self, x: np.ndarray) -> np.ndarray:
-        """Numpy in and out, no gradient: ``(M, N, F)`` -> ``(M, N, O)``."""
+    def predict(self, x: np.ndarray, shared: np.ndarray | None = None) -> np.ndarray:
+        """Numpy in and out, no gradient: ``(M, N, F)`` -> ``(M, N, O)``.
+
+        With ``shared (M,)``, ``x`` is ``(G, N, F)`` and model m reads group ``shared[m]``:
+        the models of one unit share its features, never copied per model (a long episode's
+        features times the models would be hundreds of MB).
+        """
         with torch.no_grad():
-            return self(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))).numpy().astype(np.float64)
+            xt = torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
+            if shared is None:
+                return self(xt).numpy().astype(np.float64)
+            out = torch.empty(len(shared), x.shape[1], self.lin_w.shape[2], dtype=DTYPE)
+            for g in np.unique(shared):
+                m = torch.from_numpy(np.flatnonzero(shared == g))
+                xg = xt[int(g)]  # (N, F), broadcast over the group's models
+                hidden = torch.tanh(torch.matmul(xg, self.w1[m]) + self.b1[m])
+                y = torch.matmul(xg, self.lin_w[m]) + self.lin_b[m] + torch.bmm(hidden, self.w2[m])
+                out[m] = torch.minimum(torch.maximum(y, self.y_lo[m]), self.y_hi[m])
+            return out.numpy().astype(np.float64)
 
     def arrays(self, prefix: str = "") -> dict[str, np.ndarray]:
         """The state dict as plain arrays (for ``state.npz``)."""
@@ -83,19 +103,62 @@ class BatchedTDNN(nn.Module):
         """Inverse of :meth:`arrays`; the shapes give the sizes."""
         M, F, H = arrays[prefix + "w1"].shape
         net = cls(M, F, H, arrays[prefix + "w2"].shape[2])
-        net.load_state_dict({k: torch.from_numpy(arrays[prefix + k]) for k in net.state_dict()})
+        saved = {k: torch.from_numpy(arrays[prefix + k]) for k in net.state_dict() if prefix + k in arrays}
+        net.load_state_dict({**net.state_dict(), **saved})  # files from before the output range: unclipped
         return net
 
 
-def fit_linear(net: BatchedTDNN, x: torch.Tensor, y: torch.Tensor, ridge: float = 1e-6) -> None:
-    """Set the linear part to the ridge least-squares fit of ``y`` on ``x`` (all models at once)."""
-    M, N, F = x.shape
-    a = torch.cat([x.double(), torch.ones(M, N, 1, dtype=torch.float64)], dim=2)
-    gram = a.transpose(1, 2) @ a / N + ridge * torch.eye(F + 1, dtype=torch.float64)
-    theta = torch.linalg.solve(gram, a.transpose(1, 2) @ y.double() / N).to(DTYPE)
+def robust_lstsq(
+    a: torch.Tensor, y: torch.Tensor, ridge: float = 1e-6, trim: float | None = None, rounds: int = 3
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Ridge least squares of ``y (M, N, O)`` on ``a (M, N, P)`` per model, float64.
+
+    With ``trim``, refit ``rounds`` times without the rows whose residual is over ``trim``
+    robust standard deviations (1.4826 MAD): rows at a saturation (an amplifier at its rails)
+    would otherwise tilt the fit of the linear range, where a fault must show. Returns the
+    ``(M, P, O)`` coefficients and the ``(M, N)`` row weights used (1 kept, 0 trimmed).
+    """
+    a, y = a.double(), y.double()
+    eye = torch.eye(a.shape[2], dtype=torch.float64)
+    keep = torch.ones(a.shape[:2], dtype=torch.float64)
+    for r in range(1 + (rounds if trim is not None else 0)):
+        wa = a * keep[..., None]
+        n = keep.sum(dim=1).clamp(min=1.0)[:, None, None]
+        theta = torch.linalg.solve(wa.transpose(1, 2) @ a / n + ridge * eye, wa.transpose(1, 2) @ y / n)
+        if trim is None or r == rounds:
+            break
+        resid = y - a @ theta
+        centre = resid.median(dim=1, keepdim=True).values
+        mad = (resid - centre).abs().median(dim=1, keepdim=True).values * 1.4826
+        keep = (((resid - centre).abs() / mad.clamp(min=1e-12)).amax(dim=2) <= trim).double()
+    return theta, keep
+
+
+def _with_ones(*parts: torch.Tensor) -> torch.Tensor:
+    ones = torch.ones(*parts[0].shape[:2], 1, dtype=parts[0].dtype)
+    return torch.cat([*parts, ones], dim=2)
+
+
+def fit_linear(net: BatchedTDNN, x: torch.Tensor, y: torch.Tensor, trim: float | None = None) -> None:
+    """Set the linear part to the (robust) least-squares fit of ``y`` on ``x``, all models at once."""
+    F = x.shape[2]
+    theta, _ = robust_lstsq(_with_ones(x), y, trim=trim)
     with torch.no_grad():
-        net.lin_w.copy_(theta[:, :F])
-        net.lin_b.copy_(theta[:, F:])
+        net.lin_w.copy_(theta[:, :F].to(DTYPE))
+        net.lin_b.copy_(theta[:, F:].to(DTYPE))
+
+
+def refit_readout(net: BatchedTDNN, x: torch.Tensor, y: torch.Tensor, trim: float | None = None) -> None:
+    """Given the hidden units, solve the output layer (linear part, bias, ``w2``) by least
+    squares: Adam leaves the weights jittering by about its learning rate, far coarser than
+    the noise of an exact physical relation (an amplifier's output voltage)."""
+    F, H = x.shape[2], net.w1.shape[2]
+    with torch.no_grad():
+        hidden = torch.tanh(torch.baddbmm(net.b1, x, net.w1))
+        theta, _ = robust_lstsq(_with_ones(x, hidden), y, ridge=1e-9, trim=trim)
+        net.lin_w.copy_(theta[:, :F].to(DTYPE))
+        net.w2.copy_(theta[:, F : F + H].to(DTYPE))
+        net.lin_b.copy_(theta[:, F + H :].to(DTYPE))
 
 
 def train_bank(
@@ -105,26 +168,35 @@ def train_bank(
     mask: np.ndarray,
     epochs: int = 300,
     lr: float = 3e-3,
+    trim: float | None = None,
+    clip: bool = False,
 ) -> np.ndarray:
-    """Least squares for the linear part, then full-batch Adam on everything.
+    """Least squares for the linear part, full-batch Adam on everything, least squares for the output layer.
 
     Args:
         x: ``(M, N, F)`` features (already scaled, padded with zeros); trained in float32.
         y: ``(M, N, O)`` targets (padded with zeros).
         mask: ``(M, O)`` 1 for a real output, 0 for padding.
+        trim: robust linear fit (see :func:`fit_linear`); ``None``: plain least squares.
+        clip: saturate each output at the range of its training targets.
 
     Returns:
         The mean-squared error per model after training, ``(M,)``.
     """
     xt, yt = torch.from_numpy(x.astype(np.float32)), torch.from_numpy(y.astype(np.float32))
     w = torch.from_numpy(mask.astype(np.float32))[:, None, :]
-    fit_linear(net, xt, yt)
+    if clip:
+        with torch.no_grad():
+            net.y_lo.copy_(yt.amin(dim=1, keepdim=True))
+            net.y_hi.copy_(yt.amax(dim=1, keepdim=True))
+    fit_linear(net, xt, yt, trim=trim)
     optimiser = torch.optim.Adam(net.parameters(), lr=lr)
     for _ in range(epochs):
         optimiser.zero_grad()
         loss = (((net(xt) - yt) ** 2) * w).sum() / w.sum() / xt.shape[1]
         loss.backward()
         optimiser.step()
+    refit_readout(net, xt, yt, trim=trim)
     with torch.no_grad():
         mse = (((net(xt) - yt) ** 2) * w).sum(dim=(1, 2)) / w.sum(dim=(1, 2)) / xt.shape[1]
     return mse.numpy()

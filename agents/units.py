@@ -62,9 +62,13 @@ def settled(mode: np.ndarray, samples: int) -> np.ndarray:
     return out
 
 
+TAP_KEYS = ("horizon", "in_taps", "out_taps")
+
+
 class UnitTaps:
-    """Mixin for diagnosers with ``collected``, ``in_taps``, ``horizon`` and ``out_taps`` params:
-    the unit layout and each unit's tapped, scaled network inputs."""
+    """Mixin for diagnosers with ``collected``, ``in_taps``, ``horizon`` and ``out_taps`` params
+    (and optionally ``unit_taps``, per unit name overrides of those three): the unit layout
+    and each unit's tapped, scaled network inputs."""
 
     params: dict[str, Any]
 
@@ -72,11 +76,28 @@ class UnitTaps:
         schema = self._schema()
         p = self.params
         self.units = collected_units(schema) if p["collected"] else distributed_units(schema)
-        self.in_lags = list(range(p["in_taps"]))
-        self.out_lags = list(range(p["horizon"], p["horizon"] + p["out_taps"]))
-        self.max_lag = max(self.in_lags[-1], self.out_lags[-1] if self.out_lags else 0)
+        overrides = p.get("unit_taps") or {}
+        unknown = sorted(set(overrides) - {u.name for u in self.units})
+        if unknown:
+            raise ValueError(f"unit_taps names units {unknown}; the units are {[u.name for u in self.units]}")
+        self.lags: list[tuple[list[int], list[int]]] = []  # per unit: input and output taps
+        for unit in self.units:
+            taps = {k: p[k] for k in TAP_KEYS} | overrides.get(unit.name, {})
+            if set(taps) != set(TAP_KEYS) or not all(isinstance(v, int) and v >= 0 for v in taps.values()):
+                raise ValueError(
+                    f"unit_taps[{unit.name!r}] takes integers >= 0 for {TAP_KEYS}, got {overrides[unit.name]!r}"
+                )
+            if taps["in_taps"] < 1 or (taps["out_taps"] and taps["horizon"] < 1):
+                raise ValueError(f"unit {unit.name!r} needs in_taps >= 1 and horizon >= 1 with output taps, got {taps}")
+            self.lags.append(
+                (list(range(taps["in_taps"])), list(range(taps["horizon"], taps["horizon"] + taps["out_taps"])))
+            )
+        self.unit_lag = np.array([max(i[-1], o[-1] if o else 0) for i, o in self.lags])  # oldest tap per unit
+        self.max_lag = int(self.unit_lag.max())
         self.n_out = max(len(u.outputs) for u in self.units)
-        self.n_feat = max(len(self.in_lags) * len(u.inputs) + len(self.out_lags) * len(u.outputs) for u in self.units)
+        self.n_feat = max(
+            len(i) * len(u.inputs) + len(o) * len(u.outputs) for u, (i, o) in zip(self.units, self.lags, strict=True)
+        )
         self.out_mask = np.zeros((len(self.units), self.n_out))
         for u, unit in enumerate(self.units):
             self.out_mask[u, : len(unit.outputs)] = 1.0
@@ -91,7 +112,7 @@ class UnitTaps:
         targets = np.zeros((len(self.units), *x.shape[:-1], self.n_out))
         for u, unit in enumerate(self.units):
             inputs, outputs = schema.signal_index(unit.inputs), schema.signal_index(unit.outputs)
-            f = tapped(x, inputs, outputs, self.in_lags, self.out_lags)
+            f = tapped(x, inputs, outputs, *self.lags[u])
             feats[u, ..., : f.shape[-1]] = f
             targets[u, ..., : len(outputs)] = x[..., outputs]
         return feats, targets

@@ -12,6 +12,7 @@ from fdd_envs import amb_physics as phys
 from fdd_envs.amb_physics import AMBParams
 from fdd_envs.core.config import check_choice, check_float, check_int
 from fdd_envs.core.env import FaultEnv
+from fdd_envs.core.excitation import aprbs
 from fdd_envs.core.plant import BASE_CONFIG, Plant
 from fdd_envs.core.schema import Component, FaultMode, Signal
 from fdd_envs.core.vector_env import FaultVectorEnv
@@ -24,8 +25,15 @@ class AMB(Plant):
 
     name = "AMB"
 
-    def __init__(self, params: AMBParams, backend: str = "numba", terminate_on_touchdown: bool = True):
+    def __init__(
+        self,
+        params: AMBParams,
+        backend: str = "numba",
+        terminate_on_touchdown: bool = True,
+        excitation: dict[str, float] | None = None,
+    ):
         self.params, self.dt = params, params.dt
+        self.excitation = {**self.default_config()["excitation"], **(excitation or {})}
         self.backend, self.terminate_on_touchdown = backend, terminate_on_touchdown
         self._kernel = phys.kernel(params)
         self._simulate = phys.BACKENDS[backend]
@@ -75,6 +83,14 @@ class AMB(Plant):
             "fault_duration": 4000,  # samples (40 ms)
             "terminate_on_touchdown": True,  # a touchdown after lift-off ends the episode
             "backend": "numba",  # "numba" (compiled loop) or "numpy" (reference, ~1000x slower)
+            # Test signal on the reference once levitated (0: the seed's fixed centre): an APRBS
+            # of levels uniform in +-amplitude, for identification-grade training data.
+            "excitation": {
+                "amplitude": 0.0,  # [m]
+                "hold_min": 0.002,  # shortest hold [s]
+                "hold_max": 0.01,  # longest hold [s]
+                "start": 0.05,  # [s] after the start (the lift-off ramp is over by 0.02 s)
+            },
             "params": asdict(AMBParams()),  # see AMBParams for units
         }
 
@@ -102,10 +118,25 @@ class AMB(Plant):
             raise ValueError(f"params.clearance {params.clearance} must be below params.gap {params.gap} [m]")
         if params.u0 * params.k_pa >= params.i_sat:
             raise ValueError(f"params.u0 * params.k_pa (bias current) must be below params.i_sat {params.i_sat} A")
-        return cls(params, backend, bool(terminate))
+        ex = config["excitation"]
+        excitation = {
+            "amplitude": check_float("excitation.amplitude", ex["amplitude"], 0.0, params.clearance / 2),
+            "hold_min": check_float("excitation.hold_min", ex["hold_min"], params.dt),
+            "hold_max": check_float("excitation.hold_max", ex["hold_max"], params.dt),
+            "start": check_float("excitation.start", ex["start"], 0.0),
+        }
+        if excitation["hold_max"] < excitation["hold_min"]:
+            raise ValueError(f"excitation.hold_max {ex['hold_max']} must be >= excitation.hold_min {ex['hold_min']} [s]")
+        return cls(params, backend, bool(terminate), excitation)
 
     def exogenous(self, rng: np.random.Generator, length: int) -> np.ndarray:
-        return phys.reference(self.params, length)[:, None]
+        r = phys.reference(self.params, length)
+        ex, dt = self.excitation, self.params.dt
+        if ex["amplitude"] > 0:
+            start = min(int(round(ex["start"] / dt)), length)
+            hold = (max(1, int(round(ex["hold_min"] / dt))), max(1, int(round(ex["hold_max"] / dt))))
+            r[start:] += aprbs(rng, length - start, (-ex["amplitude"], ex["amplitude"]), hold)
+        return r[:, None]
 
     def initial_state(self, batch: int) -> np.ndarray:
         return phys.initial_state(self.params, batch)

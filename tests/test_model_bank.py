@@ -157,3 +157,14 @@ def test_reproduce_tables_write_rows(table, tmp_path):
     assert rows[0]["mode"] == "healthy" and len(rows) == (5 if table == "table-4.1" else 14)
     if table == "table-4.1":
         assert (tmp_path / "figure-4.7.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("which", ["bank", "collected"])
+def test_predict_episode_gives_the_step_by_step_labels(which, bank, collected):
+    diagnoser = bank if which == "bank" else collected
+    env = gym.make(SERIES)
+    for spec, seed in ((FaultSpec("tf1", "gain"), 3), (FaultSpec("tf2", "bias", onset=300, duration=200), 5)):
+        step = run_episode(env, diagnoser, [spec], seed, batch=False)
+        batch = run_episode(env, diagnoser, [spec], seed, batch=True)
+        assert (step.labels != 0).any()  # something was detected, so restarts were exercised
+        np.testing.assert_array_equal(batch.labels, step.labels)
