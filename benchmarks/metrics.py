@@ -16,7 +16,7 @@ Per component ``c``: truth ``m[t]`` (0 = healthy), label ``p[t]``, fault window
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -109,3 +109,14 @@ def arl0(episodes: Sequence[Sequence[ComponentScore]], warmup: int) -> float:
 def squared_delay(delay: int | None, duration: int) -> float:
     """The seed's figure-5.7 term: detection delay squared, a missed fault counted as its duration."""
     return float(duration if delay is None else delay) ** 2
+
+
+def mean_squared_errors(runs: Iterable[tuple[int | None, float, int]]) -> tuple[float, float]:
+    """The seed's figs 5.7 and 5.8 over runs ``(detection delay or None = ND, accuracy %, fault duration)``:
+    the mean squared detection delay (ND counted as the duration) and the mean squared
+    diagnostic error ``(100 - accuracy)^2``."""
+    terms = [(squared_delay(delay, duration), (100.0 - accuracy) ** 2) for delay, accuracy, duration in runs]
+    if not terms:
+        raise ValueError("mean_squared_errors needs at least one run")
+    delay2, error2 = np.mean(terms, axis=0)
+    return float(delay2), float(error2)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -69,20 +70,31 @@ def error_segments(truth: np.ndarray, labels: np.ndarray, warmup: int, settle: i
     return out
 
 
-def plot_diagnosis(record: EpisodeRecord, schema: PlantSchema, path: str | Path, title: str, settle: int = 50) -> Path:
-    """The seed's chapter-4 figures: per component its output and the labels over time, with
-    faults (f) shaded and wrong labels marked m (modelling error), s (settling), e (other)."""
+def plot_diagnosis(
+    record: EpisodeRecord,
+    schema: PlantSchema,
+    path: str | Path,
+    title: str,
+    settle: int = 50,
+    components: Sequence[str] | None = None,
+) -> Path:
+    """The seed's chapter-4 figures (and fig 5.5): per component (all, or those named) its output
+    and the labels over time, with faults (f) shaded and wrong labels marked m (modelling
+    error), s (settling), e (other)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    C = len(schema.components)
+    names = schema.component_names
+    shown = [names.index(n) for n in components] if components is not None else list(range(len(names)))
+    C = len(shown)
     t = np.arange(record.length)
     fig, axes = plt.subplots(2 * C, 1, sharex=True, figsize=(10, 2.2 * C + 1.5), constrained_layout=True)
     colours = {"m": "tab:red", "s": "tab:olive", "e": "tab:purple"}
-    for c, component in enumerate(schema.components):
-        out_ax, lab_ax = axes[2 * c], axes[2 * c + 1]
+    for k, c in enumerate(shown):
+        component = schema.components[c]
+        out_ax, lab_ax = axes[2 * k], axes[2 * k + 1]
         for k in schema.signal_index(component.outputs):
             out_ax.plot(t, record.signals[: record.length, k], lw=0.8, label=schema.signals[k].name)
         out_ax.set_ylabel(f"{component.name} output")

@@ -19,7 +19,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from benchmarks.metrics import ComponentScore, false_alarm_rate, squared_delay
+from benchmarks.metrics import ComponentScore, false_alarm_rate, mean_squared_errors
 from benchmarks.oracle import transient_run_length
 from benchmarks.runner import EpisodeRecord
 from benchmarks.store import SweepStore
@@ -171,11 +171,11 @@ def markdown_table(rows: Sequence[dict[str, Any]], exact: bool = True) -> str:
 def mse_by_seed(sweep: Sweep, group: Group, magnitude: float) -> tuple[np.ndarray, np.ndarray]:
     """Per seed: mean squared detection delay over the faults (ND = the fault's duration) and
     mean squared diagnostic error ``(100 - accuracy)^2`` (figs 5.7 and 5.8)."""
-    per_seed: dict[int, list[tuple[float, float]]] = defaultdict(list)
+    per_seed: dict[int, list[tuple[int | None, float, int]]] = defaultdict(list)
     for runs in sweep.fault_runs(group, magnitude).values():
         for r in runs:
-            per_seed[r.seed_index].append((squared_delay(r.delay, r.duration), (100.0 - r.accuracy) ** 2))
-    values = np.array([np.mean(v, axis=0) for _, v in sorted(per_seed.items())]).reshape(-1, 2)
+            per_seed[r.seed_index].append((r.delay, r.accuracy, r.duration))
+    values = np.array([mean_squared_errors(v) for _, v in sorted(per_seed.items())]).reshape(-1, 2)
     return values[:, 0], values[:, 1]
 
 

@@ -17,6 +17,19 @@ def _snr_text(snr: float | None) -> str:
     return "default SNR" if snr is None else f"SNR {snr:g} dB"
 
 
+def grouped_bars(
+    ax: plt.Axes, groups: list[str], series: dict[str, tuple[list[float], list[float]]], annotate: bool = False
+) -> None:
+    """One bar per series in each group: ``series[label] = (values, errors)``, one entry per group."""
+    width = 0.8 / max(len(series), 1)
+    for k, (label, (values, errors)) in enumerate(series.items()):
+        yerr = errors if np.any(np.asarray(errors) > 0) else None  # no empty caps for exact values
+        bars = ax.bar(np.arange(len(groups)) + k * width, values, width, yerr=yerr, capsize=3, label=label)
+        if annotate:  # the numbers, since the bars of one plot span orders of magnitude
+            ax.bar_label(bars, [f"{v:.3g}" for v in values], fontsize=7, padding=2)
+    ax.set_xticks(np.arange(len(groups)) + 0.4 - width / 2, groups)
+
+
 def mse_bars(sweep: Sweep, env: str, magnitude: float, path: Path) -> Path | None:
     """Figs 5.7/5.8: mean squared detection delay and diagnostic error per agent, grouped by SNR (mean ± std over seeds)."""
     groups = sorted((g for g in sweep.runs if g[0] == env), key=lambda g: (g[2] is not None, g[2] or 0, g[1]))
@@ -25,9 +38,9 @@ def mse_bars(sweep: Sweep, env: str, magnitude: float, path: Path) -> Path | Non
     if not groups:
         return None
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    width = 0.8 / len(agents)
-    for a, agent in enumerate(agents):
-        for which, ax in enumerate(axes):
+    for which, ax in enumerate(axes):
+        series = {}
+        for agent in agents:
             means, stds = [], []
             for snr in snrs:
                 values = (
@@ -37,10 +50,10 @@ def mse_bars(sweep: Sweep, env: str, magnitude: float, path: Path) -> Path | Non
                 )
                 means.append(values.mean() if len(values) else np.nan)
                 stds.append(values.std() if len(values) else 0.0)
-            ax.bar(np.arange(len(snrs)) + a * width, means, width, yerr=stds, capsize=3, label=agent)
+            series[agent] = (means, stds)
+        grouped_bars(ax, [_snr_text(s) for s in snrs], series)
     titles = ("mean squared detection delay (ND = duration)", "mean squared diagnostic error (100 - acc.)²")
     for ax, title in zip(axes, titles, strict=True):
-        ax.set_xticks(np.arange(len(snrs)) + 0.4 - width / 2, [_snr_text(s) for s in snrs])
         ax.set_title(title, fontsize=10)
         ax.set_ylabel("samples²" if ax is axes[0] else "%²")
     axes[0].legend(fontsize=8)

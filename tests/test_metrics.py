@@ -3,7 +3,14 @@
 import numpy as np
 import pytest
 
-from benchmarks.metrics import arl0, false_alarm_rate, score_component, score_episode, squared_delay
+from benchmarks.metrics import (
+    arl0,
+    false_alarm_rate,
+    mean_squared_errors,
+    score_component,
+    score_episode,
+    squared_delay,
+)
 
 # index:      0  1  2  3  4  5  6  7  8  9
 TRUTH = [0, 0, 0, 0, 2, 2, 2, 2, 0, 0]
@@ -85,3 +92,13 @@ def test_bad_traces():
 
 def test_squared_delay():
     assert squared_delay(3, 4000) == 9.0 and squared_delay(None, 4000) == 4000.0**2
+
+
+def test_mean_squared_errors_by_hand():
+    # delays 3, ND (-> its duration 4000), 10; accuracies 90, 0, 100
+    delay2, error2 = mean_squared_errors([(3, 90.0, 4000), (None, 0.0, 4000), (10, 100.0, 4000)])
+    assert delay2 == pytest.approx((9 + 4000**2 + 100) / 3)
+    assert error2 == pytest.approx((10**2 + 100**2 + 0) / 3)
+    assert mean_squared_errors([(None, 50.0, 7)]) == (49.0, 2500.0)  # the duration is the run's own
+    with pytest.raises(ValueError, match="at least one run"):
+        mean_squared_errors([])

@@ -1,0 +1,81 @@
+"""Pieces of the seed's chapter-5 figures on AMB-v0: the bank trained per table, one fault
+episode, and the per-run scores and MSEs of figs 5.7 and 5.8 (ours and the seed's)."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from benchmarks.metrics import mean_squared_errors
+from benchmarks.reproduce.table_5_1 import AMB_PARAMS, ENV, ENV_KWARGS, PRESETS, SEED, TableRun
+from benchmarks.runner import EpisodeRecord, Trained, run_episode, train
+from fdd_envs import FaultSpec
+
+#: The seed's fault duration (section 5.4.2: "4000 timesteps"), its ND term in figs 5.7/5.8.
+SEED_DURATION = 4000
+#: Settings of figs 5.7/5.8, by table: the bars' names.
+SETTINGS = {"5.1": "SNR 80\n(table 5.1)", "5.2": "SNR 55, trained at 80\n(table 5.2)",
+            "5.3": "SNR 55, trained at 55\n(table 5.3)"}  # fmt: skip
+
+
+def table_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--table", choices=sorted(PRESETS), default="5.1", help="SNRs (test, training) of this table (default 5.1)"
+    )
+
+
+def train_bank(table: str, params: dict[str, Any] | None = None) -> Trained:
+    """The bank as ``run_table`` trains it for ``table`` (its training SNR, ``AMB_PARAMS``)."""
+    _, train_snr = PRESETS[table]
+    return train("bank", ENV, {"snr_db": train_snr, **ENV_KWARGS}, params={**AMB_PARAMS, **(params or {})})
+
+
+def fault_episode(diagnoser: Any, table: str, fault: FaultSpec, seed: int) -> EpisodeRecord:
+    """One episode of ``fault`` at the table's test SNR."""
+    env = gym.make(ENV, disable_env_checker=True, snr_db=PRESETS[table][0], **ENV_KWARGS)
+    try:
+        return run_episode(env, diagnoser, [fault], seed)
+    finally:
+        env.close()
+
+
+def fault_runs(result: TableRun) -> list[dict[str, Any]]:
+    """Per single-fault run of a table: the faulty component's detection delay (None = ND),
+    accuracy and the fault's duration (cut at the episode end, as the env cuts it)."""
+    names = result.trained.diagnoser.schema.component_names
+    runs = []
+    for records in result.records:
+        for record in records:
+            if not record.scenario:
+                continue  # fault-free: no delay to score
+            (spec,) = record.scenario
+            score = record.scores[names.index(spec.component)]
+            duration = min(spec.end, len(record.truth)) - spec.onset
+            runs.append({"scenario": f"{spec.component}.{spec.mode}", "seed": record.seed,
+                         "delay": score.detection_delay, "accuracy": score.accuracy, "duration": duration})  # fmt: skip
+    return runs
+
+
+def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """MSEs over all runs and per seed (over that seed's faults), as the figures show them."""
+    by_seed: dict[int, list[tuple[int | None, float, int]]] = {}
+    for r in runs:
+        by_seed.setdefault(r["seed"], []).append((r["delay"], r["accuracy"], r["duration"]))
+    delay2, error2 = mean_squared_errors(t for v in by_seed.values() for t in v)
+    per_seed = np.array([mean_squared_errors(v) for _, v in sorted(by_seed.items())])
+    return {"mse_delay": delay2, "mse_error": error2, "mse_delay_by_seed": per_seed[:, 0].tolist(),
+            "mse_error_by_seed": per_seed[:, 1].tolist(), "nd_runs": sum(r["delay"] is None for r in runs),
+            "onset_runs": sum(r["delay"] == 0 for r in runs)}  # fmt: skip
+
+
+def seed_nd(table: str) -> int:
+    """How many of the seed's 13 faults its table marks ND."""
+    return sum(d is None for d, _, _ in SEED[table].values())
+
+
+def seed_mse(table: str) -> tuple[float, float]:
+    """The seed's figs 5.7/5.8 values, from its table (ND = its fault duration)."""
+    return mean_squared_errors((d, float(a), SEED_DURATION) for d, a, _ in SEED[table].values())

@@ -1,0 +1,41 @@
+"""Figure 5.5: the most likely current condition for actuator 2 (its label over time) in an act2 fault.
+
+The bank is trained as for ``table-5.1`` (or ``--table``); the figure shows act2's current
+and the mode the bank picks beside the true one.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from benchmarks.plots import plot_diagnosis
+from benchmarks.reproduce import chapter5
+from fdd_envs import FaultSpec
+
+UNIT = "act2"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    chapter5.table_argument(parser)
+    parser.add_argument("--fault", default="open_circuit", help="act2's fault mode (default open_circuit)")
+    parser.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+
+    snr, train_snr = chapter5.PRESETS[args.table]
+    with Console(stderr=True).status(f"training the bank at SNR {train_snr} and playing {UNIT}.{args.fault}"):
+        diagnoser = chapter5.train_bank(args.table).diagnoser
+        record = chapter5.fault_episode(diagnoser, args.table, FaultSpec(UNIT, args.fault), args.seed)
+    (score,) = [s for s, n in zip(record.scores, diagnoser.schema.component_names, strict=True) if n == UNIT]
+    delay = "ND" if score.detection_delay is None else f"{score.detection_delay}"
+    title = (
+        f"Figure 5.5: the most likely current condition for actuator 2 ({UNIT}.{args.fault}, SNR {snr:g}, "
+        f"trained at {train_snr:g}, seed {args.seed})\ndetection delay {delay} samples, accuracy {score.accuracy:.1f}%"
+    )
+    path = (args.out or Path("results")) / "figure-5-5.png"
+    plot_diagnosis(record, diagnoser.schema, path, title, components=[UNIT])
+    print(f"wrote {path}: detection delay {delay}, accuracy {score.accuracy:.1f}%")
+    return 0

@@ -1,0 +1,95 @@
+"""The seed's chapter-5 figures (5.4, 5.5, 5.7, 5.8): each run() draws a PNG; 5.7/5.8's numbers by hand."""
+
+import json
+from types import SimpleNamespace
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from benchmarks.cli import main
+from benchmarks.metrics import score_episode
+from benchmarks.reproduce import chapter5, table_5_1
+from benchmarks.runner import EpisodeRecord, Trained
+from fdd_envs import FaultSpec, schema_of
+
+PNG = b"\x89PNG\r\n\x1a\n"
+TINY = {"episodes": 1, "calib_episodes": 1, "epochs": 10}
+
+
+def _png(path, min_bytes=10_000):
+    assert path.read_bytes()[:8] == PNG and path.stat().st_size > min_bytes
+
+
+@pytest.fixture(scope="module")
+def tiny_bank():
+    return chapter5.train_bank("5.1", TINY)
+
+
+@pytest.mark.parametrize("figure", ["5.4", "5.5"])
+def test_episode_figures_are_drawn(figure, tiny_bank, tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(chapter5, "train_bank", lambda table, params=None: tiny_bank)
+    assert main(["reproduce", f"figure-{figure}", "--out", str(tmp_path)]) == 0
+    _png(tmp_path / f"figure-{figure.replace('.', '-')}.png")
+    assert "wrote" in capsys.readouterr().out
+
+
+# (delay or None = ND, labelled right after detection) per scenario and seed; onset 50, duration 40
+DELAYS = {("sensor", "bias"): [2, None], ("act2", "open_circuit"): [4, 4]}
+
+
+def _fake_table(table, seeds, params=None):
+    """A TableRun of hand-made traces: a fault-free run, then the faults of DELAYS."""
+    schema = schema_of(gym.make(table_5_1.ENV))
+    names, T = schema.component_names, 100
+    records = [[]]
+    for (component, mode), delays in DELAYS.items():
+        spec = FaultSpec(component, mode, onset=50, duration=40)
+        row = []
+        for seed, delay in zip(seeds, delays, strict=False):
+            truth, labels = np.zeros((T, len(names)), np.int64), np.zeros((T, len(names)), np.int64)
+            c, m = names.index(component), schema.components[names.index(component)].labels.index(mode)
+            truth[50:90, c] = m
+            if delay is not None:
+                labels[50 + delay : 90, c] = m
+            scores = score_episode(truth, labels, 10)
+            row.append(EpisodeRecord(seed, (spec,), np.zeros((T, 1)), truth, labels, T, 0.0, 0.0, scores))
+        records.append(row)
+    trained = Trained("bank", SimpleNamespace(schema=schema), 1.5)
+    return table_5_1.TableRun(table, *table_5_1.PRESETS[table], trained, records, [], list(seeds))
+
+
+def test_mse_figures_by_hand(tmp_path, monkeypatch):
+    monkeypatch.setattr(table_5_1, "run_table", _fake_table)
+    assert main(["reproduce", "figure-5.7", "--seeds", "2", "--out", str(tmp_path)]) == 0
+    _png(tmp_path / "figure-5-7.png")
+    data = json.loads((tmp_path / "figures-5-7-5-8.json").read_text())
+    assert [s["table"] for s in data["settings"]] == ["5.1", "5.2", "5.3"]
+    s = data["settings"][0]
+    assert len(s["runs"]) == 4 and s["runs"][1] == {
+        "scenario": "sensor.bias", "seed": 1, "delay": None, "accuracy": 0.0, "duration": 40}  # fmt: skip
+    # delays 2, ND (-> 40), 4, 4; accuracies 95, 0, 90, 90
+    assert s["mse_delay"] == pytest.approx((4 + 1600 + 16 + 16) / 4)
+    assert s["mse_error"] == pytest.approx((25 + 10000 + 100 + 100) / 4)
+    assert s["mse_delay_by_seed"] == pytest.approx([10.0, 808.0])
+    assert s["mse_error_by_seed"] == pytest.approx([62.5, 5050.0])
+    assert s["seed_mse_delay"] == pytest.approx(chapter5.seed_mse("5.1")[0])
+    # fig 5.8 from those numbers, without running anything
+    monkeypatch.setattr(table_5_1, "run_table", None)
+    out = tmp_path / "again"
+    assert main(["reproduce", "figure-5.8", "--from", str(tmp_path / "figures-5-7-5-8.json"), "--out", str(out)]) == 0
+    _png(out / "figure-5-8.png")
+
+
+def test_seed_mse_matches_its_text():
+    # section 5.4.2: trained at 55 the delay MSE is "almost half" that of trained at 80, both at SNR 55
+    (d1, e1), (d2, e2), (d3, e3) = (chapter5.seed_mse(t) for t in ("5.1", "5.2", "5.3"))
+    assert d1 < d3 < d2 and 0.4 < d3 / d2 < 0.6 and e1 < e3 < e2
+    assert e1 == pytest.approx(100.0**2 / 13)  # one fault (sensor bias) at 0 %, the rest at 100 %
+
+
+def test_table_json_is_refused(tmp_path, capsys):
+    path = tmp_path / "t.json"
+    path.write_text(json.dumps({"table": "5.1", "rows": []}))
+    assert main(["reproduce", "figure-5.7", "--from", str(path), "--out", str(tmp_path)]) == 2
+    assert "no per-run scores" in capsys.readouterr().err
