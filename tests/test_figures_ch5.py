@@ -93,3 +93,9 @@ def test_table_json_is_refused(tmp_path, capsys):
     path.write_text(json.dumps({"table": "5.1", "rows": []}))
     assert main(["reproduce", "figure-5.7", "--from", str(path), "--out", str(tmp_path)]) == 2
     assert "no per-run scores" in capsys.readouterr().err
+
+
+def test_unknown_fault_mode_is_refused_before_training(monkeypatch, capsys):
+    monkeypatch.setattr(chapter5, "train_bank", None)  # would fail if reached
+    assert main(["reproduce", "figure-5.5", "--fault", "bias"]) == 2
+    assert "allowed: open_circuit, short_circuit" in capsys.readouterr().err

@@ -11,7 +11,6 @@ from pathlib import Path
 
 from benchmarks.plots import plot_diagnosis
 from benchmarks.reproduce import chapter5
-from fdd_envs import FaultSpec
 
 UNIT = "act2"
 
@@ -26,9 +25,10 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     snr, train_snr = chapter5.PRESETS[args.table]
+    fault = chapter5.check_fault(UNIT, args.fault)
     with Console(stderr=True).status(f"training the bank at SNR {train_snr} and playing {UNIT}.{args.fault}"):
         diagnoser = chapter5.train_bank(args.table).diagnoser
-        record = chapter5.fault_episode(diagnoser, args.table, FaultSpec(UNIT, args.fault), args.seed)
+        record = chapter5.fault_episode(diagnoser, args.table, fault, args.seed)
     (score,) = [s for s, n in zip(record.scores, diagnoser.schema.component_names, strict=True) if n == UNIT]
     delay = "ND" if score.detection_delay is None else f"{score.detection_delay}"
     title = (

@@ -71,7 +71,10 @@ def plot_mse(data: dict[str, Any], metric: str, path: Path, title: str) -> Path:
     settings = data["settings"]
     per_seed = [np.array(s[f"{key}_by_seed"]) for s in settings]
     series = {
-        f"ours ({len(data['seeds'])} seed(s))": ([s[key] for s in settings], [v.std() for v in per_seed]),
+        f"ours ({len(data['seeds'])} seed(s){', ± std over seeds' if len(data['seeds']) > 1 else ''})": (
+            [s[key] for s in settings],
+            [v.std() for v in per_seed],
+        ),
         "seed": ([s[f"seed_{key}"] for s in settings], [0.0] * len(settings)),
     }
     groups = [
