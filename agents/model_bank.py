@@ -105,6 +105,10 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
             one nearer its trained size wins.
         detect: healthy residual energy (over its level) that starts isolation.
         margin: likelihood a new mode must gain over the current label to replace it.
+        explain_away: a unit's alarm is reported as healthy while another unit's alarm, raised
+            no later, has a healthy-model residual energy at least this many times larger
+            (its fault reaching this unit through a shared signal, the seed's "unknown input");
+            ``None``: off. A weaker second fault during a first one is then missed.
         unknown_below: below this best likelihood the label is ``unknown``.
         quantile: of the fault-free residual energy, taken as its level (``x = 1``).
         level_on: a healthy model's level from every sample its unit is healthy (``"healthy"``,
@@ -143,6 +147,7 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
         prior: float = 1.5,
         detect: float = 8.0,
         margin: float = 0.1,
+        explain_away: float | None = None,
         unknown_below: float = 0.4,
         quantile: float = 0.999,
         level_on: str = "healthy",
@@ -155,7 +160,7 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
             episodes=episodes, calib_episodes=calib_episodes, max_rows=max_rows, train_snr_db=train_snr_db,
             train_env=dict(train_env or {}), trim=trim, clip_outputs=bool(clip_outputs),
             wavelet=wavelet, wavelet_length=wavelet_length, wavelet_level=wavelet_level, window=window, memory=memory, adapt=adapt,
-            a_min=a_min, a_max=a_max, prior=prior, detect=detect, margin=margin, unknown_below=unknown_below, quantile=quantile, level_on=level_on, seed=seed,
+            a_min=a_min, a_max=a_max, prior=prior, detect=detect, margin=margin, explain_away=explain_away, unknown_below=unknown_below, quantile=quantile, level_on=level_on, seed=seed,
         )  # fmt: skip
         self.check_int_params(
             {"horizon": 1, "in_taps": 1, "out_taps": 0, "hidden": 0, "epochs": 0, "episodes": 1, "calib_episodes": 1, "max_rows": 10}
@@ -166,6 +171,8 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
             raise ValueError(
                 f"quantile, unknown_below must be in (0, 1) and margin in [0, 1), got {quantile!r}, {unknown_below!r}, {margin!r}"
             )
+        if explain_away is not None and not explain_away >= 1:
+            raise ValueError(f"explain_away must be None or a ratio >= 1, got {explain_away!r}")
         if level_on not in ("healthy", "fault-free"):
             raise ValueError(f"level_on must be 'healthy' or 'fault-free', got {level_on!r}")
         self._denoiser_args()  # checks the wavelet settings
@@ -384,6 +391,10 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
         self._likelihood = np.zeros(len(self.unit_of))
         self._restart_at = np.full(len(self.units), -1)  # sample at which a unit's windows restart
         self._hold_until = np.zeros(len(self.units), np.int64)  # no decision before this sample
+        self._onset = np.full(len(self.units), -1)  # sample at which a unit left healthy
+        self._peak = np.zeros(len(self.units))  # its largest healthy-model x since
+        self._explained = np.zeros(len(self.units), bool)  # its alarm, since raised, is another's
+        self._cleared = np.full(len(self.units), -(10**9))  # sample at which its last alarm cleared
         self._last: dict[str, np.ndarray] = {}
 
     def predict(self, obs: np.ndarray) -> np.ndarray:
@@ -476,6 +487,9 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
     def _update(self, x: np.ndarray, likelihood: np.ndarray, gap: np.ndarray) -> None:
         """One decision per unit (the sequential part: detection, holds and hysteresis)."""
         p = self.params
+        flagged = self._unit_labels != 0
+        self._peak[flagged] = np.maximum(self._peak[flagged], x[self.base[flagged]])
+        raised = []
         for u, unit in enumerate(self.units):
             if self._t < self._hold_until[u]:
                 continue  # isolating: wait for the restarted windows to fill a little
@@ -483,6 +497,8 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
             if current == 0:  # a healthy unit leaves healthy only on a clear detection
                 if x[self.base[u]] >= p["detect"]:
                     self._unit_labels[u] = len(unit.modes)  # unknown until isolated
+                    self._onset[u], self._peak[u] = self._t, x[self.base[u]]
+                    raised.append(u)
                     self._restart_at[u] = self._t + self.unit_lag[u]
                     self._hold_until[u] = self._t + self.unit_lag[u] + MIN_WINDOW
                 continue
@@ -494,11 +510,28 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
             challenger = like[candidate] if candidate < len(unit.modes) else p["unknown_below"] + p["margin"]
             if candidate != current and (challenger >= held + p["margin"] or held < p["unknown_below"]):
                 self._unit_labels[u] = candidate
+                if candidate == 0:
+                    self._onset[u], self._cleared[u], self._explained[u] = -1, self._t, False
+        if raised:  # an alarm raised while a stronger one is on stays explained until it clears
+            self._explained[raised] = self._explained_away()[raised]
+
+    def _explained_away(self) -> np.ndarray:
+        """Per unit: its alarm is now another's consequence (see ``explain_away``)."""
+        ratio = self.params["explain_away"]
+        on = self._onset >= 0
+        # A cleared alarm still explains for as long as its effect can stay in the others' taps.
+        recent = ~on & (self._t - self._cleared <= self.max_lag + self.params["window"] + self.params["wavelet_length"])
+        if ratio is None or not on.any() or on.sum() + recent.sum() < 2:
+            return np.zeros(len(self.units), bool)
+        earlier = recent[None, :] | (on[None, :] & (self._onset[None, :] <= self._onset[:, None]))  # [u, w]
+        stronger = self._peak[None, :] >= ratio * self._peak[:, None]
+        np.fill_diagonal(earlier, False)
+        return on & (earlier & stronger).any(axis=1)
 
     def _component_labels(self) -> np.ndarray:
         schema = self._schema()
         if not self.params["collected"]:
-            return self._unit_labels.copy()
+            return np.where(self._explained | self._explained_away(), 0, self._unit_labels)
         state = int(self._unit_labels[0])
         if state < len(schema.system_states):
             return schema.state_labels(state)

@@ -109,18 +109,25 @@ class BatchedTDNN(nn.Module):
 
 
 def robust_lstsq(
-    a: torch.Tensor, y: torch.Tensor, ridge: float = 1e-6, trim: float | None = None, rounds: int = 3
+    a: torch.Tensor,
+    y: torch.Tensor,
+    ridge: float = 1e-6,
+    trim: float | None = None,
+    rounds: int = 3,
+    keep: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Ridge least squares of ``y (M, N, O)`` on ``a (M, N, P)`` per model, float64.
 
     With ``trim``, refit ``rounds`` times without the rows whose residual is over ``trim``
     robust standard deviations (1.4826 MAD): rows at a saturation (an amplifier at its rails)
     would otherwise tilt the fit of the linear range, where a fault must show. Returns the
-    ``(M, P, O)`` coefficients and the ``(M, N)`` row weights used (1 kept, 0 trimmed).
+    ``(M, P, O)`` coefficients and the ``(M, N)`` row weights used (1 kept, 0 trimmed);
+    ``keep`` gives the rows to start from (default: all).
     """
     a, y = a.double(), y.double()
     eye = torch.eye(a.shape[2], dtype=torch.float64)
-    keep = torch.ones(a.shape[:2], dtype=torch.float64)
+    start = torch.ones(a.shape[:2], dtype=torch.float64) if keep is None else keep.double()
+    keep = start
     for r in range(1 + (rounds if trim is not None else 0)):
         wa = a * keep[..., None]
         n = keep.sum(dim=1).clamp(min=1.0)[:, None, None]
@@ -130,7 +137,7 @@ def robust_lstsq(
         resid = y - a @ theta
         centre = resid.median(dim=1, keepdim=True).values
         mad = (resid - centre).abs().median(dim=1, keepdim=True).values * 1.4826
-        keep = (((resid - centre).abs() / mad.clamp(min=1e-12)).amax(dim=2) <= trim).double()
+        keep = start * (((resid - centre).abs() / mad.clamp(min=1e-12)).amax(dim=2) <= trim).double()
     return theta, keep
 
 
@@ -139,23 +146,27 @@ def _with_ones(*parts: torch.Tensor) -> torch.Tensor:
     return torch.cat([*parts, ones], dim=2)
 
 
-def fit_linear(net: BatchedTDNN, x: torch.Tensor, y: torch.Tensor, trim: float | None = None) -> None:
+def fit_linear(
+    net: BatchedTDNN, x: torch.Tensor, y: torch.Tensor, trim: float | None = None, keep: torch.Tensor | None = None
+) -> None:
     """Set the linear part to the (robust) least-squares fit of ``y`` on ``x``, all models at once."""
     F = x.shape[2]
-    theta, _ = robust_lstsq(_with_ones(x), y, trim=trim)
+    theta, _ = robust_lstsq(_with_ones(x), y, trim=trim, keep=keep)
     with torch.no_grad():
         net.lin_w.copy_(theta[:, :F].to(DTYPE))
         net.lin_b.copy_(theta[:, F:].to(DTYPE))
 
 
-def refit_readout(net: BatchedTDNN, x: torch.Tensor, y: torch.Tensor, trim: float | None = None) -> None:
+def refit_readout(
+    net: BatchedTDNN, x: torch.Tensor, y: torch.Tensor, trim: float | None = None, keep: torch.Tensor | None = None
+) -> None:
     """Given the hidden units, solve the output layer (linear part, bias, ``w2``) by least
     squares: Adam leaves the weights jittering by about its learning rate, far coarser than
     the noise of an exact physical relation (an amplifier's output voltage)."""
     F, H = x.shape[2], net.w1.shape[2]
     with torch.no_grad():
         hidden = torch.tanh(torch.baddbmm(net.b1, x, net.w1))
-        theta, _ = robust_lstsq(_with_ones(x, hidden), y, ridge=1e-9, trim=trim)
+        theta, _ = robust_lstsq(_with_ones(x, hidden), y, ridge=1e-9, trim=trim, keep=keep)
         net.lin_w.copy_(theta[:, :F].to(DTYPE))
         net.w2.copy_(theta[:, F : F + H].to(DTYPE))
         net.lin_b.copy_(theta[:, F + H :].to(DTYPE))
@@ -185,18 +196,23 @@ def train_bank(
     """
     xt, yt = torch.from_numpy(x.astype(np.float32)), torch.from_numpy(y.astype(np.float32))
     w = torch.from_numpy(mask.astype(np.float32))[:, None, :]
+    keep = None
     if clip:
         with torch.no_grad():
-            net.y_lo.copy_(yt.amin(dim=1, keepdim=True))
-            net.y_hi.copy_(yt.amax(dim=1, keepdim=True))
-    fit_linear(net, xt, yt, trim=trim)
+            lo, hi = yt.amin(dim=1, keepdim=True), yt.amax(dim=1, keepdim=True)
+            net.y_lo.copy_(lo)
+            net.y_hi.copy_(hi)
+            # Rows at the ends of the range are the saturation's: the clip explains them, not the fit.
+            edge = 1e-3 * (hi - lo)
+            keep = ((yt > lo + edge) & (yt < hi - edge) | (w == 0)).all(dim=2).double()
+    fit_linear(net, xt, yt, trim=trim, keep=keep)
     optimiser = torch.optim.Adam(net.parameters(), lr=lr)
     for _ in range(epochs):
         optimiser.zero_grad()
         loss = (((net(xt) - yt) ** 2) * w).sum() / w.sum() / xt.shape[1]
         loss.backward()
         optimiser.step()
-    refit_readout(net, xt, yt, trim=trim)
+    refit_readout(net, xt, yt, trim=trim, keep=keep)
     with torch.no_grad():
         mse = (((net(xt) - yt) ** 2) * w).sum(dim=(1, 2)) / w.sum(dim=(1, 2)) / xt.shape[1]
     return mse.numpy()
