@@ -66,7 +66,7 @@ FUZZY_RULES = (
 
 
 MIN_WINDOW = 3  # samples in a restarted energy window before it decides
-CHUNK = 64  # decisions per vectorised pass of predict_episode (a restart redoes at most one)
+CHUNK = 128  # decisions per vectorised pass of predict_episode (a restart redoes at most one)
 
 
 class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
@@ -295,14 +295,20 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
 
     # -- the residual pipeline (one code path for calibration and diagnosis) ----------------
     def _predict_all(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Predictions of every model ``(M, ..., T, O)`` and unit targets ``(U, ..., T, O)``."""
-        feats, targets = self._features(signals)
-        lead = feats.shape[1:-1]
-        invalid = ~np.isfinite(feats).all(axis=-1)
-        x = np.nan_to_num(feats, copy=False).reshape(len(self.units), -1, self.n_feat)
-        pred = self.net.predict(x, self.unit_of).reshape(len(self.unit_of), *lead, self.n_out)
-        invalid = invalid[self.unit_of]
-        pred[invalid] = np.nan
+        """Predictions of every model ``(M, T, O)`` and unit targets ``(U, T, O)`` of one
+        episode's ``signals (T, S)`` (NaN where a model's taps are not all there)."""
+        per_unit = self._features_by_unit(signals)
+        T = len(signals)
+        invalid = np.zeros((len(self.units), T), bool)
+        targets = np.zeros((len(self.units), T, self.n_out))
+        feats = []
+        for u, (f, y) in enumerate(per_unit):
+            invalid[u] = np.isnan(f).any(axis=-1)
+            f[invalid[u]] = 0.0
+            feats.append(f)
+            targets[u, :, : y.shape[1]] = y
+        pred = self.net.predict_groups(feats, self.unit_of)
+        pred[invalid[self.unit_of]] = np.nan
         return pred, targets
 
     def _new_filters(self) -> dict[str, Any]:
@@ -404,6 +410,9 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
         self._history = np.vstack([self._history, new])[-(self.max_lag + K) :]
         self._restart_due(self._t)
         self._t += K
+        if self._t <= self._feed_from():  # long before the first decision: nothing to filter yet
+            self.last_labels = np.zeros(len(schema.components), np.int64)
+            return self.last_labels
         pred, target = self._predict_all(self._history)
         out = self._energies(pred[:, None, -K:], target[:, None, -K:], self._filters)
         last = {k: v[0, -1] for k, v in out.items()}
@@ -429,26 +438,44 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
         signals = np.asarray(signals, dtype=np.float64)
         n = len(signals) // K
         decisions = np.zeros((n, len(schema.components)), np.int64)
-        pred, target = self._predict_all(signals[: n * K])
+        b = self._feed_from() // K  # the blocks before are all healthy, unfiltered (as in predict)
+        offset = max(0, b * K - self.max_lag)
+        pred, target = self._predict_all(signals[offset : n * K])
         gate = max(self.max_lag, schema.warmup)
-        b = 0
         while b < n:
             self._restart_due(b * K)
             stop = min(n, b + CHUNK)
-            start, snapshot = b * K, copy.deepcopy(self._filters)
-            out = self._energies(pred[:, None, start : stop * K], target[:, None, start : stop * K], self._filters)
+            start, snapshot = b * K - offset, copy.deepcopy(self._filters)
+            out = self._energies(
+                pred[:, None, start : stop * K - offset], target[:, None, start : stop * K - offset], self._filters
+            )
             ends = np.arange(1, stop - b + 1) * K - 1  # each block's last sample in the chunk
-            x = out["x"][0, ends]
-            like, strengths, gap = self._fuzzy(x, out["trend"][0, ends])
+            x, trend = out["x"][0, ends], out["trend"][0, ends]
+            # A block where every unit is and stays healthy changes no state: skip its work,
+            # the fuzzy classifier included until a unit leaves healthy (the last block is kept
+            # for explain() and confidence()).
+            trigger = (x[:, self.base] >= self.params["detect"]).any(axis=1)
+            trigger[-1] |= stop == n
+            fuzzy_from, like, strengths, gap = None, None, None, None
             restart = None
+            pending = self._restart_at[self._restart_at >= 0]
+            next_restart = int(pending.min()) if len(pending) else None
             for i, block in enumerate(range(b, stop)):
-                if i and ((self._restart_at >= 0) & (self._restart_at <= block * K)).any():
+                if i and next_restart is not None and next_restart <= block * K:
                     restart = block
                     break
                 self._t = (block + 1) * K
+                if self.trace is None and not trigger[i] and not self._unit_labels.any():
+                    continue  # decisions[block] stays healthy
                 if self._t > gate:
-                    self._likelihood, self._strengths = like[i], strengths[i]
-                    self._update(x[i], like[i], gap[i])
+                    if fuzzy_from is None:
+                        fuzzy_from = i
+                        like, strengths, gap = self._fuzzy(x[i:], trend[i:])
+                    j = i - fuzzy_from
+                    self._likelihood, self._strengths = like[j], strengths[j]
+                    if self._update(x[i], like[j], gap[j]):
+                        pending = self._restart_at[self._restart_at >= 0]
+                        next_restart = int(pending.min())
                 self._last = {k: v[0, ends[i]] for k, v in out.items()}
                 decisions[block] = self._component_labels()
                 self.last_labels = decisions[block]
@@ -457,9 +484,19 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
                 b = stop
                 continue
             self._filters = snapshot  # rewind to the restart's sample
-            self._energies(pred[:, None, start : restart * K], target[:, None, start : restart * K], self._filters)
+            end = restart * K - offset
+            self._energies(pred[:, None, start:end], target[:, None, start:end], self._filters)
             b = restart
+        self.last_labels = decisions[-1] if n else np.zeros(len(schema.components), np.int64)
         return decisions
+
+    def _feed_from(self) -> int:
+        """The first sample the filters see: one energy window and the denoiser's span before
+        the first decision (a multiple of K, the same for ``predict`` and ``predict_episode``)."""
+        schema = self._schema()
+        K, p = schema.decision_interval, self.params
+        settle = p["wavelet_length"] + max(p["window"], p["memory"]) + K
+        return max(0, max(self.max_lag, schema.warmup) - settle) // K * K
 
     def _record(self) -> None:
         if self.trace is not None:
@@ -484,8 +521,9 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
         like, strengths = self.fuzzy.infer(residual=x, gap=gap, trend=trend)
         return like, strengths, gap
 
-    def _update(self, x: np.ndarray, likelihood: np.ndarray, gap: np.ndarray) -> None:
-        """One decision per unit (the sequential part: detection, holds and hysteresis)."""
+    def _update(self, x: np.ndarray, likelihood: np.ndarray, gap: np.ndarray) -> bool:
+        """One decision per unit (the sequential part: detection, holds and hysteresis);
+        True if a unit was detected (its windows will restart)."""
         p = self.params
         flagged = self._unit_labels != 0
         self._peak[flagged] = np.maximum(self._peak[flagged], x[self.base[flagged]])
@@ -514,14 +552,17 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
                     self._onset[u], self._cleared[u], self._explained[u] = -1, self._t, False
         if raised:  # an alarm raised while a stronger one is on stays explained until it clears
             self._explained[raised] = self._explained_away()[raised]
+        return bool(raised)
 
     def _explained_away(self) -> np.ndarray:
         """Per unit: its alarm is now another's consequence (see ``explain_away``)."""
         ratio = self.params["explain_away"]
+        if ratio is None:
+            return np.zeros(len(self.units), bool)
         on = self._onset >= 0
         # A cleared alarm still explains for as long as its effect can stay in the others' taps.
         recent = ~on & (self._t - self._cleared <= self.max_lag + self.params["window"] + self.params["wavelet_length"])
-        if ratio is None or not on.any() or on.sum() + recent.sum() < 2:
+        if not on.any() or on.sum() + recent.sum() < 2:
             return np.zeros(len(self.units), bool)
         earlier = recent[None, :] | (on[None, :] & (self._onset[None, :] <= self._onset[:, None]))  # [u, w]
         stronger = self._peak[None, :] >= ratio * self._peak[:, None]

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 
 import numpy as np
 import torch
+from numpy.lib.stride_tricks import sliding_window_view
 from torch import nn
 
 # Small batched matmuls: one thread is fastest. Measured on the shared 2-core machine, one
@@ -41,13 +42,21 @@ def tapped(
         NaN where a tap reaches before the first sample.
     """
     T = signals.shape[-2]
-    plan = [(idx, lag) for idx, lags in ((inputs, in_lags), (outputs, out_lags)) for lag in lags]
-    out = np.full((*signals.shape[:-2], T, sum(len(idx) for idx, _ in plan)), np.nan)
+    groups = [(np.asarray(idx), list(lags)) for idx, lags in ((inputs, in_lags), (outputs, out_lags)) if len(lags)]
+    out = np.full((*signals.shape[:-2], T, sum(len(idx) * len(lags) for idx, lags in groups)), np.nan, signals.dtype)
     col = 0
-    for idx, lag in plan:  # one slice assignment per tap, straight into the result
-        if lag < T:
-            out[..., lag:, col : col + len(idx)] = signals[..., : T - lag, idx]
-        col += len(idx)
+    for idx, lags in groups:
+        width = len(idx) * len(lags)
+        hi = max(lags)
+        if hi < T:
+            # One strided view of all the taps, copied once (lag-major columns, as documented).
+            window = sliding_window_view(signals[..., idx], hi + 1, axis=-2)[..., hi - np.asarray(lags)]
+            out[..., hi:, col : col + width] = np.swapaxes(window, -1, -2).reshape(*window.shape[:-2], width)
+        for k, lag in enumerate(lags):  # the first rows, where only the shorter taps reach
+            stop = min(hi, T)
+            if lag < stop:
+                out[..., lag:stop, col + k * len(idx) : col + (k + 1) * len(idx)] = signals[..., : stop - lag, idx]
+        col += width
     return out
 
 
@@ -74,23 +83,25 @@ class BatchedTDNN(nn.Module):
         out = torch.baddbmm(self.lin_b, x, self.lin_w) + torch.bmm(hidden, self.w2)
         return torch.minimum(torch.maximum(out, self.y_lo), self.y_hi)
 
-    def predict(self, x: np.ndarray, shared: np.ndarray | None = None) -> np.ndarray:
-        """Numpy in and out, no gradient: ``(M, N, F)`` -> ``(M, N, O)``.
-
-        With ``shared (M,)``, ``x`` is ``(G, N, F)`` and model m reads group ``shared[m]``:
-        the models of one unit share its features, never copied per model (a long episode's
-        features times the models would be hundreds of MB).
-        """
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        """Numpy in and out, no gradient: ``(M, N, F)`` -> ``(M, N, O)``."""
         with torch.no_grad():
-            xt = torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
-            if shared is None:
-                return self(xt).numpy().astype(np.float64)
-            out = torch.empty(len(shared), x.shape[1], self.lin_w.shape[2], dtype=DTYPE)
-            for g in np.unique(shared):
-                m = torch.from_numpy(np.flatnonzero(shared == g))
-                xg = xt[int(g)]  # (N, F), broadcast over the group's models
-                hidden = torch.tanh(torch.matmul(xg, self.w1[m]) + self.b1[m])
-                y = torch.matmul(xg, self.lin_w[m]) + self.lin_b[m] + torch.bmm(hidden, self.w2[m])
+            return self(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))).numpy().astype(np.float64)
+
+    def predict_groups(self, xs: Sequence[np.ndarray], group: np.ndarray) -> np.ndarray:
+        """Model m on the rows ``xs[group[m]] (N, F_g)``, ``F_g <= F`` (the first F_g padded
+        inputs), all groups the same N: ``(M, N, O)``. The models of one unit share its
+        features, never copied per model (a long episode's features times the models would
+        be hundreds of MB)."""
+        with torch.no_grad():
+            out = torch.empty(len(group), len(xs[0]), self.lin_w.shape[2], dtype=DTYPE)
+            for g, x in enumerate(xs):
+                m = torch.from_numpy(np.flatnonzero(group == g))
+                if not len(m):
+                    continue
+                xg, f = torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32)), x.shape[1]
+                hidden = torch.tanh(torch.matmul(xg, self.w1[m, :f]) + self.b1[m])
+                y = torch.matmul(xg, self.lin_w[m, :f]) + self.lin_b[m] + torch.bmm(hidden, self.w2[m])
                 out[m] = torch.minimum(torch.maximum(y, self.y_lo[m]), self.y_hi[m])
             return out.numpy().astype(np.float64)
 

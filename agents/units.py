@@ -116,3 +116,14 @@ class UnitTaps:
             feats[u, ..., : f.shape[-1]] = f
             targets[u, ..., : len(outputs)] = x[..., outputs]
         return feats, targets
+
+    def _features_by_unit(self, signals: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per unit its own features ``(T, F_u)`` (float32, unpadded; NaN where a tap reaches
+        before the first sample) and targets ``(T, O_u)``, of one episode's ``signals (T, S)``."""
+        schema = self._schema()
+        x = (signals / self.scale).astype(np.float32)
+        out = []
+        for u, unit in enumerate(self.units):
+            inputs, outputs = schema.signal_index(unit.inputs), schema.signal_index(unit.outputs)
+            out.append((tapped(x, inputs, outputs, *self.lags[u]), x[:, outputs]))
+        return out

@@ -2,7 +2,9 @@
 
 import numpy as np
 import pytest
+import pywt
 import torch
+from numpy.lib.stride_tricks import sliding_window_view
 
 from agents.fuzzy import INF, Mamdani, rule, trapezoid
 from agents.networks import BatchedTDNN, tapped, train_bank
@@ -90,3 +92,37 @@ def test_trapezoid_and_mamdani_by_hand():
         Mamdani({"r": {"small": (0, 0, 1, 1)}}, {"low": (0, 0, 1, 1)}, ["r big -> low"])
     with pytest.raises(ValueError, match="needs '-> term'"):
         rule("r small")
+
+
+@pytest.mark.parametrize(("length", "level"), [(16, 2), (8, 3), (32, 1)])
+def test_haar_closed_form_equals_the_full_decomposition(length, level):
+    rng = np.random.default_rng(level)
+    x = rng.standard_normal((2, 200, 3)) * 2
+    x[:, 120:] += 5.0  # a step, so some details pass the threshold
+    filt = WaveletDenoiser(length, "haar", level)
+    fast = np.concatenate([filt.step(x[:, :70]), filt.step(x[:, 70:])], axis=1)  # streamed in two blocks
+    padded = np.concatenate([np.zeros((2, length - 1, 3)), x], axis=1)
+    windows = sliding_window_view(padded, length, axis=1)
+    coeffs = pywt.wavedec(windows, "haar", mode="smooth", level=level, axis=-1)
+    coeffs[1:] = [pywt.threshold(c, filt.threshold, mode="soft") for c in coeffs[1:]]
+    reference = pywt.waverec(coeffs, "haar", mode="smooth", axis=-1)[..., length - 1]
+    np.testing.assert_allclose(fast, reference, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("in_lags", "out_lags"),
+    [([0, 1, 2, 5], [7, 8]), (list(range(60)), []), ([0], [3]), (list(range(20)), [10, 11, 12])],
+)
+def test_tapped_matches_a_loop_over_the_taps(in_lags, out_lags):
+    s = np.random.default_rng(0).standard_normal((2, 50, 4))
+    inputs, outputs = np.array([0, 2]), np.array([3])
+    expected = []
+    for idx, lags in ((inputs, in_lags), (outputs, out_lags)):
+        for lag in lags:
+            block = np.full((2, 50, len(idx)), np.nan)
+            block[:, lag:] = s[:, : 50 - lag, idx] if lag < 50 else block[:, lag:]
+            expected.append(block)
+    np.testing.assert_array_equal(tapped(s, inputs, outputs, in_lags, out_lags), np.concatenate(expected, axis=-1))
+    np.testing.assert_array_equal(
+        tapped(s[0], inputs, outputs, in_lags, out_lags), np.concatenate(expected, axis=-1)[0]
+    )
