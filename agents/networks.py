@@ -213,8 +213,9 @@ def train_bank(
             lo, hi = yt.amin(dim=1, keepdim=True), yt.amax(dim=1, keepdim=True)
             net.y_lo.copy_(lo)
             net.y_hi.copy_(hi)
-            # Rows at the ends of the range are the saturation's: the clip explains them, not the fit.
-            edge = 1e-3 * (hi - lo)
+            # Rows near the ends of the range are the saturation's (a rail plus its noise): the
+            # clip explains them, not the fit.
+            edge = 0.02 * (hi - lo)
             keep = ((yt > lo + edge) & (yt < hi - edge) | (w == 0)).all(dim=2).double()
     fit_linear(net, xt, yt, trim=trim, keep=keep)
     optimiser = torch.optim.Adam(net.parameters(), lr=lr)

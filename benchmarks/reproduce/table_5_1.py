@@ -1,7 +1,9 @@
 """Table 5.1 (AMB, SNR 80): the distributed fault model bank per fault, beside the seed's.
 
-The bank runs causally with input taps only (``AMB_PARAMS``: the SeriesPlant defaults detect
-3 of 13 faults on AMB). Not tuned for AMB: it falls well short of the seed (see the README).
+The bank runs causally at a decision every 10 samples (the controller's rate) with the AMB
+settings ``AMB_PARAMS`` (the seed's step 3: a static model where the data show no time
+dependence, the amplifiers; time-delay models where they do, a longer horizon for the slow
+coils; linear models, a reference test signal in the training runs only; see the README).
 ``table-5.2`` (SNR 55) and ``table-5.3`` (SNR 55, trained at 55) use this module.
 """
 
@@ -18,11 +20,23 @@ from benchmarks.table import fault_row
 from fdd_envs import FaultSpec
 
 ENV = "fdd_envs/AMB-v0"
-ENV_KWARGS: dict[str, Any] = {}  # beside the SNR, for training and the runs
+ENV_KWARGS: dict[str, Any] = {"decision_interval": 10}  # beside the SNR, for training and the runs
 AMB_PARAMS: dict[str, Any] = {
-    "out_taps": 0,
-    "in_taps": 30,
+    "horizon": 10,  # the sensor: 0.1 ms ahead from its older outputs and 0.2 ms of currents
+    "in_taps": 20,
+    "out_taps": 3,
+    "unit_taps": {
+        "pa1": {"in_taps": 1, "out_taps": 0},  # v = clip(K_c (K_pa u - i)): static
+        "pa2": {"in_taps": 1, "out_taps": 0},
+        "act1": {"horizon": 50, "in_taps": 60},  # a 34 ms coil: a short shows over 0.5 ms, not 0.1
+        "act2": {"horizon": 50, "in_taps": 60},
+    },
+    "hidden": 0,  # linear: tanh units fitted closed-loop proxies that broke under other faults
+    "clip_outputs": True,  # the amplifiers' rails
+    "train_env": {"excitation": {"amplitude": 3e-5}},  # +-30 um reference steps: identifiable data
     "level_on": "fault-free",
+    "detect": 4.0,
+    "explain_away": 3.0,  # other units' alarms from a sensor or amplifier fault's transient
     "episodes": 2,
     "calib_episodes": 1,
 }
