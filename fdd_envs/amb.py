@@ -259,8 +259,13 @@ class AMBEnv(FaultEnv):
     gym.make("fdd_envs/AMB-v0", snr_db=80.0, decision_interval=100, window=None, faults=None,
              episode_length=15000, warmup=5000, fault_onset=6000, fault_duration=4000,
              terminate_on_touchdown=True, backend="numba", render_mode=None,
+             excitation={"amplitude": 0.0, "hold_min": 0.002, "hold_max": 0.01, "start": 0.05},
              random_faults={...}, reward={...}, params={...})
     ```
+    ``excitation`` adds a test signal to the reference once levitated: an APRBS of levels
+    uniform in +-amplitude [m], each held 2-10 ms (off by default, the seed's fixed centre).
+    Closed-loop data at one operating point cannot tell a model's inputs apart (and a sensor
+    gain fault is invisible at the centre); diagnosers may train on excited runs.
     ``render_mode="rgb_array"`` draws the rotor in its gap and the coil currents (400x400x3).
     ``backend="numpy"`` runs the same step function uncompiled (the reference; slow).
 

@@ -126,3 +126,24 @@ def test_tapped_matches_a_loop_over_the_taps(in_lags, out_lags):
     np.testing.assert_array_equal(
         tapped(s[0], inputs, outputs, in_lags, out_lags), np.concatenate(expected, axis=-1)[0]
     )
+
+
+def test_saturated_outputs_are_clipped_and_the_linear_range_fitted_exactly():
+    rng = np.random.default_rng(1)
+    x = rng.uniform(-1, 1, (1, 2000, 2))
+    y = np.clip(4.0 * x[..., :1] - 2.0 * x[..., 1:], -1.0, 1.0)  # an amplifier at its rails
+    plain, clipped = BatchedTDNN(1, 2, 0, 1), BatchedTDNN(1, 2, 0, 1)
+    train_bank(plain, x, y, np.ones((1, 1)), epochs=0)
+    train_bank(clipped, x, y, np.ones((1, 1)), epochs=0, clip=True)
+    assert np.abs(clipped.predict(x) - y).max() < 1e-5  # exact, rails included
+    assert np.abs(plain.predict(x) - y).max() > 0.3  # a line through a clip fits neither part
+
+
+def test_robust_fit_ignores_outlying_rows_and_readout_refit_is_exact():
+    rng = np.random.default_rng(2)
+    x = rng.uniform(-1, 1, (1, 1000, 1))
+    y = 2.0 * x + 0.5
+    y[0, :50] += 10.0  # 5 % of rows from somewhere else
+    robust = BatchedTDNN(1, 1, 4, 1)
+    train_bank(robust, x, y, np.ones((1, 1)), epochs=50, lr=1e-2, trim=4.0)
+    np.testing.assert_allclose(robust.predict(x)[0, 50:], y[0, 50:], atol=1e-4)  # Adam's jitter gone too

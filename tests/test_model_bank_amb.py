@@ -1,0 +1,67 @@
+"""The fault model bank on AMB-v0 with the tables' settings: amplifier faults, unknown inputs,
+the batch path against the step-by-step one, and the settings' errors."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from agents import EnvMaker
+from agents.model_bank import ModelBankDiagnoser
+from benchmarks.reproduce.table_5_1 import AMB_PARAMS, ENV, ENV_KWARGS
+from benchmarks.runner import evaluate, run_episode
+from fdd_envs import FaultSpec
+
+SHORT = {"episode_length": 8000, "fault_onset": 6000, "fault_duration": 1500}  # samples
+
+
+@pytest.fixture(scope="module")
+def amb_bank():
+    return ModelBankDiagnoser(**AMB_PARAMS).fit(EnvMaker(ENV, **ENV_KWARGS))
+
+
+def test_amplifier_faults_are_isolated_without_false_positives(amb_bank):
+    schema = amb_bank.schema
+    scenarios = [[], *([FaultSpec(c, m)] for c, m in schema.system_states if c in ("pa1", "pa2"))]
+    records = evaluate(ENV, amb_bank, scenarios, seeds=[7], env_kwargs=ENV_KWARGS)
+    assert not any(s.false_positive for s in records[0][0].scores)
+    for (spec,), (record,) in zip(scenarios[1:], records[1:], strict=True):
+        score = record.scores[schema.component_names.index(spec.component)]
+        assert score.detection_delay == 9 and score.accuracy >= 95, (spec, score)  # the first decision
+        assert not any(s.false_positive for s in record.scores), spec
+
+
+def test_explain_away_clears_alarms_caused_by_another_unit(amb_bank):
+    env = gym.make(ENV, disable_env_checker=True, **ENV_KWARGS)
+    spec = [FaultSpec("sensor", "bias")]  # its transient reaches the coils through x_m
+    with_it = run_episode(env, amb_bank, spec, seed=1)
+    amb_bank.params["explain_away"] = None
+    try:
+        without = run_episode(env, amb_bank, spec, seed=1)
+    finally:
+        amb_bank.params["explain_away"] = AMB_PARAMS["explain_away"]
+    coils = [amb_bank.schema.component_names.index(c) for c in ("act1", "act2")]
+    assert any(without.scores[c].false_positive for c in coils)
+    assert not any(with_it.scores[c].false_positive for c in coils)
+    assert with_it.scores[0].detection_delay is not None  # the sensor's own alarm stays
+
+
+@pytest.mark.parametrize(
+    "fault", [FaultSpec("pa1", "bias"), FaultSpec("act1", "short_circuit"), FaultSpec("sensor", "bias")]
+)
+def test_predict_episode_gives_the_step_by_step_labels_on_amb(amb_bank, fault):
+    env = gym.make(ENV, disable_env_checker=True, **ENV_KWARGS, **SHORT)
+    step = run_episode(env, amb_bank, [fault], seed=2, batch=False)
+    batch = run_episode(env, amb_bank, [fault], seed=2, batch=True)
+    assert (step.labels != 0).any()
+    np.testing.assert_array_equal(batch.labels, step.labels)
+
+
+def test_unit_settings_errors(amb_bank):
+    with pytest.raises(ValueError, match=r"unit_taps names units \['pa3'\]"):
+        ModelBankDiagnoser(unit_taps={"pa3": {"in_taps": 1}}).fit(EnvMaker(ENV, **SHORT), None)
+    with pytest.raises(ValueError, match=r"unit_taps\['pa1'\] takes integers >= 0"):
+        ModelBankDiagnoser(unit_taps={"pa1": {"lags": 1}}).fit(EnvMaker(ENV, **SHORT), None)
+    with pytest.raises(ValueError, match="explain_away must be None or a ratio >= 1, got 0.5"):
+        ModelBankDiagnoser(explain_away=0.5)
+    assert amb_bank.lags[1] == ([0], [])  # the amplifier: static
+    assert amb_bank.unit_lag.tolist() == [19, 0, 0, 59, 59]  # oldest tap per unit
