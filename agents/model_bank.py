@@ -181,7 +181,8 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
         self.net: BatchedTDNN | None = None
         self.sigma = np.zeros((0, 0))  # (U, O) healthy residual std per unit output
         self.level = np.zeros(0)  # (M,) fault-free residual energy level of each model
-        self.trace: list[dict[str, np.ndarray]] | None = None  # set to [] to record every step
+        # Set to [] to record every decision from the first one the filters see ("t": samples so far).
+        self.trace: list[dict[str, Any]] | None = None
 
     # -- layout -----------------------------------------------------------------------------
     def _denoiser_args(self) -> WaveletDenoiser | None:
@@ -500,7 +501,9 @@ class ModelBankDiagnoser(UnitTaps, BaseDiagnoser):
 
     def _record(self) -> None:
         if self.trace is not None:
-            self.trace.append({**self._last, "likelihood": self._likelihood.copy(), "labels": self.last_labels.copy()})
+            self.trace.append(
+                {**self._last, "t": self._t, "likelihood": self._likelihood.copy(), "labels": self.last_labels.copy()}
+            )
 
     def _restart_due(self, first: int) -> None:
         """Restart the energy windows of the units due by sample ``first`` (a block's first)."""

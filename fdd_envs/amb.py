@@ -126,15 +126,17 @@ class AMB(Plant):
             "start": check_float("excitation.start", ex["start"], 0.0),
         }
         if excitation["hold_max"] < excitation["hold_min"]:
-            raise ValueError(f"excitation.hold_max {ex['hold_max']} must be >= excitation.hold_min {ex['hold_min']} [s]")
+            raise ValueError(
+                f"excitation.hold_max {ex['hold_max']} must be >= excitation.hold_min {ex['hold_min']} [s]"
+            )
         return cls(params, backend, bool(terminate), excitation)
 
     def exogenous(self, rng: np.random.Generator, length: int) -> np.ndarray:
         r = phys.reference(self.params, length)
         ex, dt = self.excitation, self.params.dt
         if ex["amplitude"] > 0:
-            start = min(int(round(ex["start"] / dt)), length)
-            hold = (max(1, int(round(ex["hold_min"] / dt))), max(1, int(round(ex["hold_max"] / dt))))
+            start = min(round(ex["start"] / dt), length)
+            hold = (max(1, round(ex["hold_min"] / dt)), max(1, round(ex["hold_max"] / dt)))
             r[start:] += aprbs(rng, length - start, (-ex["amplitude"], ex["amplitude"]), hold)
         return r[:, None]
 

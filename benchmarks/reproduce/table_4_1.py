@@ -14,13 +14,12 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from benchmarks.reproduce import chapter4
-from benchmarks.reproduce.common import console
+from benchmarks.reproduce.common import console, summary, variants
 from benchmarks.reproduce.figure_4_5 import plot_pattern_episode
 from benchmarks.results import write_json
 from benchmarks.runner import evaluate, run_episode, train
@@ -28,6 +27,7 @@ from benchmarks.table import fault_row, render_rows
 from fdd_envs import FaultSpec
 
 ENV = chapter4.ENV
+ONSETS = (150, 580)  # other onsets than the default, for --robustness [samples]
 SEED_ROWS = {a: (r["train"], r["detection"], r["accuracy"]) for a, r in chapter4.SEED.items()}
 FIGURES = {
     "bank": "figure-4.7",
@@ -43,33 +43,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--agents", default=",".join(chapter4.SEED), help=f"approaches to run (default {','.join(chapter4.SEED)})"
     )
-
-
-def variants(schema: Any) -> dict[str, list[list[FaultSpec]]]:
-    """Scenario sets the banks were not trained on, by name."""
-    base = [FaultSpec(c, m) for c, m in schema.system_states[1:]]
-
-    def scaled(spec: FaultSpec, k: float) -> FaultSpec:
-        mode = schema.component(spec.component).fault(spec.mode)
-        return replace(spec, magnitude=mode.neutral + k * (mode.default - mode.neutral))
-
-    return {
-        "magnitude x0.5": [[scaled(s, 0.5)] for s in base],
-        "magnitude x2": [[scaled(s, 2.0)] for s in base],
-        "incipient (rise 100)": [[replace(s, profile="incipient", rise=100)] for s in base],
-        "onset 150": [[replace(s, onset=150)] for s in base],
-        "onset 580": [[replace(s, onset=580)] for s in base],
-    }
-
-
-def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    faults = [r for r in rows if r["mode"] != "healthy"]
-    runs = sum(r["runs"] for r in faults)
-    return {
-        "detection_pct": 100.0 * sum(r["detected_runs"] for r in faults) / runs,
-        "diagnostic_accuracy": float(np.mean([r["diagnostic_accuracy"] for r in faults])),
-        "false_positive_rows": sum(bool(r["false_positives"]) for r in rows),
-    }
 
 
 def run(args: argparse.Namespace) -> int:
@@ -119,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
         out.print(render_rows(rows, f"{agent} on {ENV}"))
         if args.robustness:
             entry["robustness"] = {}
-            for label, scen in variants(schema).items():
+            for label, scen in variants(schema, ONSETS).items():
                 with err.status(f"{agent}: {label}"):
                     vrows = [fault_row(r, schema) for r in evaluate(ENV, diagnoser, scen, seeds)]
                 entry["robustness"][label] = {"rows": vrows, **summary(vrows)}
@@ -156,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
         rob.add_column("variant")
         for agent in agents:
             rob.add_column(agent, justify="right")
-        for label in variants(schema):
+        for label in variants(schema, ONSETS):
             cells = [results["agents"][a]["robustness"][label] for a in agents]
             rob.add_row(label, *(f"{c['diagnostic_accuracy']:.1f} ({c['detection_pct']:.0f})" for c in cells))
         out.print(rob)
@@ -186,7 +159,7 @@ def plot_bank_episode(diagnoser: Any, path: Any, title: str) -> Any:
         env.close()
     trace, diagnoser.trace = diagnoser.trace, None
     schema = diagnoser.schema
-    t = np.arange(len(trace)) * schema.dt
+    t = (np.array([step["t"] for step in trace]) - 1) * schema.dt  # each decision's last sample
     x = np.array([step["x"] for step in trace])
     units = diagnoser.units
     fig, axes = plt.subplots(
@@ -203,8 +176,9 @@ def plot_bank_episode(diagnoser: Any, path: Any, title: str) -> Any:
         ax.set_ylabel(f"{unit.name}\nresidual energy x")
         ax.legend(loc="upper right", fontsize=7, ncol=len(unit.modes))
     for ax, (c, comp) in zip(axes[len(units) :], enumerate(schema.components), strict=True):
-        ax.step(t, record.truth[: len(t), c], where="post", color="k", lw=1.5, label="truth")
-        ax.step(t, record.labels[: len(t), c], where="post", color="tab:orange", lw=1, label="label")
+        samples = np.arange(record.length) * schema.dt
+        ax.step(samples, record.truth[: record.length, c], where="post", color="k", lw=1.5, label="truth")
+        ax.step(samples, record.labels[: record.length, c], where="post", color="tab:orange", lw=1, label="label")
         ax.set_yticks(range(len(comp.labels)), comp.labels, fontsize=7)
         ax.set_ylabel(comp.name)
         ax.legend(loc="upper left", fontsize=7)

@@ -14,6 +14,9 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
+from benchmarks.reproduce.common import summary, variants
 from benchmarks.results import write_json
 from benchmarks.runner import EpisodeRecord, Trained, evaluate, train
 from benchmarks.table import fault_row
@@ -66,6 +69,11 @@ SEED: dict[str, dict[str, tuple[int | None, int, str]]] = {
     },
 }  # fmt: skip
 PRESETS = {"5.1": (80.0, 80.0), "5.2": (55.0, 80.0), "5.3": (55.0, 55.0)}  # (test SNR, training SNR)
+ONSETS = (5500, 8000)  # other onsets than the default 6000, for --robustness [samples]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--robustness", action="store_true", help="also: magnitudes x0.5 and x2, incipient, onsets")
 
 
 @dataclass
@@ -109,6 +117,7 @@ def reproduce(table: str, args: argparse.Namespace) -> int:
     out = Console()
     result = run_table(table, list(range(args.seeds)))
     snr, train_snr, trained, rows, seeds = result.snr_db, result.train_snr_db, result.trained, result.rows, result.seeds
+    schema = trained.diagnoser.schema
     view = Table(
         title=f"Table {table}: bank on {ENV}, SNR {snr} ({len(seeds)} seeds; ours | seed)", title_justify="left"
     )
@@ -125,9 +134,30 @@ def reproduce(table: str, args: argparse.Namespace) -> int:
             f"{', '.join(row['false_positives']) or '-'} | {fps or '-'}",
         )
     out.print(view)
+    diagnose = [r.diagnose_seconds for row in result.records for r in row]
+    out.print(
+        f"mean accuracy {summary(rows)['diagnostic_accuracy']:.1f} %, training {trained.train_seconds:.1f} s, "
+        f"diagnosis {1e3 * float(np.median(diagnose)):.0f} ms per episode (median; "
+        f"{schema.episode_length * schema.dt * 1e3:.0f} ms of signal)"
+    )
+    doc = {"env": ENV, "env_kwargs": ENV_KWARGS, "table": table, "snr_db": snr, "train_snr_db": train_snr, "agent": "bank",
+           "params": AMB_PARAMS, "seeds": seeds, "train_seconds": trained.train_seconds,
+           "diagnose_seconds_median": float(np.median(diagnose)), "rows": rows}  # fmt: skip
+    if getattr(args, "robustness", False):
+        doc["robustness"] = {}
+        err = Console(stderr=True)
+        for label, scen in variants(schema, ONSETS).items():
+            with err.status(f"robustness: {label}"):
+                records = evaluate(ENV, trained.diagnoser, scen, seeds, {"snr_db": snr, **ENV_KWARGS})
+            vrows = [fault_row(r, schema) for r in records]
+            doc["robustness"][label] = {"rows": vrows, **summary(vrows)}
+            s = doc["robustness"][label]
+            out.print(
+                f"{label}: detection {s['detection_pct']:.0f} %, accuracy {s['diagnostic_accuracy']:.1f} %, "
+                f"false-positive rows {s['false_positive_rows']}"
+            )
     if args.json is not None:
-        write_json(args.json, {"env": ENV, "table": table, "snr_db": snr, "train_snr_db": train_snr, "agent": "bank",
-                               "params": AMB_PARAMS, "seeds": seeds, "train_seconds": trained.train_seconds, "rows": rows})  # fmt: skip
+        write_json(args.json, doc)
     return 0
 
 

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from benchmarks.reproduce.table_5_1 import reproduce
+from benchmarks.reproduce.table_5_1 import add_arguments, reproduce
+
+__all__ = ["add_arguments", "run"]
 
 
 def run(args: argparse.Namespace) -> int:
