@@ -24,6 +24,8 @@ import gymnasium as gym
 import numpy as np
 
 import fdd_envs  # noqa: F401
+from fdd_envs.amb import AMB
+from fdd_envs.core.rng import NormalStreams
 
 AMB_ID = "fdd_envs/AMB-v0"
 BATCHES = (1, 64, 1024)
@@ -46,13 +48,17 @@ def median_rate(run: Callable[[], int], repeats: int) -> tuple[float, float]:
     return float(np.median(wall)), float(np.median(cpu))
 
 
-def physics(batch: int, backend: str, samples: int) -> Callable[[], int]:
-    """Blocks of K samples through ``AMB.simulate`` alone, noise and faults as zeros."""
-    plant = gym.make(AMB_ID, backend=backend).unwrapped.plant
+def physics(batch: int, backend: str, samples: int, noisy: bool = True) -> Callable[[], int]:
+    """Blocks of K samples through ``AMB.simulate`` alone: no faults; the noise (drawn in the
+    plant's loop) at the default SNR, or none."""
+    env = gym.make(AMB_ID, backend=backend, snr_db=None if not noisy else AMB.default_config()["snr_db"])
+    plant, sigma = env.unwrapped.plant, env.unwrapped._sim.sigma
     K = 100
     steps = max(1, samples // (batch * K))
     exo = np.zeros((batch, K, 1))
-    modes, values, noise = np.zeros((batch, K, 5), np.int64), np.zeros((batch, K, 5)), np.zeros((batch, K, 8))
+    modes, values = np.zeros((batch, K, 5), np.int64), np.zeros((batch, K, 5))
+    noise = NormalStreams.empty(batch, sigma)
+    noise.restart(np.arange(batch), [np.random.default_rng(i) for i in range(batch)])
 
     def run() -> int:
         state = plant.initial_state(batch)

@@ -13,6 +13,7 @@ from fdd_envs.amb_physics import AMBParams
 from fdd_envs.core.config import check_choice, check_float, check_int
 from fdd_envs.core.env import FaultEnv
 from fdd_envs.core.plant import BASE_CONFIG, Plant
+from fdd_envs.core.rng import NormalStreams
 from fdd_envs.core.schema import Component, FaultMode, Signal
 from fdd_envs.core.vector_env import FaultVectorEnv
 
@@ -23,6 +24,7 @@ class AMB(Plant):
     """Batched physics of the bearing (see :mod:`fdd_envs.amb_physics`)."""
 
     name = "AMB"
+    draws_noise = True  # in the compiled loop (see fdd_envs.core.rng)
 
     def __init__(self, params: AMBParams, backend: str = "numba", terminate_on_touchdown: bool = True):
         self.params, self.dt = params, params.dt
@@ -110,7 +112,7 @@ class AMB(Plant):
     def initial_state(self, batch: int) -> np.ndarray:
         return phys.initial_state(self.params, batch)
 
-    def simulate(self, state, exo, modes, values, noise):
+    def simulate(self, state, exo, modes, values, noise: NormalStreams):
         state, measured = self._simulate(state, exo[..., 0], modes, values, noise, self._kernel)
         failed = (state[:, phys.TOUCHDOWN] >= 0) & self.terminate_on_touchdown
         return state, measured, failed

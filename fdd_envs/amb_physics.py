@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fdd_envs.core.rng import NormalStreams, normal, normals_numpy
+
 try:  # numba is a dependency; the numpy backend keeps the env usable where it cannot install
     import numba
     from numba.extending import register_jitable  # plain Python when called from Python
@@ -31,6 +33,7 @@ N_STATE = 13
 SIGNALS = ("x_m", "u1", "u2", "i1", "i2", "v1", "v2", "r")
 # Components and the order of their fault modes (mode index = position + 1).
 SENSOR, PA1, PA2, ACT1, ACT2 = range(5)
+N_COMPONENTS = 5
 MALFUNCTION, BIAS, GAIN = 1, 2, 3  # sensor modes
 FAILURE = 1  # pa modes: failure, bias (2), gain (3)
 OPEN, SHORT = 1, 2  # actuator modes
@@ -208,46 +211,44 @@ def _coil(psi, L, R, g, i_ref, kc, vmax, w_i, w_v, dt, inv_dt):
 
 
 @register_jitable(inline="always")  # inlined in numba IR: 1.3x faster than a call per sample
-def plant_sample(s, m, val, w, r, y, j, P: np.ndarray) -> None:
-    """Advance sample ``j`` in place: state ``s``, measurements into ``y[j]``.
+def plant_sample(s, f, w, r, P: np.ndarray):
+    """One plant sample: returns the next state and the measured signals, both tuples.
 
-    ``s[k]``: state variable k; ``m[j, c]``/``val[j, c]``: mode and magnitude of component c,
-    ``w[j, k]``: noise of signal k (already scaled), ``r[j]``: reference, ``y[j, k]``: signal
-    k. Each item is a scalar (one copy, compiled) or a batch array (numpy): indexing never
-    makes per-sample views, which cost the compiled loop a reference count each. Measured
-    ``x_m`` is the sensor at the step's start, the controller's input; ``u``, ``v`` hold over
-    the step; ``i`` is at its end.
+    ``s``: the ``N_STATE`` state variables; ``f``: mode and magnitude of each component in turn
+    ``(m_sensor, f_sensor, m_pa1, f_pa1, ...)``; ``w``: the noise of each signal (scaled);
+    ``r``: the reference. Each item is a scalar (one copy, compiled: the state stays in
+    registers, 1.5x faster than an array in memory, measured) or a batch array (numpy).
+    Measured ``x_m`` is the sensor at the step's start, the controller's input; ``u``, ``v``
+    hold over the step; ``i`` is at its end.
     """
-    x, vel = s[X], s[V]
+    x, vel, i1, i2, integ0, dfilt, xm_prev, u_applied, u_pending, phase, sample, lifted, touchdown = s
     # Faults: one mode per component at a time, so each parameter reads its own mode.
-    ms, mp1, mp2, ma1, ma2 = m[j, SENSOR], m[j, PA1], m[j, PA2], m[j, ACT1], m[j, ACT2]
-    x_m = (1.0 - (ms == MALFUNCTION) * val[j, SENSOR]) * (1.0 + (ms == GAIN) * (val[j, SENSOR] - 1.0)) * x
-    x_m = x_m + (ms == BIAS) * val[j, SENSOR] + w[j, 0]
+    ms, fs, mp1, fp1, mp2, fp2, ma1, fa1, ma2, fa2 = f
+    x_m = (1.0 - (ms == MALFUNCTION) * fs) * (1.0 + (ms == GAIN) * (fs - 1.0)) * x
+    x_m = x_m + (ms == BIAS) * fs + w[0]
 
     # Controller: every ctrl_every steps it applies the output computed one sample before
     # and computes the next from this measurement (one controller sample of delay).
-    tick = s[PHASE] == 0.0
-    s[PHASE] = s[PHASE] + 1.0 - (s[PHASE] + 1.0 >= P[P_CTRL_EVERY]) * P[P_CTRL_EVERY]
-    u_app = s[U_APPLIED] + tick * (s[U_PENDING] - s[U_APPLIED])
-    e = r[j] - x_m
-    d_new = P[P_D_POLE] * s[DFILT] - (1.0 - P[P_D_POLE]) * P[P_KD_TC] * (x_m - s[XM_PREV])
-    integ = s[INTEG] + P[P_KI_TC] * e
+    tick = phase == 0.0
+    phase = phase + 1.0 - (phase + 1.0 >= P[P_CTRL_EVERY]) * P[P_CTRL_EVERY]
+    u_app = u_applied + tick * (u_pending - u_applied)
+    e = r - x_m
+    d_new = P[P_D_POLE] * dfilt - (1.0 - P[P_D_POLE]) * P[P_KD_TC] * (x_m - xm_prev)
+    integ = integ0 + P[P_KI_TC] * e
     u_raw = P[P_KP] * e + integ + d_new
     u_new = _clip(u_raw, -P[P_U_MAX], P[P_U_MAX])
     windup = (u_raw != u_new) & (e * u_raw > 0.0)  # anti-windup: hold the integral at the rail
     integ = _clip(integ - windup * P[P_KI_TC] * e, -P[P_U_MAX], P[P_U_MAX])
-    s[INTEG] = s[INTEG] + tick * (integ - s[INTEG])
-    s[DFILT] = s[DFILT] + tick * (d_new - s[DFILT])
-    s[XM_PREV] = s[XM_PREV] + tick * (x_m - s[XM_PREV])
-    s[U_PENDING] = s[U_PENDING] + tick * (u_new - s[U_PENDING])
-    s[U_APPLIED] = u_app
-    u1 = P[P_U0] + u_app + w[j, 1]  # the amplifiers receive (and we measure) the noisy command
-    u2 = P[P_U0] - u_app + w[j, 2]
+    integ = integ0 + tick * (integ - integ0)
+    dfilt = dfilt + tick * (d_new - dfilt)
+    xm_prev = xm_prev + tick * (x_m - xm_prev)
+    u_pending = u_pending + tick * (u_new - u_pending)
+    u1 = P[P_U0] + u_app + w[1]  # the amplifiers receive (and we measure) the noisy command
+    u2 = P[P_U0] - u_app + w[2]
 
     # Rotor: magnets pull up (coil 1, gap s0 - x) and down (coil 2), gravity, backup bearing.
-    i1, i2 = s[I1], s[I2]
-    n1 = 1.0 - (ma1 == SHORT) * val[j, ACT1]  # a short of a fraction f of the turns leaves 1 - f
-    n2 = 1.0 - (ma2 == SHORT) * val[j, ACT2]
+    n1 = 1.0 - (ma1 == SHORT) * fa1  # a short of a fraction f of the turns leaves 1 - f
+    n2 = 1.0 - (ma2 == SHORT) * fa2
     ks1, ks2 = n1 * n1, n2 * n2  # k_m and L go with the turns squared, R with the turns
     g_min = 0.05 * P[P_GAP]  # no real state comes near; keeps any input finite
     ig1, ig2 = 1.0 / np.maximum(P[P_GAP] - x, g_min), 1.0 / np.maximum(P[P_GAP] + x, g_min)
@@ -257,18 +258,13 @@ def plant_sample(s, m, val, w, r, y, j, P: np.ndarray) -> None:
     force = P[P_K_M] * (ks1 * i1 * i1 * ig1 * ig1 - ks2 * i2 * i2 * ig2 * ig2) + f_bb
     vel = vel + P[P_DT] * (force * P[P_INV_MASS] - P[P_GRAVITY])
     x_new = x + P[P_DT] * vel
-    s[V], s[X] = vel, x_new
 
     # Coils on their amplifiers.
-    ref1 = _clip(
-        P[P_K_PA] * (1.0 + (mp1 == GAIN) * (val[j, PA1] - 1.0)) * u1 + (mp1 == BIAS) * val[j, PA1], 0.0, P[P_I_SAT]
-    )
-    ref2 = _clip(
-        P[P_K_PA] * (1.0 + (mp2 == GAIN) * (val[j, PA2] - 1.0)) * u2 + (mp2 == BIAS) * val[j, PA2], 0.0, P[P_I_SAT]
-    )
-    out1, out2 = 1.0 - (mp1 == FAILURE) * val[j, PA1], 1.0 - (mp2 == FAILURE) * val[j, PA2]
+    ref1 = _clip(P[P_K_PA] * (1.0 + (mp1 == GAIN) * (fp1 - 1.0)) * u1 + (mp1 == BIAS) * fp1, 0.0, P[P_I_SAT])
+    ref2 = _clip(P[P_K_PA] * (1.0 + (mp2 == GAIN) * (fp2 - 1.0)) * u2 + (mp2 == BIAS) * fp2, 0.0, P[P_I_SAT])
+    out1, out2 = 1.0 - (mp1 == FAILURE) * fp1, 1.0 - (mp2 == FAILURE) * fp2
     R1, R2 = P[P_RESISTANCE] * n1, P[P_RESISTANCE] * n2
-    c1, c2 = 1.0 - (ma1 == OPEN) * val[j, ACT1], 1.0 - (ma2 == OPEN) * val[j, ACT2]
+    c1, c2 = 1.0 - (ma1 == OPEN) * fa1, 1.0 - (ma2 == OPEN) * fa2
     # L before and after the rotor's move, both with this sample's faults: a fault's onset
     # keeps the current continuous (the shorted turns' own currents are not modelled).
     L1_old, L2_old = ks1 * P[P_L_COEF] * ig1, ks2 * P[P_L_COEF] * ig2
@@ -276,53 +272,125 @@ def plant_sample(s, m, val, w, r, y, j, P: np.ndarray) -> None:
     L2 = ks2 * P[P_L_COEF] / np.maximum(P[P_GAP] + x_new, g_min)
     dt, inv_dt, kc, vb = P[P_DT], P[P_INV_DT], P[P_K_C], P[P_V_BUS]
     # The output-voltage noise comes from the output stage (a failed one drives none of it).
-    i1, v1 = _coil(L1_old * i1, L1, R1, c1, ref1, out1 * kc, out1 * vb, w[j, 3], out1 * w[j, 5], dt, inv_dt)
-    i2, v2 = _coil(L2_old * i2, L2, R2, c2, ref2, out2 * kc, out2 * vb, w[j, 4], out2 * w[j, 6], dt, inv_dt)
-    s[I1], s[I2] = i1, i2
+    i1, v1 = _coil(L1_old * i1, L1, R1, c1, ref1, out1 * kc, out1 * vb, w[3], out1 * w[5], dt, inv_dt)
+    i2, v2 = _coil(L2_old * i2, L2, R2, c2, ref2, out2 * kc, out2 * vb, w[4], out2 * w[6], dt, inv_dt)
 
     # Lift-off, then the first touchdown on either backup bearing after it.
     contact = (pen_lo > 0.0) | (pen_hi > 0.0)
-    first = (s[LIFTED] > 0.0) & contact & (s[TOUCHDOWN] < 0.0)
-    s[TOUCHDOWN] = s[TOUCHDOWN] + first * (s[SAMPLE] - s[TOUCHDOWN])
-    s[LIFTED] = np.maximum(s[LIFTED], 1.0 * (x > -P[P_CLEARANCE] + P[P_LIFT_MARGIN]))
-    s[SAMPLE] = s[SAMPLE] + 1.0
+    first = (lifted > 0.0) & contact & (touchdown < 0.0)
+    touchdown = touchdown + first * (sample - touchdown)
+    lifted = np.maximum(lifted, 1.0 * (x > -P[P_CLEARANCE] + P[P_LIFT_MARGIN]))
+    state = (x_new, vel, i1, i2, integ, dfilt, xm_prev, u_app, u_pending, phase, sample + 1.0, lifted, touchdown)
+    # The current and voltage sensors add their noise to what the loop saw; r: measurement only.
+    return state, (x_m, u1, u2, i1 + w[3], i2 + w[4], v1 + w[5], v2 + w[6], r + w[7])
 
-    y[j, 0], y[j, 1], y[j, 2], y[j, 3], y[j, 4] = x_m, u1, u2, i1 + w[j, 3], i2 + w[j, 4]
-    y[j, 5], y[j, 6], y[j, 7] = v1 + w[j, 5], v2 + w[j, 6], r[j] + w[j, 7]  # the voltage sensor: full noise
 
-
-def simulate_numpy(state, r, modes, values, noise, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def simulate_numpy(state, r, modes, values, noise: NormalStreams, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A block of samples, the batch vectorised in numpy (the reference backend)."""
     batch, n = r.shape
-    s = np.ascontiguousarray(state.T)
+    w = normals_numpy(noise.counters, noise.sigma, n)
+    s = tuple(np.ascontiguousarray(state.T))
     out = np.empty((batch, n, len(SIGNALS)))
-    m, v, w, y = (a.transpose(1, 2, 0) for a in (modes, values, noise, out))  # y: a view, fills out
     for j in range(n):
-        plant_sample(s, m, v, w, r.T, y, j, P)
-    return s.T.copy(), out
+        f = tuple(a for c in range(N_COMPONENTS) for a in (modes[:, j, c], values[:, j, c]))
+        s, y = plant_sample(s, f, tuple(w[:, j].T), r[:, j], P)
+        out[:, j] = np.stack(y, axis=1)
+    return np.stack(s, axis=1), out
 
+
+# Fast-math without the approximate functions and reassociation, so rounding stays close to
+# numpy's: nnan/ninf let min/max compile to single instructions (1.2x, measured).
+_FASTMATH = {"nnan", "ninf", "nsz", "arcp", "contract"}
+_HEALTHY = (0, 0.0, 0, 0.0, 0, 0.0, 0, 0.0, 0, 0.0)
 
 if numba is not None:
+
+    @register_jitable
+    def _draw(c, sigma):
+        """Scaled noise and the advanced counter; a noise-free signal's stream holds."""
+        if sigma > 0.0:
+            x, c = normal(c)
+            return sigma * x, c
+        return 0.0, c
+
+    @register_jitable(inline="always")
+    def _noise(c, sg):
+        """One sample's noise of the 8 signals from their counters ``c`` (tuples: registers)."""
+        w0, c0 = _draw(c[0], sg[0])
+        w1, c1 = _draw(c[1], sg[1])
+        w2, c2 = _draw(c[2], sg[2])
+        w3, c3 = _draw(c[3], sg[3])
+        w4, c4 = _draw(c[4], sg[4])
+        w5, c5 = _draw(c[5], sg[5])
+        w6, c6 = _draw(c[6], sg[6])
+        w7, c7 = _draw(c[7], sg[7])
+        return (w0, w1, w2, w3, w4, w5, w6, w7), (c0, c1, c2, c3, c4, c5, c6, c7)
+
+    @register_jitable(inline="always")
+    def _row8(a):
+        return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7])
+
     # error_model="numpy": no ZeroDivisionError check per division (2.6x faster, measured).
-    @numba.njit(cache=True, error_model="numpy")
-    def _simulate_jit(state, r, modes, values, noise, P):  # pragma: no cover (compiled)
+    # The noise is drawn in the sample loop with the counters in registers: the draws overlap
+    # the plant's latency-bound chain (1.5e7 samples/s at 1024 copies; 8.9e6 drawing them
+    # apart into a buffer first, 4.9e6 with the counters in memory; measured).
+    @numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
+    def _simulate_jit(state, r, modes, values, faulty, ctr, sigma, P):  # pragma: no cover (compiled)
         batch, n = r.shape
-        out = np.empty((batch, n, noise.shape[2]))
-        s = state.copy()
+        out = np.empty((batch, n, 8))
+        end = np.empty_like(state)
+        sg = _row8(sigma)
         for b in range(batch):
-            sb, mb, vb, wb, rb, ob = s[b], modes[b], values[b], noise[b], r[b], out[b]
-            for j in range(n):
-                plant_sample(sb, mb, vb, wb, rb, ob, j, P)
-        return s, out
+            sb, ob, c = state[b], out[b], _row8(ctr[b])
+            s = (sb[0], sb[1], sb[2], sb[3], sb[4], sb[5], sb[6], sb[7], sb[8], sb[9], sb[10], sb[11], sb[12])
+            if faulty[b]:
+                mb, vb = modes[b], values[b]
+                for j in range(n):
+                    w, c = _noise(c, sg)
+                    f = (
+                        mb[j, 0],
+                        vb[j, 0],
+                        mb[j, 1],
+                        vb[j, 1],
+                        mb[j, 2],
+                        vb[j, 2],
+                        mb[j, 3],
+                        vb[j, 3],
+                        mb[j, 4],
+                        vb[j, 4],
+                    )
+                    s, y = plant_sample(s, f, w, r[b, j], P)
+                    ob[j, 0], ob[j, 1], ob[j, 2], ob[j, 3], ob[j, 4], ob[j, 5], ob[j, 6], ob[j, 7] = y
+            else:  # no fault in this block: the fault terms fold away
+                for j in range(n):
+                    w, c = _noise(c, sg)
+                    s, y = plant_sample(s, _HEALTHY, w, r[b, j], P)
+                    ob[j, 0], ob[j, 1], ob[j, 2], ob[j, 3], ob[j, 4], ob[j, 5], ob[j, 6], ob[j, 7] = y
+            for k in range(8):
+                ctr[b, k] = c[k]
+            for k in range(N_STATE):
+                end[b, k] = s[k]
+        return end, out
 
 
-def simulate_numba(state, r, modes, values, noise, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A block of samples, each copy stepped in a compiled loop (the fast backend)."""
+def simulate_numba(state, r, modes, values, noise: NormalStreams, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A block of samples, each copy stepped in a compiled loop (the fast backend).
+
+    Copies with a healthy block skip reading ``modes``/``values``; noise is drawn in the loop.
+    """
     if numba is None:  # pragma: no cover
         raise ValueError("backend 'numba' needs numba installed (pip install numba); or use backend='numpy'")
+    faulty = modes.any(axis=(1, 2))
     c = np.ascontiguousarray
     return _simulate_jit(
-        c(state, np.float64), c(r, np.float64), c(modes, np.int64), c(values, np.float64), c(noise, np.float64), P
+        c(state, np.float64),
+        c(r, np.float64),
+        c(modes, np.int64),
+        c(values, np.float64),
+        faulty,
+        noise.counters,
+        noise.sigma,
+        P,
     )
 
 

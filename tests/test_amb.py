@@ -42,11 +42,8 @@ def one_step(x: float, i1: float, i2: float) -> float:
     s = phys.initial_state(P, 1)[0]
     s[phys.X], s[phys.V], s[phys.I1], s[phys.I2] = x, 0.0, i1, i2
     s[phys.PHASE] = 1.0  # not a controller tick
-    y = np.zeros((1, len(phys.SIGNALS)))
-    phys.plant_sample(
-        s, np.zeros((1, 5), np.int64), np.zeros((1, 5)), np.zeros((1, 8)), np.zeros(1), y, 0, phys.kernel(P)
-    )
-    return s[phys.V] / P.dt
+    state, _ = phys.plant_sample(tuple(s), (0, 0.0) * 5, (0.0,) * 8, 0.0, phys.kernel(P))
+    return state[phys.V] / P.dt
 
 
 def test_linearised_model_matches_design_values():

@@ -13,6 +13,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from fdd_envs.core.faults import RANDOM_FAULTS_DEFAULTS
+from fdd_envs.core.rng import NormalStreams
 from fdd_envs.core.schema import Component, Signal
 
 #: Keys every sampled-plant env understands; a plant's default config overrides the values.
@@ -44,6 +45,9 @@ class Plant(ABC):
     dt: float  # seconds per sample
     components: tuple[Component, ...]
     signals: tuple[Signal, ...]
+    #: True: ``simulate`` gets the copies' :class:`~fdd_envs.core.rng.NormalStreams` as
+    #: ``noise`` and draws each signal's noise itself (in a compiled loop), advancing them.
+    draws_noise: ClassVar[bool] = False
 
     @classmethod
     @abstractmethod
@@ -70,7 +74,7 @@ class Plant(ABC):
         exo: np.ndarray,
         modes: np.ndarray,
         values: np.ndarray,
-        noise: np.ndarray,
+        noise: np.ndarray | NormalStreams,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Advance a block of samples.
 
@@ -81,6 +85,7 @@ class Plant(ABC):
             values: ``(batch, n, n_components)`` effective fault magnitude.
             noise: ``(batch, n, n_signals)`` noise already scaled by each signal's sigma;
                 the plant adds it where the signal's noise enters (measurement or process).
+                With ``draws_noise``: the copies' noise streams instead.
 
         Returns:
             The state after the block, the measured signals ``(batch, n, n_signals)``, and

@@ -23,6 +23,7 @@ from fdd_envs.core.faults import FaultSpec, FaultTable, check_random_faults, dra
 from fdd_envs.core.noise import NoiseBank, signal_sigmas
 from fdd_envs.core.plant import Plant
 from fdd_envs.core.reward import label_reward
+from fdd_envs.core.rng import NormalStreams
 from fdd_envs.core.schema import PlantSchema
 
 Scenario = tuple[FaultSpec, ...]
@@ -86,7 +87,11 @@ class Simulation:
         self.failed = np.zeros(batch, bool)
         self.exo: np.ndarray | None = None  # (batch, T, n_exo), allocated at the first start
         self.scenarios: list[Scenario] = [()] * batch
-        self.noise = NoiseBank(batch, S, schema.decision_interval)
+        self.noise: NoiseBank | NormalStreams = (
+            NormalStreams.empty(batch, self.sigma)
+            if plant.draws_noise
+            else NoiseBank(batch, S, schema.decision_interval)
+        )
         self.table = FaultTable.build(self.scenarios, schema)
 
     def resolve(self, faults: Any) -> Scenario:
@@ -174,9 +179,11 @@ class Simulation:
         sel = self._select(idx)
         t0 = self.t[sel].copy()
         modes, values, in_effect = self._table_rows(idx).state(t0, K, C)
-        noise = self.noise.take(sel, self.sigma)
+        noise = self.noise.select(sel) if isinstance(self.noise, NormalStreams) else self.noise.take(sel, self.sigma)
         exo = self.exo[idx[:, None], t0[:, None] + np.arange(K)[None, :]]
         state, measured, failed = self.plant.simulate(self.state[sel], exo, modes, values, noise)
+        if isinstance(noise, NormalStreams):
+            self.noise.counters[sel] = noise.counters
         self.state[sel] = state
         self.failed[sel] |= failed
         self.t[sel] = t0 + K
