@@ -245,7 +245,8 @@ class AMBEnv(FaultEnv):
 
     def _info(self, modes: np.ndarray, in_effect: np.ndarray) -> dict[str, Any]:
         info = super()._info(modes, in_effect)
-        info.update({k: v[0].item() for k, v in touchdown_info(self._sim.state[:1]).items()})
+        s = self._sim.state[0]
+        info["lifted"], info["touchdown"] = bool(s[phys.LIFTED] > 0), int(s[phys.TOUCHDOWN])
         return info
 
     def render(self) -> np.ndarray | None:

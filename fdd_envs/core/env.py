@@ -124,7 +124,7 @@ class FaultEnv(PlantEnvSetup, gym.Env[np.ndarray, np.ndarray]):
         info = self._info(result.modes[0], result.in_effect[0])
         info["labelled"] = result.labelled[0]
         info["reward_components"] = result.reward_components[0]
-        reward = float(result.reward_components[0].mean())
+        reward = float(result.reward_components[0].sum()) / len(self.schema.components)
         return self._sim.observation(_ONE)[0], reward, terminated, truncated, info
 
     def _info(self, modes: np.ndarray, in_effect: np.ndarray) -> dict[str, Any]:

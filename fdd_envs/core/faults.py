@@ -192,6 +192,8 @@ class FaultTable:
         batch = len(t0)
         modes = np.zeros((batch, n, n_components), np.int64)
         values = np.zeros((batch, n, n_components))
+        if not self.mode.any():  # fault-free episodes: the cheapest exit
+            return modes, values, np.zeros(self.mode.shape, bool)
         near = (self.mode > 0) & (self.onset < (t0 + n)[:, None]) & (self.end > t0[:, None])  # (batch, slots)
         rows = np.flatnonzero(near.any(axis=1))
         if len(rows) == 0:  # most blocks: no fault anywhere near

@@ -22,7 +22,7 @@ from fdd_envs.core.config import check_float, check_int, merge_config
 from fdd_envs.core.faults import FaultSpec, FaultTable, check_random_faults, draw_scenario, resolve_scenario
 from fdd_envs.core.noise import NoiseBank, signal_sigmas
 from fdd_envs.core.plant import Plant
-from fdd_envs.core.reward import label_reward
+from fdd_envs.core.reward import healthy_reward, label_reward
 from fdd_envs.core.rng import NormalStreams
 from fdd_envs.core.schema import PlantSchema
 
@@ -153,16 +153,26 @@ class Simulation:
                 _, modes[go], in_effect[go] = self._advance(idx[go])
         else:
             _, modes, in_effect = self._advance(idx)
-        held = np.concatenate([last, modes[:, : K - 1]], axis=1)
         if first.min() >= warmup and first.max() + K <= T:
             scored = None
         else:
             sample = first[:, None] + np.arange(K)[None, :]
             scored = (sample >= warmup) & (sample < T)
-        reward = label_reward(labels, held, scored, self.config["reward"], K)
+        # The labels cover the last sample seen and the first K - 1 of the new window; a copy
+        # with neither a fault there nor one in effect is scored without the (b, K, C) pass.
+        sick = np.flatnonzero(last[:, 0].any(axis=1) | in_effect.any(axis=1))
+        n_scored = np.full(len(first), K) if scored is None else scored.sum(axis=1)
+        reward = healthy_reward(labels, n_scored, self.config["reward"], K)
+        if len(sick):
+            held = np.concatenate([last[sick], modes[sick, : K - 1]], axis=1)
+            reward[sick] = label_reward(
+                labels[sick], held, None if scored is None else scored[sick], self.config["reward"], K
+            )
+        labelled = np.empty((len(first), 2), np.int64)
+        labelled[:, 0], labelled[:, 1] = first, np.minimum(first + K, T)
         return StepResult(
             reward_components=reward,
-            labelled=np.stack([first, np.minimum(first + K, T)], axis=1),
+            labelled=labelled,
             truncated=at_end,
             terminated=self.failed[sel] & ~at_end,
             modes=modes,
@@ -180,7 +190,11 @@ class Simulation:
         t0 = self.t[sel].copy()
         modes, values, in_effect = self._table_rows(idx).state(t0, K, C)
         noise = self.noise.select(sel) if isinstance(self.noise, NormalStreams) else self.noise.take(sel, self.sigma)
-        exo = self.exo[idx[:, None], t0[:, None] + np.arange(K)[None, :]]
+        start = int(t0[0])
+        if (t0 == start).all():  # copies in step (always for one copy): a slice, no gather
+            exo = self.exo[sel, start : start + K]
+        else:
+            exo = self.exo[idx[:, None], t0[:, None] + np.arange(K)[None, :]]
         state, measured, failed = self.plant.simulate(self.state[sel], exo, modes, values, noise)
         if isinstance(noise, NormalStreams):
             self.noise.counters[sel] = noise.counters
