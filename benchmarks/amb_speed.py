@@ -1,8 +1,9 @@
 """``fdd-bench amb-speed``: simulated samples per second of AMB-v0 on one core.
 
 Times, side by side in one run, the plant physics alone (``AMB.simulate`` on blocks of one
-decision interval, compiled numba loop and plain numpy) and the whole env step (physics plus
-the core's faults, noise, windows and reward) for the single env and the vector env at 1, 64
+decision interval with the noise it draws in its loop, compiled numba loop and plain numpy;
+and numba without noise, the noise's cost) and the whole env step (physics plus the core's
+faults, windows and reward) for the single env and the vector env at 1, 64
 and 1024 copies; prints samples/s and the real-time factor (a real AMB runs at 100 kHz), each
 the median of ``--repeats`` runs. Also the first-call cost of the compiled loop, cold (empty
 numba cache) and cached, each in a fresh interpreter.
@@ -130,6 +131,7 @@ def measure(repeats: int, samples: int) -> list[dict]:
 
     for b in BATCHES:
         add("physics numba", b, physics(b, "numba", samples))
+    add("physics numba, no noise", BATCHES[-1], physics(BATCHES[-1], "numba", samples, noisy=False))
     for b in BATCHES:  # the plain-numpy reference is ~10^3 slower at one copy: fewer samples
         add("physics numpy", b, physics(b, "numpy", max(b * 100, samples // 200 * (1 if b == 1 else 10))))
     add("single env", 1, single_env(samples // 4))

@@ -189,7 +189,8 @@ class AMBEnv(FaultEnv):
     | 5, 6 | v1, v2 | V | 100 | amplifier | the coil voltage (times a failed stage's remaining share) and its sensor |
     | 7 | r | m | 2.5e-4 | reference | the measurement only |
 
-    ``sigma = full_scale * 10**(-snr_db/20)`` per group. ``x_m`` is sampled at the start of a
+    ``sigma = full_scale * 10**(-snr_db/20)`` per group; each signal of each copy has its own
+    noise stream (:mod:`fdd_envs.core.rng`), seeded from ``np_random``. ``x_m`` is sampled at the start of a
     plant step, ``i`` at its end, ``u`` and ``v`` hold over it.
 
     ## Action Space
@@ -237,7 +238,8 @@ class AMBEnv(FaultEnv):
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version. (Noise since drawn in the compiled loop from per-signal counter
+      streams: a seed's noise samples differ from earlier builds.)
     """
 
     plant_cls = AMB

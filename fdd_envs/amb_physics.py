@@ -3,7 +3,9 @@
 One plant step (:func:`plant_sample`) is written with elementwise operations only, so the very
 same function runs on scalars inside the compiled loop (numba, one copy at a time) and on
 arrays of a whole batch in plain numpy: the two backends cannot drift apart, and the numpy one
-is the reference the compiled one is tested and timed against.
+is the reference the compiled one is tested and timed against. Both draw the noise from the
+copies' streams of :mod:`fdd_envs.core.rng` (the compiled loop sample by sample, numpy a block
+ahead), so they agree with the noise on too.
 """
 
 from __future__ import annotations

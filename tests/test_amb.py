@@ -225,6 +225,19 @@ def test_same_seed_same_episode():
     assert not np.array_equal(a, run(seed=4, snr_db=55.0)[0])
 
 
+def test_noise_does_not_depend_on_the_scenario_or_the_decision_interval():
+    """The fault-free twin: the reference's noise is measurement only, so its column is the
+    same noise whatever the fault (and everything is equal before the onset), at any K."""
+    kw = {"episode_length": 3000, "warmup": 1000, "snr_db": 60.0}
+    healthy, *_ = run([], seed=5, **kw)
+    faulty, *_ = run([FaultSpec("pa1", "failure", onset=1500)], seed=5, terminate_on_touchdown=False, **kw)
+    cut, *_ = run([], seed=5, decision_interval=50, **kw)
+    np.testing.assert_array_equal(healthy[:, -1], faulty[:, -1])
+    np.testing.assert_array_equal(healthy[:1500], faulty[:1500])
+    assert not np.array_equal(healthy[1500:], faulty[1500:])
+    np.testing.assert_array_equal(healthy, cut)
+
+
 def test_noise_sigma_per_group_matches_snr(healthy):
     w = slice(8000, 15000)
     for group, k, full_scale in (("amplifier", U1, P.i_sat / P.k_pa), ("reference", -1, P.clearance)):

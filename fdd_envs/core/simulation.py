@@ -213,4 +213,4 @@ class Simulation:
         return FaultTable(**{k: v[idx] for k, v in vars(self.table).items()})
 
     def observation(self, idx: np.ndarray) -> np.ndarray:
-        return self.buffer[idx].astype(np.float32)
+        return self.buffer[self._select(idx)].astype(np.float32)  # a slice: one pass, not two

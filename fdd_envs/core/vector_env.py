@@ -66,17 +66,31 @@ class FaultVectorEnv(PlantEnvSetup, VectorEnv):
         if not self._rngs:
             raise RuntimeError("call reset() before step()")
         labels = check_labels(actions, self.schema, self.num_envs)
+        running, restart = self._all[~self._done], self._all[self._done]
+        if not len(restart):  # every copy running: the step's own arrays, no copies
+            r: StepResult = self._sim.step(self._all, labels)
+            reward_components, labelled, modes, in_effect = r.reward_components, r.labelled, r.modes, r.in_effect
+            terminated, truncated = r.terminated, r.truncated
+        else:
+            reward_components, labelled, terminated, truncated, modes, in_effect = self._step_some(
+                running, restart, labels
+            )
+        self._done = terminated | truncated
+        infos = self._infos(self._all, modes, in_effect)
+        infos["labelled"], infos["reward_components"] = labelled, reward_components
+        rewards = reward_components.mean(axis=1)
+        return self._sim.observation(self._all), rewards, terminated, truncated, infos
+
+    def _step_some(self, running: np.ndarray, restart: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Restart the copies ``restart`` (NEXT_STEP autoreset), step ``running``; the step's arrays."""
         B, C = self.num_envs, len(self.schema.components)
         reward_components = np.zeros((B, C))
         labelled = np.zeros((B, 2), np.int64)
         terminated, truncated = np.zeros(B, bool), np.zeros(B, bool)
         modes = np.zeros((B, self.schema.decision_interval, C), np.int64)
-        in_effect = np.zeros((B, self._sim.table.mode.shape[1]), bool)
-        running, restart = self._all[~self._done], self._all[self._done]
-        if len(restart):
-            rmodes, reff = self._sim.start(restart, [self._rngs[i] for i in restart], [None] * len(restart))
-            in_effect = np.zeros((B, self._sim.table.mode.shape[1]), bool)  # the table may have grown
-            modes[restart], in_effect[restart] = rmodes, reff
+        rmodes, reff = self._sim.start(restart, [self._rngs[i] for i in restart], [None] * len(restart))
+        in_effect = np.zeros((B, self._sim.table.mode.shape[1]), bool)  # the table may have grown
+        modes[restart], in_effect[restart] = rmodes, reff
         if len(running):
             result: StepResult = self._sim.step(running, labels[running])
             reward_components[running] = result.reward_components
@@ -84,11 +98,7 @@ class FaultVectorEnv(PlantEnvSetup, VectorEnv):
             terminated[running], truncated[running] = result.terminated, result.truncated
             modes[running] = result.modes
             in_effect[running, : result.in_effect.shape[1]] = result.in_effect
-        self._done = terminated | truncated
-        infos = self._infos(self._all, modes, in_effect)
-        infos["labelled"], infos["reward_components"] = labelled, reward_components
-        rewards = reward_components.mean(axis=1)
-        return self._sim.observation(self._all), rewards, terminated, truncated, infos
+        return reward_components, labelled, terminated, truncated, modes, in_effect
 
     def _per_copy_faults(self, faults: Any) -> list[Any]:
         if faults is None:
@@ -106,10 +116,12 @@ class FaultVectorEnv(PlantEnvSetup, VectorEnv):
 
     def _infos(self, idx: np.ndarray, modes: np.ndarray, in_effect: np.ndarray) -> dict[str, Any]:
         scenarios = np.empty(len(idx), dtype=object)
-        active = np.empty(len(idx), dtype=object)
         for k, i in enumerate(idx):
-            scenario: tuple[FaultSpec, ...] = self._sim.scenarios[i]
-            scenarios[k] = scenario
+            scenarios[k] = self._sim.scenarios[i]
+        active = np.empty(len(idx), dtype=object)
+        active.fill(())
+        for k in np.flatnonzero(in_effect.any(axis=1)):  # most copies have no fault on
+            scenario: tuple[FaultSpec, ...] = scenarios[k]
             active[k] = tuple(s for s, on in zip(scenario, in_effect[k], strict=False) if on)
         return {
             "t": self._sim.t[idx] - self.schema.decision_interval,
