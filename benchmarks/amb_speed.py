@@ -26,6 +26,7 @@ import numpy as np
 
 import fdd_envs  # noqa: F401
 from fdd_envs.amb import AMB
+from fdd_envs.amb_physics import SIGNALS
 from fdd_envs.core.rng import NormalStreams
 
 AMB_ID = "fdd_envs/AMB-v0"
@@ -87,7 +88,7 @@ def single_env(samples: int, K: int = 100) -> Callable[[], int]:
 
 
 def _no_physics(state, r, modes, values, noise, P):
-    return state, np.zeros(noise.shape)
+    return state, np.zeros((*r.shape, len(SIGNALS)))
 
 
 def vector_env(batch: int, samples: int, K: int = 100, physics: bool = True) -> Callable[[], int]:
