@@ -5,7 +5,15 @@ import numpy as np
 import pytest
 
 from fdd_envs import FaultSpec
-from fdd_envs.core.faults import FaultTable, draw_scenario, parse_fault_list, resolve_scenario
+from fdd_envs.core import faults as fault_table
+from fdd_envs.core.faults import (
+    RANDOM_FAULTS_DEFAULTS,
+    FaultTable,
+    check_random_faults,
+    draw_scenario,
+    parse_fault_list,
+    resolve_scenario,
+)
 
 from conftest import SERIES
 
@@ -96,6 +104,24 @@ def test_table_handles_batches_with_different_slots(schema):
     table = FaultTable.build([(), resolve(schema, [FaultSpec("tf1", "bias", onset=0)])], schema)
     modes, _, _ = table.state(np.array([0, 0]), 5, 2)
     assert (modes[0] == 0).all() and (modes[1, :, 0] == 1).all()
+
+
+def test_few_faults_slot_by_slot_equals_the_array_pass(schema, monkeypatch):
+    """The single env's path (a few faults, slot by slot) and the batch's give identical arrays."""
+    config = {"p_healthy": 0.2, "n_faults": (1, 2), "onset": (0, 900), "duration": (1, 300)}
+    config = {**config, "magnitude_scale": (0.5, 2.0), "profiles": ("abrupt", "incipient", "intermittent")}
+    config = check_random_faults({**RANDOM_FAULTS_DEFAULTS, **config}, schema)
+    rng = np.random.default_rng(0)
+    scenarios = [resolve(schema, draw_scenario(rng, schema, config, 200)) for _ in range(40)]
+    table = FaultTable.build(scenarios, schema)
+    for t0 in (np.zeros(40, np.int64), rng.integers(0, 1000, 40)):
+        for n in (1, 7, 100):
+            monkeypatch.setattr(fault_table, "_FEW_FAULTS", 10**6)
+            a = table.state(t0, n, 2)
+            monkeypatch.setattr(fault_table, "_FEW_FAULTS", 0)
+            b = table.state(t0, n, 2)
+            for x, y in zip(a, b, strict=True):
+                np.testing.assert_array_equal(x, y)
 
 
 def test_draw_scenario_deterministic_and_within_config(schema):

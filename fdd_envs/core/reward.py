@@ -49,8 +49,14 @@ def label_reward(
     return r.sum(axis=1) / interval
 
 
-def healthy_reward(labels: np.ndarray, n_scored: np.ndarray, weights: Mapping[str, float], interval: int) -> np.ndarray:
-    """:func:`label_reward` of decisions whose samples are all healthy: ``n_scored`` ``(batch,)``
-    of them scored. ``O(batch C)``, not ``O(batch n C)``: most steps have no fault."""
-    per_sample = (labels == 0) - weights["false_alarm"] * (labels != 0)
-    return per_sample * (n_scored[:, None] / interval)
+def healthy_reward(
+    labels: np.ndarray, n_scored: np.ndarray | int, weights: Mapping[str, float], interval: int
+) -> np.ndarray:
+    """:func:`label_reward` of decisions whose samples are all healthy, ``n_scored`` of them
+    scored (``(batch, 1)`` or one number). ``O(batch C)``, not ``O(batch n C)``: most steps
+    have no fault."""
+    r = (labels == 0).astype(np.float64)
+    if weights["false_alarm"]:
+        r -= weights["false_alarm"] * (labels != 0)
+    r *= n_scored / interval
+    return r

@@ -144,24 +144,26 @@ class Simulation:
         K, T, warmup = self.schema.decision_interval, self.schema.episode_length, self.schema.warmup
         sel = self._select(idx)
         first = self.t[sel] - 1
+        # One copy (the single env): Python ints, not reductions of a 1-element array.
+        lo, hi = (int(first[0]),) * 2 if len(first) == 1 else (int(first.min()), int(first.max()))
         last = self.window_modes[sel, -1:].copy()  # truth at the last sample seen, which the labels cover
         at_end = first + 1 >= T
-        if at_end.any():  # the final step of some copies: it re-shows their last window
+        if hi + 1 >= T:  # the final step of some copies: it re-shows their last window
             go = ~at_end
             modes, in_effect = self.window_modes[sel].copy(), np.zeros((len(first), self.table.mode.shape[1]), bool)
             if go.any():
                 _, modes[go], in_effect[go] = self._advance(idx[go])
         else:
             _, modes, in_effect = self._advance(idx)
-        if first.min() >= warmup and first.max() + K <= T:
-            scored = None
+        if lo >= warmup and hi + K <= T:
+            scored, n_scored = None, K
         else:
             sample = first[:, None] + np.arange(K)[None, :]
             scored = (sample >= warmup) & (sample < T)
+            n_scored = scored.sum(axis=1, keepdims=True)
         # The labels cover the last sample seen and the first K - 1 of the new window; a copy
         # with neither a fault there nor one in effect is scored without the (b, K, C) pass.
         sick = np.flatnonzero(last[:, 0].any(axis=1) | in_effect.any(axis=1))
-        n_scored = np.full(len(first), K) if scored is None else scored.sum(axis=1)
         reward = healthy_reward(labels, n_scored, self.config["reward"], K)
         if len(sick):
             held = np.concatenate([last[sick], modes[sick, : K - 1]], axis=1)
@@ -189,14 +191,16 @@ class Simulation:
         sel = self._select(idx)
         t0 = self.t[sel].copy()
         modes, values, in_effect = self._table_rows(idx).state(t0, K, C)
-        noise = self.noise.select(sel) if isinstance(self.noise, NormalStreams) else self.noise.take(sel, self.sigma)
+        own = isinstance(self.noise, NormalStreams)
+        gather = own and isinstance(sel, np.ndarray)  # a subset: the plant advances a copy of its streams
+        noise = (self.noise.select(sel) if gather else self.noise) if own else self.noise.take(sel, self.sigma)
         start = int(t0[0])
-        if (t0 == start).all():  # copies in step (always for one copy): a slice, no gather
+        if len(t0) == 1 or (t0 == start).all():  # copies in step: a slice, no gather
             exo = self.exo[sel, start : start + K]
         else:
             exo = self.exo[idx[:, None], t0[:, None] + np.arange(K)[None, :]]
         state, measured, failed = self.plant.simulate(self.state[sel], exo, modes, values, noise)
-        if isinstance(noise, NormalStreams):
+        if gather:
             self.noise.counters[sel] = noise.counters
         self.state[sel] = state
         self.failed[sel] |= failed
