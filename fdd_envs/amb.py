@@ -114,7 +114,7 @@ class AMB(Plant):
 
     def simulate(self, state, exo, modes, values, noise: NormalStreams):
         state, measured = self._simulate(state, exo[..., 0], modes, values, noise, self._kernel)
-        failed = (state[:, phys.TOUCHDOWN] >= 0) & self.terminate_on_touchdown
+        failed = state[:, phys.TOUCHDOWN] >= 0 if self.terminate_on_touchdown else np.zeros(len(state), bool)
         return state, measured, failed
 
 

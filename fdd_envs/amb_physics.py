@@ -337,7 +337,7 @@ if numba is not None:
     # the plant's latency-bound chain (1.5e7 samples/s at 1024 copies; 8.9e6 drawing them
     # apart into a buffer first, 4.9e6 with the counters in memory; measured).
     @numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
-    def _simulate_jit(state, r, modes, values, faulty, ctr, sigma, P):  # pragma: no cover (compiled)
+    def _simulate_jit(state, r, modes, values, ctr, sigma, P):  # pragma: no cover (compiled)
         batch, n = r.shape
         out = np.empty((batch, n, 8))
         end = np.empty_like(state)
@@ -345,8 +345,8 @@ if numba is not None:
         for b in range(batch):
             sb, ob, c = state[b], out[b], _row8(ctr[b])
             s = (sb[0], sb[1], sb[2], sb[3], sb[4], sb[5], sb[6], sb[7], sb[8], sb[9], sb[10], sb[11], sb[12])
-            if faulty[b]:
-                mb, vb = modes[b], values[b]
+            mb, vb = modes[b], values[b]
+            if mb.any():
                 for j in range(n):
                     w, c = _noise(c, sg)
                     f = (
@@ -378,22 +378,12 @@ if numba is not None:
 def simulate_numba(state, r, modes, values, noise: NormalStreams, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A block of samples, each copy stepped in a compiled loop (the fast backend).
 
-    Copies with a healthy block skip reading ``modes``/``values``; noise is drawn in the loop.
+    A copy with a healthy block runs a loop without the fault terms; noise is drawn in the loop.
     """
     if numba is None:  # pragma: no cover
         raise ValueError("backend 'numba' needs numba installed (pip install numba); or use backend='numpy'")
-    faulty = modes.any(axis=(1, 2))
-    c = np.ascontiguousarray
-    return _simulate_jit(
-        c(state, np.float64),
-        c(r, np.float64),
-        c(modes, np.int64),
-        c(values, np.float64),
-        faulty,
-        noise.counters,
-        noise.sigma,
-        P,
-    )
+    # Any layout works (numba compiles one loop per layout); no copies to contiguous arrays.
+    return _simulate_jit(state, r, modes, values, noise.counters, noise.sigma, P)
 
 
 BACKENDS = {"numba": simulate_numba, "numpy": simulate_numpy}

@@ -39,8 +39,10 @@ def check_labels(action: Any, schema: PlantSchema, batch: int | None = None) -> 
     shape = (C,) if batch is None else (batch, C)
     labels = np.asarray(action)
     nvec = schema.n_labels
+    if labels.shape == shape and labels.dtype == np.int64 and (labels.view(np.uint64) < schema.label_limits).all():
+        return labels  # the common case in one comparison: a negative label views as a huge one
     if labels.shape == shape and labels.dtype.kind in "iu" and (labels >= 0).all() and (labels < nvec).all():
-        return labels.astype(np.int64, copy=False)  # the common case, checked cheaply
+        return labels.astype(np.int64, copy=False)
     if labels.shape != shape:
         raise ValueError(f"action must have shape {shape} (one label per component), got {labels.shape}: {action!r}")
     if labels.dtype.kind not in "iu" and not (

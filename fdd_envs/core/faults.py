@@ -197,7 +197,12 @@ class FaultTable:
         batch = len(t0)
         modes = np.zeros((batch, n, n_components), np.int64)
         values = np.zeros((batch, n, n_components))
-        if not ((self.first < t0 + n) & (self.last > t0)).any():  # most blocks: no fault anywhere near
+        if batch == 1:  # the single env: Python ints, not 1-element arrays
+            start = int(t0[0])
+            quiet = not (int(self.first[0]) < start + n and int(self.last[0]) > start)
+        else:
+            quiet = not ((self.first < t0 + n) & (self.last > t0)).any()
+        if quiet:  # most blocks: no fault anywhere near
             return modes, values, np.zeros(self.mode.shape, bool)
         near = (self.mode > 0) & (self.onset < (t0 + n)[:, None]) & (self.end > t0[:, None])  # (batch, slots)
         pairs = np.argwhere(near)

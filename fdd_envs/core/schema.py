@@ -129,6 +129,11 @@ class PlantSchema:
         """Labels per component (the ``nvec`` of the action space)."""
         return tuple(len(c.labels) for c in self.components)
 
+    @cached_property
+    def label_limits(self) -> np.ndarray:
+        """:attr:`n_labels` as unsigned ints: one comparison checks a label's both bounds."""
+        return np.array(self.n_labels, np.uint64)
+
     def component(self, name: str) -> Component:
         for component in self.components:
             if component.name == name:
