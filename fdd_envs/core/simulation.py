@@ -27,6 +27,7 @@ from fdd_envs.core.rng import NormalStreams
 from fdd_envs.core.schema import PlantSchema
 
 Scenario = tuple[FaultSpec, ...]
+_ONE, _NONE = np.array([0]), np.array([], np.int64)  # row sets of a batch of one
 
 
 @dataclass
@@ -163,15 +164,21 @@ class Simulation:
             n_scored = scored.sum(axis=1, keepdims=True)
         # The labels cover the last sample seen and the first K - 1 of the new window; a copy
         # with neither a fault there nor one in effect is scored without the (b, K, C) pass.
-        sick = np.flatnonzero(last[:, 0].any(axis=1) | in_effect.any(axis=1))
+        if len(first) == 1:
+            sick = _ONE if last.any() or in_effect.any() else _NONE
+        else:
+            sick = np.flatnonzero(last[:, 0].any(axis=1) | in_effect.any(axis=1))
         reward = healthy_reward(labels, n_scored, self.config["reward"], K)
         if len(sick):
             held = np.concatenate([last[sick], modes[sick, : K - 1]], axis=1)
             reward[sick] = label_reward(
                 labels[sick], held, None if scored is None else scored[sick], self.config["reward"], K
             )
-        labelled = np.empty((len(first), 2), np.int64)
-        labelled[:, 0], labelled[:, 1] = first, np.minimum(first + K, T)
+        if len(first) == 1:
+            labelled = np.array([[lo, min(lo + K, T)]])
+        else:
+            labelled = np.empty((len(first), 2), np.int64)
+            labelled[:, 0], labelled[:, 1] = first, np.minimum(first + K, T)
         return StepResult(
             reward_components=reward,
             labelled=labelled,
