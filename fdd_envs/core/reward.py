@@ -40,10 +40,11 @@ def label_reward(
         ``(batch, C)`` rewards.
     """
     given = labels[:, None, :]
-    healthy_truth, healthy_label = truth == 0, given == 0
     r = (given == truth).astype(np.float64)
-    r -= weights["false_alarm"] * (healthy_truth & ~healthy_label)
-    r -= weights["missed"] * (~healthy_truth & healthy_label)
+    if weights["false_alarm"] or weights["missed"]:  # (0 by default: two passes fewer)
+        healthy_truth, healthy_label = truth == 0, given == 0
+        r -= weights["false_alarm"] * (healthy_truth & ~healthy_label)
+        r -= weights["missed"] * (~healthy_truth & healthy_label)
     if scored is not None:
         r *= scored[:, :, None]
     return r.sum(axis=1) / interval

@@ -84,7 +84,7 @@ class Simulation:
         self.t = np.zeros(batch, np.int64)  # samples simulated so far
         self.state = plant.initial_state(batch)
         self.buffer = np.zeros((batch, W, S))  # the observation window of each copy
-        self.window_modes = np.zeros((batch, schema.decision_interval, C), np.int64)  # truth of the last K samples
+        self.last_modes = np.zeros((batch, C), np.int64)  # truth of the last sample simulated
         self.failed = np.zeros(batch, bool)
         self.exo: np.ndarray | None = None  # (batch, T, n_exo), allocated at the first start
         self.scenarios: list[Scenario] = [()] * batch
@@ -135,9 +135,10 @@ class Simulation:
         self.state[idx] = self.plant.initial_state(len(idx))
         self.failed[idx] = False
         measured, modes, in_effect = self._advance(idx)
-        # Before the first sample the plant is taken to have been as at its first sample.
-        self.buffer[idx] = measured[:, :1, :]
-        self.buffer[idx, -measured.shape[1] :] = measured
+        K, W = measured.shape[1], self.schema.window
+        if W > K:  # before the first sample the plant is taken to have been as at its first sample
+            self.buffer[idx, : W - K] = measured[:, :1, :]
+        self.buffer[idx, -K:] = measured
         return modes, in_effect
 
     def step(self, idx: np.ndarray, labels: np.ndarray) -> StepResult:
@@ -147,11 +148,13 @@ class Simulation:
         first = self.t[sel] - 1
         # One copy (the single env): Python ints, not reductions of a 1-element array.
         lo, hi = (int(first[0]),) * 2 if len(first) == 1 else (int(first.min()), int(first.max()))
-        last = self.window_modes[sel, -1:].copy()  # truth at the last sample seen, which the labels cover
+        last = self.last_modes[sel][:, None, :].copy()  # truth at the last sample seen, which the labels cover
         at_end = first + 1 >= T
         if hi + 1 >= T:  # the final step of some copies: it re-shows their last window
-            go = ~at_end
-            modes, in_effect = self.window_modes[sel].copy(), np.zeros((len(first), self.table.mode.shape[1]), bool)
+            go, done = ~at_end, np.flatnonzero(at_end)
+            modes = np.zeros((len(first), K, len(self.schema.components)), np.int64)
+            in_effect = np.zeros((len(first), self.table.mode.shape[1]), bool)
+            modes[done] = self._table_rows(idx[done]).state(first[done] + 1 - K, K, modes.shape[2])[0]
             if go.any():
                 _, modes[go], in_effect[go] = self._advance(idx[go])
         else:
@@ -212,10 +215,13 @@ class Simulation:
         self.state[sel] = state
         self.failed[sel] |= failed
         self.t[sel] = t0 + K
-        self.window_modes[sel] = modes
-        if W > K:
-            self.buffer[sel, : W - K] = self.buffer[sel, K:]
-        self.buffer[sel, W - K :] = measured
+        self.last_modes[sel] = modes[:, -1]
+        if W == K and isinstance(sel, slice) and measured.shape == self.buffer.shape:
+            self.buffer = measured  # the plant's fresh array: adopted, not copied (a window of K)
+        else:
+            if W > K:
+                self.buffer[sel, : W - K] = self.buffer[sel, K:]
+            self.buffer[sel, W - K :] = measured
         return measured, modes, in_effect
 
     def _table_rows(self, idx: np.ndarray) -> FaultTable:
