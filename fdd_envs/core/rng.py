@@ -67,6 +67,21 @@ def mix64(z):
 
 
 @register_jitable
+def normal_fast(c):
+    """The next draw's fast path without a branch: ``(x, advanced counter, ok)``; where not
+    ``ok`` (0.7% of draws), :func:`normal` from the same counter gives the draw. Compiled code:
+    checking 8 signals' draws with one branch is 1.5x faster than 8 loops (measured)."""
+    c = c + GAMMA
+    r = mix64(c)
+    idx = np.intp(r & _LOW8)
+    r = r >> _S8
+    rabs = np.int64((r >> _ONE) & _MASK52)
+    x = rabs * WI[idx]
+    x = -x if r & _ONE else x
+    return x, c, rabs < np.int64(KI[idx])
+
+
+@register_jitable
 def normal(c):
     """The next standard normal of the stream at counter ``c``, and the advanced counter.
 
