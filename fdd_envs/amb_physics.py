@@ -362,7 +362,7 @@ if numba is not None:
 
     # error_model="numpy": no ZeroDivisionError check per division (2.6x faster, measured).
     # The noise is drawn in the sample loop with the counters in registers: the draws overlap
-    # the plant's latency-bound chain (2.3e7 samples/s at 1024 copies; 8.9e6 drawing them
+    # the plant's latency-bound chain (1.9e7 samples/s at 1024 copies; 8.9e6 drawing them
     # apart into a buffer first, 4.9e6 with the counters in memory; measured).
     @numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
     def _copy_healthy(sb, rb, ob, cb, sg, eb, P):  # pragma: no cover (compiled)

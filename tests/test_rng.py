@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from fdd_envs.core.rng import NormalStreams, normal, normals_numpy
+from fdd_envs.core.rng import NormalStreams, normal, normal_fast, normals_numpy
 
 
 @numba.njit(cache=True)
@@ -17,6 +17,20 @@ def compiled(ctr, n):
         for j in range(n):
             for k in range(ctr.shape[1]):
                 out[b, j, k], ctr[b, k] = normal(ctr[b, k])
+    return out
+
+
+@numba.njit(cache=True)
+def compiled_fast_first(ctr, n):
+    """As :func:`compiled`, by the plant loop's route: the branch-free try, else the full draw."""
+    out = np.empty((ctr.shape[0], n, ctr.shape[1]))
+    for b in range(ctr.shape[0]):
+        for j in range(n):
+            for k in range(ctr.shape[1]):
+                x, c, ok = normal_fast(ctr[b, k])
+                if not ok:
+                    x, c = normal(ctr[b, k])
+                out[b, j, k], ctr[b, k] = x, c
     return out
 
 
@@ -36,6 +50,9 @@ def test_compiled_and_numpy_forms_agree_draw_for_draw(draws):
     np.testing.assert_array_equal(a[np.abs(a) < 3.6], b[np.abs(a) < 3.6])
     np.testing.assert_allclose(a, b, rtol=1e-14)  # the tail: log1p may differ in its last bit
     np.testing.assert_array_equal(a, draws)
+    ctr_c = counters(0)
+    np.testing.assert_array_equal(compiled_fast_first(ctr_c, 25_000), draws)
+    np.testing.assert_array_equal(ctr_c, ctr_a)
 
 
 def test_standard_normal_moments_and_shape(draws):

@@ -6,12 +6,17 @@ standard normals by the 256-layer ziggurat (Marsaglia and Tsang 2000, the layout
 
 Why not numpy's generators: a compiled loop cannot step 1024 numpy ``Generator`` objects at
 one call per block, and drawing the normals with numpy first cost more than the plant itself
-(AMB-v0 at 1024 copies: 13.6 ms of noise per 100-sample step against 7.2 ms of physics,
-measured). The stream is a pure function of its counter, so a copy's noise does not depend on
-the copies beside it, on the block size, on the fault scenario or on other signals' SNR.
+(AMB-v0 at 1024 copies: 13.6 ms of noise per 100-sample step against 7.2 ms of physics;
+``standard_normal`` 15 ns a normal, against 1.7 ns a normal drawn in the plant's loop, where
+the draws overlap its latency-bound chain; measured). No new dependency: numba was one.
 
-:func:`normal` is the scalar form for the compiled loop; :func:`normals_numpy` the same
-algorithm vectorised over streams, for the plain-numpy backend (they agree draw for draw).
+A stream is a function of its counter alone, so a copy's noise does not depend on the copies
+beside it, on the block size, on the fault scenario or on other signals' SNR. Counters start
+at random 64-bit values: two streams overlap within 1e8 draws with odds ~1e-11 per pair.
+
+:func:`normal` (with :func:`normal_fast`, its branch-free first try) is the scalar form for
+compiled loops; :func:`normals_numpy` the same algorithm vectorised over streams, for the
+plain-numpy backend (they agree draw for draw).
 """
 
 from __future__ import annotations
