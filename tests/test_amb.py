@@ -218,6 +218,29 @@ def test_single_and_vector_env_agree_sample_for_sample():
             assert infos["touchdown"][i] == inf["touchdown"]
 
 
+@pytest.mark.parametrize("window", [None, 150])
+def test_vector_copies_out_of_step_agree_with_single_envs(window):
+    """One copy drops (terminates early and restarts while the others run): the vector env's
+    subset paths (a copy's streams, window and fault table) still match the single envs."""
+    kw = {"episode_length": 6000, "warmup": 1000, "snr_db": 60.0, "window": window}
+    faults = [[], [FaultSpec("pa1", "failure", onset=1000)], [FaultSpec("sensor", "bias", onset=1500)]]
+    vec = gym.make_vec(AMB_ID, num_envs=3, vectorization_mode="vector_entry_point", **kw)
+    obs, _ = vec.reset(seed=11, options={"faults": faults})
+    singles = [gym.make(AMB_ID, **kw) for _ in range(3)]
+    for i, env in enumerate(singles):
+        np.testing.assert_array_equal(obs[i], env.reset(seed=11 + i, options={"faults": faults[i]})[0])
+    labels, done, ended = np.zeros((3, 5), np.int64), [False] * 3, [False] * 3
+    for _ in range(70):  # copy 1 drops within ~40 steps, restarts; copies 0 and 2 run to 60
+        obs, rewards, term, trunc, _ = vec.step(labels)
+        for i, env in enumerate(singles):
+            (o, r, t, tr) = (env.reset()[0], 0.0, False, False) if done[i] else env.step(labels[i])[:4]
+            done[i] = t or tr
+            ended[i] |= bool(t)
+            np.testing.assert_array_equal(obs[i], o)
+            assert rewards[i] == r and term[i] == t and trunc[i] == tr
+    assert ended == [False, True, False]  # the failed amplifier dropped the rotor
+
+
 def test_same_seed_same_episode():
     a = run(seed=3, snr_db=55.0)[0]
     b = run(seed=3, snr_db=55.0)[0]
