@@ -96,9 +96,10 @@ def test_ray_gives_identical_results(tmp_path, serial):
 def test_refuses_a_folder_started_with_other_settings(tmp_path, serial, capsys):
     tmp_path = serial[0]
     assert main([*ARGS, "--out", str(tmp_path)]) == 0  # same arguments: nothing left to run
-    assert "28 already done, 0 to run" in capsys.readouterr().err
+    # rich wraps at the console width, so where a long tmp path breaks the line varies
+    assert "28 already done, 0 to run" in " ".join(capsys.readouterr().err.split())
     assert main([*ARGS, "--seeds", "3", "--out", str(tmp_path)]) == 2
-    err = capsys.readouterr().err
+    err = " ".join(capsys.readouterr().err.split())
     assert "holds a sweep started with other settings (seeds: 2 there, 3 now)" in err
     with pytest.raises(ValueError, match="holds no sweep"):
         SweepStore(tmp_path / "empty")
