@@ -1,8 +1,9 @@
 """``fdd-bench amb-speed``: simulated samples per second of AMB-v0 on one core.
 
 Times, side by side in one run, the plant physics alone (``AMB.simulate`` on blocks of one
-decision interval, compiled numba loop and plain numpy) and the whole env step (physics plus
-the core's faults, noise, windows and reward) for the single env and the vector env at 1, 64
+decision interval with the noise it draws in its loop, compiled numba loop and plain numpy;
+and numba without noise, the noise's cost) and the whole env step (physics plus the core's
+faults, windows and reward) for the single env and the vector env at 1, 64
 and 1024 copies; prints samples/s and the real-time factor (a real AMB runs at 100 kHz), each
 the median of ``--repeats`` runs. Also the first-call cost of the compiled loop, cold (empty
 numba cache) and cached, each in a fresh interpreter.
@@ -24,6 +25,9 @@ import gymnasium as gym
 import numpy as np
 
 import fdd_envs  # noqa: F401
+from fdd_envs.amb import AMB
+from fdd_envs.amb_physics import SIGNALS
+from fdd_envs.core.rng import NormalStreams
 
 AMB_ID = "fdd_envs/AMB-v0"
 BATCHES = (1, 64, 1024)
@@ -46,13 +50,17 @@ def median_rate(run: Callable[[], int], repeats: int) -> tuple[float, float]:
     return float(np.median(wall)), float(np.median(cpu))
 
 
-def physics(batch: int, backend: str, samples: int) -> Callable[[], int]:
-    """Blocks of K samples through ``AMB.simulate`` alone, noise and faults as zeros."""
-    plant = gym.make(AMB_ID, backend=backend).unwrapped.plant
+def physics(batch: int, backend: str, samples: int, noisy: bool = True) -> Callable[[], int]:
+    """Blocks of K samples through ``AMB.simulate`` alone: no faults; the noise (drawn in the
+    plant's loop) at the default SNR, or none."""
+    env = gym.make(AMB_ID, backend=backend, snr_db=None if not noisy else AMB.default_config()["snr_db"])
+    plant, sigma = env.unwrapped.plant, env.unwrapped._sim.sigma
     K = 100
     steps = max(1, samples // (batch * K))
     exo = np.zeros((batch, K, 1))
-    modes, values, noise = np.zeros((batch, K, 5), np.int64), np.zeros((batch, K, 5)), np.zeros((batch, K, 8))
+    modes, values = np.zeros((batch, K, 5), np.int64), np.zeros((batch, K, 5))
+    noise = NormalStreams.empty(batch, sigma)
+    noise.restart(np.arange(batch), [np.random.default_rng(i) for i in range(batch)])
 
     def run() -> int:
         state = plant.initial_state(batch)
@@ -80,7 +88,7 @@ def single_env(samples: int, K: int = 100) -> Callable[[], int]:
 
 
 def _no_physics(state, r, modes, values, noise, P):
-    return state, np.zeros(noise.shape)
+    return state, np.zeros((*r.shape, len(SIGNALS)))
 
 
 def vector_env(batch: int, samples: int, K: int = 100, physics: bool = True) -> Callable[[], int]:
@@ -124,6 +132,7 @@ def measure(repeats: int, samples: int) -> list[dict]:
 
     for b in BATCHES:
         add("physics numba", b, physics(b, "numba", samples))
+    add("physics numba, no noise", BATCHES[-1], physics(BATCHES[-1], "numba", samples, noisy=False))
     for b in BATCHES:  # the plain-numpy reference is ~10^3 slower at one copy: fewer samples
         add("physics numpy", b, physics(b, "numpy", max(b * 100, samples // 200 * (1 if b == 1 else 10))))
     add("single env", 1, single_env(samples // 4))

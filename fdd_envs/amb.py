@@ -14,6 +14,7 @@ from fdd_envs.core.config import check_choice, check_float, check_int
 from fdd_envs.core.env import FaultEnv
 from fdd_envs.core.excitation import aprbs
 from fdd_envs.core.plant import BASE_CONFIG, Plant
+from fdd_envs.core.rng import NormalStreams
 from fdd_envs.core.schema import Component, FaultMode, Signal
 from fdd_envs.core.vector_env import FaultVectorEnv
 
@@ -24,6 +25,7 @@ class AMB(Plant):
     """Batched physics of the bearing (see :mod:`fdd_envs.amb_physics`)."""
 
     name = "AMB"
+    draws_noise = True  # in the compiled loop (see fdd_envs.core.rng)
 
     def __init__(
         self,
@@ -143,9 +145,9 @@ class AMB(Plant):
     def initial_state(self, batch: int) -> np.ndarray:
         return phys.initial_state(self.params, batch)
 
-    def simulate(self, state, exo, modes, values, noise):
+    def simulate(self, state, exo, modes, values, noise: NormalStreams):
         state, measured = self._simulate(state, exo[..., 0], modes, values, noise, self._kernel)
-        failed = (state[:, phys.TOUCHDOWN] >= 0) & self.terminate_on_touchdown
+        failed = state[:, phys.TOUCHDOWN] >= 0 if self.terminate_on_touchdown else np.zeros(len(state), bool)
         return state, measured, failed
 
 
@@ -220,7 +222,8 @@ class AMBEnv(FaultEnv):
     | 5, 6 | v1, v2 | V | 100 | amplifier | the coil voltage (times a failed stage's remaining share) and its sensor |
     | 7 | r | m | 2.5e-4 | reference | the measurement only |
 
-    ``sigma = full_scale * 10**(-snr_db/20)`` per group. ``x_m`` is sampled at the start of a
+    ``sigma = full_scale * 10**(-snr_db/20)`` per group; each signal of each copy has its own
+    noise stream (:mod:`fdd_envs.core.rng`), seeded from ``np_random``. ``x_m`` is sampled at the start of a
     plant step, ``i`` at its end, ``u`` and ``v`` hold over it.
 
     ## Action Space
@@ -273,7 +276,8 @@ class AMBEnv(FaultEnv):
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version. (Noise since drawn in the compiled loop from per-signal counter
+      streams: a seed's noise samples differ from earlier builds.)
     """
 
     plant_cls = AMB
@@ -281,7 +285,8 @@ class AMBEnv(FaultEnv):
 
     def _info(self, modes: np.ndarray, in_effect: np.ndarray) -> dict[str, Any]:
         info = super()._info(modes, in_effect)
-        info.update({k: v[0].item() for k, v in touchdown_info(self._sim.state[:1]).items()})
+        s = self._sim.state[0]
+        info["lifted"], info["touchdown"] = bool(s[phys.LIFTED] > 0), int(s[phys.TOUCHDOWN])
         return info
 
     def render(self) -> np.ndarray | None:

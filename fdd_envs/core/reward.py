@@ -40,10 +40,24 @@ def label_reward(
         ``(batch, C)`` rewards.
     """
     given = labels[:, None, :]
-    healthy_truth, healthy_label = truth == 0, given == 0
     r = (given == truth).astype(np.float64)
-    r -= weights["false_alarm"] * (healthy_truth & ~healthy_label)
-    r -= weights["missed"] * (~healthy_truth & healthy_label)
+    if weights["false_alarm"] or weights["missed"]:  # (0 by default: two passes fewer)
+        healthy_truth, healthy_label = truth == 0, given == 0
+        r -= weights["false_alarm"] * (healthy_truth & ~healthy_label)
+        r -= weights["missed"] * (~healthy_truth & healthy_label)
     if scored is not None:
         r *= scored[:, :, None]
     return r.sum(axis=1) / interval
+
+
+def healthy_reward(
+    labels: np.ndarray, n_scored: np.ndarray | int, weights: Mapping[str, float], interval: int
+) -> np.ndarray:
+    """:func:`label_reward` of decisions whose samples are all healthy, ``n_scored`` of them
+    scored (``(batch, 1)`` or one number). ``O(batch C)``, not ``O(batch n C)``: most steps
+    have no fault."""
+    r = (labels == 0).astype(np.float64)
+    if weights["false_alarm"]:
+        r -= weights["false_alarm"] * (labels != 0)
+    r *= n_scored / interval
+    return r

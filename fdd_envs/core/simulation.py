@@ -22,10 +22,12 @@ from fdd_envs.core.config import check_float, check_int, merge_config
 from fdd_envs.core.faults import FaultSpec, FaultTable, check_random_faults, draw_scenario, resolve_scenario
 from fdd_envs.core.noise import NoiseBank, signal_sigmas
 from fdd_envs.core.plant import Plant
-from fdd_envs.core.reward import label_reward
+from fdd_envs.core.reward import healthy_reward, label_reward
+from fdd_envs.core.rng import NormalStreams
 from fdd_envs.core.schema import PlantSchema
 
 Scenario = tuple[FaultSpec, ...]
+_ONE, _NONE = np.array([0]), np.array([], np.int64)  # row sets of a batch of one
 
 
 @dataclass
@@ -82,11 +84,15 @@ class Simulation:
         self.t = np.zeros(batch, np.int64)  # samples simulated so far
         self.state = plant.initial_state(batch)
         self.buffer = np.zeros((batch, W, S))  # the observation window of each copy
-        self.window_modes = np.zeros((batch, schema.decision_interval, C), np.int64)  # truth of the last K samples
+        self.last_modes = np.zeros((batch, C), np.int64)  # truth of the last sample simulated
         self.failed = np.zeros(batch, bool)
         self.exo: np.ndarray | None = None  # (batch, T, n_exo), allocated at the first start
         self.scenarios: list[Scenario] = [()] * batch
-        self.noise = NoiseBank(batch, S, schema.decision_interval)
+        self.noise: NoiseBank | NormalStreams = (
+            NormalStreams.empty(batch, self.sigma)
+            if plant.draws_noise
+            else NoiseBank(batch, S, schema.decision_interval)
+        )
         self.table = FaultTable.build(self.scenarios, schema)
 
     def resolve(self, faults: Any) -> Scenario:
@@ -129,9 +135,10 @@ class Simulation:
         self.state[idx] = self.plant.initial_state(len(idx))
         self.failed[idx] = False
         measured, modes, in_effect = self._advance(idx)
-        # Before the first sample the plant is taken to have been as at its first sample.
-        self.buffer[idx] = measured[:, :1, :]
-        self.buffer[idx, -measured.shape[1] :] = measured
+        K, W = measured.shape[1], self.schema.window
+        if W > K:  # before the first sample the plant is taken to have been as at its first sample
+            self.buffer[idx, : W - K] = measured[:, :1, :]
+        self.buffer[idx, -K:] = measured
         return modes, in_effect
 
     def step(self, idx: np.ndarray, labels: np.ndarray) -> StepResult:
@@ -139,25 +146,45 @@ class Simulation:
         K, T, warmup = self.schema.decision_interval, self.schema.episode_length, self.schema.warmup
         sel = self._select(idx)
         first = self.t[sel] - 1
-        last = self.window_modes[sel, -1:].copy()  # truth at the last sample seen, which the labels cover
+        # One copy (the single env): Python ints, not reductions of a 1-element array.
+        lo, hi = (int(first[0]),) * 2 if len(first) == 1 else (int(first.min()), int(first.max()))
+        last = self.last_modes[sel][:, None, :].copy()  # truth at the last sample seen, which the labels cover
         at_end = first + 1 >= T
-        if at_end.any():  # the final step of some copies: it re-shows their last window
-            go = ~at_end
-            modes, in_effect = self.window_modes[sel].copy(), np.zeros((len(first), self.table.mode.shape[1]), bool)
+        if hi + 1 >= T:  # the final step of some copies: it re-shows their last window
+            go, done = ~at_end, np.flatnonzero(at_end)
+            modes = np.zeros((len(first), K, len(self.schema.components)), np.int64)
+            in_effect = np.zeros((len(first), self.table.mode.shape[1]), bool)
+            modes[done] = self._table_rows(idx[done]).state(first[done] + 1 - K, K, modes.shape[2])[0]
             if go.any():
                 _, modes[go], in_effect[go] = self._advance(idx[go])
         else:
             _, modes, in_effect = self._advance(idx)
-        held = np.concatenate([last, modes[:, : K - 1]], axis=1)
-        if first.min() >= warmup and first.max() + K <= T:
-            scored = None
+        if lo >= warmup and hi + K <= T:
+            scored, n_scored = None, K
         else:
             sample = first[:, None] + np.arange(K)[None, :]
             scored = (sample >= warmup) & (sample < T)
-        reward = label_reward(labels, held, scored, self.config["reward"], K)
+            n_scored = scored.sum(axis=1, keepdims=True)
+        # The labels cover the last sample seen and the first K - 1 of the new window; a copy
+        # with neither a fault there nor one in effect is scored without the (b, K, C) pass.
+        if len(first) == 1:
+            sick = _ONE if last.any() or in_effect.any() else _NONE
+        else:
+            sick = np.flatnonzero(last[:, 0].any(axis=1) | in_effect.any(axis=1))
+        reward = healthy_reward(labels, n_scored, self.config["reward"], K)
+        if len(sick):
+            held = np.concatenate([last[sick], modes[sick, : K - 1]], axis=1)
+            reward[sick] = label_reward(
+                labels[sick], held, None if scored is None else scored[sick], self.config["reward"], K
+            )
+        if len(first) == 1:
+            labelled = np.array([[lo, min(lo + K, T)]])
+        else:
+            labelled = np.empty((len(first), 2), np.int64)
+            labelled[:, 0], labelled[:, 1] = first, np.minimum(first + K, T)
         return StepResult(
             reward_components=reward,
-            labelled=np.stack([first, np.minimum(first + K, T)], axis=1),
+            labelled=labelled,
             truncated=at_end,
             terminated=self.failed[sel] & ~at_end,
             modes=modes,
@@ -174,16 +201,27 @@ class Simulation:
         sel = self._select(idx)
         t0 = self.t[sel].copy()
         modes, values, in_effect = self._table_rows(idx).state(t0, K, C)
-        noise = self.noise.take(sel, self.sigma)
-        exo = self.exo[idx[:, None], t0[:, None] + np.arange(K)[None, :]]
+        own = isinstance(self.noise, NormalStreams)
+        gather = own and isinstance(sel, np.ndarray)  # a subset: the plant advances a copy of its streams
+        noise = (self.noise.select(sel) if gather else self.noise) if own else self.noise.take(sel, self.sigma)
+        start = int(t0[0])
+        if len(t0) == 1 or (t0 == start).all():  # copies in step: a slice, no gather
+            exo = self.exo[sel, start : start + K]
+        else:
+            exo = self.exo[idx[:, None], t0[:, None] + np.arange(K)[None, :]]
         state, measured, failed = self.plant.simulate(self.state[sel], exo, modes, values, noise)
+        if gather:
+            self.noise.counters[sel] = noise.counters
         self.state[sel] = state
         self.failed[sel] |= failed
         self.t[sel] = t0 + K
-        self.window_modes[sel] = modes
-        if W > K:
-            self.buffer[sel, : W - K] = self.buffer[sel, K:]
-        self.buffer[sel, W - K :] = measured
+        self.last_modes[sel] = modes[:, -1]
+        if W == K and isinstance(sel, slice) and measured.shape == self.buffer.shape:
+            self.buffer = measured  # the plant's fresh array: adopted, not copied (a window of K)
+        else:
+            if W > K:
+                self.buffer[sel, : W - K] = self.buffer[sel, K:]
+            self.buffer[sel, W - K :] = measured
         return measured, modes, in_effect
 
     def _table_rows(self, idx: np.ndarray) -> FaultTable:
@@ -192,4 +230,4 @@ class Simulation:
         return FaultTable(**{k: v[idx] for k, v in vars(self.table).items()})
 
     def observation(self, idx: np.ndarray) -> np.ndarray:
-        return self.buffer[idx].astype(np.float32)
+        return self.buffer[self._select(idx)].astype(np.float32)  # a slice: one pass, not two
