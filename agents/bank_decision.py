@@ -1,0 +1,288 @@
+"""The fault model bank's decisions: from the residual energies of its models to labels.
+
+Per decision (K samples), causally: the fuzzy likelihood of every mode, then per unit the
+sequential part: a healthy unit leaves healthy only on a clear detection (its windows then
+restart once every tap has passed the change, and it is ``unknown`` until isolated), after
+which the most likely mode wins with hysteresis; alarms explained by another unit's (the
+seed's "unknown input") are reported healthy. ``predict_episode`` gives the labels of
+step-by-step ``predict`` in one vectorised pass. A mixin of
+:class:`~agents.model_bank.ModelBankDiagnoser`, which provides the models and energies.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import numpy as np
+
+from agents.fuzzy import INF
+from fdd_envs.core.schema import UNKNOWN
+
+# Terms of the fuzzy inputs: x (residual energy over its fault-free level), the gap to the
+# smallest x (log2 of (x + 1) / (min x + 1)), the trend of log2 x per window; and the likelihood output on [0, 1].
+FUZZY_INPUTS = {
+    "residual": {"small": (-INF, -INF, 1.0, 2.0), "medium": (1.0, 2.0, 4.0, 8.0), "large": (4.0, 8.0, INF, INF)},
+    "gap": {"near": (-INF, -INF, 1.0, 2.0)},
+    "trend": {"falling": (-INF, -INF, -1.0, -0.25), "rising": (0.25, 1.0, INF, INF)},
+}
+FUZZY_OUTPUT = {"low": (-INF, -INF, 0.1, 0.4), "medium": (0.25, 0.5, 0.5, 0.75), "high": (0.6, 0.9, INF, INF)}
+FUZZY_RULES = (
+    "residual small and gap near -> high",
+    "residual small and gap not near -> medium",
+    "residual medium and gap near and trend falling -> medium",
+    "residual medium and trend not falling -> low",
+    "residual large -> low",
+)
+
+
+MIN_WINDOW = 3  # samples in a restarted energy window before it decides
+CHUNK = 128  # decisions per vectorised pass of predict_episode (a restart redoes at most one)
+
+
+class BankDecisions:
+    """Diagnosis of a trained bank (see the module docstring); needs the bank's layout
+    (``units``, ``unit_of``, ``base``, ``unit_lag``, ``max_lag``), ``fuzzy``, ``params`` and
+    its residual pipeline (``_predict_all``, ``_energies``, ``_new_filters``)."""
+
+    params: dict[str, Any]
+    trace: list[dict[str, Any]] | None
+
+    def reset(self) -> None:
+        super().reset()
+        if self.net is None:
+            raise RuntimeError(f"{type(self).__name__} must be fit(env) or loaded before use")
+        self._history = np.zeros((0, len(self._schema().signals)))
+        self._t = 0
+        self._filters = self._new_filters()
+        self._unit_labels = np.zeros(len(self.units), np.int64)
+        self._likelihood = np.zeros(len(self.unit_of))
+        self._restart_at = np.full(len(self.units), -1)  # sample at which a unit's windows restart
+        self._hold_until = np.zeros(len(self.units), np.int64)  # no decision before this sample
+        self._onset = np.full(len(self.units), -1)  # sample at which a unit left healthy
+        self._peak = np.zeros(len(self.units))  # its largest healthy-model x since
+        self._explained = np.zeros(len(self.units), bool)  # its alarm, since raised, is another's
+        self._cleared = np.full(len(self.units), -(10**9))  # sample at which its last alarm cleared
+        self._last: dict[str, np.ndarray] = {}
+
+    def predict(self, obs: np.ndarray) -> np.ndarray:
+        schema = self._schema()
+        K = schema.decision_interval
+        new = np.asarray(obs, dtype=np.float64)[-K:]
+        self._history = np.vstack([self._history, new])[-(self.max_lag + K) :]
+        self._restart_due(self._t)
+        self._t += K
+        if self._t <= self._feed_from():  # long before the first decision: nothing to filter yet
+            self.last_labels = np.zeros(len(schema.components), np.int64)
+            return self.last_labels
+        pred, target = self._predict_all(self._history)
+        out = self._energies(pred[:, None, -K:], target[:, None, -K:], self._filters)
+        last = {k: v[0, -1] for k, v in out.items()}
+        if self._t > max(self.max_lag, schema.warmup):
+            self._likelihood, self._strengths, gap = self._fuzzy(last["x"], last["trend"])
+            self._update(last["x"], self._likelihood, gap)
+        self._last = last
+        self.last_labels = self._component_labels()
+        self._record()
+        return self.last_labels
+
+    def predict_episode(self, signals: np.ndarray) -> np.ndarray:
+        """All decisions of an episode ``signals (T, S)`` at once, ``(T // K, C)``: the labels
+        of ``reset()`` and ``predict()`` on each window, ~50x faster.
+
+        The networks run once over the episode, the filters and the fuzzy classifier over
+        ``CHUNK`` decisions at a time: a detection restarts some windows at a later sample, so
+        the filters are rewound to that sample (from the chunk's snapshot) and go on from there.
+        """
+        schema = self._schema()
+        K = schema.decision_interval
+        self.reset()
+        signals = np.asarray(signals, dtype=np.float64)
+        n = len(signals) // K
+        decisions = np.zeros((n, len(schema.components)), np.int64)
+        b = self._feed_from() // K  # the blocks before are all healthy, unfiltered (as in predict)
+        offset = max(0, b * K - self.max_lag)
+        pred, target = self._predict_all(signals[offset : n * K])
+        gate = max(self.max_lag, schema.warmup)
+        while b < n:
+            self._restart_due(b * K)
+            stop = min(n, b + CHUNK)
+            start, snapshot = b * K - offset, copy.deepcopy(self._filters)
+            out = self._energies(
+                pred[:, None, start : stop * K - offset], target[:, None, start : stop * K - offset], self._filters
+            )
+            ends = np.arange(1, stop - b + 1) * K - 1  # each block's last sample in the chunk
+            x, trend = out["x"][0, ends], out["trend"][0, ends]
+            # A block where every unit is and stays healthy changes no state: skip its work,
+            # the fuzzy classifier included until a unit leaves healthy (the last block is kept
+            # for explain() and confidence()).
+            trigger = (x[:, self.base] >= self.params["detect"]).any(axis=1)
+            trigger[-1] |= stop == n
+            fuzzy_from, like, strengths, gap = None, None, None, None
+            restart = None
+            pending = self._restart_at[self._restart_at >= 0]
+            next_restart = int(pending.min()) if len(pending) else None
+            for i, block in enumerate(range(b, stop)):
+                if i and next_restart is not None and next_restart <= block * K:
+                    restart = block
+                    break
+                self._t = (block + 1) * K
+                if self.trace is None and not trigger[i] and not self._unit_labels.any():
+                    continue  # decisions[block] stays healthy
+                if self._t > gate:
+                    if fuzzy_from is None:
+                        fuzzy_from = i
+                        like, strengths, gap = self._fuzzy(x[i:], trend[i:])
+                    j = i - fuzzy_from
+                    self._likelihood, self._strengths = like[j], strengths[j]
+                    if self._update(x[i], like[j], gap[j]):
+                        pending = self._restart_at[self._restart_at >= 0]
+                        next_restart = int(pending.min())
+                self._last = {k: v[0, ends[i]] for k, v in out.items()}
+                decisions[block] = self._component_labels()
+                self.last_labels = decisions[block]
+                self._record()
+            if restart is None:
+                b = stop
+                continue
+            self._filters = snapshot  # rewind to the restart's sample
+            end = restart * K - offset
+            self._energies(pred[:, None, start:end], target[:, None, start:end], self._filters)
+            b = restart
+        self.last_labels = decisions[-1] if n else np.zeros(len(schema.components), np.int64)
+        return decisions
+
+    def _feed_from(self) -> int:
+        """The first sample the filters see: one energy window and the denoiser's span before
+        the first decision (a multiple of K, the same for ``predict`` and ``predict_episode``)."""
+        schema = self._schema()
+        K, p = schema.decision_interval, self.params
+        settle = p["wavelet_length"] + max(p["window"], p["memory"]) + K
+        return max(0, max(self.max_lag, schema.warmup) - settle) // K * K
+
+    def _record(self) -> None:
+        if self.trace is not None:
+            self.trace.append(
+                {**self._last, "t": self._t, "likelihood": self._likelihood.copy(), "labels": self.last_labels.copy()}
+            )
+
+    def _restart_due(self, first: int) -> None:
+        """Restart the energy windows of the units due by sample ``first`` (a block's first)."""
+        due = (self._restart_at >= 0) & (self._restart_at <= first)
+        if due.any():
+            models = np.isin(self.unit_of, np.flatnonzero(due))
+            for key in ("ed", "dd", "ed_long", "dd_long"):
+                self._filters[key].restart(models)
+            self._filters["ee"].restart(due)
+            self._restart_at[due] = -1
+
+    def _fuzzy(self, x: np.ndarray, trend: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Likelihoods, rule strengths and gaps of ``x (..., M)`` (vectorised over blocks)."""
+        gap = np.empty_like(x)
+        for u in range(len(self.units)):
+            own = self.unit_of == u
+            gap[..., own] = np.log2((x[..., own] + 1.0) / (x[..., own].min(axis=-1, keepdims=True) + 1.0))
+        like, strengths = self.fuzzy.infer(residual=x, gap=gap, trend=trend)
+        return like, strengths, gap
+
+    def _update(self, x: np.ndarray, likelihood: np.ndarray, gap: np.ndarray) -> bool:
+        """One decision per unit (the sequential part: detection, holds and hysteresis);
+        True if a unit was detected (its windows will restart)."""
+        p = self.params
+        flagged = self._unit_labels != 0
+        self._peak[flagged] = np.maximum(self._peak[flagged], x[self.base[flagged]])
+        raised = []
+        for u, unit in enumerate(self.units):
+            if self._t < self._hold_until[u]:
+                continue  # isolating: wait for the restarted windows to fill a little
+            current = self._unit_labels[u]
+            if current == 0:  # a healthy unit leaves healthy only on a clear detection
+                if x[self.base[u]] >= p["detect"]:
+                    self._unit_labels[u] = len(unit.modes)  # unknown until isolated
+                    self._onset[u], self._peak[u] = self._t, x[self.base[u]]
+                    raised.append(u)
+                    self._restart_at[u] = self._t + self.unit_lag[u]
+                    self._hold_until[u] = self._t + self.unit_lag[u] + MIN_WINDOW
+                continue
+            own = self.unit_of == u
+            like = likelihood[own]
+            best = int(np.argmax(like - 0.01 * np.minimum(gap[own], 10.0)))  # ties: the smallest residual
+            candidate = best if like[best] >= p["unknown_below"] else len(unit.modes)
+            held = like[current] if current < len(unit.modes) else p["unknown_below"]
+            challenger = like[candidate] if candidate < len(unit.modes) else p["unknown_below"] + p["margin"]
+            if candidate != current and (challenger >= held + p["margin"] or held < p["unknown_below"]):
+                self._unit_labels[u] = candidate
+                if candidate == 0:
+                    self._onset[u], self._cleared[u], self._explained[u] = -1, self._t, False
+        if raised:  # an alarm raised while a stronger one is on stays explained until it clears
+            self._explained[raised] = self._explained_away()[raised]
+        return bool(raised)
+
+    def _explained_away(self) -> np.ndarray:
+        """Per unit: its alarm is now another's consequence (see ``explain_away``)."""
+        ratio = self.params["explain_away"]
+        if ratio is None:
+            return np.zeros(len(self.units), bool)
+        on = self._onset >= 0
+        # A cleared alarm still explains for as long as its effect can stay in the others' taps.
+        recent = ~on & (self._t - self._cleared <= self.max_lag + self.params["window"] + self.params["wavelet_length"])
+        if not on.any() or on.sum() + recent.sum() < 2:
+            return np.zeros(len(self.units), bool)
+        earlier = recent[None, :] | (on[None, :] & (self._onset[None, :] <= self._onset[:, None]))  # [u, w]
+        stronger = self._peak[None, :] >= ratio * self._peak[:, None]
+        np.fill_diagonal(earlier, False)
+        return on & (earlier & stronger).any(axis=1)
+
+    def _component_labels(self) -> np.ndarray:
+        schema = self._schema()
+        if not self.params["collected"]:
+            return np.where(self._explained | self._explained_away(), 0, self._unit_labels)
+        state = int(self._unit_labels[0])
+        if state < len(schema.system_states):
+            return schema.state_labels(state)
+        # Unknown to the plant's bank: blame the component whose outputs stray most.
+        labels = np.zeros(len(schema.components), np.int64)
+        e = np.abs(self._last["e"][0]) if "e" in self._last else np.zeros(self.n_out)
+        worst = self.units[0].outputs[int(np.argmax(e))]
+        c = next(i for i, comp in enumerate(schema.components) if worst in comp.outputs)
+        labels[c] = schema.components[c].unknown
+        return labels
+
+    def confidence(self) -> list[np.ndarray]:
+        """Per component, the likelihoods (and ``1 - best`` for unknown), normalised."""
+        schema = self._schema()
+        like = self._likelihood
+        out = []
+        for c, comp in enumerate(schema.components):
+            if self.params["collected"]:
+                w = np.zeros(len(comp.labels))
+                for s, (name, mode) in enumerate(schema.system_states):
+                    i = comp.mode_index(mode) if name == comp.name else 0  # a fault elsewhere: c healthy
+                    w[i] = max(w[i], like[s])
+            else:
+                w = np.r_[like[self.unit_of == c], 0.0]
+            w[-1] = max(0.0, 1.0 - w[:-1].max())
+            out.append(w / w.sum() if w.sum() > 0 else np.eye(len(comp.labels))[0])
+        return out
+
+    def explain(self) -> str:
+        if not self._last:
+            return "no samples seen yet"
+        parts = []
+        rules = self.fuzzy.rules
+        for u, unit in enumerate(self.units):
+            own = np.flatnonzero(self.unit_of == u)
+            label = self._unit_labels[u]
+            name = unit.modes[label] if label < len(unit.modes) else UNKNOWN
+            ranked = ", ".join(
+                f"{unit.modes[i]} x={self._last['x'][m]:.2g}"
+                + (f" a={self._last['a'][m]:+.2f}" if i else "")
+                + f" L={self._likelihood[m]:.2f}"
+                for i, m in enumerate(own)
+            )
+            why = ""
+            if label < len(unit.modes) and hasattr(self, "_strengths"):
+                w = self._strengths[own[label]]
+                why = f"; rule: {rules[int(np.argmax(w))]} ({w.max():.2f})"
+            parts.append(f"{unit.name}: {name} ({ranked}{why})")
+        return "; ".join(parts)
