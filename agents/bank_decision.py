@@ -56,6 +56,7 @@ class BankDecisions:
         self._t = 0
         self._filters = self._new_filters()
         self._unit_labels = np.zeros(len(self.units), np.int64)
+        self._by_onset = np.zeros(len(self.units), bool)  # its label came from an onset signature
         self._likelihood = np.zeros(len(self.unit_of))
         self._restart_at = np.full(len(self.units), -1)  # sample at which a unit's windows restart
         self._hold_until = np.zeros(len(self.units), np.int64)  # no decision before this sample
@@ -80,7 +81,7 @@ class BankDecisions:
         last = {k: v[0, -1] for k, v in out.items()}
         if self._t > max(self.max_lag, schema.warmup):
             self._likelihood, self._strengths, gap = self._fuzzy(last["x"], last["trend"])
-            self._update(last["x"], self._likelihood, gap)
+            self._update(last["x"], self._likelihood, gap, last["em"])
         self._last = last
         self.last_labels = self._component_labels()
         self._record()
@@ -135,7 +136,7 @@ class BankDecisions:
                         like, strengths, gap = self._fuzzy(x[i:], trend[i:])
                     j = i - fuzzy_from
                     self._likelihood, self._strengths = like[j], strengths[j]
-                    if self._update(x[i], like[j], gap[j]):
+                    if self._update(x[i], like[j], gap[j], out["em"][0, ends[i]]):
                         pending = self._restart_at[self._restart_at >= 0]
                         next_restart = int(pending.min())
                 self._last = {k: v[0, ends[i]] for k, v in out.items()}
@@ -185,9 +186,10 @@ class BankDecisions:
         like, strengths = self.fuzzy.infer(residual=x, gap=gap, trend=trend)
         return like, strengths, gap
 
-    def _update(self, x: np.ndarray, likelihood: np.ndarray, gap: np.ndarray) -> bool:
+    def _update(self, x: np.ndarray, likelihood: np.ndarray, gap: np.ndarray, em: np.ndarray) -> bool:
         """One decision per unit (the sequential part: detection, holds and hysteresis);
-        True if a unit was detected (its windows will restart)."""
+        ``em (U, O)``: the healthy residuals' mean over the last window. True if a unit was
+        detected (its windows will restart)."""
         p = self.params
         flagged = self._unit_labels != 0
         self._peak[flagged] = np.maximum(self._peak[flagged], x[self.base[flagged]])
@@ -198,7 +200,8 @@ class BankDecisions:
             current = self._unit_labels[u]
             if current == 0:  # a healthy unit leaves healthy only on a clear detection
                 if x[self.base[u]] >= p["detect"]:
-                    self._unit_labels[u] = len(unit.modes)  # unknown until isolated
+                    self._unit_labels[u] = self._onset_match(u, em[u])  # else unknown until isolated
+                    self._by_onset[u] = self._unit_labels[u] < len(unit.modes)
                     self._onset[u], self._peak[u] = self._t, x[self.base[u]]
                     raised.append(u)
                     self._restart_at[u] = self._t + self.unit_lag[u]
@@ -206,6 +209,9 @@ class BankDecisions:
                 continue
             own = self.unit_of == u
             like = likelihood[own]
+            if self._by_onset[u]:
+                self._onset_hold(u, x, like, em[u])
+                continue
             best = int(np.argmax(like - 0.01 * np.minimum(gap[own], 10.0)))  # ties: the smallest residual
             candidate = best if like[best] >= p["unknown_below"] else len(unit.modes)
             held = like[current] if current < len(unit.modes) else p["unknown_below"]
@@ -217,6 +223,45 @@ class BankDecisions:
         if raised:  # an alarm raised while a stronger one is on stays explained until it clears
             self._explained[raised] = self._explained_away()[raised]
         return bool(raised)
+
+    def _onset_hold(self, u: int, x: np.ndarray, like: np.ndarray, em: np.ndarray) -> None:
+        """A label from an onset signature: kept while the healthy model explains no better
+        (a fault the loop hides leaves it no worse); cleared by the reverse jump (the fault's
+        end); replaced by another fault mode only when that fits clearly better."""
+        p, current = self.params, self._unit_labels[u]
+        s = self.signature[u, current]
+        ne, ns = np.linalg.norm(em), np.linalg.norm(s)
+        reverse = em @ s <= -0.9 * ne * ns and p["a_min"] <= ne / ns <= p["a_max"]
+        if x[self.base[u]] >= p["detect"] and reverse:
+            self._unit_labels[u], self._by_onset[u] = 0, False
+            self._onset[u], self._cleared[u], self._explained[u] = -1, self._t, False
+            self._hold_until[u] = self._t + self.unit_lag[u] + MIN_WINDOW  # the jump's echo in the taps
+            return
+        held = max(like[current], like[0])
+        rivals = like.copy()
+        rivals[[0, current]] = -np.inf
+        best = int(np.argmax(rivals))
+        if rivals[best] >= max(held + p["margin"], p["unknown_below"]):
+            self._unit_labels[u], self._by_onset[u] = best, False
+
+    def _onset_match(self, u: int, em: np.ndarray) -> int:
+        """The fault mode whose onset signature (``onset_signatures``) the healthy residual's
+        mean at a detection matches in direction (cosine >= 0.9) and size (within
+        ``[a_min, a_max]``), the nearest in size; else ``unknown``."""
+        unit = self.units[u]
+        if not self.params["onset_signatures"]:
+            return len(unit.modes)
+        best, best_gap = len(unit.modes), np.inf
+        for i in range(1, len(unit.modes)):
+            s = self.signature[u, i]
+            ns, nv = np.linalg.norm(s), np.linalg.norm(em)
+            if ns < self.params["detect"] ** 0.5 or nv == 0:
+                continue  # no onset to speak of in training
+            ratio = nv / ns
+            fits = em @ s / (ns * nv) >= 0.9 and self.params["a_min"] <= ratio <= self.params["a_max"]
+            if fits and abs(np.log(ratio)) < best_gap:
+                best, best_gap = i, abs(np.log(ratio))
+        return best
 
     def _explained_away(self) -> np.ndarray:
         """Per unit: its alarm is now another's consequence (see ``explain_away``)."""

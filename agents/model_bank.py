@@ -48,6 +48,8 @@ from agents.rollout import collect
 from agents.units import UnitTaps, settled, unit_modes
 from fdd_envs import FaultSpec
 
+SIGNATURE_FLOOR = 1.0  # mean square of a fault model's signature (noise units^2) below which its size is not fitted
+
 
 class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
     """Fault model bank: a network per (unit, mode), residual energies, fuzzy likelihoods.
@@ -89,6 +91,10 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             no later, has a healthy-model residual energy at least this many times larger
             (its fault reaching this unit through a shared signal, the seed's "unknown input");
             ``None``: off. A weaker second fault during a first one is then missed.
+        onset_signatures: at a detection, label at once the fault mode whose onset signature
+            (the healthy residual's mean one window after its onset, from the calibration
+            runs) the residual matches, instead of ``unknown``: a fault the loop soon hides (a
+            sensor bias) is told by its onset.
         unknown_below: below this best likelihood the label is ``unknown``.
         quantile: of the fault-free residual energy, taken as its level (``x = 1``).
         level_on: a healthy model's level from every sample its unit is healthy (``"healthy"``,
@@ -128,6 +134,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         detect: float = 8.0,
         margin: float = 0.1,
         explain_away: float | None = None,
+        onset_signatures: bool = False,
         unknown_below: float = 0.4,
         quantile: float = 0.999,
         level_on: str = "healthy",
@@ -140,7 +147,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             episodes=episodes, calib_episodes=calib_episodes, max_rows=max_rows, train_snr_db=train_snr_db,
             train_env=dict(train_env or {}), trim=trim, clip_outputs=bool(clip_outputs),
             wavelet=wavelet, wavelet_length=wavelet_length, wavelet_level=wavelet_level, window=window, memory=memory, adapt=adapt,
-            a_min=a_min, a_max=a_max, prior=prior, detect=detect, margin=margin, explain_away=explain_away, unknown_below=unknown_below, quantile=quantile, level_on=level_on, seed=seed,
+            a_min=a_min, a_max=a_max, prior=prior, detect=detect, margin=margin, explain_away=explain_away, onset_signatures=bool(onset_signatures), unknown_below=unknown_below, quantile=quantile, level_on=level_on, seed=seed,
         )  # fmt: skip
         self.check_int_params(
             {"horizon": 1, "in_taps": 1, "out_taps": 0, "hidden": 0, "epochs": 0, "episodes": 1, "calib_episodes": 1, "max_rows": 10}
@@ -161,6 +168,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         self.net: BatchedTDNN | None = None
         self.sigma = np.zeros((0, 0))  # (U, O) healthy residual std per unit output
         self.level = np.zeros(0)  # (M,) fault-free residual energy level of each model
+        self.signature = np.zeros((0, 0, 0))  # (U, modes, O) onset signatures (onset_signatures)
         # Set to [] to record every decision from the first one the filters see ("t": samples so far).
         self.trace: list[dict[str, Any]] | None = None
 
@@ -261,7 +269,9 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             sigma[u] = 1.4826 * np.nanmedian(np.abs(resid - np.nanmedian(resid, axis=0)), axis=0)
         self.sigma = np.where(sigma > 0, sigma, 1.0)
         self.level = np.ones(len(self.unit_of))
-        energy = np.concatenate([self._energies(pred[:, None], target[:, None])["J"] for pred, target in runs])
+        outs = [self._energies(pred[:, None], target[:, None]) for pred, target in runs]
+        energy = np.concatenate([o["J"] for o in outs])
+        self.signature = self._onset_signatures(np.concatenate([o["em"] for o in outs]), own)
         level = np.ones(len(self.unit_of))
         settle = self.max_lag + self.params["window"] + self.params["wavelet_length"]
         fault_free = ~modes.any(axis=-1)  # (E, T)
@@ -273,6 +283,23 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             if rows.any():
                 level[m] = np.quantile(energy[rows, m], self.params["quantile"])
         self.level = np.where(level > 0, level, 1.0)
+
+    def _onset_signatures(self, em: np.ndarray, own: list[np.ndarray]) -> np.ndarray:
+        """Per unit and mode ``(U, modes, O)``: the median over calibration runs of the healthy
+        residual's window mean one window after the mode's onset (a sensor bias: the jump the
+        loop soon hides; zeros where no run has the onset)."""
+        W, warmup = self.params["window"], self._schema().warmup
+        out = np.zeros((len(self.units), max(len(u.modes) for u in self.units), self.n_out))
+        for u, unit in enumerate(self.units):
+            for i in range(1, len(unit.modes)):
+                found = []
+                for e, mode in enumerate(own[u]):
+                    start = np.flatnonzero((mode[warmup:] == i) & (mode[warmup - 1 : -1] != i))
+                    if len(start) and start[0] + warmup + W - 1 < em.shape[1]:
+                        found.append(em[e, start[0] + warmup + W - 1, u])
+                if found:
+                    out[u, i] = np.median(found, axis=0)
+        return out
 
     # -- the residual pipeline (one code path for calibration and diagnosis) ----------------
     def _predict_all(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -302,6 +329,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             "ed_long": MovingMean(self.params["memory"]),
             "dd_long": MovingMean(self.params["memory"]),
             "trend": Trend(window),
+            "em": MovingMean(window),
         }
 
     def _energies(
@@ -310,7 +338,8 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         """Causal residual energies of a block: ``pred (M, B, n, O)``, ``target (U, B, n, O)``.
 
         Returns arrays ``(B, n, M)``: ``J`` (energy), ``x`` (J over its level), ``a`` (fitted
-        magnitude), ``trend`` (of x), and ``e`` ``(B, n, U, O)`` (denoised healthy residual).
+        magnitude), ``trend`` (of x), and ``e`` ``(B, n, U, O)`` (denoised healthy residual),
+        ``em`` (its mean over the last ``window`` samples).
         """
         filters = self._new_filters() if filters is None else filters
         sigma = self.sigma[self.unit_of][:, None, None, :]
@@ -330,14 +359,16 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         if p["adapt"]:
             # The size from everything since the (re)start: a short window sees one operating
             # point, where a gain and a bias of free sizes look alike.
-            a = np.divide(ed_long, dd_long, out=np.zeros_like(ed), where=dd_long > 1e-12)
+            # Where a fault model barely moves the prediction (its signature under the noise),
+            # its size is not identifiable: keep the trained one rather than a clipped guess.
+            a = np.divide(ed_long, dd_long, out=np.ones_like(ed), where=dd_long > SIGNATURE_FLOOR)
             a = np.sign(a + (a == 0)) * np.clip(np.abs(a), p["a_min"], p["a_max"])
         else:
             a = np.ones_like(ed)
         a[:, :, self.base] = 0.0
         J = np.maximum(ee - 2 * a * ed + a**2 * dd, 0.0)
         x = J / self.level + p["prior"] * np.log2(np.abs(np.where(a == 0, 1.0, a))) ** 2
-        return {"J": J, "x": x, "a": a, "trend": filters["trend"].step(x), "e": e}
+        return {"J": J, "x": x, "a": a, "trend": filters["trend"].step(x), "e": e, "em": filters["em"].step(e)}
 
     def residual_series(self, signals: np.ndarray) -> dict[str, Any]:
         """Every model's residual over one episode ``signals (T, S)``, for plots (seed fig. 5.4).
@@ -370,7 +401,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
     def get_state(self) -> dict[str, np.ndarray]:
         if self.net is None:
             return {}
-        return {**self.net.arrays("net."), "sigma": self.sigma, "level": self.level}
+        return {**self.net.arrays("net."), "sigma": self.sigma, "level": self.level, "signature": self.signature}
 
     def set_state(self, state: dict[str, np.ndarray]) -> None:
         if not state:
@@ -384,6 +415,8 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             raise ValueError(f"saved bank has arrays {found}; the plant and settings need {expected}")
         net = BatchedTDNN.from_arrays(state, "net.")
         self.net, self.sigma, self.level = net, state["sigma"], state["level"]
+        n_modes = max(len(u.modes) for u in self.units)
+        self.signature = state.get("signature", np.zeros((len(self.units), n_modes, O)))
 
 
 class CollectedBankDiagnoser(ModelBankDiagnoser):

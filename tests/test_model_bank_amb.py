@@ -65,3 +65,18 @@ def test_unit_settings_errors(amb_bank):
         ModelBankDiagnoser(explain_away=0.5)
     assert amb_bank.lags[1] == ([0], [])  # the amplifier: static
     assert amb_bank.unit_lag.tolist() == [19, 0, 0, 59, 59]  # oldest tap per unit
+
+
+def test_a_sensor_bias_is_told_by_its_onset(amb_bank):
+    """The loop hides a sensor bias within a few samples (x_m back at the reference, the
+    time-delay model fits again): only the onset's jump tells it, then the label holds."""
+    env = gym.make(ENV, disable_env_checker=True, **ENV_KWARGS)
+    record = run_episode(env, amb_bank, [FaultSpec("sensor", "bias")], seed=3)
+    score = record.scores[0]
+    assert score.isolation_delay == 9 and score.accuracy >= 90, score
+    assert record.labels[10100:, 0].max() == 0  # the reverse jump at its end clears it
+    off = amb_bank.params["onset_signatures"] = False
+    try:
+        assert run_episode(env, amb_bank, [FaultSpec("sensor", "bias")], seed=3).scores[0].accuracy < 10
+    finally:
+        amb_bank.params["onset_signatures"] = not off

@@ -40,6 +40,7 @@ AMB_PARAMS: dict[str, Any] = {
     "level_on": "fault-free",
     "detect": 4.0,
     "explain_away": 3.0,  # other units' alarms from a sensor or amplifier fault's transient
+    "onset_signatures": True,  # a sensor bias shows only in its onset: the loop then hides it
     "episodes": 2,
     "calib_episodes": 1,
 }
