@@ -87,7 +87,7 @@ def single_env(samples: int, K: int = 100) -> Callable[[], int]:
     return run
 
 
-def _no_physics(state, r, modes, values, noise, P):
+def _no_physics(state, r, modes, values, noise, P, sick=None):
     return state, np.zeros((*r.shape, len(SIGNALS)))
 
 

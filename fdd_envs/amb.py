@@ -145,8 +145,8 @@ class AMB(Plant):
     def initial_state(self, batch: int) -> np.ndarray:
         return phys.initial_state(self.params, batch)
 
-    def simulate(self, state, exo, modes, values, noise: NormalStreams):
-        state, measured = self._simulate(state, exo[..., 0], modes, values, noise, self._kernel)
+    def simulate(self, state, exo, modes, values, noise: NormalStreams, sick=None):
+        state, measured = self._simulate(state, exo[..., 0], modes, values, noise, self._kernel, sick)
         failed = state[:, phys.TOUCHDOWN] >= 0 if self.terminate_on_touchdown else np.zeros(len(state), bool)
         return state, measured, failed
 

@@ -1,9 +1,10 @@
 """Pure physics of a one-axis active magnetic bearing (seed chapter 5, DESIGN section 3.2).
 
 One plant step (:func:`plant_sample`) is written with elementwise operations only, so the very
-same function runs on scalars inside the compiled loop (numba, one copy at a time) and on
-arrays of a whole batch in plain numpy: the two backends cannot drift apart, and the numpy one
-is the reference the compiled one is tested and timed against. Both draw the noise from the
+same function runs on scalars inside the compiled loop (numba: one copy at a time, or lane by
+lane across a tile of copies, which LLVM vectorises) and on arrays of a whole batch in plain
+numpy: the two backends cannot drift apart, and the numpy one is the reference the compiled
+one is tested and timed against. Both draw the noise from the
 copies' streams of :mod:`fdd_envs.core.rng` (the compiled loop sample by sample, numpy a block
 ahead), so they agree with the noise on too.
 """
@@ -14,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fdd_envs.core.rng import NormalStreams, normal, normal_fast, normals_numpy
+from fdd_envs.core.rng import GAMMA, NormalStreams, normal, normal_fast, normals_numpy
 
 try:  # numba is a dependency; the numpy backend keeps the env usable where it cannot install
     import numba
@@ -294,8 +295,10 @@ def plant_sample(s, f, w, r, P: np.ndarray):
     return state, (x_m, u1, u2, i1 + w[3], i2 + w[4], v1 + w[5], v2 + w[6], r + w[7])
 
 
-def simulate_numpy(state, r, modes, values, noise: NormalStreams, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A block of samples, the batch vectorised in numpy (the reference backend)."""
+def simulate_numpy(
+    state, r, modes, values, noise: NormalStreams, P: np.ndarray, sick=None
+) -> tuple[np.ndarray, np.ndarray]:
+    """A block of samples, the batch vectorised in numpy (the reference backend; ``sick`` unused)."""
     batch, n = r.shape
     w = normals_numpy(noise.counters, noise.sigma, n)
     s = tuple(np.ascontiguousarray(state.T))
@@ -393,31 +396,114 @@ if numba is not None:
         for k in range(N_STATE):
             eb[k] = s[k]
 
+    # Tiles of TILE copies stepped side by side, the lanes innermost, so that LLVM vectorises
+    # the plant across copies (AVX2/AVX-512: 1.5x the samples/s with noise, 2.2x without, at
+    # 1024 copies; measured). What that takes: one local buffer for the tile, of a constant shape (LLVM
+    # then proves its rows apart, where separate arrays could alias); the step constants as a
+    # tuple (no loads that the stores might overwrite); a run-time lane count (a constant one
+    # gets the loop fully unrolled, and numba leaves the SLP vectoriser off); no array passed
+    # to a function inside the lane loop (its reference counting stops the vectoriser). The
+    # noise is stored unscaled and scaled in the plant's loop as in the per-copy loop: the
+    # same operations, so the two give the same bits (tested).
+    TILE = 32
+    _W, _Y, _R, _F = N_STATE, N_STATE + 8, N_STATE + 16, N_STATE + 17  # rows: noise, outputs, r, faults
+    _ROWS = _F + 2 * N_COMPONENTS
+
+    @register_jitable
+    def _tile_noise(buf, cb, ok, sg, T):
+        """The tile's unscaled draws: the branch-free fast path across the lanes (vectorised),
+        then the full ziggurat where it failed, from the counter before the draw."""
+        for k in range(8):
+            if sg[k] > 0.0:
+                bad = 0
+                for t in range(T):
+                    buf[_W + k, t], cb[k, t], ok[t] = normal_fast(cb[k, t])
+                    bad += not ok[t]
+                if bad:
+                    for t in range(T):
+                        if not ok[t]:
+                            buf[_W + k, t], cb[k, t] = normal(cb[k, t] - GAMMA)
+            else:
+                for t in range(T):
+                    buf[_W + k, t] = 0.0
+
+    @numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
+    def _tile(idx, faulty, state, r, modes, values, out, ctr, sigma, end, P):  # pragma: no cover (compiled)
+        """The block of the TILE copies ``idx``, all healthy in it or all ``faulty`` (literal)."""
+        numba.literally(faulty)  # one version of each kind: the other's loop folds away
+        T, Pt, sg = len(idx), (P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9], P[10], P[11], P[12],
+            P[13], P[14], P[15], P[16], P[17], P[18], P[19], P[20], P[21], P[22], P[23]), _row8(sigma)  # fmt: skip
+        buf, cb, ok = np.zeros((_ROWS, TILE)), np.empty((8, TILE), np.uint64), np.empty(TILE, np.bool_)
+        for t in range(T):  # element by element: a slice per copy and sample costs a view
+            for k in range(N_STATE):
+                buf[k, t] = state[idx[t], k]
+            for k in range(8):
+                cb[k, t] = ctr[idx[t], k]
+        for j in range(r.shape[1]):
+            for t in range(T):
+                buf[_R, t] = r[idx[t], j]
+                for c in range(N_COMPONENTS if faulty else 0):
+                    buf[_F + 2 * c, t], buf[_F + 2 * c + 1, t] = modes[idx[t], j, c], values[idx[t], j, c]
+            _tile_noise(buf, cb, ok, sigma, T)
+            for t in range(T):  # the loop LLVM vectorises: the buffer and scalars only
+                s = (buf[0, t], buf[1, t], buf[2, t], buf[3, t], buf[4, t], buf[5, t], buf[6, t], buf[7, t],
+                     buf[8, t], buf[9, t], buf[10, t], buf[11, t], buf[12, t])  # fmt: skip
+                w = (sg[0] * buf[_W, t], sg[1] * buf[_W + 1, t], sg[2] * buf[_W + 2, t], sg[3] * buf[_W + 3, t],
+                     sg[4] * buf[_W + 4, t], sg[5] * buf[_W + 5, t], sg[6] * buf[_W + 6, t], sg[7] * buf[_W + 7, t])  # fmt: skip
+                f = _HEALTHY
+                if faulty:
+                    f = (buf[_F, t], buf[_F + 1, t], buf[_F + 2, t], buf[_F + 3, t], buf[_F + 4, t],
+                         buf[_F + 5, t], buf[_F + 6, t], buf[_F + 7, t], buf[_F + 8, t], buf[_F + 9, t])  # fmt: skip
+                s, y = plant_sample(s, f, w, buf[_R, t], Pt)
+                (buf[0, t], buf[1, t], buf[2, t], buf[3, t], buf[4, t], buf[5, t], buf[6, t], buf[7, t], buf[8, t],
+                 buf[9, t], buf[10, t], buf[11, t], buf[12, t]) = s  # fmt: skip
+                (buf[_Y, t], buf[_Y + 1, t], buf[_Y + 2, t], buf[_Y + 3, t], buf[_Y + 4, t], buf[_Y + 5, t],
+                 buf[_Y + 6, t], buf[_Y + 7, t]) = y  # fmt: skip
+            for t in range(T):
+                for k in range(8):
+                    out[idx[t], j, k] = buf[_Y + k, t]
+        for t in range(T):
+            for k in range(N_STATE):
+                end[idx[t], k] = buf[k, t]
+            for k in range(8):
+                ctr[idx[t], k] = cb[k, t]
+
     # One compiled function per kind of copy: each loop gets its own registers (1.25x faster
-    # than both loops in one function, measured).
+    # than both loops in one function, measured). The copies of a kind go in full tiles; the
+    # rest (fewer than a tile) one at a time. Each copy gets the same bits either way.
     @numba.njit(cache=True, error_model="numpy")
-    def _simulate_jit(state, r, modes, values, ctr, sigma, P):  # pragma: no cover (compiled)
+    def _simulate_jit(state, r, modes, values, ctr, sigma, P, sick):  # pragma: no cover (compiled)
         batch, n = r.shape
         out = np.empty((batch, n, 8))
         end = np.empty_like(state)
         sg = _row8(sigma)
-        for b in range(batch):
-            if modes[b].any():
-                _copy_faulty(state[b], r[b], modes[b], values[b], out[b], ctr[b], sg, end[b], P)
-            else:
-                _copy_healthy(state[b], r[b], out[b], ctr[b], sg, end[b], P)
+        healthy, faulty = np.flatnonzero(~sick), np.flatnonzero(sick)
+        h_full, f_full = len(healthy) - len(healthy) % TILE, len(faulty) - len(faulty) % TILE
+        for b0 in range(0, h_full, TILE):
+            _tile(healthy[b0 : b0 + TILE], False, state, r, modes, values, out, ctr, sigma, end, P)
+        for b0 in range(0, f_full, TILE):
+            _tile(faulty[b0 : b0 + TILE], True, state, r, modes, values, out, ctr, sigma, end, P)
+        for b in healthy[h_full:]:
+            _copy_healthy(state[b], r[b], out[b], ctr[b], sg, end[b], P)
+        for b in faulty[f_full:]:
+            _copy_faulty(state[b], r[b], modes[b], values[b], out[b], ctr[b], sg, end[b], P)
         return end, out
 
 
-def simulate_numba(state, r, modes, values, noise: NormalStreams, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A block of samples, each copy stepped in a compiled loop (the fast backend).
+def simulate_numba(
+    state, r, modes, values, noise: NormalStreams, P: np.ndarray, sick: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """A block of samples, the copies stepped in a compiled loop, in tiles (the fast backend).
 
     A copy with a healthy block runs a loop without the fault terms; noise is drawn in the loop.
+    ``sick``: which copies have a fault on in the block (``None``: read from ``modes``).
     """
     if numba is None:  # pragma: no cover
         raise ValueError("backend 'numba' needs numba installed (pip install numba); or use backend='numpy'")
     # Any layout works (numba compiles one loop per layout); no copies to contiguous arrays.
-    return _simulate_jit(state, r, modes, values, noise.counters, noise.sigma, P)
+    if sick is None:  # the env passes it: the modes of healthy copies stay unread (2 ms a step at 1024)
+        sick = modes.reshape(len(modes), -1).any(axis=1)
+    return _simulate_jit(state, r, modes, values, noise.counters, noise.sigma, P, sick)
 
 
 BACKENDS = {"numba": simulate_numba, "numpy": simulate_numpy}

@@ -130,7 +130,7 @@ class SeriesPlant(Plant):
     def initial_state(self, batch: int) -> np.ndarray:
         return np.zeros((batch, len(self._c1)))
 
-    def simulate(self, state, exo, modes, values, noise):
+    def simulate(self, state, exo, modes, values, noise, sick=None):
         # Mode 1 is bias and mode 2 gain for both components (see _faults).
         bias = np.where(modes == 1, values, 0.0)
         gain = np.where(modes == 2, values, 1.0)

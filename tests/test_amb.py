@@ -194,6 +194,34 @@ def test_numpy_and_numba_backends_agree():
     np.testing.assert_allclose(fast, slow, rtol=1e-9, atol=1e-12)
 
 
+def test_tiled_and_per_copy_loops_give_the_same_bits():
+    """Copies stepped in tiles (a full tile of each kind) equal each copy stepped alone."""
+    from fdd_envs.core.rng import NormalStreams
+
+    B, K, tile = 2 * phys.TILE + 5, 300, phys.TILE
+    rng = np.random.default_rng(3)
+    env = gym.make(AMB_ID, snr_db=50.0)
+    plant, sigma = env.unwrapped.plant, env.unwrapped._sim.sigma
+    state = plant.initial_state(B)
+    r = np.tile(phys.reference(P, K)[None], (B, 1)) + rng.normal(0, 1e-6, (B, K))
+    modes, values = np.zeros((B, K, 5), np.int64), np.zeros((B, K, 5))
+    for b in range(tile + 3):  # a tile and some of faulty copies, the rest healthy
+        c = b % 5
+        modes[b, 100:, c] = 1 + b % (2 if c >= 3 else 3)
+        values[b, 100:, c] = 1e-5 if c == 0 else 0.3
+    noise = NormalStreams(rng.integers(0, 2**63, (B, 8), dtype=np.uint64), sigma)
+    ctr = noise.counters.copy()
+    end, out = phys.simulate_numba(state, r, modes, values, noise, plant._kernel)
+    for b in (0, tile - 1, tile + 2, tile + 3, B - 1):  # in a tile or alone, of either kind
+        one = NormalStreams(ctr[b : b + 1].copy(), sigma)
+        e, o = phys.simulate_numba(
+            state[b : b + 1], r[b : b + 1], modes[b : b + 1], values[b : b + 1], one, plant._kernel
+        )
+        np.testing.assert_array_equal(e[0], end[b])
+        np.testing.assert_array_equal(o[0], out[b])
+        np.testing.assert_array_equal(one.counters[0], noise.counters[b])
+
+
 def test_single_and_vector_env_agree_sample_for_sample():
     kw = {"episode_length": 3000, "warmup": 1000, "fault_onset": 1500, "fault_duration": 1000, "snr_db": 60.0}
     kw["random_faults"] = {"p_healthy": 0.0}

@@ -75,6 +75,7 @@ class Plant(ABC):
         modes: np.ndarray,
         values: np.ndarray,
         noise: np.ndarray | NormalStreams,
+        sick: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Advance a block of samples.
 
@@ -86,6 +87,8 @@ class Plant(ABC):
             noise: ``(batch, n, n_signals)`` noise already scaled by each signal's sigma;
                 the plant adds it where the signal's noise enters (measurement or process).
                 With ``draws_noise``: the copies' noise streams instead.
+            sick: ``(batch,)``, optional: False where a copy's modes are all 0 in the block,
+                so the plant need not read them (``None``: unknown).
 
         Returns:
             The state after the block, the measured signals ``(batch, n, n_signals)``, and

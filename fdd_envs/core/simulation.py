@@ -209,13 +209,22 @@ class Simulation:
             exo = self.exo[sel, start : start + K]
         else:
             exo = self.exo[idx[:, None], t0[:, None] + np.arange(K)[None, :]]
-        state, measured, failed = self.plant.simulate(self.state[sel], exo, modes, values, noise)
+        # Which copies have a fault on: the plant, and the truth below, then leave the others'
+        # (fresh, untouched) zero pages unread; reading them cost 2 ms a step at 1024 copies.
+        sick = in_effect.any(axis=1)
+        state, measured, failed = self.plant.simulate(self.state[sel], exo, modes, values, noise, sick)
         if gather:
             self.noise.counters[sel] = noise.counters
         self.state[sel] = state
         self.failed[sel] |= failed
         self.t[sel] = t0 + K
-        self.last_modes[sel] = modes[:, -1]
+        if len(t0) == 1:  # the single env: no reductions
+            self.last_modes[sel] = modes[:, -1]
+        else:
+            last = np.zeros((len(t0), C), np.int64)
+            rows = np.flatnonzero(sick)
+            last[rows] = modes[rows, -1]
+            self.last_modes[sel] = last
         if W == K and isinstance(sel, slice) and measured.shape == self.buffer.shape:
             self.buffer = measured  # the plant's fresh array: adopted, not copied (a window of K)
         else:
