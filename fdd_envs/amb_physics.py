@@ -477,6 +477,10 @@ if numba is not None:
         out = np.empty((batch, n, 8))
         end = np.empty_like(state)
         sg = _row8(sigma)
+        if sick is None:  # numba prunes the branch it is not compiled for
+            sick = np.empty(batch, np.bool_)
+            for b in range(batch):
+                sick[b] = modes[b].any()
         healthy, faulty = np.flatnonzero(~sick), np.flatnonzero(sick)
         h_full, f_full = len(healthy) - len(healthy) % TILE, len(faulty) - len(faulty) % TILE
         for b0 in range(0, h_full, TILE):
@@ -501,8 +505,7 @@ def simulate_numba(
     if numba is None:  # pragma: no cover
         raise ValueError("backend 'numba' needs numba installed (pip install numba); or use backend='numpy'")
     # Any layout works (numba compiles one loop per layout); no copies to contiguous arrays.
-    if sick is None:  # the env passes it: the modes of healthy copies stay unread (2 ms a step at 1024)
-        sick = modes.reshape(len(modes), -1).any(axis=1)
+    # The env passes ``sick``: the modes of healthy copies stay unread (2 ms a step at 1024).
     return _simulate_jit(state, r, modes, values, noise.counters, noise.sigma, P, sick)
 
 

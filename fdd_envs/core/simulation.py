@@ -88,6 +88,8 @@ class Simulation:
         self.failed = np.zeros(batch, bool)
         self.exo: np.ndarray | None = None  # (batch, T, n_exo), allocated at the first start
         self.scenarios: list[Scenario] = [()] * batch
+        self.scenario_array = np.empty(batch, object)  # the same, for the infos: indexed, not looped
+        self.scenario_array.fill(())
         self.noise: NoiseBank | NormalStreams = (
             NormalStreams.empty(batch, self.sigma)
             if plant.draws_noise
@@ -123,7 +125,7 @@ class Simulation:
                     self.config["random_faults"],
                     self.config["fault_duration"],
                 )
-            self.scenarios[i] = self.resolve(fault)
+            self.scenarios[i] = self.scenario_array[i] = self.resolve(fault)
             exo = self.plant.exogenous(np.random.default_rng(seeds[1]), T)
             if self.exo is None:
                 self.exo = np.zeros((self.batch, *exo.shape))
@@ -211,7 +213,7 @@ class Simulation:
             exo = self.exo[idx[:, None], t0[:, None] + np.arange(K)[None, :]]
         # Which copies have a fault on: the plant, and the truth below, then leave the others'
         # (fresh, untouched) zero pages unread; reading them cost 2 ms a step at 1024 copies.
-        sick = in_effect.any(axis=1)
+        sick = in_effect.any(axis=1) if len(t0) > 1 else None  # one copy: cheaper in the plant
         state, measured, failed = self.plant.simulate(self.state[sel], exo, modes, values, noise, sick)
         if gather:
             self.noise.counters[sel] = noise.counters

@@ -115,9 +115,7 @@ class FaultVectorEnv(PlantEnvSetup, VectorEnv):
         return [faults] * self.num_envs
 
     def _infos(self, idx: np.ndarray, modes: np.ndarray, in_effect: np.ndarray) -> dict[str, Any]:
-        scenarios = np.empty(len(idx), dtype=object)
-        for k, i in enumerate(idx):
-            scenarios[k] = self._sim.scenarios[i]
+        scenarios = self._sim.scenario_array[idx]  # a copy (a loop over copies: 0.1 ms a step at 1024)
         active = np.empty(len(idx), dtype=object)
         active.fill(())
         for k in np.flatnonzero(in_effect.any(axis=1)):  # most copies have no fault on
