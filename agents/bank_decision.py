@@ -50,10 +50,7 @@ class BankDecisions:
 
     def reset(self) -> None:
         super().reset()
-        if self.net is None:
-            raise RuntimeError(f"{type(self).__name__} must be fit(env) or loaded before use")
-        self._history = np.zeros((0, len(self._schema().signals)))
-        self._t = 0
+        self._start_episode()
         self._filters = self._new_filters()
         self._unit_labels = np.zeros(len(self.units), np.int64)
         self._by_onset = np.zeros(len(self.units), bool)  # its label came from an onset signature

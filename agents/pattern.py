@@ -203,10 +203,7 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
     # -- diagnosis --------------------------------------------------------------------------
     def reset(self) -> None:
         super().reset()
-        if self.net is None:
-            raise RuntimeError(f"{type(self).__name__} must be fit(env) or loaded before use")
-        self._history = np.zeros((0, len(self._schema().signals)))
-        self._t = 0
+        self._start_episode()
         self._unit_labels = np.zeros(len(self.units), np.int64)
         self._streak = np.zeros(len(self.units), np.int64)
         self._candidate = np.zeros(len(self.units), np.int64)

@@ -127,3 +127,10 @@ class UnitTaps:
             inputs, outputs = schema.signal_index(unit.inputs), schema.signal_index(unit.outputs)
             out.append((tapped(x, inputs, outputs, *self.lags[u]), x[:, outputs]))
         return out
+
+    def _start_episode(self) -> None:
+        """Reset the sample history of a fitted diagnoser (a clear error if it is not)."""
+        if getattr(self, "net", None) is None:
+            raise RuntimeError(f"{type(self).__name__} must be fit(env) or loaded before use")
+        self._history = np.zeros((0, len(self._schema().signals)))
+        self._t = 0

@@ -10,8 +10,8 @@ import gymnasium as gym
 import numpy as np
 
 from benchmarks.metrics import mean_squared_errors
-from benchmarks.reproduce.table_5_1 import AMB_PARAMS, ENV, ENV_KWARGS, PRESETS, SEED, TableRun
-from benchmarks.runner import EpisodeRecord, Trained, run_episode, train
+from benchmarks.reproduce.table_5_1 import ENV, ENV_KWARGS, PRESETS, SEED, TableRun, train_bank
+from benchmarks.runner import EpisodeRecord, run_episode
 from fdd_envs import FaultSpec, schema_of
 
 #: The seed's fault duration (section 5.4.2: "4000 timesteps"), its ND term in figs 5.7/5.8.
@@ -27,18 +27,25 @@ def table_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def train_bank(table: str, params: dict[str, Any] | None = None) -> Trained:
-    """The bank as ``run_table`` trains it for ``table`` (its training SNR, ``AMB_PARAMS``)."""
-    _, train_snr = PRESETS[table]
-    return train("bank", ENV, {"snr_db": train_snr, **ENV_KWARGS}, params={**AMB_PARAMS, **(params or {})})
-
-
 def check_fault(component: str, mode: str) -> FaultSpec:
     """The fault, refused before any training if the component has no such mode."""
     unit = next(c for c in schema_of(gym.make(ENV, disable_env_checker=True)).components if c.name == component)
     if mode not in unit.modes[1:]:
         raise ValueError(f"component {component!r} has no fault mode {mode!r}; allowed: {', '.join(unit.modes[1:])}")
     return FaultSpec(component, mode)
+
+
+def trained_fault_episode(component: str, args: argparse.Namespace) -> tuple[Any, EpisodeRecord]:
+    """A bank trained for ``args.table`` and its episode of ``component``'s ``args.fault``
+    (``args.seed``), the fault checked before any training."""
+    from rich.console import Console
+
+    fault = check_fault(component, args.fault)
+    with Console(stderr=True).status(
+        f"training the bank at SNR {PRESETS[args.table][1]} and playing {component}.{args.fault}"
+    ):
+        diagnoser = train_bank(args.table).diagnoser
+        return diagnoser, fault_episode(diagnoser, args.table, fault, args.seed)
 
 
 def fault_episode(diagnoser: Any, table: str, fault: FaultSpec, seed: int) -> EpisodeRecord:

@@ -52,14 +52,9 @@ def plot_residuals(series: dict, record: EpisodeRecord, warmup: int, path: Path,
 
 
 def run(args: argparse.Namespace) -> int:
-    from rich.console import Console
-
     snr, train_snr = chapter5.PRESETS[args.table]
-    fault = chapter5.check_fault(UNIT, args.fault)
-    with Console(stderr=True).status(f"training the bank at SNR {train_snr} and playing {UNIT}.{args.fault}"):
-        diagnoser = chapter5.train_bank(args.table).diagnoser
-        record = chapter5.fault_episode(diagnoser, args.table, fault, args.seed)
-        series = diagnoser.residual_series(record.signals[: record.length])
+    diagnoser, record = chapter5.trained_fault_episode(UNIT, args)
+    series = diagnoser.residual_series(record.signals[: record.length])
     title = f"Figure 5.4: residuals for the sensor ({UNIT}.{args.fault}, SNR {snr:g}, trained at {train_snr:g}, seed {args.seed})"
     path = plot_residuals(
         series, record, diagnoser.schema.warmup, (args.out or Path("results")) / "figure-5-4.png", title

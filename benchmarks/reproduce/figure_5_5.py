@@ -22,13 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rich.console import Console
-
     snr, train_snr = chapter5.PRESETS[args.table]
-    fault = chapter5.check_fault(UNIT, args.fault)
-    with Console(stderr=True).status(f"training the bank at SNR {train_snr} and playing {UNIT}.{args.fault}"):
-        diagnoser = chapter5.train_bank(args.table).diagnoser
-        record = chapter5.fault_episode(diagnoser, args.table, fault, args.seed)
+    diagnoser, record = chapter5.trained_fault_episode(UNIT, args)
     (score,) = [s for s, n in zip(record.scores, diagnoser.schema.component_names, strict=True) if n == UNIT]
     delay = "ND" if score.detection_delay is None else f"{score.detection_delay}"
     title = (

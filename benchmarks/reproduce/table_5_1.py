@@ -91,6 +91,13 @@ class TableRun:
     seeds: list[int]
 
 
+def train_bank(table: str, params: dict[str, Any] | None = None) -> Trained:
+    """The bank for ``table``: its training SNR, ``AMB_PARAMS`` (with ``params`` over them)."""
+    if table not in PRESETS:
+        raise ValueError(f"table must be one of {sorted(PRESETS)}, got {table!r}")
+    return train("bank", ENV, {"snr_db": PRESETS[table][1], **ENV_KWARGS}, params={**AMB_PARAMS, **(params or {})})
+
+
 def run_table(table: str, seeds: list[int], params: dict[str, Any] | None = None, quiet: bool = False) -> TableRun:
     """Train the bank at the table's training SNR and run every fault (and fault-free) per seed."""
     from rich.console import Console
@@ -100,7 +107,7 @@ def run_table(table: str, seeds: list[int], params: dict[str, Any] | None = None
     snr, train_snr = PRESETS[table]
     err = Console(stderr=True, quiet=quiet)
     with err.status(f"training bank on {ENV} at SNR {train_snr}"):
-        trained = train("bank", ENV, {"snr_db": train_snr, **ENV_KWARGS}, params={**AMB_PARAMS, **(params or {})})
+        trained = train_bank(table, params)
     schema = trained.diagnoser.schema
     scenarios = [[], *([FaultSpec(c, m)] for c, m in schema.system_states[1:])]
     t0 = time.perf_counter()
