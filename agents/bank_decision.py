@@ -37,6 +37,7 @@ FUZZY_RULES = (
 
 
 MIN_WINDOW = 3  # samples in a restarted energy window before it decides
+RECOVERY = 4  # spans of the models' memory the plant takes to recover from a fault's end
 CHUNK = 128  # decisions per vectorised pass of predict_episode (a restart redoes at most one)
 
 
@@ -232,7 +233,7 @@ class BankDecisions:
         if x[self.base[u]] >= p["detect"] and reverse:
             self._unit_labels[u], self._by_onset[u] = 0, False
             self._onset[u], self._cleared[u], self._explained[u] = -1, self._t, False
-            self._hold_until[u] = self._t + self.unit_lag[u] + MIN_WINDOW  # the jump's echo in the taps
+            self._hold_until[u] = self._t + RECOVERY * self.unit_lag[u] + MIN_WINDOW  # the echo, the recovery
             return
         held = max(like[current], like[0])
         rivals = like.copy()
@@ -266,8 +267,10 @@ class BankDecisions:
         if ratio is None:
             return np.zeros(len(self.units), bool)
         on = self._onset >= 0
-        # A cleared alarm still explains for as long as its effect can stay in the others' taps.
-        recent = ~on & (self._t - self._cleared <= self.max_lag + self.params["window"] + self.params["wavelet_length"])
+        # A cleared alarm still explains for as long as its effect can stay in the others' taps
+        # and the plant recovers (a coil's current after an open circuit: 100 samples, measured).
+        span = self.max_lag + self.params["window"] + self.params["wavelet_length"]
+        recent = ~on & (self._t - self._cleared <= RECOVERY * span)
         if not on.any() or on.sum() + recent.sum() < 2:
             return np.zeros(len(self.units), bool)
         earlier = recent[None, :] | (on[None, :] & (self._onset[None, :] <= self._onset[:, None]))  # [u, w]
