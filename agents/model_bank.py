@@ -88,9 +88,10 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         detect: healthy residual energy (over its level) that starts isolation.
         margin: likelihood a new mode must gain over the current label to replace it.
         explain_away: a unit's alarm is reported as healthy while another unit's alarm, raised
-            no later, has a healthy-model residual energy at least this many times larger
-            (its fault reaching this unit through a shared signal, the seed's "unknown input");
-            ``None``: off. A weaker second fault during a first one is then missed.
+            no later (or cleared within the plant's recovery), has a healthy-model residual
+            energy at least this many times larger (its fault reaching this unit through a
+            shared signal, the seed's "unknown input"); ``None``: off. A weaker second fault
+            during a first one is then missed.
         onset_signatures: at a detection, label at once the fault mode whose onset signature
             (the healthy residual's mean one window after its onset, from the calibration
             runs) the residual matches, instead of ``unknown``: a fault the loop soon hides (a
