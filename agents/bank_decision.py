@@ -63,6 +63,8 @@ class BankDecisions:
         self._explained = np.zeros(len(self.units), bool)  # its alarm, since raised, is another's
         self._cleared = np.full(len(self.units), -(10**9))  # sample at which its last alarm cleared
         self._last: dict[str, np.ndarray] = {}
+        self._noise_scale = np.ones_like(self.sigma)
+        self._abs_sum, self._abs_n = np.zeros_like(self.sigma), 0  # healthy |residual| before the filters start
 
     def predict(self, obs: np.ndarray) -> np.ndarray:
         schema = self._schema()
@@ -71,7 +73,13 @@ class BankDecisions:
         self._history = np.vstack([self._history, new])[-(self.max_lag + K) :]
         self._restart_due(self._t)
         self._t += K
-        if self._t <= self._feed_from():  # long before the first decision: nothing to filter yet
+        feed = self._feed_from()
+        if self._t <= feed:  # long before the first decision: nothing to filter yet
+            if self._t > feed - self.params["adapt_noise"]:
+                pred, target = self._predict_all(self._history)
+                self._add_noise(pred[:, -K:], target[:, -K:])
+            if self._t == feed:
+                self._set_noise_scale()
             self.last_labels = np.zeros(len(schema.components), np.int64)
             return self.last_labels
         pred, target = self._predict_all(self._history)
@@ -99,9 +107,14 @@ class BankDecisions:
         signals = np.asarray(signals, dtype=np.float64)
         n = len(signals) // K
         decisions = np.zeros((n, len(schema.components)), np.int64)
-        b = self._feed_from() // K  # the blocks before are all healthy, unfiltered (as in predict)
-        offset = max(0, b * K - self.max_lag)
+        feed = self._feed_from()
+        b = feed // K  # the blocks before are all healthy, unfiltered (as in predict)
+        quiet = max(0, feed - self.params["adapt_noise"]) // K * K  # the noise window's first sample
+        offset = max(0, min(b * K, quiet) - self.max_lag)
         pred, target = self._predict_all(signals[offset : n * K])
+        if self.params["adapt_noise"] and feed <= n * K:
+            self._add_noise(pred[:, quiet - offset : feed - offset], target[:, quiet - offset : feed - offset])
+            self._set_noise_scale()
         gate = max(self.max_lag, schema.warmup)
         while b < n:
             self._restart_due(b * K)
@@ -158,6 +171,19 @@ class BankDecisions:
         K, p = schema.decision_interval, self.params
         settle = p["wavelet_length"] + max(p["window"], p["memory"]) + K
         return max(0, max(self.max_lag, schema.warmup) - settle) // K * K
+
+    def _add_noise(self, pred: np.ndarray, target: np.ndarray) -> None:
+        """Accumulate the healthy models' |residual| (calibration noise units) of a block."""
+        r = (target - pred[self.base]) / self.sigma[:, None, :]  # (U, n, O)
+        ok = np.isfinite(r).all(axis=(0, 2))
+        self._abs_sum += np.abs(r[:, ok]).sum(axis=1)
+        self._abs_n += int(ok.sum())
+
+    def _set_noise_scale(self) -> None:
+        """The noise unit scaled up where this episode is noisier than the calibration
+        (mean |r| sqrt(pi/2) estimates sigma for Gaussian noise)."""
+        if self._abs_n:
+            self._noise_scale = np.maximum(1.0, self._abs_sum / self._abs_n * np.sqrt(np.pi / 2))
 
     def _record(self) -> None:
         if self.trace is not None:
@@ -227,7 +253,7 @@ class BankDecisions:
         (a fault the loop hides leaves it no worse); cleared by the reverse jump (the fault's
         end); replaced by another fault mode only when that fits clearly better."""
         p, current = self.params, self._unit_labels[u]
-        s = self.signature[u, current]
+        s = self.signature[u, current] / self._noise_scale[u]
         ne, ns = np.linalg.norm(em), np.linalg.norm(s)
         reverse = em @ s <= -0.9 * ne * ns and p["a_min"] <= ne / ns <= p["a_max"]
         if x[self.base[u]] >= p["detect"] and reverse:
@@ -251,7 +277,7 @@ class BankDecisions:
             return len(unit.modes)
         best, best_gap = len(unit.modes), np.inf
         for i in range(1, len(unit.modes)):
-            s = self.signature[u, i]
+            s = self.signature[u, i] / self._noise_scale[u]  # in this episode's noise units
             ns, nv = np.linalg.norm(s), np.linalg.norm(em)
             if ns < self.params["detect"] ** 0.5 or nv == 0:
                 continue  # no onset to speak of in training

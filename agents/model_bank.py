@@ -96,6 +96,10 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             (the healthy residual's mean one window after its onset, from the calibration
             runs) the residual matches, instead of ``unknown``: a fault the loop soon hides (a
             sensor bias) is told by its onset.
+        adapt_noise: samples before the filters start (just before the warm-up's end) over
+            which each episode measures its healthy residuals' noise; a larger noise than in
+            calibration scales the noise unit up (an env noisier than the training one).
+            0: off.
         unknown_below: below this best likelihood the label is ``unknown``.
         quantile: of the fault-free residual energy, taken as its level (``x = 1``).
         level_on: a healthy model's level from every sample its unit is healthy (``"healthy"``,
@@ -136,6 +140,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         margin: float = 0.1,
         explain_away: float | None = None,
         onset_signatures: bool = False,
+        adapt_noise: int = 0,
         unknown_below: float = 0.4,
         quantile: float = 0.999,
         level_on: str = "healthy",
@@ -148,10 +153,10 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             episodes=episodes, calib_episodes=calib_episodes, max_rows=max_rows, train_snr_db=train_snr_db,
             train_env=dict(train_env or {}), trim=trim, clip_outputs=bool(clip_outputs),
             wavelet=wavelet, wavelet_length=wavelet_length, wavelet_level=wavelet_level, window=window, memory=memory, adapt=adapt,
-            a_min=a_min, a_max=a_max, prior=prior, detect=detect, margin=margin, explain_away=explain_away, onset_signatures=bool(onset_signatures), unknown_below=unknown_below, quantile=quantile, level_on=level_on, seed=seed,
+            a_min=a_min, a_max=a_max, prior=prior, detect=detect, margin=margin, explain_away=explain_away, onset_signatures=bool(onset_signatures), adapt_noise=adapt_noise, unknown_below=unknown_below, quantile=quantile, level_on=level_on, seed=seed,
         )  # fmt: skip
         self.check_int_params(
-            {"horizon": 1, "in_taps": 1, "out_taps": 0, "hidden": 0, "epochs": 0, "episodes": 1, "calib_episodes": 1, "max_rows": 10}
+            {"horizon": 1, "in_taps": 1, "out_taps": 0, "hidden": 0, "epochs": 0, "episodes": 1, "calib_episodes": 1, "max_rows": 10, "adapt_noise": 0}
         )  # fmt: skip
         if not 0 < a_min < a_max:
             raise ValueError(f"need 0 < a_min < a_max, got a_min={a_min!r}, a_max={a_max!r}")
@@ -170,6 +175,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         self.sigma = np.zeros((0, 0))  # (U, O) healthy residual std per unit output
         self.level = np.zeros(0)  # (M,) fault-free residual energy level of each model
         self.signature = np.zeros((0, 0, 0))  # (U, modes, O) onset signatures (onset_signatures)
+        self._noise_scale = np.ones(1)  # (U, O) this episode's noise over the calibration's (adapt_noise)
         # Set to [] to record every decision from the first one the filters see ("t": samples so far).
         self.trace: list[dict[str, Any]] | None = None
 
@@ -343,7 +349,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         ``em`` (its mean over the last ``window`` samples).
         """
         filters = self._new_filters() if filters is None else filters
-        sigma = self.sigma[self.unit_of][:, None, None, :]
+        sigma = (self.sigma * self._noise_scale)[self.unit_of][:, None, None, :]
         mask = self.out_mask[self.unit_of][:, None, None, :]
         r = np.moveaxis(np.nan_to_num((target[self.unit_of] - pred) / sigma) * mask, 0, 2)  # (B, n, M, O)
         if filters["denoise"] is not None:

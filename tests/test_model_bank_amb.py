@@ -80,3 +80,27 @@ def test_a_sensor_bias_is_told_by_its_onset(amb_bank):
         assert run_episode(env, amb_bank, [FaultSpec("sensor", "bias")], seed=3).scores[0].accuracy < 10
     finally:
         amb_bank.params["onset_signatures"] = not off
+
+
+def test_a_noisier_env_scales_the_noise_unit(amb_bank):
+    """Trained at SNR 80, run at 55 (the seed's table 5.2): with ``adapt_noise`` the episode's
+    own noise before the warm-up's end sets the noise unit, so nothing is flagged fault-free."""
+    env = gym.make(ENV, disable_env_checker=True, snr_db=55.0, **ENV_KWARGS)
+    assert not any(s.false_positive for s in run_episode(env, amb_bank, [], seed=4).scores)
+    faulty = run_episode(env, amb_bank, [FaultSpec("pa2", "bias")], seed=4)
+    assert faulty.scores[2].accuracy >= 90 and not any(s.false_positive for s in faulty.scores)
+    assert (amb_bank._noise_scale > 5).all()  # ~18x the calibration noise (25 dB)
+    amb_bank.params["adapt_noise"] = 0
+    try:
+        flagged = run_episode(env, amb_bank, [], seed=4)
+    finally:
+        amb_bank.params["adapt_noise"] = AMB_PARAMS["adapt_noise"]
+    assert any(s.false_positive for s in flagged.scores)
+
+
+def test_predict_episode_gives_the_step_by_step_labels_in_a_noisier_env(amb_bank):
+    env = gym.make(ENV, disable_env_checker=True, snr_db=55.0, **ENV_KWARGS, **SHORT)
+    step = run_episode(env, amb_bank, [FaultSpec("act2", "open_circuit")], seed=5, batch=False)
+    batch = run_episode(env, amb_bank, [FaultSpec("act2", "open_circuit")], seed=5, batch=True)
+    assert (step.labels != 0).any()
+    np.testing.assert_array_equal(batch.labels, step.labels)

@@ -41,6 +41,7 @@ AMB_PARAMS: dict[str, Any] = {
     "detect": 4.0,
     "explain_away": 3.0,  # other units' alarms from a sensor or amplifier fault's transient
     "onset_signatures": True,  # a sensor bias shows only in its onset: the loop then hides it
+    "adapt_noise": 2000,  # samples (20 ms) before the warm-up's end: a noisier env than the training one
     "episodes": 2,
     "calib_episodes": 1,
 }
