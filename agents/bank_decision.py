@@ -37,6 +37,8 @@ FUZZY_RULES = (
 
 
 MIN_WINDOW = 3  # samples in a restarted energy window before it decides
+ENDED_FOR = 5  # decisions in a row a fault must look over before its onset label clears
+HEALTHY_FIT = 0.8  # likelihood of a healthy model that fits (the "high" rule fires ~0.86)
 RECOVERY = 4  # spans of the models' memory the plant takes to recover from a fault's end
 CHUNK = 128  # decisions per vectorised pass of predict_episode (a restart redoes at most one)
 
@@ -55,6 +57,7 @@ class BankDecisions:
         self._filters = self._new_filters()
         self._unit_labels = np.zeros(len(self.units), np.int64)
         self._by_onset = np.zeros(len(self.units), bool)  # its label came from an onset signature
+        self._ended_for = np.zeros(len(self.units), np.int64)  # decisions it has looked over (see ENDED_FOR)
         self._likelihood = np.zeros(len(self.unit_of))
         self._restart_at = np.full(len(self.units), -1)  # sample at which a unit's windows restart
         self._hold_until = np.zeros(len(self.units), np.int64)  # no decision before this sample
@@ -226,6 +229,7 @@ class BankDecisions:
                 if x[self.base[u]] >= p["detect"]:
                     self._unit_labels[u] = self._onset_match(u, em[u])  # else unknown until isolated
                     self._by_onset[u] = self._unit_labels[u] < len(unit.modes)
+                    self._ended_for[u] = 0
                     self._onset[u], self._peak[u] = self._t, x[self.base[u]]
                     raised.append(u)
                     self._restart_at[u] = self._t + self.unit_lag[u]
@@ -250,13 +254,19 @@ class BankDecisions:
 
     def _onset_hold(self, u: int, x: np.ndarray, like: np.ndarray, em: np.ndarray) -> None:
         """A label from an onset signature: kept while the healthy model explains no better
-        (a fault the loop hides leaves it no worse); cleared by the reverse jump (the fault's
-        end); replaced by another fault mode only when that fits clearly better."""
+        (a fault the loop hides leaves it no worse); cleared when the healthy model clearly
+        explains better (a fault that shows all along has ended) or by the reverse jump (the
+        end of one the loop hides); replaced by another fault mode only when that fits
+        clearly better."""
         p, current = self.params, self._unit_labels[u]
         s = self.signature[u, current] / self._noise_scale[u]
         ne, ns = np.linalg.norm(em), np.linalg.norm(s)
         reverse = em @ s <= -0.9 * ne * ns and p["a_min"] <= ne / ns <= p["a_max"]
-        if x[self.base[u]] >= p["detect"] and reverse:
+        # The healthy model fits and the fault's does not, decision after decision (not just
+        # in a transient after the onset, where the fault model can lag).
+        ended = like[0] >= HEALTHY_FIT and like[current] < p["unknown_below"]
+        self._ended_for[u] = self._ended_for[u] + 1 if ended else 0
+        if (x[self.base[u]] >= p["detect"] and reverse) or self._ended_for[u] >= ENDED_FOR:
             self._unit_labels[u], self._by_onset[u] = 0, False
             self._onset[u], self._cleared[u], self._explained[u] = -1, self._t, False
             self._hold_until[u] = self._t + RECOVERY * self.unit_lag[u] + MIN_WINDOW  # the echo, the recovery

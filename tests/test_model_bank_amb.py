@@ -27,6 +27,9 @@ def test_amplifier_faults_are_isolated_without_false_positives(amb_bank):
     for (spec,), (record,) in zip(scenarios[1:], records[1:], strict=True):
         score = record.scores[schema.component_names.index(spec.component)]
         assert score.detection_delay == 9 and score.accuracy >= 95, (spec, score)  # the first decision
+        c = schema.component_names.index(spec.component)
+        end = np.flatnonzero(record.truth[: record.length, c])[-1]
+        assert not record.labels[end + 100 : record.length, c].any(), spec  # cleared after its end (if it ran on)
         assert not any(s.false_positive for s in record.scores), spec
 
 
