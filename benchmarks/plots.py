@@ -4,12 +4,24 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from benchmarks.runner import EpisodeRecord
 from benchmarks.table import scenario_name
 from fdd_envs import PlantSchema
+
+
+def save_figure(fig: Any, path: str | Path) -> Path:
+    """Write ``fig`` as a PNG at ``path`` (its folder made), close it, return the path."""
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def plot_episode(record: EpisodeRecord, schema: PlantSchema, path: str | Path, title: str = "") -> Path:
@@ -38,11 +50,7 @@ def plot_episode(record: EpisodeRecord, schema: PlantSchema, path: str | Path, t
     axes[S].legend(loc="upper left", fontsize=7, ncol=2)
     axes[-1].set_xlabel("time [s]  (grey: warm-up, red: fault)")
     fig.suptitle(title or f"{schema.name}: {scenario_name(record.scenario)}, seed {record.seed}")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def error_segments(truth: np.ndarray, labels: np.ndarray, warmup: int, settle: int) -> list[tuple[int, int, str]]:
@@ -118,8 +126,4 @@ def plot_diagnosis(
         lab_ax.legend(loc="upper right", fontsize=7, ncol=2)
     axes[-1].set_xlabel("sample (f: fault, m: modelling error, s: settling, e: other error; grey: warm-up)")
     fig.suptitle(title)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

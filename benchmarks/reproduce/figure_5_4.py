@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks.plots import save_figure
 from benchmarks.reproduce import chapter5
 from benchmarks.runner import EpisodeRecord
 
@@ -45,10 +46,7 @@ def plot_residuals(series: dict, record: EpisodeRecord, warmup: int, path: Path,
     axes[0].legend(loc="upper left", fontsize=7, ncol=2)
     axes[-1].set_xlabel("sample (residual in units of the healthy noise; grey: warm-up, red: fault)")
     fig.suptitle(title)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -12,6 +12,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from benchmarks.plots import save_figure
 from benchmarks.reproduce import chapter5, table_5_1
 from benchmarks.results import write_json
 
@@ -91,10 +92,7 @@ def plot_mse(data: dict[str, Any], metric: str, path: Path, title: str) -> Path:
     ax.legend(fontsize=8)
     ax.margins(y=0.12)  # room for the numbers on the bars
     fig.tight_layout(rect=(0, 0.03, 1, 1))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def figure(args: argparse.Namespace, metric: str, name: str, title: str) -> int:

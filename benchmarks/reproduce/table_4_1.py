@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks.plots import save_figure
 from benchmarks.reproduce import chapter4
 from benchmarks.reproduce.common import console, summary, variants
 from benchmarks.reproduce.figure_4_5 import plot_pattern_episode
@@ -187,7 +188,4 @@ def plot_bank_episode(diagnoser: Any, path: Any, title: str) -> Any:
             ax.axvspan(spec.onset * schema.dt, spec.end * schema.dt, color="tab:red", alpha=0.08, lw=0)
     axes[-1].set_xlabel("time [s]  (red: fault; tf1 gain incipient, tf2 bias abrupt)")
     fig.suptitle(title)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

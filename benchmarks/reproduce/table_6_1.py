@@ -19,6 +19,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents import Budget, EnvMaker, make_diagnoser
+from benchmarks.plots import save_figure
 from benchmarks.results import write_json
 
 ENV = "fdd_envs/IntruderWall-v0"
@@ -288,10 +289,7 @@ def plot_views(path: Path, agent: Any) -> Path:
             ax.set_xticks([])
             ax.set_yticks([])
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def _pct(value: float | None) -> str:
