@@ -5,7 +5,10 @@ decision interval with the noise it draws in its loop, compiled numba loop and p
 and numba without noise, the noise's cost) and the whole env step (physics plus the core's
 faults, windows and reward) for the single env and the vector env at 1, 64
 and 1024 copies; prints samples/s and the real-time factor (a real AMB runs at 100 kHz), each
-the median of ``--repeats`` runs. Also the first-call cost of the compiled loop, cold (empty
+the median of ``--repeats`` runs. The single env runs on through its episodes (resets
+included); the vector env rows time the steps that follow the previous run's (the fault-free
+stretch after a reset), and "whole episodes" two full episodes from a reset, faults and
+restarts included: what a training loop sees. Also the first-call cost of the compiled loop, cold (empty
 numba cache) and cached, each in a fresh interpreter.
 """
 
@@ -109,6 +112,26 @@ def vector_env(batch: int, samples: int, K: int = 100, physics: bool = True) -> 
     return run
 
 
+def vector_episodes(batch: int, episodes: int = 2, K: int = 100) -> Callable[[], int]:
+    """Whole episodes of the vector env from a reset, its default random faults and all: the
+    fault stretch, copies dropping (a touchdown ends an episode) and restarting out of step,
+    the autoresets. Counts the samples simulated: a copy's final step re-shows its window."""
+    env = gym.make_vec(AMB_ID, num_envs=batch, vectorization_mode="vector_entry_point", decision_interval=K)
+    steps = episodes * (env.unwrapped.schema.episode_length // K + 1)
+    actions = np.zeros((batch, 5), np.int64)
+    seeds = iter(range(0, 10**9, batch))
+
+    def run() -> int:
+        env.reset(seed=next(seeds))
+        n = batch * K
+        for _ in range(steps):
+            truncated = env.step(actions)[3]
+            n += K * (batch - int(truncated.sum()))
+        return n
+
+    return run
+
+
 def first_call_seconds() -> dict[str, float]:
     """Import, make, reset in a fresh interpreter: with an empty numba cache, then cached."""
     with tempfile.TemporaryDirectory() as cache:
@@ -138,6 +161,7 @@ def measure(repeats: int, samples: int) -> list[dict]:
     add("single env", 1, single_env(samples // 4))
     for b in BATCHES:
         add("vector env", b, vector_env(b, samples))
+    add("vector env, whole episodes", BATCHES[-1], vector_episodes(BATCHES[-1]))
     # The core's work per step (faults, noise, windows, reward) is fixed: a longer decision
     # interval spreads it over more samples.
     add("single env K=1000", 1, single_env(samples, 1000))

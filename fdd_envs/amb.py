@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import asdict, fields
 from typing import Any, ClassVar
 
@@ -134,13 +135,18 @@ class AMB(Plant):
         return cls(params, backend, bool(terminate), excitation)
 
     def exogenous(self, rng: np.random.Generator, length: int) -> np.ndarray:
-        r = phys.reference(self.params, length)
+        r = _reference(self.params, length)
         ex, dt = self.excitation, self.params.dt
         if ex["amplitude"] > 0:
             start = min(round(ex["start"] / dt), length)
             hold = (max(1, round(ex["hold_min"] / dt)), max(1, round(ex["hold_max"] / dt)))
+            r = r.copy()
             r[start:] += aprbs(rng, length - start, (-ex["amplitude"], ex["amplitude"]), hold)
         return r[:, None]
+
+    @property
+    def shared_exogenous(self) -> bool:
+        return not self.excitation["amplitude"] > 0  # the ramp alone
 
     def initial_state(self, batch: int) -> np.ndarray:
         return phys.initial_state(self.params, batch)
@@ -149,6 +155,14 @@ class AMB(Plant):
         state, measured = self._simulate(state, exo[..., 0], modes, values, noise, self._kernel, sick)
         failed = state[:, phys.TOUCHDOWN] >= 0 if self.terminate_on_touchdown else np.zeros(len(state), bool)
         return state, measured, failed
+
+
+@functools.lru_cache(maxsize=8)
+def _reference(params: AMBParams, length: int) -> np.ndarray:
+    """The ramp, the same for every copy: computed once (44 us a copy at each restart), read-only."""
+    r = phys.reference(params, length)
+    r.flags.writeable = False
+    return r
 
 
 def touchdown_info(state: np.ndarray) -> dict[str, np.ndarray]:

@@ -302,7 +302,7 @@ def simulate_numpy(
     batch, n = r.shape
     w = normals_numpy(noise.counters, noise.sigma, n)
     s = tuple(np.ascontiguousarray(state.T))
-    out = np.empty((batch, n, len(SIGNALS)))
+    out = np.empty((batch, n, len(SIGNALS)), np.float32)
     for j in range(n):
         f = tuple(a for c in range(N_COMPONENTS) for a in (modes[:, j, c], values[:, j, c]))
         s, y = plant_sample(s, f, tuple(w[:, j].T), r[:, j], P)
@@ -474,7 +474,7 @@ if numba is not None:
     @numba.njit(cache=True, error_model="numpy")
     def _simulate_jit(state, r, modes, values, ctr, sigma, P, sick):  # pragma: no cover (compiled)
         batch, n = r.shape
-        out = np.empty((batch, n, 8))
+        out = np.empty((batch, n, 8), np.float32)  # the observation's dtype: no cast after
         end = np.empty_like(state)
         sg = _row8(sigma)
         if sick is None:  # numba prunes the branch it is not compiled for

@@ -259,13 +259,20 @@ def test_vector_copies_out_of_step_agree_with_single_envs(window):
         np.testing.assert_array_equal(obs[i], env.reset(seed=11 + i, options={"faults": faults[i]})[0])
     labels, done, ended = np.zeros((3, 5), np.int64), [False] * 3, [False] * 3
     for _ in range(70):  # copy 1 drops within ~40 steps, restarts; copies 0 and 2 run to 60
-        obs, rewards, term, trunc, _ = vec.step(labels)
+        obs, rewards, term, trunc, infos = vec.step(labels)
         for i, env in enumerate(singles):
-            (o, r, t, tr) = (env.reset()[0], 0.0, False, False) if done[i] else env.step(labels[i])[:4]
+            if done[i]:
+                (o, info), r, t, tr = env.reset(), 0.0, False, False
+            else:
+                o, r, t, tr, info = env.step(labels[i])
+                np.testing.assert_array_equal(infos["labelled"][i], info["labelled"])
             done[i] = t or tr
             ended[i] |= bool(t)
             np.testing.assert_array_equal(obs[i], o)
+            np.testing.assert_array_equal(infos["modes"][i], info["modes"])
             assert rewards[i] == r and term[i] == t and trunc[i] == tr
+            assert infos["t"][i] == info["t"] and infos["touchdown"][i] == info["touchdown"]
+            assert infos["active_faults"][i] == info["active_faults"]
     assert ended == [False, True, False]  # the failed amplifier dropped the rotor
 
 

@@ -109,10 +109,38 @@ def test_vector_env_agrees_with_single_envs_step_for_step(K, window):
             else:
                 obs, r, te, tr, info = env.step(actions[i])
                 np.testing.assert_array_equal(info_v["modes"][i], info["modes"])
+                assert info_v["active_faults"][i] == info["active_faults"]
                 np.testing.assert_array_equal(info_v["labelled"][i], info["labelled"])
             np.testing.assert_array_equal(obs_v[i], obs)
             assert r_v[i] == pytest.approx(r) and te_v[i] == te and tr_v[i] == tr
         done = te_v | tr_v
+
+
+@pytest.mark.parametrize("env_id", [SERIES, "fdd_envs/AMB-v0"])
+@pytest.mark.parametrize("window", [None, 15])
+def test_observations_are_the_users_to_keep_and_change(env_id, window):
+    """An observation stays as it was after later steps, and scribbling on it changes no later
+    one (the window of K goes out without a copy; across an episode's end and autoreset too)."""
+    kw = {
+        "decision_interval": 5,
+        "window": window,
+        "episode_length": 40,
+        "warmup": 5,
+        "fault_onset": 10,
+        "fault_duration": 20,
+    }
+    make = lambda: gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point", **kw)  # noqa: E731
+    clean, scribbled = make(), make()
+    kept = [clean.reset(seed=3)[0]]
+    obs, _ = scribbled.reset(seed=3)
+    actions = np.zeros((2, len(clean.single_action_space.nvec)), np.int64)
+    for _ in range(12):  # past the end of the first episode (8 steps) and its autoreset
+        first = kept[-1].copy()
+        kept.append(clean.step(actions)[0])
+        np.testing.assert_array_equal(kept[-2], first)  # the step left the last observation alone
+        obs[:] = -1.0
+        obs = scribbled.step(actions)[0]
+        np.testing.assert_array_equal(obs, kept[-1])
 
 
 def test_vector_env_faults_per_copy():

@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 
 from fdd_envs import FaultSpec
-from fdd_envs.core import faults as fault_table
 from fdd_envs.core.faults import (
     RANDOM_FAULTS_DEFAULTS,
     FaultTable,
@@ -106,22 +105,56 @@ def test_table_handles_batches_with_different_slots(schema):
     assert (modes[0] == 0).all() and (modes[1, :, 0] == 1).all()
 
 
-def test_few_faults_slot_by_slot_equals_the_array_pass(schema, monkeypatch):
-    """The single env's path (a few faults, slot by slot) and the batch's give identical arrays."""
+def reference_state(table, t0, n, n_components):
+    """The profiles of every (copy, sample, slot) at once in numpy: an independent reference."""
+    modes, values = np.zeros((len(t0), n, n_components), np.int64), np.zeros((len(t0), n, n_components))
+    t = t0[:, None, None] + np.arange(n)[None, :, None]
+    since = t - table.onset[:, None, :]
+    active = (table.mode[:, None, :] > 0) & (since >= 0) & (t < table.end[:, None, :])
+    severity = np.where(table.profile[:, None, :] == 1, np.clip((since + 1) / table.rise[:, None, :], 0.0, 1.0), 1.0)
+    active &= ~((table.profile[:, None, :] == 2) & ((since % table.period[:, None, :]) >= table.on_samples[:, None, :]))
+    value = table.neutral[:, None, :] + severity * (table.magnitude[:, None, :] - table.neutral[:, None, :])
+    b, k, s = np.nonzero(active)
+    modes[b, k, table.component[b, s]] = table.mode[b, s]
+    values[b, k, table.component[b, s]] = value[b, k, s]
+    return modes, values, active.any(axis=1)
+
+
+def random_scenarios(schema, count, seed=0):
     config = {"p_healthy": 0.2, "n_faults": (1, 2), "onset": (0, 900), "duration": (1, 300)}
     config = {**config, "magnitude_scale": (0.5, 2.0), "profiles": ("abrupt", "incipient", "intermittent")}
     config = check_random_faults({**RANDOM_FAULTS_DEFAULTS, **config}, schema)
-    rng = np.random.default_rng(0)
-    scenarios = [resolve(schema, draw_scenario(rng, schema, config, 200)) for _ in range(40)]
-    table = FaultTable.build(scenarios, schema)
-    for t0 in (np.zeros(40, np.int64), rng.integers(0, 1000, 40)):
+    rng = np.random.default_rng(seed)
+    return [resolve(schema, draw_scenario(rng, schema, config, 200)) for _ in range(count)]
+
+
+def test_compiled_state_equals_the_array_reference(schema):
+    table = FaultTable.build(random_scenarios(schema, 40), schema)
+    rng = np.random.default_rng(1)
+    for t0 in (np.zeros(40, np.int64), rng.integers(0, 1000, 40), np.full(40, 5000)):
         for n in (1, 7, 100):
-            monkeypatch.setattr(fault_table, "_FEW_FAULTS", 10**6)
-            a = table.state(t0, n, 2)
-            monkeypatch.setattr(fault_table, "_FEW_FAULTS", 0)
-            b = table.state(t0, n, 2)
-            for x, y in zip(a, b, strict=True):
+            got, want = table.state(t0, n, 2), reference_state(table, t0, n, 2)
+            for x, y in zip(got, want, strict=True):
                 np.testing.assert_array_equal(x, y)
+
+
+def test_with_rows_equals_a_fresh_build(schema):
+    """Restarted copies' rows replaced, slots grown (1 slot to 2) and shrunk back."""
+    one = [resolve(schema, [FaultSpec("tf1", "bias", onset=5)])] * 6
+    two = random_scenarios(schema, 6, seed=2)
+    scenarios = list(one)
+    table = FaultTable.build(scenarios, schema)
+    for idx, source in ((np.array([1, 4]), two), (np.array([0, 1, 4]), one), (np.arange(6), two)):
+        for i in idx:
+            scenarios[i] = source[i]
+        table = table.with_rows(idx, [scenarios[i] for i in idx], schema)
+        fresh = FaultTable.build(scenarios, schema)
+        for name, want in vars(fresh).items():
+            got = getattr(table, name)
+            if got.ndim == 2:  # the table may keep more (unused) slots than a fresh build
+                assert (table.mode[:, want.shape[1] :] == 0).all()
+                got = got[:, : want.shape[1]]
+            np.testing.assert_array_equal(got, want, err_msg=name)
 
 
 def test_draw_scenario_deterministic_and_within_config(schema):

@@ -120,7 +120,7 @@ class FaultEnv(PlantEnvSetup, gym.Env[np.ndarray, np.ndarray]):
         if not self._running:
             raise RuntimeError("the episode is over (or never began): call reset() first")
         labels = check_labels(action, self.schema)
-        result = self._sim.step(_ONE, labels[None])
+        result = self._sim.step(labels[None])
         terminated, truncated = bool(result.terminated[0]), bool(result.truncated[0])
         self._running = not (terminated or truncated)
         info = self._info(result.modes[0], result.in_effect[0])

@@ -3,8 +3,8 @@
 A scenario is a sequence of FaultSpecs (several at once are allowed, one at a time per
 component). :class:`FaultTable` packs the scenarios of a batch of env copies into arrays so
 that the true mode and the effective magnitude of every component at any block of samples
-are computed in one vectorised pass, for the single env (batch of one) and the vector env
-alike.
+are computed in one compiled pass (:mod:`fdd_envs.core.fault_state`), for the single env
+(batch of one) and the vector env alike.
 """
 
 from __future__ import annotations
@@ -16,10 +16,10 @@ from typing import Any
 import numpy as np
 
 from fdd_envs.core.config import check_choice, check_float, check_int, check_range
+from fdd_envs.core.fault_state import fill_state
 from fdd_envs.core.schema import PlantSchema
 
 PROFILES = ("abrupt", "incipient", "intermittent")
-_FEW_FAULTS = 8  # up to this many (copy, fault) pairs in a block: slot by slot, not one array pass
 
 
 @dataclass(frozen=True)
@@ -196,64 +196,41 @@ class FaultTable:
         """
         batch = len(t0)
         modes = np.zeros((batch, n, n_components), np.int64)
-        values = np.zeros((batch, n, n_components))
         if batch == 1:  # the single env: Python ints, not 1-element arrays
             start = int(t0[0])
             quiet = not (int(self.first[0]) < start + n and int(self.last[0]) > start)
         else:
             quiet = not ((self.first < t0 + n) & (self.last > t0)).any()
         if quiet:  # most blocks: no fault anywhere near
-            return modes, values, np.zeros(self.mode.shape, bool)
-        near = (self.mode > 0) & (self.onset < (t0 + n)[:, None]) & (self.end > t0[:, None])  # (batch, slots)
-        pairs = np.argwhere(near)
-        if len(pairs) == 0:
-            return modes, values, near
-        if len(pairs) <= _FEW_FAULTS:
-            return self._state_few(pairs, t0, modes, values, near)
-        rows = np.unique(pairs[:, 0])
-        if len(rows) < batch:
-            sub = FaultTable(**{k: v[rows] for k, v in vars(self).items()})
-            m, v, on = sub.state(t0[rows], n, n_components)
-            modes[rows], values[rows] = m, v
-            near[rows] = on
-            return modes, values, near
-        t = t0[:, None, None] + np.arange(n)[None, :, None]  # (batch, n, 1)
-        since = t - self.onset[:, None, :]  # (batch, n, slots)
-        active = (self.mode[:, None, :] > 0) & (since >= 0) & (t < self.end[:, None, :])
-        ramp = np.clip((since + 1) / self.rise[:, None, :], 0.0, 1.0)
-        severity = np.where(self.profile[:, None, :] == 1, ramp, 1.0)
-        off = (since % self.period[:, None, :]) >= self.on_samples[:, None, :]
-        active &= ~((self.profile[:, None, :] == 2) & off)
-        neutral = self.neutral[:, None, :]
-        value = neutral + severity * (self.magnitude[:, None, :] - neutral)
-        b_idx, t_idx, s_idx = np.nonzero(active)
-        c_idx = self.component[b_idx, s_idx]
-        modes[b_idx, t_idx, c_idx] = self.mode[b_idx, s_idx]
-        values[b_idx, t_idx, c_idx] = value[b_idx, t_idx, s_idx]
-        return modes, values, active.any(axis=1)
-
-    def _state_few(
-        self, pairs: np.ndarray, t0: np.ndarray, modes: np.ndarray, values: np.ndarray, near: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`state` slot by slot over the samples each covers, for a few faults (the
-        single env: 4x faster than the ``(batch, n, slots)`` pass); the same arithmetic."""
-        n = modes.shape[1]
-        on = np.zeros_like(near)
-        for b, k in pairs.tolist():
-            onset, start = int(self.onset[b, k]), int(t0[b])
-            a, e = max(onset, start), min(int(self.end[b, k]), start + n)
-            since = np.arange(a - onset, e - onset)
-            rows = np.arange(a - start, e - start)
-            if self.profile[b, k] == 2:  # intermittent: on for the first on_samples of each period
-                keep = (since % self.period[b, k]) < self.on_samples[b, k]
-                since, rows = since[keep], rows[keep]
-            neutral, magnitude = self.neutral[b, k], self.magnitude[b, k]
-            severity = np.clip((since + 1) / self.rise[b, k], 0.0, 1.0) if self.profile[b, k] == 1 else 1.0
-            c = self.component[b, k]
-            modes[b, rows, c] = self.mode[b, k]
-            values[b, rows, c] = neutral + severity * (magnitude - neutral)
-            on[b, k] = len(rows) > 0
+            # The zero bits of int64 are those of 0.0: the magnitudes are a view of the modes,
+            # not a second zeroed array (0.17 ms a step at 1024 copies; the plant only reads them).
+            return modes, modes.view(np.float64), np.zeros(self.mode.shape, bool)
+        values = np.zeros((batch, n, n_components))
+        on = np.zeros(self.mode.shape, bool)
+        f = self
+        fill_state(
+            np.asarray(t0, np.int64), f.component, f.mode, f.onset, f.end, f.profile, f.rise, f.period,
+            f.on_samples, f.magnitude, f.neutral, modes, values, on,
+        )  # fmt: skip
         return modes, values, on
+
+    def with_rows(self, idx: np.ndarray, scenarios: Sequence[Sequence[FaultSpec]], schema: PlantSchema) -> FaultTable:
+        """This table with rows ``idx`` replaced by ``scenarios`` (copies restarting; the
+        others' rows are not rebuilt: 5 ms at 1024 copies); slots grow as needed."""
+        new = FaultTable.build(scenarios, schema)
+        slots = max(self.mode.shape[1], new.mode.shape[1])
+        fields = {}
+        for name, old in vars(self).items():
+            if old.ndim == 2:  # pad with unused slots: mode 0, rise and period 1, as build does
+                grown = np.full((len(old), slots), 1 if name in ("rise", "period") else 0, old.dtype)
+                grown[:, : old.shape[1]] = old
+                grown[idx] = 0 if name not in ("rise", "period") else 1
+                grown[idx, : new.mode.shape[1]] = getattr(new, name)
+            else:
+                grown = old.copy()
+                grown[idx] = getattr(new, name)
+            fields[name] = grown
+        return FaultTable(**fields)
 
 
 RANDOM_FAULTS_DEFAULTS: dict[str, Any] = {

@@ -63,6 +63,12 @@ class Plant(ABC):
     def exogenous(self, rng: np.random.Generator, length: int) -> np.ndarray:
         """Exogenous inputs of one episode (e.g. the excitation), shape ``(length, n_exo)``."""
 
+    @property
+    def shared_exogenous(self) -> bool:
+        """True: :meth:`exogenous` gives every copy and episode the same inputs (its ``rng``
+        unused), so they are made and kept once, not per copy (123 MB at 1024 AMB copies)."""
+        return False
+
     @abstractmethod
     def initial_state(self, batch: int) -> np.ndarray:
         """Plant state at the first sample, shape ``(batch, n_state)``."""
@@ -91,6 +97,7 @@ class Plant(ABC):
                 so the plant need not read them (``None``: unknown).
 
         Returns:
-            The state after the block, the measured signals ``(batch, n, n_signals)``, and
+            The state after the block, the measured signals ``(batch, n, n_signals)`` (float32,
+            the observations' dtype, or float64: cast into the window), and
             ``failed`` ``(batch,)``: the plant has failed (the episode terminates).
         """

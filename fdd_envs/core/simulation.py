@@ -17,12 +17,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 from fdd_envs.core.config import check_float, check_int, merge_config
 from fdd_envs.core.faults import FaultSpec, FaultTable, check_random_faults, draw_scenario, resolve_scenario
 from fdd_envs.core.noise import NoiseBank, signal_sigmas
 from fdd_envs.core.plant import Plant
-from fdd_envs.core.reward import healthy_reward, label_reward
+from fdd_envs.core.reward import healthy_reward, held_reward
 from fdd_envs.core.rng import NormalStreams
 from fdd_envs.core.schema import PlantSchema
 
@@ -83,7 +84,8 @@ class Simulation:
         S, C, W = len(schema.signals), len(schema.components), schema.window
         self.t = np.zeros(batch, np.int64)  # samples simulated so far
         self.state = plant.initial_state(batch)
-        self.buffer = np.zeros((batch, W, S))  # the observation window of each copy
+        self.buffer = np.zeros((batch, W, S), np.float32)  # the observation window of each copy
+        self._lent = False  # the buffer went out as an observation: copy it before writing in place
         self.last_modes = np.zeros((batch, C), np.int64)  # truth of the last sample simulated
         self.failed = np.zeros(batch, bool)
         self.exo: np.ndarray | None = None  # (batch, T, n_exo), allocated at the first start
@@ -100,19 +102,15 @@ class Simulation:
     def resolve(self, faults: Any) -> Scenario:
         return resolve_scenario(faults, self.schema, self.config["fault_onset"], self.config["fault_duration"])
 
-    def start(
-        self, idx: np.ndarray, rngs: Sequence[np.random.Generator], faults: Sequence[Any]
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Begin a new episode in copies ``idx``, simulate their first window.
-
-        Returns the truth of the window's samples ``(b, K, C)`` and the scenario entries on
-        in it ``(b, slots)``.
+    def restart(self, idx: np.ndarray, rngs: Sequence[np.random.Generator], faults: Sequence[Any]) -> None:
+        """Begin a new episode in copies ``idx``; the next :meth:`step` simulates and shows their
+        first window (the vector env's autoreset: one pass over every copy, not two).
 
         Each copy's generator gives three child seeds, for the scenario, the exogenous
         inputs and the noise; so a given seed has the same excitation and noise whatever
         scenario is passed, and a faulty run can be compared with its fault-free twin.
         """
-        T = self.schema.episode_length
+        T, shared = self.schema.episode_length, self.plant.shared_exogenous
         noise_rngs = []
         for i, rng, fault in zip(idx, rngs, faults, strict=True):
             seeds = rng.integers(0, 2**63, size=3)
@@ -126,72 +124,110 @@ class Simulation:
                     self.config["fault_duration"],
                 )
             self.scenarios[i] = self.scenario_array[i] = self.resolve(fault)
-            exo = self.plant.exogenous(np.random.default_rng(seeds[1]), T)
-            if self.exo is None:
-                self.exo = np.zeros((self.batch, *exo.shape))
-            self.exo[i] = exo
+            if self.exo is None or not shared:
+                exo = self.plant.exogenous(np.random.default_rng(seeds[1]), T)
+                if self.exo is None:
+                    self.exo = np.zeros((1 if shared else self.batch, *exo.shape))
+                self.exo[0 if shared else i] = exo
             noise_rngs.append(np.random.default_rng(seeds[2]))
         self.noise.restart(idx, noise_rngs)
-        self.table = FaultTable.build(self.scenarios, self.schema)
+        self.table = self.table.with_rows(idx, [self.scenarios[i] for i in idx], self.schema)
         self.t[idx] = 0
         self.state[idx] = self.plant.initial_state(len(idx))
         self.failed[idx] = False
-        measured, modes, in_effect = self._advance(idx)
-        K, W = measured.shape[1], self.schema.window
-        if W > K:  # before the first sample the plant is taken to have been as at its first sample
-            self.buffer[idx, : W - K] = measured[:, :1, :]
-        self.buffer[idx, -K:] = measured
+        self.last_modes[idx] = 0
+
+    def start(
+        self, idx: np.ndarray, rngs: Sequence[np.random.Generator], faults: Sequence[Any]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`restart` copies ``idx`` and simulate their first window.
+
+        Returns the truth of the window's samples ``(b, K, C)`` and the scenario entries on
+        in it ``(b, slots)``.
+        """
+        self.restart(idx, rngs, faults)
+        _, modes, in_effect = self._advance(idx)
+        self._fill_before_first(idx)
         return modes, in_effect
 
-    def step(self, idx: np.ndarray, labels: np.ndarray) -> StepResult:
-        """Score ``labels`` (one per component, per copy in ``idx``) and advance those copies."""
+    def _fill_before_first(self, idx: np.ndarray) -> None:
+        """Before its first sample a plant is taken to have been as at its first sample."""
+        K, W = self.schema.decision_interval, self.schema.window
+        if W > K:
+            self._own_buffer()
+            self.buffer[idx, : W - K] = self.buffer[idx, W - K : W - K + 1]
+
+    def step(self, labels: np.ndarray, fresh: np.ndarray | None = None) -> StepResult:
+        """Score ``labels`` (one per component, per copy) and advance every copy.
+
+        ``fresh``: copies :meth:`restart`-ed since the last step; they show their first window
+        and score nothing. A copy at its episode's end shows its last window again (and is
+        restarted, or reset, before it goes on).
+        """
         K, T, warmup = self.schema.decision_interval, self.schema.episode_length, self.schema.warmup
-        sel = self._select(idx)
-        first = self.t[sel] - 1
+        every = np.arange(self.batch) if self.batch > 1 else _ONE
+        first = self.t - 1
+        if fresh is not None and len(fresh):
+            ranked = first.copy()
+            ranked[fresh] = warmup  # scored apart below: the running copies keep the fast path
+        else:
+            ranked = first
         # One copy (the single env): Python ints, not reductions of a 1-element array.
-        lo, hi = (int(first[0]),) * 2 if len(first) == 1 else (int(first.min()), int(first.max()))
-        last = self.last_modes[sel][:, None, :].copy()  # truth at the last sample seen, which the labels cover
+        lo, hi = (int(ranked[0]),) * 2 if len(first) == 1 else (int(ranked.min()), int(ranked.max()))
+        last = self.last_modes.copy()  # truth at the last sample seen, which the labels cover
         at_end = first + 1 >= T
         if hi + 1 >= T:  # the final step of some copies: it re-shows their last window
-            go, done = ~at_end, np.flatnonzero(at_end)
-            modes = np.zeros((len(first), K, len(self.schema.components)), np.int64)
-            in_effect = np.zeros((len(first), self.table.mode.shape[1]), bool)
-            modes[done] = self._table_rows(idx[done]).state(first[done] + 1 - K, K, modes.shape[2])[0]
-            if go.any():
-                _, modes[go], in_effect[go] = self._advance(idx[go])
+            modes, in_effect = self._advance_but(np.flatnonzero(at_end), every)
         else:
-            _, modes, in_effect = self._advance(idx)
+            _, modes, in_effect = self._advance(every)
+        if fresh is not None and len(fresh):
+            self._fill_before_first(fresh)
         if lo >= warmup and hi + K <= T:
-            scored, n_scored = None, K
+            n_scored = K
         else:
-            sample = first[:, None] + np.arange(K)[None, :]
-            scored = (sample >= warmup) & (sample < T)
-            n_scored = scored.sum(axis=1, keepdims=True)
+            n_scored = (np.minimum(first + K, T) - np.maximum(first, warmup)).clip(0)[:, None]
         # The labels cover the last sample seen and the first K - 1 of the new window; a copy
         # with neither a fault there nor one in effect is scored without the (b, K, C) pass.
         if len(first) == 1:
             sick = _ONE if last.any() or in_effect.any() else _NONE
         else:
-            sick = np.flatnonzero(last[:, 0].any(axis=1) | in_effect.any(axis=1))
+            sick = np.flatnonzero(last.any(axis=1) | in_effect.any(axis=1))
         reward = healthy_reward(labels, n_scored, self.config["reward"], K)
         if len(sick):
-            held = np.concatenate([last[sick], modes[sick, : K - 1]], axis=1)
-            reward[sick] = label_reward(
-                labels[sick], held, None if scored is None else scored[sick], self.config["reward"], K
-            )
+            reward[sick] = held_reward(labels, last, modes, sick, first, warmup, T, self.config["reward"])
         if len(first) == 1:
             labelled = np.array([[lo, min(lo + K, T)]])
         else:
             labelled = np.empty((len(first), 2), np.int64)
             labelled[:, 0], labelled[:, 1] = first, np.minimum(first + K, T)
+        terminated = self.failed & ~at_end
+        if fresh is not None and len(fresh):
+            reward[fresh], labelled[fresh], terminated[fresh] = 0.0, 0, False
         return StepResult(
             reward_components=reward,
             labelled=labelled,
             truncated=at_end,
-            terminated=self.failed[sel] & ~at_end,
+            terminated=terminated,
             modes=modes,
             in_effect=in_effect,
         )
+
+    def _advance_but(self, done: np.ndarray, every: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Advance every copy but those in ``done`` (at their episode's end: their last window,
+        state and truth stay). Those are stepped with the rest, their exogenous inputs held at
+        the last sample, and put back: one pass over every copy (a subset's gathers and
+        scatters cost more than the physics of a few extra copies)."""
+        K, C = self.schema.decision_interval, len(self.schema.components)
+        truth = self._table_rows(done).state(self.t[done] - K, K, C)[0]
+        if len(done) == self.batch:
+            return truth, np.zeros(self.table.mode.shape, bool)
+        kept = [a[done].copy() for a in (self.t, self.state, self.failed, self.last_modes, self.buffer)]
+        _, modes, in_effect = self._advance(every)
+        self._own_buffer()
+        self.t[done], self.state[done], self.failed[done], self.last_modes[done], self.buffer[done] = kept
+        # (Their noise streams moved on: such a copy is restarted before it goes on.)
+        modes[done], in_effect[done] = truth, False
+        return modes, in_effect
 
     def _select(self, idx: np.ndarray) -> np.ndarray | slice:
         """``idx`` as a slice when it is every copy in order: views instead of copies."""
@@ -206,11 +242,7 @@ class Simulation:
         own = isinstance(self.noise, NormalStreams)
         gather = own and isinstance(sel, np.ndarray)  # a subset: the plant advances a copy of its streams
         noise = (self.noise.select(sel) if gather else self.noise) if own else self.noise.take(sel, self.sigma)
-        start = int(t0[0])
-        if len(t0) == 1 or (t0 == start).all():  # copies in step: a slice, no gather
-            exo = self.exo[sel, start : start + K]
-        else:
-            exo = self.exo[idx[:, None], t0[:, None] + np.arange(K)[None, :]]
+        exo = self._exogenous(idx, sel, t0)
         # Which copies have a fault on: the plant, and the truth below, then leave the others'
         # (fresh, untouched) zero pages unread; reading them cost 2 ms a step at 1024 copies.
         sick = in_effect.any(axis=1) if len(t0) > 1 else None  # one copy: cheaper in the plant
@@ -227,13 +259,29 @@ class Simulation:
             rows = np.flatnonzero(sick)
             last[rows] = modes[rows, -1]
             self.last_modes[sel] = last
-        if W == K and isinstance(sel, slice) and measured.shape == self.buffer.shape:
-            self.buffer = measured  # the plant's fresh array: adopted, not copied (a window of K)
+        if W == K and isinstance(sel, slice) and measured.shape == self.buffer.shape and measured.dtype == np.float32:
+            self.buffer, self._lent = measured, False  # the plant's fresh array: adopted, not copied
         else:
+            self._own_buffer()
             if W > K:
                 self.buffer[sel, : W - K] = self.buffer[sel, K:]
             self.buffer[sel, W - K :] = measured
         return measured, modes, in_effect
+
+    def _exogenous(self, idx: np.ndarray, sel: np.ndarray | slice, t0: np.ndarray) -> np.ndarray:
+        """The exogenous inputs of copies ``idx`` over the K samples from each one's ``t0``."""
+        K, shared = self.schema.decision_interval, len(self.exo) == 1 < self.batch
+        start = int(t0[0])
+        if len(t0) == 1 or (t0 == start).all():  # copies in step: a slice, no gather
+            if shared:
+                return np.repeat(self.exo[:, start : start + K], len(t0), axis=0)
+            return self.exo[sel, start : start + K]
+        # Each copy's K samples from its own t0, as blocks of a sliding-window view (8x faster
+        # than an index per sample). A copy past its end is stepped with the rest and put
+        # back (see _advance_but): its block stops at the last one.
+        blocks = sliding_window_view(self.exo, K, axis=1)  # (batch or 1, T - K + 1, n_exo, K)
+        rows = np.zeros(len(idx), np.int64) if shared else idx
+        return blocks[rows, np.minimum(t0, self.schema.episode_length - K)].transpose(0, 2, 1)
 
     def _table_rows(self, idx: np.ndarray) -> FaultTable:
         if len(idx) == self.batch:
@@ -241,4 +289,23 @@ class Simulation:
         return FaultTable(**{k: v[idx] for k, v in vars(self.table).items()})
 
     def observation(self, idx: np.ndarray) -> np.ndarray:
-        return self.buffer[self._select(idx)].astype(np.float32)  # a slice: one pass, not two
+        """The windows of copies ``idx``, float32.
+
+        With a window of one decision interval every copy's window is rewritten at each step,
+        so the buffer itself goes out (no copy; 0.5 ms a step at 1024 copies, measured) and is
+        copied before any write in place. A longer window keeps older samples, and a copy's final
+        step shows its last window again: those go out as a copy, so that an observation changed
+        by its user cannot change the next one.
+        """
+        sel = self._select(idx)
+        if not isinstance(sel, slice):
+            return self.buffer[sel]  # a copy already
+        again = int(self.t.max()) >= self.schema.episode_length  # some copy's final step re-shows it
+        if self.schema.window == self.schema.decision_interval and not self._lent and not again:
+            self._lent = True
+            return self.buffer
+        return self.buffer.copy()
+
+    def _own_buffer(self) -> None:
+        if self._lent:
+            self.buffer, self._lent = self.buffer.copy(), False

@@ -66,39 +66,15 @@ class FaultVectorEnv(PlantEnvSetup, VectorEnv):
         if not self._rngs:
             raise RuntimeError("call reset() before step()")
         labels = check_labels(actions, self.schema, self.num_envs)
-        running, restart = self._all[~self._done], self._all[self._done]
-        if not len(restart):  # every copy running: the step's own arrays, no copies
-            r: StepResult = self._sim.step(self._all, labels)
-            reward_components, labelled, modes, in_effect = r.reward_components, r.labelled, r.modes, r.in_effect
-            terminated, truncated = r.terminated, r.truncated
-        else:
-            reward_components, labelled, terminated, truncated, modes, in_effect = self._step_some(
-                running, restart, labels
-            )
-        self._done = terminated | truncated
-        infos = self._infos(self._all, modes, in_effect)
-        infos["labelled"], infos["reward_components"] = labelled, reward_components
-        rewards = reward_components.mean(axis=1)
-        return self._sim.observation(self._all), rewards, terminated, truncated, infos
-
-    def _step_some(self, running: np.ndarray, restart: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Restart the copies ``restart`` (NEXT_STEP autoreset), step ``running``; the step's arrays."""
-        B, C = self.num_envs, len(self.schema.components)
-        reward_components = np.zeros((B, C))
-        labelled = np.zeros((B, 2), np.int64)
-        terminated, truncated = np.zeros(B, bool), np.zeros(B, bool)
-        modes = np.zeros((B, self.schema.decision_interval, C), np.int64)
-        rmodes, reff = self._sim.start(restart, [self._rngs[i] for i in restart], [None] * len(restart))
-        in_effect = np.zeros((B, self._sim.table.mode.shape[1]), bool)  # the table may have grown
-        modes[restart], in_effect[restart] = rmodes, reff
-        if len(running):
-            result: StepResult = self._sim.step(running, labels[running])
-            reward_components[running] = result.reward_components
-            labelled[running] = result.labelled
-            terminated[running], truncated[running] = result.terminated, result.truncated
-            modes[running] = result.modes
-            in_effect[running, : result.in_effect.shape[1]] = result.in_effect
-        return reward_components, labelled, terminated, truncated, modes, in_effect
+        restart = self._all[self._done]  # NEXT_STEP autoreset: they show their first window
+        if len(restart):
+            self._sim.restart(restart, [self._rngs[i] for i in restart], [None] * len(restart))
+        r: StepResult = self._sim.step(labels, restart if len(restart) else None)
+        self._done = r.terminated | r.truncated
+        infos = self._infos(self._all, r.modes, r.in_effect)
+        infos["labelled"], infos["reward_components"] = r.labelled, r.reward_components
+        rewards = r.reward_components.mean(axis=1)
+        return self._sim.observation(self._all), rewards, r.terminated, r.truncated, infos
 
     def _per_copy_faults(self, faults: Any) -> list[Any]:
         if faults is None:
@@ -118,9 +94,15 @@ class FaultVectorEnv(PlantEnvSetup, VectorEnv):
         scenarios = self._sim.scenario_array[idx]  # a copy (a loop over copies: 0.1 ms a step at 1024)
         active = np.empty(len(idx), dtype=object)
         active.fill(())
-        for k in np.flatnonzero(in_effect.any(axis=1)):  # most copies have no fault on
+        on = in_effect.any(axis=1)
+        # Copies with every fault of their scenario on (the usual one fault) take the scenario
+        # itself; only the others are looped over (a loop over all: 0.5 ms a step at 1024).
+        used = self._sim.table.mode[idx, : in_effect.shape[1]] > 0
+        whole = on & (in_effect == used).all(axis=1)
+        active[whole] = scenarios[whole]
+        for k in np.flatnonzero(on & ~whole):
             scenario: tuple[FaultSpec, ...] = scenarios[k]
-            active[k] = tuple(s for s, on in zip(scenario, in_effect[k], strict=False) if on)
+            active[k] = tuple(s for s, on_k in zip(scenario, in_effect[k], strict=False) if on_k)
         return {
             "t": self._sim.t[idx] - self.schema.decision_interval,
             "modes": modes,

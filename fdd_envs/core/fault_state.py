@@ -1,0 +1,50 @@
+"""The true modes and effective magnitudes of a block of samples, from a fault table's arrays.
+
+A compiled loop over each copy's fault slots and only the samples each covers: the vector env
+has a fault on in most copies for a third of an episode, and the numpy pass over
+``(batch, n, slots)`` with its temporaries took 2.4 ms a step at 1024 copies (this loop:
+0.1 ms, measured). The arithmetic is that of the profiles in :mod:`fdd_envs.core.faults`.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+INCIPIENT, INTERMITTENT = 1, 2  # indices into faults.PROFILES
+
+
+@numba.njit(cache=True)
+def fill_state(
+    t0: np.ndarray,
+    component: np.ndarray,
+    mode: np.ndarray,
+    onset: np.ndarray,
+    end: np.ndarray,
+    profile: np.ndarray,
+    rise: np.ndarray,
+    period: np.ndarray,
+    on_samples: np.ndarray,
+    magnitude: np.ndarray,
+    neutral: np.ndarray,
+    modes: np.ndarray,
+    values: np.ndarray,
+    on: np.ndarray,
+) -> None:  # pragma: no cover (compiled)
+    """Write the block's modes and magnitudes ``(batch, n, C)`` and which slots are on at some
+    sample ``(batch, slots)`` (all three zeroed by the caller); slots with mode 0 are unused."""
+    n = modes.shape[1]
+    for b in range(mode.shape[0]):
+        start = t0[b]
+        for k in range(mode.shape[1]):
+            if mode[b, k] == 0:
+                continue
+            c = component[b, k]
+            for t in range(max(onset[b, k], start), min(end[b, k], start + n)):
+                since = t - onset[b, k]
+                if profile[b, k] == INTERMITTENT and since % period[b, k] >= on_samples[b, k]:
+                    continue  # off for the rest of each period: healthy truth
+                severity = min(max((since + 1) / rise[b, k], 0.0), 1.0) if profile[b, k] == INCIPIENT else 1.0
+                modes[b, t - start, c] = mode[b, k]
+                values[b, t - start, c] = neutral[b, k] + severity * (magnitude[b, k] - neutral[b, k])
+                on[b, k] = True
