@@ -63,7 +63,7 @@ def physics(batch: int, backend: str, samples: int, noisy: bool = True) -> Calla
     exo = np.zeros((batch, K, 1))
     modes, values = np.zeros((batch, K, 5), np.int64), np.zeros((batch, K, 5))
     noise = NormalStreams.empty(batch, sigma)
-    noise.restart(np.arange(batch), [np.random.default_rng(i) for i in range(batch)])
+    noise.restart(np.arange(batch), list(range(batch)))
 
     def run() -> int:
         state = plant.initial_state(batch)

@@ -173,7 +173,11 @@ def test_draw_scenario_deterministic_and_within_config(schema):
         assert 1 <= len(faults) <= 2 and len({f.component for f in faults}) == len(faults)
         for f in faults:
             assert 100 <= f.onset <= 200 and 10 <= f.duration <= 20 and f.profile in config["profiles"]
-        resolve(schema, faults)  # every drawn scenario is valid
+        assert resolve(schema, faults) == tuple(faults)  # valid, and drawn resolved
+    late = {**config, "onset": (990, 999), "duration": (50, 60)}  # cut at the episode's end (1000)
+    for s in range(20):
+        faults = draw_scenario(np.random.default_rng(s), schema, late, 400)
+        assert resolve(schema, faults) == tuple(faults) and all(f.end == 1000 for f in faults)
     healthy = {**config, "p_healthy": 1.0}
     assert draw_scenario(np.random.default_rng(0), schema, healthy, 400) == []
 

@@ -28,12 +28,12 @@ def test_noise_does_not_depend_on_block_size_chunk_or_neighbours():
     reference = np.random.default_rng(3).standard_normal((60, 2))
     for block, rows in ((1, 7), (5, 12), (6, 1024)):
         bank = NoiseBank(3, 2, block, rows)
-        bank.restart(np.arange(3), [np.random.default_rng(s) for s in (9, 3, 4)])
+        bank.restart(np.arange(3), [9, 3, 4])
         got = np.concatenate([bank.take(slice(None))[1] for _ in range(60 // block)])
         np.testing.assert_array_equal(got, reference)
     bank = NoiseBank(3, 2, 5, 12)  # copies out of step: one restarted later
-    bank.restart(np.arange(3), [np.random.default_rng(s) for s in (9, 3, 4)])
+    bank.restart(np.arange(3), [9, 3, 4])
     bank.take(slice(None))
-    bank.restart(np.array([1]), [np.random.default_rng(3)])
+    bank.restart(np.array([1]), [3])
     got = np.concatenate([bank.take(np.array([0, 1]))[1] for _ in range(12)])
     np.testing.assert_array_equal(got, reference)

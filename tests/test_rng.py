@@ -86,13 +86,16 @@ def test_same_counters_same_draws_however_cut():
     assert not np.array_equal(whole, compiled(counters(4), 300))
 
 
-def test_restart_seeds_each_copy_from_its_generator_and_a_quiet_signal_holds():
+def test_restart_seeds_each_copy_from_its_seed_and_a_quiet_signal_holds():
     sigma = np.array([1.0, 0.0, 2.0])
     a, b = NormalStreams.empty(3, sigma), NormalStreams.empty(3, sigma)
-    a.restart(np.arange(3), [np.random.default_rng(s) for s in (5, 6, 7)])
-    b.restart(np.array([1]), [np.random.default_rng(6)])
+    a.restart(np.arange(3), [5, 6, 7])
+    b.restart(np.array([1]), [6])
     np.testing.assert_array_equal(a.counters[1], b.counters[1])
     assert len(np.unique(a.counters)) == a.counters.size
+    # the seeded generator's first draws, as before the raw PCG64 shortcut: the same episodes
+    want = np.random.default_rng(7).integers(0, 2**64, size=3, dtype=np.uint64)
+    np.testing.assert_array_equal(a.counters[2], want)
     before = a.counters.copy()
     w = normals_numpy(a.counters, sigma, 50)
     assert (w[:, :, 1] == 0).all() and (a.counters[:, 1] == before[:, 1]).all()

@@ -264,7 +264,8 @@ def check_random_faults(config: Mapping[str, Any], schema: PlantSchema) -> dict[
 def draw_scenario(
     rng: np.random.Generator, schema: PlantSchema, config: Mapping[str, Any], default_duration: int
 ) -> list[FaultSpec]:
-    """A random scenario: fault-free with probability ``p_healthy``, else 1+ faults."""
+    """A random scenario: fault-free with probability ``p_healthy``, else 1+ faults; resolved
+    (what :func:`resolve_scenario` would give it: each env restart draws one, 10 us saved)."""
     if rng.random() < config["p_healthy"]:
         return []
     lo, hi = config["n_faults"]
@@ -277,15 +278,19 @@ def draw_scenario(
         component = schema.components[int(c)]
         mode = component.faults[int(rng.integers(len(component.faults)))]
         scale = rng.uniform(scale_lo, scale_hi)
-        magnitude = float(np.clip(mode.neutral + scale * (mode.default - mode.neutral), mode.low, mode.high))
+        magnitude = min(max(mode.neutral + scale * (mode.default - mode.neutral), mode.low), mode.high)
+        onset = int(rng.integers(onset_lo, onset_hi + 1))
+        duration = min(int(rng.integers(dur_lo, dur_hi + 1)), schema.episode_length - onset)
         faults.append(
             FaultSpec(
                 component=component.name,
                 mode=mode.name,
-                onset=int(rng.integers(onset_lo, onset_hi + 1)),
-                duration=int(rng.integers(dur_lo, dur_hi + 1)),
-                magnitude=magnitude,
+                onset=onset,
+                duration=duration,
+                magnitude=float(magnitude),
                 profile=str(config["profiles"][int(rng.integers(len(config["profiles"])))]),
+                rise=max(1, duration // 2),  # the defaults, as resolve_scenario sets them
+                period=max(2, duration // 4),
             )
         )
     return faults

@@ -63,10 +63,10 @@ class NoiseBank:
         self.pos = np.full(batch, self.chunk)  # rows used; == chunk: empty
         self.rngs: list[np.random.Generator | None] = [None] * batch
 
-    def restart(self, idx: np.ndarray, rngs: Sequence[np.random.Generator]) -> None:
-        """New generators for copies ``idx``, their buffers emptied."""
-        for i, rng in zip(idx, rngs, strict=True):
-            self.rngs[i] = rng
+    def restart(self, idx: np.ndarray, seeds: Sequence[int]) -> None:
+        """New generators for copies ``idx``, seeded ``seeds``, their buffers emptied."""
+        for i, seed in zip(idx, seeds, strict=True):
+            self.rngs[i] = np.random.default_rng(seed)
         self.pos[idx] = self.chunk
 
     def take(self, idx: np.ndarray | slice, scale: np.ndarray | float = 1.0) -> np.ndarray:

@@ -79,7 +79,7 @@ def held_reward(
     ``(batch, K, C)``), the first of them sample ``first``; samples in ``[warmup, end)`` score.
 
     A compiled loop over the truth where it lies: the numpy form gathered and joined the held
-    truth and took 2.1 ms a step at 1024 copies with faults on, this 0.4 ms (measured).
+    truth and took 2.1 ms a step at 1024 copies with faults on, this 0.25 ms (measured).
     """
     return _held(labels, last, modes, rows, first, warmup, end, weights["false_alarm"], weights["missed"])
 
@@ -87,12 +87,19 @@ def held_reward(
 @numba.njit(cache=True)
 def _held(labels, last, modes, rows, first, warmup, end, false_alarm, missed):  # pragma: no cover (compiled)
     n, C = modes.shape[1], labels.shape[1]
-    out = np.zeros((len(rows), C))
+    out = np.empty((len(rows), C))
     for i in range(len(rows)):
         b = rows[i]
-        for j in range(max(warmup - first[b], 0), min(end - first[b], n)):
-            for c in range(C):
-                m = last[b, c] if j == 0 else modes[b, j - 1, c]
-                label = labels[b, c]
-                out[i, c] += (label == m) - false_alarm * ((m == 0) & (label != 0)) - missed * ((m != 0) & (label == 0))
-    return out / n
+        lo, hi = max(warmup - first[b], 0), min(end - first[b], n)
+        for c in range(C):
+            label, agree, healthy = labels[b, c], 0, 0  # counts over the scored samples
+            if lo == 0 < hi:
+                agree += label == last[b, c]
+                healthy += last[b, c] == 0
+            for j in range(max(lo, 1), hi):
+                agree += label == modes[b, j - 1, c]
+                healthy += modes[b, j - 1, c] == 0
+            # a faulty label on healthy truth is a false alarm; a healthy one on faulty truth, a miss
+            wrong = false_alarm * healthy if label != 0 else missed * (max(hi - lo, 0) - healthy)
+            out[i, c] = (agree - wrong) / n
+    return out

@@ -183,10 +183,13 @@ class NormalStreams:
     def empty(cls, batch: int, sigma: np.ndarray) -> NormalStreams:
         return cls(np.zeros((batch, len(sigma)), np.uint64), np.ascontiguousarray(sigma, np.float64))
 
-    def restart(self, idx: np.ndarray, rngs: Sequence[np.random.Generator]) -> None:
-        """New streams for copies ``idx``, their counters drawn from ``rngs`` (one per copy)."""
-        for i, rng in zip(idx, rngs, strict=True):
-            self.counters[i] = rng.integers(0, 2**64, size=self.counters.shape[1], dtype=np.uint64)
+    def restart(self, idx: np.ndarray, seeds: Sequence[int]) -> None:
+        """New streams for copies ``idx``, their counters the first raw draws of a PCG64 seeded
+        ``seeds`` (one per copy; what ``default_rng(seed).integers(0, 2**64, n, uint64)`` gives,
+        without the generator's set-up: half the cost of a restart's noise)."""
+        n = self.counters.shape[1]
+        for i, seed in zip(idx, seeds, strict=True):
+            self.counters[i] = np.random.PCG64(seed).random_raw(n)
 
     def select(self, idx: np.ndarray | slice) -> NormalStreams:
         """The streams of copies ``idx``: a view for a slice (advanced in place), else a copy."""

@@ -111,26 +111,30 @@ class Simulation:
         scenario is passed, and a faulty run can be compared with its fault-free twin.
         """
         T, shared = self.schema.episode_length, self.plant.shared_exogenous
-        noise_rngs = []
+        noise_seeds = []
         for i, rng, fault in zip(idx, rngs, faults, strict=True):
             seeds = rng.integers(0, 2**63, size=3)
             if fault is None:
                 fault = self.config["faults"]
-            if fault is None:
-                fault = draw_scenario(
-                    np.random.default_rng(seeds[0]),
-                    self.schema,
-                    self.config["random_faults"],
-                    self.config["fault_duration"],
+            if fault is None:  # drawn resolved
+                scenario = tuple(
+                    draw_scenario(
+                        np.random.default_rng(seeds[0]),
+                        self.schema,
+                        self.config["random_faults"],
+                        self.config["fault_duration"],
+                    )
                 )
-            self.scenarios[i] = self.scenario_array[i] = self.resolve(fault)
+            else:
+                scenario = self.resolve(fault)
+            self.scenarios[i] = self.scenario_array[i] = scenario
             if self.exo is None or not shared:
                 exo = self.plant.exogenous(np.random.default_rng(seeds[1]), T)
                 if self.exo is None:
                     self.exo = np.zeros((1 if shared else self.batch, *exo.shape))
                 self.exo[0 if shared else i] = exo
-            noise_rngs.append(np.random.default_rng(seeds[2]))
-        self.noise.restart(idx, noise_rngs)
+            noise_seeds.append(int(seeds[2]))
+        self.noise.restart(idx, noise_seeds)
         self.table = self.table.with_rows(idx, [self.scenarios[i] for i in idx], self.schema)
         self.t[idx] = 0
         self.state[idx] = self.plant.initial_state(len(idx))
