@@ -316,7 +316,7 @@ class AMBVectorEnv(FaultVectorEnv):
     plant_cls = AMB
     metadata: ClassVar[dict[str, Any]] = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def _infos(self, idx: np.ndarray, modes: np.ndarray, in_effect: np.ndarray) -> dict[str, Any]:
-        infos = super()._infos(idx, modes, in_effect)
-        infos.update(touchdown_info(self._sim.state[idx]))
+    def _infos(self, modes: np.ndarray, in_effect: np.ndarray) -> dict[str, Any]:
+        infos = super()._infos(modes, in_effect)
+        infos.update(touchdown_info(self._sim.state))
         return infos

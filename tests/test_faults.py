@@ -182,6 +182,15 @@ def test_draw_scenario_deterministic_and_within_config(schema):
     assert draw_scenario(np.random.default_rng(0), schema, healthy, 400) == []
 
 
+def test_one_pick_without_replacement_is_one_integer():
+    """draw_scenario's shortcut: numpy's choice(C, 1, replace=False) is integers(0, C), and
+    leaves the generator where integers does (so the scenarios of a seed are as before)."""
+    for s in range(500):
+        a, b = np.random.default_rng(s), np.random.default_rng(s)
+        assert a.choice(5, size=1, replace=False)[0] == b.integers(5)
+        assert a.random() == b.random()
+
+
 def test_parse_fault_list(schema):
     assert [(f.component, f.mode) for f in parse_fault_list("all", schema)] == [
         ("tf1", "bias"), ("tf1", "gain"), ("tf2", "bias"), ("tf2", "gain"),

@@ -112,9 +112,9 @@ class FaultEnv(PlantEnvSetup, gym.Env[np.ndarray, np.ndarray]):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         faults = check_reset_options(options).get("faults")
-        modes, in_effect = self._sim.start(_ONE, [self.np_random], [faults])
+        modes, in_effect = self._sim.start([self.np_random], [faults])
         self._running = True
-        return self._sim.observation(_ONE)[0], self._info(modes[0], in_effect[0])
+        return self._sim.observation()[0], self._info(modes[0], in_effect[0])
 
     def step(self, action: Any):
         if not self._running:
@@ -127,7 +127,7 @@ class FaultEnv(PlantEnvSetup, gym.Env[np.ndarray, np.ndarray]):
         info["labelled"] = result.labelled[0]
         info["reward_components"] = result.reward_components[0]
         reward = float(result.reward_components[0].sum()) / len(self.schema.components)
-        return self._sim.observation(_ONE)[0], reward, terminated, truncated, info
+        return self._sim.observation()[0], reward, terminated, truncated, info
 
     def _info(self, modes: np.ndarray, in_effect: np.ndarray) -> dict[str, Any]:
         scenario = self.scenario

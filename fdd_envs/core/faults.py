@@ -162,7 +162,7 @@ class FaultTable:
         slots = max([1, *(len(s) for s in scenarios)])
         shape = (len(scenarios), slots)
         ints = {k: np.zeros(shape, np.int64) for k in ("component", "mode", "onset", "end", "profile")}
-        ints["rise"], ints["period"] = np.ones(shape, np.int64), np.ones(shape, np.int64)
+        ints["rise"], ints["period"] = np.ones(shape, np.int64), np.ones(shape, np.int64)  # see _UNUSED
         floats = {k: np.zeros(shape) for k in ("magnitude", "neutral", "on_samples")}
         names = schema.component_names
         for b, scenario in enumerate(scenarios):
@@ -181,13 +181,17 @@ class FaultTable:
         first, last = np.where(used, ints["onset"], np.iinfo(np.int64).max).min(1), (ints["end"] * used).max(1)
         return cls(**ints, **floats, first=first, last=last)
 
-    def state(self, t0: np.ndarray, n: int, n_components: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def state(
+        self, t0: np.ndarray, n: int, n_components: int, values: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """True mode and effective magnitude of every component over ``n`` samples.
 
         Args:
             t0: first sample of the block, per copy, shape ``(batch,)``.
             n: samples in the block.
             n_components: components of the plant.
+            values: a zeroed ``(batch, n, C)`` float buffer to fill and return as the
+                magnitudes, instead of a new array.
 
         Returns:
             ``modes`` (int, ``(batch, n, C)``, 0 = healthy) and ``values`` (float, same shape:
@@ -204,8 +208,8 @@ class FaultTable:
         if quiet:  # most blocks: no fault anywhere near
             # The zero bits of int64 are those of 0.0: the magnitudes are a view of the modes,
             # not a second zeroed array (0.17 ms a step at 1024 copies; the plant only reads them).
-            return modes, modes.view(np.float64), np.zeros(self.mode.shape, bool)
-        values = np.zeros((batch, n, n_components))
+            return modes, modes.view(np.float64) if values is None else values, np.zeros(self.mode.shape, bool)
+        values = np.zeros((batch, n, n_components)) if values is None else values
         on = np.zeros(self.mode.shape, bool)
         f = self
         fill_state(
@@ -216,21 +220,32 @@ class FaultTable:
 
     def with_rows(self, idx: np.ndarray, scenarios: Sequence[Sequence[FaultSpec]], schema: PlantSchema) -> FaultTable:
         """This table with rows ``idx`` replaced by ``scenarios`` (copies restarting; the
-        others' rows are not rebuilt: 5 ms at 1024 copies); slots grow as needed."""
+        others' rows are not rebuilt: 5 ms at 1024 copies). In place where the slots suffice,
+        else a new table with more slots."""
         new = FaultTable.build(scenarios, schema)
-        slots = max(self.mode.shape[1], new.mode.shape[1])
-        fields = {}
-        for name, old in vars(self).items():
-            if old.ndim == 2:  # pad with unused slots: mode 0, rise and period 1, as build does
-                grown = np.full((len(old), slots), 1 if name in ("rise", "period") else 0, old.dtype)
-                grown[:, : old.shape[1]] = old
-                grown[idx] = 0 if name not in ("rise", "period") else 1
-                grown[idx, : new.mode.shape[1]] = getattr(new, name)
+        k = new.mode.shape[1]
+        table = self
+        if k > self.mode.shape[1]:
+            table = FaultTable(**{name: _widened(name, a, k) for name, a in vars(self).items()})
+        for name, a in vars(table).items():
+            if a.ndim == 2:
+                a[idx] = _UNUSED.get(name, 0)
+                a[idx, :k] = getattr(new, name)
             else:
-                grown = old.copy()
-                grown[idx] = getattr(new, name)
-            fields[name] = grown
-        return FaultTable(**fields)
+                a[idx] = getattr(new, name)
+        return table
+
+
+_UNUSED = {"rise": 1, "period": 1}  # an unused slot's fields besides 0, as build sets them
+
+
+def _widened(name: str, a: np.ndarray, slots: int) -> np.ndarray:
+    """A field of a table, padded (2-D) with unused slots, or copied (1-D)."""
+    if a.ndim == 1:
+        return a.copy()
+    wide = np.full((len(a), slots), _UNUSED.get(name, 0), a.dtype)
+    wide[:, : a.shape[1]] = a
+    return wide
 
 
 RANDOM_FAULTS_DEFAULTS: dict[str, Any] = {
@@ -274,7 +289,10 @@ def draw_scenario(
     dur_lo, dur_hi = config["duration"] or (default_duration, default_duration)
     scale_lo, scale_hi = config["magnitude_scale"]
     faults = []
-    for c in rng.choice(len(schema.components), size=n, replace=False):
+    # One fault: integers(0, C) is choice(C, 1, replace=False), the same draw in a fifth of the
+    # time (each env restart draws a scenario; tests/test_faults.py holds numpy to it).
+    picks = [rng.integers(len(schema.components))] if n == 1 else rng.choice(len(schema.components), n, replace=False)
+    for c in picks:
         component = schema.components[int(c)]
         mode = component.faults[int(rng.integers(len(component.faults)))]
         scale = rng.uniform(scale_lo, scale_hi)

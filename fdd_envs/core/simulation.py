@@ -86,6 +86,8 @@ class Simulation:
         self.state = plant.initial_state(batch)
         self.buffer = np.zeros((batch, W, S), np.float32)  # the observation window of each copy
         self._lent = False  # the buffer went out as an observation: copy it before writing in place
+        self._values: np.ndarray | None = None  # the fault magnitudes handed to the plant, reused
+        self._dirty = _NONE  # its rows written last time
         self.last_modes = np.zeros((batch, C), np.int64)  # truth of the last sample simulated
         self.failed = np.zeros(batch, bool)
         self.exo: np.ndarray | None = None  # (batch, T, n_exo), allocated at the first start
@@ -141,17 +143,16 @@ class Simulation:
         self.failed[idx] = False
         self.last_modes[idx] = 0
 
-    def start(
-        self, idx: np.ndarray, rngs: Sequence[np.random.Generator], faults: Sequence[Any]
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`restart` copies ``idx`` and simulate their first window.
+    def start(self, rngs: Sequence[np.random.Generator], faults: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`restart` every copy and simulate its first window.
 
-        Returns the truth of the window's samples ``(b, K, C)`` and the scenario entries on
-        in it ``(b, slots)``.
+        Returns the truth of the window's samples ``(batch, K, C)`` and the scenario entries
+        on in it ``(batch, slots)``.
         """
-        self.restart(idx, rngs, faults)
-        _, modes, in_effect = self._advance(idx)
-        self._fill_before_first(idx)
+        every = np.arange(self.batch)
+        self.restart(every, rngs, faults)
+        modes, in_effect = self._advance()
+        self._fill_before_first(every)
         return modes, in_effect
 
     def _fill_before_first(self, idx: np.ndarray) -> None:
@@ -169,7 +170,6 @@ class Simulation:
         restarted, or reset, before it goes on).
         """
         K, T, warmup = self.schema.decision_interval, self.schema.episode_length, self.schema.warmup
-        every = np.arange(self.batch) if self.batch > 1 else _ONE
         first = self.t - 1
         if fresh is not None and len(fresh):
             ranked = first.copy()
@@ -181,9 +181,9 @@ class Simulation:
         last = self.last_modes.copy()  # truth at the last sample seen, which the labels cover
         at_end = first + 1 >= T
         if hi + 1 >= T:  # the final step of some copies: it re-shows their last window
-            modes, in_effect = self._advance_but(np.flatnonzero(at_end), every)
+            modes, in_effect = self._advance_but(np.flatnonzero(at_end))
         else:
-            _, modes, in_effect = self._advance(every)
+            modes, in_effect = self._advance()
         if fresh is not None and len(fresh):
             self._fill_before_first(fresh)
         if lo >= warmup and hi + K <= T:
@@ -216,7 +216,7 @@ class Simulation:
             in_effect=in_effect,
         )
 
-    def _advance_but(self, done: np.ndarray, every: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _advance_but(self, done: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Advance every copy but those in ``done`` (at their episode's end: their last window,
         state and truth stay). Those are stepped with the rest, their exogenous inputs held at
         the last sample, and put back: one pass over every copy (a subset's gathers and
@@ -226,65 +226,59 @@ class Simulation:
         if len(done) == self.batch:
             return truth, np.zeros(self.table.mode.shape, bool)
         kept = [a[done].copy() for a in (self.t, self.state, self.failed, self.last_modes, self.buffer)]
-        _, modes, in_effect = self._advance(every)
+        modes, in_effect = self._advance()
         self._own_buffer()
         self.t[done], self.state[done], self.failed[done], self.last_modes[done], self.buffer[done] = kept
         # (Their noise streams moved on: such a copy is restarted before it goes on.)
         modes[done], in_effect[done] = truth, False
         return modes, in_effect
 
-    def _select(self, idx: np.ndarray) -> np.ndarray | slice:
-        """``idx`` as a slice when it is every copy in order: views instead of copies."""
-        return slice(None) if len(idx) == self.batch else idx
-
-    def _advance(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Simulate the next K samples of copies ``idx``; push them into the window."""
+    def _advance(self) -> tuple[np.ndarray, np.ndarray]:
+        """Simulate the next K samples of every copy; push them into the window. Returns the
+        truth ``(batch, K, C)`` and the scenario entries on ``(batch, slots)``."""
         K, C, W = self.schema.decision_interval, len(self.schema.components), self.schema.window
-        sel = self._select(idx)
-        t0 = self.t[sel].copy()
-        modes, values, in_effect = self._table_rows(idx).state(t0, K, C)
-        own = isinstance(self.noise, NormalStreams)
-        gather = own and isinstance(sel, np.ndarray)  # a subset: the plant advances a copy of its streams
-        noise = (self.noise.select(sel) if gather else self.noise) if own else self.noise.take(sel, self.sigma)
-        exo = self._exogenous(idx, sel, t0)
+        t0 = self.t.copy()
+        # The magnitudes go to the plant alone: one buffer, its rows written last time re-zeroed
+        # (a fresh zeroed array cost 0.15 ms a step at 1024 copies).
+        if self._values is None or self._values.shape[1] != K:
+            self._values, self._dirty = np.zeros((self.batch, K, C)), _NONE
+        self._values[self._dirty] = 0.0
+        modes, values, in_effect = self.table.state(t0, K, C, self._values)
+        noise = self.noise if isinstance(self.noise, NormalStreams) else self.noise.take(slice(None), self.sigma)
         # Which copies have a fault on: the plant, and the truth below, then leave the others'
         # (fresh, untouched) zero pages unread; reading them cost 2 ms a step at 1024 copies.
-        sick = in_effect.any(axis=1) if len(t0) > 1 else None  # one copy: cheaper in the plant
-        state, measured, failed = self.plant.simulate(self.state[sel], exo, modes, values, noise, sick)
-        if gather:
-            self.noise.counters[sel] = noise.counters
-        self.state[sel] = state
-        self.failed[sel] |= failed
-        self.t[sel] = t0 + K
-        if len(t0) == 1:  # the single env: no reductions
-            self.last_modes[sel] = modes[:, -1]
+        sick = in_effect.any(axis=1) if self.batch > 1 else None  # one copy: cheaper in the plant
+        self._dirty = np.flatnonzero(sick) if sick is not None else _ONE
+        self.state, measured, failed = self.plant.simulate(self.state, self._exogenous(t0), modes, values, noise, sick)
+        self.failed |= failed
+        self.t = t0 + K
+        if sick is None:  # the single env: no reductions
+            self.last_modes = modes[:, -1].copy()
         else:
-            last = np.zeros((len(t0), C), np.int64)
-            rows = np.flatnonzero(sick)
-            last[rows] = modes[rows, -1]
-            self.last_modes[sel] = last
-        if W == K and isinstance(sel, slice) and measured.shape == self.buffer.shape and measured.dtype == np.float32:
+            self.last_modes = np.zeros((self.batch, C), np.int64)
+            self.last_modes[self._dirty] = modes[self._dirty, -1]
+        if W == K and measured.shape == self.buffer.shape and measured.dtype == np.float32:
             self.buffer, self._lent = measured, False  # the plant's fresh array: adopted, not copied
         else:
             self._own_buffer()
             if W > K:
-                self.buffer[sel, : W - K] = self.buffer[sel, K:]
-            self.buffer[sel, W - K :] = measured
-        return measured, modes, in_effect
+                self.buffer[:, : W - K] = self.buffer[:, K:]
+            self.buffer[:, W - K :] = measured
+        return modes, in_effect
 
-    def _exogenous(self, idx: np.ndarray, sel: np.ndarray | slice, t0: np.ndarray) -> np.ndarray:
-        """The exogenous inputs of copies ``idx`` over the K samples from each one's ``t0``."""
+    def _exogenous(self, t0: np.ndarray) -> np.ndarray:
+        """Every copy's exogenous inputs over the K samples from its ``t0``."""
         K, shared = self.schema.decision_interval, len(self.exo) == 1 < self.batch
         start = int(t0[0])
         if len(t0) == 1 or (t0 == start).all():  # copies in step: a slice, no gather
             if shared:
-                return np.repeat(self.exo[:, start : start + K], len(t0), axis=0)
-            return self.exo[sel, start : start + K]
+                return np.repeat(self.exo[:, start : start + K], self.batch, axis=0)
+            return self.exo[:, start : start + K]
         # Each copy's K samples from its own t0, as blocks of a sliding-window view (8x faster
         # than an index per sample). A copy past its end is stepped with the rest and put
         # back (see _advance_but): its block stops at the last one.
         blocks = sliding_window_view(self.exo, K, axis=1)  # (batch or 1, T - K + 1, n_exo, K)
-        rows = np.zeros(len(idx), np.int64) if shared else idx
+        rows = np.zeros(self.batch, np.int64) if shared else np.arange(self.batch)
         return blocks[rows, np.minimum(t0, self.schema.episode_length - K)].transpose(0, 2, 1)
 
     def _table_rows(self, idx: np.ndarray) -> FaultTable:
@@ -292,8 +286,8 @@ class Simulation:
             return self.table
         return FaultTable(**{k: v[idx] for k, v in vars(self.table).items()})
 
-    def observation(self, idx: np.ndarray) -> np.ndarray:
-        """The windows of copies ``idx``, float32.
+    def observation(self) -> np.ndarray:
+        """Every copy's window, float32.
 
         With a window of one decision interval every copy's window is rewritten at each step,
         so the buffer itself goes out (no copy; 0.5 ms a step at 1024 copies, measured) and is
@@ -301,9 +295,6 @@ class Simulation:
         step shows its last window again: those go out as a copy, so that an observation changed
         by its user cannot change the next one.
         """
-        sel = self._select(idx)
-        if not isinstance(sel, slice):
-            return self.buffer[sel]  # a copy already
         again = int(self.t.max()) >= self.schema.episode_length  # some copy's final step re-shows it
         if self.schema.window == self.schema.decision_interval and not self._lent and not again:
             self._lent = True

@@ -58,9 +58,9 @@ class FaultVectorEnv(PlantEnvSetup, VectorEnv):
         super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
         self._rngs = copy_generators(seed, self.num_envs)
         faults = self._per_copy_faults(check_reset_options(options).get("faults"))
-        modes, in_effect = self._sim.start(self._all, self._rngs, faults)
+        modes, in_effect = self._sim.start(self._rngs, faults)
         self._done[:] = False
-        return self._sim.observation(self._all), self._infos(self._all, modes, in_effect)
+        return self._sim.observation(), self._infos(modes, in_effect)
 
     def step(self, actions: Any):
         if not self._rngs:
@@ -71,10 +71,10 @@ class FaultVectorEnv(PlantEnvSetup, VectorEnv):
             self._sim.restart(restart, [self._rngs[i] for i in restart], [None] * len(restart))
         r: StepResult = self._sim.step(labels, restart if len(restart) else None)
         self._done = r.terminated | r.truncated
-        infos = self._infos(self._all, r.modes, r.in_effect)
+        infos = self._infos(r.modes, r.in_effect)
         infos["labelled"], infos["reward_components"] = r.labelled, r.reward_components
         rewards = r.reward_components.mean(axis=1)
-        return self._sim.observation(self._all), rewards, r.terminated, r.truncated, infos
+        return self._sim.observation(), rewards, r.terminated, r.truncated, infos
 
     def _per_copy_faults(self, faults: Any) -> list[Any]:
         if faults is None:
@@ -90,21 +90,21 @@ class FaultVectorEnv(PlantEnvSetup, VectorEnv):
             return list(faults)
         return [faults] * self.num_envs
 
-    def _infos(self, idx: np.ndarray, modes: np.ndarray, in_effect: np.ndarray) -> dict[str, Any]:
-        scenarios = self._sim.scenario_array[idx]  # a copy (a loop over copies: 0.1 ms a step at 1024)
-        active = np.empty(len(idx), dtype=object)
+    def _infos(self, modes: np.ndarray, in_effect: np.ndarray) -> dict[str, Any]:
+        sim = self._sim
+        scenarios = sim.scenario_array.copy()  # (a loop over copies: 0.1 ms a step at 1024)
+        active = np.empty(self.num_envs, dtype=object)
         active.fill(())
         on = in_effect.any(axis=1)
         # Copies with every fault of their scenario on (the usual one fault) take the scenario
         # itself; only the others are looped over (a loop over all: 0.5 ms a step at 1024).
-        used = self._sim.table.mode[idx, : in_effect.shape[1]] > 0
-        whole = on & (in_effect == used).all(axis=1)
+        whole = on & (in_effect == (sim.table.mode[:, : in_effect.shape[1]] > 0)).all(axis=1)
         active[whole] = scenarios[whole]
         for k in np.flatnonzero(on & ~whole):
             scenario: tuple[FaultSpec, ...] = scenarios[k]
             active[k] = tuple(s for s, on_k in zip(scenario, in_effect[k], strict=False) if on_k)
         return {
-            "t": self._sim.t[idx] - self.schema.decision_interval,
+            "t": sim.t - self.schema.decision_interval,
             "modes": modes,
             "scenario": scenarios,
             "active_faults": active,
