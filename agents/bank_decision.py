@@ -62,6 +62,7 @@ class BankDecisions:
         self._restart_at = np.full(len(self.units), -1)  # sample at which a unit's windows restart
         self._hold_until = np.zeros(len(self.units), np.int64)  # no decision before this sample
         self._onset = np.full(len(self.units), -1)  # sample at which a unit left healthy
+        self._onset_em = np.zeros((len(self.units), max(len(u.outputs) for u in self.units)))  # em then
         self._peak = np.zeros(len(self.units))  # its largest healthy-model x since
         self._explained = np.zeros(len(self.units), bool)  # its alarm, since raised, is another's
         self._cleared = np.full(len(self.units), -(10**9))  # sample at which its last alarm cleared
@@ -227,6 +228,7 @@ class BankDecisions:
             current = self._unit_labels[u]
             if current == 0:  # a healthy unit leaves healthy only on a clear detection
                 if x[self.base[u]] >= p["detect"]:
+                    self._onset_em[u] = em[u]
                     self._unit_labels[u] = self._onset_match(u, em[u])  # else unknown until isolated
                     self._by_onset[u] = self._unit_labels[u] < len(unit.modes)
                     self._ended_for[u] = 0
@@ -274,6 +276,11 @@ class BankDecisions:
         held = max(like[current], like[0])
         rivals = like.copy()
         rivals[[0, current]] = -np.inf
+        # Not by a mode whose onset signature fits the onset too, but worse: a fault model can
+        # fit the loop's transient after another fault's onset better (a sensor gain's after a
+        # bias, the two alike there but for the jump's size).
+        gaps = self._onset_gaps(u, self._onset_em[u, : len(em)])
+        rivals[np.isfinite(gaps) & (gaps > gaps[current])] = -np.inf
         best = int(np.argmax(rivals))
         if rivals[best] >= max(held + p["margin"], p["unknown_below"]):
             self._unit_labels[u], self._by_onset[u] = best, False
@@ -285,17 +292,30 @@ class BankDecisions:
         unit = self.units[u]
         if not self.params["onset_signatures"]:
             return len(unit.modes)
-        best, best_gap = len(unit.modes), np.inf
+        gaps = self._onset_gaps(u, em)
+        gaps[gaps < 0] = np.inf  # healthy, and modes without an onset: not found this way
+        best = int(np.argmin(gaps))
+        return best if np.isfinite(gaps[best]) else len(unit.modes)
+
+    def _onset_gaps(self, u: int, em: np.ndarray) -> np.ndarray:
+        """Per mode of unit ``u``: how far (``|log|`` of the size ratio) the onset ``em`` is from
+        the mode's onset signature where it matches (see :meth:`_onset_match`), ``inf`` where
+        not; -1 for modes without an onset to speak of in training (and healthy), ``inf`` for
+        all without ``onset_signatures``."""
+        unit, p = self.units[u], self.params
+        gaps = np.full(len(unit.modes), np.inf)
+        if not p["onset_signatures"]:
+            return gaps
+        gaps[0] = -1.0
+        nv = np.linalg.norm(em)
         for i in range(1, len(unit.modes)):
             s = self.signature[u, i] / self._noise_scale[u]  # in this episode's noise units
-            ns, nv = np.linalg.norm(s), np.linalg.norm(em)
-            if ns < self.params["detect"] ** 0.5 or nv == 0:
-                continue  # no onset to speak of in training
-            ratio = nv / ns
-            fits = em @ s / (ns * nv) >= 0.9 and self.params["a_min"] <= ratio <= self.params["a_max"]
-            if fits and abs(np.log(ratio)) < best_gap:
-                best, best_gap = i, abs(np.log(ratio))
-        return best
+            ns = np.linalg.norm(s)
+            if ns < p["detect"] ** 0.5:
+                gaps[i] = -1.0  # no onset to speak of in training
+            elif nv > 0 and em @ s / (ns * nv) >= 0.9 and p["a_min"] <= nv / ns <= p["a_max"]:
+                gaps[i] = abs(np.log(nv / ns))
+        return gaps
 
     def _explained_away(self) -> np.ndarray:
         """Per unit: its alarm is now another's consequence (see ``explain_away``)."""

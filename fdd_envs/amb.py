@@ -114,11 +114,13 @@ class AMB(Plant):
                 values[f.name] = check_float(name, value, 0.0, 80.0)
             else:
                 values[f.name] = check_float(name, value, 0.0)
-                if values[f.name] == 0.0 and f.name not in ("gravity", "d_contact"):
+                if values[f.name] == 0.0 and f.name not in ("gravity", "d_contact", "sensor_zero"):
                     raise ValueError(f"{name} must be > 0, got {value!r}")
         params = AMBParams(**values)
         if params.clearance >= params.gap:
             raise ValueError(f"params.clearance {params.clearance} must be below params.gap {params.gap} [m]")
+        if params.sensor_zero > params.gap:
+            raise ValueError(f"params.sensor_zero {params.sensor_zero} must be within params.gap {params.gap} [m]")
         if params.u0 * params.k_pa >= params.i_sat:
             raise ValueError(f"params.u0 * params.k_pa (bias current) must be below params.i_sat {params.i_sat} A")
         ex = config["excitation"]
@@ -216,7 +218,7 @@ class AMBEnv(FaultEnv):
 
     | component | inputs | outputs | modes (default magnitude, range) |
     |-----------|--------|---------|----------------------------------|
-    | sensor | i1, i2 | x_m | malfunction (1, [0, 1]: x_m = (1-f) x); bias (20 um, [-100, 100] um); gain (x1.3, [0, 3]) |
+    | sensor | i1, i2 | x_m | malfunction (1, [0, 1]: x_m = (1-f) (x+z) - z); bias (20 um, [-100, 100] um); gain (x1.3, [0, 3]: x_m = g (x+z) - z) |
     | pa1, pa2 | u_j, i_j | v_j | failure (1, [0, 1]: output stage x (1-f)); bias (+0.3 A, [-1.5, 1.5] A on i_ref); gain (x0.8, [0, 3] on K_pa) |
     | act1, act2 | v_j, x_m | i_j | open_circuit (1, [0, 1]: R/(1-f)); short_circuit (0.2, [0, 0.9]: turns f shorted) |
 
@@ -285,6 +287,11 @@ class AMBEnv(FaultEnv):
     uniform in +-amplitude [m], each held 2-10 ms (off by default, the seed's fixed centre).
     Closed-loop data at one operating point cannot tell a model's inputs apart (and a sensor
     gain fault is invisible at the centre); diagnosers may train on excited runs.
+    ``params={"sensor_zero": z}``: the transducer sees ``x + z`` and its fixed offset takes ``z``
+    off. ``z = 0`` (default, DESIGN 3.2) reads the deviation from the centre, so a gain or a lost
+    signal leaves the centred rotor where it is; ``z = clearance`` (2.5e-4 m) is the seed's
+    ``d(k)``, the distance from the rest position: a gain of 1.3 then settles the rotor 58 um low,
+    a lost signal reads "at rest" and the loop pulls the rotor up onto the upper bearing.
     ``render_mode="rgb_array"`` draws the rotor in its gap and the coil currents (400x400x3).
     ``backend="numpy"`` runs the same step function uncompiled (the reference; slow).
 

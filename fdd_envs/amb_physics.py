@@ -69,6 +69,11 @@ class AMBParams:
     d_contact: float = 2e3  # backup-bearing contact damping [N s/m]
     ramp: float = 0.02  # reference ramp from rest to the centre [s]
     lift_margin: float = 20e-6  # clear of the rest position by this much: lifted off [m]
+    # Where the transducer's fixed offset puts its zero, below the centre [m]. 0: it reads the
+    # deviation from the centre (DESIGN 3.2: a gain fault only scales it, invisible at the
+    # centre); the clearance: it reads the distance from the rest position less the centre's,
+    # the seed's d(k) (a gain or a lost signal then moves the rotor). Healthy, both read x.
+    sensor_zero: float = 0.0
 
     @property
     def k_m(self) -> float:
@@ -138,7 +143,8 @@ class AMBParams:
     P_LIFT_MARGIN,
     P_INV_MASS,
     P_INV_DT,
-) = range(24)
+    P_SENSOR_ZERO,
+) = range(25)
 
 
 def kernel(p: AMBParams) -> np.ndarray:
@@ -170,6 +176,7 @@ def kernel(p: AMBParams) -> np.ndarray:
             p.lift_margin,
             1.0 / p.mass,
             1.0 / p.dt,
+            p.sensor_zero,
         ]
     )
 
@@ -234,7 +241,8 @@ def plant_sample(s, f, w, r, P: np.ndarray):
     x, vel, i1, i2, integ0, dfilt, xm_prev, u_applied, u_pending, phase, sample, lifted, touchdown = s
     # Faults: one mode per component at a time, so each parameter reads its own mode.
     ms, fs, mp1, fp1, mp2, fp2, ma1, fa1, ma2, fa2 = f
-    x_m = (1.0 - (ms == MALFUNCTION) * fs) * (1.0 + (ms == GAIN) * (fs - 1.0)) * x
+    z = P[P_SENSOR_ZERO]  # the transducer sees x + z; its offset takes z off again
+    x_m = (1.0 - (ms == MALFUNCTION) * fs) * (1.0 + (ms == GAIN) * (fs - 1.0)) * (x + z) - z
     x_m = x_m + (ms == BIAS) * fs + w[0]
 
     # Controller: every ctrl_every steps it applies the output computed one sample before
@@ -432,7 +440,7 @@ if numba is not None:
         """The block of the TILE copies ``idx``, all healthy in it or all ``faulty`` (literal)."""
         numba.literally(faulty)  # one version of each kind: the other's loop folds away
         T, Pt, sg = len(idx), (P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9], P[10], P[11], P[12],
-            P[13], P[14], P[15], P[16], P[17], P[18], P[19], P[20], P[21], P[22], P[23]), _row8(sigma)  # fmt: skip
+            P[13], P[14], P[15], P[16], P[17], P[18], P[19], P[20], P[21], P[22], P[23], P[24]), _row8(sigma)  # fmt: skip
         buf, cb, ok = np.zeros((_ROWS, TILE)), np.empty((8, TILE), np.uint64), np.empty(TILE, np.bool_)
         for t in range(T):  # element by element: a slice per copy and sample costs a view
             for k in range(N_STATE):

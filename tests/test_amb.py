@@ -161,6 +161,33 @@ def test_sensor_malfunction_opens_the_loop():
     assert 6000 < info["touchdown"] < 10000
 
 
+ZERO_AT_REST = {"params": {"sensor_zero": P.clearance}}  # the seed's d(k): the distance from rest
+
+
+def test_sensor_zero_changes_nothing_healthy(healthy):
+    np.testing.assert_allclose(run(**ZERO_AT_REST)[0], healthy[0], rtol=0, atol=1e-9)  # (x + z) - z: rounding
+
+
+def test_sensor_gain_with_its_zero_at_rest_moves_the_rotor():
+    """x_m = g (x + z) - z: at first a jump of (g - 1) z, then the loop brings x_m back to the
+    reference, x = -(g - 1) z / g (58 um low at g = 1.3); at the centre zero it stays put."""
+    g, z = 1.3, P.clearance
+    signals, _, info, state = signature("sensor", "gain", g, **ZERO_AT_REST)
+    assert signals[6001:6011, X_M].mean() == pytest.approx((g - 1) * z, rel=0.05)
+    assert state[phys.X] == pytest.approx(-(g - 1) * z / g, rel=0.02)
+    assert np.abs(signals[12000:, X_M]).max() < 1e-6 and info["touchdown"] == -1
+
+
+def test_lost_sensor_signal_with_its_zero_at_rest_pulls_the_rotor_up():
+    """A lost signal reads "at rest" (x_m = -z): the loop pulls the rotor onto the upper bearing
+    within a few ms, where at the centre zero it drifts for tens of ms."""
+    signals, _, info, state = signature("sensor", "malfunction", **ZERO_AT_REST)
+    assert 6000 < info["touchdown"] < 6600 and state[phys.X] > 0  # the upper bearing
+    end = min(info["touchdown"], len(signals))  # the terminating step's window is not shown
+    assert np.abs(signals[6001:end, X_M] + P.clearance).max() < 1e-9
+    assert signals[end - 1, I1] > signals[5990, I1] + 0.3  # coil 1 (up) pulls
+
+
 def test_incipient_short_ramps_to_the_force_balance_of_the_short():
     f = 0.4
     spec = FaultSpec("act1", "short_circuit", onset=6000, duration=9000, magnitude=f, profile="incipient", rise=6000)
@@ -342,6 +369,8 @@ def test_render_rgb_array():
         ({"params": {"clearance": 0.6e-3}}, "params.clearance"),
         ({"params": {"u0": 3.0}}, "params.u0"),
         ({"params": {"pole_angle": 90.0}}, "params.pole_angle"),
+        ({"params": {"sensor_zero": -1e-4}}, "params.sensor_zero"),
+        ({"params": {"sensor_zero": 1e-3}}, "params.sensor_zero 0.001 must be within params.gap"),
         ({"params": {"mas": 5.0}}, "unknown AMB.params option 'mas'"),
         ({"faults": [{"component": "act1", "mode": "bias"}]}, "has no mode 'bias'"),
         ({"faults": [{"component": "act1", "mode": "short_circuit", "magnitude": 1.0}]}, "outside [0.0, 0.9]"),

@@ -7,7 +7,7 @@ import pytest
 
 from agents import EnvMaker
 from agents.model_bank import ModelBankDiagnoser
-from benchmarks.reproduce.table_5_1 import AMB_PARAMS, ENV, ENV_KWARGS
+from benchmarks.reproduce.table_5_1 import AMB_PARAMS, ENV, ENV_KWARGS, env_kwargs
 from benchmarks.runner import evaluate, run_episode
 from fdd_envs import FaultSpec
 
@@ -107,3 +107,19 @@ def test_predict_episode_gives_the_step_by_step_labels_in_a_noisier_env(amb_bank
     batch = run_episode(env, amb_bank, [FaultSpec("act2", "open_circuit")], seed=5, batch=True)
     assert (step.labels != 0).any()
     np.testing.assert_array_equal(batch.labels, step.labels)
+
+
+def test_sensor_faults_with_the_seeds_sensor_zero_are_isolated():
+    """With the position read from the rest position (the seed's d(k)), a sensor gain and a
+    lost signal move the rotor, and the bank isolates all three sensor faults; the bias stays
+    a bias (its onset fits the bias and not the gain's larger jump), where the seed took it
+    for a gain."""
+    kwargs = env_kwargs("rest")
+    bank = ModelBankDiagnoser(**AMB_PARAMS).fit(EnvMaker(ENV, **kwargs))
+    scenarios = [[], *([FaultSpec("sensor", m)] for m in ("malfunction", "bias", "gain"))]
+    records = evaluate(ENV, bank, scenarios, seeds=[3], env_kwargs=kwargs)
+    assert not any(s.false_positive for s in records[0][0].scores)
+    for (spec,), (record,) in zip(scenarios[1:], records[1:], strict=True):
+        sensor = record.scores[0]
+        assert sensor.detection_delay == 9 and sensor.accuracy >= 90, (spec, sensor)
+        assert not any(s.false_positive for s in record.scores), spec

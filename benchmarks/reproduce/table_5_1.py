@@ -21,6 +21,7 @@ from benchmarks.results import write_json
 from benchmarks.runner import EpisodeRecord, Trained, evaluate, train
 from benchmarks.table import fault_row
 from fdd_envs import FaultSpec
+from fdd_envs.amb_physics import AMBParams
 
 ENV = "fdd_envs/AMB-v0"
 ENV_KWARGS: dict[str, Any] = {"decision_interval": 10}  # beside the SNR, for training and the runs
@@ -72,10 +73,27 @@ SEED: dict[str, dict[str, tuple[int | None, int, str]]] = {
 }  # fmt: skip
 PRESETS = {"5.1": (80.0, 80.0), "5.2": (55.0, 80.0), "5.3": (55.0, 55.0)}  # (test SNR, training SNR)
 ONSETS = (5500, 8000)  # other onsets than the default 6000, for --robustness [samples]
+# Where the position transducer reads zero: DESIGN's centre (a sensor gain or a lost signal
+# leaves the centred rotor where it is), or the seed's d(k), the distance from the rest position.
+SENSOR_ORIGINS = {"centre": 0.0, "rest": AMBParams().clearance}  # params.sensor_zero [m]
+
+
+def env_kwargs(sensor_origin: str = "centre") -> dict[str, Any]:
+    """The tables' env settings (``ENV_KWARGS``) with the position sensor's origin."""
+    if sensor_origin not in SENSOR_ORIGINS:
+        raise ValueError(f"sensor_origin must be one of {sorted(SENSOR_ORIGINS)}, got {sensor_origin!r}")
+    zero = SENSOR_ORIGINS[sensor_origin]
+    return {**ENV_KWARGS, **({"params": {"sensor_zero": zero}} if zero else {})}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robustness", action="store_true", help="also: magnitudes x0.5 and x2, incipient, onsets")
+    parser.add_argument(
+        "--sensor-origin",
+        choices=sorted(SENSOR_ORIGINS),
+        default="centre",
+        help="the position sensor's zero: the centre (DESIGN; default) or the rest position (the seed's d(k))",
+    )
 
 
 @dataclass
@@ -90,16 +108,24 @@ class TableRun:
     records: list[list[EpisodeRecord]]
     rows: list[dict[str, Any]]
     seeds: list[int]
+    sensor_origin: str = "centre"
 
 
-def train_bank(table: str, params: dict[str, Any] | None = None) -> Trained:
+def train_bank(table: str, params: dict[str, Any] | None = None, sensor_origin: str = "centre") -> Trained:
     """The bank for ``table``: its training SNR, ``AMB_PARAMS`` (with ``params`` over them)."""
     if table not in PRESETS:
         raise ValueError(f"table must be one of {sorted(PRESETS)}, got {table!r}")
-    return train("bank", ENV, {"snr_db": PRESETS[table][1], **ENV_KWARGS}, params={**AMB_PARAMS, **(params or {})})
+    kwargs = {"snr_db": PRESETS[table][1], **env_kwargs(sensor_origin)}
+    return train("bank", ENV, kwargs, params={**AMB_PARAMS, **(params or {})})
 
 
-def run_table(table: str, seeds: list[int], params: dict[str, Any] | None = None, quiet: bool = False) -> TableRun:
+def run_table(
+    table: str,
+    seeds: list[int],
+    params: dict[str, Any] | None = None,
+    quiet: bool = False,
+    sensor_origin: str = "centre",
+) -> TableRun:
     """Train the bank at the table's training SNR and run every fault (and fault-free) per seed."""
     from rich.console import Console
 
@@ -108,15 +134,15 @@ def run_table(table: str, seeds: list[int], params: dict[str, Any] | None = None
     snr, train_snr = PRESETS[table]
     err = Console(stderr=True, quiet=quiet)
     with err.status(f"training bank on {ENV} at SNR {train_snr}"):
-        trained = train_bank(table, params)
+        trained = train_bank(table, params, sensor_origin)
     schema = trained.diagnoser.schema
     scenarios = [[], *([FaultSpec(c, m)] for c, m in schema.system_states[1:])]
     t0 = time.perf_counter()
     with err.status(f"running {len(scenarios) * len(seeds)} episodes"):
-        records = evaluate(ENV, trained.diagnoser, scenarios, seeds, {"snr_db": snr, **ENV_KWARGS})
+        records = evaluate(ENV, trained.diagnoser, scenarios, seeds, {"snr_db": snr, **env_kwargs(sensor_origin)})
     err.print(f"trained in {trained.train_seconds:.1f} s, ran in {time.perf_counter() - t0:.0f} s")
     rows = [fault_row(r, schema) for r in records]
-    return TableRun(table, snr, train_snr, trained, records, rows, list(seeds))
+    return TableRun(table, snr, train_snr, trained, records, rows, list(seeds), sensor_origin)
 
 
 def reproduce(table: str, args: argparse.Namespace) -> int:
@@ -124,11 +150,13 @@ def reproduce(table: str, args: argparse.Namespace) -> int:
     from rich.table import Table
 
     out = Console()
-    result = run_table(table, list(range(args.seeds)))
+    origin = getattr(args, "sensor_origin", "centre")
+    result = run_table(table, list(range(args.seeds)), sensor_origin=origin)
     snr, train_snr, trained, rows, seeds = result.snr_db, result.train_snr_db, result.trained, result.rows, result.seeds
-    schema = trained.diagnoser.schema
+    schema, kwargs = trained.diagnoser.schema, env_kwargs(origin)
     view = Table(
-        title=f"Table {table}: bank on {ENV}, SNR {snr} ({len(seeds)} seeds; ours | seed)", title_justify="left"
+        title=f"Table {table}: bank on {ENV}, SNR {snr}, sensor zero at the {origin} ({len(seeds)} seeds; ours | seed)",
+        title_justify="left",
     )
     for name in ("fault", "detected", "detection delay", "diagnostic accuracy %", "false positives"):
         view.add_column(name, justify="left" if name in ("fault", "false positives") else "right")
@@ -149,7 +177,7 @@ def reproduce(table: str, args: argparse.Namespace) -> int:
         f"diagnosis {1e3 * float(np.median(diagnose)):.0f} ms per episode (median; "
         f"{schema.episode_length * schema.dt * 1e3:.0f} ms of signal)"
     )
-    doc = {"env": ENV, "env_kwargs": ENV_KWARGS, "table": table, "snr_db": snr, "train_snr_db": train_snr, "agent": "bank",
+    doc = {"env": ENV, "env_kwargs": kwargs, "table": table, "snr_db": snr, "train_snr_db": train_snr, "agent": "bank",
            "params": AMB_PARAMS, "seeds": seeds, "train_seconds": trained.train_seconds,
            "diagnose_seconds_median": float(np.median(diagnose)), "rows": rows}  # fmt: skip
     if getattr(args, "robustness", False):
@@ -157,7 +185,7 @@ def reproduce(table: str, args: argparse.Namespace) -> int:
         err = Console(stderr=True)
         for label, scen in variants(schema, ONSETS).items():
             with err.status(f"robustness: {label}"):
-                records = evaluate(ENV, trained.diagnoser, scen, seeds, {"snr_db": snr, **ENV_KWARGS})
+                records = evaluate(ENV, trained.diagnoser, scen, seeds, {"snr_db": snr, **kwargs})
             vrows = [fault_row(r, schema) for r in records]
             doc["robustness"][label] = {"rows": vrows, **summary(vrows)}
             s = doc["robustness"][label]
