@@ -62,7 +62,7 @@ class BankDecisions:
         self._restart_at = np.full(len(self.units), -1)  # sample at which a unit's windows restart
         self._hold_until = np.zeros(len(self.units), np.int64)  # no decision before this sample
         self._onset = np.full(len(self.units), -1)  # sample at which a unit left healthy
-        self._onset_em = np.zeros((len(self.units), max(len(u.outputs) for u in self.units)))  # em then
+        self._onset_gap = [np.full(len(u.modes), np.inf) for u in self.units]  # its onset's fit per mode
         self._peak = np.zeros(len(self.units))  # its largest healthy-model x since
         self._explained = np.zeros(len(self.units), bool)  # its alarm, since raised, is another's
         self._cleared = np.full(len(self.units), -(10**9))  # sample at which its last alarm cleared
@@ -228,8 +228,8 @@ class BankDecisions:
             current = self._unit_labels[u]
             if current == 0:  # a healthy unit leaves healthy only on a clear detection
                 if x[self.base[u]] >= p["detect"]:
-                    self._onset_em[u] = em[u]
-                    self._unit_labels[u] = self._onset_match(u, em[u])  # else unknown until isolated
+                    self._onset_gap[u] = self._onset_gaps(u, em[u])
+                    self._unit_labels[u] = self._onset_match(self._onset_gap[u])  # else unknown until isolated
                     self._by_onset[u] = self._unit_labels[u] < len(unit.modes)
                     self._ended_for[u] = 0
                     self._onset[u], self._peak[u] = self._t, x[self.base[u]]
@@ -279,23 +279,21 @@ class BankDecisions:
         # Not by a mode whose onset signature fits the onset too, but worse: a fault model can
         # fit the loop's transient after another fault's onset better (a sensor gain's after a
         # bias, the two alike there but for the jump's size).
-        gaps = self._onset_gaps(u, self._onset_em[u, : len(em)])
+        gaps = self._onset_gap[u]
         rivals[np.isfinite(gaps) & (gaps > gaps[current])] = -np.inf
         best = int(np.argmax(rivals))
         if rivals[best] >= max(held + p["margin"], p["unknown_below"]):
             self._unit_labels[u], self._by_onset[u] = best, False
 
-    def _onset_match(self, u: int, em: np.ndarray) -> int:
+    @staticmethod
+    def _onset_match(gaps: np.ndarray) -> int:
         """The fault mode whose onset signature (``onset_signatures``) the healthy residual's
         mean at a detection matches in direction (cosine >= 0.9) and size (within
-        ``[a_min, a_max]``), the nearest in size; else ``unknown``."""
-        unit = self.units[u]
-        if not self.params["onset_signatures"]:
-            return len(unit.modes)
-        gaps = self._onset_gaps(u, em)
-        gaps[gaps < 0] = np.inf  # healthy, and modes without an onset: not found this way
+        ``[a_min, a_max]``), the nearest in size (``gaps``: :meth:`_onset_gaps`); else
+        ``unknown`` (the index after the modes)."""
+        gaps = np.where(gaps < 0, np.inf, gaps)  # healthy, and modes without an onset: not found this way
         best = int(np.argmin(gaps))
-        return best if np.isfinite(gaps[best]) else len(unit.modes)
+        return best if np.isfinite(gaps[best]) else len(gaps)
 
     def _onset_gaps(self, u: int, em: np.ndarray) -> np.ndarray:
         """Per mode of unit ``u``: how far (``|log|`` of the size ratio) the onset ``em`` is from

@@ -81,7 +81,11 @@ class Mamdani:
             if r.consequent not in self.output:
                 raise ValueError(f"rule {r}: unknown output term {r.consequent!r}; allowed: {', '.join(self.output)}")
         self.universe = np.linspace(0.0, 1.0, resolution)
-        self._sets = np.stack([trapezoid(self.universe, *self.output[r.consequent]) for r in self.rules])  # (R, U)
+        # Rules with one consequent clip one set: their max strength clips it the same, so the
+        # sets are merged per consequent term, not per rule (fewer (..., U) arrays; equal).
+        terms = list(dict.fromkeys(r.consequent for r in self.rules))
+        self._rules_of = [np.array([r.consequent == t for r in self.rules]) for t in terms]
+        self._sets = np.stack([trapezoid(self.universe, *self.output[t]) for t in terms])  # (T, U)
 
     def strengths(self, **values: np.ndarray) -> np.ndarray:
         """Firing strength of every rule, shape ``(..., R)``."""
@@ -98,7 +102,8 @@ class Mamdani:
     def infer(self, **values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Defuzzified output (centroid, ``(...)``) and the rule strengths (``(..., R)``)."""
         w = self.strengths(**values)
-        merged = np.minimum(w[..., None], self._sets).max(axis=-2)  # (..., U)
+        per_term = np.stack([w[..., rules].max(axis=-1) for rules in self._rules_of], axis=-1)  # (..., T)
+        merged = np.minimum(per_term[..., None], self._sets).max(axis=-2)  # (..., U)
         area = merged.sum(axis=-1)
-        centroid = (merged * self.universe).sum(axis=-1) / np.where(area > 0, area, 1.0)
+        centroid = (merged @ self.universe) / np.where(area > 0, area, 1.0)
         return np.where(area > 0, centroid, 0.0), w
