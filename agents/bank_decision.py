@@ -276,11 +276,13 @@ class BankDecisions:
         held = max(like[current], like[0])
         rivals = like.copy()
         rivals[[0, current]] = -np.inf
-        # Not by a mode whose onset signature fits the onset too, but worse: a fault model can
-        # fit the loop's transient after another fault's onset better (a sensor gain's after a
-        # bias, the two alike there but for the jump's size).
+        # Where the onset had the size of this mode's signature (within 25%), not by a mode
+        # whose signature is twice as far off: a fault model can fit the loop's transient after
+        # another fault's onset better (a sensor gain's after a bias, alike there but for the
+        # jump's size). A looser onset fit decides nothing (an amplifier failure's at SNR 55).
         gaps = self._onset_gap[u]
-        rivals[np.isfinite(gaps) & (gaps > gaps[current])] = -np.inf
+        if 0.0 <= gaps[current] <= np.log(1.25):
+            rivals[np.isfinite(gaps) & (gaps > gaps[current] + np.log(2.0))] = -np.inf
         best = int(np.argmax(rivals))
         if rivals[best] >= max(held + p["margin"], p["unknown_below"]):
             self._unit_labels[u], self._by_onset[u] = best, False
