@@ -123,3 +123,10 @@ def test_sensor_faults_with_the_seeds_sensor_zero_are_isolated():
         sensor = record.scores[0]
         assert sensor.detection_delay == 9 and sensor.accuracy >= 90, (spec, sensor)
         assert not any(s.false_positive for s in record.scores), spec
+
+
+def test_table_env_settings_by_sensor_origin():
+    assert env_kwargs("centre") == ENV_KWARGS
+    assert env_kwargs("rest") == {**ENV_KWARGS, "params": {"sensor_zero": 2.5e-4}}
+    with pytest.raises(ValueError, match="sensor_origin must be one of"):
+        env_kwargs("top")
