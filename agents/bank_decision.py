@@ -201,7 +201,8 @@ class BankDecisions:
         if due.any():
             models = np.isin(self.unit_of, np.flatnonzero(due))
             for key in ("ed", "dd", "ed_long", "dd_long"):
-                self._filters[key].restart(models)
+                if self._filters[key] is not None:
+                    self._filters[key].restart(models)
             self._filters["ee"].restart(due)
             self._restart_at[due] = -1
 

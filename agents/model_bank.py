@@ -333,8 +333,9 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             "ee": MovingMean(window),
             "ed": MovingMean(window),
             "dd": MovingMean(window),
-            "ed_long": MovingMean(self.params["memory"]),
-            "dd_long": MovingMean(self.params["memory"]),
+            # (the same means as ed, dd when the memory is the window: not computed twice)
+            "ed_long": MovingMean(self.params["memory"]) if self.params["memory"] != window else None,
+            "dd_long": MovingMean(self.params["memory"]) if self.params["memory"] != window else None,
             "trend": Trend(window),
             "em": MovingMean(window),
         }
@@ -358,10 +359,10 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         e_m = e[:, :, self.unit_of]
         d = e_m - r  # each fault model's signature: how far it moves the prediction
         ee = filters["ee"].step((e**2).sum(-1))[:, :, self.unit_of]
-        ed = filters["ed"].step((e_m * d).sum(-1))
-        dd = filters["dd"].step((d**2).sum(-1))
-        ed_long = filters["ed_long"].step((e_m * d).sum(-1))
-        dd_long = filters["dd_long"].step((d**2).sum(-1))
+        ed_raw, dd_raw = (e_m * d).sum(-1), (d**2).sum(-1)
+        ed, dd = filters["ed"].step(ed_raw), filters["dd"].step(dd_raw)
+        ed_long = ed if filters["ed_long"] is None else filters["ed_long"].step(ed_raw)
+        dd_long = dd if filters["dd_long"] is None else filters["dd_long"].step(dd_raw)
         p = self.params
         if p["adapt"]:
             # The size from everything since the (re)start: a short window sees one operating
