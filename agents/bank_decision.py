@@ -280,7 +280,8 @@ class BankDecisions:
         # Where the onset had the size of this mode's signature (within 25%), not by a mode
         # whose signature is twice as far off: a fault model can fit the loop's transient after
         # another fault's onset better (a sensor gain's after a bias, alike there but for the
-        # jump's size). A looser onset fit decides nothing (an amplifier failure's at SNR 55).
+        # jump's size). A looser onset fit decides nothing (an amplifier failure's at SNR 55),
+        # nor does a rival whose signature did not match the onset at all (its loose match).
         gaps = self._onset_gap[u]
         if 0.0 <= gaps[current] <= np.log(1.25):
             rivals[np.isfinite(gaps) & (gaps > gaps[current] + np.log(2.0))] = -np.inf

@@ -137,12 +137,11 @@ class AMB(Plant):
         return cls(params, backend, bool(terminate), excitation)
 
     def exogenous(self, rng: np.random.Generator, length: int) -> np.ndarray:
-        r = _reference(self.params, length)
+        r = _reference(self.params, length).copy()  # the cached ramp stays as it is
         ex, dt = self.excitation, self.params.dt
         if ex["amplitude"] > 0:
             start = min(round(ex["start"] / dt), length)
             hold = (max(1, round(ex["hold_min"] / dt)), max(1, round(ex["hold_max"] / dt)))
-            r = r.copy()
             r[start:] += aprbs(rng, length - start, (-ex["amplitude"], ex["amplitude"]), hold)
         return r[:, None]
 
@@ -161,7 +160,8 @@ class AMB(Plant):
 
 @functools.lru_cache(maxsize=8)
 def _reference(params: AMBParams, length: int) -> np.ndarray:
-    """The ramp, the same for every copy: computed once (44 us a copy at each restart), read-only."""
+    """The ramp, the same for every copy: computed once (44 us a copy at each restart; the
+    core keeps one when there is no excitation), read-only."""
     r = phys.reference(params, length)
     r.flags.writeable = False
     return r

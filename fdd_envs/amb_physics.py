@@ -241,8 +241,10 @@ def plant_sample(s, f, w, r, P: np.ndarray):
     x, vel, i1, i2, integ0, dfilt, xm_prev, u_applied, u_pending, phase, sample, lifted, touchdown = s
     # Faults: one mode per component at a time, so each parameter reads its own mode.
     ms, fs, mp1, fp1, mp2, fp2, ma1, fa1, ma2, fa2 = f
-    z = P[P_SENSOR_ZERO]  # the transducer sees x + z; its offset takes z off again
-    x_m = (1.0 - (ms == MALFUNCTION) * fs) * (1.0 + (ms == GAIN) * (fs - 1.0)) * (x + z) - z
+    # The transducer sees x + z and its offset takes z off again: g (x + z) - z, written so
+    # that a healthy sensor (g = 1, folded in the compiled healthy loop) costs nothing.
+    g = (1.0 - (ms == MALFUNCTION) * fs) * (1.0 + (ms == GAIN) * (fs - 1.0))
+    x_m = g * x + (g - 1.0) * P[P_SENSOR_ZERO]
     x_m = x_m + (ms == BIAS) * fs + w[0]
 
     # Controller: every ctrl_every steps it applies the output computed one sample before

@@ -205,11 +205,9 @@ class FaultTable:
             quiet = not (int(self.first[0]) < start + n and int(self.last[0]) > start)
         else:
             quiet = not ((self.first < t0 + n) & (self.last > t0)).any()
-        if quiet:  # most blocks: no fault anywhere near
-            # The zero bits of int64 are those of 0.0: the magnitudes are a view of the modes,
-            # not a second zeroed array (0.17 ms a step at 1024 copies; the plant only reads them).
-            return modes, modes.view(np.float64) if values is None else values, np.zeros(self.mode.shape, bool)
         values = np.zeros((batch, n, n_components)) if values is None else values
+        if quiet:  # most blocks: no fault anywhere near
+            return modes, values, np.zeros(self.mode.shape, bool)
         on = np.zeros(self.mode.shape, bool)
         f = self
         fill_state(

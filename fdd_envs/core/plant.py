@@ -98,6 +98,7 @@ class Plant(ABC):
 
         Returns:
             The state after the block, the measured signals ``(batch, n, n_signals)`` (float32,
-            the observations' dtype, or float64: cast into the window), and
+            the observations' dtype, or float64: cast into the window; a new array each call: a
+            float32 one may go out as the observation without a copy), and
             ``failed`` ``(batch,)``: the plant has failed (the episode terminates).
         """
