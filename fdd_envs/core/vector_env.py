@@ -53,7 +53,9 @@ class FaultVectorEnv(PlantEnvSetup, VectorEnv):
         Args:
             seed: an int ``s`` (copy ``i`` gets ``s + i``), one seed per copy, or ``None``.
             options: ``{"faults": scenario}`` for every copy, or ``{"faults": [scenario, ...]}``
-                with one scenario per copy (``None`` in it: that copy draws its own).
+                with one scenario per copy (``None`` in it: that copy draws its own). For this
+                reset only: an autoreset takes the env's ``faults`` config or draws, as a reset
+                without options would.
         """
         super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
         self._rngs = copy_generators(seed, self.num_envs)
