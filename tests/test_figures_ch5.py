@@ -28,7 +28,7 @@ def tiny_bank():
 
 @pytest.mark.parametrize("figure", ["5.4", "5.5"])
 def test_episode_figures_are_drawn(figure, tiny_bank, tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(chapter5, "train_bank", lambda table, params=None: tiny_bank)
+    monkeypatch.setattr(chapter5, "train_bank", lambda table, params=None, sensor_origin="centre": tiny_bank)
     assert main(["reproduce", f"figure-{figure}", "--out", str(tmp_path)]) == 0
     _png(tmp_path / f"figure-{figure.replace('.', '-')}.png")
     assert "wrote" in capsys.readouterr().out
@@ -38,8 +38,9 @@ def test_episode_figures_are_drawn(figure, tiny_bank, tmp_path, monkeypatch, cap
 DELAYS = {("sensor", "bias"): [2, None], ("act2", "open_circuit"): [4, 4]}
 
 
-def _fake_table(table, seeds, params=None):
+def _fake_table(table, seeds, params=None, sensor_origin="centre"):
     """A TableRun of hand-made traces: a fault-free run, then the faults of DELAYS."""
+    ORIGINS.append(sensor_origin)
     schema = schema_of(gym.make(table_5_1.ENV))
     names, T = schema.component_names, 100
     records = [[]]
@@ -59,12 +60,18 @@ def _fake_table(table, seeds, params=None):
     return table_5_1.TableRun(table, *table_5_1.PRESETS[table], trained, records, [], list(seeds))
 
 
+ORIGINS: list[str] = []  # the sensor origins _fake_table was run with
+
+
 def test_mse_figures_by_hand(tmp_path, monkeypatch):
     monkeypatch.setattr(table_5_1, "run_table", _fake_table)
-    assert main(["reproduce", "figure-5.7", "--seeds", "2", "--out", str(tmp_path)]) == 0
+    ORIGINS.clear()
+    argv = ["reproduce", "figure-5.7", "--seeds", "2", "--out", str(tmp_path), "--sensor-origin", "rest"]
+    assert main(argv) == 0
     _png(tmp_path / "figure-5-7.png")
     data = json.loads((tmp_path / "figures-5-7-5-8.json").read_text())
     assert [s["table"] for s in data["settings"]] == ["5.1", "5.2", "5.3"]
+    assert ORIGINS == ["rest"] * 3 and data["env_kwargs"] == table_5_1.env_kwargs("rest")
     s = data["settings"][0]
     assert len(s["runs"]) == 4 and s["runs"][1] == {
         "scenario": "sensor.bias", "seed": 1, "delay": None, "accuracy": 0.0, "duration": 40}  # fmt: skip

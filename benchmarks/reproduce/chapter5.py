@@ -10,12 +10,14 @@ import gymnasium as gym
 import numpy as np
 
 from benchmarks.metrics import mean_squared_errors
-from benchmarks.reproduce.table_5_1 import ENV, ENV_KWARGS, PRESETS, SEED, TableRun, train_bank
+from benchmarks.reproduce.table_5_1 import ENV, PRESETS, SEED, TableRun, env_kwargs, sensor_origin_argument, train_bank
 from benchmarks.runner import EpisodeRecord, run_episode
 from fdd_envs import FaultSpec, schema_of
 
 #: The seed's fault duration (section 5.4.2: "4000 timesteps"), its ND term in figs 5.7/5.8.
 SEED_DURATION = 4000
+#: The figures' words for a ``--sensor-origin``.
+ORIGIN_WORDS = {"centre": "the centre", "rest": "the rest position"}
 #: Settings of figs 5.7/5.8, by table: the bars' names.
 SETTINGS = {"5.1": "SNR 80\n(table 5.1)", "5.2": "SNR 55, trained at 80\n(table 5.2)",
             "5.3": "SNR 55, trained at 55\n(table 5.3)"}  # fmt: skip
@@ -25,6 +27,7 @@ def table_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--table", choices=sorted(PRESETS), default="5.1", help="SNRs (test, training) of this table (default 5.1)"
     )
+    sensor_origin_argument(parser)
 
 
 def check_fault(component: str, mode: str) -> FaultSpec:
@@ -44,13 +47,16 @@ def trained_fault_episode(component: str, args: argparse.Namespace) -> tuple[Any
     with Console(stderr=True).status(
         f"training the bank at SNR {PRESETS[args.table][1]} and playing {component}.{args.fault}"
     ):
-        diagnoser = train_bank(args.table).diagnoser
-        return diagnoser, fault_episode(diagnoser, args.table, fault, args.seed)
+        origin = getattr(args, "sensor_origin", "centre")
+        diagnoser = train_bank(args.table, sensor_origin=origin).diagnoser
+        return diagnoser, fault_episode(diagnoser, args.table, fault, args.seed, origin)
 
 
-def fault_episode(diagnoser: Any, table: str, fault: FaultSpec, seed: int) -> EpisodeRecord:
+def fault_episode(
+    diagnoser: Any, table: str, fault: FaultSpec, seed: int, sensor_origin: str = "centre"
+) -> EpisodeRecord:
     """One episode of ``fault`` at the table's test SNR."""
-    env = gym.make(ENV, disable_env_checker=True, snr_db=PRESETS[table][0], **ENV_KWARGS)
+    env = gym.make(ENV, disable_env_checker=True, snr_db=PRESETS[table][0], **env_kwargs(sensor_origin))
     try:
         return run_episode(env, diagnoser, [fault], seed)
     finally:

@@ -53,7 +53,10 @@ def run(args: argparse.Namespace) -> int:
     snr, train_snr = chapter5.PRESETS[args.table]
     diagnoser, record = chapter5.trained_fault_episode(UNIT, args)
     series = diagnoser.residual_series(record.signals[: record.length])
-    title = f"Figure 5.4: residuals for the sensor ({UNIT}.{args.fault}, SNR {snr:g}, trained at {train_snr:g}, seed {args.seed})"
+    title = (
+        f"Figure 5.4: residuals for the sensor ({UNIT}.{args.fault}, SNR {snr:g}, trained at {train_snr:g}, "
+        f"seed {args.seed}, sensor zero at {chapter5.ORIGIN_WORDS[getattr(args, 'sensor_origin', 'centre')]})"
+    )
     path = plot_residuals(
         series, record, diagnoser.schema.warmup, (args.out or Path("results")) / "figure-5-4.png", title
     )

@@ -29,19 +29,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--from", dest="source", type=Path, default=None, metavar="FILE",
         help=f"draw from a {NUMBERS} written before instead of running the tables",
     )  # fmt: skip
+    table_5_1.sensor_origin_argument(parser)
 
 
-def run_settings(seeds: list[int], params: dict[str, Any] | None = None) -> dict[str, Any]:
+def run_settings(
+    seeds: list[int], params: dict[str, Any] | None = None, sensor_origin: str = "centre"
+) -> dict[str, Any]:
     """Run the three tables; per setting its SNRs and per-run scores."""
     from rich.console import Console
 
     err, settings = Console(stderr=True), []
     for i, table in enumerate(chapter5.SETTINGS):
         err.print(f"table {table} ({i + 1}/{len(chapter5.SETTINGS)}), {len(seeds)} seed(s)")
-        result = table_5_1.run_table(table, seeds, params)
+        result = table_5_1.run_table(table, seeds, params, sensor_origin=sensor_origin)
         settings.append({"table": table, "snr_db": result.snr_db, "train_snr_db": result.train_snr_db,
                          "train_seconds": result.trained.train_seconds, "runs": chapter5.fault_runs(result)})  # fmt: skip
-    return {"env": table_5_1.ENV, "agent": "bank", "params": table_5_1.AMB_PARAMS, "seeds": seeds, "settings": settings}
+    return {"env": table_5_1.ENV, "env_kwargs": table_5_1.env_kwargs(sensor_origin), "agent": "bank",
+            "params": table_5_1.AMB_PARAMS, "seeds": seeds, "settings": settings}  # fmt: skip
 
 
 def load(path: Path) -> dict[str, Any]:
@@ -88,7 +92,10 @@ def plot_mse(data: dict[str, Any], metric: str, path: Path, title: str) -> Path:
     if any(s["onset_runs"] for s in settings):  # a 0 delay is a label raised before the fault: a false alarm
         at_onset = ", ".join(f"{s['table']}: {s['onset_runs']}" for s in settings)
         fig.text(0.01, 0.01, f"runs already labelled faulty at the onset (delay 0): {at_onset}", fontsize=7)
-    ax.set_title(f"{title}\n{axis_title}, {data['env']}, {len(settings[0]['runs'])} runs per setting", fontsize=10)
+    zero = data.get("env_kwargs", {}).get("params", {}).get("sensor_zero")  # (older files: none)
+    where = f"\nthe position sensor's zero {zero * 1e6:g} um below the centre (the seed's d(k))" if zero else ""
+    subtitle = f"{axis_title}, {data['env']}, {len(settings[0]['runs'])} runs per setting{where}"
+    ax.set_title(f"{title}\n{subtitle}", fontsize=10)
     ax.legend(fontsize=8)
     ax.margins(y=0.12)  # room for the numbers on the bars
     fig.tight_layout(rect=(0, 0.03, 1, 1))
@@ -97,7 +104,8 @@ def plot_mse(data: dict[str, Any], metric: str, path: Path, title: str) -> Path:
 
 def figure(args: argparse.Namespace, metric: str, name: str, title: str) -> int:
     out = args.out or Path("results")
-    data = with_mses(load(args.source) if args.source else run_settings(list(range(args.seeds))))
+    origin = getattr(args, "sensor_origin", "centre")
+    data = with_mses(load(args.source) if args.source else run_settings(list(range(args.seeds)), sensor_origin=origin))
     if args.source is None:
         print(f"wrote {write_json(out / NUMBERS, data)}")
     if args.json is not None:

@@ -88,6 +88,10 @@ def env_kwargs(sensor_origin: str = "centre") -> dict[str, Any]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robustness", action="store_true", help="also: magnitudes x0.5 and x2, incipient, onsets")
+    sensor_origin_argument(parser)
+
+
+def sensor_origin_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--sensor-origin",
         choices=sorted(SENSOR_ORIGINS),
@@ -155,7 +159,7 @@ def reproduce(table: str, args: argparse.Namespace) -> int:
     snr, train_snr, trained, rows, seeds = result.snr_db, result.train_snr_db, result.trained, result.rows, result.seeds
     schema, kwargs = trained.diagnoser.schema, env_kwargs(origin)
     view = Table(
-        title=f"Table {table}: bank on {ENV}, SNR {snr}, sensor zero at the {origin} ({len(seeds)} seeds; ours | seed)",
+        title=f"Table {table}: bank on {ENV}, SNR {snr}, sensor zero: {origin} ({len(seeds)} seeds; ours | seed)",
         title_justify="left",
     )
     for name in ("fault", "detected", "detection delay", "diagnostic accuracy %", "false positives"):
