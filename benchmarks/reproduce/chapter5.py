@@ -47,7 +47,7 @@ def trained_fault_episode(component: str, args: argparse.Namespace) -> tuple[Any
     with Console(stderr=True).status(
         f"training the bank at SNR {PRESETS[args.table][1]} and playing {component}.{args.fault}"
     ):
-        origin = getattr(args, "sensor_origin", "centre")
+        origin = args.sensor_origin
         diagnoser = train_bank(args.table, sensor_origin=origin).diagnoser
         return diagnoser, fault_episode(diagnoser, args.table, fault, args.seed, origin)
 

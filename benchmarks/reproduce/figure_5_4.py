@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     series = diagnoser.residual_series(record.signals[: record.length])
     title = (
         f"Figure 5.4: residuals for the sensor ({UNIT}.{args.fault}, SNR {snr:g}, trained at {train_snr:g}, "
-        f"seed {args.seed}, sensor zero at {chapter5.ORIGIN_WORDS[getattr(args, 'sensor_origin', 'centre')]})"
+        f"seed {args.seed}, sensor zero at {chapter5.ORIGIN_WORDS[args.sensor_origin]})"
     )
     path = plot_residuals(
         series, record, diagnoser.schema.warmup, (args.out or Path("results")) / "figure-5-4.png", title

@@ -28,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
     delay = "ND" if score.detection_delay is None else f"{score.detection_delay}"
     title = (
         f"Figure 5.5: the most likely current condition for actuator 2 ({UNIT}.{args.fault}, SNR {snr:g}, "
-        f"trained at {train_snr:g}, seed {args.seed}, sensor zero at {chapter5.ORIGIN_WORDS[getattr(args, 'sensor_origin', 'centre')]})"
+        f"trained at {train_snr:g}, seed {args.seed}, sensor zero at {chapter5.ORIGIN_WORDS[args.sensor_origin]})"
         f"\ndetection delay {delay} samples, accuracy {score.accuracy:.1f}%"
     )
     path = (args.out or Path("results")) / "figure-5-5.png"

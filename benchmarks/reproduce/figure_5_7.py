@@ -104,7 +104,7 @@ def plot_mse(data: dict[str, Any], metric: str, path: Path, title: str) -> Path:
 
 def figure(args: argparse.Namespace, metric: str, name: str, title: str) -> int:
     out = args.out or Path("results")
-    origin = getattr(args, "sensor_origin", "centre")
+    origin = args.sensor_origin
     data = with_mses(load(args.source) if args.source else run_settings(list(range(args.seeds)), sensor_origin=origin))
     if args.source is None:
         print(f"wrote {write_json(out / NUMBERS, data)}")

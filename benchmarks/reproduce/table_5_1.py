@@ -154,7 +154,7 @@ def reproduce(table: str, args: argparse.Namespace) -> int:
     from rich.table import Table
 
     out = Console()
-    origin = getattr(args, "sensor_origin", "centre")
+    origin = args.sensor_origin
     result = run_table(table, list(range(args.seeds)), sensor_origin=origin)
     snr, train_snr, trained, rows, seeds = result.snr_db, result.train_snr_db, result.trained, result.rows, result.seeds
     schema, kwargs = trained.diagnoser.schema, env_kwargs(origin)

@@ -178,7 +178,7 @@ class Simulation:
             ranked = first
         # One copy (the single env): Python ints, not reductions of a 1-element array.
         lo, hi = (int(ranked[0]),) * 2 if len(first) == 1 else (int(ranked.min()), int(ranked.max()))
-        last = self.last_modes.copy()  # truth at the last sample seen, which the labels cover
+        last = self.last_modes  # truth at the last sample seen, which the labels cover (the advance rebinds it)
         at_end = first + 1 >= T
         if hi + 1 >= T:  # the final step of some copies: it re-shows their last window
             modes, in_effect = self._advance_but(np.flatnonzero(at_end))
@@ -240,8 +240,8 @@ class Simulation:
         t0 = self.t.copy()
         # The magnitudes go to the plant alone: one buffer, its rows written last time re-zeroed
         # (a fresh zeroed array cost 0.15 ms a step at 1024 copies).
-        if self._values is None or self._values.shape[1] != K:
-            self._values, self._dirty = np.zeros((self.batch, K, C)), _NONE
+        if self._values is None:
+            self._values = np.zeros((self.batch, K, C))
         self._values[self._dirty] = 0.0
         modes, values, in_effect = self.table.state(t0, K, C, self._values)
         noise = self.noise if isinstance(self.noise, NormalStreams) else self.noise.take(slice(None), self.sigma)
