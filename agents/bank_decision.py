@@ -40,6 +40,9 @@ MIN_WINDOW = 3  # samples in a restarted energy window before it decides
 ENDED_FOR = 5  # decisions in a row a fault must look over before its onset label clears
 HEALTHY_FIT = 0.8  # likelihood of a healthy model that fits (the "high" rule fires ~0.86)
 RECOVERY = 4  # spans of the models' memory the plant takes to recover from a fault's end
+UNKNOWN_RECOVERY = 8  # spans after a fault's end in which an unexplained alarm elsewhere is its echo
+# (the rotor after a coil short's end: other units' unexplained alarms up to 430 samples later, 5 seeds)
+CONFIRM = 3  # decisions in a row an alarm that followed another's must be isolated to be shown
 CHUNK = 128  # decisions per vectorised pass of predict_episode (a restart redoes at most one)
 
 
@@ -56,6 +59,7 @@ class BankDecisions:
         self._start_episode()
         self._filters = self._new_filters()
         self._unit_labels = np.zeros(len(self.units), np.int64)
+        self._n_modes = np.array([len(unit.modes) for unit in self.units])  # a label this high: unknown
         self._by_onset = np.zeros(len(self.units), bool)  # its label came from an onset signature
         self._ended_for = np.zeros(len(self.units), np.int64)  # decisions it has looked over (see ENDED_FOR)
         self._likelihood = np.zeros(len(self.unit_of))
@@ -64,7 +68,10 @@ class BankDecisions:
         self._onset = np.full(len(self.units), -1)  # sample at which a unit left healthy
         self._onset_gap = [np.full(len(u.modes), np.inf) for u in self.units]  # its onset's fit per mode
         self._peak = np.zeros(len(self.units))  # its largest healthy-model x since
+        self._onset_x = np.zeros(len(self.units))  # its healthy-model x at the onset
         self._explained = np.zeros(len(self.units), bool)  # its alarm, since raised, is another's
+        self._follows = np.zeros(len(self.units), bool)  # its alarm was raised after another's (explain_unknown)
+        self._isolated_for = np.zeros(len(self.units), np.int64)  # decisions in a row with a fault label
         self._cleared = np.full(len(self.units), -(10**9))  # sample at which its last alarm cleared
         self._last: dict[str, np.ndarray] = {}
         self._noise_scale = np.ones_like(self.sigma)
@@ -233,7 +240,8 @@ class BankDecisions:
                     self._unit_labels[u] = self._onset_match(self._onset_gap[u])  # else unknown until isolated
                     self._by_onset[u] = self._unit_labels[u] < len(unit.modes)
                     self._ended_for[u] = 0
-                    self._onset[u], self._peak[u] = self._t, x[self.base[u]]
+                    self._onset[u] = self._t
+                    self._peak[u] = self._onset_x[u] = x[self.base[u]]
                     raised.append(u)
                     self._restart_at[u] = self._t + self.unit_lag[u]
                     self._hold_until[u] = self._t + self.unit_lag[u] + MIN_WINDOW
@@ -253,6 +261,9 @@ class BankDecisions:
                     self._onset[u], self._cleared[u], self._explained[u] = -1, self._t, False
         if raised:  # an alarm raised while a stronger one is on stays explained until it clears
             self._explained[raised] = self._explained_away()[raised]
+            self._follows[raised] = self._follows_another()[raised]
+        isolated = (self._unit_labels > 0) & (self._unit_labels < self._n_modes)
+        self._isolated_for = np.where(isolated, self._isolated_for + 1, 0)
         return bool(raised)
 
     def _onset_hold(self, u: int, x: np.ndarray, like: np.ndarray, em: np.ndarray) -> None:
@@ -325,10 +336,7 @@ class BankDecisions:
         if ratio is None:
             return np.zeros(len(self.units), bool)
         on = self._onset >= 0
-        # A cleared alarm still explains for as long as its effect can stay in the others' taps
-        # and the plant recovers (a coil's current after an open circuit: 100 samples, measured).
-        span = self.max_lag + self.params["window"] + self.params["wavelet_length"]
-        recent = ~on & (self._t - self._cleared <= RECOVERY * span)
+        recent = self._recently_cleared()  # a cleared alarm still explains (an open coil's current: 100 samples)
         if not on.any() or on.sum() + recent.sum() < 2:
             return np.zeros(len(self.units), bool)
         earlier = recent[None, :] | (on[None, :] & (self._onset[None, :] <= self._onset[:, None]))  # [u, w]
@@ -336,10 +344,33 @@ class BankDecisions:
         np.fill_diagonal(earlier, False)
         return on & (earlier & stronger).any(axis=1)
 
+    def _follows_another(self) -> np.ndarray:
+        """Per unit with an alarm: another unit's alarm came first (raised before it, or at the
+        same decision with a larger residual) and is on, or cleared within the recovery."""
+        first = (self._onset[None, :] < self._onset[:, None]) | (
+            (self._onset[None, :] == self._onset[:, None]) & (self._onset_x[None, :] > self._onset_x[:, None])
+        )  # [u, w]: w's alarm came first
+        on, recent = self._onset >= 0, self._recently_cleared(UNKNOWN_RECOVERY)
+        return on & ((on[None, :] & first) | recent[None, :]).any(axis=1)
+
+    def _unknown_consequence(self) -> np.ndarray:
+        """Per unit: its alarm followed another's and it is not (or not yet for ``CONFIRM``
+        decisions) isolated; see ``explain_unknown``."""
+        if not self.params["explain_unknown"]:
+            return np.zeros(len(self.units), bool)
+        return (self._onset >= 0) & self._follows & (self._isolated_for < CONFIRM)
+
+    def _recently_cleared(self, spans: int = RECOVERY) -> np.ndarray:
+        """Per unit: its last alarm cleared within ``spans`` of the models' memory, so that its
+        effect can still be in the others' taps while the plant recovers."""
+        span = self.max_lag + self.params["window"] + self.params["wavelet_length"]
+        return (self._onset < 0) & (self._t - self._cleared <= spans * span)
+
     def _component_labels(self) -> np.ndarray:
         schema = self._schema()
         if not self.params["collected"]:
-            return np.where(self._explained | self._explained_away(), 0, self._unit_labels)
+            hidden = self._explained | self._explained_away() | self._unknown_consequence()
+            return np.where(hidden, 0, self._unit_labels)
         state = int(self._unit_labels[0])
         if state < len(schema.system_states):
             return schema.state_labels(state)

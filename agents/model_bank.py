@@ -92,6 +92,11 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             energy at least this many times larger (its fault reaching this unit through a
             shared signal, the seed's "unknown input"); ``None``: off. A weaker second fault
             during a first one is then missed.
+        explain_unknown: a unit's alarm that none of its models explains (``unknown``) is reported
+            as healthy while an alarm raised before it on another unit is on: the first fault's
+            effect through a shared signal, which the unit's models were not trained on (a coil
+            short moving the rotor under the other coil). A second, novel fault during a first
+            one is then missed until isolated.
         onset_signatures: at a detection, label at once the fault mode whose onset signature
             (the healthy residual's mean one window after its onset, from the calibration
             runs) the residual matches, instead of ``unknown``: a fault the loop soon hides (a
@@ -139,6 +144,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         detect: float = 8.0,
         margin: float = 0.1,
         explain_away: float | None = None,
+        explain_unknown: bool = False,
         onset_signatures: bool = False,
         adapt_noise: int = 0,
         unknown_below: float = 0.4,
@@ -153,7 +159,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             episodes=episodes, calib_episodes=calib_episodes, max_rows=max_rows, train_snr_db=train_snr_db,
             train_env=dict(train_env or {}), trim=trim, clip_outputs=bool(clip_outputs),
             wavelet=wavelet, wavelet_length=wavelet_length, wavelet_level=wavelet_level, window=window, memory=memory, adapt=adapt,
-            a_min=a_min, a_max=a_max, prior=prior, detect=detect, margin=margin, explain_away=explain_away, onset_signatures=bool(onset_signatures), adapt_noise=adapt_noise, unknown_below=unknown_below, quantile=quantile, level_on=level_on, seed=seed,
+            a_min=a_min, a_max=a_max, prior=prior, detect=detect, margin=margin, explain_away=explain_away, explain_unknown=bool(explain_unknown), onset_signatures=bool(onset_signatures), adapt_noise=adapt_noise, unknown_below=unknown_below, quantile=quantile, level_on=level_on, seed=seed,
         )  # fmt: skip
         self.check_int_params(
             {"horizon": 1, "in_taps": 1, "out_taps": 0, "hidden": 0, "epochs": 0, "episodes": 1, "calib_episodes": 1, "max_rows": 10, "adapt_noise": 0}

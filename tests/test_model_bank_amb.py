@@ -37,11 +37,11 @@ def test_explain_away_clears_alarms_caused_by_another_unit(amb_bank):
     env = gym.make(ENV, disable_env_checker=True, **ENV_KWARGS)
     spec = [FaultSpec("sensor", "bias")]  # its transient reaches the coils through x_m
     with_it = run_episode(env, amb_bank, spec, seed=1)
-    amb_bank.params["explain_away"] = None
+    amb_bank.params.update(explain_away=None, explain_unknown=False)
     try:
         without = run_episode(env, amb_bank, spec, seed=1)
     finally:
-        amb_bank.params["explain_away"] = AMB_PARAMS["explain_away"]
+        amb_bank.params.update(explain_away=AMB_PARAMS["explain_away"], explain_unknown=True)
     coils = [amb_bank.schema.component_names.index(c) for c in ("act1", "act2")]
     assert any(without.scores[c].false_positive for c in coils)
     assert not any(with_it.scores[c].false_positive for c in coils)
@@ -109,13 +109,17 @@ def test_predict_episode_gives_the_step_by_step_labels_in_a_noisier_env(amb_bank
     np.testing.assert_array_equal(batch.labels, step.labels)
 
 
-def test_sensor_faults_with_the_seeds_sensor_zero_are_isolated():
+@pytest.fixture(scope="module")
+def rest_bank():
+    return ModelBankDiagnoser(**AMB_PARAMS).fit(EnvMaker(ENV, **env_kwargs("rest")))
+
+
+def test_sensor_faults_with_the_seeds_sensor_zero_are_isolated(rest_bank):
     """With the position read from the rest position (the seed's d(k)), a sensor gain and a
     lost signal move the rotor, and the bank isolates all three sensor faults; the bias stays
     a bias (its onset fits the bias and not the gain's larger jump), where the seed took it
     for a gain."""
-    kwargs = env_kwargs("rest")
-    bank = ModelBankDiagnoser(**AMB_PARAMS).fit(EnvMaker(ENV, **kwargs))
+    kwargs, bank = env_kwargs("rest"), rest_bank
     scenarios = [[], *([FaultSpec("sensor", m)] for m in ("malfunction", "bias", "gain"))]
     records = evaluate(ENV, bank, scenarios, seeds=[3], env_kwargs=kwargs)
     assert not any(s.false_positive for s in records[0][0].scores)
@@ -123,6 +127,26 @@ def test_sensor_faults_with_the_seeds_sensor_zero_are_isolated():
         sensor = record.scores[0]
         assert sensor.detection_delay == 9 and sensor.accuracy >= 90, (spec, sensor)
         assert not any(s.false_positive for s in record.scores), spec
+
+
+def test_explain_unknown_hides_the_echo_of_a_coil_short(rest_bank):
+    """A coil short moves the rotor, and the other coil's model (never trained on that) no
+    longer fits: an alarm none of its models explains, raised after the short's, is the
+    short's echo and is reported healthy; the short's own alarm and label stay."""
+    env = gym.make(ENV, disable_env_checker=True, **env_kwargs("rest"))
+    spec = [FaultSpec("act1", "short_circuit")]
+    act1, act2 = (rest_bank.schema.component_names.index(c) for c in ("act1", "act2"))
+    rest_bank.params["explain_unknown"] = False
+    try:
+        without = [run_episode(env, rest_bank, spec, seed) for seed in (0, 3)]
+    finally:
+        rest_bank.params["explain_unknown"] = True
+    with_it = [run_episode(env, rest_bank, spec, seed) for seed in (0, 3)]
+    assert any(r.scores[act2].false_positive for r in without)
+    assert not any(s.false_positive for r in with_it for s in r.scores)
+    for r, w in zip(with_it, without, strict=True):
+        assert r.scores[act1].accuracy == w.scores[act1].accuracy >= 90
+        assert r.scores[act1].detection_delay == w.scores[act1].detection_delay
 
 
 def test_table_env_settings_by_sensor_origin():

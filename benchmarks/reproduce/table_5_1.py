@@ -41,6 +41,7 @@ AMB_PARAMS: dict[str, Any] = {
     "level_on": "fault-free",
     "detect": 4.0,
     "explain_away": 3.0,  # other units' alarms from a sensor or amplifier fault's transient
+    "explain_unknown": True,  # and unexplained ones after another's (the rotor moved by a coil short)
     "onset_signatures": True,  # a sensor bias shows only in its onset: the loop then hides it
     "adapt_noise": 2000,  # samples (20 ms) before the warm-up's end: a noisier env than the training one
     "episodes": 2,
