@@ -46,6 +46,32 @@ CONFIRM = 3  # decisions in a row an alarm that followed another's must be isola
 CHUNK = 128  # decisions per vectorised pass of predict_episode (a restart redoes at most one)
 
 
+class _ChunkFuzzy:
+    """The fuzzy classifier over a chunk's decisions ``x, trend (N, M)``, run for a unit's
+    models only from the first decision that needs them: in most decisions most units are
+    healthy and read no likelihoods. Rows not yet needed stay zero."""
+
+    def __init__(self, bank: BankDecisions, x: np.ndarray, trend: np.ndarray):
+        self.bank, self.x, self.trend = bank, x, trend
+        self.like, self.gap = np.zeros_like(x), np.zeros_like(x)
+        self.strengths = np.zeros((*x.shape, len(bank.fuzzy.rules)))
+        self.first = np.full(len(bank.units), len(x))  # per unit, the first row done
+
+    def rows(self, i: int, units: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Row ``i`` of the likelihoods, strengths and gaps, done for ``units`` (None: all)."""
+        todo = [u for u in (range(len(self.first)) if units is None else units) if self.first[u] > i]
+        if len(todo) == len(self.first):
+            rows = slice(i, int(self.first.max()))
+            self.like[rows], self.strengths[rows], self.gap[rows] = self.bank._fuzzy(self.x[rows], self.trend[rows])
+            self.first[:] = i
+        for u in todo if len(todo) < len(self.first) else ():
+            rows, own = slice(i, int(self.first[u])), self.bank._models_of(u)
+            done = self.bank._fuzzy(self.x[rows, own], self.trend[rows, own], u)
+            self.like[rows, own], self.strengths[rows, own], self.gap[rows, own] = done
+            self.first[u] = i
+        return self.like[i], self.strengths[i], self.gap[i]
+
+
 class BankDecisions:
     """Diagnosis of a trained bank (see the module docstring); needs the bank's layout
     (``units``, ``unit_of``, ``base``, ``unit_lag``, ``max_lag``), ``fuzzy``, ``params`` and
@@ -94,7 +120,7 @@ class BankDecisions:
             self.last_labels = np.zeros(len(schema.components), np.int64)
             return self.last_labels
         pred, target = self._predict_all(self._history)
-        out = self._energies(pred[:, None, -K:], target[:, None, -K:], self._filters)
+        out = self._energies(pred[:, None, -K:], target[:, None, -K:], self._filters, at=np.array([K - 1]))
         last = {k: v[0, -1] for k, v in out.items()}
         if self._t > max(self.max_lag, schema.warmup):
             self._likelihood, self._strengths, gap = self._fuzzy(last["x"], last["trend"])
@@ -127,21 +153,24 @@ class BankDecisions:
             self._add_noise(pred[:, quiet - offset : feed - offset], target[:, quiet - offset : feed - offset])
             self._set_noise_scale()
         gate = max(self.max_lag, schema.warmup)
+        first = b * K - offset
+        # No restart reaches the denoiser and the products: once over the whole episode.
+        products = self._products(pred[:, None, first:], target[:, None, first:], self._filters["denoise"])
         while b < n:
             self._restart_due(b * K)
             stop = min(n, b + CHUNK)
-            start, snapshot = b * K - offset, copy.deepcopy(self._filters)
-            out = self._energies(
-                pred[:, None, start : stop * K - offset], target[:, None, start : stop * K - offset], self._filters
-            )
+            start, snapshot = b * K - offset - first, copy.deepcopy(self._filters)
             ends = np.arange(1, stop - b + 1) * K - 1  # each block's last sample in the chunk
-            x, trend = out["x"][0, ends], out["trend"][0, ends]
+            out = self._windows(
+                {k: v[:, start : start + len(ends) * K] for k, v in products.items()}, self._filters, ends
+            )
+            x, trend = out["x"][0], out["trend"][0]
             # A block where every unit is and stays healthy changes no state: skip its work,
             # the fuzzy classifier included until a unit leaves healthy (the last block is kept
             # for explain() and confidence()).
             trigger = (x[:, self.base] >= self.params["detect"]).any(axis=1)
             trigger[-1] |= stop == n
-            fuzzy_from, like, strengths, gap = None, None, None, None
+            fuzzy = _ChunkFuzzy(self, x, trend)
             restart = None
             pending = self._restart_at[self._restart_at >= 0]
             next_restart = int(pending.min()) if len(pending) else None
@@ -153,15 +182,16 @@ class BankDecisions:
                 if self.trace is None and not trigger[i] and not self._unit_labels.any():
                     continue  # decisions[block] stays healthy
                 if self._t > gate:
-                    if fuzzy_from is None:
-                        fuzzy_from = i
-                        like, strengths, gap = self._fuzzy(x[i:], trend[i:])
-                    j = i - fuzzy_from
-                    self._likelihood, self._strengths = like[j], strengths[j]
-                    if self._update(x[i], like[j], gap[j], out["em"][0, ends[i]]):
+                    # Only a unit off healthy reads its likelihoods, but all are kept for the
+                    # last decision (explain(), confidence()) and the trace.
+                    every = self.trace is not None or block == n - 1
+                    like, strengths, gap = fuzzy.rows(i, None if every else np.flatnonzero(self._unit_labels))
+                    self._likelihood, self._strengths = like, strengths
+                    if self._update(x[i], like, gap, out["em"][0, i]):
                         pending = self._restart_at[self._restart_at >= 0]
                         next_restart = int(pending.min())
-                self._last = {k: v[0, ends[i]] for k, v in out.items()}
+                if self.trace is not None or self.params["collected"] or block == n - 1:  # who reads it
+                    self._last = {k: v[0, i] for k, v in out.items()}
                 decisions[block] = self._component_labels()
                 self.last_labels = decisions[block]
                 self._record()
@@ -169,8 +199,8 @@ class BankDecisions:
                 b = stop
                 continue
             self._filters = snapshot  # rewind to the restart's sample
-            end = restart * K - offset
-            self._energies(pred[:, None, start:end], target[:, None, start:end], self._filters)
+            end = start + (restart - b) * K
+            self._windows({k: v[:, start:end] for k, v in products.items()}, self._filters, ends[: restart - b])
             b = restart
         self.last_labels = decisions[-1] if n else np.zeros(len(schema.components), np.int64)
         return decisions
@@ -213,14 +243,21 @@ class BankDecisions:
             self._filters["ee"].restart(due)
             self._restart_at[due] = -1
 
-    def _fuzzy(self, x: np.ndarray, trend: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Likelihoods, rule strengths and gaps of ``x (..., M)`` (vectorised over blocks)."""
+    def _fuzzy(
+        self, x: np.ndarray, trend: np.ndarray, unit: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Likelihoods, rule strengths and gaps of ``x (..., M)`` (vectorised over blocks), or
+        of one unit's models ``x (..., M_u)``."""
         gap = np.empty_like(x)
-        for u in range(len(self.units)):
-            own = self.unit_of == u
+        for u in range(len(self.units)) if unit is None else [unit]:
+            own = self._models_of(u) if unit is None else slice(None)
             gap[..., own] = np.log2((x[..., own] + 1.0) / (x[..., own].min(axis=-1, keepdims=True) + 1.0))
         like, strengths = self.fuzzy.infer(residual=x, gap=gap, trend=trend)
         return like, strengths, gap
+
+    def _models_of(self, u: int) -> slice:
+        """The models of unit ``u`` (contiguous, healthy first)."""
+        return slice(int(self.base[u]), int(self.base[u]) + len(self.units[u].modes))
 
     def _update(self, x: np.ndarray, likelihood: np.ndarray, gap: np.ndarray, em: np.ndarray) -> bool:
         """One decision per unit (the sequential part: detection, holds and hysteresis);
@@ -369,6 +406,8 @@ class BankDecisions:
     def _component_labels(self) -> np.ndarray:
         schema = self._schema()
         if not self.params["collected"]:
+            if not self._unit_labels.any():
+                return self._unit_labels.copy()
             hidden = self._explained | self._explained_away() | self._unknown_consequence()
             return np.where(hidden, 0, self._unit_labels)
         state = int(self._unit_labels[0])

@@ -320,11 +320,14 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         episode's ``signals (T, S)`` (NaN where a model's taps are not all there)."""
         per_unit = self._features_by_unit(signals)
         T = len(signals)
-        invalid = np.zeros((len(self.units), T), bool)
+        # Without a missing sample, only the rows before a unit's oldest tap miss taps.
+        invalid = np.arange(T) < self.unit_lag[:, None]
+        gaps = bool(np.isnan(signals).any())
         targets = np.zeros((len(self.units), T, self.n_out))
         feats = []
         for u, (f, y) in enumerate(per_unit):
-            invalid[u] = np.isnan(f).any(axis=-1)
+            if gaps:
+                invalid[u] = np.isnan(f).any(axis=-1)
             f[invalid[u]] = 0.0
             feats.append(f)
             targets[u, :, : y.shape[1]] = y
@@ -342,34 +345,51 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             # (the same means as ed, dd when the memory is the window: not computed twice)
             "ed_long": MovingMean(self.params["memory"]) if self.params["memory"] != window else None,
             "dd_long": MovingMean(self.params["memory"]) if self.params["memory"] != window else None,
-            "trend": Trend(window),
+            "trend": Trend(window, self._schema().decision_interval),
             "em": MovingMean(window),
         }
 
     def _energies(
-        self, pred: np.ndarray, target: np.ndarray, filters: dict[str, Any] | None = None
+        self,
+        pred: np.ndarray,
+        target: np.ndarray,
+        filters: dict[str, Any] | None = None,
+        at: np.ndarray | None = None,
     ) -> dict[str, np.ndarray]:
         """Causal residual energies of a block: ``pred (M, B, n, O)``, ``target (U, B, n, O)``.
 
-        Returns arrays ``(B, n, M)``: ``J`` (energy), ``x`` (J over its level), ``a`` (fitted
-        magnitude), ``trend`` (of x), and ``e`` ``(B, n, U, O)`` (denoised healthy residual),
-        ``em`` (its mean over the last ``window`` samples).
+        Returns, after every sample or after the samples ``at`` only (the decisions; the
+        filters see every sample either way), arrays ``(B, ., M)``: ``J`` (energy), ``x`` (J
+        over its level), ``a`` (fitted magnitude), with ``at`` ``trend`` (of x, from one
+        decision to the next); ``e`` ``(B, ., U, O)`` (denoised healthy residual) and ``em``
+        (its mean over the last ``window`` samples).
         """
         filters = self._new_filters() if filters is None else filters
+        return self._windows(self._products(pred, target, filters["denoise"]), filters, at)
+
+    def _products(self, pred: np.ndarray, target: np.ndarray, denoise: WaveletDenoiser | None) -> dict[str, np.ndarray]:
+        """The per-sample part of :meth:`_energies` (no window restarts reach it): the denoised
+        healthy residuals ``e (B, n, U, O)`` and the products ``ee (B, n, U)``, ``ed``, ``dd``
+        ``(B, n, M)`` whose window means make the energies."""
         sigma = (self.sigma * self._noise_scale)[self.unit_of][:, None, None, :]
         mask = self.out_mask[self.unit_of][:, None, None, :]
         r = np.moveaxis(np.nan_to_num((target[self.unit_of] - pred) / sigma) * mask, 0, 2)  # (B, n, M, O)
-        if filters["denoise"] is not None:
-            r = filters["denoise"].step(r)
+        if denoise is not None:
+            r = denoise.step(r)
         e = r[:, :, self.base]  # (B, n, U, O) the healthy residuals
         e_m = e[:, :, self.unit_of]
         d = e_m - r  # each fault model's signature: how far it moves the prediction
-        ee = filters["ee"].step((e**2).sum(-1))[:, :, self.unit_of]
-        ed_raw, dd_raw = (e_m * d).sum(-1), (d**2).sum(-1)
-        ed, dd = filters["ed"].step(ed_raw), filters["dd"].step(dd_raw)
-        ed_long = ed if filters["ed_long"] is None else filters["ed_long"].step(ed_raw)
-        dd_long = dd if filters["dd_long"] is None else filters["dd_long"].step(dd_raw)
-        p = self.params
+        return {"e": e, "ee": (e**2).sum(-1), "ed": (e_m * d).sum(-1), "dd": (d**2).sum(-1)}
+
+    def _windows(
+        self, products: dict[str, np.ndarray], filters: dict[str, Any], at: np.ndarray | None
+    ) -> dict[str, np.ndarray]:
+        """The windowed part of :meth:`_energies` (what a window restart changes)."""
+        ee = filters["ee"].step(products["ee"], at)[:, :, self.unit_of]
+        ed, dd = filters["ed"].step(products["ed"], at), filters["dd"].step(products["dd"], at)
+        ed_long = ed if filters["ed_long"] is None else filters["ed_long"].step(products["ed"], at)
+        dd_long = dd if filters["dd_long"] is None else filters["dd_long"].step(products["dd"], at)
+        p, e = self.params, products["e"]
         if p["adapt"]:
             # The size from everything since the (re)start: a short window sees one operating
             # point, where a gain and a bias of free sizes look alike.
@@ -382,7 +402,10 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         a[:, :, self.base] = 0.0
         J = np.maximum(ee - 2 * a * ed + a**2 * dd, 0.0)
         x = J / self.level + p["prior"] * np.log2(np.abs(np.where(a == 0, 1.0, a))) ** 2
-        return {"J": J, "x": x, "a": a, "trend": filters["trend"].step(x), "e": e, "em": filters["em"].step(e)}
+        out = {"J": J, "x": x, "a": a, "e": e if at is None else e[:, at], "em": filters["em"].step(e, at)}
+        if at is not None:
+            out["trend"] = filters["trend"].step(x)
+        return out
 
     def residual_series(self, signals: np.ndarray) -> dict[str, Any]:
         """Every model's residual over one episode ``signals (T, S)``, for plots (seed fig. 5.4).

@@ -1,4 +1,4 @@
-"""Causal residual processing: a sliding-window wavelet denoiser, EWMAs and trends.
+"""Causal residual processing: a sliding-window wavelet denoiser, moving means, EWMAs, trends.
 
 All filters here are streaming: ``step(block)`` takes the next ``(B, n, ...)`` samples of
 ``B`` parallel streams (episodes) and carries its state, so one code path serves offline
@@ -118,40 +118,43 @@ class MovingMean:
             self._buffer[:, :, where] = 0.0
             self._count[:, where] = 0
 
-    def step(self, x: np.ndarray) -> np.ndarray:
+    def step(self, x: np.ndarray, at: np.ndarray | None = None) -> np.ndarray:
+        """Feed ``x (B, n, ...)``; the means after each new sample, or after the samples ``at``
+        (indices into the ``n``) only: ``(B, len(at), ...)``."""
         if self._buffer is None:
             self._buffer = np.zeros((x.shape[0], self.length - 1, *x.shape[2:]))
             self._count = np.full((x.shape[0], *x.shape[2:]), self.length, np.int64)
-        n = x.shape[1]
+        n, L = x.shape[1], self.length
         data = np.concatenate([self._buffer, x], axis=1)
-        self._buffer = data[:, data.shape[1] - (self.length - 1) :]
-        csum = np.cumsum(data, axis=1)
-        head = np.concatenate([np.zeros_like(csum[:, :1]), csum[:, : -self.length]], axis=1)
-        ahead = np.arange(1, n + 1).reshape(1, n, *([1] * (x.ndim - 2)))
-        count = np.clip(self._count[:, None] + ahead, 1, self.length)
-        self._count = np.minimum(self._count + n, self.length)
-        return (csum[:, self.length - 1 :] - head) / count
+        self._buffer = data[:, data.shape[1] - (L - 1) :]
+        csum = np.concatenate([np.zeros_like(data[:, :1]), np.cumsum(data, axis=1)], axis=1)
+        j = np.arange(n) if at is None else np.asarray(at)
+        ahead = (j + 1).reshape(1, len(j), *([1] * (x.ndim - 2)))
+        count = np.clip(self._count[:, None] + ahead, 1, L)
+        self._count = np.minimum(self._count + n, L)
+        return (csum[:, L + j] - csum[:, j]) / count
 
 
 class Trend:
     """Slope of a positive signal on a log2 scale, per ``span`` samples (-1: halving per span),
-    from the EWMA of its log differences."""
+    between its successive values ``gap`` samples apart (the bank's decisions: the energies
+    are only needed there; the first value's slope is 0)."""
 
-    def __init__(self, span: float, floor: float = 1e-3):
-        self.span, self.floor = span, floor
-        self._ewma = Ewma(span)
+    def __init__(self, span: float, gap: int = 1, floor: float = 1e-3):
+        if not span > 0 or not isinstance(gap, int) or gap < 1:
+            raise ValueError(f"trend span must be > 0 and gap an integer >= 1, got {span!r}, {gap!r}")
+        self.span, self.gap, self.floor = span, gap, floor
         self._last: np.ndarray | None = None
 
     def reset(self) -> None:
-        self._ewma.reset()
         self._last = None
 
     def step(self, x: np.ndarray) -> np.ndarray:
+        """The slopes at the next values ``x (B, m, ...)`` (``gap`` samples apart)."""
         log = np.log2(np.maximum(x, self.floor))
         previous = log[:, :1] if self._last is None else self._last
         self._last = log[:, -1:]
-        diff = np.diff(np.concatenate([previous, log], axis=1), axis=1)
-        return self.span * self._ewma.step(diff)
+        return self.span / self.gap * np.diff(np.concatenate([previous, log], axis=1), axis=1)
 
 
 def step_lag(filt: WaveletDenoiser | Ewma, height: float = 10.0, length: int = 200) -> int:

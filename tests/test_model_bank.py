@@ -168,3 +168,17 @@ def test_predict_episode_gives_the_step_by_step_labels(which, bank, collected):
         batch = run_episode(env, diagnoser, [spec], seed, batch=True)
         assert (step.labels != 0).any()  # something was detected, so restarts were exercised
         np.testing.assert_array_equal(batch.labels, step.labels)
+
+
+def test_a_missing_sample_leaves_out_only_the_predictions_that_tap_it(bank):
+    env = gym.make(SERIES)
+    signals = run_episode(env, bank, [], seed=0).signals
+    whole, _ = bank._predict_all(signals)
+    gap = signals.copy()
+    gap[400, 0] = np.nan
+    pred, _ = bank._predict_all(gap)
+    lost = np.isnan(pred).any(axis=(0, 2))
+    assert np.isnan(whole[:, : bank.unit_lag.min()]).all() and not np.isnan(whole[:, bank.max_lag :]).any()
+    assert lost[400] or lost[401]  # the models that tap signal 0 there
+    assert not lost[bank.max_lag : 400].any() and not lost[400 + bank.max_lag + 1 :].any()
+    np.testing.assert_array_equal(pred[~np.isnan(pred)], whole[~np.isnan(pred)])

@@ -177,14 +177,19 @@ def reproduce(table: str, args: argparse.Namespace) -> int:
         )
     out.print(view)
     diagnose = [r.diagnose_seconds for row in result.records for r in row]
+    # Per a whole episode's worth of signal: an episode the plant ends early (a rotor down)
+    # takes less time, which must not flatter the median.
+    per_episode = [r.diagnose_seconds * schema.episode_length / r.length for row in result.records for r in row]
     out.print(
         f"mean accuracy {summary(rows)['diagnostic_accuracy']:.1f} %, training {trained.train_seconds:.1f} s, "
-        f"diagnosis {1e3 * float(np.median(diagnose)):.0f} ms per episode (median; "
-        f"{schema.episode_length * schema.dt * 1e3:.0f} ms of signal)"
+        f"diagnosis per {schema.episode_length * schema.dt * 1e3:.0f} ms of signal {1e3 * np.median(per_episode):.0f} ms "
+        f"(median; slowest episode {1e3 * max(per_episode):.0f} ms)"
     )
     doc = {"env": ENV, "env_kwargs": kwargs, "table": table, "snr_db": snr, "train_snr_db": train_snr, "agent": "bank",
            "params": AMB_PARAMS, "seeds": seeds, "train_seconds": trained.train_seconds,
-           "diagnose_seconds_median": float(np.median(diagnose)), "rows": rows}  # fmt: skip
+           "diagnose_seconds_median": float(np.median(diagnose)),
+           "diagnose_seconds_per_episode_length": {"median": float(np.median(per_episode)), "max": max(per_episode)},
+           "rows": rows}  # fmt: skip
     if getattr(args, "robustness", False):
         doc["robustness"] = {}
         err = Console(stderr=True)
