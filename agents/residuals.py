@@ -137,24 +137,28 @@ class MovingMean:
 
 class Trend:
     """Slope of a positive signal on a log2 scale, per ``span`` samples (-1: halving per span),
-    between its successive values ``gap`` samples apart (the bank's decisions: the energies
-    are only needed there; the first value's slope is 0)."""
+    over the last ``over`` samples (default ``span``), from its values every ``gap`` samples
+    (the bank's decisions: the energies are only needed there); 0 until there is a value
+    that old."""
 
-    def __init__(self, span: float, gap: int = 1, floor: float = 1e-3):
-        if not span > 0 or not isinstance(gap, int) or gap < 1:
-            raise ValueError(f"trend span must be > 0 and gap an integer >= 1, got {span!r}, {gap!r}")
+    def __init__(self, span: int, gap: int = 1, floor: float = 1e-3, over: int | None = None):
+        if not isinstance(span, int) or not isinstance(gap, int) or span < 1 or gap < 1:
+            raise ValueError(f"trend span and gap must be integers >= 1, got {span!r}, {gap!r}")
         self.span, self.gap, self.floor = span, gap, floor
-        self._last: np.ndarray | None = None
+        self.lag = max(1, round((over or span) / gap))  # values back to the one ~over samples ago
+        self._history: np.ndarray | None = None
 
     def reset(self) -> None:
-        self._last = None
+        self._history = None
 
     def step(self, x: np.ndarray) -> np.ndarray:
         """The slopes at the next values ``x (B, m, ...)`` (``gap`` samples apart)."""
         log = np.log2(np.maximum(x, self.floor))
-        previous = log[:, :1] if self._last is None else self._last
-        self._last = log[:, -1:]
-        return self.span / self.gap * np.diff(np.concatenate([previous, log], axis=1), axis=1)
+        if self._history is None:
+            self._history = np.repeat(log[:, :1], self.lag, axis=1)
+        values = np.concatenate([self._history, log], axis=1)
+        self._history = values[:, -self.lag :]
+        return self.span / (self.lag * self.gap) * (values[:, self.lag :] - values[:, : -self.lag])
 
 
 def step_lag(filt: WaveletDenoiser | Ewma, height: float = 10.0, length: int = 200) -> int:

@@ -35,12 +35,17 @@ def test_moving_mean_by_hand_and_restart():
 def test_ewma_and_trend_by_hand():
     np.testing.assert_allclose(Ewma(2.0).step(np.ones((1, 3, 1)))[0, :, 0], [0.5, 0.75, 0.875])
     doubling = 2.0 ** np.arange(0.0, 40.0, 2.0)[None, :, None]  # every 2nd sample of +1 octave a sample
-    trend = Trend(4.0, gap=2)
-    np.testing.assert_allclose(trend.step(doubling[:, :5])[0, :, 0], [0, 4, 4, 4, 4])  # 4 octaves per span
-    np.testing.assert_allclose(trend.step(doubling[:, 5:] / 2**8)[0, :2, 0], [-12, 4])  # carried across calls
+    trend = Trend(2, gap=2)  # one value back
+    np.testing.assert_allclose(trend.step(doubling[:, :5])[0, :, 0], [0, 2, 2, 2, 2])  # 2 octaves per span
+    np.testing.assert_allclose(trend.step(doubling[:, 5:] / 2**8)[0, :2, 0], [-6, 2])  # carried across calls
     np.testing.assert_allclose(
-        Trend(10.0, gap=5).step(np.array([[[1.0], [0.5], [1e-9]]]))[0, :, 0], [0, -2, -2 * np.log2(500)]
+        Trend(5, gap=5).step(np.array([[[1.0], [0.5], [1e-9]]]))[0, :, 0], [0, -1, -np.log2(500)]
     )  # floor 1e-3
+    np.testing.assert_allclose(Trend(2, gap=2, over=4).step(doubling[:, :4])[0, :, 0], [0, 1, 2, 2])  # 2 values back
+    per_sample = Trend(4)  # four values back: the slope over the last span
+    np.testing.assert_allclose(
+        per_sample.step(2.0 ** np.array([[[0.0], [1], [2], [3], [4], [6]]]))[0, :, 0], [0, 1, 2, 3, 4, 5]
+    )
 
 
 def test_wavelet_denoiser_beats_an_ewma_of_equal_noise_on_a_large_step():
@@ -154,5 +159,5 @@ def test_robust_fit_ignores_outlying_rows_and_readout_refit_is_exact():
     robust = BatchedTDNN(1, 1, 4, 1)
     train_bank(robust, x, y, np.ones((1, 1)), epochs=50, lr=1e-2, trim=4.0)
     np.testing.assert_allclose(robust.predict(x)[0, 50:], y[0, 50:], atol=1e-4)  # Adam's jitter gone too
-    with pytest.raises(ValueError, match="trend span must be > 0 and gap an integer >= 1, got 10, 0"):
+    with pytest.raises(ValueError, match="trend span and gap must be integers >= 1, got 10, 0"):
         Trend(10, gap=0)
