@@ -345,10 +345,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             # (the same means as ed, dd when the memory is the window: not computed twice)
             "ed_long": MovingMean(self.params["memory"]) if self.params["memory"] != window else None,
             "dd_long": MovingMean(self.params["memory"]) if self.params["memory"] != window else None,
-            # Over three windows: fewer flickering alarms than over one (table 5.1, 5 seeds, alarms
-            # not explained away: false-positive rows 1 / 1 / 1 at onsets 6000 / 5500 / 8000,
-            # over one window 4 / 5 / 6).
-            "trend": Trend(window, self._schema().decision_interval, over=3 * window),
+            "trend": Trend(window, self._schema().decision_interval),
             "em": MovingMean(window),
         }
 

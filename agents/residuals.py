@@ -137,15 +137,14 @@ class MovingMean:
 
 class Trend:
     """Slope of a positive signal on a log2 scale, per ``span`` samples (-1: halving per span),
-    over the last ``over`` samples (default ``span``), from its values every ``gap`` samples
-    (the bank's decisions: the energies are only needed there); 0 until there is a value
-    that old."""
+    over the last ``span`` samples, from its values every ``gap`` samples (the bank's
+    decisions: the energies are only needed there); 0 until there is a value that old."""
 
-    def __init__(self, span: int, gap: int = 1, floor: float = 1e-3, over: int | None = None):
+    def __init__(self, span: int, gap: int = 1, floor: float = 1e-3):
         if not isinstance(span, int) or not isinstance(gap, int) or span < 1 or gap < 1:
             raise ValueError(f"trend span and gap must be integers >= 1, got {span!r}, {gap!r}")
         self.span, self.gap, self.floor = span, gap, floor
-        self.lag = max(1, round((over or span) / gap))  # values back to the one ~over samples ago
+        self.lag = max(1, round(span / gap))  # values back to the one ~span samples ago
         self._history: np.ndarray | None = None
 
     def reset(self) -> None:

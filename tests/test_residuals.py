@@ -41,7 +41,7 @@ def test_ewma_and_trend_by_hand():
     np.testing.assert_allclose(
         Trend(5, gap=5).step(np.array([[[1.0], [0.5], [1e-9]]]))[0, :, 0], [0, -1, -np.log2(500)]
     )  # floor 1e-3
-    np.testing.assert_allclose(Trend(2, gap=2, over=4).step(doubling[:, :4])[0, :, 0], [0, 1, 2, 2])  # 2 values back
+    np.testing.assert_allclose(Trend(4, gap=2).step(doubling[:, :4])[0, :, 0], [0, 2, 4, 4])  # 2 values back
     per_sample = Trend(4)  # four values back: the slope over the last span
     np.testing.assert_allclose(
         per_sample.step(2.0 ** np.array([[[0.0], [1], [2], [3], [4], [6]]]))[0, :, 0], [0, 1, 2, 3, 4, 5]
