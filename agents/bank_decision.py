@@ -59,7 +59,7 @@ class _ChunkFuzzy:
 
     def rows(self, i: int, units: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Row ``i`` of the likelihoods, strengths and gaps, done for ``units`` (None: all)."""
-        todo = [u for u in (range(len(self.first)) if units is None else units) if self.first[u] > i]
+        todo = np.flatnonzero(self.first > i) if units is None else units[self.first[units] > i]
         if len(todo) == len(self.first):
             rows = slice(i, int(self.first.max()))
             self.like[rows], self.strengths[rows], self.gap[rows] = self.bank._fuzzy(self.x[rows], self.trend[rows])
@@ -265,7 +265,8 @@ class BankDecisions:
         detected (its windows will restart)."""
         p = self.params
         flagged = self._unit_labels != 0
-        self._peak[flagged] = np.maximum(self._peak[flagged], x[self.base[flagged]])
+        if flagged.any():
+            self._peak[flagged] = np.maximum(self._peak[flagged], x[self.base[flagged]])
         raised = []
         for u, unit in enumerate(self.units):
             if self._t < self._hold_until[u]:
@@ -283,7 +284,7 @@ class BankDecisions:
                     self._restart_at[u] = self._t + self.unit_lag[u]
                     self._hold_until[u] = self._t + self.unit_lag[u] + MIN_WINDOW
                 continue
-            own = self.unit_of == u
+            own = self._models_of(u)
             like = likelihood[own]
             if self._by_onset[u]:
                 self._onset_hold(u, x, like, em[u])
@@ -370,11 +371,11 @@ class BankDecisions:
     def _explained_away(self) -> np.ndarray:
         """Per unit: its alarm is now another's consequence (see ``explain_away``)."""
         ratio = self.params["explain_away"]
-        if ratio is None:
-            return np.zeros(len(self.units), bool)
         on = self._onset >= 0
+        if ratio is None or not on.any():
+            return np.zeros(len(self.units), bool)
         recent = self._recently_cleared()  # a cleared alarm still explains (an open coil's current: 100 samples)
-        if not on.any() or on.sum() + recent.sum() < 2:
+        if on.sum() + recent.sum() < 2:
             return np.zeros(len(self.units), bool)
         earlier = recent[None, :] | (on[None, :] & (self._onset[None, :] <= self._onset[:, None]))  # [u, w]
         stronger = self._peak[None, :] >= ratio * self._peak[:, None]
@@ -393,15 +394,17 @@ class BankDecisions:
     def _unknown_consequence(self) -> np.ndarray:
         """Per unit: its alarm followed another's and it is not (or not yet for ``CONFIRM``
         decisions) isolated; see ``explain_unknown``."""
-        if not self.params["explain_unknown"]:
+        if not self.params["explain_unknown"] or not self._follows.any():
             return np.zeros(len(self.units), bool)
         return (self._onset >= 0) & self._follows & (self._isolated_for < CONFIRM)
 
     def _recently_cleared(self, spans: int = RECOVERY) -> np.ndarray:
         """Per unit: its last alarm cleared within ``spans`` of the models' memory, so that its
         effect can still be in the others' taps while the plant recovers."""
-        span = self.max_lag + self.params["window"] + self.params["wavelet_length"]
-        return (self._onset < 0) & (self._t - self._cleared <= spans * span)
+        within = spans * (self.max_lag + self.params["window"] + self.params["wavelet_length"])
+        if self._t - self._cleared.max() > within:  # the common case, in one reduction
+            return np.zeros(len(self.units), bool)
+        return (self._onset < 0) & (self._t - self._cleared <= within)
 
     def _component_labels(self) -> np.ndarray:
         schema = self._schema()

@@ -6,7 +6,10 @@ a batch in one numpy pass (and it would be a dependency for ~80 lines).
 
 Inference: each rule's strength is the min (AND) or max (OR) of its antecedents' memberships
 (a negated antecedent counts ``1 - mu``); a rule clips its consequent set at its strength
-(min implication); the clipped sets are merged by max and defuzzified by centroid.
+(min implication); the clipped sets are merged by max and defuzzified by centroid. ``infer`` is
+one compiled loop over the inputs (numba): in numpy the clipped sets are ``(..., terms,
+resolution)`` temporaries, and the bank's diagnosis spent a fifth of its time there (1 ms a
+block of 128 decisions of a unit, measured; compiled: ~0.05 ms).
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 INF = float("inf")
@@ -84,14 +88,32 @@ class Mamdani:
         # Rules with one consequent clip one set: their max strength clips it the same, so the
         # sets are merged per consequent term, not per rule (fewer (..., U) arrays; equal).
         terms = list(dict.fromkeys(r.consequent for r in self.rules))
-        self._rules_of = [np.array([r.consequent == t for r in self.rules]) for t in terms]
         self._sets = np.stack([trapezoid(self.universe, *self.output[t]) for t in terms])  # (T, U)
+        # The rules as arrays for the compiled _infer: per input term (variable, a, b, c, d); per
+        # rule its antecedents' term indices (-1 after the last) and negations, OR or AND, and
+        # its consequent's merged set.
+        index, params = {}, []
+        for v, (name, named) in enumerate(self.inputs.items()):
+            for term, abcd in named.items():
+                index[name, term] = len(params)
+                params.append((v, *abcd))
+        width = max(len(r.antecedents) for r in self.rules)
+        ante, negated = np.full((len(self.rules), width), -1, np.int64), np.zeros((len(self.rules), width), np.bool_)
+        for i, r in enumerate(self.rules):
+            for j, (v, t, neg) in enumerate(r.antecedents):
+                ante[i, j], negated[i, j] = index[v, t], neg
+        either = np.array([r.combine == "or" for r in self.rules])
+        term_of = np.array([terms.index(r.consequent) for r in self.rules], np.int64)
+        self._arrays = (np.array(params, np.float64), ante, negated, either, term_of, self._sets)
 
-    def strengths(self, **values: np.ndarray) -> np.ndarray:
-        """Firing strength of every rule, shape ``(..., R)``."""
+    def _check(self, values: Mapping[str, np.ndarray]) -> None:
         missing = set(self.inputs) - set(values)
         if missing:
             raise ValueError(f"missing fuzzy inputs {sorted(missing)}")
+
+    def strengths(self, **values: np.ndarray) -> np.ndarray:
+        """Firing strength of every rule, shape ``(..., R)`` (what :meth:`infer` computes too)."""
+        self._check(values)
         mu = {(v, t): trapezoid(values[v], *p) for v, terms in self.inputs.items() for t, p in terms.items()}
         out = []
         for r in self.rules:
@@ -101,9 +123,59 @@ class Mamdani:
 
     def infer(self, **values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Defuzzified output (centroid, ``(...)``) and the rule strengths (``(..., R)``)."""
-        w = self.strengths(**values)
-        per_term = np.stack([w[..., rules].max(axis=-1) for rules in self._rules_of], axis=-1)  # (..., T)
-        merged = np.minimum(per_term[..., None], self._sets).max(axis=-2)  # (..., U)
-        area = merged.sum(axis=-1)
-        centroid = (merged @ self.universe) / np.where(area > 0, area, 1.0)
-        return np.where(area > 0, centroid, 0.0), w
+        self._check(values)
+        arrays = np.broadcast_arrays(*(np.asarray(values[v], dtype=np.float64) for v in self.inputs))
+        shape = arrays[0].shape
+        flat = np.stack([a.reshape(-1) for a in arrays])  # (V, N)
+        out, w = np.empty(flat.shape[1]), np.empty((flat.shape[1], len(self.rules)))
+        _infer(flat, *self._arrays, self.universe, out, w)
+        return out.reshape(shape), w.reshape(*shape, len(self.rules))
+
+
+@numba.njit(cache=True)
+def _trapezoid(x: float, a: float, b: float, c: float, d: float) -> float:
+    """:func:`trapezoid` of one value."""
+    rise = 1.0 if b == -INF else (min(max((x - a) / (b - a), 0.0), 1.0) if b > a else (1.0 if x >= b else 0.0))
+    fall = 1.0 if c == INF else (min(max((d - x) / (d - c), 0.0), 1.0) if d > c else (1.0 if x <= c else 0.0))
+    return min(rise, fall)
+
+
+@numba.njit(cache=True)
+def _infer(
+    values: np.ndarray,
+    params: np.ndarray,
+    ante: np.ndarray,
+    negated: np.ndarray,
+    either: np.ndarray,
+    term_of: np.ndarray,
+    sets: np.ndarray,
+    universe: np.ndarray,
+    out: np.ndarray,
+    w: np.ndarray,
+) -> None:
+    """Per column of ``values (V, N)``: the rules' strengths into ``w (N, R)``, the centroid of
+    the merged clipped sets into ``out (N,)``."""
+    n_terms, (n_rules, width), (n_sets, n_u) = len(params), ante.shape, sets.shape
+    mu, per_set = np.empty(n_terms), np.empty(n_sets)
+    for n in range(values.shape[1]):
+        for k in range(n_terms):
+            mu[k] = _trapezoid(values[int(params[k, 0]), n], params[k, 1], params[k, 2], params[k, 3], params[k, 4])
+        per_set[:] = 0.0
+        for r in range(n_rules):
+            s = 0.0 if either[r] else 1.0
+            for j in range(width):
+                k = ante[r, j]
+                if k < 0:
+                    break
+                m = 1.0 - mu[k] if negated[r, j] else mu[k]
+                s = max(s, m) if either[r] else min(s, m)
+            w[n, r] = s
+            per_set[term_of[r]] = max(per_set[term_of[r]], s)
+        area = moment = 0.0
+        for u in range(n_u):
+            m = 0.0
+            for t in range(n_sets):
+                m = max(m, min(per_set[t], sets[t, u]))
+            area += m
+            moment += m * universe[u]
+        out[n] = moment / area if area > 0 else 0.0

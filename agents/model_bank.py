@@ -318,11 +318,13 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
     def _predict_all(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Predictions of every model ``(M, T, O)`` and unit targets ``(U, T, O)`` of one
         episode's ``signals (T, S)`` (NaN where a model's taps are not all there)."""
+        gaps = bool(np.isnan(signals).any())
+        if not self.params["hidden"] and not gaps:
+            return self._predict_linear(signals)
         per_unit = self._features_by_unit(signals)
         T = len(signals)
         # Without a missing sample, only the rows before a unit's oldest tap miss taps.
         invalid = np.arange(T) < self.unit_lag[:, None]
-        gaps = bool(np.isnan(signals).any())
         targets = np.zeros((len(self.units), T, self.n_out))
         feats = []
         for u, (f, y) in enumerate(per_unit):
@@ -333,6 +335,21 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             targets[u, :, : y.shape[1]] = y
         pred = self.net.predict_groups(feats, self.unit_of)
         pred[invalid[self.unit_of]] = np.nan
+        return pred, targets
+
+    def _predict_linear(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_predict_all` of linear models on signals without gaps, from strided windows
+        of the signals instead of tapped rows (the AMB tables' 60-tap coils: 3x faster)."""
+        schema, x = self._schema(), signals / self.scale
+        pred = np.empty((len(self.unit_of), len(signals), self.n_out))
+        targets = np.zeros((len(self.units), len(signals), self.n_out))
+        for u, unit in enumerate(self.units):
+            inputs, outputs = schema.signal_index(unit.inputs), schema.signal_index(unit.outputs)
+            (in_lags, out_lags), models = self.lags[u], np.flatnonzero(self.unit_of == u)
+            taps = [(inputs, in_lags), *([(outputs, out_lags)] if out_lags else [])]
+            pred[models] = self.net.predict_linear_taps(x, models, taps)
+            pred[models, : self.unit_lag[u]] = np.nan
+            targets[u, :, : len(outputs)] = x[:, outputs]
         return pred, targets
 
     def _new_filters(self) -> dict[str, Any]:

@@ -105,6 +105,37 @@ class BatchedTDNN(nn.Module):
                 out[m] = torch.minimum(torch.maximum(y, self.y_lo[m]), self.y_hi[m])
             return out.numpy().astype(np.float64)
 
+    def predict_linear_taps(
+        self,
+        signals: np.ndarray,
+        models: np.ndarray,
+        taps: Sequence[tuple[np.ndarray, Sequence[int]]],
+    ) -> np.ndarray:
+        """What :meth:`predict_groups` gives for the models ``models`` on :func:`tapped` rows of
+        ``signals (T, S)`` with the column groups ``taps`` (signal indices, lags), for linear
+        networks (no hidden units), without building the rows: a dot product per group over a
+        strided window of the signals, ~3x faster for 60 taps. ``(len(models), T, O)``, in
+        float64; rows before the oldest tap are not filled (garbage)."""
+        if self.w1.shape[2]:
+            raise ValueError("predict_linear_taps is for networks without hidden units")
+        with torch.no_grad():
+            w = self.lin_w[models].double().numpy()  # (m, F, O)
+            lo, hi = self.y_lo[models].double().numpy(), self.y_hi[models].double().numpy()
+            out = np.repeat(self.lin_b[models].double().numpy(), len(signals), axis=1)  # (m, T, O)
+        col, oldest = 0, max(max(lags) for _, lags in taps)
+        for idx, lags in taps:
+            first, last = min(lags), max(lags)
+            # Column k * len(idx) + j taps signal idx[j] at lags[k]; in a window of the samples
+            # t - last .. t - first, that sample sits at last - lags[k].
+            dense = np.zeros((len(models), len(idx), last - first + 1, w.shape[2]))
+            for k, lag in enumerate(lags):
+                dense[:, :, last - lag] = w[:, col + k * len(idx) : col + (k + 1) * len(idx)]
+            window = sliding_window_view(signals[:, idx], last - first + 1, axis=0)  # (T - span + 1, J, span)
+            start = oldest - last  # the window row of output row `oldest`
+            out[:, oldest:] += np.einsum("tjl,mjlo->mto", window[start : start + len(signals) - oldest], dense)
+            col += len(idx) * len(lags)
+        return np.minimum(np.maximum(out, lo), hi)
+
     def arrays(self, prefix: str = "") -> dict[str, np.ndarray]:
         """The state dict as plain arrays (for ``state.npz``)."""
         return {prefix + k: v.detach().numpy().copy() for k, v in self.state_dict().items()}

@@ -6,6 +6,7 @@ import pywt
 import torch
 from numpy.lib.stride_tricks import sliding_window_view
 
+from agents.bank_decision import FUZZY_INPUTS, FUZZY_OUTPUT, FUZZY_RULES
 from agents.fuzzy import INF, Mamdani, rule, trapezoid
 from agents.networks import BatchedTDNN, tapped, train_bank
 from agents.residuals import Ewma, MovingMean, Trend, WaveletDenoiser, noise_gain, step_lag
@@ -106,6 +107,33 @@ def test_trapezoid_and_mamdani_by_hand():
         rule("r small")
 
 
+def reference_infer(fz: Mamdani, **values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mamdani inference in numpy, set by set over the universe."""
+    w = fz.strengths(**values)
+    terms = list(dict.fromkeys(r.consequent for r in fz.rules))
+    per_term = np.stack([w[..., [r.consequent == t for r in fz.rules]].max(axis=-1) for t in terms], axis=-1)
+    sets = np.stack([trapezoid(fz.universe, *fz.output[t]) for t in terms])
+    merged = np.minimum(per_term[..., None], sets).max(axis=-2)
+    area = merged.sum(axis=-1)
+    return np.where(area > 0, (merged @ fz.universe) / np.where(area > 0, area, 1.0), 0.0), w
+
+
+def test_compiled_mamdani_equals_the_numpy_reference():
+    fz = Mamdani(FUZZY_INPUTS, FUZZY_OUTPUT, FUZZY_RULES)
+    rng = np.random.default_rng(0)
+    values = {
+        k: rng.choice([0.0, 1.0, 2.0, 4.0, 8.0, -1.0, -0.25, 0.25, INF, -INF], (50, 7))
+        + rng.normal(0, 0.3, (50, 7)) * (k != "trend")
+        for k in fz.inputs
+    }
+    values["residual"] = np.abs(values["residual"])
+    like, w = fz.infer(**values)
+    want_like, want_w = reference_infer(fz, **values)
+    np.testing.assert_allclose(w, want_w, atol=1e-15)
+    np.testing.assert_allclose(like, want_like, atol=1e-12)
+    assert like.shape == (50, 7) and w.shape == (50, 7, len(FUZZY_RULES)) and 0.1 < like.mean() < 0.9
+
+
 @pytest.mark.parametrize(("length", "level"), [(16, 2), (8, 3), (32, 1)])
 def test_haar_closed_form_equals_the_full_decomposition(length, level):
     rng = np.random.default_rng(level)
@@ -161,3 +189,20 @@ def test_robust_fit_ignores_outlying_rows_and_readout_refit_is_exact():
     np.testing.assert_allclose(robust.predict(x)[0, 50:], y[0, 50:], atol=1e-4)  # Adam's jitter gone too
     with pytest.raises(ValueError, match="trend span and gap must be integers >= 1, got 10, 0"):
         Trend(10, gap=0)
+
+
+def test_linear_taps_equal_the_tapped_rows():
+    """Lags not contiguous, two groups, outputs clipped, a subset of the models."""
+    signals = np.random.default_rng(3).normal(size=(200, 4))
+    taps = [(np.array([0, 2]), [0, 1, 4]), (np.array([3]), [2, 3])]
+    rows = tapped(signals, taps[0][0], taps[1][0], taps[0][1], taps[1][1])  # (200, 8)
+    net = BatchedTDNN(3, 8, 0, 2, seed=0)
+    with torch.no_grad():
+        net.lin_w.normal_(generator=torch.Generator().manual_seed(0))
+        net.lin_b.fill_(0.3), net.y_lo.fill_(-1.5), net.y_hi.fill_(2.0)
+    want = net.predict_groups([np.nan_to_num(rows)], np.zeros(3, np.int64))[[0, 2]]
+    got = net.predict_linear_taps(signals, np.array([0, 2]), taps)
+    np.testing.assert_allclose(got[:, 4:], want[:, 4:], atol=1e-5)  # from the oldest tap on (float32 rows)
+    assert (got == 2.0).any() and (got == -1.5).any()  # the clip reached
+    with pytest.raises(ValueError, match="without hidden units"):
+        BatchedTDNN(1, 8, 2, 1).predict_linear_taps(signals, np.array([0]), taps)
