@@ -154,8 +154,15 @@ class BankDecisions:
             self._set_noise_scale()
         gate = max(self.max_lag, schema.warmup)
         first = b * K - offset
-        # No restart reaches the denoiser and the products: once over the whole episode.
-        products = self._products(pred[:, None, first:], target[:, None, first:], self._filters["denoise"])
+        # No restart reaches the denoiser and the products: once over the episode, in pieces of
+        # a chunk (a whole episode's temporaries fall out of the cache: 2x slower, measured).
+        pieces = [
+            self._products(
+                pred[:, None, s : s + CHUNK * K], target[:, None, s : s + CHUNK * K], self._filters["denoise"]
+            )
+            for s in range(first, n * K - offset, CHUNK * K)
+        ]
+        products = {k: np.concatenate([piece[k] for piece in pieces], axis=1) for k in pieces[0]} if pieces else {}
         while b < n:
             self._restart_due(b * K)
             stop = min(n, b + CHUNK)
