@@ -95,8 +95,8 @@ class BankDecisions:
         self._onset_gap = [np.full(len(u.modes), np.inf) for u in self.units]  # its onset's fit per mode
         self._peak = np.zeros(len(self.units))  # its largest healthy-model x since
         self._onset_x = np.zeros(len(self.units))  # its healthy-model x at the onset
+        self._raised_at = np.full(len(self.units), -1)  # sample at which its last alarm was raised
         self._explained = np.zeros(len(self.units), bool)  # its alarm, since raised, is another's
-        self._follows = np.zeros(len(self.units), bool)  # its alarm was raised after another's (explain_unknown)
         self._isolated_for = np.zeros(len(self.units), np.int64)  # decisions in a row with a fault label
         self._cleared = np.full(len(self.units), -(10**9))  # sample at which its last alarm cleared
         self._last: dict[str, np.ndarray] = {}
@@ -285,7 +285,7 @@ class BankDecisions:
                     self._unit_labels[u] = self._onset_match(self._onset_gap[u])  # else unknown until isolated
                     self._by_onset[u] = self._unit_labels[u] < len(unit.modes)
                     self._ended_for[u] = 0
-                    self._onset[u] = self._t
+                    self._onset[u] = self._raised_at[u] = self._t
                     self._peak[u] = self._onset_x[u] = x[self.base[u]]
                     raised.append(u)
                     self._restart_at[u] = self._t + self.unit_lag[u]
@@ -306,7 +306,6 @@ class BankDecisions:
                     self._onset[u], self._cleared[u], self._explained[u] = -1, self._t, False
         if raised:  # an alarm raised while a stronger one is on stays explained until it clears
             self._explained[raised] = self._explained_away()[raised]
-            self._follows[raised] = self._follows_another()[raised]
         isolated = (self._unit_labels > 0) & (self._unit_labels < self._n_modes)
         self._isolated_for = np.where(isolated, self._isolated_for + 1, 0)
         return bool(raised)
@@ -391,19 +390,21 @@ class BankDecisions:
 
     def _follows_another(self) -> np.ndarray:
         """Per unit with an alarm: another unit's alarm came first (raised before it, or at the
-        same decision with a larger residual) and is on, or cleared within the recovery."""
-        first = (self._onset[None, :] < self._onset[:, None]) | (
-            (self._onset[None, :] == self._onset[:, None]) & (self._onset_x[None, :] > self._onset_x[:, None])
-        )  # [u, w]: w's alarm came first
-        on, recent = self._onset >= 0, self._recently_cleared(UNKNOWN_RECOVERY)
-        return on & ((on[None, :] & first) | recent[None, :]).any(axis=1)
+        same decision with a larger residual) and is on, or ended within the recovery."""
+        raised, onset = self._raised_at, self._onset
+        first = (raised[None, :] < onset[:, None]) | (
+            (raised[None, :] == onset[:, None]) & (self._onset_x[None, :] > self._onset_x[:, None])
+        )  # [u, w]: w's (last) alarm came first
+        on = onset >= 0
+        return on & (first & (on | self._recently_cleared(UNKNOWN_RECOVERY))[None, :]).any(axis=1)
 
     def _unknown_consequence(self) -> np.ndarray:
-        """Per unit: its alarm followed another's and it is not (or not yet for ``CONFIRM``
+        """Per unit: its alarm follows another's, now, and it is not (or not yet for ``CONFIRM``
         decisions) isolated; see ``explain_unknown``."""
-        if not self.params["explain_unknown"] or not self._follows.any():
+        on = self._onset >= 0
+        if not self.params["explain_unknown"] or not on.any():
             return np.zeros(len(self.units), bool)
-        return (self._onset >= 0) & self._follows & (self._isolated_for < CONFIRM)
+        return on & (self._isolated_for < CONFIRM) & self._follows_another()
 
     def _recently_cleared(self, spans: int = RECOVERY) -> np.ndarray:
         """Per unit: its last alarm cleared within ``spans`` of the models' memory, so that its

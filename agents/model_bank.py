@@ -318,9 +318,9 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
     def _predict_all(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Predictions of every model ``(M, T, O)`` and unit targets ``(U, T, O)`` of one
         episode's ``signals (T, S)`` (NaN where a model's taps are not all there)."""
-        gaps = bool(np.isnan(signals).any())
-        if not self.params["hidden"] and not gaps:
+        if not self.params["hidden"]:
             return self._predict_linear(signals)
+        gaps = bool(np.isnan(signals).any())
         per_unit = self._features_by_unit(signals)
         T = len(signals)
         # Without a missing sample, only the rows before a unit's oldest tap miss taps.
@@ -338,8 +338,9 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         return pred, targets
 
     def _predict_linear(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`_predict_all` of linear models on signals without gaps, from strided windows
-        of the signals instead of tapped rows (the AMB tables' 60-tap coils: 3x faster)."""
+        """:meth:`_predict_all` of linear models, from strided windows of the signals instead of
+        tapped rows (the AMB tables' 60-tap coils: 3x faster); a missing sample's NaN reaches
+        the rows that tap it through the window (the taps are contiguous ranges)."""
         schema, x = self._schema(), signals / self.scale
         pred = np.empty((len(self.unit_of), len(signals), self.n_out))
         targets = np.zeros((len(self.units), len(signals), self.n_out))

@@ -115,7 +115,8 @@ class BatchedTDNN(nn.Module):
         ``signals (T, S)`` with the column groups ``taps`` (signal indices, lags), for linear
         networks (no hidden units), without building the rows: a dot product per group over a
         strided window of the signals, ~3x faster for 60 taps. ``(len(models), T, O)``, in
-        float64; rows before the oldest tap are not filled (garbage)."""
+        float64; rows before the oldest tap are not filled (garbage); a missing (NaN) sample
+        makes NaN the rows that tap it (and, where a group's lags have holes, those that skip it)."""
         if self.w1.shape[2]:
             raise ValueError("predict_linear_taps is for networks without hidden units")
         with torch.no_grad():
@@ -123,7 +124,7 @@ class BatchedTDNN(nn.Module):
             lo, hi = self.y_lo[models].double().numpy(), self.y_hi[models].double().numpy()
             out = np.repeat(self.lin_b[models].double().numpy(), len(signals), axis=1)  # (m, T, O)
         col, oldest = 0, max(max(lags) for _, lags in taps)
-        for idx, lags in taps:
+        for idx, lags in taps if len(signals) > oldest else ():  # (a shorter history: no full row)
             first, last = min(lags), max(lags)
             # Column k * len(idx) + j taps signal idx[j] at lags[k]; in a window of the samples
             # t - last .. t - first, that sample sits at last - lags[k].

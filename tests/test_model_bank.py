@@ -1,10 +1,13 @@
 """The fault model bank diagnosers on SeriesPlant: accuracy, causality, novel faults, persistence."""
 
+import copy
+
 import gymnasium as gym
 import numpy as np
 import pytest
 
 from agents import make_diagnoser
+from agents.bank_decision import CONFIRM, UNKNOWN_RECOVERY
 from agents.base import BaseDiagnoser
 from agents.model_bank import CollectedBankDiagnoser, ModelBankDiagnoser
 from agents.units import collected_units, distributed_units
@@ -182,3 +185,27 @@ def test_a_missing_sample_leaves_out_only_the_predictions_that_tap_it(bank):
     assert lost[400] or lost[401]  # the models that tap signal 0 there
     assert not lost[bank.max_lag : 400].any() and not lost[400 + bank.max_lag + 1 :].any()
     np.testing.assert_array_equal(pred[~np.isnan(pred)], whole[~np.isnan(pred)])
+
+
+def test_explain_unknown_hides_an_unexplained_alarm_that_follows_another(bank):
+    b = copy.deepcopy(bank)
+    b.params["explain_unknown"] = True
+    b.reset()
+    unknown = len(b.units[1].modes)  # tf2's label for "detected, not isolated"
+    b._t = 500
+    b._onset[:], b._raised_at[:], b._onset_x[:] = [100, 110], [100, 110], [9.0, 20.0]
+    b._unit_labels[:], b._isolated_for[:] = [1, unknown], [5, 0]
+    assert b._unknown_consequence().tolist() == [False, True]  # tf2's alarm came after tf1's
+    assert b._component_labels().tolist() == [1, 0]
+    b._isolated_for[1], b._unit_labels[1] = CONFIRM, 2  # isolated long enough: shown
+    assert b._component_labels().tolist() == [1, 2]
+    b._onset[:], b._raised_at[:], b._unit_labels[:], b._isolated_for[:] = 100, 100, unknown, 0
+    assert b._unknown_consequence().tolist() == [True, False]  # the same decision: the weaker one
+    b._onset[:], b._raised_at[:] = [-1, 110], [100, 110]  # tf1's alarm ended at 400
+    b._unit_labels[:], b._cleared[0] = [0, unknown], 400
+    span = b.max_lag + b.params["window"] + b.params["wavelet_length"]
+    assert b._unknown_consequence().tolist() == [False, True]  # within its recovery
+    b._t = 400 + UNKNOWN_RECOVERY * span + 1
+    assert b._unknown_consequence().tolist() == [False, False]  # after it
+    b._t, b.params["explain_unknown"] = 500, False
+    assert not b._unknown_consequence().any()

@@ -204,5 +204,11 @@ def test_linear_taps_equal_the_tapped_rows():
     got = net.predict_linear_taps(signals, np.array([0, 2]), taps)
     np.testing.assert_allclose(got[:, 4:], want[:, 4:], atol=1e-5)  # from the oldest tap on (float32 rows)
     assert (got == 2.0).any() and (got == -1.5).any()  # the clip reached
+    gap = signals.copy()
+    gap[100, 3] = np.nan  # an output tapped at lags 2, 3: rows 102, 103 lost, no other
+    lost = np.isnan(net.predict_linear_taps(gap, np.array([0, 2]), taps)).any(axis=(0, 2))
+    assert np.flatnonzero(lost[4:]).tolist() == [98, 99]
+    short = net.predict_linear_taps(signals[:4], np.array([0]), taps)  # no row reaches the oldest tap
+    assert short.shape == (1, 4, 2)
     with pytest.raises(ValueError, match="without hidden units"):
         BatchedTDNN(1, 8, 2, 1).predict_linear_taps(signals, np.array([0]), taps)
