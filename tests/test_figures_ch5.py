@@ -106,3 +106,22 @@ def test_unknown_fault_mode_is_refused_before_training(monkeypatch, capsys):
     monkeypatch.setattr(chapter5, "train_bank", None)  # would fail if reached
     assert main(["reproduce", "figure-5.5", "--fault", "bias"]) == 2
     assert "allowed: open_circuit, short_circuit" in capsys.readouterr().err
+
+
+class _Stop(Exception):
+    pass
+
+
+@pytest.mark.parametrize(("flag", "expected"), [([], {}), (["--collected"], table_5_1.COLLECTED_PARAMS)])
+def test_table_collected_flag_picks_the_whole_plant_bank(flag, expected, monkeypatch):
+    seen = []
+
+    def fake(table, seeds, params=None, quiet=False, sensor_origin="centre"):
+        seen.append(params)
+        raise _Stop
+
+    monkeypatch.setattr(table_5_1, "run_table", fake)
+    with pytest.raises(_Stop):
+        main(["reproduce", "table-5.2", "--seeds", "1", *flag])
+    assert seen == [expected]
+    assert not expected or {**table_5_1.AMB_PARAMS, **expected}["unit_taps"] == {}  # no per-component taps

@@ -47,6 +47,9 @@ AMB_PARAMS: dict[str, Any] = {
     "episodes": 2,
     "calib_episodes": 1,
 }
+# Over AMB_PARAMS for ``--collected``: one bank for the whole plant (the reference to every
+# output, a model per system state); 0.3 ms ahead (90.3% on 2 seeds, 85.3% at 0.1 ms).
+COLLECTED_PARAMS: dict[str, Any] = {"collected": True, "unit_taps": {}, "horizon": 30, "in_taps": 40}
 ND = None
 # Seed Tables 5.1-5.3: per fault (detection delay in steps or ND, diagnostic accuracy %, false positives).
 SEED: dict[str, dict[str, tuple[int | None, int, str]]] = {
@@ -89,6 +92,9 @@ def env_kwargs(sensor_origin: str = "centre") -> dict[str, Any]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robustness", action="store_true", help="also: magnitudes x0.5 and x2, incipient, onsets")
+    parser.add_argument(
+        "--collected", action="store_true", help="the whole-plant bank (bank-collected, 14 system states) instead"
+    )
     sensor_origin_argument(parser)
 
 
@@ -155,12 +161,13 @@ def reproduce(table: str, args: argparse.Namespace) -> int:
     from rich.table import Table
 
     out = Console()
-    origin = args.sensor_origin
-    result = run_table(table, list(range(args.seeds)), sensor_origin=origin)
+    origin, extra = args.sensor_origin, COLLECTED_PARAMS if getattr(args, "collected", False) else {}
+    agent = "bank-collected" if extra else "bank"
+    result = run_table(table, list(range(args.seeds)), extra, sensor_origin=origin)
     snr, train_snr, trained, rows, seeds = result.snr_db, result.train_snr_db, result.trained, result.rows, result.seeds
     schema, kwargs = trained.diagnoser.schema, env_kwargs(origin)
     view = Table(
-        title=f"Table {table}: bank on {ENV}, SNR {snr}, sensor zero: {origin} ({len(seeds)} seeds; ours | seed)",
+        title=f"Table {table}: {agent} on {ENV}, SNR {snr}, sensor zero: {origin} ({len(seeds)} seeds; ours | seed)",
         title_justify="left",
     )
     for name in ("fault", "detected", "detection delay", "diagnostic accuracy %", "false positives"):
@@ -185,8 +192,8 @@ def reproduce(table: str, args: argparse.Namespace) -> int:
         f"diagnosis per {schema.episode_length * schema.dt * 1e3:.0f} ms of signal {1e3 * np.median(per_episode):.0f} ms "
         f"(median; slowest episode {1e3 * max(per_episode):.0f} ms)"
     )
-    doc = {"env": ENV, "env_kwargs": kwargs, "table": table, "snr_db": snr, "train_snr_db": train_snr, "agent": "bank",
-           "params": AMB_PARAMS, "seeds": seeds, "train_seconds": trained.train_seconds,
+    doc = {"env": ENV, "env_kwargs": kwargs, "table": table, "snr_db": snr, "train_snr_db": train_snr, "agent": agent,
+           "params": {**AMB_PARAMS, **extra}, "seeds": seeds, "train_seconds": trained.train_seconds,
            "diagnose_seconds_median": float(np.median(diagnose)),
            "diagnose_seconds_per_episode_length": {"median": float(np.median(per_episode)), "max": max(per_episode)},
            "rows": rows}  # fmt: skip
