@@ -92,11 +92,13 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             energy at least this many times larger (its fault reaching this unit through a
             shared signal, the seed's "unknown input"); ``None``: off. A weaker second fault
             during a first one is then missed.
-        explain_unknown: a unit's alarm that none of its models explains (``unknown``) is reported
-            as healthy while an alarm raised before it on another unit is on: the first fault's
-            effect through a shared signal, which the unit's models were not trained on (a coil
-            short moving the rotor under the other coil). A second, novel fault during a first
-            one is then missed until isolated.
+        explain_unknown: a unit's alarm that none of its models explains (``unknown``, or a
+            fault label for fewer than 3 decisions) is reported as healthy while an alarm raised
+            before it on another unit (or at the same decision, with a larger residual) is on or
+            ended less than 8 spans of the models' memory ago: the first fault's effect through
+            a shared signal, which the unit's models were not trained on (a coil short moving the
+            rotor under the other coil). A second, novel fault during a first one is then
+            reported only once isolated.
         onset_signatures: at a detection, label at once the fault mode whose onset signature
             (the healthy residual's mean one window after its onset, from the calibration
             runs) the residual matches, instead of ``unknown``: a fault the loop soon hides (a
