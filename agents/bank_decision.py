@@ -60,11 +60,11 @@ class _ChunkFuzzy:
     def rows(self, i: int, units: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Row ``i`` of the likelihoods, strengths and gaps, done for ``units`` (None: all)."""
         todo = np.flatnonzero(self.first > i) if units is None else units[self.first[units] > i]
-        if len(todo) == len(self.first):
+        if len(todo) == len(self.first):  # every unit: in one call
             rows = slice(i, int(self.first.max()))
             self.like[rows], self.strengths[rows], self.gap[rows] = self.bank._fuzzy(self.x[rows], self.trend[rows])
-            self.first[:] = i
-        for u in todo if len(todo) < len(self.first) else ():
+            self.first[:], todo = i, ()
+        for u in todo:
             rows, own = slice(i, int(self.first[u])), self.bank._models_of(u)
             done = self.bank._fuzzy(self.x[rows, own], self.trend[rows, own], u)
             self.like[rows, own], self.strengths[rows, own], self.gap[rows, own] = done
