@@ -74,6 +74,11 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         trim: robust fit of the networks' linear part (drop rows over ``trim`` robust sigmas,
             e.g. at a saturation); ``None``: plain least squares.
         clip_outputs: saturate each model's outputs at the range of its training targets.
+        fit_from: the rows a healthy model's fit starts from: every sample its unit is healthy
+            (``"healthy"``) or the fault-free runs' (``"fault-free"``). With ``trim``, the
+            rounds then admit the other samples within ``trim`` robust sigmas: the regimes of
+            other faults that the unit's healthy physics still explains, where one a linear
+            model cannot represent (the rotor held on a backup bearing) tilts a fit of all.
         wavelet: ``"haar"`` etc., or ``"none"`` to skip the denoiser.
         wavelet_length, wavelet_level: the sliding window and its decomposition depth.
         window: samples of the moving window of the residual energies (and the trend's span).
@@ -134,6 +139,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         train_env: dict[str, Any] | None = None,
         trim: float | None = None,
         clip_outputs: bool = False,
+        fit_from: str = "healthy",
         wavelet: str = "haar",
         wavelet_length: int = 16,
         wavelet_level: int = 2,
@@ -159,7 +165,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             collected=collected, horizon=horizon, in_taps=in_taps, out_taps=out_taps,
             unit_taps={k: dict(v) for k, v in (unit_taps or {}).items()}, hidden=hidden, epochs=epochs,
             episodes=episodes, calib_episodes=calib_episodes, max_rows=max_rows, train_snr_db=train_snr_db,
-            train_env=dict(train_env or {}), trim=trim, clip_outputs=bool(clip_outputs),
+            train_env=dict(train_env or {}), trim=trim, clip_outputs=bool(clip_outputs), fit_from=fit_from,
             wavelet=wavelet, wavelet_length=wavelet_length, wavelet_level=wavelet_level, window=window, memory=memory, adapt=adapt,
             a_min=a_min, a_max=a_max, prior=prior, detect=detect, margin=margin, explain_away=explain_away, explain_unknown=bool(explain_unknown), onset_signatures=bool(onset_signatures), adapt_noise=adapt_noise, unknown_below=unknown_below, quantile=quantile, level_on=level_on, seed=seed,
         )  # fmt: skip
@@ -174,8 +180,9 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             )
         if explain_away is not None and not explain_away >= 1:
             raise ValueError(f"explain_away must be None or a ratio >= 1, got {explain_away!r}")
-        if level_on not in ("healthy", "fault-free"):
-            raise ValueError(f"level_on must be 'healthy' or 'fault-free', got {level_on!r}")
+        for name, value in (("level_on", level_on), ("fit_from", fit_from)):
+            if value not in ("healthy", "fault-free"):
+                raise ValueError(f"{name} must be 'healthy' or 'fault-free', got {value!r}")
         self._denoiser_args()  # checks the wavelet settings
         MovingMean(window), MovingMean(memory)  # check the windows
         self.fuzzy = Mamdani(FUZZY_INPUTS, FUZZY_OUTPUT, FUZZY_RULES)
@@ -238,9 +245,10 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         p, schema = self.params, self._schema()
         M, E = len(self.unit_of), len(signals)
         per_episode = -(-2 * p["max_rows"] // E)
-        parts: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in range(M)]
+        parts: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = [[] for _ in range(M)]
         for e in range(E):
             feats, targets = self._features(signals[e])  # (U, T, F), (U, T, O)
+            fault_free = ~modes[e].any(axis=-1)  # (T,) before any fault's onset too
             m = 0
             for u, unit in enumerate(self.units):
                 mode = unit_modes(unit, schema, modes[e : e + 1])
@@ -251,24 +259,27 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
                     rows = np.flatnonzero(ok & (mode[0] == i))
                     if len(rows) > per_episode:
                         rows = rng.choice(rows, size=per_episode, replace=False)
-                    parts[m].append((feats[u][rows], targets[u][rows]))
+                    parts[m].append((feats[u][rows], targets[u][rows], fault_free[rows] | (i > 0)))
                     m += 1
         x = np.zeros((M, p["max_rows"], self.n_feat))
         y = np.zeros((M, p["max_rows"], self.n_out))
+        start = np.ones((M, p["max_rows"]), bool)
         for m in range(M):
-            f = np.concatenate([f for f, _ in parts[m]])
-            t = np.concatenate([t for _, t in parts[m]])
+            f = np.concatenate([f for f, _, _ in parts[m]])
+            t = np.concatenate([t for _, t, _ in parts[m]])
+            trusted = np.concatenate([ok for _, _, ok in parts[m]])
             if len(f) == 0:
                 unit = self.units[self.unit_of[m]]
                 raise ValueError(
                     f"no training samples for {unit.name}.{unit.modes[self._mode_of[m]]}: episodes too short for the taps"
                 )
             pick = rng.choice(len(f), size=p["max_rows"], replace=len(f) < p["max_rows"])
-            x[m], y[m] = f[pick], t[pick]
+            x[m], y[m], start[m] = f[pick], t[pick], trusted[pick]
         self.net = BatchedTDNN(M, self.n_feat, p["hidden"], self.n_out, seed=p["seed"])
         self.train_mse = train_bank(
-            self.net, x, y, self.out_mask[self.unit_of], epochs=p["epochs"], trim=p["trim"], clip=p["clip_outputs"]
-        )
+            self.net, x, y, self.out_mask[self.unit_of], epochs=p["epochs"], trim=p["trim"], clip=p["clip_outputs"],
+            start=start if p["fit_from"] == "fault-free" else None,
+        )  # fmt: skip
 
     def _calibrate(self, signals: np.ndarray, modes: np.ndarray) -> None:
         """Noise of the healthy residuals, then each model's residual energy level in its own mode."""

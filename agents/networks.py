@@ -158,6 +158,7 @@ def robust_lstsq(
     trim: float | None = None,
     rounds: int = 3,
     keep: torch.Tensor | None = None,
+    start: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Ridge least squares of ``y (M, N, O)`` on ``a (M, N, P)`` per model, float64.
 
@@ -165,12 +166,14 @@ def robust_lstsq(
     robust standard deviations (1.4826 MAD): rows at a saturation (an amplifier at its rails)
     would otherwise tilt the fit of the linear range, where a fault must show. Returns the
     ``(M, P, O)`` coefficients and the ``(M, N)`` row weights used (1 kept, 0 trimmed);
-    ``keep`` gives the rows to start from (default: all).
+    ``keep`` gives the rows that may be used (default: all), ``start`` those of the first
+    fit (default: ``keep``): from a trusted subset, the rounds then admit the other rows the
+    fit explains, where a regime the model cannot represent would tilt a fit of all rows.
     """
     a, y = a.double(), y.double()
     eye = torch.eye(a.shape[2], dtype=torch.float64)
-    start = torch.ones(a.shape[:2], dtype=torch.float64) if keep is None else keep.double()
-    keep = start
+    allowed = torch.ones(a.shape[:2], dtype=torch.float64) if keep is None else keep.double()
+    keep = allowed if start is None else allowed * start.double()
     for r in range(1 + (rounds if trim is not None else 0)):
         wa = a * keep[..., None]
         n = keep.sum(dim=1).clamp(min=1.0)[:, None, None]
@@ -180,7 +183,7 @@ def robust_lstsq(
         resid = y - a @ theta
         centre = resid.median(dim=1, keepdim=True).values
         mad = (resid - centre).abs().median(dim=1, keepdim=True).values * 1.4826
-        keep = start * (((resid - centre).abs() / mad.clamp(min=1e-12)).amax(dim=2) <= trim).double()
+        keep = allowed * (((resid - centre).abs() / mad.clamp(min=1e-12)).amax(dim=2) <= trim).double()
     return theta, keep
 
 
@@ -190,18 +193,30 @@ def _with_ones(*parts: torch.Tensor) -> torch.Tensor:
 
 
 def fit_linear(
-    net: BatchedTDNN, x: torch.Tensor, y: torch.Tensor, trim: float | None = None, keep: torch.Tensor | None = None
-) -> None:
-    """Set the linear part to the (robust) least-squares fit of ``y`` on ``x``, all models at once."""
+    net: BatchedTDNN,
+    x: torch.Tensor,
+    y: torch.Tensor,
+    trim: float | None = None,
+    keep: torch.Tensor | None = None,
+    start: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Set the linear part to the (robust) least-squares fit of ``y`` on ``x``, all models at
+    once (see :func:`robust_lstsq`); returns the rows it kept ``(M, N)``."""
     F = x.shape[2]
-    theta, _ = robust_lstsq(_with_ones(x), y, trim=trim, keep=keep)
+    theta, kept = robust_lstsq(_with_ones(x), y, trim=trim, keep=keep, start=start)
     with torch.no_grad():
         net.lin_w.copy_(theta[:, :F].to(DTYPE))
         net.lin_b.copy_(theta[:, F:].to(DTYPE))
+    return kept
 
 
 def refit_readout(
-    net: BatchedTDNN, x: torch.Tensor, y: torch.Tensor, trim: float | None = None, keep: torch.Tensor | None = None
+    net: BatchedTDNN,
+    x: torch.Tensor,
+    y: torch.Tensor,
+    trim: float | None = None,
+    keep: torch.Tensor | None = None,
+    start: torch.Tensor | None = None,
 ) -> None:
     """Given the hidden units, solve the output layer (linear part, bias, ``w2``) by least
     squares: Adam leaves the weights jittering by about its learning rate, far coarser than
@@ -209,7 +224,7 @@ def refit_readout(
     F, H = x.shape[2], net.w1.shape[2]
     with torch.no_grad():
         hidden = torch.tanh(torch.baddbmm(net.b1, x, net.w1))
-        theta, _ = robust_lstsq(_with_ones(x, hidden), y, ridge=1e-9, trim=trim, keep=keep)
+        theta, _ = robust_lstsq(_with_ones(x, hidden), y, ridge=1e-9, trim=trim, keep=keep, start=start)
         net.lin_w.copy_(theta[:, :F].to(DTYPE))
         net.w2.copy_(theta[:, F : F + H].to(DTYPE))
         net.lin_b.copy_(theta[:, F + H :].to(DTYPE))
@@ -224,6 +239,7 @@ def train_bank(
     lr: float = 3e-3,
     trim: float | None = None,
     clip: bool = False,
+    start: np.ndarray | None = None,
 ) -> np.ndarray:
     """Least squares for the linear part, full-batch Adam on everything, least squares for the output layer.
 
@@ -233,6 +249,8 @@ def train_bank(
         mask: ``(M, O)`` 1 for a real output, 0 for padding.
         trim: robust linear fit (see :func:`fit_linear`); ``None``: plain least squares.
         clip: saturate each output at the range of its training targets.
+        start: ``(M, N)`` rows the robust fit starts from (see :func:`robust_lstsq`); Adam
+            then learns from the rows the linear fit kept.
 
     Returns:
         The mean-squared error per model after training, ``(M,)``.
@@ -249,14 +267,16 @@ def train_bank(
             # clip explains them, not the fit.
             edge = 0.02 * (hi - lo)
             keep = ((yt > lo + edge) & (yt < hi - edge) | (w == 0)).all(dim=2).double()
-    fit_linear(net, xt, yt, trim=trim, keep=keep)
+    first = None if start is None else torch.from_numpy(np.asarray(start, dtype=np.float64))
+    kept = fit_linear(net, xt, yt, trim=trim, keep=keep, start=first)
+    rows = w.expand(-1, xt.shape[1], -1) if start is None else w * kept.float()[..., None]
     optimiser = torch.optim.Adam(net.parameters(), lr=lr)
     for _ in range(epochs):
         optimiser.zero_grad()
-        loss = (((net(xt) - yt) ** 2) * w).sum() / w.sum() / xt.shape[1]
+        loss = (((net(xt) - yt) ** 2) * rows).sum() / rows.sum()
         loss.backward()
         optimiser.step()
-    refit_readout(net, xt, yt, trim=trim, keep=keep)
+    refit_readout(net, xt, yt, trim=trim, keep=keep, start=first)
     with torch.no_grad():
         mse = (((net(xt) - yt) ** 2) * w).sum(dim=(1, 2)) / w.sum(dim=(1, 2)) / xt.shape[1]
     return mse.numpy()

@@ -142,6 +142,8 @@ def test_registry_and_errors():
         ModelBankDiagnoser(wavelet="bogus")
     with pytest.raises(ValueError, match="level_on must be 'healthy' or 'fault-free', got 'x'"):
         ModelBankDiagnoser(level_on="x")
+    with pytest.raises(ValueError, match="fit_from must be 'healthy' or 'fault-free', got 'all'"):
+        ModelBankDiagnoser(fit_from="all")
     with pytest.raises(DiagnoserError, match="must be fit"):
         run_episode(gym.make(SERIES), ModelBankDiagnoser(), [], seed=0)
 
@@ -209,3 +211,27 @@ def test_explain_unknown_hides_an_unexplained_alarm_that_follows_another(bank):
     assert b._unknown_consequence().tolist() == [False, False]  # after it
     b._t, b.params["explain_unknown"] = 500, False
     assert not b._unknown_consequence().any()
+
+
+def test_fit_from_fault_free_starts_the_healthy_models_from_fault_free_runs(monkeypatch):
+    """The healthy models' first fit sees only the fault-free runs' rows; each fault model all its own."""
+    import agents.model_bank as model_bank
+
+    seen = {}
+
+    def spy(net, x, y, mask, start=None, **kwargs):
+        seen["start"] = start
+        return model_bank.train_bank.__wrapped__(net, x, y, mask, start=start, **kwargs)
+
+    spy.__wrapped__ = model_bank.train_bank
+    monkeypatch.setattr(model_bank, "train_bank", spy)
+    bank = ModelBankDiagnoser(fit_from="fault-free", trim=3.0, episodes=2).fit(SERIES)
+    start, healthy = seen["start"], bank.base
+    # SeriesPlant, 2 training runs per system state: a healthy tf1 learns from the fault-free
+    # runs, tf2's faults' runs and tf1's faults' runs before their onsets (the same for tf2);
+    # the first and the last are fault-free.
+    share = start[healthy].mean(axis=1)
+    assert np.all((share > 0.25) & (share < 0.75)), share
+    assert start[np.setdiff1d(np.arange(len(start)), healthy)].all()
+    scores = run_episode(gym.make(SERIES), bank, [FaultSpec("tf2", "gain")], seed=1).scores
+    assert scores[1].accuracy >= 90 and not scores[0].false_positive  # and the bank still diagnoses

@@ -8,7 +8,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from agents.bank_decision import FUZZY_INPUTS, FUZZY_OUTPUT, FUZZY_RULES
 from agents.fuzzy import INF, Mamdani, rule, trapezoid
-from agents.networks import BatchedTDNN, tapped, train_bank
+from agents.networks import BatchedTDNN, robust_lstsq, tapped, train_bank
 from agents.residuals import Ewma, MovingMean, Trend, WaveletDenoiser, noise_gain, step_lag
 
 
@@ -212,3 +212,25 @@ def test_linear_taps_equal_the_tapped_rows():
     assert short.shape == (1, 4, 2)
     with pytest.raises(ValueError, match="without hidden units"):
         BatchedTDNN(1, 8, 2, 1).predict_linear_taps(signals, np.array([0]), taps)
+
+
+def test_robust_fit_from_a_trusted_subset_admits_the_rows_it_explains():
+    """Nearly half the rows from a regime the line cannot represent: a fit of all is tilted,
+    one started from a tenth of the others finds the line and admits exactly its rows."""
+    rng = np.random.default_rng(4)
+    x = rng.uniform(-1, 1, (1, 1000, 1))
+    line = rng.random(1000) < 0.55
+    y = np.where(line[None, :, None], 2.0 * x + 0.5, -1.0 * x + 3.0) + rng.normal(0, 0.01, (1, 1000, 1))
+    a, yt = torch.from_numpy(np.concatenate([x, np.ones_like(x)], axis=2)), torch.from_numpy(y)
+    trusted = torch.from_numpy(line & (rng.random(1000) < 0.2))[None]
+    tilted, _ = robust_lstsq(a, yt, trim=3.0)
+    theta, kept = robust_lstsq(a, yt, trim=3.0, start=trusted)
+    np.testing.assert_allclose(theta[0, :, 0].numpy(), [2.0, 0.5], atol=5e-3)
+    assert np.abs(tilted[0, :, 0].numpy() - [2.0, 0.5]).max() > 0.5
+    kept = kept[0].numpy().astype(bool)
+    assert kept[line].all()
+    assert np.abs(3.0 * x[0, kept & ~line, 0] - 2.5).max() < 0.1  # only where the two cross
+    # train_bank passes it on, and Adam then learns from the kept rows only
+    net = BatchedTDNN(1, 1, 4, 1)
+    train_bank(net, x, y, np.ones((1, 1)), epochs=50, lr=1e-2, trim=3.0, start=trusted.numpy())
+    np.testing.assert_allclose(net.predict(x)[0, line], y[0, line], atol=0.05)

@@ -37,6 +37,11 @@ AMB_PARAMS: dict[str, Any] = {
     },
     "hidden": 0,  # linear: tanh units fitted closed-loop proxies that broke under other faults
     "clip_outputs": True,  # the amplifiers' rails
+    # Healthy models from the fault-free runs, admitting the other faults' samples they explain
+    # (3 robust sigmas): the rotor held on the upper bearing by a lost sensor tilted the coils'
+    # fit of all: 17x the error of a fault-free fit (act1's short then showed after 59 samples, now 29).
+    "fit_from": "fault-free",
+    "trim": 3.0,
     "train_env": {"excitation": {"amplitude": 3e-5}},  # +-30 um reference steps: identifiable data
     "level_on": "fault-free",
     "detect": 4.0,
