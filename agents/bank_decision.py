@@ -40,8 +40,9 @@ MIN_WINDOW = 3  # samples in a restarted energy window before it decides
 ENDED_FOR = 5  # decisions in a row a fault must look over before its onset label clears
 HEALTHY_FIT = 0.8  # likelihood of a healthy model that fits (the "high" rule fires ~0.86)
 RECOVERY = 4  # spans of the models' memory the plant takes to recover from a fault's end
-UNKNOWN_RECOVERY = 8  # spans after a fault's end in which an unexplained alarm elsewhere is its echo
-# (the rotor after a coil short's end: other units' unexplained alarms up to 430 samples later, 5 seeds)
+UNKNOWN_RECOVERY = 16  # spans after a fault's end in which an unexplained alarm elsewhere is its echo
+# (AMB, 85-sample spans: a coil's alarm 930 samples after an amplifier gain's end, the rotor still
+# 35 um off; a plant differs from its fault-free twin for 1850-2870 samples after a fault ends)
 CONFIRM = 3  # decisions in a row an alarm that followed another's must be isolated to be shown
 CHUNK = 128  # decisions per vectorised pass of predict_episode (a restart redoes at most one)
 
@@ -75,7 +76,7 @@ class _ChunkFuzzy:
 class BankDecisions:
     """Diagnosis of a trained bank (see the module docstring); needs the bank's layout
     (``units``, ``unit_of``, ``base``, ``unit_lag``, ``max_lag``), ``fuzzy``, ``params`` and
-    its residual pipeline (``_predict_all``, ``_energies``, ``_new_filters``)."""
+    its residual pipeline (``_predict_all``, ``_energies``, ``_new_filters``, ``_memories``)."""
 
     params: dict[str, Any]
     trace: list[dict[str, Any]] | None
@@ -217,7 +218,7 @@ class BankDecisions:
         the first decision (a multiple of K, the same for ``predict`` and ``predict_episode``)."""
         schema = self._schema()
         K, p = schema.decision_interval, self.params
-        settle = p["wavelet_length"] + max(p["window"], p["memory"]) + K
+        settle = p["wavelet_length"] + max(p["window"], *self._memories()) + K
         return max(0, max(self.max_lag, schema.warmup) - settle) // K * K
 
     def _add_noise(self, pred: np.ndarray, target: np.ndarray) -> None:
@@ -244,9 +245,11 @@ class BankDecisions:
         due = (self._restart_at >= 0) & (self._restart_at <= first)
         if due.any():
             models = np.isin(self.unit_of, np.flatnonzero(due))
-            for key in ("ed", "dd", "ed_long", "dd_long"):
-                if self._filters[key] is not None:
-                    self._filters[key].restart(models)
+            self._filters["ed"].restart(models)
+            self._filters["dd"].restart(models)
+            for which, ed_mean, dd_mean in self._filters["long"]:
+                ed_mean.restart(models[which])
+                dd_mean.restart(models[which])
             self._filters["ee"].restart(due)
             self._restart_at[due] = -1
 

@@ -11,8 +11,8 @@ and its own older outputs; all models of all units train at once. At every sampl
    :class:`~agents.residuals.WaveletDenoiser`); ``e`` is the healthy model's, and each fault
    model's signature ``d_m = e - r_m`` is the change the fault makes to the prediction;
 3. per fault model the size ``a_m`` that best explains ``e`` as ``a_m d_m`` is fitted over
-   the last ``memory`` samples (several operating points: over a few samples a gain and a bias
-   of free sizes look alike); ``a_m = 1`` is the trained size and ``|a_m|`` is kept in
+   the last ``memory`` samples, and at least the unit's horizon (several operating points:
+   over a few samples a gain and a bias of free sizes look alike); ``a_m = 1`` is the trained size and ``|a_m|`` is kept in
    ``[a_min, a_max]``, so a fault of another size or sign is still that fault and the healthy
    state is never a zero-size fault. The mean square of ``e - a_m d_m`` over the last
    ``window`` samples is the model's residual energy ``J_m`` (``J_0`` the healthy one's);
@@ -84,7 +84,10 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         window: samples of the moving window of the residual energies (and the trend's span).
         memory: samples over which each fault's size is fitted (default: the energy window;
             400 fits other sizes better, 64% vs 20% accuracy at x0.5/x2, but then a novel
-            dynamics change is taken for a known fault: see the README).
+            dynamics change is taken for a known fault: see the README), and at least the
+            unit's horizon: a residual ``h`` samples ahead sums ``h`` samples' noise, so over
+            fewer it holds less than one independent sample (on AMB at SNR 55 the coils'
+            sizes, 50 ahead, then swung from 0.3 to 1.5 and their shorts' labels with them).
         adapt: fit each fault's magnitude (else the trained magnitude only).
         a_min, a_max: allowed ``|a_m|`` (fault size relative to the trained one).
         prior: added to ``x_m`` per octave squared of ``|a_m|`` away from 1: where the data
@@ -100,7 +103,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         explain_unknown: a unit's alarm that none of its models explains (``unknown``, or a
             fault label for fewer than 3 decisions) is reported as healthy while an alarm raised
             before it on another unit (or at the same decision, with a larger residual) is on or
-            ended less than 8 spans of the models' memory ago: the first fault's effect through
+            ended less than 16 spans of the models' memory ago: the first fault's effect through
             a shared signal, which the unit's models were not trained on (a coil short moving the
             rotor under the other coil). A second, novel fault during a first one is then
             reported only once isolated.
@@ -373,12 +376,22 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             "ee": MovingMean(window),
             "ed": MovingMean(window),
             "dd": MovingMean(window),
-            # (the same means as ed, dd when the memory is the window: not computed twice)
-            "ed_long": MovingMean(self.params["memory"]) if self.params["memory"] != window else None,
-            "dd_long": MovingMean(self.params["memory"]) if self.params["memory"] != window else None,
+            # The size fits' means, per memory length other than the window (ed, dd are those).
+            "long": [
+                (models, MovingMean(length), MovingMean(length))
+                for length, models in self._memories().items()
+                if length != window
+            ],
             "trend": Trend(window, self._schema().decision_interval),
             "em": MovingMean(window),
         }
+
+    def _memories(self) -> dict[int, np.ndarray]:
+        """The models ``(M,)`` mask of each size-fit memory: ``memory``, or the unit's horizon
+        (its newest output tap) where that is longer."""
+        horizon = np.array([out[0] if out else 0 for _, out in self.lags])[self.unit_of]
+        length = np.maximum(self.params["memory"], horizon)
+        return {int(n): length == n for n in np.unique(length)}
 
     def _energies(
         self,
@@ -418,8 +431,12 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         """The windowed part of :meth:`_energies` (what a window restart changes)."""
         ee = filters["ee"].step(products["ee"], at)[:, :, self.unit_of]
         ed, dd = filters["ed"].step(products["ed"], at), filters["dd"].step(products["dd"], at)
-        ed_long = ed if filters["ed_long"] is None else filters["ed_long"].step(products["ed"], at)
-        dd_long = dd if filters["dd_long"] is None else filters["dd_long"].step(products["dd"], at)
+        ed_long, dd_long = ed, dd
+        if filters["long"]:
+            ed_long, dd_long = ed.copy(), dd.copy()
+            for models, ed_mean, dd_mean in filters["long"]:
+                ed_long[..., models] = ed_mean.step(products["ed"][..., models], at)
+                dd_long[..., models] = dd_mean.step(products["dd"][..., models], at)
         p, e = self.params, products["e"]
         if p["adapt"]:
             # The size from everything since the (re)start: a short window sees one operating

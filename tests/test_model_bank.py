@@ -235,3 +235,17 @@ def test_fit_from_fault_free_starts_the_healthy_models_from_fault_free_runs(monk
     assert start[np.setdiff1d(np.arange(len(start)), healthy)].all()
     scores = run_episode(gym.make(SERIES), bank, [FaultSpec("tf2", "gain")], seed=1).scores
     assert scores[1].accuracy >= 90 and not scores[0].false_positive  # and the bank still diagnoses
+
+
+def test_a_size_fit_spans_at_least_the_units_horizon():
+    """A residual 8 samples ahead sums 8 samples' noise: its unit's sizes are fitted over 8
+    samples, not over the 5 of ``memory``; step and batch still agree."""
+    bank = ModelBankDiagnoser(memory=5, unit_taps={"tf2": {"horizon": 8}}, episodes=2).fit(SERIES)
+    memories = bank._memories()
+    assert sorted(memories) == [5, 8]
+    np.testing.assert_array_equal(memories[8], bank.unit_of == 1)
+    env = gym.make(SERIES)
+    step = run_episode(env, bank, [FaultSpec("tf2", "gain")], seed=3, batch=False)
+    batch = run_episode(env, bank, [FaultSpec("tf2", "gain")], seed=3, batch=True)
+    assert step.scores[1].accuracy >= 80
+    np.testing.assert_array_equal(batch.labels, step.labels)

@@ -129,20 +129,21 @@ def test_sensor_faults_with_the_seeds_sensor_zero_are_isolated(rest_bank):
         assert not any(s.false_positive for s in record.scores), spec
 
 
-def test_explain_unknown_hides_the_echo_of_a_coil_short(rest_bank):
+def test_explain_unknown_hides_the_echo_of_a_coil_short(amb_bank):
     """A coil short moves the rotor, and the other coil's model (never trained on that) no
     longer fits: an alarm none of its models explains, raised after the short's, is the
-    short's echo and is reported healthy; the short's own alarm and label stay."""
-    env = gym.make(ENV, disable_env_checker=True, **env_kwargs("rest"))
+    short's echo and is reported healthy; the short's own alarm and label stay. (With the
+    seed's sensor zero the other coil's models fit there: no echo in 10 seeds.)"""
+    env = gym.make(ENV, disable_env_checker=True, **ENV_KWARGS)
     spec = [FaultSpec("act1", "short_circuit")]
-    act1, act2 = (rest_bank.schema.component_names.index(c) for c in ("act1", "act2"))
-    rest_bank.params["explain_unknown"] = False
+    act1, act2 = (amb_bank.schema.component_names.index(c) for c in ("act1", "act2"))
+    amb_bank.params["explain_unknown"] = False
     try:
-        without = [run_episode(env, rest_bank, spec, seed) for seed in (0, 3)]
+        without = [run_episode(env, amb_bank, spec, seed) for seed in (0, 1)]
     finally:
-        rest_bank.params["explain_unknown"] = True
-    with_it = [run_episode(env, rest_bank, spec, seed) for seed in (0, 3)]
-    assert any(r.scores[act2].false_positive for r in without)
+        amb_bank.params["explain_unknown"] = True
+    with_it = [run_episode(env, amb_bank, spec, seed) for seed in (0, 1)]
+    assert all(r.scores[act2].false_positive for r in without)
     assert not any(s.false_positive for r in with_it for s in r.scores)
     for r, w in zip(with_it, without, strict=True):
         assert r.scores[act1].accuracy == w.scores[act1].accuracy >= 90
