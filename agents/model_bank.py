@@ -75,7 +75,8 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             e.g. at a saturation); ``None``: plain least squares.
         clip_outputs: saturate each model's outputs at the range of its training targets.
         fit_from: the rows a healthy model's fit starts from: every sample its unit is healthy
-            (``"healthy"``) or the fault-free runs' (``"fault-free"``). With ``trim``, the
+            (``"healthy"``) or the fault-free ones (``"fault-free"``: the fault-free runs and
+            the fault runs before their onsets). With ``trim``, the
             rounds then admit the other samples within ``trim`` robust sigmas: the regimes of
             other faults that the unit's healthy physics still explains, where one a linear
             model cannot represent (the rotor held on a backup bearing) tilts a fit of all.

@@ -168,12 +168,15 @@ def robust_lstsq(
     ``(M, P, O)`` coefficients and the ``(M, N)`` row weights used (1 kept, 0 trimmed);
     ``keep`` gives the rows that may be used (default: all), ``start`` those of the first
     fit (default: ``keep``): from a trusted subset, the rounds then admit the other rows the
-    fit explains, where a regime the model cannot represent would tilt a fit of all rows.
+    fit explains, where a regime the model cannot represent would tilt a fit of all rows (the
+    robust sigma is over all rows: a regime of more than half of them widens it). A model with
+    no ``start`` rows starts from all it may use.
     """
     a, y = a.double(), y.double()
     eye = torch.eye(a.shape[2], dtype=torch.float64)
     allowed = torch.ones(a.shape[:2], dtype=torch.float64) if keep is None else keep.double()
     keep = allowed if start is None else allowed * start.double()
+    keep = torch.where((keep.sum(dim=1) > 0)[:, None], keep, allowed)
     for r in range(1 + (rounds if trim is not None else 0)):
         wa = a * keep[..., None]
         n = keep.sum(dim=1).clamp(min=1.0)[:, None, None]
@@ -241,7 +244,7 @@ def train_bank(
     clip: bool = False,
     start: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Least squares for the linear part, full-batch Adam on everything, least squares for the output layer.
+    """Least squares for the linear part, full-batch Adam, least squares for the output layer.
 
     Args:
         x: ``(M, N, F)`` features (already scaled, padded with zeros); trained in float32.
@@ -273,7 +276,7 @@ def train_bank(
     optimiser = torch.optim.Adam(net.parameters(), lr=lr)
     for _ in range(epochs):
         optimiser.zero_grad()
-        loss = (((net(xt) - yt) ** 2) * rows).sum() / rows.sum()
+        loss = (((net(xt) - yt) ** 2) * rows).sum() / rows.sum().clamp(min=1.0)
         loss.backward()
         optimiser.step()
     refit_readout(net, xt, yt, trim=trim, keep=keep, start=first)

@@ -249,3 +249,17 @@ def test_a_size_fit_spans_at_least_the_units_horizon():
     batch = run_episode(env, bank, [FaultSpec("tf2", "gain")], seed=3, batch=True)
     assert step.scores[1].accuracy >= 80
     np.testing.assert_array_equal(batch.labels, step.labels)
+    # A detection restarts the unit's windows, the long size-fit means of its models too
+    bank.reset()
+    M, rng = len(bank.unit_of), np.random.default_rng(0)
+    products = {k: rng.random((1, 40, M)) for k in ("ed", "dd")} | {
+        "ee": rng.random((1, 40, 2)),
+        "e": rng.normal(size=(1, 40, 2, bank.n_out)),
+    }
+    bank._windows(products, bank._filters, None)
+    bank._restart_at[:] = [-1, 0]
+    bank._restart_due(0)
+    (_, tf1_ed, _), (tf2, tf2_ed, tf2_dd) = bank._filters["long"]  # memories 5 and 8
+    np.testing.assert_array_equal(tf2, bank.unit_of == 1)
+    assert (tf2_ed._count == 0).all() and (tf2_dd._count == 0).all() and (tf1_ed._count == 5).all()
+    np.testing.assert_array_equal(bank._filters["ed"]._count[0], np.where(bank.unit_of == 1, 0, 10))

@@ -227,6 +227,12 @@ def test_robust_fit_from_a_trusted_subset_admits_the_rows_it_explains():
     theta, kept = robust_lstsq(a, yt, trim=3.0, start=trusted)
     np.testing.assert_allclose(theta[0, :, 0].numpy(), [2.0, 0.5], atol=5e-3)
     assert np.abs(tilted[0, :, 0].numpy() - [2.0, 0.5]).max() > 0.5
+    # a model with no start rows starts from all it may use: the plain trimmed fit
+    both, _ = robust_lstsq(
+        a.repeat(2, 1, 1), yt.repeat(2, 1, 1), trim=3.0, start=torch.stack([trusted[0], trusted[0] & False])
+    )
+    np.testing.assert_allclose(both[0].numpy(), theta[0].numpy())
+    np.testing.assert_allclose(both[1].numpy(), tilted[0].numpy())
     kept = kept[0].numpy().astype(bool)
     assert kept[line].all()
     assert np.abs(3.0 * x[0, kept & ~line, 0] - 2.5).max() < 0.1  # only where the two cross
