@@ -88,6 +88,22 @@ def test_mse_figures_by_hand(tmp_path, monkeypatch):
     _png(out / "figure-5-8.png")
 
 
+def test_mse_bars_decades_apart_are_drawn_on_a_log_scale(tmp_path, monkeypatch):
+    from benchmarks.reproduce import figure_5_7
+
+    drawn = []
+    monkeypatch.setattr(figure_5_7, "save_figure", lambda fig, path: drawn.append(fig) or path)
+
+    def data(ours: float, seed: float) -> dict:
+        s = {"table": "5.1", "mse_delay": ours, "mse_delay_by_seed": [ours], "seed_mse_delay": seed,
+             "nd_runs": 0, "runs": [{}], "onset_runs": 0}  # fmt: skip
+        return {"settings": [s], "seeds": [0], "env": "fdd_envs/AMB-v0"}
+
+    figure_5_7.plot_mse(data(150.0, 3.99e4), "delay", tmp_path / "a.png", "t")
+    figure_5_7.plot_mse(data(150.0, 900.0), "delay", tmp_path / "b.png", "t")
+    assert [fig.axes[0].get_yscale() for fig in drawn] == ["log", "linear"]
+
+
 def test_seed_mse_matches_its_text():
     # section 5.4.2: trained at 55 the delay MSE is "almost half" that of trained at 80, both at SNR 55
     (d1, e1), (d2, e2), (d3, e3) = (chapter5.seed_mse(t) for t in ("5.1", "5.2", "5.3"))

@@ -89,6 +89,10 @@ def plot_mse(data: dict[str, Any], metric: str, path: Path, title: str) -> Path:
     fig, ax = plt.subplots(figsize=(7.5, 4.8))
     grouped_bars(ax, groups, series, annotate=True)
     ax.set_ylabel(unit)
+    bars = [v for values, _ in series.values() for v in values if v > 0]
+    if bars and max(bars) > 100 * min(bars):  # ours and the seed's decades apart: both readable
+        ax.set_yscale("log")
+        ax.set_ylabel(f"{unit} (log scale)")
     if any(s["onset_runs"] for s in settings):  # a 0 delay is a label raised before the fault: a false alarm
         at_onset = ", ".join(f"{s['table']}: {s['onset_runs']}" for s in settings)
         fig.text(0.01, 0.01, f"runs already labelled faulty at the onset (delay 0): {at_onset}", fontsize=7)
