@@ -116,12 +116,15 @@ def test_table_json_is_refused(tmp_path, capsys):
     path.write_text(json.dumps({"table": "5.1", "rows": []}))
     assert main(["reproduce", "figure-5.7", "--from", str(path), "--out", str(tmp_path)]) == 2
     assert "no per-run scores" in capsys.readouterr().err
+    assert main(["reproduce", "figure-5.8", "--from", str(tmp_path / "none.json"), "--out", str(tmp_path)]) == 2
+    assert "none.json: no such file" in capsys.readouterr().err
 
 
 def test_unknown_fault_mode_is_refused_before_training(monkeypatch, capsys):
     monkeypatch.setattr(chapter5, "train_bank", None)  # would fail if reached
     assert main(["reproduce", "figure-5.5", "--fault", "bias"]) == 2
     assert "allowed: open_circuit, short_circuit" in capsys.readouterr().err
+    assert chapter5.check_fault("act2", "act2.short_circuit") == chapter5.check_fault("act2", "short_circuit")
 
 
 class _Stop(Exception):

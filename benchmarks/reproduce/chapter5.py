@@ -33,6 +33,7 @@ def table_argument(parser: argparse.ArgumentParser) -> None:
 def check_fault(component: str, mode: str) -> FaultSpec:
     """The fault, refused before any training if the component has no such mode."""
     unit = next(c for c in schema_of(gym.make(ENV, disable_env_checker=True)).components if c.name == component)
+    mode = mode.removeprefix(f"{component}.")  # "sensor.bias" as `run --faults` writes it
     if mode not in unit.modes[1:]:
         raise ValueError(f"component {component!r} has no fault mode {mode!r}; allowed: {', '.join(unit.modes[1:])}")
     return FaultSpec(component, mode)

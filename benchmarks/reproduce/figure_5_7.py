@@ -49,6 +49,8 @@ def run_settings(
 
 
 def load(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise ValueError(f"--from {path}: no such file (write one with figure-5.7 --out DIR)")
     data = json.loads(path.read_text())
     if not all("runs" in s for s in data.get("settings", [{}])):
         raise ValueError(f"{path} has no per-run scores (settings[].runs): table JSONs hold medians only")
