@@ -12,8 +12,8 @@ and its own older outputs; all models of all units train at once. At every sampl
    model's signature ``d_m = e - r_m`` is the change the fault makes to the prediction;
 3. per fault model the size ``a_m`` that best explains ``e`` as ``a_m d_m`` is fitted over
    the last ``memory`` samples, and at least the unit's horizon (several operating points:
-   over a few samples a gain and a bias of free sizes look alike); ``a_m = 1`` is the trained size and ``|a_m|`` is kept in
-   ``[a_min, a_max]``, so a fault of another size or sign is still that fault and the healthy
+   over a few samples a gain and a bias of free sizes look alike); ``a_m = 1`` is the
+   trained size and ``|a_m|`` is kept in ``[a_min, a_max]``, so a fault of another size or sign is still that fault and the healthy
    state is never a zero-size fault. The mean square of ``e - a_m d_m`` over the last
    ``window`` samples is the model's residual energy ``J_m`` (``J_0`` the healthy one's);
    over its calibrated fault-free level, plus ``prior`` per octave squared of ``|a_m|``, it
@@ -76,10 +76,10 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         clip_outputs: saturate each model's outputs at the range of its training targets.
         fit_from: the rows a healthy model's fit starts from: every sample its unit is healthy
             (``"healthy"``) or the fault-free ones (``"fault-free"``: the fault-free runs and
-            the fault runs before their onsets). With ``trim``, the
-            rounds then admit the other samples within ``trim`` robust sigmas: the regimes of
-            other faults that the unit's healthy physics still explains, where one a linear
-            model cannot represent (the rotor held on a backup bearing) tilts a fit of all.
+            the fault runs before their onsets). With ``trim``, the rounds then admit the other
+            samples within ``trim`` robust sigmas: the regimes of other faults that the unit's
+            healthy physics still explains, where one a linear model cannot represent (the
+            rotor held on a backup bearing) tilts a fit of all.
         wavelet: ``"haar"`` etc., or ``"none"`` to skip the denoiser.
         wavelet_length, wavelet_level: the sliding window and its decomposition depth.
         window: samples of the moving window of the residual energies (and the trend's span).

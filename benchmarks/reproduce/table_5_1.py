@@ -37,7 +37,7 @@ AMB_PARAMS: dict[str, Any] = {
     },
     "hidden": 0,  # linear: tanh units fitted closed-loop proxies that broke under other faults
     "clip_outputs": True,  # the amplifiers' rails
-    # Healthy models from the fault-free runs, admitting the other faults' samples they explain
+    # Healthy models from the fault-free samples, admitting the other faults' samples they explain
     # (3 robust sigmas): the rotor held on the upper bearing by a lost sensor tilted the coils'
     # fit of all: 17x the error of a fault-free fit (act1's short then showed after 59 samples, now 29).
     "fit_from": "fault-free",
