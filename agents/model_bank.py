@@ -13,8 +13,8 @@ and its own older outputs; all models of all units train at once. At every sampl
 3. per fault model the size ``a_m`` that best explains ``e`` as ``a_m d_m`` is fitted over
    the last ``memory`` samples, and at least the unit's horizon (several operating points:
    over a few samples a gain and a bias of free sizes look alike); ``a_m = 1`` is the
-   trained size and ``|a_m|`` is kept in ``[a_min, a_max]``, so a fault of another size or sign is still that fault and the healthy
-   state is never a zero-size fault. The mean square of ``e - a_m d_m`` over the last
+   trained size and ``|a_m|`` is kept in ``[a_min, a_max]``, so a fault of another size or
+   sign is still that fault and the healthy state is never a zero-size fault. The mean square of ``e - a_m d_m`` over the last
    ``window`` samples is the model's residual energy ``J_m`` (``J_0`` the healthy one's);
    over its calibrated fault-free level, plus ``prior`` per octave squared of ``|a_m|``, it
    is ``x_m`` (about 1 when the model is right);
