@@ -10,14 +10,14 @@ and its own older outputs; all models of all units train at once. At every sampl
 2. every model's residual is denoised (sliding-window Haar shrinkage,
    :class:`~agents.residuals.WaveletDenoiser`); ``e`` is the healthy model's, and each fault
    model's signature ``d_m = e - r_m`` is the change the fault makes to the prediction;
-3. per fault model the size ``a_m`` that best explains ``e`` as ``a_m d_m`` is fitted over
-   the last ``memory`` samples, and at least the unit's horizon (several operating points:
-   over a few samples a gain and a bias of free sizes look alike); ``a_m = 1`` is the
-   trained size and ``|a_m|`` is kept in ``[a_min, a_max]``, so a fault of another size or
-   sign is still that fault and the healthy state is never a zero-size fault. The mean square of ``e - a_m d_m`` over the last
-   ``window`` samples is the model's residual energy ``J_m`` (``J_0`` the healthy one's);
-   over its calibrated fault-free level, plus ``prior`` per octave squared of ``|a_m|``, it
-   is ``x_m`` (about 1 when the model is right);
+3. per fault model the size ``a_m`` that best explains ``e`` as ``a_m d_m`` is fitted over the
+   last ``memory`` samples, and at least the unit's horizon (several operating points: over a
+   few samples a gain and a bias of free sizes look alike); ``a_m = 1`` is the trained size and
+   ``|a_m|`` is kept in ``[a_min, a_max]``, so a fault of another size or sign is still that
+   fault and the healthy state is never a zero-size fault. The mean square of ``e - a_m d_m``
+   over the last ``window`` samples is the model's residual energy ``J_m`` (``J_0`` the healthy
+   one's); over its calibrated fault-free level, plus ``prior`` per octave squared of
+   ``|a_m|``, it is ``x_m`` (about 1 when the model is right);
 4. ``x_m``, its distance to the smallest ``x`` (the residual nearest zero) and its trend go into
    a Mamdani classifier (:mod:`agents.fuzzy`) that gives each mode a likelihood;
 5. the label is the most likely mode, switched only when a new mode beats the current one by
