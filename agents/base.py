@@ -30,6 +30,36 @@ EnvSource = "str | EnvFactory | EnvMaker"
 
 #: Seeds from here up are for training data, so they never meet the evaluation seeds 0, 1, ...
 TRAIN_SEED_BASE = 1 << 20
+#: Seeds from here up are the held-out suite's (``fdd-bench suite``): the envs a diagnoser is
+#: given to train on (:class:`EnvMaker`) refuse them, so no diagnoser can fit or calibrate on them.
+HELD_OUT_SEED_BASE = 1 << 40
+
+
+def check_training_seed(seed: Any) -> None:
+    """Raise if a reset seed (an int, a list of them or ``None``) reaches the held-out range."""
+    seeds = seed if isinstance(seed, (list, tuple, np.ndarray)) else [seed]
+    held_out = [s for s in seeds if s is not None and int(s) >= HELD_OUT_SEED_BASE]
+    if held_out:
+        raise ValueError(
+            f"training env reset with seed {held_out[0]}: seeds from {HELD_OUT_SEED_BASE} (2**40) up are "
+            "the held-out suite's, which no diagnoser may train or calibrate on"
+        )
+
+
+class TrainingEnv(gym.Wrapper):
+    """An env for training: it refuses the held-out suite's seeds."""
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        check_training_seed(seed)
+        return self.env.reset(seed=seed, options=options)
+
+
+class TrainingVectorEnv(gym.vector.VectorWrapper):
+    """A vector env for training: it refuses the held-out suite's seeds."""
+
+    def reset(self, *, seed: Any = None, options: dict[str, Any] | None = None):
+        check_training_seed(seed)
+        return self.env.reset(seed=seed, options=options)
 
 
 @dataclass(frozen=True)
@@ -63,7 +93,8 @@ class EnvMaker:
 
     ``maker(**kwargs)`` gives a single env (call kwargs win over the overrides);
     ``maker.vector(n, **kwargs)`` a batched vector env when the source is a registered id
-    with a ``vector_entry_point``, else ``None``.
+    with a ``vector_entry_point``, else ``None``. Both refuse the held-out seeds
+    (:data:`HELD_OUT_SEED_BASE` up).
     """
 
     def __init__(self, source: EnvSource, **overrides: Any):
@@ -80,14 +111,15 @@ class EnvMaker:
     def __call__(self, **kwargs: Any) -> gym.Env:
         config = {**self.overrides, **kwargs}
         if isinstance(self.source, str):
-            return gym.make(self.source, disable_env_checker=True, **config)
-        return self.source(**config)
+            return TrainingEnv(gym.make(self.source, disable_env_checker=True, **config))
+        return TrainingEnv(self.source(**config))
 
     def vector(self, num_envs: int, **kwargs: Any) -> gym.vector.VectorEnv | None:
         if not isinstance(self.source, str) or gym.spec(self.source).vector_entry_point is None:
             return None
         config = {**self.overrides, **kwargs}
-        return gym.make_vec(self.source, num_envs=num_envs, vectorization_mode="vector_entry_point", **config)
+        vec = gym.make_vec(self.source, num_envs=num_envs, vectorization_mode="vector_entry_point", **config)
+        return TrainingVectorEnv(vec)
 
     @property
     def env_id(self) -> str | None:

@@ -47,6 +47,7 @@ def key_values(items: list[str], flag: str) -> dict[str, Any]:
 COMMAND_MODULES: tuple[str, ...] = (
     "benchmarks.reproduce_cli",
     "benchmarks.sweep_cli",
+    "benchmarks.suite.cli",
     "benchmarks.report_cli",
     "benchmarks.train_cli",
     "benchmarks.amb_speed",

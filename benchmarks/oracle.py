@@ -26,6 +26,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from agents.rollout import collect
 from agents.stats import cusum_threshold, siegmund_arl
 from fdd_envs import FaultSpec, schema_of
 from fdd_envs.core.noise import signal_sigmas
@@ -86,22 +87,21 @@ def signature_information(
     Returns the curve (one value per sample from the first onset to the end of the last fault)
     and the first onset. The noise is that of ``env_kwargs`` (its ``snr_db``); the runs are noise-free.
     """
-    quiet = {**env_kwargs, "snr_db": None, "decision_interval": 1, "window": None}
-    env = gym.make(env_id, disable_env_checker=True, **quiet)
-    try:
-        schema = schema_of(env)
-        noisy = gym.make(env_id, disable_env_checker=True, **env_kwargs)
-        sigmas = signal_sigmas(schema.signals, noisy.unwrapped.config.get("snr_db"))
-        noisy.close()
-        healthy, _ = _noise_free(env, [], seed)
-        faulty, resolved = _noise_free(env, list(scenario), seed)
-    finally:
-        env.close()
-    if not resolved:
+    noisy = gym.make(env_id, disable_env_checker=True, **env_kwargs)
+    schema = schema_of(noisy)
+    sigmas = signal_sigmas(schema.signals, noisy.unwrapped.config.get("snr_db"))
+    noisy.close()
+    if not scenario:
         raise ValueError("signature_information needs a scenario with at least one fault")
+    # Both runs side by side in few long blocks: the labels do not act on the plant.
+    T = schema.episode_length
+    block = max(k for k in range(1, min(T, 1000) + 1) if T % k == 0)
+    quiet = _EvaluationEnvs(env_id, {**env_kwargs, "snr_db": None, "decision_interval": block, "window": None})
+    runs = collect(quiet, [seed, seed], [[], list(scenario)])
+    resolved = runs.scenarios[1]
     onset, end = min(s.onset for s in resolved), max(s.end for s in resolved)
-    n = min(len(faulty), len(healthy), end)  # a run may stop early when the plant fails
-    d = (faulty[:n] - healthy[:n])[onset:]
+    n = min(int(runs.length.min()), end)  # a run may stop early when the plant fails
+    d = (runs.signals[1, :n] - runs.signals[0, :n])[onset:]
     seen = sigmas > 0  # noise-free signals: the oracle would see any change at once
     if not seen.all() and np.any(np.abs(d[:, ~seen]) > 0):
         return np.full(len(d), np.inf), onset
@@ -109,15 +109,17 @@ def signature_information(
     return np.cumsum(step), onset
 
 
-def _noise_free(env: gym.Env, faults: list[FaultSpec], seed: int) -> tuple[np.ndarray, tuple[FaultSpec, ...]]:
-    """Signals ``(T, S)`` of one run with decision interval 1 (labels all healthy)."""
-    schema = schema_of(env)
-    obs, info = env.reset(seed=seed, options={"faults": faults})
-    rows = [obs[-1]]
-    action = np.zeros(len(schema.components), np.int64)
-    while True:
-        obs, _, terminated, truncated, _ = env.step(action)
-        if terminated or truncated:
-            break
-        rows.append(obs[-1])
-    return np.asarray(rows, dtype=np.float64), tuple(info["scenario"])
+class _EvaluationEnvs:
+    """Envs for :func:`~agents.rollout.collect` that are not a diagnoser's training envs (an
+    :class:`~agents.EnvMaker` refuses the held-out seeds the oracle runs at)."""
+
+    def __init__(self, env_id: str, kwargs: dict[str, Any]):
+        self.env_id, self.kwargs = env_id, kwargs
+
+    def __call__(self) -> gym.Env:
+        return gym.make(self.env_id, disable_env_checker=True, **self.kwargs)
+
+    def vector(self, n: int) -> gym.vector.VectorEnv | None:
+        if gym.spec(self.env_id).vector_entry_point is None:
+            return None
+        return gym.make_vec(self.env_id, num_envs=n, vectorization_mode="vector_entry_point", **self.kwargs)

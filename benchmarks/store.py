@@ -76,6 +76,11 @@ class SweepStore:
     def manifest(self) -> dict[str, Any]:
         return {k: json.loads(v) for k, v in self.db.execute("SELECT key, value FROM manifest")}
 
+    def put_manifest(self, key: str, value: Any) -> None:
+        """Record (or replace) one manifest entry, e.g. what a training job cost."""
+        with self.db:
+            self.db.execute("INSERT OR REPLACE INTO manifest VALUES (?, ?)", (key, json.dumps(value)))
+
     def finished(self) -> set[str]:
         """Ids of the tasks with a result (done or failed)."""
         return {row[0] for row in self.db.execute("SELECT id FROM tasks")}

@@ -75,7 +75,8 @@ class TrainJob:
 
 @dataclass(frozen=True)
 class Task:
-    """One episode of one agent variant (``kind="episode"``) or one oracle signature (``"oracle"``)."""
+    """One episode of one agent variant (``kind="episode"``; ``"suite"``: a suite's, scored for its
+    score card too) or one oracle signature (``"oracle"``)."""
 
     kind: str
     env: str
@@ -183,7 +184,19 @@ def build_grid(settings: Settings) -> tuple[dict[str, TrainJob], list[Task]]:
 # -- running (in whichever process the backend chooses) --------------------------------------
 
 INFO_CAP = float(np.log(1e15))  # oracle curves are kept up to ARL0 1e15
-_ENVS: dict[str, gym.Env] = {}  # per process: one env per (id, kwargs), reused by its tasks
+_ENVS: dict[str, gym.Env] = {}  # per process: the envs of the last few (id, kwargs), reused by their tasks
+_ENVS_KEPT = 8  # a suite's episodes each have their own SNR: keep a few, not one per task
+
+
+def _env(env_id: str, env_kwargs: dict[str, Any]) -> gym.Env:
+    name = json.dumps([env_id, env_kwargs], sort_keys=True)
+    env = _ENVS.pop(name, None)
+    if env is None:
+        env = gym.make(env_id, disable_env_checker=True, **env_kwargs)
+        while len(_ENVS) >= _ENVS_KEPT:
+            _ENVS.pop(next(iter(_ENVS))).close()
+    _ENVS[name] = env  # now the newest
+    return env
 
 
 def train_job(job: TrainJob) -> dict[str, Any]:
@@ -210,10 +223,7 @@ def run_task(task: Task, blob: bytes | None) -> dict[str, Any]:
         else:
             assert blob is not None, "an episode task needs its trained diagnoser"
             diagnoser = pickle.loads(blob)  # a fresh copy: no state from other tasks
-            name = json.dumps([task.env, task.env_kwargs], sort_keys=True)
-            env = _ENVS.get(name)
-            if env is None:
-                env = _ENVS[name] = gym.make(task.env, disable_env_checker=True, **task.env_kwargs)
+            env = _env(task.env, task.env_kwargs)
             record = run_episode(env, diagnoser, task.scenario, task.seed)
             result = {
                 "scenario": [s.to_dict() for s in record.scenario],
@@ -223,6 +233,11 @@ def run_task(task: Task, blob: bytes | None) -> dict[str, Any]:
                 "env_seconds": record.env_seconds,
                 "diagnose_seconds": record.diagnose_seconds,
             }
+            if task.kind == "suite":  # what the score card needs of the label trace
+                from benchmarks.suite.score import episode_detail
+
+                n = record.length
+                result["detail"] = episode_detail(record.truth[:n], record.labels[:n], record.scenario, schema_of(env))
         result["status"] = "done"
     except (DiagnoserError, ValueError) as exc:
         result = {"status": "failed", "error": str(exc)}

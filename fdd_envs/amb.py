@@ -27,6 +27,9 @@ class AMB(Plant):
 
     name = "AMB"
     draws_noise = True  # in the compiled loop (see fdd_envs.core.rng)
+    # Rotor, magnets, coils and amplifiers as built; the controller and the backup bearings'
+    # clearance are the design's (the transducer's zero sits at that clearance).
+    spread_params = ("mass", "gap", "pole_area", "resistance", "k_pa", "k_c", "v_bus")
 
     def __init__(
         self,
@@ -281,24 +284,30 @@ class AMBEnv(FaultEnv):
              episode_length=15000, warmup=5000, fault_onset=6000, fault_duration=4000,
              terminate_on_touchdown=True, backend="numba", render_mode=None,
              excitation={"amplitude": 0.0, "hold_min": 0.002, "hold_max": 0.01, "start": 0.05},
-             random_faults={...}, reward={...}, params={...})
+             random_faults={...}, reward={...}, params={...}, params_spread=0.0)
     ```
     ``excitation`` adds a test signal to the reference once levitated: an APRBS of levels
     uniform in +-amplitude [m], each held 2-10 ms (off by default, the seed's fixed centre).
     Closed-loop data at one operating point cannot tell a model's inputs apart (and a sensor
     gain fault is invisible at the centre); diagnosers may train on excited runs.
     ``params={"sensor_zero": z}``: the transducer sees ``x + z`` and its fixed offset takes ``z``
-    off. ``z = 0`` (default, DESIGN 3.2) reads the deviation from the centre, so a gain or a lost
-    signal leaves the centred rotor where it is; ``z = clearance`` (2.5e-4 m) is the seed's
-    ``d(k)``, the distance from the rest position: a gain of 1.3 then settles the rotor 58 um low,
-    a lost signal reads "at rest" and the loop pulls the rotor up onto the upper bearing.
+    off. ``z = clearance`` (2.5e-4 m, default) is the dissertation's ``d(k)``, the distance from
+    the rest position: a gain of 1.3 settles the rotor 58 um low, a lost signal reads "at rest"
+    and the loop pulls the rotor up onto the upper bearing, so every fault shows. ``z = 0``
+    reads the deviation from the centre: a gain or a lost signal then leaves the centred rotor
+    where it is (unobservable until touchdown).
+    ``params_spread=s`` makes every episode another unit of the bearing: mass, air gap, pole
+    area, coil resistance, amplifier gains and bus voltage each drawn in nominal x (1 +- s)
+    (``info["params"]`` at reset); the controller stays the design's.
     ``render_mode="rgb_array"`` draws the rotor in its gap and the coil currents (400x400x3).
     ``backend="numpy"`` runs the same step function uncompiled (the reference; slow).
 
     ## Version History
 
     * v0: initial version. (Noise since drawn in the compiled loop from per-signal counter
-      streams: a seed's noise samples differ from earlier builds.)
+      streams: a seed's noise samples differ from earlier builds. The transducer's default zero
+      since at the rest position, the dissertation's, instead of the centre; ``params_spread``
+      added.)
     """
 
     plant_cls = AMB

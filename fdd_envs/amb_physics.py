@@ -69,11 +69,12 @@ class AMBParams:
     d_contact: float = 2e3  # backup-bearing contact damping [N s/m]
     ramp: float = 0.02  # reference ramp from rest to the centre [s]
     lift_margin: float = 20e-6  # clear of the rest position by this much: lifted off [m]
-    # Where the transducer's fixed offset puts its zero, below the centre [m]. 0: it reads the
-    # deviation from the centre (DESIGN 3.2: a gain fault only scales it, invisible at the
-    # centre); the clearance: it reads the distance from the rest position less the centre's,
-    # the seed's d(k) (a gain or a lost signal then moves the rotor). Healthy, both read x.
-    sensor_zero: float = 0.0
+    # Where the transducer's fixed offset puts its zero, below the centre [m]. The clearance
+    # (default): it reads the distance from the rest position less the centre's, the
+    # dissertation's d(k), so a gain or a lost signal moves the levitated rotor and every fault
+    # shows. 0: it reads the deviation from the centre, and a gain or a lost signal leaves the
+    # centred rotor where it is until touchdown. Healthy, both read x.
+    sensor_zero: float = 0.25e-3
 
     @property
     def k_m(self) -> float:

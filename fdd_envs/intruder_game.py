@@ -49,6 +49,7 @@ DEFAULT_CONFIG: dict[str, Any] = {
     "obs_mode": "rgb",  # "rgb": camera image; "symbolic": noisy blob features per position
     "image_shape": (96, 128),  # camera image height, width [px]
     "size": (6.0, 12.0),  # object size range: circle radius / square half side / triangle circumradius [px]
+    "camera_shift": 0.0,  # the camera moves by up to this much in x and in y between the views [px]
     "p_occupied": 0.75,  # chance that a position of a drawn wall holds an object
     "p_no_change": 0.25,  # chance that a drawn game changes nothing
     "changes": CHANGES,  # kinds of change a drawn game picks from
@@ -82,6 +83,8 @@ def check_config(overrides: Mapping[str, Any]) -> dict[str, Any]:
         )
     for key in ("p_occupied", "p_no_change"):
         cfg[key] = check_float(key, cfg[key], 0.0, 1.0)
+    # Objects keep 2 px from their region's edges: a larger shift would move them into the next.
+    cfg["camera_shift"] = check_float("camera_shift", cfg["camera_shift"], 0.0, 2.0)
     for key, value in cfg["reward"].items():
         cfg["reward"][key] = check_float(f"reward.{key}", value, 0.0)
     return cfg
@@ -340,6 +343,7 @@ def new_game(rng: np.random.Generator, cfg: Mapping[str, Any], schema: PlantSche
     light = CONDITIONS[int(condition_draw)] if light == "random" else check_choice("light", light, CONDITIONS)
     geometry = _geometry(scene_rng, cfg)
     views = _views(scene_rng, light)
+    shift = scene_rng.uniform(-1.0, 1.0, 2) * cfg["camera_shift"] if cfg["camera_shift"] else None
     wall = None if options.get("wall") is None else parse_wall(options["wall"], cfg, "wall")
     faults = options.get("faults", cfg["faults"])
     if options.get("after") is not None:
@@ -364,6 +368,14 @@ def new_game(rng: np.random.Generator, cfg: Mapping[str, Any], schema: PlantSche
         size[0, moved] = learn.size[0, moved[::-1]]
         detect = Scene(**{**vars(detect), "size": size})
         detect = _fit_regions(detect, cfg)
+    if shift is not None:  # the whole detect view moves with the camera
+        detect = Scene(
+            **{
+                **vars(detect),
+                "x": (detect.x + shift[0]).astype(np.float32),
+                "y": (detect.y + shift[1]).astype(np.float32),
+            }
+        )
     scenario = tuple(
         FaultSpec(schema.components[p].name, schema.components[p].modes[m], onset=1, duration=1)
         for p, m in enumerate(modes)

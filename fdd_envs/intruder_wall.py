@@ -115,10 +115,12 @@ class IntruderWallEnv(SchemaProperties, gym.Env[np.ndarray, np.ndarray]):
     ```python
     gym.make("fdd_envs/IntruderWall-v0", positions=3, colours=("red", "green"),
              patterns=("square", "circle"), light="normal", obs_mode="rgb", image_shape=(96, 128),
-             size=(6.0, 12.0), p_occupied=0.75, p_no_change=0.25,
+             size=(6.0, 12.0), camera_shift=0.0, p_occupied=0.75, p_no_change=0.25,
              changes=("add", "remove", "recolour", "repattern", "swap"), faults=None,
              reward={"false_alarm": 0.0, "missed": 0.0}, render_mode=None)
     ```
+    ``camera_shift`` [px, at most 2]: the camera moves between the views, each game by an offset
+    uniform in +-camera_shift in x and in y, so an unchanged object is seen a little elsewhere.
     ``colours`` from red, green, blue, yellow, magenta, cyan; ``patterns`` from square, circle,
     triangle; ``light`` normal, dim, bright, artificial or random (one per game).
     ``reset(options=...)``: ``wall`` (the learn wall: one of None, ``"red square"`` or
@@ -137,7 +139,7 @@ class IntruderWallEnv(SchemaProperties, gym.Env[np.ndarray, np.ndarray]):
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version (``camera_shift`` added since; 0 by default, as before).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 1}

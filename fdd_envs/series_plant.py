@@ -81,6 +81,7 @@ class SeriesPlant(Plant):
     """Batched physics of the series plant."""
 
     name = "SeriesPlant"
+    spread_params = ("k1", "a1", "num2", "den2")
 
     def __init__(self, params: SeriesPlantParams):
         self.params = params
@@ -240,11 +241,15 @@ class SeriesPlantEnv(FaultEnv):
     ```python
     gym.make("fdd_envs/SeriesPlant-v0", snr_db=60.0, decision_interval=1, window=None,
              faults=None, episode_length=1000, warmup=50, fault_onset=400, fault_duration=400,
-             random_faults={...}, reward={"false_alarm": 0.0, "missed": 0.0}, params={...})
+             random_faults={...}, reward={"false_alarm": 0.0, "missed": 0.0}, params={...},
+             params_spread=0.0)
     ```
     ``faults`` fixes the scenario (a list of ``FaultSpec`` or dicts; ``[]`` is fault-free);
     ``reset(options={"faults": [...]})`` sets it for one episode. ``snr_db=None`` is noise-free;
-    ``{"input": None, "sensor": 40}`` sets groups apart. Unknown keys are errors.
+    ``{"input": None, "sensor": 40}`` sets groups apart. ``params_spread=s`` makes every episode
+    another unit of the plant: ``k1``, ``a1`` and the coefficients of ``num2`` and ``den2`` each
+    drawn in nominal x (1 +- s) from the episode's seed (``info["params"]`` at reset; the same
+    seed, the same unit, whatever the scenario). Unknown keys are errors.
 
     ## Version History
 

@@ -146,26 +146,29 @@ def test_sensor_bias_shifts_the_true_position_not_the_measured(healthy):
     assert abs(signals[12000:, I1].mean() - healthy[0][12000:, I1].mean()) > 0.01
 
 
-def test_moderate_sensor_gain_shows_only_in_the_dynamics(healthy):
-    signals, _, info, state = signature("sensor", "gain", 1.3)
-    h, w = healthy[0], slice(12000, 15000)
+ZERO_AT_CENTRE = {"params": {"sensor_zero": 0.0}}  # the transducer reads the deviation from the centre
+ZERO_AT_REST = {"params": {"sensor_zero": P.clearance}}  # the dissertation's d(k), the default
+
+
+def test_moderate_sensor_gain_at_the_centre_zero_shows_only_in_the_dynamics():
+    h = run(**ZERO_AT_CENTRE)
+    signals, _, info, state = signature("sensor", "gain", 1.3, **ZERO_AT_CENTRE)
+    h, w = h[0], slice(12000, 15000)
     assert info["touchdown"] == -1 and abs(state[phys.X]) < 1e-7
     for k in (X_M, U1, I1, V1):
         assert signals[w, k].mean() == pytest.approx(h[w, k].mean(), rel=1e-4, abs=1e-9)
     assert np.abs(signals[6000:7000, X_M] - h[6000:7000, X_M]).max() > 0  # a transient at onset
 
 
-def test_sensor_malfunction_opens_the_loop():
-    signals, _, info, _ = signature("sensor", "malfunction")
+def test_sensor_malfunction_at_the_centre_zero_opens_the_loop():
+    signals, _, info, _ = signature("sensor", "malfunction", **ZERO_AT_CENTRE)
     assert np.abs(signals[6000 : info["touchdown"], X_M]).max() < 1e-9
     assert 6000 < info["touchdown"] < 10000
 
 
-ZERO_AT_REST = {"params": {"sensor_zero": P.clearance}}  # the seed's d(k): the distance from rest
-
-
 def test_sensor_zero_changes_nothing_healthy(healthy):
-    np.testing.assert_allclose(run(**ZERO_AT_REST)[0], healthy[0], rtol=0, atol=1e-9)  # (x + z) - z: rounding
+    assert P.sensor_zero == P.clearance  # the default
+    np.testing.assert_allclose(run(**ZERO_AT_CENTRE)[0], healthy[0], rtol=0, atol=1e-9)  # (x + z) - z: rounding
 
 
 def test_sensor_gain_with_its_zero_at_rest_moves_the_rotor():
@@ -441,7 +444,7 @@ def test_margins_of_the_simulated_loop_match_the_linear_analysis():
     # A sensor gain scales the loop: just below the lower gain margin the oscillation grows.
     for scale, grows in ((0.93, True), (1.07, False)):
         spec = FaultSpec("sensor", "gain", onset=6000, duration=9000, magnitude=margin * scale)
-        x = run([spec])[0][:, X_M]
+        x = run([spec], **ZERO_AT_CENTRE)[0][:, X_M]  # at the rest zero a gain also moves the rotor
         assert (np.abs(x[13000:]).max() > np.abs(x[9000:11000]).max()) == grows
 
 

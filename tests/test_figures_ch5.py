@@ -28,7 +28,7 @@ def tiny_bank():
 
 @pytest.mark.parametrize("figure", ["5.4", "5.5"])
 def test_episode_figures_are_drawn(figure, tiny_bank, tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(chapter5, "train_bank", lambda table, params=None, sensor_origin="centre": tiny_bank)
+    monkeypatch.setattr(chapter5, "train_bank", lambda table, params=None, sensor_origin="rest": tiny_bank)
     assert main(["reproduce", f"figure-{figure}", "--out", str(tmp_path)]) == 0
     _png(tmp_path / f"figure-{figure.replace('.', '-')}.png")
     assert "wrote" in capsys.readouterr().out
@@ -38,7 +38,7 @@ def test_episode_figures_are_drawn(figure, tiny_bank, tmp_path, monkeypatch, cap
 DELAYS = {("sensor", "bias"): [2, None], ("act2", "open_circuit"): [4, 4]}
 
 
-def _fake_table(table, seeds, params=None, sensor_origin="centre"):
+def _fake_table(table, seeds, params=None, sensor_origin="rest"):
     """A TableRun of hand-made traces: a fault-free run, then the faults of DELAYS."""
     ORIGINS.append(sensor_origin)
     schema = schema_of(gym.make(table_5_1.ENV))
@@ -135,7 +135,7 @@ class _Stop(Exception):
 def test_table_collected_flag_picks_the_whole_plant_bank(flag, expected, monkeypatch):
     seen = []
 
-    def fake(table, seeds, params=None, quiet=False, sensor_origin="centre"):
+    def fake(table, seeds, params=None, quiet=False, sensor_origin="rest"):
         seen.append(params)
         raise _Stop
 

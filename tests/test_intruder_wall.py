@@ -226,6 +226,7 @@ def test_render_and_play_keys():
         ({"size": (6, 30)}, "does not fit"),
         ({"image_shape": (8, 8)}, r"image_shape\[0\] must be in"),
         ({"p_occupied": 1.5}, "p_occupied must be in"),
+        ({"camera_shift": 2.5}, r"camera_shift must be in \[0, 2\]"),
         ({"changes": ("melt",)}, "changes must be one of"),
         ({"colour": ("red",)}, "unknown IntruderWall option 'colour'"),
         ({"faults": [{"component": "pos9", "mode": "object_added"}]}, "unknown component 'pos9'"),
@@ -238,6 +239,25 @@ def test_bad_arguments(kwargs, message):
     if "render_mode" not in kwargs:
         with pytest.raises(ValueError, match=message):
             IntruderWallVectorEnv(2, **kwargs)
+
+
+def test_camera_shift_moves_the_whole_detect_view():
+    """With ``camera_shift`` every object of the detect view moves by one offset per game, within
+    the bound; the learn view, the walls and the noise stay those of the same seed without it."""
+    kwargs = {"obs_mode": "symbolic", "p_occupied": 1.0}
+    still, moved = make(**kwargs), make(camera_shift=2.0, **kwargs)
+    shifts = []
+    for seed in range(12):
+        learn_still, detect_still, infos_still, _ = game(still, seed, faults=[])
+        learn_moved, detect_moved, infos_moved, _ = game(moved, seed, faults=[])
+        np.testing.assert_array_equal(learn_still, learn_moved)
+        assert infos_still[1]["wall_after"] == infos_moved[1]["wall_after"]
+        d = detect_moved.reshape(3, 8)[:, 6:8] - detect_still.reshape(3, 8)[:, 6:8]
+        np.testing.assert_allclose(d, np.repeat(d[:1], 3, axis=0), atol=1e-4)  # one offset for the whole view
+        np.testing.assert_array_equal(detect_moved.reshape(3, 8)[:, :6], detect_still.reshape(3, 8)[:, :6])
+        shifts.append(d[0])
+    shifts = np.array(shifts)
+    assert np.abs(shifts).max() <= 2.0 and (shifts.min(axis=0) < -0.5).all() and (shifts.max(axis=0) > 0.5).all()
 
 
 @pytest.mark.parametrize(

@@ -11,18 +11,19 @@ from benchmarks.reproduce.table_5_1 import AMB_PARAMS, ENV, ENV_KWARGS, env_kwar
 from benchmarks.runner import evaluate, run_episode
 from fdd_envs import FaultSpec
 
+CENTRE = env_kwargs("centre")  # the transducer zeroed at the centre, where the tests below were set
 SHORT = {"episode_length": 8000, "fault_onset": 6000, "fault_duration": 1500}  # samples
 
 
 @pytest.fixture(scope="module")
 def amb_bank():
-    return ModelBankDiagnoser(**AMB_PARAMS).fit(EnvMaker(ENV, **ENV_KWARGS))
+    return ModelBankDiagnoser(**AMB_PARAMS).fit(EnvMaker(ENV, **CENTRE))
 
 
 def test_amplifier_faults_are_isolated_without_false_positives(amb_bank):
     schema = amb_bank.schema
     scenarios = [[], *([FaultSpec(c, m)] for c, m in schema.system_states if c in ("pa1", "pa2"))]
-    records = evaluate(ENV, amb_bank, scenarios, seeds=[7], env_kwargs=ENV_KWARGS)
+    records = evaluate(ENV, amb_bank, scenarios, seeds=[7], env_kwargs=CENTRE)
     assert not any(s.false_positive for s in records[0][0].scores)
     for (spec,), (record,) in zip(scenarios[1:], records[1:], strict=True):
         score = record.scores[schema.component_names.index(spec.component)]
@@ -34,7 +35,7 @@ def test_amplifier_faults_are_isolated_without_false_positives(amb_bank):
 
 
 def test_explain_away_clears_alarms_caused_by_another_unit(amb_bank):
-    env = gym.make(ENV, disable_env_checker=True, **ENV_KWARGS)
+    env = gym.make(ENV, disable_env_checker=True, **CENTRE)
     spec = [FaultSpec("sensor", "bias")]  # its transient reaches the coils through x_m
     with_it = run_episode(env, amb_bank, spec, seed=1)
     amb_bank.params.update(explain_away=None, explain_unknown=False)
@@ -52,7 +53,7 @@ def test_explain_away_clears_alarms_caused_by_another_unit(amb_bank):
     "fault", [FaultSpec("pa1", "bias"), FaultSpec("act1", "short_circuit"), FaultSpec("sensor", "bias")]
 )
 def test_predict_episode_gives_the_step_by_step_labels_on_amb(amb_bank, fault):
-    env = gym.make(ENV, disable_env_checker=True, **ENV_KWARGS, **SHORT)
+    env = gym.make(ENV, disable_env_checker=True, **CENTRE, **SHORT)
     step = run_episode(env, amb_bank, [fault], seed=2, batch=False)
     batch = run_episode(env, amb_bank, [fault], seed=2, batch=True)
     assert (step.labels != 0).any()
@@ -73,7 +74,7 @@ def test_unit_settings_errors(amb_bank):
 def test_a_sensor_bias_is_told_by_its_onset(amb_bank):
     """The loop hides a sensor bias within a few samples (x_m back at the reference, the
     time-delay model fits again): only the onset's jump tells it, then the label holds."""
-    env = gym.make(ENV, disable_env_checker=True, **ENV_KWARGS)
+    env = gym.make(ENV, disable_env_checker=True, **CENTRE)
     record = run_episode(env, amb_bank, [FaultSpec("sensor", "bias")], seed=3)
     score = record.scores[0]
     assert score.isolation_delay == 9 and score.accuracy >= 90, score
@@ -88,7 +89,7 @@ def test_a_sensor_bias_is_told_by_its_onset(amb_bank):
 def test_a_noisier_env_scales_the_noise_unit(amb_bank):
     """Trained at SNR 80, run at 55 (the seed's table 5.2): with ``adapt_noise`` the episode's
     own noise before the warm-up's end sets the noise unit, so nothing is flagged fault-free."""
-    env = gym.make(ENV, disable_env_checker=True, snr_db=55.0, **ENV_KWARGS)
+    env = gym.make(ENV, disable_env_checker=True, snr_db=55.0, **CENTRE)
     assert not any(s.false_positive for s in run_episode(env, amb_bank, [], seed=4).scores)
     faulty = run_episode(env, amb_bank, [FaultSpec("pa2", "bias")], seed=4)
     assert faulty.scores[2].accuracy >= 90 and not any(s.false_positive for s in faulty.scores)
@@ -102,7 +103,7 @@ def test_a_noisier_env_scales_the_noise_unit(amb_bank):
 
 
 def test_predict_episode_gives_the_step_by_step_labels_in_a_noisier_env(amb_bank):
-    env = gym.make(ENV, disable_env_checker=True, snr_db=55.0, **ENV_KWARGS, **SHORT)
+    env = gym.make(ENV, disable_env_checker=True, snr_db=55.0, **CENTRE, **SHORT)
     step = run_episode(env, amb_bank, [FaultSpec("act2", "open_circuit")], seed=5, batch=False)
     batch = run_episode(env, amb_bank, [FaultSpec("act2", "open_circuit")], seed=5, batch=True)
     assert (step.labels != 0).any()
@@ -111,7 +112,7 @@ def test_predict_episode_gives_the_step_by_step_labels_in_a_noisier_env(amb_bank
 
 @pytest.fixture(scope="module")
 def rest_bank():
-    return ModelBankDiagnoser(**AMB_PARAMS).fit(EnvMaker(ENV, **env_kwargs("rest")))
+    return ModelBankDiagnoser(**AMB_PARAMS).fit(EnvMaker(ENV, **ENV_KWARGS))
 
 
 def test_sensor_faults_with_the_seeds_sensor_zero_are_isolated(rest_bank):
@@ -134,7 +135,7 @@ def test_explain_unknown_hides_the_echo_of_a_coil_short(amb_bank):
     longer fits: an alarm none of its models explains, raised after the short's, is the
     short's echo and is reported healthy; the short's own alarm and label stay. (With the
     seed's sensor zero the other coil's models fit there: no echo in 10 seeds.)"""
-    env = gym.make(ENV, disable_env_checker=True, **ENV_KWARGS)
+    env = gym.make(ENV, disable_env_checker=True, **CENTRE)
     spec = [FaultSpec("act1", "short_circuit")]
     act1, act2 = (amb_bank.schema.component_names.index(c) for c in ("act1", "act2"))
     amb_bank.params["explain_unknown"] = False
@@ -151,7 +152,7 @@ def test_explain_unknown_hides_the_echo_of_a_coil_short(amb_bank):
 
 
 def test_table_env_settings_by_sensor_origin():
-    assert env_kwargs("centre") == ENV_KWARGS
-    assert env_kwargs("rest") == {**ENV_KWARGS, "params": {"sensor_zero": 2.5e-4}}
+    assert env_kwargs("rest") == env_kwargs() == ENV_KWARGS  # the env's default zero
+    assert env_kwargs("centre") == {**ENV_KWARGS, "params": {"sensor_zero": 0.0}}
     with pytest.raises(ValueError, match="sensor_origin must be one of"):
         env_kwargs("top")

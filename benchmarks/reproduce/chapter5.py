@@ -54,7 +54,7 @@ def trained_fault_episode(component: str, args: argparse.Namespace) -> tuple[Any
 
 
 def fault_episode(
-    diagnoser: Any, table: str, fault: FaultSpec, seed: int, sensor_origin: str = "centre"
+    diagnoser: Any, table: str, fault: FaultSpec, seed: int, sensor_origin: str = "rest"
 ) -> EpisodeRecord:
     """One episode of ``fault`` at the table's test SNR."""
     env = gym.make(ENV, disable_env_checker=True, snr_db=PRESETS[table][0], **env_kwargs(sensor_origin))

@@ -32,9 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     table_5_1.sensor_origin_argument(parser)
 
 
-def run_settings(
-    seeds: list[int], params: dict[str, Any] | None = None, sensor_origin: str = "centre"
-) -> dict[str, Any]:
+def run_settings(seeds: list[int], params: dict[str, Any] | None = None, sensor_origin: str = "rest") -> dict[str, Any]:
     """Run the three tables; per setting its SNRs and per-run scores."""
     from rich.console import Console
 

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.presets import BANK_AMB, BANK_AMB_COLLECTED
 from benchmarks.reproduce.common import summary, variants
 from benchmarks.results import write_json
 from benchmarks.runner import EpisodeRecord, Trained, evaluate, train
@@ -25,36 +26,9 @@ from fdd_envs.amb_physics import AMBParams
 
 ENV = "fdd_envs/AMB-v0"
 ENV_KWARGS: dict[str, Any] = {"decision_interval": 10}  # beside the SNR, for training and the runs
-AMB_PARAMS: dict[str, Any] = {
-    "horizon": 10,  # the sensor: 0.1 ms ahead from its older outputs and 0.2 ms of currents
-    "in_taps": 20,
-    "out_taps": 3,
-    "unit_taps": {
-        "pa1": {"in_taps": 1, "out_taps": 0},  # v = clip(K_c (K_pa u - i)): static
-        "pa2": {"in_taps": 1, "out_taps": 0},
-        "act1": {"horizon": 50, "in_taps": 60},  # a 34 ms coil: a short shows over 0.5 ms, not 0.1
-        "act2": {"horizon": 50, "in_taps": 60},
-    },
-    "hidden": 0,  # linear: tanh units fitted closed-loop proxies that broke under other faults
-    "clip_outputs": True,  # the amplifiers' rails
-    # Healthy models from the fault-free samples, admitting the other faults' samples they explain
-    # (3 robust sigmas): the rotor held on the upper bearing by a lost sensor tilted the coils'
-    # fit of all: 17x the error of a fault-free fit (act1's short then showed after 59 samples, now 29).
-    "fit_from": "fault-free",
-    "trim": 3.0,
-    "train_env": {"excitation": {"amplitude": 3e-5}},  # +-30 um reference steps: identifiable data
-    "level_on": "fault-free",
-    "detect": 4.0,
-    "explain_away": 3.0,  # other units' alarms from a sensor or amplifier fault's transient
-    "explain_unknown": True,  # and unexplained ones after another's (the rotor moved by a coil short)
-    "onset_signatures": True,  # a sensor bias shows only in its onset: the loop then hides it
-    "adapt_noise": 2000,  # samples (20 ms) before the warm-up's end: a noisier env than the training one
-    "episodes": 2,
-    "calib_episodes": 1,
-}
-# Over AMB_PARAMS for ``--collected``: one bank for the whole plant (the reference to every
-# output, a model per system state); 0.3 ms ahead (90.3% on 2 seeds, 85.3% at 0.1 ms).
-COLLECTED_PARAMS: dict[str, Any] = {"collected": True, "unit_taps": {}, "horizon": 30, "in_taps": 40}
+AMB_PARAMS: dict[str, Any] = BANK_AMB  # the bank's AMB settings (agents.presets)
+# Over AMB_PARAMS for ``--collected``: the whole-plant bank's settings.
+COLLECTED_PARAMS: dict[str, Any] = {k: v for k, v in BANK_AMB_COLLECTED.items() if BANK_AMB.get(k) != v}
 ND = None
 # Seed Tables 5.1-5.3: per fault (detection delay in steps or ND, diagnostic accuracy %, false positives).
 SEED: dict[str, dict[str, tuple[int | None, int, str]]] = {
@@ -82,17 +56,18 @@ SEED: dict[str, dict[str, tuple[int | None, int, str]]] = {
 }  # fmt: skip
 PRESETS = {"5.1": (80.0, 80.0), "5.2": (55.0, 80.0), "5.3": (55.0, 55.0)}  # (test SNR, training SNR)
 ONSETS = (5500, 8000)  # other onsets than the default 6000, for --robustness [samples]
-# Where the position transducer reads zero: DESIGN's centre (a sensor gain or a lost signal
-# leaves the centred rotor where it is), or the seed's d(k), the distance from the rest position.
+# Where the position transducer reads zero: the dissertation's d(k), the distance from the rest
+# position (the env's default), or the centre (a sensor gain or a lost signal then leaves the
+# centred rotor where it is).
 SENSOR_ORIGINS = {"centre": 0.0, "rest": AMBParams().clearance}  # params.sensor_zero [m]
 
 
-def env_kwargs(sensor_origin: str = "centre") -> dict[str, Any]:
+def env_kwargs(sensor_origin: str = "rest") -> dict[str, Any]:
     """The tables' env settings (``ENV_KWARGS``) with the position sensor's origin."""
     if sensor_origin not in SENSOR_ORIGINS:
         raise ValueError(f"sensor_origin must be one of {sorted(SENSOR_ORIGINS)}, got {sensor_origin!r}")
     zero = SENSOR_ORIGINS[sensor_origin]
-    return {**ENV_KWARGS, **({"params": {"sensor_zero": zero}} if zero else {})}
+    return {**ENV_KWARGS, **({} if zero == AMBParams().sensor_zero else {"params": {"sensor_zero": zero}})}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -107,8 +82,8 @@ def sensor_origin_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--sensor-origin",
         choices=sorted(SENSOR_ORIGINS),
-        default="centre",
-        help="the position sensor's zero: the centre (DESIGN; default) or the rest position (the seed's d(k))",
+        default="rest",
+        help="the position sensor's zero: the rest position (the dissertation's d(k); default) or the centre",
     )
 
 
@@ -124,10 +99,10 @@ class TableRun:
     records: list[list[EpisodeRecord]]
     rows: list[dict[str, Any]]
     seeds: list[int]
-    sensor_origin: str = "centre"
+    sensor_origin: str = "rest"
 
 
-def train_bank(table: str, params: dict[str, Any] | None = None, sensor_origin: str = "centre") -> Trained:
+def train_bank(table: str, params: dict[str, Any] | None = None, sensor_origin: str = "rest") -> Trained:
     """The bank for ``table``: its training SNR, ``AMB_PARAMS`` (with ``params`` over them)."""
     if table not in PRESETS:
         raise ValueError(f"table must be one of {sorted(PRESETS)}, got {table!r}")
@@ -140,7 +115,7 @@ def run_table(
     seeds: list[int],
     params: dict[str, Any] | None = None,
     quiet: bool = False,
-    sensor_origin: str = "centre",
+    sensor_origin: str = "rest",
 ) -> TableRun:
     """Train the bank at the table's training SNR and run every fault (and fault-free) per seed."""
     from rich.console import Console

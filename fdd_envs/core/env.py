@@ -114,7 +114,10 @@ class FaultEnv(PlantEnvSetup, gym.Env[np.ndarray, np.ndarray]):
         faults = check_reset_options(options).get("faults")
         modes, in_effect = self._sim.start([self.np_random], [faults])
         self._running = True
-        return self._sim.observation()[0], self._info(modes[0], in_effect[0])
+        info = self._info(modes[0], in_effect[0])
+        if self._sim.units is not None:
+            info["params"] = dict(self._sim.unit_params[0])  # this episode's unit of the plant
+        return self._sim.observation()[0], info
 
     def step(self, action: Any):
         if not self._running:

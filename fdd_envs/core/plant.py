@@ -8,10 +8,12 @@ code and agree sample for sample.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import numpy as np
 
+from fdd_envs.core.config import check_float
 from fdd_envs.core.faults import RANDOM_FAULTS_DEFAULTS
 from fdd_envs.core.rng import NormalStreams
 from fdd_envs.core.schema import Component, Signal
@@ -27,6 +29,10 @@ BASE_CONFIG: dict[str, Any] = {
     "fault_onset": 400,  # samples: onset of a FaultSpec that gives none
     "fault_duration": 400,  # samples: duration of a FaultSpec that gives none
     "random_faults": RANDOM_FAULTS_DEFAULTS,  # how scenarios are drawn when none is given
+    # Unit-to-unit variation of the physical parameters: each episode draws each of the plant's
+    # ``spread_params`` uniformly within nominal x (1 +- spread). A number for all of them, or
+    # {name: spread}; 0 = every episode the nominal plant.
+    "params_spread": 0.0,
     "reward": {
         "false_alarm": 0.0,  # penalty per (sample, component) labelled faulty while healthy
         "missed": 0.0,  # penalty per (sample, component) labelled healthy while faulty
@@ -48,6 +54,10 @@ class Plant(ABC):
     #: True: ``simulate`` gets the copies' :class:`~fdd_envs.core.rng.NormalStreams` as
     #: ``noise`` and draws each signal's noise itself (in a compiled loop), advancing them.
     draws_noise: ClassVar[bool] = False
+    #: The ``params`` fields that differ between real units of the plant (manufacturing
+    #: tolerance, wear), which ``params_spread`` varies; tuples vary element by element.
+    #: Design choices (controller gains, sample time) stay nominal.
+    spread_params: ClassVar[tuple[str, ...]] = ()
 
     @classmethod
     @abstractmethod
@@ -102,3 +112,39 @@ class Plant(ABC):
             float32 one may go out as the observation without a copy), and
             ``failed`` ``(batch,)``: the plant has failed (the episode terminates).
         """
+
+
+def check_params_spread(value: Any, plant_cls: type[Plant]) -> dict[str, float]:
+    """``params_spread`` as ``{name: spread}`` over the plant's ``spread_params`` (zeros left out).
+
+    Raises:
+        ValueError: a spread outside [0, 0.5], a name the plant does not vary, or a spread
+            asked of a plant that declares no parameters to vary.
+    """
+    names = plant_cls.spread_params
+    if isinstance(value, Mapping):
+        unknown = set(value) - set(names)
+        if unknown:
+            raise ValueError(
+                f"params_spread names {sorted(unknown)}, which {plant_cls.name} does not vary; "
+                f"allowed: {', '.join(names) or 'none'}"
+            )
+        spreads = {n: check_float(f"params_spread[{n!r}]", value[n], 0.0, 0.5) for n in names if n in value}
+    else:
+        spread = check_float("params_spread", value, 0.0, 0.5)
+        spreads = dict.fromkeys(names, spread)
+        if spread > 0 and not names:
+            raise ValueError(f"params_spread: {plant_cls.name} declares no parameters that vary between units")
+    return {n: s for n, s in spreads.items() if s > 0}
+
+
+def draw_params(nominal: Mapping[str, Any], spread: Mapping[str, float], rng: np.random.Generator) -> dict[str, Any]:
+    """One unit of the plant: each ``spread`` parameter uniform in nominal x (1 +- spread)."""
+    drawn = dict(nominal)
+    for name, tol in spread.items():
+        value = nominal[name]
+        if isinstance(value, (tuple, list)):
+            drawn[name] = tuple(float(v) * (1.0 + tol * rng.uniform(-1.0, 1.0)) for v in value)
+        else:
+            drawn[name] = float(value) * (1.0 + tol * rng.uniform(-1.0, 1.0))
+    return drawn

@@ -22,7 +22,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 from fdd_envs.core.config import check_float, check_int, merge_config
 from fdd_envs.core.faults import FaultSpec, FaultTable, check_random_faults, draw_scenario, resolve_scenario
 from fdd_envs.core.noise import NoiseBank, signal_sigmas
-from fdd_envs.core.plant import Plant
+from fdd_envs.core.plant import Plant, check_params_spread, draw_params
 from fdd_envs.core.reward import healthy_reward, held_reward
 from fdd_envs.core.rng import NormalStreams
 from fdd_envs.core.schema import PlantSchema
@@ -58,6 +58,7 @@ def build(plant_cls: type[Plant], overrides: Mapping[str, Any], where: str) -> t
     for key, value in config["reward"].items():
         config["reward"][key] = check_float(f"reward.{key}", value, 0.0)
     plant = plant_cls.from_config(config)
+    config["params_spread"] = check_params_spread(config["params_spread"], plant_cls)
     schema = PlantSchema(
         name=plant.name,
         components=plant.components,
@@ -100,6 +101,9 @@ class Simulation:
             else NoiseBank(batch, S, schema.decision_interval)
         )
         self.table = FaultTable.build(self.scenarios, schema)
+        # With a parameter spread every copy is its own unit of the plant, drawn at each restart.
+        self.units: list[Plant] | None = [plant] * batch if config["params_spread"] else None
+        self.unit_params: list[dict[str, Any]] = [config.get("params", {})] * batch
 
     def resolve(self, faults: Any) -> Scenario:
         return resolve_scenario(faults, self.schema, self.config["fault_onset"], self.config["fault_duration"])
@@ -136,12 +140,26 @@ class Simulation:
                     self.exo = np.zeros((1 if shared else self.batch, *exo.shape))
                 self.exo[0 if shared else i] = exo
             noise_seeds.append(int(seeds[2]))
+            if self.units is not None:
+                self._draw_unit(int(i), int(seeds[1]))
         self.noise.restart(idx, noise_seeds)
         self.table = self.table.with_rows(idx, [self.scenarios[i] for i in idx], self.schema)
         self.t[idx] = 0
-        self.state[idx] = self.plant.initial_state(len(idx))
+        if self.units is None:
+            self.state[idx] = self.plant.initial_state(len(idx))
+        else:
+            for i in idx:
+                self.state[i] = self.units[i].initial_state(1)[0]
         self.failed[idx] = False
         self.last_modes[idx] = 0
+
+    def _draw_unit(self, i: int, exo_seed: int) -> None:
+        """Copy ``i``'s unit of the plant, from a child of its exogenous seed: the same seed
+        gives the same unit whatever the scenario (a faulty run keeps its fault-free twin)."""
+        rng = np.random.default_rng(np.random.SeedSequence(exo_seed, spawn_key=(1,)))
+        params = draw_params(self.config["params"], self.config["params_spread"], rng)
+        self.unit_params[i] = params
+        self.units[i] = type(self.plant).from_config({**self.config, "params": params})
 
     def start(self, rngs: Sequence[np.random.Generator], faults: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`restart` every copy and simulate its first window.
@@ -249,7 +267,12 @@ class Simulation:
         # (fresh, untouched) zero pages unread; reading them cost 2 ms a step at 1024 copies.
         sick = in_effect.any(axis=1) if self.batch > 1 else None  # one copy: cheaper in the plant
         self._dirty = np.flatnonzero(sick) if sick is not None else _ONE
-        self.state, measured, failed = self.plant.simulate(self.state, self._exogenous(t0), modes, values, noise, sick)
+        if self.units is None:
+            self.state, measured, failed = self.plant.simulate(
+                self.state, self._exogenous(t0), modes, values, noise, sick
+            )
+        else:
+            self.state, measured, failed = self._simulate_units(self._exogenous(t0), modes, values, noise, sick)
         self.failed |= failed
         self.t = t0 + K
         if sick is None:  # the single env: no reductions
@@ -265,6 +288,21 @@ class Simulation:
                 self.buffer[:, : W - K] = self.buffer[:, K:]
             self.buffer[:, W - K :] = measured
         return modes, in_effect
+
+    def _simulate_units(self, exo, modes, values, noise, sick):
+        """Each copy through its own unit of the plant (a parameter spread), one at a time."""
+        parts = []
+        for i, unit in enumerate(self.units):
+            rows = slice(i, i + 1)
+            # A slice of the streams is a view: the unit's draws advance the copy's counters.
+            own = NormalStreams(noise.counters[rows], noise.sigma) if isinstance(noise, NormalStreams) else noise[rows]
+            parts.append(
+                unit.simulate(
+                    self.state[rows], exo[rows], modes[rows], values[rows], own, None if sick is None else sick[rows]
+                )
+            )
+        state, measured, failed = (np.concatenate(a) for a in zip(*parts, strict=True))
+        return state, measured, failed
 
     def _exogenous(self, t0: np.ndarray) -> np.ndarray:
         """Every copy's exogenous inputs over the K samples from its ``t0``."""

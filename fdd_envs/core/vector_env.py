@@ -62,7 +62,10 @@ class FaultVectorEnv(PlantEnvSetup, VectorEnv):
         faults = self._per_copy_faults(check_reset_options(options).get("faults"))
         modes, in_effect = self._sim.start(self._rngs, faults)
         self._done[:] = False
-        return self._sim.observation(), self._infos(modes, in_effect)
+        infos = self._infos(modes, in_effect)
+        if self._sim.units is not None:
+            infos["params"] = np.array([dict(p) for p in self._sim.unit_params], dtype=object)
+        return self._sim.observation(), infos
 
     def step(self, actions: Any):
         if not self._rngs:

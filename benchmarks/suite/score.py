@@ -1,0 +1,292 @@
+"""The suite's score card: per fault mode and overall, from every episode's scores.
+
+Definitions (on top of :mod:`benchmarks.metrics`, per episode and faulty component):
+
+- detection rate: the share of episodes in which the component was labelled faulty (any
+  label but healthy) at some sample of its fault window; isolation rate: labelled with the
+  true mode at some sample of it; diagnostic accuracy: the mean over episodes of the share of
+  the window labelled with the true mode, in %. *After the ramp*: an incipient fault scored
+  only from the end of its rise (the other profiles as they are).
+- delays count the misses: the share of episodes detected within ``h`` samples of the onset
+  (a miss is never within), and the Kaplan-Meier median of the detection delay with a miss
+  censored at the length of its fault window (``None``: more than half missed).
+- delay / oracle bound: the detection run length (``delay + 1``) over the oracle's
+  (:func:`benchmarks.oracle.transient_run_length`) at the diagnoser's own false-alarm rate in
+  the fault-free episodes (no false alarm seen: at an ARL0 of the samples watched, so the
+  ratio is an upper bound, ``oracle_gamma_exact`` false); a miss is an infinite ratio, a fault
+  the oracle itself cannot detect in its window is left out.
+- false-positive episodes: episodes in which a component without a fault is labelled faulty
+  after the warm-up, with an exact (Clopper-Pearson) 95% interval; the false-alarm rate as in
+  :func:`benchmarks.metrics.false_alarm_rate` (per healthy component-sample before any fault).
+- confusion: per component, samples after the warm-up by (true mode, label).
+
+The score card file (``scorecard.json``, format :data:`FORMAT`; rates are shares in [0, 1],
+accuracies in %, delays in samples, ``null`` where there is nothing to measure)::
+
+    format, started, complete (every episode of every agent played), versions {package: version}
+    suite: name, version, env, env_kwargs, snr_db (nominal), scale,
+           episodes {single, double, fault_free, healthy_variation}, distribution (the suite file's data)
+    agents: {name: card}, each card:
+        params, train_seconds, train_error, episodes_played, episodes_failed, errors [first five],
+        diagnose_seconds_per_episode {median, max},
+        overall and modes {"component.mode": ...}, each: episodes, detection_rate, isolation_rate,
+            diagnostic_accuracy, accuracy_after_ramp, detected_within {h: share}, delay_km_median,
+            detected_within_curve {h: [...], share: [...]}, oracle_ratio_median, oracle_episodes,
+            false_positive_episodes (share of these fault runs with another component flagged);
+            overall also worst_mode (its rates and accuracies are means over the modes),
+        double: episodes, both_detected_rate, both_isolated_rate, diagnostic_accuracy, false_positive_episodes,
+        false_positives {fault_free, healthy_variation}: episodes, count, rate, ci95 [low, high],
+        false_alarm_rate {fault_free, healthy_variation}, oracle_gamma, oracle_gamma_exact,
+        by_size, by_onset_phase, by_profile: [{key, episodes, detection_rate, isolation_rate,
+            diagnostic_accuracy, accuracy_after_ramp, delay_km_median}] (size keys: the sign of the
+            magnitude against neutral and the quartile of its interval, "+1" the smallest above),
+        confusion {component: {truth [modes], labels [labels], counts [[...]]}}
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import numpy as np
+from scipy.stats import CensoredData, binomtest, ecdf
+
+from benchmarks.metrics import ComponentScore, false_alarm_rate
+from benchmarks.oracle import transient_run_length
+from benchmarks.suite.episodes import Episode
+from benchmarks.suite.spec import Suite
+from fdd_envs import FaultSpec, PlantSchema
+
+FORMAT = "fdd-bench-scorecard/1"
+SIZE_BINS = 4  # quartiles of each mode's interval, from the end nearest no fault
+
+
+def episode_detail(truth: np.ndarray, labels: np.ndarray, scenario: Sequence[FaultSpec], schema: PlantSchema) -> dict:
+    """What the score card needs of an episode beside its scores (computed where it was played).
+
+    ``truth`` and ``labels`` are ``(length, C)``. Returns ``confusion`` (per component, samples
+    after the warm-up by true mode and label), ``span`` (per component, samples from its first
+    to its last faulty one, inclusive; ``None`` if healthy) and ``after_ramp`` (accuracy % of an
+    incipient fault from the end of its rise, ``None`` otherwise or if no sample is left).
+    """
+    truth, labels = np.asarray(truth), np.asarray(labels)
+    warmup = min(schema.warmup, len(truth))
+    confusion, span, after_ramp = [], [], []
+    for c, component in enumerate(schema.components):
+        n_modes, n_labels = len(component.modes), len(component.labels)
+        pairs = truth[warmup:, c] * n_labels + labels[warmup:, c]
+        confusion.append(np.bincount(pairs, minlength=n_modes * n_labels).reshape(n_modes, n_labels).tolist())
+        window = np.flatnonzero(truth[:, c])
+        span.append(int(window[-1] - window[0] + 1) if len(window) else None)
+        spec = next((s for s in scenario if s.component == component.name), None)
+        ramp = None
+        if spec is not None and spec.profile == "incipient" and len(window):
+            late = window[window >= spec.onset + spec.rise]
+            if len(late):
+                ramp = 100.0 * float((labels[late, c] == truth[late, c]).mean())
+        after_ramp.append(ramp)
+    return {"confusion": confusion, "span": span, "after_ramp": after_ramp}
+
+
+def proportion(k: int, n: int) -> dict[str, Any]:
+    """``k`` of ``n`` with its exact 95% interval."""
+    if n == 0:
+        return {"episodes": 0, "count": 0, "rate": None, "ci95": None}
+    ci = binomtest(k, n).proportion_ci(0.95, method="exact")
+    return {"episodes": n, "count": k, "rate": k / n, "ci95": [float(ci.low), float(ci.high)]}
+
+
+def km_median(delays: Sequence[int | None], spans: Sequence[int]) -> float | None:
+    """Kaplan-Meier median detection delay, a miss censored at its window's length."""
+    events = [d for d in delays if d is not None]
+    censored = [s for d, s in zip(delays, spans, strict=True) if d is None]
+    if not events:
+        return None
+    sf = ecdf(CensoredData(uncensored=events, right=censored)).sf
+    below = np.flatnonzero(sf.probabilities <= 0.5)
+    return float(sf.quantiles[below[0]]) if len(below) else None
+
+
+class Run:
+    """One played episode of the suite, as the score card reads it."""
+
+    def __init__(self, episode: Episode, result: dict[str, Any], schema: PlantSchema):
+        self.episode, self.result = episode, result
+        self.scores = [ComponentScore(**s) for s in result["scores"]]
+        self.detail = result["detail"]
+        names = schema.component_names
+        self.faulty = [names.index(f.component) for f in episode.faults]
+
+    def faulty_score(self, j: int = 0) -> ComponentScore:
+        return self.scores[self.faulty[j]]
+
+    @property
+    def false_positive(self) -> bool:
+        return any(s.false_positive for s in self.scores)
+
+
+def gamma_of(fault_free: Sequence[Run]) -> tuple[float, bool]:
+    """The ARL0 the oracle is held to: 1 / the false-alarm rate, or (none seen) the samples watched."""
+    scores = [s for r in fault_free for s in r.scores]
+    rate = false_alarm_rate(scores)
+    if rate:
+        return max(1.0 / rate, 1.0 + 1e-9), True
+    return max(float(sum(s.healthy_samples for s in scores)), 2.0), False
+
+
+def _mean(values: Iterable[float | None]) -> float | None:
+    kept = [v for v in values if v is not None]
+    return float(np.mean(kept)) if kept else None
+
+
+def fault_stats(runs: Sequence[Run], horizons: Sequence[int], oracle: dict[int, np.ndarray], gamma: float) -> dict:
+    """Detection, isolation, accuracy, delays and the oracle ratio over single-fault runs."""
+    if not runs:
+        return {"episodes": 0}
+    scores = [r.faulty_score() for r in runs]
+    delays = [s.detection_delay for s in scores]
+    spans = [r.detail["span"][r.faulty[0]] for r in runs]
+    ramp = [
+        r.detail["after_ramp"][r.faulty[0]] if r.episode.faults[0].profile == "incipient" else s.accuracy
+        for r, s in zip(runs, scores, strict=True)
+    ]
+    ratios = []
+    for r, d, s in zip(runs, delays, spans, strict=True):
+        info = oracle.get(r.episode.index)
+        if info is None:
+            continue
+        bound = transient_run_length(info[:s], gamma)
+        if bound is not None:
+            ratios.append(math.inf if d is None else (d + 1) / bound)
+    median_ratio = float(np.median(ratios)) if ratios else None
+    curve = np.unique(np.geomspace(1, max(max(spans, default=1), 2), 25).astype(int))
+    return {
+        "episodes": len(runs),
+        "detection_rate": float(np.mean([d is not None for d in delays])),
+        "isolation_rate": float(np.mean([s.isolation_delay is not None for s in scores])),
+        "diagnostic_accuracy": float(np.mean([s.accuracy for s in scores])),
+        "accuracy_after_ramp": _mean(ramp),
+        "detected_within": {str(h): float(np.mean([d is not None and d <= h for d in delays])) for h in horizons},
+        "delay_km_median": km_median(delays, spans),
+        "detected_within_curve": {
+            "h": curve.tolist(),
+            "share": [float(np.mean([d is not None and d <= h for d in delays])) for h in curve],
+        },
+        "oracle_ratio_median": None if median_ratio is None or math.isinf(median_ratio) else median_ratio,
+        "oracle_episodes": len(ratios),
+        "false_positive_episodes": float(np.mean([r.false_positive for r in runs])),
+    }
+
+
+def _sign(spec: FaultSpec, schema: PlantSchema) -> str:
+    neutral = schema.component(spec.component).fault(spec.mode).neutral
+    return "+" if spec.magnitude is None or spec.magnitude >= neutral else "-"
+
+
+def _breakdown(runs: Sequence[Run], key, horizons, oracle, gamma) -> list[dict[str, Any]]:
+    groups: dict[Any, list[Run]] = defaultdict(list)
+    for r in runs:
+        k = key(r)
+        if k is not None:
+            groups[k].append(r)
+    rows = []
+    for k in sorted(groups, key=str):
+        stats = fault_stats(groups[k], horizons, oracle, gamma)
+        kept = (
+            "episodes",
+            "detection_rate",
+            "isolation_rate",
+            "diagnostic_accuracy",
+            "accuracy_after_ramp",
+            "delay_km_median",
+        )
+        rows.append({"key": k, **{n: stats[n] for n in kept}})
+    return rows
+
+
+def agent_card(
+    suite: Suite,
+    schema: PlantSchema,
+    episodes: Sequence[Episode],
+    results: dict[int, dict[str, Any]],
+    oracle: dict[int, np.ndarray],
+) -> dict[str, Any]:
+    """The score card of one diagnoser: ``results`` by episode index (missing or failed: not played)."""
+    played = [Run(e, results[e.index], schema) for e in episodes if results.get(e.index, {}).get("status") == "done"]
+    by_group: dict[str, list[Run]] = defaultdict(list)
+    for r in played:
+        by_group[r.episode.group].append(r)
+    gamma, exact = gamma_of(by_group["fault_free"])
+    H = suite.delay_horizons
+    single = by_group["single"]
+    modes = {}
+    for component, mode in schema.system_states[1:]:
+        runs = [r for r in single if (r.episode.faults[0].component, r.episode.faults[0].mode) == (component, mode)]
+        modes[f"{component}.{mode}"] = fault_stats(runs, H, oracle, gamma)
+    measured = [m for m in modes.values() if m["episodes"]]
+    overall = fault_stats(single, H, oracle, gamma)
+    if measured:  # every mode counts once, whatever episodes failed
+        for key in ("detection_rate", "isolation_rate", "diagnostic_accuracy", "accuracy_after_ramp"):
+            overall[key] = _mean(m[key] for m in measured)
+        overall["worst_mode"] = min(
+            ((k, m["diagnostic_accuracy"]) for k, m in modes.items() if m["episodes"]), key=lambda x: x[1]
+        )[0]
+    double = by_group["double"]
+    both = [[r.scores[c] for c in r.faulty] for r in double]
+    K = schema.decision_interval
+    timed = suite.timing is not None
+    card = {
+        "diagnose_seconds_per_episode": _spread([r.result.get("diagnose_seconds") for r in played]),
+        "episodes_played": len(played),
+        "episodes_failed": len(episodes) - len(played),
+        "errors": sorted({r.get("error", "") for r in results.values() if r.get("status") != "done"})[:5],
+        "overall": overall,
+        "modes": modes,
+        "double": {
+            "episodes": len(double),
+            "both_detected_rate": _mean(float(all(s.detection_delay is not None for s in b)) for b in both),
+            "both_isolated_rate": _mean(float(all(s.isolation_delay is not None for s in b)) for b in both),
+            "diagnostic_accuracy": _mean(float(np.mean([s.accuracy for s in b])) for b in both),
+            "false_positive_episodes": _mean(float(r.false_positive) for r in double),
+        },
+        "false_positives": {
+            group: proportion(sum(r.false_positive for r in by_group[group]), len(by_group[group]))
+            for group in ("fault_free", "healthy_variation")
+        },
+        "false_alarm_rate": {
+            group: false_alarm_rate([s for r in by_group[group] for s in r.scores])
+            for group in ("fault_free", "healthy_variation")
+        },
+        "oracle_gamma": gamma,
+        "oracle_gamma_exact": exact,
+        "by_size": _breakdown(
+            single,
+            lambda r: None if math.isnan(r.episode.sizes[0]) else f"{_sign(r.episode.faults[0], schema)}{min(int(r.episode.sizes[0] * SIZE_BINS), SIZE_BINS - 1) + 1}",
+            H, oracle, gamma,
+        ),
+        "by_onset_phase": _breakdown(single, lambda r: r.episode.faults[0].onset % K if timed else None, H, oracle, gamma),
+        "by_profile": _breakdown(single, lambda r: r.episode.faults[0].profile if timed else None, H, oracle, gamma),
+        "confusion": _confusion(played, schema),
+    }  # fmt: skip
+    return card
+
+
+def _spread(values: Iterable[float | None]) -> dict[str, float] | None:
+    kept = [v for v in values if v is not None]
+    return {"median": float(np.median(kept)), "max": float(np.max(kept))} if kept else None
+
+
+def _confusion(runs: Sequence[Run], schema: PlantSchema) -> dict[str, Any]:
+    out = {}
+    for c, component in enumerate(schema.components):
+        total = np.zeros((len(component.modes), len(component.labels)), np.int64)
+        for r in runs:
+            total += np.asarray(r.detail["confusion"][c], np.int64)
+        out[component.name] = {
+            "truth": list(component.modes),
+            "labels": list(component.labels),
+            "counts": total.tolist(),
+        }
+    return out
