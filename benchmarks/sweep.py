@@ -108,8 +108,10 @@ def eval_seeds(root_seed: int, n: int) -> list[int]:
     return list(dict.fromkeys(int(w) % TRAIN_SEED_BASE for w in words))[:n]
 
 
-def _accepted(agent: str) -> set[str]:
-    """Named constructor arguments of a diagnoser (not ``**kwargs``)."""
+def accepted_params(agent: str) -> set[str]:
+    """Named constructor arguments of a diagnoser (not ``**kwargs``; none for a saved ``sb3:DIR``)."""
+    if agent.startswith("sb3:"):
+        return set()
     params = inspect.signature(diagnoser_class(agent).__init__).parameters.values()
     return {p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY) and p.name != "self"}
 
@@ -118,7 +120,7 @@ def variants(settings: Settings) -> list[tuple[str, str, dict[str, Any]]]:
     """``(label, agent, params)`` per agent variant: each agent takes the params it accepts."""
     out, used = [], set()
     for agent in settings.agents:
-        takes = _accepted(agent)
+        takes = accepted_params(agent)
         fixed = {k: v for k, v in settings.agent_params.items() if k in takes}
         grid = {k: v for k, v in settings.agent_grid.items() if k in takes}
         used |= set(fixed) | set(grid)

@@ -439,6 +439,7 @@ def _toml(data) -> str:
         (["--env", "CartPole-v1"], "no built-in suite for env 'CartPole-v1'"),
         (["--suite", "/nonexistent.toml"], "cannot read suite file"),
         (["--agent", "cusum", "cusum"], "an agent is listed twice"),
+        (["--agent-param", "nope=1"], "agent parameters ['nope'] are taken by none of the agents ['cusum']"),
     ],
 )
 def test_suite_cli_bad_arguments(args, message, capsys, tmp_path):

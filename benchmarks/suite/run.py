@@ -23,7 +23,7 @@ from benchmarks.store import SweepStore
 from benchmarks.suite.episodes import Episode, counts, draw_episodes
 from benchmarks.suite.score import FORMAT, agent_card
 from benchmarks.suite.spec import Suite, check_suite, parse_suite, read_suite
-from benchmarks.sweep import Task, TrainJob
+from benchmarks.sweep import Task, TrainJob, accepted_params
 from fdd_envs import PlantSchema, schema_of
 
 
@@ -35,7 +35,9 @@ class SuiteSettings:
     agents: tuple[str, ...]
     scale: float = 1.0
     snr_db: float | None = None  # the nominal SNR; None: the env's default
-    agent_params: dict[str, Any] = field(default_factory=dict)  # over each agent's preset, to every agent
+    agent_params: dict[str, Any] = field(
+        default_factory=dict
+    )  # over each agent's preset, to each agent that takes them
     budget: int | None = None  # training episodes; None: the diagnoser's default
     oracle: bool = True
 
@@ -72,8 +74,13 @@ def plan(settings: SuiteSettings) -> Plan:
     suite = check_suite(suite, schema)
     episodes = draw_episodes(suite, schema, snr_db, settings.scale)
     jobs, keys, tasks = {}, {}, []
+    takes = {agent: accepted_params(agent) for agent in settings.agents}
+    unused = set(settings.agent_params) - set().union(*takes.values())
+    if unused:
+        raise ValueError(f"agent parameters {sorted(unused)} are taken by none of the agents {list(settings.agents)}")
     for agent in settings.agents:
-        params = preset(agent, schema.name) | settings.agent_params
+        given = {k: v for k, v in settings.agent_params.items() if k in takes[agent]}
+        params = preset(agent, schema.name) | given
         ident = [suite.env, agent, params, env_kwargs, settings.budget]
         key = hashlib.sha1(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
         jobs[key], keys[agent] = TrainJob(key, agent, params, suite.env, env_kwargs, settings.budget), key
