@@ -166,10 +166,13 @@ def test_episodes_span_what_the_plant_can_do(series_episodes):
 
 
 def test_suite_seeds_are_held_out_by_construction(series_episodes):
-    _, _, episodes = series_episodes
+    suite, s, episodes = series_episodes
     seeds = [e.seed for e in episodes]
     assert len(set(seeds)) == len(seeds) and min(seeds) >= HELD_OUT_SEED_BASE
     assert max(seeds) < HELD_OUT_SEED_BASE + (len(GROUP_BASE) << 24)
+    dev = draw_episodes(check_suite(suite, s), s, 60.0, validation=True)
+    assert TRAIN_SEED_BASE < min(e.seed for e in dev) and max(e.seed for e in dev) < HELD_OUT_SEED_BASE
+    assert [e.faults for e in dev] != [e.faults for e in episodes]  # other draws too
     assert max(eval_seeds(0, 1000)) < TRAIN_SEED_BASE < HELD_OUT_SEED_BASE  # sweeps; `run` uses 0..N-1
     env = EnvMaker(SERIES)()
     env.reset(seed=HELD_OUT_SEED_BASE - 1)
@@ -361,7 +364,17 @@ CARD = {"params", "train_seconds", "train_error", "episodes_played", "episodes_f
 def check_card_format(card, schema):
     """The layout documented in benchmarks.suite.score, key for key."""
     assert set(card) == {"format", "started", "complete", "versions", "suite", "agents"}
-    assert set(card["suite"]) == {"name", "version", "env", "env_kwargs", "snr_db", "scale", "episodes", "distribution"}
+    assert set(card["suite"]) == {
+        "name",
+        "version",
+        "env",
+        "env_kwargs",
+        "snr_db",
+        "scale",
+        "split",
+        "episodes",
+        "distribution",
+    }
     assert set(card["suite"]["episodes"]) == {"single", "double", "fault_free", "healthy_variation"}
     for agent in card["agents"].values():
         assert set(agent) == CARD

@@ -47,6 +47,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--backend", choices=BACKENDS, default="serial", help="where episodes run (default serial)")
     p.add_argument("--workers", type=int, default=None, metavar="N", help="processes / Ray CPUs (default: all cores)")
     p.add_argument("--ray-address", default=None, metavar="ADDR", help="existing Ray cluster")
+    p.add_argument(
+        "--validation",
+        action="store_true",
+        help="the development split: the same distribution at training-range seeds (tune here, report the suite)",
+    )
     p.add_argument("--show", action="store_true", help="print the suite's distribution and episode counts, run nothing")
 
 
@@ -76,9 +81,10 @@ def cmd_suite(args: argparse.Namespace) -> int:
         agent_params=key_values(args.agent_param, "--agent-param"),
         budget=args.budget,
         oracle=not args.no_oracle,
+        validation=args.validation,
     )
     p = plan(settings)
-    out = args.out or Path("results") / f"suite-{p.suite.name.lower()}"
+    out = args.out or Path("results") / f"suite-{p.suite.name.lower()}{'-validation' if args.validation else ''}"
     _check_folder(out)
     from benchmarks.suite.report import headline
 

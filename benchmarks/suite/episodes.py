@@ -23,6 +23,9 @@ from fdd_envs import FaultSpec, PlantSchema
 from fdd_envs.core.faults import PROFILES
 
 GROUP_BASE = {group: g << 24 for g, group in enumerate(GROUPS)}
+#: Seeds of the development split (``validation=True``): the suite's distribution at seeds of the
+#: training range, for tuning a diagnoser without ever seeing the held-out episodes.
+VALIDATION_SEED_BASE = HELD_OUT_SEED_BASE >> 1
 
 
 @dataclass(frozen=True)
@@ -48,17 +51,22 @@ def counts(suite: Suite, scale: float) -> dict[str, int]:
     return {g: 0 if n == 0 else max(1, round(n * scale)) for g, n in suite.episodes.items()}
 
 
-def draw_episodes(suite: Suite, schema: PlantSchema, snr_db: Any, scale: float = 1.0) -> list[Episode]:
-    """Every episode of ``suite`` (checked against ``schema``) at ``scale``; ``snr_db`` is the nominal SNR."""
+def draw_episodes(
+    suite: Suite, schema: PlantSchema, snr_db: Any, scale: float = 1.0, validation: bool = False
+) -> list[Episode]:
+    """Every episode of ``suite`` (checked against ``schema``) at ``scale``; ``snr_db`` is the
+    nominal SNR. ``validation``: the development split instead, other draws at other seeds
+    (from :data:`VALIDATION_SEED_BASE`), so that tuning never meets the held-out episodes."""
     n = counts(suite, scale)
     faults = schema.system_states[1:]
     ks = {"single": range(n["single"] * len(faults)), **{g: range(n[g]) for g in GROUPS[1:]}}
-    return [_episode(suite, schema, snr_db, group, k) for group in GROUPS for k in ks[group]]
+    return [_episode(suite, schema, snr_db, group, k, validation) for group in GROUPS for k in ks[group]]
 
 
-def _episode(suite: Suite, schema: PlantSchema, snr_db: Any, group: str, k: int) -> Episode:
+def _episode(suite: Suite, schema: PlantSchema, snr_db: Any, group: str, k: int, validation: bool) -> Episode:
     index = GROUP_BASE[group] + k
-    rng = np.random.default_rng(np.random.SeedSequence(index, spawn_key=(zlib.crc32(suite.name.encode()),)))
+    key = (zlib.crc32(suite.name.encode()), 1) if validation else (zlib.crc32(suite.name.encode()),)
+    rng = np.random.default_rng(np.random.SeedSequence(index, spawn_key=key))
     draws: list[tuple[FaultSpec, float]] = []
     env_kwargs: dict[str, Any] = {}
     if group == "single":
@@ -79,7 +87,7 @@ def _episode(suite: Suite, schema: PlantSchema, snr_db: Any, group: str, k: int)
     return Episode(
         index=index,
         group=group,
-        seed=HELD_OUT_SEED_BASE + index,
+        seed=(VALIDATION_SEED_BASE if validation else HELD_OUT_SEED_BASE) + index,
         faults=tuple(f for f, _ in draws),
         env_kwargs=env_kwargs,
         sizes=tuple(q for _, q in draws),

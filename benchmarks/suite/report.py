@@ -35,7 +35,8 @@ def headline(cards: dict[str, Any]) -> str:
     s = cards["suite"]
     sizes = ", ".join(f"{n} {GROUP_WORDS[g]}" for g, n in s["episodes"].items() if n)
     snr = "" if s["snr_db"] is None else f", SNR {s['snr_db']} dB"
-    return f"suite {s['name']} v{s['version']} on {s['env']}{snr}, scale {s['scale']:g}: {sizes} episodes"
+    split = " (VALIDATION split)" if s.get("split") == "validation" else ""
+    return f"suite {s['name']} v{s['version']}{split} on {s['env']}{snr}, scale {s['scale']:g}: {sizes} episodes"
 
 
 def summary_rows(cards: dict[str, Any]) -> tuple[list[str], list[list[str]]]:

@@ -40,6 +40,7 @@ class SuiteSettings:
     )  # over each agent's preset, to each agent that takes them
     budget: int | None = None  # training episodes; None: the diagnoser's default
     oracle: bool = True
+    validation: bool = False  # the development split (training-range seeds), not the held-out episodes
 
     def to_dict(self) -> dict[str, Any]:
         return {"kind": "suite", **json.loads(json.dumps(asdict(self)))}
@@ -72,7 +73,7 @@ def plan(settings: SuiteSettings) -> Plan:
     snr_db = getattr(probe.unwrapped, "config", {}).get("snr_db")
     probe.close()
     suite = check_suite(suite, schema)
-    episodes = draw_episodes(suite, schema, snr_db, settings.scale)
+    episodes = draw_episodes(suite, schema, snr_db, settings.scale, settings.validation)
     jobs, keys, tasks = {}, {}, []
     takes = {agent: accepted_params(agent) for agent in settings.agents}
     unused = set(settings.agent_params) - set().union(*takes.values())
@@ -145,6 +146,7 @@ def score_cards(folder: Any) -> dict[str, Any]:
             "env_kwargs": p.env_kwargs,
             "snr_db": p.snr_db,
             "scale": settings.scale,
+            "split": "validation" if settings.validation else "held-out",
             "episodes": counts(p.suite, settings.scale)
             | {"single": len([e for e in p.episodes if e.group == "single"])},
             "distribution": settings.suite,

@@ -24,7 +24,7 @@ The score card file (``scorecard.json``, format :data:`FORMAT`; rates are shares
 accuracies in %, delays in samples, ``null`` where there is nothing to measure)::
 
     format, started, complete (every episode of every agent played), versions {package: version}
-    suite: name, version, env, env_kwargs, snr_db (nominal), scale,
+    suite: name, version, env, env_kwargs, snr_db (nominal), scale, split ("held-out" or "validation"),
            episodes {single, double, fault_free, healthy_variation}, distribution (the suite file's data)
     agents: {name: card}, each card:
         params, train_seconds, train_error, episodes_played, episodes_failed, errors [first five],
