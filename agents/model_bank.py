@@ -39,6 +39,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from agents import bank_bands
+from agents.bank_bands import BandCalibration, BandFilter, BandSettings
 from agents.bank_decision import FUZZY_INPUTS, FUZZY_OUTPUT, FUZZY_RULES, BankDecisions
 from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker
 from agents.fuzzy import Mamdani
@@ -58,11 +60,16 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         collected: one bank for the whole plant (system states) instead of one per component.
         horizon: samples ahead each model predicts (its newest output tap is ``horizon`` old).
         in_taps: input taps ``0 .. in_taps - 1``.
-        out_taps: output taps ``horizon .. horizon + out_taps - 1``.
+        out_taps: output taps ``horizon .. horizon + out_taps - 1``. The default, none, makes each
+            model an output-error model (its prediction from the inputs alone): a fault's effect
+            on it is then the same from the onset on, a bias a constant and a gain a share of
+            the output, which a fitted size scales (with the unit's own older outputs as taps, the
+            prediction takes up part of a persistent fault after ``horizon`` samples).
         unit_taps: per unit name, overrides of ``horizon``, ``in_taps``, ``out_taps`` (the
             seed's step 3: a static network where the data show no time dependence, a
             time-delay one where they do; e.g. ``{"pa1": {"in_taps": 1, "out_taps": 0}}``).
-        hidden: tanh units per network (beside the linear part).
+        hidden: tanh units per network (beside the linear part; 0, the default: linear models,
+            whose signatures scale exactly with the fault's size).
         epochs: full-batch Adam steps after the least-squares start.
         episodes: training episodes per system state (each with the state throughout).
         calib_episodes: calibration episodes per system state.
@@ -121,6 +128,24 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         level_on: a healthy model's level from every sample its unit is healthy (``"healthy"``,
             the other units' faults included) or from fault-free runs only (``"fault-free"``:
             more sensitive where other units' faults drive the plant far from normal).
+        decision: ``"band"`` (:mod:`agents.bank_bands`: a fault is what a fault model explains at
+            a size no healthy unit of the plant reaches, per sample) or ``"fuzzy"`` (the
+            dissertation's: residual energies over their levels into a Mamdani classifier, with
+            the sequential rules of :mod:`agents.bank_decision`; the settings above from
+            ``window`` to ``level_on`` are its).
+        active_window: (band) samples of the short energy window that marks active samples.
+        size_memory: (band) samples over which each fault's size is fitted.
+        active_margin: (band) over the fault-free runs' largest short-window energy: active.
+        size_z: (band) standard errors a size must lie beyond its healthy band.
+        band_spread: (band) the units of the plant the healthy bands are learnt from: fault-free
+            runs with ``params_spread`` this (0: the nominal plant only).
+        band_margin: (band) the healthy bands times this.
+        explained: (band) the share of the active residual energy a fault model may leave.
+        unknown_margin: (band) an active residual this many times over the healthy units'
+            largest that no model explains is ``unknown`` (a fault the bank does not know).
+        hold: (band) samples a fault label holds through samples that look healthy.
+        band_episodes: (band) fault-free calibration runs of the nominal plant, and as many of
+            the spread.
         seed: training seeds and network initialisation.
     """
 
@@ -131,10 +156,10 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         self,
         collected: bool | None = None,
         horizon: int = 5,
-        in_taps: int = 6,
-        out_taps: int = 3,
+        in_taps: int = 100,
+        out_taps: int = 0,
         unit_taps: dict[str, dict[str, int]] | None = None,
-        hidden: int = 10,
+        hidden: int = 0,
         epochs: int = 300,
         episodes: int = 4,
         calib_episodes: int = 2,
@@ -162,6 +187,17 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         unknown_below: float = 0.4,
         quantile: float = 0.999,
         level_on: str = "healthy",
+        decision: str = "band",
+        active_window: int = 3,
+        size_memory: int = 100,
+        active_margin: float = 1.3,
+        size_z: float = 2.0,
+        band_spread: float = 0.05,
+        band_margin: float = 1.2,
+        explained: float = 0.2,
+        unknown_margin: float = 3.0,
+        hold: int = 3,
+        band_episodes: int = 48,
         seed: int = 0,
     ):
         collected = self.collected_default if collected is None else bool(collected)
@@ -171,11 +207,27 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             episodes=episodes, calib_episodes=calib_episodes, max_rows=max_rows, train_snr_db=train_snr_db,
             train_env=dict(train_env or {}), trim=trim, clip_outputs=bool(clip_outputs), fit_from=fit_from,
             wavelet=wavelet, wavelet_length=wavelet_length, wavelet_level=wavelet_level, window=window, memory=memory, adapt=adapt,
-            a_min=a_min, a_max=a_max, prior=prior, detect=detect, margin=margin, explain_away=explain_away, explain_unknown=bool(explain_unknown), onset_signatures=bool(onset_signatures), adapt_noise=adapt_noise, unknown_below=unknown_below, quantile=quantile, level_on=level_on, seed=seed,
+            a_min=a_min, a_max=a_max, prior=prior, detect=detect, margin=margin, explain_away=explain_away, explain_unknown=bool(explain_unknown), onset_signatures=bool(onset_signatures), adapt_noise=adapt_noise, unknown_below=unknown_below, quantile=quantile, level_on=level_on,
+            decision=decision, active_window=active_window, size_memory=size_memory, active_margin=active_margin, size_z=size_z,
+            band_spread=band_spread, band_margin=band_margin, explained=explained, unknown_margin=unknown_margin, hold=hold,
+            band_episodes=band_episodes, seed=seed,
         )  # fmt: skip
         self.check_int_params(
-            {"horizon": 1, "in_taps": 1, "out_taps": 0, "hidden": 0, "epochs": 0, "episodes": 1, "calib_episodes": 1, "max_rows": 10, "adapt_noise": 0}
+            {"horizon": 1, "in_taps": 1, "out_taps": 0, "hidden": 0, "epochs": 0, "episodes": 1, "calib_episodes": 1, "max_rows": 10, "adapt_noise": 0,
+             "active_window": 1, "size_memory": 1, "hold": 0, "band_episodes": 1}
         )  # fmt: skip
+        if decision not in ("band", "fuzzy"):
+            raise ValueError(f"decision must be 'band' or 'fuzzy', got {decision!r}")
+        for name, value, low in (("active_margin", active_margin, 0.0), ("size_z", size_z, 0.0), ("band_margin", band_margin, 0.0),
+                                 ("unknown_margin", unknown_margin, 0.0)):  # fmt: skip
+            if not (
+                isinstance(value, (int, float)) and not isinstance(value, bool) and value > low and np.isfinite(value)
+            ):
+                raise ValueError(f"{name} must be a number > {low:g}, got {value!r}")
+        if not (isinstance(explained, (int, float)) and 0 < explained <= 1):
+            raise ValueError(f"explained must be in (0, 1], got {explained!r}")
+        if not (isinstance(band_spread, (int, float)) and 0 <= band_spread <= 0.5):
+            raise ValueError(f"band_spread must be in [0, 0.5], got {band_spread!r}")
         if not 0 < a_min < a_max:
             raise ValueError(f"need 0 < a_min < a_max, got a_min={a_min!r}, a_max={a_max!r}")
         if not 0 < quantile < 1 or not 0 <= margin < 1 or not 0 < unknown_below < 1:
@@ -195,6 +247,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         self.level = np.zeros(0)  # (M,) fault-free residual energy level of each model
         self.signature = np.zeros((0, 0, 0))  # (U, modes, O) onset signatures (onset_signatures)
         self._noise_scale = np.ones(1)  # (U, O) this episode's noise over the calibration's (adapt_noise)
+        self.bands: BandCalibration | None = None  # decision="band": the healthy envelopes and size bands
         # Set to [] to record every decision from the first one the filters see ("t": samples so far).
         self.trace: list[dict[str, Any]] | None = None
 
@@ -232,7 +285,8 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         for s in range(n_states):
             name, mode = schema.system_states[s]
             for _ in range(n_fit + n_cal):
-                onset = int(rng.integers(warmup, max(warmup + 1, T // 3)))
+                # Any sample of the first part (not one grid), so that a fault runs long enough to learn.
+                onset = int(rng.integers(warmup, max(warmup + 1, warmup + (T - warmup) // 3)))
                 scenarios.append([FaultSpec(name, mode, onset=onset, duration=T - onset)] if s else [])
         base = TRAIN_SEED_BASE + 100_000 * p["seed"]
         seeds = np.arange(base, base + len(scenarios))
@@ -243,6 +297,45 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         self._fit_models(runs.signals, runs.modes, rng)
         runs = collect(make, seeds[~fit].tolist(), pick[1])
         self._calibrate(runs.signals, runs.modes)
+        if p["decision"] == "band":
+            self._calibrate_bands(make, int(seeds[-1]) + 1)
+
+    def _calibrate_bands(self, make: EnvMaker, seed: int) -> None:
+        """Fault-free runs of the nominal plant (the noise envelope) and of units drawn within
+        ``band_spread`` (the healthy envelope and size bands)."""
+        p, n = self.params, self.params["band_episodes"]
+        nominal = collect(make, list(range(seed, seed + n)), [[]] * n)
+        spread = None
+        if p["band_spread"] > 0:
+            try:
+                spread = collect(
+                    EnvMaker(make, params_spread=p["band_spread"]), list(range(seed + n, seed + 2 * n)), [[]] * n
+                )
+            except ValueError as exc:  # a plant that declares no parameters to spread: the nominal one
+                if "params_spread" not in str(exc):
+                    raise
+        runs = [self._band_residuals(r.signals, r.length) for r in (nominal, spread) if r is not None]
+        self.bands = bank_bands.calibrate(
+            self, runs[0], runs[1] if len(runs) > 1 else [], self._band_settings(), self._denoiser_args
+        )
+
+    def _band_residuals(self, signals: np.ndarray, length: np.ndarray) -> list[np.ndarray]:
+        out = []
+        for sig, n in zip(signals, length, strict=True):
+            pred, target = self._predict_all(sig[:n])
+            out.append(bank_bands.residuals(self, pred, target))
+        return out
+
+    def _band_settings(self) -> BandSettings:
+        p, schema = self.params, self._schema()
+        noise_to = max(schema.warmup, self.max_lag + 65)
+        return BandSettings(
+            window=p["active_window"], memory=p["size_memory"], short_memory=max(1, p["size_memory"] // 5),
+            margin=p["active_margin"], z=p["size_z"],
+            band_margin=p["band_margin"], explained=p["explained"], unknown_margin=p["unknown_margin"], hold=p["hold"],
+            explain_away=p["explain_away"],
+            warmup=schema.warmup, noise_from=max(self.max_lag + 1, noise_to - 2000), noise_to=noise_to,
+        )  # fmt: skip
 
     def _fit_models(self, signals: np.ndarray, modes: np.ndarray, rng: np.random.Generator) -> None:
         """Sample ``max_rows`` rows per model, an episode at a time (long episodes, many taps)."""
@@ -329,6 +422,87 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
                         found.append(em[e, start[0] + warmup + W - 1, u])
                 if found:
                     out[u, i] = np.median(found, axis=0)
+        return out
+
+    # -- diagnosis ---------------------------------------------------------------------------
+    def reset(self) -> None:
+        if self.params["decision"] == "fuzzy":
+            return super().reset()
+        BaseDiagnoser.reset(self)
+        self._start_episode()
+        if self.bands is None:
+            raise RuntimeError(f"{type(self).__name__} has no size bands: fit it (or load one saved with them)")
+        self._band = BandFilter(self, self.bands, self._band_settings(), self._denoiser_args())
+        self._unit_labels = np.zeros(len(self.units), np.int64)
+
+    def predict(self, obs: np.ndarray) -> np.ndarray:
+        if self.params["decision"] == "fuzzy":
+            return super().predict(obs)
+        K = self._schema().decision_interval
+        new = np.asarray(obs, dtype=np.float64)[-K:]
+        self._history = np.vstack([self._history, new])[-(self.max_lag + K) :]
+        self._t += K
+        pred, target = self._predict_all(self._history)
+        labels = self._band.step(bank_bands.residuals(self, pred[:, -K:], target[:, -K:]))
+        self._unit_labels = labels[-1]
+        self.last_labels = self._band_component_labels(labels[-1:], self._band.worst[-1:])[0]
+        return self.last_labels
+
+    def predict_episode(self, signals: np.ndarray) -> np.ndarray:
+        if self.params["decision"] == "fuzzy":
+            return super().predict_episode(signals)
+        K = self._schema().decision_interval
+        self.reset()
+        signals = np.asarray(signals, dtype=np.float64)
+        n = len(signals) // K
+        pred, target = self._predict_all(signals[: n * K])
+        labels = self._band.step(bank_bands.residuals(self, pred, target))[K - 1 :: K]
+        self._t = n * K
+        decisions = self._band_component_labels(labels, self._band.worst[K - 1 :: K])
+        self.last_labels = decisions[-1] if n else np.zeros(self.n_components, np.int64)
+        if n:
+            self._unit_labels = labels[-1]
+        return decisions
+
+    def confidence(self) -> list[np.ndarray]:
+        if self.params["decision"] == "fuzzy":
+            return super().confidence()
+        return BaseDiagnoser.confidence(self)
+
+    def explain(self) -> str:
+        if self.params["decision"] == "fuzzy":
+            return super().explain()
+        band = getattr(self, "_band", None)
+        if band is None or not band.fit:
+            return "no samples seen yet"
+        f, parts = band.fit, []
+        for u, unit in enumerate(self.units):
+            label = int(self._unit_labels[u])
+            name = unit.modes[label] if label < len(unit.modes) else "unknown"
+            if not f["active"][u]:
+                parts.append(f"{unit.name}: {name} (residual within the noise)")
+                continue
+            fits = ", ".join(
+                f"{m} size {f['a'][u, i]:+.2f}x (left {100 * f['J'][u, i] / max(f['ee'][u], 1e-12):.0f}%)"
+                for i, m in enumerate(unit.modes[1:])
+            )
+            parts.append(f"{unit.name}: {name} (energy {f['E'][u]:.3g} noise units; {fits})")
+        return "; ".join(parts)
+
+    def _band_component_labels(self, unit_labels: np.ndarray, worst: np.ndarray) -> np.ndarray:
+        """Component labels ``(n, C)`` of unit labels ``(n, U)``: the same for a distributed bank;
+        a collected bank's system state as its components' labels, its ``unknown`` on the
+        component of the output that strays most (``worst (n, U)``)."""
+        if not self.params["collected"]:
+            return unit_labels
+        schema = self._schema()
+        out = np.zeros((len(unit_labels), len(schema.components)), np.int64)
+        for i, (state, o) in enumerate(zip(unit_labels[:, 0], worst[:, 0], strict=True)):
+            if state < len(schema.system_states):
+                out[i] = schema.state_labels(int(state))
+            else:
+                c = next(c for c, comp in enumerate(schema.components) if self.units[0].outputs[o] in comp.outputs)
+                out[i, c] = schema.components[c].unknown
         return out
 
     # -- the residual pipeline (one code path for calibration and diagnosis) ----------------
@@ -487,7 +661,14 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
     def get_state(self) -> dict[str, np.ndarray]:
         if self.net is None:
             return {}
-        return {**self.net.arrays("net."), "sigma": self.sigma, "level": self.level, "signature": self.signature}
+        bands = {} if self.bands is None else self.bands.arrays("band.")
+        return {
+            **self.net.arrays("net."),
+            "sigma": self.sigma,
+            "level": self.level,
+            "signature": self.signature,
+            **bands,
+        }
 
     def set_state(self, state: dict[str, np.ndarray]) -> None:
         if not state:
@@ -503,6 +684,8 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         self.net, self.sigma, self.level = net, state["sigma"], state["level"]
         n_modes = max(len(u.modes) for u in self.units)
         self.signature = state.get("signature", np.zeros((len(self.units), n_modes, O)))
+        if any(k.startswith("band.") for k in state):
+            self.bands = BandCalibration.from_arrays(state, "band.")
 
 
 class CollectedBankDiagnoser(ModelBankDiagnoser):

@@ -9,11 +9,13 @@ from __future__ import annotations
 import copy
 from typing import Any
 
-#: The fault model bank on AMB-v0 at a decision every 10 samples: the dissertation's step 3 (a
-#: static model where the data show no time dependence, the amplifiers; time-delay models where
-#: they do, a longer horizon for the slow coils), linear models, a test signal on the reference
-#: in the training runs only.
-BANK_AMB: dict[str, Any] = {
+#: The fault model bank as the dissertation's tables run it on AMB-v0 (``fdd-bench reproduce
+#: table-5.x``), at a decision every 10 samples: the dissertation's step 3 (a static model where
+#: the data show no time dependence, the amplifiers; time-delay models where they do, a longer
+#: horizon for the slow coils), linear models, a test signal on the reference in the training
+#: runs only, and the Mamdani decisions.
+BANK_AMB_TABLES: dict[str, Any] = {
+    "decision": "fuzzy",
     "horizon": 10,  # the sensor: 0.1 ms ahead from its older outputs and 0.2 ms of currents
     "in_taps": 20,
     "out_taps": 3,
@@ -40,16 +42,46 @@ BANK_AMB: dict[str, Any] = {
     "episodes": 2,
     "calib_episodes": 1,
 }
-#: The whole-plant bank on AMB-v0: the reference to every output, a model per system state,
+#: The whole-plant bank of the tables: the reference to every output, a model per system state,
 #: 0.3 ms ahead.
+BANK_AMB_TABLES_COLLECTED: dict[str, Any] = {
+    **BANK_AMB_TABLES, "collected": True, "unit_taps": {}, "horizon": 30, "in_taps": 40,
+}  # fmt: skip
+#: The bank on AMB-v0 with size-band decisions: the tables' models, unclipped (a clipped model
+#: cannot follow a fault of the other sign past its training range), and an alarm that another
+#: unit's earlier, three times stronger one explains reported healthy.
+BANK_AMB: dict[str, Any] = {
+    **{k: v for k, v in BANK_AMB_TABLES.items() if k in ("horizon", "in_taps", "out_taps", "unit_taps", "hidden",
+                                                         "fit_from", "trim", "train_env", "episodes", "calib_episodes")},
+    "decision": "band",
+    "clip_outputs": False,
+    "explain_away": 3.0,
+    "band_episodes": 16,
+}  # fmt: skip
 BANK_AMB_COLLECTED: dict[str, Any] = {**BANK_AMB, "collected": True, "unit_taps": {}, "horizon": 30, "in_taps": 40}
+#: The bank as the dissertation's chapter-4 tables run it on SeriesPlant: time-delay networks
+#: with 10 tanh units and the Mamdani decisions.
+BANK_SERIES_TABLES: dict[str, Any] = {"decision": "fuzzy", "horizon": 5, "in_taps": 6, "out_taps": 3, "hidden": 10}
 
 PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     ("bank", "AMB"): BANK_AMB,
     ("bank-collected", "AMB"): BANK_AMB_COLLECTED,
+}
+#: The settings the dissertation's tables are reproduced with (``fdd-bench reproduce``).
+TABLE_PRESETS: dict[tuple[str, str], dict[str, Any]] = {
+    ("bank", "SeriesPlant"): BANK_SERIES_TABLES,
+    ("bank-collected", "SeriesPlant"): BANK_SERIES_TABLES,
+    ("bank", "AMB"): BANK_AMB_TABLES,
+    ("bank-collected", "AMB"): BANK_AMB_TABLES_COLLECTED,
 }
 
 
 def preset(agent: str, plant: str) -> dict[str, Any]:
     """The settings of diagnoser ``agent`` (short name) for plant ``plant`` (schema name); ``{}`` if none."""
     return copy.deepcopy(PRESETS.get((agent, plant), {}))
+
+
+def table_preset(agent: str, plant: str) -> dict[str, Any]:
+    """The settings diagnoser ``agent`` reproduces the dissertation's tables of ``plant`` with (its
+    suite preset where none)."""
+    return copy.deepcopy(TABLE_PRESETS.get((agent, plant), PRESETS.get((agent, plant), {})))

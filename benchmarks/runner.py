@@ -11,6 +11,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents import Budget, EnvMaker, make_diagnoser
+from agents.presets import preset
 from benchmarks.metrics import ComponentScore, score_episode
 from fdd_envs import FaultSpec, PlantSchema, schema_of
 from fdd_envs.core.env import check_labels
@@ -138,8 +139,14 @@ class Trained:
 def train(
     agent: str | Any, env_id: str, env_kwargs: dict[str, Any], budget: Budget | None = None, params: dict | None = None
 ) -> Trained:
-    """Make (by name) or take a diagnoser and fit it on the env."""
-    diagnoser = make_diagnoser(agent, **(params or {})) if isinstance(agent, str) else agent
+    """Make (by name, from its preset for the plant under ``params``) or take a diagnoser and fit it on the env."""
+    if isinstance(agent, str):
+        probe = gym.make(env_id, disable_env_checker=True, **env_kwargs)
+        plant = schema_of(probe).name
+        probe.close()
+        diagnoser = make_diagnoser(agent, **(preset(agent, plant) | (params or {})))
+    else:
+        diagnoser = agent
     name = agent if isinstance(agent, str) else type(agent).__name__
     t0 = time.perf_counter()
     try:

@@ -6,10 +6,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from agents import make_diagnoser
+from agents import EnvMaker, make_diagnoser
 from agents.bank_decision import CONFIRM, UNKNOWN_RECOVERY
 from agents.base import BaseDiagnoser
 from agents.model_bank import CollectedBankDiagnoser, ModelBankDiagnoser
+from agents.presets import BANK_SERIES_TABLES
 from agents.units import collected_units, distributed_units
 from benchmarks.runner import DiagnoserError, evaluate, run_episode
 from fdd_envs import FaultSpec
@@ -20,6 +21,12 @@ from conftest import SERIES
 @pytest.fixture(scope="module")
 def bank():
     return ModelBankDiagnoser().fit(SERIES)
+
+
+@pytest.fixture(scope="module")
+def fuzzy_bank():
+    """The dissertation's bank as its tables run it: time-delay networks, the Mamdani decisions."""
+    return ModelBankDiagnoser(**BANK_SERIES_TABLES).fit(SERIES)
 
 
 @pytest.fixture(scope="module")
@@ -50,14 +57,19 @@ def test_distributed_bank_detects_and_isolates_every_fault(bank):
     for (spec,), runs in zip(scenarios[1:], records[1:], strict=True):
         c = schema.component_names.index(spec.component)
         for r in runs:
-            assert r.scores[c].detection_delay is not None and r.scores[c].detection_delay <= 2
+            # At the default sizes (bias 10% of full scale, gain x1.25) a fault shows within a few
+            # samples; a gain is told from the unit-to-unit variation once its fitted size is
+            # clear of the healthy band.
+            assert r.scores[c].detection_delay is not None and r.scores[c].detection_delay <= 10
             assert r.scores[c].accuracy >= 90, (spec, r.seed, r.scores[c])
             assert not r.scores[1 - c].false_positive
 
 
 def test_collected_bank_maps_system_states_to_components(collected):
+    """The whole-plant bank sees tf1's spread in y2 too, so its healthy bands are wider than the
+    distributed one's: a bias of 20% of y2's full scale (twice the default)."""
     env = gym.make(SERIES)
-    record = run_episode(env, collected, [FaultSpec("tf2", "bias")], seed=4)
+    record = run_episode(env, collected, [FaultSpec("tf2", "bias", magnitude=1.07)], seed=4)
     labels = record.labels[420:800]
     assert (labels[:, 1] == 1).mean() > 0.9  # tf2 bias
     assert (labels[:, 0] == 0).mean() > 0.9  # tf1 healthy
@@ -85,15 +97,19 @@ def test_labels_are_causal(bank):
 
 
 def test_a_fault_no_model_explains_is_unknown(bank):
-    # tf1 with another pole (same DC gain): neither a bias nor a gain of the trained plant.
-    env = gym.make(SERIES, params={"a1": 0.25, "k1": 1.0})
+    """tf2 made resonant (its damping 10x lower, the same static gain): neither a bias nor a gain
+    of either size explains the ringing after each input step, so tf2 is unknown there (and
+    healthy once it has died out), never a known fault."""
+    env = gym.make(SERIES, params={"den2": (1.0, 0.2, 3.0)})
     record = run_episode(env, bank, [], seed=0)
-    tf1 = record.labels[100:, 0]
-    assert (tf1 == 3).mean() > 0.4 and (tf1 == 3).mean() > (tf1 == 1).mean() + (tf1 == 2).mean()
-    assert (record.labels[100:, 1] == 0).all()  # tf2 still explained by its healthy model
-    env = gym.make(SERIES)
-    huge = run_episode(env, bank, [FaultSpec("tf1", "bias", magnitude=4.0)], seed=0)
-    assert (huge.labels[420:800, 0] == 3).all()  # 10x the trained bias: not forced into "bias"
+    tf2 = record.labels[100:, 1]
+    assert (tf2 == 3).mean() > 0.3 and (tf2 == 1).mean() + (tf2 == 2).mean() < 0.05
+    assert (record.labels[100:, 0] == 0).all()  # tf1 still explained by its healthy model
+
+
+def test_a_fault_ten_times_the_trained_size_is_still_that_fault(bank):
+    record = run_episode(gym.make(SERIES), bank, [FaultSpec("tf1", "bias", magnitude=4.0)], seed=0)
+    assert (record.labels[405:800, 0] == 1).mean() > 0.95
 
 
 def test_a_fault_of_the_other_sign_is_still_that_fault(bank):
@@ -107,7 +123,8 @@ def test_explain_and_confidence(bank):
     env = gym.make(SERIES, faults=[FaultSpec("tf2", "bias", onset=100, duration=900)])
     run_episode(env, bank, None, seed=0)
     text = bank.explain()
-    assert text.startswith("tf1: healthy") and "tf2: bias" in text and "rule: IF residual is small" in text
+    assert text.startswith("tf1: healthy (residual within the noise)") and "tf2: bias (energy" in text
+    assert "bias size +1.00x (left 0%)" in text  # the trained size, explained whole
     tf1, tf2 = bank.confidence()
     assert tf1.sum() == pytest.approx(1.0) and tf2.sum() == pytest.approx(1.0)
     assert np.argmax(tf1) == 0 and np.argmax(tf2) == 1
@@ -189,8 +206,8 @@ def test_a_missing_sample_leaves_out_only_the_predictions_that_tap_it(bank):
     np.testing.assert_array_equal(pred[~np.isnan(pred)], whole[~np.isnan(pred)])
 
 
-def test_explain_unknown_hides_an_unexplained_alarm_that_follows_another(bank):
-    b = copy.deepcopy(bank)
+def test_explain_unknown_hides_an_unexplained_alarm_that_follows_another(fuzzy_bank):
+    b = copy.deepcopy(fuzzy_bank)
     b.params["explain_unknown"] = True
     b.reset()
     unknown = len(b.units[1].modes)  # tf2's label for "detected, not isolated"
@@ -240,7 +257,7 @@ def test_fit_from_fault_free_starts_the_healthy_models_from_fault_free_runs(monk
 def test_a_size_fit_spans_at_least_the_units_horizon():
     """A residual 8 samples ahead sums 8 samples' noise: its unit's sizes are fitted over 8
     samples, not over the 5 of ``memory``; step and batch still agree."""
-    bank = ModelBankDiagnoser(memory=5, unit_taps={"tf2": {"horizon": 8}}, episodes=2).fit(SERIES)
+    bank = ModelBankDiagnoser(**BANK_SERIES_TABLES, memory=5, unit_taps={"tf2": {"horizon": 8}}, episodes=2).fit(SERIES)
     memories = bank._memories()
     assert sorted(memories) == [5, 8]
     np.testing.assert_array_equal(memories[8], bank.unit_of == 1)
@@ -263,3 +280,65 @@ def test_a_size_fit_spans_at_least_the_units_horizon():
     np.testing.assert_array_equal(tf2, bank.unit_of == 1)
     assert (tf2_ed._count == 0).all() and (tf2_dd._count == 0).all() and (tf1_ed._count == 5).all()
     np.testing.assert_array_equal(bank._filters["ed"]._count[0], np.where(bank.unit_of == 1, 0, 10))
+
+
+# -- off the trained point: sizes, directions, onsets, a second fault, other units of the plant --
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [
+        FaultSpec("tf1", "bias", magnitude=-0.6),
+        FaultSpec("tf1", "bias", magnitude=1.6),
+        FaultSpec("tf2", "bias", magnitude=-2.4),
+        FaultSpec("tf1", "gain", magnitude=0.6),
+        FaultSpec("tf2", "gain", magnitude=0.75),
+        FaultSpec("tf2", "gain", magnitude=1.8),
+    ],
+)
+def test_sizes_and_directions_off_the_trained_one(bank, spec):
+    record = run_episode(gym.make(SERIES), bank, [spec], seed=6)
+    c = bank.schema.component_names.index(spec.component)
+    assert record.scores[c].accuracy >= 85, (spec, record.scores[c])
+    assert not record.scores[1 - c].false_positive
+
+
+@pytest.fixture(scope="module")
+def bank_k10():
+    return ModelBankDiagnoser().fit(EnvMaker(SERIES, decision_interval=10))
+
+
+@pytest.mark.parametrize("onset", [400, 401, 404, 409])
+def test_an_onset_anywhere_on_the_decision_grid(bank_k10, onset):
+    """Decisions every 10 samples: whichever sample the fault begins on, it is found and named."""
+    env = gym.make(SERIES, decision_interval=10)
+    for spec in (
+        FaultSpec("tf1", "bias", onset=onset, magnitude=-0.8),
+        FaultSpec("tf2", "gain", onset=onset, magnitude=1.5),
+    ):
+        record = run_episode(env, bank_k10, [spec], seed=2)
+        c = bank_k10.schema.component_names.index(spec.component)
+        assert record.scores[c].accuracy >= 85 and record.scores[c].detection_delay is not None, (
+            spec,
+            record.scores[c],
+        )
+
+
+def test_a_second_fault_on_the_other_component_shows_while_the_first_is_on(bank):
+    faults = [
+        FaultSpec("tf1", "bias", onset=300, duration=500, magnitude=0.8),
+        FaultSpec("tf2", "gain", onset=500, duration=400, magnitude=0.7),
+    ]
+    record = run_episode(gym.make(SERIES), bank, faults, seed=3)
+    assert record.scores[0].accuracy >= 85 and record.scores[1].accuracy >= 80, record.scores
+
+
+@pytest.mark.parametrize("kwargs", [{"params_spread": 0.05}, {"snr_db": 50.0}])
+def test_healthy_units_of_the_plant_and_a_noisier_env_raise_no_alarm(bank, kwargs):
+    """Units of the plant within its 5% tolerance and 10 dB more noise are healthy (the bands and
+    the noise estimate); a fault still shows under both."""
+    env = gym.make(SERIES, **kwargs)
+    for seed in range(4):
+        assert not any(s.false_positive for s in run_episode(env, bank, [], seed=seed).scores), (kwargs, seed)
+    record = run_episode(env, bank, [FaultSpec("tf2", "bias", magnitude=1.2)], seed=9)
+    assert record.scores[1].accuracy >= 75  # named later: another unit's own gain blurs a bias

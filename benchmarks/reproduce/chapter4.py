@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.presets import table_preset
 from benchmarks.runner import evaluate, train
 from benchmarks.table import fault_row
 from fdd_envs import FaultSpec
@@ -81,7 +82,7 @@ def run(agents: list[str], seeds: int, score: bool = True, progress=None) -> lis
     """Train each approach on SeriesPlant and score it on a fault-free run and every fault."""
     out = []
     for agent in agents:
-        trained = train(agent, ENV, {})
+        trained = train(agent, ENV, {}, params=table_preset(agent, "SeriesPlant"))
         timing = dict(getattr(trained.diagnoser, "timing", {}))
         approach = Approach(agent, trained.diagnoser, trained.train_seconds, timing)
         if score:

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.presets import table_preset
 from benchmarks.plots import save_figure
 from benchmarks.reproduce import chapter4
 from benchmarks.reproduce.common import console, summary, variants
@@ -69,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
         times = []
         for _ in range(args.train_runs):
             with err.status(f"training {agent}"):
-                trained = train(agent, ENV, {})
+                trained = train(agent, ENV, {}, params=table_preset(agent, "SeriesPlant"))
             times.append(trained.train_seconds)
         diagnoser = trained.diagnoser
         schema = diagnoser.schema

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.presets import BANK_AMB, BANK_AMB_COLLECTED
+from agents.presets import BANK_AMB_TABLES, BANK_AMB_TABLES_COLLECTED
 from benchmarks.reproduce.common import summary, variants
 from benchmarks.results import write_json
 from benchmarks.runner import EpisodeRecord, Trained, evaluate, train
@@ -26,9 +26,9 @@ from fdd_envs.amb_physics import AMBParams
 
 ENV = "fdd_envs/AMB-v0"
 ENV_KWARGS: dict[str, Any] = {"decision_interval": 10}  # beside the SNR, for training and the runs
-AMB_PARAMS: dict[str, Any] = BANK_AMB  # the bank's AMB settings (agents.presets)
+AMB_PARAMS: dict[str, Any] = BANK_AMB_TABLES  # the tables' bank settings (agents.presets)
 # Over AMB_PARAMS for ``--collected``: the whole-plant bank's settings.
-COLLECTED_PARAMS: dict[str, Any] = {k: v for k, v in BANK_AMB_COLLECTED.items() if BANK_AMB.get(k) != v}
+COLLECTED_PARAMS: dict[str, Any] = {k: v for k, v in BANK_AMB_TABLES_COLLECTED.items() if BANK_AMB_TABLES.get(k) != v}
 ND = None
 # Seed Tables 5.1-5.3: per fault (detection delay in steps or ND, diagnostic accuracy %, false positives).
 SEED: dict[str, dict[str, tuple[int | None, int, str]]] = {

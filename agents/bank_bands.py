@@ -1,0 +1,276 @@
+"""The fault model bank's size-band decisions: a fault is what a fault model explains at a size
+no healthy unit of the plant reaches.
+
+Per unit and sample, causally (``decision="band"`` of :class:`~agents.model_bank.ModelBankDiagnoser`):
+
+1. every model's residual in the calibration's noise units, denoised; ``e`` the healthy one's,
+   ``d_m = e - r_m`` each fault model's signature (how far the fault at its trained size moves
+   the prediction);
+2. this episode's noise power, from the first differences of the raw healthy residual before
+   the warm-up's end (slow model mismatch cancels in them), over the calibration's: a noisier
+   env than the training one widens what counts as noise;
+3. ``E``, the mean of ``|e|^2`` over the last ``window`` samples; samples where it exceeds the
+   noise envelope (the largest ``E`` of fault-free calibration runs, times ``margin`` and the
+   episode's noise) are *active*: a fault, or a healthy unit that differs from the nominal one;
+4. over the active samples of the last ``memory`` samples, each fault model's size ``a_m``
+   (least squares of ``e`` on ``d_m``), its standard error and the energy ``J_m`` it leaves;
+   sizes are free, of either sign: a fault of another size or direction is still that fault;
+5. a mode is a candidate where ``|a_m|`` is beyond its healthy band by ``z`` standard errors
+   (the band: the largest such size in fault-free runs of units drawn within ``band_spread`` of
+   the nominal plant, times ``band_margin``) and it explains the active residual (``J_m`` at most
+   ``explained`` of its energy); the label is the candidate that leaves the least, else
+   ``unknown`` where ``E`` exceeds ``unknown_margin`` times the healthy units' envelope (nothing
+   the bank knows), else healthy;
+6. a fault label holds through up to ``hold`` samples that look healthy (a gain fault whose
+   output passes near zero).
+
+No decision depends on where an onset falls on the decision grid: everything above runs per
+sample, and a decision reads the state after its last sample.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from agents.residuals import MovingMean
+
+SHORT_EXPLAINED = 0.005  # the share a mode may leave over the short memory (a fault's: 1e-4, a dynamics change's: 1e-2)
+
+
+@dataclass
+class BandCalibration:
+    """What the decisions need from calibration, per unit (``U``) and fault mode (``F``: the
+    unit's modes after healthy, padded)."""
+
+    noise_power: np.ndarray  # (U,) the raw healthy residual's noise power (first differences)
+    envelope: np.ndarray  # (U,) largest short-window |e|^2 of nominal fault-free runs
+    spread_envelope: np.ndarray  # (U,) the same over healthy units drawn within the spread
+    band: np.ndarray  # (U, F) largest |a_m| - z se_m of those healthy units over the long memory (0 where none)
+    band_short: np.ndarray  # (U, F) the same over the short memory
+
+    def arrays(self, prefix: str) -> dict[str, np.ndarray]:
+        return {prefix + k: np.asarray(v) for k, v in vars(self).items()}
+
+    @classmethod
+    def from_arrays(cls, state: dict[str, np.ndarray], prefix: str) -> BandCalibration:
+        return cls(**{k: state[prefix + k] for k in cls.__dataclass_fields__})
+
+
+@dataclass(frozen=True)
+class BandSettings:
+    window: int  # samples of the short energy window
+    memory: int  # samples over which sizes are fitted
+    short_memory: int  # samples of the fit that follows a change
+    margin: float  # over the noise envelope: active
+    z: float  # standard errors beyond the band
+    band_margin: float
+    explained: float  # share of the active energy a mode may leave
+    unknown_margin: float  # over the healthy units' envelope: unknown
+    hold: int  # samples
+    explain_away: float | None  # a unit's alarm this many times weaker than another's: that one's effect
+    warmup: int  # samples never labelled (the env's warm-up)
+    noise_from: int  # first sample of the noise estimate (every tap filled)
+    noise_to: int  # one past its last
+
+
+class BandFilter:
+    """The streaming state of the decisions over one episode: feed blocks of residuals in
+    order; the labels of a block depend on nothing but the samples up to each."""
+
+    def __init__(self, layout: Any, calibration: BandCalibration | None, settings: BandSettings, denoiser: Any):
+        self.layout, self.cal, self.s = layout, calibration, settings
+        self.denoiser = denoiser
+        U = len(layout.base)
+        self.models = [np.flatnonzero(layout.unit_of == u) for u in range(U)]
+        F = max(len(m) - 1 for m in self.models)
+        self.energy = MovingMean(settings.window)
+        # Sizes over two memories: the long one to estimate them well, the short one to follow
+        # a change (an onset, a ramp) that a constant size over the long one does not explain.
+        self.means = [
+            {k: MovingMean(m) for k in ("ed", "dd", "ee", "n")} for m in (settings.memory, settings.short_memory)
+        ]
+        self.t = 0
+        self.noise_scale = np.ones(U)  # the episode's noise power over the calibration's (>= 1)
+        self._noise_rows: list[np.ndarray] = []  # raw healthy residuals (n, U, O) of the noise window
+        self.last = np.zeros(U, np.int64)  # the held label per unit
+        self.began = np.full(U, -1)  # the first sample of each unit's current alarm (-1: none)
+        self.t_first = 0  # the first sample of the block being decided
+        self.since = np.zeros(U, np.int64)  # samples it has been held through
+        self.F = F
+        self.fit: dict[str, np.ndarray] = {}  # the newest sample's fits (explain, traces)
+
+    def step(self, raw: np.ndarray) -> np.ndarray:
+        """Residuals ``raw (M, n, O)`` (noise units, not denoised) of the next ``n`` samples ->
+        unit labels ``(n, U)`` (0 healthy, a mode index, or the unit's ``unknown``)."""
+        self.t_first = self.t
+        f = self.fits(raw)
+        s, cal = self.s, self.cal
+        known = np.arange(self.F)[None, :] < np.array([len(m) - 1 for m in self.models])[:, None]  # (U, F)
+        best, found = self._candidate(f, "", known)
+        short, found_short = self._candidate(f, "_short", known)
+        # The short memory follows a change (an onset, a ramp) the long one has not caught up
+        # with; where the long one is full and no fault explains it even roughly, the residual
+        # is not a fault the bank knows (another dynamics, which over a few samples looks like one).
+        left = (f["J"] / np.maximum(f["ee"], 1e-12)[..., None]).min(axis=-1)
+        young = f["n"] < self.s.memory / 2
+        found_short &= young | (left <= 2 * self.s.explained)
+        best, found = np.where(found, best, short), found | found_short
+        healthy_top = np.maximum(cal.spread_envelope, self.noise_scale * cal.envelope)
+        unknown = np.array([len(m) for m in self.models])
+        active, strange = f["active"], f["E"] > s.unknown_margin * healthy_top
+        raw_labels = np.where(active & found, best + 1, np.where(active & strange, unknown, 0))
+        if s.explain_away is not None:
+            raw_labels = self._explain_away(raw_labels, f["E"] / (s.margin * self.noise_scale * cal.envelope))
+        labels = self._hold(raw_labels)
+        self.fit = {k: v[-1] for k, v in f.items()} if len(raw[0]) else self.fit
+        self.worst = f["worst"]
+        return labels
+
+    def _candidate(self, f: dict[str, np.ndarray], suffix: str, known: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per sample and unit the fault mode that explains the active residual at a size beyond
+        its healthy band and leaves the least, and whether there is one."""
+        s = self.s
+        a, se, J, ee = (f[k + suffix] for k in ("a", "se", "J", "ee"))
+        beyond = np.abs(a) - s.z * se > s.band_margin * (self.cal.band_short if suffix else self.cal.band)
+        left = J / np.maximum(ee, 1e-12)[..., None]  # the share of the active energy each mode leaves
+        # Rounded: modes that explain alike (a bias and a gain at one operating point) tie exactly,
+        # and the tie goes to the first, whatever the rounding of the sums (step and batch agree).
+        # Over a short memory any smooth residual looks like some fault: it must explain nearly all.
+        explained = SHORT_EXPLAINED if suffix else s.explained
+        cost = np.where(beyond & (left <= explained) & known[None], np.round(left, 6), np.inf)
+        best = np.argmin(cost, axis=-1)  # (n, U)
+        return best, np.isfinite(np.take_along_axis(cost, best[..., None], axis=-1)[..., 0])
+
+    def fits(self, raw: np.ndarray) -> dict[str, np.ndarray]:
+        """Steps 1-4 over the next ``n`` samples: per sample ``E``, ``active`` ``(n, U)``; the
+        active energy ``ee`` ``(n, U)``; ``a``, ``se``, ``J`` ``(n, U, F)``."""
+        s, lay = self.s, self.layout
+        n, outputs = raw.shape[1], raw.shape[2]
+        t = self.t + np.arange(n)
+        self._noise(raw, t)
+        r = raw if self.denoiser is None else np.moveaxis(self.denoiser.step(np.moveaxis(raw, 0, 1)[None])[0], 1, 0)
+        e = r[lay.base]  # (U, n, O)
+        D = np.zeros((len(lay.base), self.F, n, outputs))
+        for u, ms in enumerate(self.models):
+            D[u, : len(ms) - 1] = e[u][None] - r[ms[1:]]
+        ee = (e**2).sum(-1).T  # (n, U)
+        E = self.energy.step(ee[None])[0]
+        active = (E > s.margin * self.noise_scale * self.cal.envelope) & (t >= s.warmup)[:, None]
+        w = active.astype(float)
+        products = {
+            "ed": np.einsum("ufto,uto->tuf", D, e) * w[..., None],
+            "dd": np.einsum("ufto,ufto->tuf", D, D) * w[..., None],
+            "ee": ee * w,
+            "n": w,
+        }
+        out = {"E": E, "active": active, "worst": np.argmax(np.abs(e), axis=-1).T}  # worst: the output that strays most
+        for means, suffix in zip(self.means, ("", "_short"), strict=True):
+            m = {k: means[k].step(v[None])[0] for k, v in products.items()}
+            dd = np.maximum(m["dd"], 1e-12)
+            a = m["ed"] / dd
+            J = np.maximum(m["ee"][..., None] - m["ed"] ** 2 / dd, 0.0)
+            # The residual's own variance, not the noise's: a model mismatch widens the error too.
+            count = np.maximum(m["n"] * means["n"].length, 1.0)[..., None]
+            se = np.sqrt(np.maximum(J, self.noise_scale[None, :, None]) / (count * dd))
+            out |= {
+                "ee" + suffix: m["ee"],
+                "a" + suffix: a,
+                "se" + suffix: se,
+                "J" + suffix: J,
+                "n" + suffix: count[..., 0],
+            }
+        self.t += n
+        return out
+
+    def _noise(self, raw: np.ndarray, t: np.ndarray) -> None:
+        """Collect the raw healthy residuals of the noise window; at its end, set the noise scale."""
+        s = self.s
+        inside = (t >= s.noise_from) & (t < s.noise_to)
+        if inside.any():
+            self._noise_rows.append(np.moveaxis(raw[self.layout.base][:, inside], 1, 0))
+        if self._noise_rows and t[-1] >= s.noise_to - 1:
+            rows = np.concatenate(self._noise_rows)  # (n, U, O)
+            self._noise_rows = []
+            power = noise_power(rows)
+            ok = np.isfinite(power) & (self.cal.noise_power > 0)
+            self.noise_scale = np.where(ok, np.maximum(power / np.where(ok, self.cal.noise_power, 1.0), 1.0), 1.0)
+
+    def _explain_away(self, labels: np.ndarray, evidence: np.ndarray) -> np.ndarray:
+        """A unit's alarm is reported healthy while another unit's alarm that began earlier is on
+        and either that one's evidence (active energy over its threshold) is ``explain_away``
+        times this one's or this one is ``unknown``: a fault's effect reaching the unit through
+        the loop (the rotor moved under a coil), which its models were not made for. A weaker
+        second fault is then missed while the first lasts."""
+        out = labels.copy()
+        unknown = np.array([len(m) for m in self.models])
+        for i in range(len(labels)):
+            on = labels[i] != 0
+            self.began = np.where(on, np.where(self.began < 0, self.t_first + i, self.began), -1)
+            if on.sum() < 2:
+                continue
+            earlier = on[None, :] & (self.began[None, :] < self.began[:, None])  # [u, w]: w began before u
+            strong = evidence[i][None, :] >= self.s.explain_away * evidence[i][:, None]
+            hidden = on & (earlier & (strong | (labels[i] == unknown)[:, None])).any(axis=1)
+            out[i] = np.where(hidden, 0, labels[i])
+        return out
+
+    def _hold(self, raw_labels: np.ndarray) -> np.ndarray:
+        """A fault label stays through up to ``hold`` samples that look healthy."""
+        out = raw_labels.copy()
+        for i in range(len(raw_labels)):
+            row = raw_labels[i]
+            holding = (row == 0) & (self.last != 0) & (self.since < self.s.hold)
+            out[i] = np.where(holding, self.last, row)
+            self.since = np.where(holding, self.since + 1, 0)
+            self.last = np.where(holding, self.last, row)
+        return out
+
+
+def noise_power(rows: np.ndarray) -> np.ndarray:
+    """Per unit the white-noise power of residual rows ``(n, U, O)`` (summed over outputs), from
+    the MAD of their first differences (a slow mismatch between model and plant cancels)."""
+    if len(rows) < 8:
+        return np.full(rows.shape[1], np.nan)
+    diff = np.diff(rows, axis=0)
+    mad = 1.4826 * np.median(np.abs(diff - np.median(diff, axis=0)), axis=0)  # (U, O)
+    return (mad**2 / 2).sum(-1)
+
+
+def residuals(layout: Any, pred: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Every model's residual ``(M, n, O)`` in its unit's calibration noise units (0 where a
+    model's taps are not all there)."""
+    sigma = layout.sigma[layout.unit_of][:, None, :]
+    mask = layout.out_mask[layout.unit_of][:, None, :]
+    return np.nan_to_num((target[layout.unit_of] - pred) / sigma) * mask
+
+
+def calibrate(
+    layout: Any, nominal: list[np.ndarray], spread: list[np.ndarray], settings: BandSettings, denoiser: Any
+) -> BandCalibration:
+    """A :class:`BandCalibration` from the residuals ``(M, T, O)`` of fault-free runs of the
+    nominal plant and of healthy units drawn within the spread (``denoiser()``: a fresh one)."""
+    U = len(layout.base)
+    F = max(int((layout.unit_of == u).sum()) - 1 for u in range(U))
+    start = max(settings.warmup, settings.noise_to) + settings.window
+    blind = BandCalibration(np.ones(U), np.full(U, np.inf), np.full(U, np.inf), np.zeros((U, F)), np.zeros((U, F)))
+    envelope, powers = np.zeros(U), []
+    for raw in nominal:
+        f = BandFilter(layout, blind, settings, denoiser()).fits(raw)
+        envelope = np.maximum(envelope, f["E"][start:].max(axis=0, initial=0.0))
+        inside = slice(settings.noise_from, settings.noise_to)
+        powers.append(noise_power(np.moveaxis(raw[layout.base][:, inside], 1, 0)))
+    power = np.nanmedian(np.array(powers), axis=0) if powers else np.ones(U)
+    power = np.where(np.isfinite(power) & (power > 0), power, 1.0)
+    cal = BandCalibration(power, envelope, envelope, np.zeros((U, F)), np.zeros((U, F)))
+    top, bands = envelope.copy(), {"": np.zeros((U, F)), "_short": np.zeros((U, F))}
+    for raw in spread or nominal:
+        f = BandFilter(layout, cal, settings, denoiser()).fits(raw)
+        top = np.maximum(top, f["E"][start:].max(axis=0, initial=0.0))
+        for suffix, band in bands.items():
+            low = np.maximum(np.abs(f["a" + suffix]) - settings.z * f["se" + suffix], 0.0)[start:]
+            low[~f["active"][start:]] = 0.0
+            bands[suffix] = np.maximum(band, low.max(axis=0, initial=0.0))
+    return BandCalibration(power, envelope, top, bands[""], bands["_short"])
