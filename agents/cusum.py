@@ -31,7 +31,7 @@ from fdd_envs import FaultSpec
 
 
 def isolation_features(r: np.ndarray, p_x: np.ndarray, sigma: np.ndarray) -> np.ndarray:
-    """``(|alpha|, beta std(p_x))`` per output, in noise units, from ``r = alpha + beta p_x``.
+    """``(|alpha|, |beta| std(p_x))`` per output, in noise units, from ``r = alpha + beta p_x``.
 
     ``r`` is an output error and ``p_x`` the model output it is measured against.
     """
@@ -48,7 +48,8 @@ def isolation_features(r: np.ndarray, p_x: np.ndarray, sigma: np.ndarray) -> np.
             continue
         beta = np.cov(po, ro, bias=True)[0, 1] / spread**2
         alpha = ro.mean() - beta * po.mean()
-        feats += [abs(alpha) / sigma[o], beta * spread / sigma[o]]
+        # Both unsigned: a bias of either sign, a gain above or below 1, is still that fault.
+        feats += [abs(alpha) / sigma[o], abs(beta) * spread / sigma[o]]
     return np.array(feats)
 
 
@@ -66,7 +67,9 @@ class CusumDiagnoser(BaseDiagnoser):
     Args:
         na: output lags of the ARX models.
         nb: input lags (0..nb) of the ARX models.
-        k: CUSUM reference in noise units (half the smallest shift to detect fast).
+        k: CUSUM reference in noise units (half the smallest shift to detect fast). With
+            ``calib_spread``, a larger one (e.g. 3) ignores the small persistent residual of a
+            healthy unit that is not the nominal one, so that the threshold need not cover it.
         false_alarm_rate: target false alarms per healthy sample per component.
         window: samples of residual used for isolation.
         cap: statistics are capped at ``cap * h`` so the label clears soon after a fault ends.
@@ -74,6 +77,10 @@ class CusumDiagnoser(BaseDiagnoser):
         train_episodes: fault-free runs for the ARX fit.
         calib_episodes: fault-free runs for the threshold.
         signature_episodes: runs per fault mode for the isolation signatures.
+        calib_spread: the calibration runs are units of the plant with ``params_spread`` this
+            (0, the default: the nominal plant, the classical CUSUM's assumption), so that the
+            threshold holds for a healthy unit that is not the nominal one (fewer false alarms,
+            later detections); the ARX models are fitted on the nominal plant.
         seed: offset of the training seeds.
     """
 
@@ -91,12 +98,13 @@ class CusumDiagnoser(BaseDiagnoser):
         train_episodes: int = 8,
         calib_episodes: int = 16,
         signature_episodes: int = 1,
+        calib_spread: float = 0.0,
         seed: int = 0,
     ):
         super().__init__(
             na=na, nb=nb, k=k, false_alarm_rate=false_alarm_rate, window=window, cap=cap,
             unknown_below=unknown_below, train_episodes=train_episodes, calib_episodes=calib_episodes,
-            signature_episodes=signature_episodes, seed=seed,
+            signature_episodes=signature_episodes, calib_spread=calib_spread, seed=seed,
         )  # fmt: skip
         for name in ("na", "nb", "window", "train_episodes", "calib_episodes", "signature_episodes"):
             value = self.params[name]
@@ -106,6 +114,8 @@ class CusumDiagnoser(BaseDiagnoser):
                 )
         if not 0 < false_alarm_rate < 1:
             raise ValueError(f"false_alarm_rate must be in (0, 1), got {false_alarm_rate!r}")
+        if not (isinstance(calib_spread, (int, float)) and 0 <= calib_spread <= 0.5):
+            raise ValueError(f"calib_spread must be in [0, 0.5], got {calib_spread!r}")
         if not k >= 0 or not cap >= 1:
             raise ValueError(f"need k >= 0 and cap >= 1, got k={k!r}, cap={cap!r}")
         self.models: list[ArxModel] = []
@@ -122,21 +132,28 @@ class CusumDiagnoser(BaseDiagnoser):
             counts = np.maximum(1, np.round(counts * budget.episodes / counts.sum())).astype(int)
         base = TRAIN_SEED_BASE + 1000 * p["seed"]
         n = int(counts.sum())
-        healthy = collect(make, range(base, base + n), [[]] * n)
-        fit, calib = slice(0, int(counts[0])), slice(int(counts[0]), n)
+        n_fit = int(counts[0])
+        healthy = collect(make, range(base, base + n_fit), [[]] * n_fit)
+        calib_make = make
+        if p["calib_spread"] > 0:
+            calib_make = EnvMaker(make, params_spread=p["calib_spread"])
+            try:  # a plant that declares no parameters that vary: the nominal one
+                calib_make().close()
+            except ValueError:
+                calib_make = make
+        calibration = collect(calib_make, range(base + n_fit, base + n), [[]] * (n - n_fit))
         arl0 = 1.0 / p["false_alarm_rate"]
         self.models, self.sigma, h = [], [], []
         for component in schema.components:
             x_idx, y_idx = schema.signal_index(component.inputs), schema.signal_index(component.outputs)
             xs, ys = healthy.signals[..., x_idx], healthy.signals[..., y_idx]
-            model = ArxModel(p["na"], p["nb"]).fit(list(xs[fit]), list(ys[fit]), start=schema.warmup)
-            r_fit = np.concatenate(
-                [model.residual(x, y)[schema.warmup :] for x, y in zip(xs[fit], ys[fit], strict=True)]
-            )
+            model = ArxModel(p["na"], p["nb"]).fit(list(xs), list(ys), start=schema.warmup)
+            r_fit = np.concatenate([model.residual(x, y)[schema.warmup :] for x, y in zip(xs, ys, strict=True)])
             sigma = np.nanstd(r_fit, axis=0)
             sigma = np.where(sigma > 0, sigma, 1e-12)
             peak = 0.0
-            for x, y in zip(xs[calib], ys[calib], strict=True):
+            for sig in calibration.signals:
+                x, y = sig[:, x_idx], sig[:, y_idx]
                 z = model.residual(x, y)[schema.warmup :] / sigma
                 up, down = cusum_path(z, p["k"])
                 peak = max(peak, float(np.max(up)), float(np.max(down)))
@@ -186,6 +203,8 @@ class CusumDiagnoser(BaseDiagnoser):
         self._alarm_at: list[int | None] = [None] * C
         self._labels = np.zeros(C, np.int64)
         self._cos = [np.zeros(len(c.faults)) for c in self.schema.components]
+        self._scale = [np.ones(len(c.outputs)) for c in self.schema.components]  # this episode's noise / calibration's
+        self._warm: list[list[np.ndarray]] = [[] for _ in range(C)]  # residuals of the warm-up, for it
 
     def predict(self, obs: np.ndarray) -> np.ndarray:
         schema = self._schema()
@@ -199,6 +218,8 @@ class CusumDiagnoser(BaseDiagnoser):
         for c, component in enumerate(schema.components):
             x, y = self._split(c, self._history)
             z = self.models[c].residual(x, y)[-K:] / self.sigma[c]
+            self._adapt_noise(c, z, t_new)
+            z = z / self._scale[c]
             z[t_new < schema.warmup] = np.nan
             h = self.h[c]
             up, down = cusum_path(z, self.params["k"], self._g[c], cap=self.params["cap"] * h)
@@ -218,6 +239,20 @@ class CusumDiagnoser(BaseDiagnoser):
                 self._labels[c] = best + 1 if self._cos[c][best] >= self.params["unknown_below"] else component.unknown
         self.last_labels = self._labels.copy()
         return self.last_labels
+
+    def _adapt_noise(self, c: int, z: np.ndarray, t: np.ndarray) -> None:
+        """Collect the residuals of the warm-up; at its end, scale the noise unit up where this
+        episode is noisier than the calibration (the MAD: robust to a start-up transient)."""
+        warmup = self._schema().warmup
+        before = (t < warmup) & np.isfinite(z).all(axis=1)
+        if before.any():
+            self._warm[c].append(z[before])
+        if self._warm[c] and t[-1] >= warmup - 1:
+            rows = np.concatenate(self._warm[c])
+            self._warm[c] = []
+            if len(rows) >= 8:
+                mad = 1.4826 * np.median(np.abs(rows - np.median(rows, axis=0)), axis=0)
+                self._scale[c] = np.maximum(1.0, mad)
 
     def confidence(self) -> list[np.ndarray]:
         out = []

@@ -21,8 +21,10 @@ from typing import Any, ClassVar
 
 import numpy as np
 import torch
+from numpy.lib.stride_tricks import sliding_window_view
 from torch import nn
 
+from agents import scenarios
 from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker
 from agents.features import window_features
 from agents.networks import BatchedTDNN, train_bank
@@ -38,7 +40,8 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
         collected: one model and one classifier for the whole plant (over the system states).
         horizon: samples ahead the healthy model predicts (its newest output tap).
         in_taps: input taps ``0 .. in_taps - 1``.
-        out_taps: output taps ``horizon .. horizon + out_taps - 1``.
+        out_taps: output taps ``horizon .. horizon + out_taps - 1`` (the default, none: an
+            output-error model, whose residual shows a persistent fault as long as it lasts).
         hidden: tanh units of the healthy model (beside its linear part).
         epochs: Adam steps of the healthy model.
         feature_window: samples of residual per feature vector.
@@ -51,6 +54,15 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
         healthy_weight: loss weight of the healthy class against 1 for each fault mode (None:
             twice the number of fault modes, so that healthy outweighs all faults together: a
             healthy plant is the common case, and equal weights gave false positives).
+        spread_factor: the classifiers learn from this many times ``episodes`` runs per state.
+        gate_margin: a unit whose windowed residual energy is within this times the largest of
+            its healthy training samples is healthy without asking the classifier (a classifier
+            wrong one decision in a million still raises a false alarm in most long episodes).
+        sure: between the nominal plant's healthy energy and every unit's, a fault is named only
+            when the classifier gives it this probability.
+        train_spread: healthy runs of units of the plant drawn within ``params_spread`` this
+            (0: none): the healthy class is every unit, not the nominal one.
+        snr_shift_db: healthy runs this many dB noisier and quieter than the env (0: none).
         seed: training seeds and initialisation.
     """
 
@@ -61,9 +73,9 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
         self,
         collected: bool | None = None,
         horizon: int = 5,
-        in_taps: int = 10,
-        out_taps: int = 3,
-        hidden: int = 8,
+        in_taps: int = 100,
+        out_taps: int = 0,
+        hidden: int = 0,
         epochs: int = 200,
         feature_window: int = 32,
         classifier_hidden: int = 20,
@@ -73,6 +85,11 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
         hold: int = 5,
         unknown_below: float = 0.4,
         healthy_weight: float | None = None,
+        spread_factor: int = 4,
+        gate_margin: float = 1.3,
+        sure: float = 0.97,
+        train_spread: float = 0.05,
+        snr_shift_db: float = 10.0,
         seed: int = 0,
     ):
         collected = self.collected_default if collected is None else bool(collected)
@@ -80,7 +97,8 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
             collected=collected, horizon=horizon, in_taps=in_taps, out_taps=out_taps, hidden=hidden, epochs=epochs,
             feature_window=feature_window, classifier_hidden=classifier_hidden, classifier_epochs=classifier_epochs,
             episodes=episodes, max_rows=max_rows, hold=hold, unknown_below=unknown_below,
-            healthy_weight=healthy_weight, seed=seed,
+            healthy_weight=healthy_weight, spread_factor=spread_factor, gate_margin=gate_margin, sure=sure, train_spread=train_spread,
+            snr_shift_db=snr_shift_db, seed=seed,
         )  # fmt: skip
         self.check_int_params(
             {"horizon": 1, "in_taps": 1, "out_taps": 0, "hidden": 0, "epochs": 0, "feature_window": 4, "classifier_hidden": 1, "classifier_epochs": 1, "episodes": 2, "max_rows": 10, "hold": 1}
@@ -91,6 +109,7 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
             raise ValueError(f"healthy_weight must be > 0, got {healthy_weight!r}")
         self.net: BatchedTDNN | None = None
         self.classifiers: list[nn.Module] = []
+        self.gate = np.zeros((2, 0))  # per unit the healthy windowed residual energies (see _fit_gate)
         self.timing: dict[str, float] = {}
 
     # -- layout -----------------------------------------------------------------------------
@@ -121,21 +140,106 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
         per_state = p["episodes"] if budget.episodes is None else max(2, budget.episodes // n_states)
         rng = np.random.default_rng(p["seed"])
         T, warmup = schema.episode_length, schema.warmup
+        base = TRAIN_SEED_BASE + 200_000 + 100_000 * p["seed"]
+        # The healthy models from the nominal plant, its faults from a random onset on (their
+        # healthy samples only count); the classifiers from the training scenarios below.
         scenarios = []
         for s, (name, mode) in enumerate(schema.system_states):
-            for _ in range(per_state):
-                onset = int(rng.integers(warmup, max(warmup + 1, T // 3)))
+            for _ in range(per_state // 2):
+                onset = int(rng.integers(warmup, max(warmup + 1, warmup + (T - warmup) // 3)))
                 scenarios.append([FaultSpec(name, mode, onset=onset, duration=T - onset)] if s else [])
-        base = TRAIN_SEED_BASE + 200_000 + 100_000 * p["seed"]
-        runs = collect(make, range(base, base + len(scenarios)), scenarios)
-        model_half = np.tile(np.arange(per_state) < per_state // 2, n_states)
+        model_runs = collect(make, range(base, base + len(scenarios)), scenarios)
+        base += len(scenarios)
         self.timing["data_seconds"] = time.perf_counter() - t0
         t1 = time.perf_counter()
-        self._fit_models(runs.signals[model_half], runs.modes[model_half], rng)
+        self._fit_models(model_runs.signals, model_runs.modes, rng)
         self.timing["model_seconds"] = time.perf_counter() - t1
+        t0 = time.perf_counter()
+        signals, modes, nominal = self._classifier_runs(make, rng, per_state * p["spread_factor"], base)
+        self.timing["data_seconds"] += time.perf_counter() - t0
         t2 = time.perf_counter()
-        self._fit_classifiers(runs.signals[~model_half], runs.modes[~model_half], rng)
+        self._fit_classifiers(signals, modes, rng)
+        self._fit_gate(signals, modes, nominal)
         self.timing["classifier_seconds"] = time.perf_counter() - t2
+
+    def _window_energy(self, r: np.ndarray) -> np.ndarray:
+        """Mean square of each unit's residual over the feature window ``(U, ..., T)`` (NaN
+        until the window fills), of residuals ``r (U, ..., T, O)``."""
+        L = self.params["feature_window"]
+        e = (r**2).sum(-1)
+        bad = ~np.isfinite(e)
+        out = np.full(e.shape, np.nan)
+        if e.shape[-1] >= L:
+            sums = sliding_window_view(np.where(bad, 0.0, e), L, axis=-1).sum(-1) / L
+            out[..., L - 1 :] = np.where(sliding_window_view(bad, L, axis=-1).any(-1), np.nan, sums)
+        return out
+
+    def _fit_gate(self, signals: np.ndarray, modes: np.ndarray, nominal: np.ndarray) -> None:
+        """Per unit, ``gate_margin`` times the largest windowed residual energy of its healthy
+        training samples: of the nominal plant at every noise level (``gate[0]``; below it the
+        unit is healthy without asking the classifier), and of every unit of the plant too
+        (``gate[1]``; up to it a fault is named only when the classifier is ``sure`` of it)."""
+        schema, p = self._schema(), self.params
+        r, _ = self._residuals(signals)
+        energy = self._window_energy(r)  # (U, E, T)
+        self.gate = np.zeros((2, len(self.units)))
+        for u, unit in enumerate(self.units):
+            mode = unit_modes(unit, schema, modes)
+            rows = settled(mode, self.max_lag + p["feature_window"]) & (mode == 0) & np.isfinite(energy[u])
+            rows[:, : schema.warmup] = False
+            for g, runs in enumerate((nominal, np.ones_like(nominal))):
+                kept = rows & runs[:, None]
+                self.gate[g, u] = p["gate_margin"] * float(energy[u][kept].max()) if kept.any() else 0.0
+
+    def _gated(self, u: int, probs: np.ndarray, energy: np.ndarray) -> np.ndarray:
+        """The classifier's probabilities ``(N, modes)`` where the energy ``(N,)`` asks for them:
+        healthy below the first gate, a fault between the gates only if it is sure of it."""
+        out = np.tile(self._healthy(u), (len(energy), 1))
+        low, high = self.gate[:, u]
+        sure = probs[:, 1:].max(axis=1) >= self.params["sure"]
+        use = (energy > high) | ((energy > low) & sure)
+        out[use] = probs[use]
+        return out
+
+    def _classifier_runs(
+        self, make: EnvMaker, rng: np.random.Generator, n: int, seed: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per fault state ``n`` runs of sizes, directions, onsets and profiles over the range
+        of :mod:`agents.scenarios`; ``n`` healthy runs of the nominal plant and ``n`` of units
+        drawn within ``params_spread``, at the env's noise and ``snr_shift_db`` away. Returns
+        their signals, truth and whether each is the nominal plant."""
+        schema, p = self._schema(), self.params
+        faulty = [
+            [scenarios.fault(rng, schema, name, mode, p["feature_window"] * 2)]
+            for name, mode in schema.system_states[1:]
+            for _ in range(n)
+        ]
+        parts = [collect(make, range(seed, seed + len(faulty) + n), faulty + [[]] * n)]
+        nominal = [np.ones(len(faulty) + n, bool)]
+        seed += len(faulty) + n
+        if p["train_spread"] > 0:
+            try:
+                spread = EnvMaker(make, params_spread=p["train_spread"])
+                spread().close()
+            except ValueError:  # a plant that declares no parameters that vary
+                spread = None
+            if spread is not None:
+                parts.append(collect(spread, range(seed, seed + n), [[]] * n))
+                nominal.append(np.zeros(n, bool))
+                seed += n
+        snr = make().unwrapped.config.get("snr_db") if p["snr_shift_db"] else None
+        if isinstance(snr, (int, float)):
+            for shift in (-p["snr_shift_db"], p["snr_shift_db"]):
+                parts.append(
+                    collect(EnvMaker(make, snr_db=snr + shift), range(seed, seed + n // 2 + 1), [[]] * (n // 2 + 1))
+                )
+                nominal.append(np.ones(n // 2 + 1, bool))
+                seed += n // 2 + 1
+        return (
+            np.concatenate([r.signals for r in parts]),
+            np.concatenate([r.modes for r in parts]),
+            np.concatenate(nominal),
+        )
 
     def _fit_models(self, signals: np.ndarray, modes: np.ndarray, rng: np.random.Generator) -> None:
         schema, p = self._schema(), self.params
@@ -217,10 +321,12 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
         self._t += K
         if self._t > schema.warmup:
             r, y = self._residuals(self._history)
+            energy = self._window_energy(r[:, -L:])[:, -1:]
             for u in range(len(self.units)):
                 f = self._unit_features(u, r[u][-L:], y[u][-L:])[-1:]
                 if np.isfinite(f).all():
-                    self._update(u, self._classify(u, f)[0])
+                    probs = self._classify(u, f) if energy[u, 0] > self.gate[0, u] else self._healthy(u)[None]
+                    self._update(u, self._gated(u, probs, energy[u])[0])
         self.last_labels = self._component_labels()
         return self.last_labels
 
@@ -235,13 +341,15 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
         scored = ends >= schema.warmup
         decisions = np.zeros((len(ends), len(schema.components)), np.int64)
         probs, usable = [], []
+        energy = self._window_energy(r)[:, ends]
         for u in range(len(self.units)):
             f = self._unit_features(u, r[u], y[u])[ends]
             ok = np.isfinite(f).all(-1) & scored
             usable.append(ok)
-            probs.append(np.zeros((len(ends), len(self.units[u].modes))))
-            if ok.any():
-                probs[u][ok] = self._classify(u, f[ok])
+            probs.append(np.tile(self._healthy(u), (len(ends), 1)))
+            ask = ok & (energy[u] > self.gate[0, u])
+            if ask.any():
+                probs[u][ask] = self._gated(u, self._classify(u, f[ask]), energy[u][ask])
         for n in range(len(ends)):
             for u in range(len(self.units)):
                 if usable[u][n]:
@@ -249,6 +357,9 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
             decisions[n] = self._component_labels()
         self.last_labels = decisions[-1].copy()
         return decisions
+
+    def _healthy(self, u: int) -> np.ndarray:
+        return np.eye(len(self.units[u].modes))[0]
 
     def _classify(self, u: int, feats: np.ndarray) -> np.ndarray:
         """Mode probabilities of unit ``u`` for feature rows ``(N, F)``."""
@@ -306,7 +417,7 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
 
     # -- persistence ------------------------------------------------------------------------
     def get_state(self) -> dict[str, np.ndarray]:
-        state: dict[str, Any] = {"sigma": self.sigma, **self.net.arrays("net.")}
+        state: dict[str, Any] = {"sigma": self.sigma, "gate": self.gate, **self.net.arrays("net.")}
         for u, clf in enumerate(self.classifiers):
             state[f"mean{u}"], state[f"std{u}"] = self.feature_mean[u], self.feature_std[u]
             for k, v in clf.state_dict().items():
@@ -316,6 +427,7 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
     def set_state(self, state: dict[str, np.ndarray]) -> None:
         self._layout()
         self.sigma = state["sigma"]
+        self.gate = state["gate"] if "gate" in state else np.zeros((2, len(self.units)))
         self.net = BatchedTDNN.from_arrays(state, "net.")
         self.classifiers, self.feature_mean, self.feature_std = [], [], []
         for u, unit in enumerate(self.units):

@@ -62,6 +62,8 @@ BANK_AMB_COLLECTED: dict[str, Any] = {**BANK_AMB, "collected": True, "unit_taps"
 #: The bank as the dissertation's chapter-4 tables run it on SeriesPlant: time-delay networks
 #: with 10 tanh units and the Mamdani decisions.
 BANK_SERIES_TABLES: dict[str, Any] = {"decision": "fuzzy", "horizon": 5, "in_taps": 6, "out_taps": 3, "hidden": 10}
+#: Pattern recognition as the chapter-4 tables run it: a time-delay healthy model with 8 tanh units.
+PATTERN_SERIES_TABLES: dict[str, Any] = {"horizon": 5, "in_taps": 10, "out_taps": 3, "hidden": 8}
 
 PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     ("bank", "AMB"): BANK_AMB,
@@ -71,6 +73,8 @@ PRESETS: dict[tuple[str, str], dict[str, Any]] = {
 TABLE_PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     ("bank", "SeriesPlant"): BANK_SERIES_TABLES,
     ("bank-collected", "SeriesPlant"): BANK_SERIES_TABLES,
+    ("pattern", "SeriesPlant"): PATTERN_SERIES_TABLES,
+    ("pattern-collected", "SeriesPlant"): PATTERN_SERIES_TABLES,
     ("bank", "AMB"): BANK_AMB_TABLES,
     ("bank-collected", "AMB"): BANK_AMB_TABLES_COLLECTED,
 }
