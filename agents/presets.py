@@ -65,9 +65,17 @@ BANK_SERIES_TABLES: dict[str, Any] = {"decision": "fuzzy", "horizon": 5, "in_tap
 #: Pattern recognition as the chapter-4 tables run it: a time-delay healthy model with 8 tanh units.
 PATTERN_SERIES_TABLES: dict[str, Any] = {"horizon": 5, "in_taps": 10, "out_taps": 3, "hidden": 8}
 
+#: The policies learn from residual observations (the ARX models' residuals beside the window):
+#: from the raw window alone they would have to learn the plant's dynamics to see a fault.
+SB3: dict[str, Any] = {"observation": "residuals"}
+#: On AMB-v0 a touchdown ends an episode early, which the batched training env does not allow.
+SB3_AMB: dict[str, Any] = {**SB3, "vec_env": "dummy"}
+
 PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     ("bank", "AMB"): BANK_AMB,
     ("bank-collected", "AMB"): BANK_AMB_COLLECTED,
+    **{(f"sb3-{a}", "SeriesPlant"): SB3 for a in ("ppo", "a2c", "dqn")},
+    **{(f"sb3-{a}", "AMB"): SB3_AMB for a in ("ppo", "a2c", "dqn")},
 }
 #: The settings the dissertation's tables are reproduced with (``fdd-bench reproduce``).
 TABLE_PRESETS: dict[tuple[str, str], dict[str, Any]] = {

@@ -44,6 +44,16 @@ from fdd_envs.core.schema import check_same_plant
 OBSERVATIONS = ("raw", "residuals")
 ALGORITHMS = ("ppo", "a2c", "dqn")
 VEC_ENVS = ("fault", "dummy", "subproc")
+#: The training distribution of the policies (the env's ``random_faults``): a fault in 70% of
+#: the episodes, of half to three times the default deviation, either side of no fault.
+TRAIN_FAULTS: dict[str, Any] = {
+    "p_healthy": 0.3,
+    "magnitude_scale": (0.5, 3.0),
+    "both_directions": True,
+    "profiles": ("abrupt", "incipient", "intermittent"),
+    "duration": "auto",  # from two decisions to the episode's end
+}
+
 #: Seeds for validation during training: apart from training (TRAIN_SEED_BASE up) and evaluation (0..N-1).
 VALIDATION_SEED_BASE = TRAIN_SEED_BASE // 2
 
@@ -160,6 +170,11 @@ class Sb3Diagnoser(BaseDiagnoser):
             :class:`~agents.sb3_vec.FaultVecEnvAdapter`; ``dummy`` if the env has none), ``dummy``
             (SB3's, one Python env per copy) or ``subproc`` (one process per copy).
         torch_threads: torch threads while training (1 is fastest for these small networks).
+        train_faults: the training env's ``random_faults`` (default :data:`TRAIN_FAULTS`: sizes
+            from half to three times the default deviation, both directions, every profile,
+            onsets anywhere, durations from a few decisions to the episode's end).
+        train_spread: the training env's ``params_spread``: the policy learns from units of the
+            plant within this tolerance (0: the nominal plant only).
         seed: seed of the policy and offset of the training seeds.
 
     It decides on its own buffer of the last ``window`` samples, so it runs on an env of any
@@ -186,14 +201,19 @@ class Sb3Diagnoser(BaseDiagnoser):
         algo_kwargs: dict[str, Any] | None = None,
         vec_env: str = "fault",
         torch_threads: int = 1,
+        train_faults: dict[str, Any] | None = None,
+        train_spread: float = 0.05,
         seed: int = 0,
     ):
         super().__init__(
             algorithm=algorithm, observation=observation, decision_interval=decision_interval, window=window,
             timesteps=timesteps, n_envs=n_envs, gamma=gamma, reward=reward, net_arch=list(net_arch),
             residual_episodes=residual_episodes, arx_na=arx_na, arx_nb=arx_nb, algo_kwargs=algo_kwargs,
-            vec_env=vec_env, torch_threads=torch_threads, seed=seed,
+            vec_env=vec_env, torch_threads=torch_threads,
+            train_faults=dict(TRAIN_FAULTS if train_faults is None else train_faults), train_spread=train_spread, seed=seed,
         )  # fmt: skip
+        if not (isinstance(train_spread, (int, float)) and 0 <= train_spread <= 0.5):
+            raise ValueError(f"train_spread must be in [0, 0.5], got {train_spread!r}")
         _check_choice("algorithm", algorithm, ALGORITHMS)
         _check_choice("observation", observation, OBSERVATIONS)
         _check_choice("vec_env", vec_env, VEC_ENVS)
@@ -259,9 +279,16 @@ class Sb3Diagnoser(BaseDiagnoser):
             torch.set_num_threads(threads)
 
     def training_overrides(self) -> dict[str, Any]:
-        """Env config of training: this diagnoser's K and window (and reward, if given)."""
+        """Env config of training: this diagnoser's K, window and training distribution (and
+        reward, if given)."""
         p = self.params
-        out: dict[str, Any] = {"decision_interval": p["decision_interval"], "window": p["window"]}
+        faults = dict(p["train_faults"])
+        if faults.get("duration", "auto") == "auto":
+            T = self._schema().episode_length
+            faults["duration"] = (min(T, 2 * p["decision_interval"]), T)
+        out: dict[str, Any] = {"decision_interval": p["decision_interval"], "window": p["window"], "random_faults": faults}
+        if p["train_spread"] > 0:
+            out["params_spread"] = p["train_spread"]
         if p["reward"] is not None:
             out["reward"] = dict(p["reward"])
         return out

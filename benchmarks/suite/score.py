@@ -34,7 +34,8 @@ accuracies in %, delays in samples, ``null`` where there is nothing to measure):
             detected_within_curve {h: [...], share: [...]}, oracle_ratio_median, oracle_episodes,
             false_positive_episodes (share of these fault runs with another component flagged);
             overall also worst_mode (its rates and accuracies are means over the modes),
-        double: episodes, both_detected_rate, both_isolated_rate, diagnostic_accuracy, false_positive_episodes,
+        double (the pairs whose second fault came before the plant failed): episodes, both_detected_rate,
+            both_isolated_rate, diagnostic_accuracy, false_positive_episodes,
         false_positives {fault_free, healthy_variation}: episodes, count, rate, ci95 [low, high],
         false_alarm_rate {fault_free, healthy_variation}, oracle_gamma, oracle_gamma_exact,
         by_size, by_onset_phase, by_profile: [{key, episodes, detection_rate, isolation_rate,
@@ -233,7 +234,8 @@ def agent_card(
         overall["worst_mode"] = min(
             ((k, m["diagnostic_accuracy"]) for k, m in modes.items() if m["episodes"]), key=lambda x: x[1]
         )[0]
-    double = by_group["double"]
+    # Pairs whose second fault came at all (a plant that failed under the first ends the episode).
+    double = [r for r in by_group["double"] if all(r.scores[c].faulty for c in r.faulty)]
     both = [[r.scores[c] for c in r.faulty] for r in double]
     K = schema.decision_interval
     timed = suite.timing is not None

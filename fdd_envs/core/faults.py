@@ -252,6 +252,7 @@ RANDOM_FAULTS_DEFAULTS: dict[str, Any] = {
     "onset": None,  # (min, max) sample; None = (warmup, 60% of the episode)
     "duration": None,  # (min, max) samples; None = the env's default duration, fixed
     "magnitude_scale": (1.0, 1.0),  # (min, max) scale of the default's distance from neutral
+    "both_directions": False,  # True: half the faults on the other side of neutral, where the range allows
     "profiles": ("abrupt",),  # profiles drawn uniformly
 }
 
@@ -267,6 +268,8 @@ def check_random_faults(config: Mapping[str, Any], schema: PlantSchema) -> dict[
             low = 0 if key == "onset" else 1
             cfg[key] = check_range(f"random_faults.{key}", cfg[key], low, T - 1 if key == "onset" else T, True)
     cfg["magnitude_scale"] = check_range("random_faults.magnitude_scale", cfg["magnitude_scale"], 0.0)
+    if not isinstance(cfg["both_directions"], (bool, np.bool_)):
+        raise ValueError(f"random_faults.both_directions must be True or False, got {cfg['both_directions']!r}")
     profiles = cfg["profiles"]
     if isinstance(profiles, str) or not profiles:
         raise ValueError(f"random_faults.profiles must be a non-empty list of {PROFILES}, got {profiles!r}")
@@ -294,7 +297,10 @@ def draw_scenario(
         component = schema.components[int(c)]
         mode = component.faults[int(rng.integers(len(component.faults)))]
         scale = rng.uniform(scale_lo, scale_hi)
-        magnitude = min(max(mode.neutral + scale * (mode.default - mode.neutral), mode.low), mode.high)
+        step = scale * (mode.default - mode.neutral)
+        if config["both_directions"] and mode.low <= mode.neutral - step <= mode.high and rng.random() < 0.5:
+            step = -step
+        magnitude = min(max(mode.neutral + step, mode.low), mode.high)
         onset = int(rng.integers(onset_lo, onset_hi + 1))
         duration = min(int(rng.integers(dur_lo, dur_hi + 1)), schema.episode_length - onset)
         faults.append(
