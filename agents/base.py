@@ -13,6 +13,7 @@ on any env that keeps the contract. The runner never shows it ``info`` (which ho
 from __future__ import annotations
 
 import json
+import stat
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -92,6 +93,19 @@ class EnvMaker:
     @property
     def env_id(self) -> str | None:
         return self.source if isinstance(self.source, str) else None
+
+
+def check_regular_file(path: Path, what: str) -> Path:
+    """``path`` if it is a regular file (a FIFO there would block its read for ever)."""
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such file ({what})") from None
+    except OSError as exc:
+        raise ValueError(f"{path} cannot be read ({what}): {exc.strerror or exc}") from None
+    if not stat.S_ISREG(mode):
+        raise ValueError(f"{path} is not a regular file ({what})")
+    return path
 
 
 class BaseDiagnoser:

@@ -15,7 +15,8 @@ so a policy learns to diagnose from the reward alone. The pieces:
   ``unknown`` nor two faults at once.
 - :class:`Sb3Diagnoser`: trains PPO or A2C on the ``MultiDiscrete`` labels, or DQN on the
   system states, through SB3 vec envs; saved as the usual ``config.json`` + ``state.npz`` plus
-  SB3's own ``policy.zip``; :func:`load_policy` reads it back for ``--agent sb3:PATH``.
+  SB3's own ``policy.zip``; :func:`load_policy` reads it back for ``--agent sb3:PATH`` from the
+  weights alone (:func:`read_policy`: nothing in the archive is unpickled).
 
 Why ``gamma = 0`` by default: a label does not act on the plant, so the future observations and
 rewards do not depend on it; the discounted future return only adds variance to each action's
@@ -27,7 +28,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -36,7 +37,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker, EnvSource
+from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker, EnvSource, check_regular_file
 from agents.residual_models import ArxResiduals, ResidualModel
 from fdd_envs import PlantSchema, schema_of
 from fdd_envs.core.schema import check_same_plant
@@ -371,17 +372,87 @@ class Sb3Diagnoser(BaseDiagnoser):
 
     @classmethod
     def load(cls, path: str | Path) -> Sb3Diagnoser:
+        """Read a saved policy without unpickling anything (see :func:`read_policy`)."""
         diagnoser = super().load(path)
-        zip_path = Path(path) / "policy.zip"
-        if not zip_path.exists():
-            raise ValueError(f"{path} holds no SB3 policy (policy.zip is missing)")
-        # Inference only: replace the pickled schedules instead of unpickling them.
-        schedules = {k: _zero for k in ("lr_schedule", "clip_range", "exploration_schedule")}
-        diagnoser.model = _algorithm(diagnoser.params["algorithm"]).load(
-            zip_path, device="cpu", custom_objects={"learning_rate": 0.0, **schedules}
-        )
+        diagnoser.model = read_policy(Path(path) / "policy.zip", diagnoser.policy_spaces(), diagnoser.params)
         diagnoser.loaded = True
         return diagnoser
+
+    def policy_spaces(self) -> tuple[spaces.Space, spaces.Space]:
+        """The policy's observation and action spaces, from the schema and the settings."""
+        action: spaces.Space = spaces.MultiDiscrete(self._schema().n_labels)
+        if self.params["algorithm"] == "dqn":
+            action = spaces.Discrete(len(state_table(self._schema())))
+        return self.encoder().space, action
+
+
+@dataclass
+class LoadedPolicy:
+    """A policy read back from its weights alone: predicts as its SB3 algorithm did."""
+
+    policy: Any  # an SB3 BasePolicy in eval mode
+    num_timesteps: int
+
+    def predict(self, observation: np.ndarray, deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        return self.policy.predict(observation, deterministic=deterministic)
+
+    def save(self, path: str | Path) -> None:
+        from stable_baselines3.common.save_util import save_to_zip_file
+
+        save_to_zip_file(path, data={"num_timesteps": self.num_timesteps}, params={"policy": self.policy.state_dict()})
+
+
+def read_policy(zip_path: Path, policy_spaces: tuple[spaces.Space, spaces.Space], params: dict[str, Any]) -> LoadedPolicy:
+    """The policy in SB3's ``policy.zip``, rebuilt from the saved settings and its weights only.
+
+    SB3's own ``load`` unpickles the archive's serialized entries (spaces, policy class,
+    schedules, buffers): a shared ``policy.zip`` could run any code. Here the policy class
+    comes from the algorithm, the spaces from the schema, and the weights through
+    ``torch.load(weights_only=True)`` (SB3's ``load_from_zip_file(load_data=False)``); of the
+    archive's ``data`` only the plain JSON ``num_timesteps`` is read.
+    """
+    import pickle
+    import zipfile
+
+    import torch
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    check_regular_file(zip_path, "SB3 policy")
+    try:
+        _, weights, _ = load_from_zip_file(zip_path, load_data=False, device="cpu")
+        with zipfile.ZipFile(zip_path) as archive:
+            data = json.loads(archive.read("data")) if "data" in archive.namelist() else {}
+    except pickle.UnpicklingError:
+        raise ValueError(f"{zip_path}: not plain weights (a .pth entry holds other objects); refused") from None
+    except (ValueError, OSError, EOFError, RuntimeError, KeyError, zipfile.BadZipFile, RecursionError) as exc:
+        raise ValueError(f"{zip_path} cannot be read as an SB3 policy: {_first_line(exc)}") from None
+    if "policy" not in weights:
+        raise ValueError(f"{zip_path} holds no policy weights (policy.pth is missing)")
+    state = weights["policy"]
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise ValueError(f"{zip_path}: policy.pth is not a state dict of tensors")
+    bad = [k for k, v in state.items() if v.is_floating_point() and not torch.isfinite(v).all()]
+    if bad:
+        raise ValueError(f"{zip_path}: policy weights {bad[0]!r} are not finite")
+    observation_space, action_space = policy_spaces
+    policy_class = _algorithm(params["algorithm"]).policy_aliases["MlpPolicy"]
+    policy = policy_class(observation_space, action_space, _zero, net_arch=list(params["net_arch"]))
+    try:
+        policy.load_state_dict(state)
+    except RuntimeError as exc:
+        text = " ".join(str(exc).split())
+        raise ValueError(
+            f"{zip_path}: the weights do not fit a {params['algorithm']} policy on the {params['observation']} "
+            f"window of {params['window']} samples, net_arch {list(params['net_arch'])} ({text[:300]})"
+        ) from None
+    policy.set_training_mode(False)
+    steps = data.get("num_timesteps", 0) if isinstance(data, dict) else 0
+    return LoadedPolicy(policy, steps if isinstance(steps, int) and not isinstance(steps, bool) else 0)
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
 
 
 def _zero(_: float) -> float:

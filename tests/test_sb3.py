@@ -1,8 +1,14 @@
+import base64
+import io
 import json
+import pickle
+import zipfile
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 from stable_baselines3.common.env_checker import check_env
 
 from agents import Budget, EnvMaker, make_diagnoser
@@ -210,6 +216,74 @@ def test_load_policy_errors(tmp_path):
         make_diagnoser(f"sb3:{tmp_path / 'h'}", gamma=0.5)
     with pytest.raises(RuntimeError, match="fit the diagnoser first"):
         Sb3Diagnoser().save(tmp_path / "x")
+
+
+class Payload:
+    """Unpickled, it creates ``marker``: what an attacker's code in a shared ``policy.zip`` would do."""
+
+    def __init__(self, marker: Path):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (exec, (f"open({self.marker!r}, 'w').close()",))
+
+
+def _copy_with_zip(path: Path, to: Path, replace: dict[str, bytes]) -> Path:
+    """A copy of saved diagnoser ``path`` whose ``policy.zip`` has the ``replace`` entries."""
+    to.mkdir()
+    for name in ("config.json", "state.npz"):
+        (to / name).write_bytes((path / name).read_bytes())
+    with zipfile.ZipFile(path / "policy.zip") as src, zipfile.ZipFile(to / "policy.zip", "w") as dst:
+        for name in src.namelist():
+            dst.writestr(name, replace.get(name, src.read(name)))
+    return to
+
+
+def test_a_crafted_policy_zip_never_runs_its_code(tiny, tmp_path):
+    """Every pickled entry of SB3's data, in turn, made a payload: the policy loads from its weights."""
+    d, path = tiny
+    with zipfile.ZipFile(path / "policy.zip") as z:
+        data = json.loads(z.read("data"))
+    serialized = [k for k, v in data.items() if isinstance(v, dict) and ":serialized:" in v]
+    assert {"observation_space", "action_space", "policy_class", "lr_schedule"} <= set(serialized)
+    obs = np.random.default_rng(0).normal(size=(1, 3)).astype(np.float32)
+    d.reset()
+    expected = d.predict(obs)
+    for key in serialized:
+        marker = tmp_path / f"ran-{key}"
+        crafted = json.loads(json.dumps(data))
+        crafted[key][":serialized:"] = base64.b64encode(pickle.dumps(Payload(marker))).decode()
+        folder = _copy_with_zip(path, tmp_path / key, {"data": json.dumps(crafted).encode()})
+        loaded = make_diagnoser(f"sb3:{folder}").fit(SERIES)
+        assert not marker.exists(), f"the {key} entry ran its payload"
+        loaded.reset()
+        np.testing.assert_array_equal(loaded.predict(obs), expected)
+
+
+@pytest.mark.parametrize("entry", ["policy.pth", "pytorch_variables.pth", "policy.optimizer.pth"])
+def test_a_crafted_weights_file_is_refused_in_one_line(tiny, tmp_path, entry):
+    _, path = tiny
+    marker = tmp_path / "ran"
+    buffer = io.BytesIO()
+    torch.save({"weight": Payload(marker)}, buffer)
+    folder = _copy_with_zip(path, tmp_path / "crafted", {entry: buffer.getvalue()})
+    with pytest.raises(ValueError, match=r"policy.zip.*(not plain weights|cannot be read)") as info:
+        load_policy(folder)
+    assert not marker.exists() and "\n" not in str(info.value)
+
+
+def test_weights_that_do_not_fit_the_saved_settings_are_refused(tiny, tmp_path):
+    _, path = tiny
+    other = PPODiagnoser(observation="raw", timesteps=64, n_envs=1, algo_kwargs={"n_steps": 64, "batch_size": 64})
+    other.fit(SERIES).save(tmp_path / "raw")  # its weights read a raw window: other input sizes
+    with zipfile.ZipFile(tmp_path / "raw" / "policy.zip") as z:
+        weights = z.read("policy.pth")
+    folder = _copy_with_zip(path, tmp_path / "mixed", {"policy.pth": weights})
+    with pytest.raises(ValueError, match=r"policy.zip: the weights do not fit .*residuals"):
+        load_policy(folder)
+    (folder / "policy.zip").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match=r"policy.zip.* cannot be read"):
+        load_policy(folder)
 
 
 def test_dqn_labels_through_system_states_and_a2c_trains(schema):
