@@ -402,7 +402,9 @@ class LoadedPolicy:
         save_to_zip_file(path, data={"num_timesteps": self.num_timesteps}, params={"policy": self.policy.state_dict()})
 
 
-def read_policy(zip_path: Path, policy_spaces: tuple[spaces.Space, spaces.Space], params: dict[str, Any]) -> LoadedPolicy:
+def read_policy(
+    zip_path: Path, policy_spaces: tuple[spaces.Space, spaces.Space], params: dict[str, Any]
+) -> LoadedPolicy:
     """The policy in SB3's ``policy.zip``, rebuilt from the saved settings and its weights only.
 
     SB3's own ``load`` unpickles the archive's serialized entries (spaces, policy class,

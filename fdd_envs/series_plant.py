@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import scipy.linalg
@@ -81,6 +81,7 @@ class SeriesPlant(Plant):
     """Batched physics of the series plant."""
 
     name = "SeriesPlant"
+    CACHE_SIZE: ClassVar[int] = 4096  # discretised tf1 gains kept
 
     def __init__(self, params: SeriesPlantParams):
         self.params = params
@@ -155,8 +156,11 @@ class SeriesPlant(Plant):
         unique, index = np.unique(g1, return_inverse=True)
         missing = [g for g in unique.tolist() if g not in self._cache]
         if missing:
-            if len(self._cache) > 4096:  # incipient gain faults make a new gain every sample
+            # Incipient gain faults make a new gain every sample: start afresh when full, with
+            # every gain of this block (those cached too) discretised again.
+            if len(self._cache) + len(missing) > self.CACHE_SIZE:
                 self._cache.clear()
+                missing = unique.tolist()
             for g, Ad, Bd in zip(missing, *discretize(self.params, np.array(missing)), strict=True):
                 self._cache[g] = (Ad, Bd)
         Ad = np.stack([self._cache[g][0] for g in unique.tolist()])

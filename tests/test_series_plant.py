@@ -11,6 +11,7 @@ from fdd_envs.series_plant import SeriesPlantParams
 from conftest import SERIES, play
 
 SUB = 50  # fine-grid substeps per sample
+PRIMES = (2, 3, 5, 7, 11, 13, 17)
 
 
 def noise_free(**kw):
@@ -120,3 +121,24 @@ def test_noise_sigma_matches_snr():
     np.testing.assert_allclose(err.std(axis=0), full_scale * 1e-2, rtol=0.1)
     partial, _, _, _ = play(gym.make(SERIES, snr_db={"input": None, "sensor": 40.0}), seed=2, faults=[])
     np.testing.assert_array_equal(partial[:, 0], clean[:, 0])
+
+
+def test_the_tf1_gain_cache_refills_without_losing_a_blocks_gains():
+    """An incipient tf1 gain fault of a new size each episode makes 990 new gains an episode; once
+    the cache is full, a block holding both cached gains (the healthy 1.0) and new ones still finds
+    every matrix, and the samples are those of a plant with an empty cache."""
+    whole = {"decision_interval": 1000, "window": 1000}  # an episode per step: one block of 1000 gains
+    env = noise_free(**whole)
+    for episode in range(6):  # sizes sqrt(p) apart: no gain of one episode equals one of another
+        spec = FaultSpec(
+            "tf1",
+            "gain",
+            onset=5,
+            duration=995,
+            magnitude=1 + 0.2 * np.sqrt(PRIMES[episode]),
+            profile="incipient",
+            rise=990,
+        )
+        signals, _, _, _ = play(env, seed=episode, faults=[spec])
+        fresh, _, _, _ = play(noise_free(**whole), seed=episode, faults=[spec])
+        np.testing.assert_array_equal(signals, fresh)
