@@ -264,9 +264,11 @@ class AMBEnv(FaultEnv):
 
     ## Episode End
 
-    Truncation after 15000 samples (0.15 s). Termination when the rotor touches a backup
-    bearing after lift-off (a failure, e.g. after an amplifier failure or an open coil), unless
-    ``terminate_on_touchdown=False`` (then the rotor stays on the bearing and the episode runs on).
+    Truncation after 15000 samples (0.15 s); that step's observation is the plant's next K
+    samples, the reference and the faults held as at the last sample. Termination when the rotor
+    touches a backup bearing after lift-off (a failure, e.g. after an amplifier failure or an open
+    coil), unless ``terminate_on_touchdown=False`` (then the rotor stays on the bearing and the
+    episode runs on).
 
     ## Info
 

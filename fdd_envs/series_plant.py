@@ -230,7 +230,8 @@ class SeriesPlantEnv(FaultEnv):
     ## Episode End
 
     Truncation after 1000 samples (100 s): the step that labels the last sample returns
-    ``truncated=True``. The plant never fails, so the episode never terminates.
+    ``truncated=True``, and as its observation the plant's next K samples with the input and the
+    faults held as at the last sample. The plant never fails, so the episode never terminates.
 
     ## Info
 

@@ -142,3 +142,30 @@ def test_the_tf1_gain_cache_refills_without_losing_a_blocks_gains():
         signals, _, _, _ = play(env, seed=episode, faults=[spec])
         fresh, _, _, _ = play(noise_free(**whole), seed=episode, faults=[spec])
         np.testing.assert_array_equal(signals, fresh)
+
+
+@pytest.mark.parametrize(("K", "window"), [(1, 1), (10, 40)])
+def test_the_final_observation_is_the_plant_after_the_last_sample(K, window):
+    """The step that labels the last sample shows the plant's next K samples, its input and its
+    faults held as at the last sample: not the last window again (y1[T] == y1[T - 1] at K = 1)."""
+    p, T = SeriesPlantParams(), 200
+    env = noise_free(episode_length=T, warmup=0, decision_interval=K, window=window)
+    bias = FaultSpec("tf2", "bias", onset=150, magnitude=0.7)  # on to the end: held past it
+    obs, _ = env.reset(seed=4, options={"faults": [bias]})
+    chunks = [obs[-K:]]
+    while True:
+        obs, _, terminated, truncated, info = env.step(np.zeros(2, np.int64))
+        if terminated or truncated:
+            break
+        chunks.append(obs[-K:])
+    signals = np.concatenate(chunks).astype(np.float64)
+    assert len(signals) == T and truncated and not terminated
+    u = np.concatenate([signals[:, 0], np.repeat(signals[-1, 0], K)])  # held past the end
+    uf, tf = fine(u, p.dt)
+    _, y1, _ = ss.lsim(ss.lti([p.k1], [1.0, p.a1]), uf, tf, interp=False)
+    series = ss.lti(np.polymul([p.k1], p.num2), np.polymul([1.0, p.a1], p.den2))
+    _, y2, _ = ss.lsim(series, uf, tf, interp=False)
+    y2 = y2[::SUB] + 0.7 * (np.arange(T + K) >= 150)
+    expected = np.stack([u, y1[::SUB], y2], axis=1)[T + K - window :]
+    np.testing.assert_allclose(obs, expected, atol=2e-5)
+    assert info["t"] == T and info["modes"].shape == (K, 2) and (info["modes"][:, 1] == 1).all()

@@ -166,8 +166,9 @@ class Simulation:
         """Score ``labels`` (one per component, per copy) and advance every copy.
 
         ``fresh``: copies :meth:`restart`-ed since the last step; they show their first window
-        and score nothing. A copy at its episode's end shows its last window again (and is
-        restarted, or reset, before it goes on).
+        and score nothing. A copy's final step (it labels the last sample) shows the plant's next
+        K samples, past the episode, with its inputs and faults held as at the last sample (the
+        copy is restarted, or reset, before it goes on).
         """
         K, T, warmup = self.schema.decision_interval, self.schema.episode_length, self.schema.warmup
         first = self.t - 1
@@ -180,10 +181,7 @@ class Simulation:
         lo, hi = (int(ranked[0]),) * 2 if len(first) == 1 else (int(ranked.min()), int(ranked.max()))
         last = self.last_modes  # truth at the last sample seen, which the labels cover (the advance rebinds it)
         at_end = first + 1 >= T
-        if hi + 1 >= T:  # the final step of some copies: it re-shows their last window
-            modes, in_effect = self._advance_but(np.flatnonzero(at_end))
-        else:
-            modes, in_effect = self._advance()
+        modes, in_effect = self._advance(np.flatnonzero(at_end) if hi + 1 >= T else None)
         if fresh is not None and len(fresh):
             self._fill_before_first(fresh)
         if lo >= warmup and hi + K <= T:
@@ -216,26 +214,13 @@ class Simulation:
             in_effect=in_effect,
         )
 
-    def _advance_but(self, done: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Advance every copy but those in ``done`` (at their episode's end: their last window,
-        state and truth stay). Those are stepped with the rest, their exogenous inputs held at
-        the last sample, and put back: one pass over every copy (a subset's gathers and
-        scatters cost more than the physics of a few extra copies)."""
-        K, C = self.schema.decision_interval, len(self.schema.components)
-        truth = self._table_rows(done).state(self.t[done] - K, K, C)[0]
-        if len(done) == self.batch:
-            return truth, np.zeros(self.table.mode.shape, bool)
-        kept = [a[done].copy() for a in (self.t, self.state, self.failed, self.last_modes, self.buffer)]
-        modes, in_effect = self._advance()
-        self._own_buffer()
-        self.t[done], self.state[done], self.failed[done], self.last_modes[done], self.buffer[done] = kept
-        # (Their noise streams moved on: such a copy is restarted before it goes on.)
-        modes[done], in_effect[done] = truth, False
-        return modes, in_effect
-
-    def _advance(self) -> tuple[np.ndarray, np.ndarray]:
+    def _advance(self, past_end: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Simulate the next K samples of every copy; push them into the window. Returns the
-        truth ``(batch, K, C)`` and the scenario entries on ``(batch, slots)``."""
+        truth ``(batch, K, C)`` and the scenario entries on ``(batch, slots)``.
+
+        ``past_end``: copies at their episode's end, simulated on past it with their exogenous
+        inputs and their faults (and so the truth) held as at their last sample.
+        """
         K, C, W = self.schema.decision_interval, len(self.schema.components), self.schema.window
         t0 = self.t.copy()
         # The magnitudes go to the plant alone: one buffer, its rows written last time re-zeroed
@@ -244,6 +229,9 @@ class Simulation:
             self._values = np.zeros((self.batch, K, C))
         self._values[self._dirty] = 0.0
         modes, values, in_effect = self.table.state(t0, K, C, self._values)
+        if past_end is not None and len(past_end):
+            held = self._table_rows(past_end).state(t0[past_end] - 1, 1, C)
+            modes[past_end], values[past_end], in_effect[past_end] = held
         noise = self.noise if isinstance(self.noise, NormalStreams) else self.noise.take(slice(None), self.sigma)
         # Which copies have a fault on: the plant, and the truth below, then leave the others'
         # (fresh, untouched) zero pages unread; reading them cost 2 ms a step at 1024 copies.
@@ -268,18 +256,21 @@ class Simulation:
 
     def _exogenous(self, t0: np.ndarray) -> np.ndarray:
         """Every copy's exogenous inputs over the K samples from its ``t0``."""
-        K, shared = self.schema.decision_interval, len(self.exo) == 1 < self.batch
+        K, T, shared = self.schema.decision_interval, self.schema.episode_length, len(self.exo) == 1 < self.batch
         start = int(t0[0])
         if len(t0) == 1 or (t0 == start).all():  # copies in step: a slice, no gather
-            if shared:
-                return np.repeat(self.exo[:, start : start + K], self.batch, axis=0)
-            return self.exo[:, start : start + K]
+            block = self.exo[:, start : start + K] if start < T else np.repeat(self.exo[:, T - 1 :], K, axis=1)
+            return np.repeat(block, self.batch, axis=0) if shared else block
         # Each copy's K samples from its own t0, as blocks of a sliding-window view (8x faster
-        # than an index per sample). A copy past its end is stepped with the rest and put
-        # back (see _advance_but): its block stops at the last one.
+        # than an index per sample). A copy past its end holds its last sample.
         blocks = sliding_window_view(self.exo, K, axis=1)  # (batch or 1, T - K + 1, n_exo, K)
         rows = np.zeros(self.batch, np.int64) if shared else np.arange(self.batch)
-        return blocks[rows, np.minimum(t0, self.schema.episode_length - K)].transpose(0, 2, 1)
+        out = blocks[rows, np.minimum(t0, T - K)].transpose(0, 2, 1)
+        past = t0 >= T
+        if past.any():
+            out = out.copy()  # a view of the inputs: not to be written
+            out[past] = self.exo[rows[past], T - 1][:, None]
+        return out
 
     def _table_rows(self, idx: np.ndarray) -> FaultTable:
         if len(idx) == self.batch:
@@ -291,12 +282,10 @@ class Simulation:
 
         With a window of one decision interval every copy's window is rewritten at each step,
         so the buffer itself goes out (no copy; 0.5 ms a step at 1024 copies, measured) and is
-        copied before any write in place. A longer window keeps older samples, and a copy's final
-        step shows its last window again: those go out as a copy, so that an observation changed
-        by its user cannot change the next one.
+        copied before any write in place. A longer window keeps older samples: it goes out as a
+        copy, so that an observation changed by its user cannot change the next one.
         """
-        again = int(self.t.max()) >= self.schema.episode_length  # some copy's final step re-shows it
-        if self.schema.window == self.schema.decision_interval and not self._lent and not again:
+        if self.schema.window == self.schema.decision_interval and not self._lent:
             self._lent = True
             return self.buffer
         return self.buffer.copy()
