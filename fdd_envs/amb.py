@@ -20,6 +20,34 @@ from fdd_envs.core.schema import Component, FaultMode, Signal
 from fdd_envs.core.vector_env import FaultVectorEnv
 
 _INT_PARAMS = ("turns", "ctrl_every")
+#: Physical ranges of the parameters (units as AMBParams): wide around DESIGN 3.2's values, and
+#: narrow enough that no state of the plant step overflows.
+PARAM_RANGES: dict[str, tuple[float, float]] = {
+    "mass": (1e-2, 1e3),
+    "gravity": (0.0, 100.0),
+    "gap": (1e-5, 1e-2),
+    "clearance": (1e-6, 1e-2),
+    "turns": (1, 10_000),
+    "pole_area": (1e-6, 1e-1),
+    "pole_angle": (0.0, 80.0),
+    "u0": (1e-3, 1e3),
+    "k_pa": (1e-3, 1e3),
+    "i_sat": (1e-3, 1e3),
+    "resistance": (1e-4, 1e4),
+    "k_c": (1e-3, 1e6),
+    "v_bus": (1e-3, 1e5),
+    "kp": (0.0, 1e8),
+    "ki": (0.0, 1e11),
+    "kd": (0.0, 1e5),
+    "f_d": (1.0, 1e6),
+    "dt": (1e-8, 1e-4),
+    "ctrl_every": (1, 1000),
+    "k_contact": (1e3, 1e10),
+    "d_contact": (0.0, 1e6),
+    "ramp": (1e-6, 10.0),
+    "lift_margin": (1e-7, 1e-2),
+    "sensor_zero": (0.0, 1e-2),
+}
 
 
 class AMB(Plant):
@@ -108,6 +136,7 @@ class AMB(Plant):
         values = {}
         for f in fields(AMBParams):
             name, value = f"params.{f.name}", config["params"][f.name]
+            low, high = PARAM_RANGES[f.name]
             if f.name in _INT_PARAMS:
                 values[f.name] = check_int(name, value, 1)
             elif f.name == "pole_angle":
@@ -116,7 +145,25 @@ class AMB(Plant):
                 values[f.name] = check_float(name, value, 0.0)
                 if values[f.name] == 0.0 and f.name not in ("gravity", "d_contact", "sensor_zero"):
                     raise ValueError(f"{name} must be > 0, got {value!r}")
+            check_float(name, values[f.name], low, high)
         params = AMBParams(**values)
+        tc = params.dt * params.ctrl_every
+        if tc > 1e-3:
+            raise ValueError(
+                f"params.dt * params.ctrl_every (the controller period) must be <= 1e-3 s to hold the "
+                f"open-loop pole, got {tc:g} s"
+            )
+        # The rotor's explicit step on the backup bearing: its stiffness and damping resolved.
+        stiff, damped = params.dt * np.sqrt(params.k_contact / params.mass), params.dt * params.d_contact / params.mass
+        if stiff > 0.5 or damped > 1.0:
+            raise ValueError(
+                f"params.dt {params.dt:g} s is too long for the backup bearing: dt sqrt(k_contact / mass) "
+                f"must be <= 0.5 and dt d_contact / mass <= 1, got {stiff:.3g} and {damped:.3g}"
+            )
+        if params.lift_margin >= params.clearance:
+            raise ValueError(
+                f"params.lift_margin {params.lift_margin} must be below params.clearance {params.clearance} [m]"
+            )
         if params.clearance >= params.gap:
             raise ValueError(f"params.clearance {params.clearance} must be below params.gap {params.gap} [m]")
         if params.sensor_zero > params.gap:

@@ -9,7 +9,7 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
-from fdd_envs.core.config import check_range
+from fdd_envs.core.config import check_float, check_range
 from fdd_envs.core.env import FaultEnv
 from fdd_envs.core.excitation import aprbs
 from fdd_envs.core.plant import BASE_CONFIG, Plant
@@ -88,7 +88,7 @@ class SeriesPlant(Plant):
         self.dt = params.dt
         _, _, self._c1, self._c2, self._d2 = continuous_series(params, 1.0)
         self._cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
-        fs1, fs2 = (g * params.u_scale for g in params.dc_gains)
+        fs1, fs2 = (abs(g) * params.u_scale for g in params.dc_gains)
         self.components = (
             Component("tf1", _faults(fs1), inputs=("u",), outputs=("y1",), doc="G1 = 2/(s+0.5)"),
             Component("tf2", _faults(fs2), inputs=("y1",), outputs=("y2",), doc="G2 = (s+4)/(s^2+2s+3)"),
@@ -115,12 +115,28 @@ class SeriesPlant(Plant):
     def from_config(cls, config: dict[str, Any]) -> SeriesPlant:
         values = dict(config["params"])
         for name in ("num2", "den2"):
-            values[name] = tuple(float(v) for v in values[name])
+            values[name] = _coefficients(f"params.{name}", values[name])
+        for name, (low, high) in PARAM_RANGES.items():
+            values[name] = check_float(f"params.{name}", values[name], low, high)
         params = SeriesPlantParams(**{f.name: values[f.name] for f in fields(SeriesPlantParams)})
         check_range("params.(u_low, u_high)", (params.u_low, params.u_high))
         check_range("params.(hold_min, hold_max)", (params.hold_min, params.hold_max), params.dt)
-        if params.a1 <= 0 or len(params.den2) <= len(params.num2) - 1 or params.dt <= 0:
-            raise ValueError(f"params must give stable, proper G1 and G2 and dt > 0, got {params}")
+        if params.k1 == 0 or params.u_scale == 0:
+            raise ValueError(
+                f"params.k1 and the excitation range must not be 0, got k1={params.k1}, u={params.u_scale}"
+            )
+        if params.den2[0] == 0 or len(params.num2) > len(params.den2):
+            raise ValueError(
+                f"params.num2 / params.den2 must give a proper G2 (den2 leading coefficient not 0, "
+                f"degree of num2 <= degree of den2), got num2={params.num2}, den2={params.den2}"
+            )
+        poles = np.roots(params.den2)
+        if (poles.real >= 0).any():
+            raise ValueError(
+                f"params.den2 {params.den2} must give a stable G2 (poles in the left half-plane), got poles {poles}"
+            )
+        if params.num2[-1] == 0:
+            raise ValueError(f"params.num2 {params.num2} gives G2 no DC gain: y2's full scale is set from it")
         return cls(params)
 
     def exogenous(self, rng: np.random.Generator, length: int) -> np.ndarray:
@@ -166,6 +182,25 @@ class SeriesPlant(Plant):
         Ad = np.stack([self._cache[g][0] for g in unique.tolist()])
         Bd = np.stack([self._cache[g][1] for g in unique.tolist()])
         return Ad, Bd, index.reshape(g1.shape)
+
+
+#: Ranges of the scalar parameters: wide, but the discretised series and its full scales stay finite.
+PARAM_RANGES: dict[str, tuple[float, float]] = {
+    "k1": (-1e6, 1e6),
+    "a1": (1e-6, 1e6),  # a stable G1
+    "dt": (1e-6, 1e3),  # [s]
+    "u_low": (-1e6, 1e6),
+    "u_high": (-1e6, 1e6),
+    "hold_min": (0.0, 1e6),
+    "hold_max": (0.0, 1e6),
+}
+
+
+def _coefficients(name: str, value: Any) -> tuple[float, ...]:
+    """A polynomial's coefficients, highest power first, each finite and within +-1e6."""
+    if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple, np.ndarray)) or len(value) == 0:
+        raise ValueError(f"{name} must be a list of coefficients, highest power first, got {value!r}")
+    return tuple(check_float(f"{name}[{i}]", v, -1e6, 1e6) for i, v in enumerate(value))
 
 
 def _faults(full_scale: float) -> tuple[FaultMode, ...]:

@@ -1,5 +1,6 @@
 """AMB-v0: the physics against DESIGN 3.2's analytic values, fault signatures, the env contract."""
 
+import re
 import warnings
 
 import gymnasium as gym
@@ -372,13 +373,22 @@ def test_render_rgb_array():
         ({"params": {"sensor_zero": -1e-4}}, "params.sensor_zero"),
         ({"params": {"sensor_zero": 1e-3}}, "params.sensor_zero 0.001 must be within params.gap"),
         ({"params": {"mas": 5.0}}, "unknown AMB.params option 'mas'"),
+        ({"params": {"mass": 1e-300}}, "params.mass must be in [0.01, 1000], got 1e-300"),
+        ({"params": {"k_c": 1e300}}, "params.k_c must be in [0.001, 1e+06], got 1e+300"),
+        ({"params": {"v_bus": 1e300}}, "params.v_bus must be in [0.001, 100000], got 1e+300"),
+        ({"params": {"k_pa": 1e-300}}, "params.k_pa must be in [0.001, 1000], got 1e-300"),
+        ({"params": {"dt": 1e-3}}, "params.dt must be in [1e-08, 0.0001], got 0.001"),
+        ({"params": {"dt": 1e-4, "ctrl_every": 100}}, "the controller period) must be <= 1e-3 s"),
+        ({"params": {"dt": 7e-5, "d_contact": 8e5, "mass": 2.0}}, "too long for the backup bearing"),
+        ({"params": {"lift_margin": 3e-4}}, "params.lift_margin 0.0003 must be below params.clearance"),
+        ({"params": {"kd": float("inf")}}, "params.kd must be a finite number, got inf"),
         ({"faults": [{"component": "act1", "mode": "bias"}]}, "has no mode 'bias'"),
         ({"faults": [{"component": "act1", "mode": "short_circuit", "magnitude": 1.0}]}, "outside [0.0, 0.9]"),
         ({"snr_db": {"plant": 40}}, "unknown noise groups"),
     ],
 )
 def test_bad_arguments(kwargs, message):
-    with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("(", r"\(")):
+    with pytest.raises(ValueError, match=re.escape(message)):
         gym.make(AMB_ID, **kwargs)
 
 

@@ -1,12 +1,14 @@
 """SeriesPlant physics against independent continuous-time simulations."""
 
+from dataclasses import asdict
+
 import gymnasium as gym
 import numpy as np
 import pytest
 import scipy.signal as ss
 
 from fdd_envs import FaultSpec
-from fdd_envs.series_plant import SeriesPlantParams
+from fdd_envs.series_plant import SeriesPlant, SeriesPlantEnv, SeriesPlantParams
 
 from conftest import SERIES, play
 
@@ -169,3 +171,36 @@ def test_the_final_observation_is_the_plant_after_the_last_sample(K, window):
     expected = np.stack([u, y1[::SUB], y2], axis=1)[T + K - window :]
     np.testing.assert_allclose(obs, expected, atol=2e-5)
     assert info["t"] == T and info["modes"].shape == (K, 2) and (info["modes"][:, 1] == 1).all()
+
+
+def test_a_negative_gain_plant_has_positive_full_scales_and_mirrored_outputs():
+    """k1 = -2 was refused with "default -0.4 outside [4.0, -4.0]": full scales are magnitudes."""
+    mirrored = noise_free(params={"k1": -2.0})
+    assert [s.full_scale for s in mirrored.unwrapped.signals] == [1.0, 4.0, 16 / 3]
+    plain, _, _, _ = play(noise_free(), seed=1, faults=[])
+    flipped, _, _, _ = play(mirrored, seed=1, faults=[])
+    np.testing.assert_array_equal(flipped[:, 0], plain[:, 0])
+    np.testing.assert_allclose(flipped[:, 1:], -plain[:, 1:], atol=1e-6)
+
+
+class UncheckedPlant(SeriesPlant):
+    """SeriesPlant without its make-time checks: stands in for any set that slips through them."""
+
+    @classmethod
+    def from_config(cls, config):
+        return cls(SeriesPlantParams(**{**asdict(SeriesPlantParams()), **config["params"]}))
+
+
+class UncheckedEnv(SeriesPlantEnv):
+    plant_cls = UncheckedPlant
+
+
+@pytest.mark.filterwarnings("ignore:overflow:RuntimeWarning")  # numpy's, as the state overflows
+def test_a_diverging_plant_stops_the_episode_with_its_parameters_named():
+    env = UncheckedEnv(snr_db=None, params={"den2": (1.0, -300.0, 3.0)})  # a pole at +300 rad/s
+    env.reset(seed=0)
+    with pytest.raises(
+        ValueError, match=r"SeriesPlant: the simulation diverged .* with params \{'den2': \(1.0, -300.0, 3.0\)\}"
+    ):
+        for _ in range(1000):
+            env.step(np.zeros(2, np.int64))

@@ -238,6 +238,8 @@ class Simulation:
         sick = in_effect.any(axis=1) if self.batch > 1 else None  # one copy: cheaper in the plant
         self._dirty = np.flatnonzero(sick) if sick is not None else _ONE
         self.state, measured, failed = self.plant.simulate(self.state, self._exogenous(t0), modes, values, noise, sick)
+        if not (np.isfinite(self.state).all() and np.isfinite(measured[:, -1]).all()):
+            raise self._diverged(t0, measured[:, -1])
         self.failed |= failed
         self.t = t0 + K
         if sick is None:  # the single env: no reductions
@@ -253,6 +255,17 @@ class Simulation:
                 self.buffer[:, : W - K] = self.buffer[:, K:]
             self.buffer[:, W - K :] = measured
         return modes, in_effect
+
+    def _diverged(self, t0: np.ndarray, last: np.ndarray) -> ValueError:
+        """The error of a plant whose state or signals left the finite numbers: its parameters."""
+        rows = np.flatnonzero(~(np.isfinite(self.state).all(axis=1) & np.isfinite(last).all(axis=1)))
+        given, default = self.config.get("params", {}), self.plant.default_config().get("params", {})
+        changed = {k: v for k, v in given.items() if default.get(k) != v}
+        return ValueError(
+            f"{self.plant.name}: the simulation diverged (a non-finite state by sample "
+            f"{int(t0[rows[0]]) + self.schema.decision_interval} of copy {int(rows[0])}) with params "
+            f"{changed or 'default'} (the others default); the plant is unstable there"
+        )
 
     def _exogenous(self, t0: np.ndarray) -> np.ndarray:
         """Every copy's exogenous inputs over the K samples from its ``t0``."""
