@@ -7,7 +7,7 @@ the two walls alone, so a swap, a scripted game and a random one are scored alik
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -67,6 +67,7 @@ def check_config(overrides: Mapping[str, Any]) -> dict[str, Any]:
         value = cfg[key]
         if isinstance(value, str) or not isinstance(value, (list, tuple)) or not value:
             raise ValueError(f"{key} must be a non-empty list drawn from {', '.join(allowed)}; got {value!r}")
+        value = [check_choice(key, v, allowed) for v in value]
         if len(set(value)) != len(value):
             raise ValueError(f"{key} must not repeat names, got {value!r}")
         cfg[key] = tuple(check_choice(key, v, allowed) for v in value)
@@ -347,7 +348,7 @@ def new_game(rng: np.random.Generator, cfg: Mapping[str, Any], schema: PlantSche
             raise ValueError("reset option 'after' needs 'wall' and excludes 'faults'")
         before, after, kind = wall, parse_wall(options["after"], cfg, "after"), "scripted"
     elif faults is not None:
-        if isinstance(faults, (str, Mapping, FaultSpec)):
+        if isinstance(faults, (str, bytes, Mapping, FaultSpec)) or not isinstance(faults, Iterable):
             raise ValueError(f"faults must be a list of FaultSpecs or dicts, got {faults!r}")
         before, after = apply_faults(game_rng, cfg, schema, list(faults), wall)
         kind = "scripted"

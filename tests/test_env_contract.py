@@ -1,5 +1,6 @@
 """The env contract: spaces, checkers, determinism, vector agreement, reward, validation."""
 
+import re
 import warnings
 
 import gymnasium as gym
@@ -246,3 +247,25 @@ def test_bad_reset_options_and_actions(series_env):
         series_env.step([0.5, 0])
     with pytest.raises(ValueError, match="label -1"):
         series_env.step(np.array([0, -1]))
+
+
+@pytest.mark.parametrize(
+    ("env_id", "kwargs", "message"),
+    [
+        (SERIES, {"reward": 5}, "SeriesPlant option 'reward' must be a dict of false_alarm, missed; got 5"),
+        (SERIES, {"params": 5}, "SeriesPlant option 'params' must be a dict of "),
+        (SERIES, {"random_faults": 5}, "SeriesPlant option 'random_faults' must be a dict of "),
+        (SERIES, {"params": {"num2": 5}}, "params.num2 must be a list of coefficients"),
+        (SERIES, {"faults": 5}, "faults must be a list of FaultSpecs or dicts, got 5"),
+        (SERIES, {"random_faults": {"profiles": 5}}, "random_faults.profiles must be a non-empty list"),
+        ("fdd_envs/AMB-v0", {"excitation": 5}, "AMB option 'excitation' must be a dict of amplitude, "),
+        ("fdd_envs/AMB-v0", {"faults": 1.5}, "faults must be a list of FaultSpecs or dicts, got 1.5"),
+        ("fdd_envs/IntruderWall-v0", {"reward": 5}, "IntruderWall option 'reward' must be a dict of"),
+        ("fdd_envs/IntruderWall-v0", {"colours": [[1]]}, "colours must be one of 'red', 'green'"),
+        ("fdd_envs/IntruderWall-v0", {"faults": True}, "faults must be a list of FaultSpecs or dicts, got True"),
+    ],
+)
+def test_wrong_types_of_arguments_are_value_errors(env_id, kwargs, message):
+    """Each was an AttributeError or a TypeError."""
+    with pytest.raises(ValueError, match=re.escape(message)):
+        gym.make(env_id, **kwargs)

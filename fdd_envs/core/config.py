@@ -20,14 +20,18 @@ def merge_config(defaults: Mapping[str, Any], overrides: Mapping[str, Any], wher
 
     Raises:
         ValueError: for a key that ``defaults`` does not have (a typo would otherwise be
-            silently ignored).
+            silently ignored), or a value for a dict that is not one.
     """
     merged = copy.deepcopy(dict(defaults))
     for key, value in overrides.items():
         if key not in merged:
             allowed = ", ".join(sorted(merged))
             raise ValueError(f"unknown {where} option {key!r}; allowed: {allowed}")
-        if isinstance(merged[key], dict) and isinstance(value, Mapping):
+        if isinstance(merged[key], dict):
+            if not isinstance(value, Mapping):
+                raise ValueError(
+                    f"{where} option {key!r} must be a dict of {', '.join(sorted(merged[key]))}; got {value!r}"
+                )
             merged[key] = merge_config(merged[key], value, f"{where}.{key}")
         else:
             merged[key] = value
@@ -78,7 +82,7 @@ def check_range(
 
 def check_choice(name: str, value: Any, allowed: tuple[str, ...]) -> str:
     """``value`` if it is one of ``allowed``."""
-    if value not in allowed:
+    if not isinstance(value, str) or value not in allowed:
         raise ValueError(f"{name} must be one of {', '.join(map(repr, allowed))}; got {value!r}")
     return value
 

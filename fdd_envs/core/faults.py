@@ -103,7 +103,7 @@ def resolve_scenario(
     """
     if faults is None:
         return ()
-    if isinstance(faults, (FaultSpec, Mapping, str)):
+    if isinstance(faults, (FaultSpec, Mapping, str, bytes)) or not isinstance(faults, Iterable):
         raise ValueError(f"faults must be a list of FaultSpecs or dicts, got {faults!r}")
     resolved: list[FaultSpec] = []
     for raw in faults:
@@ -268,7 +268,7 @@ def check_random_faults(config: Mapping[str, Any], schema: PlantSchema) -> dict[
             cfg[key] = check_range(f"random_faults.{key}", cfg[key], low, T - 1 if key == "onset" else T, True)
     cfg["magnitude_scale"] = check_range("random_faults.magnitude_scale", cfg["magnitude_scale"], 0.0)
     profiles = cfg["profiles"]
-    if isinstance(profiles, str) or not profiles:
+    if isinstance(profiles, str) or not isinstance(profiles, (list, tuple)) or not profiles:
         raise ValueError(f"random_faults.profiles must be a non-empty list of {PROFILES}, got {profiles!r}")
     cfg["profiles"] = tuple(check_choice("random_faults.profiles", p, PROFILES) for p in profiles)
     return cfg
