@@ -14,7 +14,7 @@ from gymnasium.vector.utils import batch_space
 from fdd_envs.core.config import check_int
 from fdd_envs.core.env import SchemaProperties, check_labels
 from fdd_envs.core.schema import PlantSchema
-from fdd_envs.core.vector_env import copy_generators
+from fdd_envs.core.vector_env import copy_generators, per_copy_faults
 from fdd_envs.intruder_game import MODES, Game, Games, check_config, check_options, make_schema, new_game, observe
 
 #: Keys of ``gymnasium.utils.play``: a position's digit with a label's letter.
@@ -228,24 +228,20 @@ class IntruderWallVectorEnv(SchemaProperties, VectorEnv):
         self._done = np.zeros(self.num_envs, bool)
 
     def reset(self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
+        """Reset every copy; ``options`` are for this reset only (an autoreset draws, as a reset
+        without options would, like the core's vector env)."""
         self._rngs = copy_generators(seed, self.num_envs)
-        self._options = check_options(options)
-        obs = self._games.start(self._all, self._rngs, self._per_copy(self._options))
+        super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
+        obs = self._games.start(self._all, self._rngs, self._per_copy(check_options(options)))
         self._done[:] = False
         return obs, self._infos()
 
     def _per_copy(self, options: dict[str, Any]) -> list[dict[str, Any]]:
         """``faults`` may hold one scenario per copy (as the core's vector env): a list of
         lists or ``None`` (that copy draws its own)."""
-        faults = options.get("faults")
-        per_copy = isinstance(faults, (list, tuple)) and bool(faults)
-        per_copy = per_copy and all(f is None or isinstance(f, (list, tuple)) for f in faults)
-        if not per_copy:
+        if "faults" not in options:
             return [options] * self.num_envs
-        if len(faults) != self.num_envs:
-            raise ValueError(f"faults per copy: need {self.num_envs} scenarios, got {len(faults)}")
-        return [{**options, "faults": f} for f in faults]
+        return [{**options, "faults": f} for f in per_copy_faults(options["faults"], self.num_envs)]
 
     def step(self, actions: Any):
         if not self._rngs:
@@ -258,8 +254,7 @@ class IntruderWallVectorEnv(SchemaProperties, VectorEnv):
         restart = [i for i in self._all if self._done[i]]
         running = [i for i in self._all if not self._done[i]]
         if restart:
-            options = self._per_copy(self._options)
-            self._games.start(restart, [self._rngs[i] for i in restart], [options[i] for i in restart])
+            self._games.start(restart, [self._rngs[i] for i in restart], [{}] * len(restart))
         if running:
             _, reward[running], labelled[running], truncated[running] = self._games.step(running, labels[running])
         self._done = truncated.copy()

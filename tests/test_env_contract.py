@@ -269,3 +269,41 @@ def test_wrong_types_of_arguments_are_value_errors(env_id, kwargs, message):
     """Each was an AttributeError or a TypeError."""
     with pytest.raises(ValueError, match=re.escape(message)):
         gym.make(env_id, **kwargs)
+
+
+@pytest.mark.parametrize("env_id", [SERIES, "fdd_envs/IntruderWall-v0"])
+def test_vector_env_takes_faults_from_any_iterable_for_every_copy(env_id):
+    """A generator reached copy 0 only; a numpy array of FaultSpecs failed on its truth value."""
+    vec = gym.make_vec(env_id, num_envs=3, vectorization_mode="vector_entry_point")
+    spec = FaultSpec("tf1", "bias") if env_id == SERIES else FaultSpec("pos2", "object_removed")
+    expected = vec.reset(seed=0, options={"faults": [spec]})[1]["scenario"]
+    assert all(len(s) == 1 for s in expected)
+    for given in ((s for s in [spec]), np.array([spec], dtype=object)):
+        _, info = vec.reset(seed=0, options={"faults": given})
+        assert list(info["scenario"]) == list(expected)
+    per_copy = np.empty(3, dtype=object)
+    per_copy[:] = [[spec], [], None]
+    _, info = vec.reset(seed=0, options={"faults": (list(s) if s is not None else None for s in per_copy)})
+    assert len(info["scenario"][0]) == 1 and info["scenario"][1] == ()
+    for seed in (1.0, "1", True, [1.5, 2, 3]):
+        with pytest.raises(ValueError, match=r"seed must be an int, None or 3 of them \(one per copy\), got"):
+            vec.reset(seed=seed)
+
+
+def test_intruder_vector_env_applies_reset_options_to_the_first_game_only():
+    """As the core vector env: an autoreset draws, as a reset without options would."""
+    options = {"wall": ["red square", None, "green circle"], "faults": [FaultSpec("pos1", "object_removed")]}
+    vec = gym.make_vec("fdd_envs/IntruderWall-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    single = gym.make("fdd_envs/IntruderWall-v0")
+    vec.reset(seed=5, options=options)
+    zeros = np.zeros((2, 3), np.int64)
+    for _ in range(2):
+        vec.step(zeros)
+    obs, _, _, _, infos = vec.step(zeros)  # autoreset: each copy's second game
+    for i in range(2):
+        single.reset(seed=5 + i, options=options)
+        single.step(zeros[0])
+        single.step(zeros[0])
+        o, info = single.reset()
+        np.testing.assert_array_equal(obs[i], o)
+        assert infos["wall"][i] == info["wall"] and infos["change"][i] == info["change"] != "scripted"

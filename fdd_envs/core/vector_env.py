@@ -8,9 +8,10 @@ that copy, ignores its action and returns reward 0.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, ClassVar
 
+import gymnasium as gym
 import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -24,13 +25,42 @@ from fdd_envs.core.simulation import StepResult
 
 def copy_generators(seed: int | Sequence[int | None] | None, n: int) -> list[np.random.Generator]:
     """One generator per copy: copy ``i`` of seed ``s`` gets ``s + i`` (SyncVectorEnv's rule)."""
-    if seed is None or isinstance(seed, (int, np.integer)):
+
+    def is_int(value: Any) -> bool:
+        return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+    if seed is None or is_int(seed):
         seeds = [None if seed is None else int(seed) + i for i in range(n)]
+    elif isinstance(seed, (str, bytes)) or not isinstance(seed, Iterable):
+        raise ValueError(f"seed must be an int, None or {n} of them (one per copy), got {seed!r}")
     else:
         seeds = list(seed)
-        if len(seeds) != n:
-            raise ValueError(f"seed must be an int or {n} seeds (one per copy), got {len(seeds)}")
-    return [seeding.np_random(s)[0] for s in seeds]
+        if len(seeds) != n or not all(s is None or is_int(s) for s in seeds):
+            raise ValueError(f"seed must be an int, None or {n} of them (one per copy), got {seeds!r}")
+    try:
+        return [seeding.np_random(None if s is None else int(s))[0] for s in seeds]
+    except gym.error.Error as exc:  # a negative seed
+        raise ValueError(f"seed: {exc}") from None
+
+
+def per_copy_faults(faults: Any, n: int) -> list[Any]:
+    """``faults`` of a vector reset, per copy: one scenario for every copy, or one scenario (or
+    ``None``: that copy draws) per copy. Iterables are read once, here: a generator would feed
+    copy 0 alone, and a numpy array has no truth value."""
+    if faults is None:
+        return [None] * n
+    if isinstance(faults, (str, bytes, Mapping, FaultSpec)) or not isinstance(faults, Iterable):
+        return [faults] * n  # refused, with its message, where it is resolved
+    items = list(faults)
+
+    def scenario(f: Any) -> bool:
+        return isinstance(f, Iterable) and not isinstance(f, (str, bytes, Mapping, FaultSpec))
+
+    if items and all(f is None or scenario(f) for f in items):
+        if len(items) != n:
+            raise ValueError(f"faults per copy: need {n} scenarios, got {len(items)}")
+        return [None if f is None else list(f) for f in items]
+    return [items] * n
 
 
 class FaultVectorEnv(PlantEnvSetup, VectorEnv):
@@ -57,9 +87,9 @@ class FaultVectorEnv(PlantEnvSetup, VectorEnv):
                 reset only: an autoreset takes the env's ``faults`` config or draws, as a reset
                 without options would.
         """
-        super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
         self._rngs = copy_generators(seed, self.num_envs)
-        faults = self._per_copy_faults(check_reset_options(options).get("faults"))
+        super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
+        faults = per_copy_faults(check_reset_options(options).get("faults"), self.num_envs)
         modes, in_effect = self._sim.start(self._rngs, faults)
         self._done[:] = False
         return self._sim.observation(), self._infos(modes, in_effect)
@@ -77,20 +107,6 @@ class FaultVectorEnv(PlantEnvSetup, VectorEnv):
         infos["labelled"], infos["reward_components"] = r.labelled, r.reward_components
         rewards = r.reward_components.mean(axis=1)
         return self._sim.observation(), rewards, r.terminated, r.truncated, infos
-
-    def _per_copy_faults(self, faults: Any) -> list[Any]:
-        if faults is None:
-            return [None] * self.num_envs
-        per_copy = (
-            all(f is None or isinstance(f, (list, tuple)) for f in faults)
-            if isinstance(faults, (list, tuple))
-            else False
-        )
-        if faults and per_copy:
-            if len(faults) != self.num_envs:
-                raise ValueError(f"faults per copy: need {self.num_envs} scenarios, got {len(faults)}")
-            return list(faults)
-        return [faults] * self.num_envs
 
     def _infos(self, modes: np.ndarray, in_effect: np.ndarray) -> dict[str, Any]:
         sim = self._sim
