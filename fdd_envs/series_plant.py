@@ -292,6 +292,74 @@ class SeriesPlantEnv(FaultEnv):
     """
 
     plant_cls = SeriesPlant
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
+    #: Samples drawn by ``render()``: the recent window of signals, truth and labels.
+    RENDER_SAMPLES: ClassVar[int] = 200
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        obs, info = super().reset(seed=seed, options=options)
+        if self.render_mode == "rgb_array":
+            C, S = len(self.schema.components), len(self.schema.signals)
+            self._trace = (np.zeros((0, S)), np.zeros((0, C), np.int64), np.zeros((0, C)), int(info["t"]))
+            self._record(obs, info)
+        return obs, info
+
+    def step(self, action: Any):
+        obs, reward, terminated, truncated, info = super().step(action)
+        if self.render_mode == "rgb_array":
+            self._record(obs, info)
+            _, _, labels, t0 = self._trace
+            start, stop = (int(v) - t0 for v in info["labelled"])
+            labels[max(start, 0) : max(stop, 0)] = np.asarray(action)  # NaN where not yet labelled
+        return obs, reward, terminated, truncated, info
+
+    def _record(self, obs: np.ndarray, info: dict[str, Any]) -> None:
+        """Append the new samples of ``obs`` and their truth; keep the last RENDER_SAMPLES."""
+        signals, truth, labels, t0 = self._trace
+        K, n = self.schema.decision_interval, self.RENDER_SAMPLES
+        if int(info["t"]) == t0 + len(signals):
+            signals = np.vstack([signals, obs[-K:]])
+            truth = np.vstack([truth, info["modes"]])
+            labels = np.vstack([labels, np.full((K, truth.shape[1]), np.nan)])
+        drop = max(len(signals) - n, 0)
+        self._trace = signals[drop:], truth[drop:], labels[drop:], t0 + drop
+
+    def render(self) -> np.ndarray | None:
+        """The recent samples: the signals over their full scales, and per component the true
+        mode beside the label given (an RGB array, 400x600)."""
+        if self.render_mode != "rgb_array":
+            return None
+        if not hasattr(self, "_trace"):
+            raise RuntimeError("call reset() before render()")
+        return render_frame(self.schema, *self._trace)
+
+
+def render_frame(schema: Any, signals: np.ndarray, truth: np.ndarray, labels: np.ndarray, t0: int) -> np.ndarray:
+    """Signals (scaled by their full scales), truth and labels of samples ``t0 ..`` as RGB."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6, 4), dpi=100)
+    canvas = FigureCanvasAgg(fig)
+    C = len(schema.components)
+    axes = fig.subplots(1 + C, 1, sharex=True, gridspec_kw={"height_ratios": [2] + [1] * C})
+    t = t0 + np.arange(len(signals))
+    for k, s in enumerate(schema.signals):
+        axes[0].plot(t, signals[:, k] / s.full_scale, lw=1, label=s.name)
+    axes[0].set(ylim=(-1.5, 1.5), ylabel="/ full scale")
+    axes[0].legend(loc="upper left", fontsize=7, ncol=len(schema.signals))
+    for c, (ax, component) in enumerate(zip(axes[1:], schema.components, strict=True)):
+        ax.step(t, truth[:, c], where="post", color="black", lw=1.5, label="truth")
+        ax.step(t, labels[:, c], where="post", color="tab:red", lw=1, ls="--", label="label")
+        ax.set(ylim=(-0.5, len(component.labels) - 0.5), yticks=range(len(component.labels)), ylabel=component.name)
+        ax.set_yticklabels(component.labels, fontsize=6)
+    axes[1].legend(loc="upper left", fontsize=7, ncol=2)
+    axes[-1].set_xlabel(f"sample (dt = {schema.dt:g} s)")
+    if len(t):
+        axes[-1].set_xlim(t[0], max(t[-1], t[0] + 1))
+    fig.tight_layout(pad=0.4)
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
 
 class SeriesPlantVectorEnv(FaultVectorEnv):

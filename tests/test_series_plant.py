@@ -1,11 +1,13 @@
 """SeriesPlant physics against independent continuous-time simulations."""
 
+import warnings
 from dataclasses import asdict
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import scipy.signal as ss
+from gymnasium.utils.env_checker import check_env as gym_check_env
 
 from fdd_envs import FaultSpec
 from fdd_envs.series_plant import SeriesPlant, SeriesPlantEnv, SeriesPlantParams
@@ -204,3 +206,26 @@ def test_a_diverging_plant_stops_the_episode_with_its_parameters_named():
     ):
         for _ in range(1000):
             env.step(np.zeros(2, np.int64))
+
+
+def test_rgb_array_render_and_sb3_make_vec_env():
+    """SB3's make_vec_env asks for render_mode="rgb_array"; SeriesPlant refused it."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    vec = make_vec_env(SERIES, n_envs=2)
+    vec.reset()
+    assert vec.get_images()[0].shape == (400, 600, 3)
+    vec.close()
+    env = gym.make(SERIES, render_mode="rgb_array", decision_interval=5)
+    obs, _ = env.reset(seed=0, options={"faults": [FaultSpec("tf1", "bias", onset=20)]})
+    blank = env.render()
+    for _ in range(10):
+        env.step([1, 0])
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.shape == (400, 600, 3) and frame.std() > 10
+    assert (frame != blank).any()  # the new samples, truth and labels are drawn
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        gym_check_env(gym.make(SERIES, render_mode="rgb_array").unwrapped)
+    assert [str(w.message) for w in caught if "infinity" not in str(w.message)] == []
+    assert gym.make(SERIES).unwrapped.render() is None
