@@ -144,8 +144,9 @@ def test_the_tf1_gain_cache_refills_without_losing_a_blocks_gains():
             rise=990,
         )
         signals, _, _, _ = play(env, seed=episode, faults=[spec])
-        fresh, _, _, _ = play(noise_free(**whole), seed=episode, faults=[spec])
-        np.testing.assert_array_equal(signals, fresh)
+    assert len(env.unwrapped.plant._cache) < 2000  # the sixth episode found the cache full
+    fresh, _, _, _ = play(noise_free(**whole), seed=episode, faults=[spec])
+    np.testing.assert_array_equal(signals, fresh)
 
 
 @pytest.mark.parametrize(("K", "window"), [(1, 1), (10, 40)])
