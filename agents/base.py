@@ -3,6 +3,9 @@
 A diagnoser watches one env episode at a time and labels every component at every step::
 
     diagnoser.fit(env_source, budget)      # once: learn from simulated data (or do nothing)
+                                           # env_source: an EnvMaker (what the harness passes),
+                                           # an env id or a factory; EnvMaker(env_source) takes
+                                           # all three. budget: a Budget (None: the defaults)
     diagnoser.reset()                      # at the start of every episode
     labels = diagnoser.predict(obs)        # every step: one label per component
 
@@ -14,6 +17,8 @@ from __future__ import annotations
 
 import json
 import stat
+import zipfile
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +29,7 @@ import numpy as np
 
 import fdd_envs
 from fdd_envs import PlantSchema, schema_of
+from fdd_envs.core.config import check_float
 from fdd_envs.core.schema import schema_from_dict, schema_to_dict
 
 EnvFactory = Callable[..., gym.Env]
@@ -140,6 +146,15 @@ class BaseDiagnoser:
             if not isinstance(value, int) or isinstance(value, bool) or value < low:
                 raise ValueError(f"{key} must be an integer >= {low}, got {value!r}")
 
+    def check_float_params(
+        self, bounds: dict[str, tuple[float | None, float | None]], optional: tuple[str, ...] = ()
+    ) -> None:
+        """Each named parameter must be a finite number in ``[low, high]`` (or ``None``, for ``optional``)."""
+        for key, (low, high) in bounds.items():
+            if self.params[key] is None and key in optional:
+                continue
+            check_float(key, self.params[key], low, high)
+
     def train(self, make: EnvMaker, budget: Budget) -> None:
         """Learn from envs made by ``make``; the default learns nothing."""
 
@@ -169,40 +184,136 @@ class BaseDiagnoser:
         return self.schema
 
     # Persistence: JSON for the config and schema, npz of plain arrays for the state.
+    #: State arrays that may hold +-inf (bounds that are off), by the end of their names.
+    UNBOUNDED_STATE: ClassVar[tuple[str, ...]] = ()
+
     def get_state(self) -> dict[str, np.ndarray]:
         """Arrays that, with the constructor params, restore the fitted diagnoser."""
         return {}
 
     def set_state(self, state: dict[str, np.ndarray]) -> None:
-        """Restore :meth:`get_state`."""
+        """Restore :meth:`get_state` (``load`` has checked the arrays against the saved layout)."""
 
     def save(self, path: str | Path) -> Path:
         """Write the diagnoser to folder ``path`` (``config.json`` and ``state.npz``)."""
-        folder = Path(path)
-        folder.mkdir(parents=True, exist_ok=True)
+        if self.schema is None:
+            raise RuntimeError(
+                f"{type(self).__name__} has no schema to save: fit it first (a fit() of its own must "
+                "call super().fit(env, budget) or set self.schema)"
+            )
+        state = {k: np.asarray(v) for k, v in self.get_state().items()}
         meta = {
             "class": f"{type(self).__module__}:{type(self).__qualname__}",
             "params": self.params,
-            "schema": None if self.schema is None else schema_to_dict(self.schema),
+            "schema": schema_to_dict(self.schema),
+            "state": {k: {"shape": list(v.shape), "dtype": v.dtype.str} for k, v in state.items()},
         }
-        (folder / "config.json").write_text(json.dumps(meta, indent=2))
-        np.savez(folder / "state.npz", **self.get_state())
+        try:
+            text = json.dumps(meta, indent=2, allow_nan=False)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{type(self).__name__}: its params cannot be saved as JSON ({exc})") from None
+        folder = Path(path)
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "config.json").write_text(text)
+        np.savez(folder / "state.npz", **state)
         return folder
 
     @classmethod
     def load(cls, path: str | Path) -> BaseDiagnoser:
-        """Read a diagnoser written by :meth:`save` (no unpickling)."""
+        """Read a diagnoser written by :meth:`save`: nothing is unpickled, and everything is
+        checked (the class, the params, the schema, every array of the saved layout, its shape
+        and dtype, finite values); a bad file is one ``ValueError`` naming it and the key."""
         folder = Path(path)
-        try:
-            meta = json.loads((folder / "config.json").read_text())
-        except FileNotFoundError:
-            raise ValueError(f"{folder} holds no saved diagnoser (config.json is missing)") from None
+        config = folder / "config.json"
+        meta = read_config(folder)
         expected = f"{cls.__module__}:{cls.__qualname__}"
         if meta.get("class") != expected:
             raise ValueError(f"{folder} holds a {meta.get('class')}, not a {expected}")
-        diagnoser = cls(**meta["params"])
-        if meta.get("schema") is not None:
+        params = meta.get("params")
+        if not isinstance(params, dict):
+            raise ValueError(f"{config}: 'params' must be an object of constructor arguments, got {params!r}")
+        try:
+            diagnoser = cls(**params)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{config}: 'params' do not make a {cls.__name__}: {exc}") from None
+        if meta.get("schema") is None:
+            raise ValueError(f"{config}: 'schema' is missing: the diagnoser was saved unfitted")
+        try:
             diagnoser.schema = schema_from_dict(meta["schema"])
-        with np.load(folder / "state.npz", allow_pickle=False) as data:
-            diagnoser.set_state({k: data[k] for k in data.files})
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            what = f"has no {exc}" if isinstance(exc, KeyError) else f"is not valid: {exc}"
+            raise ValueError(f"{config}: the saved 'schema' {what}") from None
+        state = read_state(folder / "state.npz", meta.get("state"), cls.UNBOUNDED_STATE)
+        try:
+            diagnoser.set_state(state)
+        except KeyError as exc:
+            raise ValueError(f"{folder / 'state.npz'}: array {exc} is missing") from None
+        except (ValueError, TypeError, IndexError, RuntimeError) as exc:
+            text = " ".join(str(exc).split())
+            raise ValueError(f"{folder / 'state.npz'}: the arrays do not fit a {cls.__name__}: {text}") from None
         return diagnoser
+
+
+def read_config(folder: Path) -> dict[str, Any]:
+    """``config.json`` of a saved diagnoser as a dict; JSON's NaN and Infinity are refused."""
+    config = folder / "config.json"
+    if not config.exists() and not config.is_symlink():
+        raise ValueError(f"{folder} holds no saved diagnoser (config.json is missing)")
+    check_regular_file(config, "a saved diagnoser's config")
+
+    def refuse(constant: str) -> None:
+        raise ValueError(f"a non-finite number {constant}")
+
+    try:
+        meta = json.loads(config.read_text(), parse_constant=refuse)
+    except (ValueError, UnicodeDecodeError, RecursionError) as exc:
+        raise ValueError(f"{config} is not valid JSON: {_one_line(exc)}") from None
+    except OSError as exc:
+        raise ValueError(f"{config} cannot be read: {exc.strerror or exc}") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{config} must hold a JSON object, got {type(meta).__name__}")
+    return meta
+
+
+def read_state(file: Path, layout: Any, unbounded: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """The arrays of ``state.npz`` (no pickles), checked against ``layout`` (the keys, shapes and
+    dtypes ``save`` recorded; older saves have none) and for NaN (and inf, but in ``unbounded``)."""
+    check_regular_file(file, "a saved diagnoser's state")
+    if not zipfile.is_zipfile(file):
+        raise ValueError(f"{file} cannot be read: not an npz archive")
+    state: dict[str, np.ndarray] = {}
+    key = ""
+    try:
+        with np.load(file, allow_pickle=False) as data:
+            for key in data.files:
+                state[key] = data[key]
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error, KeyError) as exc:
+        where = f" (array {key!r})" if key else ""
+        raise ValueError(f"{file} cannot be read{where}: {_one_line(exc)}") from None
+    if layout is not None:
+        if not isinstance(layout, dict) or not all(isinstance(v, dict) for v in layout.values()):
+            raise ValueError(f"{file.with_name('config.json')}: 'state' must map array names to shape and dtype")
+        for key, spec in layout.items():
+            if key not in state:
+                raise ValueError(f"{file}: array {key!r} is missing")
+            shape, dtype = tuple(spec.get("shape", ())), str(spec.get("dtype", ""))
+            if state[key].shape != shape or state[key].dtype.str != dtype:
+                raise ValueError(
+                    f"{file}: array {key!r} is {state[key].dtype.str} {state[key].shape}, saved as {dtype} {shape}"
+                )
+        extra = sorted(set(state) - set(layout))
+        if extra:
+            raise ValueError(f"{file}: arrays {extra} were not saved with it")
+    for key, value in state.items():
+        if value.dtype.kind not in "biufcUS":
+            raise ValueError(f"{file}: array {key!r} is of dtype {value.dtype}, not numbers or text")
+        if value.dtype.kind in "fc":
+            bad = np.isnan(value) if key.endswith(unbounded) else ~np.isfinite(value)
+            if bad.any():
+                raise ValueError(f"{file}: array {key!r} holds non-finite values")
+    return state
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text or type(exc).__name__

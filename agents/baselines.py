@@ -32,6 +32,8 @@ class RandomDiagnoser(BaseDiagnoser):
 
     def __init__(self, seed: int = 0, p_healthy: float | None = None):
         super().__init__(seed=seed, p_healthy=p_healthy)
+        self.check_int_params({"seed": 0})
+        self.check_float_params({"p_healthy": (0, 1)}, optional=("p_healthy",))
         if p_healthy is not None and not 0.0 <= p_healthy <= 1.0:
             raise ValueError(f"p_healthy must be in [0, 1], got {p_healthy!r}")
         self._episode = 0

@@ -104,6 +104,7 @@ class CusumDiagnoser(BaseDiagnoser):
                 raise ValueError(
                     f"{name} must be a {'non-negative' if name in ('na', 'nb') else 'positive'} integer, got {value!r}"
                 )
+        self.check_float_params({"k": (0, None), "false_alarm_rate": (0, 1), "cap": (1, None), "unknown_below": (0, 1)})
         if not 0 < false_alarm_rate < 1:
             raise ValueError(f"false_alarm_rate must be in (0, 1), got {false_alarm_rate!r}")
         if not k >= 0 or not cap >= 1:

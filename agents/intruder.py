@@ -103,6 +103,8 @@ class IntruderDiagnoser(BaseDiagnoser):
             epochs=epochs,
             hidden=hidden,
         )
+        self.check_float_params({"alpha": (0, None), "presence": (0, 1), "floor": (None, None), "k": (None, None)})
+        self.check_int_params({"min_area": 0, "train_games": 1, "epochs": 1, "hidden": 1})
         if models not in ("exact", "mlp"):
             raise ValueError(f"models must be 'exact' or 'mlp', got {models!r}")
         if int(epochs) < 1 or int(hidden) < 1:

@@ -125,6 +125,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
     """
 
     name: ClassVar[str] = "bank"
+    UNBOUNDED_STATE: ClassVar[tuple[str, ...]] = ("y_lo", "y_hi")  # no output clip: +-inf
     collected_default: ClassVar[bool] = False
 
     def __init__(
@@ -175,6 +176,11 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         )  # fmt: skip
         self.check_int_params(
             {"horizon": 1, "in_taps": 1, "out_taps": 0, "hidden": 0, "epochs": 0, "episodes": 1, "calib_episodes": 1, "max_rows": 10, "adapt_noise": 0}
+        )  # fmt: skip
+        self.check_float_params(
+            {"a_min": (0, None), "a_max": (0, None), "prior": (0, None), "detect": (0, None), "margin": (0, 1),
+             "quantile": (0, 1), "unknown_below": (0, 1), "explain_away": (1, None), "trim": (0, None)},
+            optional=("explain_away", "trim"),
         )  # fmt: skip
         if not 0 < a_min < a_max:
             raise ValueError(f"need 0 < a_min < a_max, got a_min={a_min!r}, a_max={a_max!r}")
@@ -502,7 +508,11 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         net = BatchedTDNN.from_arrays(state, "net.")
         self.net, self.sigma, self.level = net, state["sigma"], state["level"]
         n_modes = max(len(u.modes) for u in self.units)
-        self.signature = state.get("signature", np.zeros((len(self.units), n_modes, O)))
+        if state["signature"].shape != (len(self.units), n_modes, O):
+            raise ValueError(
+                f"saved signature has shape {state['signature'].shape}, need {(len(self.units), n_modes, O)}"
+            )
+        self.signature = state["signature"]
 
 
 class CollectedBankDiagnoser(ModelBankDiagnoser):

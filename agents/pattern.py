@@ -55,6 +55,7 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
     """
 
     name: ClassVar[str] = "pattern"
+    UNBOUNDED_STATE: ClassVar[tuple[str, ...]] = ("y_lo", "y_hi")  # no output clip: +-inf
     collected_default: ClassVar[bool] = False
 
     def __init__(
@@ -85,6 +86,7 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
         self.check_int_params(
             {"horizon": 1, "in_taps": 1, "out_taps": 0, "hidden": 0, "epochs": 0, "feature_window": 4, "classifier_hidden": 1, "classifier_epochs": 1, "episodes": 2, "max_rows": 10, "hold": 1}
         )  # fmt: skip
+        self.check_float_params({"unknown_below": (0, 1), "healthy_weight": (0, None)}, optional=("healthy_weight",))
         if not 0 <= unknown_below < 1:
             raise ValueError(f"unknown_below must be in [0, 1), got {unknown_below!r}")
         if healthy_weight is not None and not healthy_weight > 0:

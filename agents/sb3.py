@@ -37,7 +37,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker, EnvSource, check_regular_file
+from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker, EnvSource, check_regular_file, read_config
 from agents.residual_models import ArxResiduals, ResidualModel
 from fdd_envs import PlantSchema, schema_of
 from fdd_envs.core.schema import check_same_plant
@@ -204,6 +204,7 @@ class Sb3Diagnoser(BaseDiagnoser):
                 raise ValueError(f"{key} must be a positive integer, got {value!r}")
         if window < decision_interval:
             raise ValueError(f"window must be >= decision_interval {decision_interval}, got {window}")
+        self.check_float_params({"gamma": (0, 1)})
         if not 0.0 <= gamma <= 1.0:
             raise ValueError(f"gamma must be in [0, 1], got {gamma!r}")
         if not net_arch or not all(isinstance(n, int) and n > 0 for n in net_arch):
@@ -498,9 +499,9 @@ def load_policy(path: str | Path, **params: Any) -> Sb3Diagnoser:
         raise ValueError(f"sb3:{path} is a trained policy and takes no parameters, got {params}")
     folder = Path(path)
     try:
-        target = json.loads((folder / "config.json").read_text()).get("class", "")
-    except FileNotFoundError:
-        raise ValueError(f"sb3:{path}: no saved diagnoser there (config.json is missing)") from None
+        target = read_config(folder).get("class", "")
+    except ValueError as exc:
+        raise ValueError(f"sb3:{path}: {exc}") from None
     classes = {f"{c.__module__}:{c.__qualname__}": c for c in (Sb3Diagnoser, PPODiagnoser, A2CDiagnoser, DQNDiagnoser)}
     if target not in classes:
         raise ValueError(f"sb3:{path} holds a {target or 'diagnoser of no class'}, not an SB3 policy")

@@ -6,28 +6,22 @@ import subprocess
 import sys
 from pathlib import Path
 
+import gymnasium as gym
+import numpy as np
 import pytest
 
 from benchmarks.cli import main
 
-USER_DIAGNOSER = '''
-import numpy as np
+README = Path(__file__).resolve().parent.parent / "README.md"
 
 
-class MyDiagnoser:
-    """A new user's diagnoser: flags tf2 biased when y2 runs above what y1 explains."""
+def readme_diagnoser() -> str:
+    """README's own example diagnoser: the python block of its "Your own diagnoser" section."""
+    section = README.read_text().split("## Your own diagnoser", 1)[1]
+    return section.split("```python\n", 1)[1].split("```", 1)[0]
 
-    def fit(self, env, budget=None):
-        self.env = env()  # an env id or factory; the harness passes a factory
-        self.n = len(self.env.unwrapped.components)
 
-    def reset(self):
-        pass
-
-    def predict(self, obs):
-        labels = np.zeros(self.n, dtype=int)
-        return labels
-'''
+USER_DIAGNOSER = readme_diagnoser()
 
 
 def run_cli(*args, cwd=None, env_extra=None):
@@ -54,6 +48,22 @@ def test_custom_diagnoser_runs_through_the_cli(user_dir):
     assert healthy["mode"] == "healthy" and healthy["false_alarm_rate"] == 0.0
     assert (bias["component"], bias["mode"], bias["runs"], bias["detected_runs"]) == ("tf1", "bias", 1, 0)
     assert bias["detection_delay"] is None and bias["diagnostic_accuracy"] == 0.0
+
+
+def test_readmes_diagnoser_keeps_one_contract_from_python(user_dir, monkeypatch):
+    """README's example fits on what the CLI passes (an EnvMaker and a Budget) and on what a user
+    passes from Python (an env id: it called ``env()`` on the string, a factory)."""
+    monkeypatch.syspath_prepend(str(user_dir))
+    monkeypatch.delitem(sys.modules, "mymodule", raising=False)
+    from agents import Budget, EnvMaker, make_diagnoser
+
+    for env, budget in (("fdd_envs/SeriesPlant-v0", None), (EnvMaker("fdd_envs/SeriesPlant-v0"), Budget())):
+        diagnoser = make_diagnoser("mymodule:MyDiagnoser").fit(env, budget)
+        assert diagnoser.n == 2
+    diagnoser = make_diagnoser("mymodule:MyDiagnoser").fit(lambda **kw: gym.make("fdd_envs/AMB-v0", **kw))
+    assert diagnoser.n == 5
+    diagnoser.reset()
+    assert diagnoser.predict(np.zeros((100, 8))).tolist() == [0] * 5
 
 
 def test_entry_point_diagnoser(user_dir):

@@ -172,5 +172,5 @@ def test_seed_networks_fit_and_play():
         assert list(labels) == list(modes)
     with pytest.raises(ValueError, match="models must be"):
         IntruderDiagnoser(models="svm")
-    with pytest.raises(ValueError, match="epochs and hidden must be >= 1"):
+    with pytest.raises(ValueError, match="epochs must be an integer >= 1, got 0"):
         IntruderDiagnoser(epochs=0)

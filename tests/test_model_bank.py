@@ -127,7 +127,7 @@ def test_save_load_round_trip_and_mismatch(bank, tmp_path):
     state = dict(np.load(folder / "state.npz"))
     state["net.w1"] = state["net.w1"][:, :-1]
     np.savez(folder / "state.npz", **state)
-    with pytest.raises(ValueError, match="saved bank has arrays"):
+    with pytest.raises(ValueError, match=r"state.npz: array .net.w1. is <f4 \(6, 8, 10\), saved as <f4 \(6, 9, 10\)"):
         ModelBankDiagnoser.load(folder)
 
 

@@ -207,7 +207,7 @@ def test_loaded_policy_runs_at_any_decision_interval_but_only_on_its_plant(tiny,
 
 
 def test_load_policy_errors(tmp_path):
-    with pytest.raises(ValueError, match="no saved diagnoser there"):
+    with pytest.raises(ValueError, match="holds no saved diagnoser"):
         load_policy(tmp_path)
     AlwaysHealthy().fit(SERIES).save(tmp_path / "h")
     with pytest.raises(ValueError, match="holds a agents.baselines:AlwaysHealthy, not an SB3 policy"):

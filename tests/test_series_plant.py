@@ -218,7 +218,7 @@ def test_rgb_array_render_and_sb3_make_vec_env():
     assert vec.get_images()[0].shape == (400, 600, 3)
     vec.close()
     env = gym.make(SERIES, render_mode="rgb_array", decision_interval=5)
-    obs, _ = env.reset(seed=0, options={"faults": [FaultSpec("tf1", "bias", onset=20)]})
+    env.reset(seed=0, options={"faults": [FaultSpec("tf1", "bias", onset=20)]})
     blank = env.render()
     for _ in range(10):
         env.step([1, 0])

@@ -7,6 +7,7 @@ diagnoser, and a distributed diagnoser hands each component exactly its own sign
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -203,7 +204,8 @@ def schema_to_dict(schema: PlantSchema) -> dict:
 
 
 def schema_from_dict(data: dict) -> PlantSchema:
-    """Inverse of :func:`schema_to_dict`."""
+    """Inverse of :func:`schema_to_dict`; checks what a diagnoser computes with (a saved file
+    may have been changed): finite fault ranges, positive full scales and timing."""
     components = tuple(
         Component(
             name=c["name"],
@@ -216,7 +218,23 @@ def schema_from_dict(data: dict) -> PlantSchema:
     )
     signals = tuple(Signal(**s) for s in data["signals"])
     keys = ("name", "dt", "episode_length", "decision_interval", "window", "warmup")
-    return PlantSchema(components=components, signals=signals, **{k: data[k] for k in keys})
+    schema = PlantSchema(components=components, signals=signals, **{k: data[k] for k in keys})
+    for s in schema.signals:
+        if not isinstance(s.full_scale, (int, float)) or not 0 < s.full_scale < math.inf:
+            raise ValueError(f"signal {s.name!r}: full_scale must be a positive finite number, got {s.full_scale!r}")
+    for c in schema.components:
+        for f in c.faults:
+            values = (f.default, f.low, f.high, f.neutral)
+            if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
+                raise ValueError(
+                    f"fault mode {c.name}.{f.name}: default, low, high, neutral must be finite, got {values}"
+                )
+    if not isinstance(schema.dt, (int, float)) or not 0 < schema.dt < math.inf:
+        raise ValueError(f"dt must be a positive finite number, got {schema.dt!r}")
+    ints = [schema.episode_length, schema.decision_interval, schema.window, schema.warmup]
+    if not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in ints) or min(ints[:3]) < 1:
+        raise ValueError(f"episode_length, decision_interval, window, warmup must be counts, got {ints}")
+    return schema
 
 
 def check_same_plant(expected: PlantSchema, actual: PlantSchema, what: str) -> None:
@@ -232,6 +250,10 @@ def check_same_plant(expected: PlantSchema, actual: PlantSchema, what: str) -> N
                 problems.append(f"modes of {a.name} {a.modes} != {b.modes}")
     if expected.signal_names != actual.signal_names:
         problems.append(f"signals {expected.signal_names} != {actual.signal_names}")
+    else:
+        for a, b in zip(expected.signals, actual.signals, strict=True):
+            if not math.isclose(a.full_scale, b.full_scale, rel_tol=1e-9):
+                problems.append(f"full scale of {a.name} {a.full_scale:g} != {b.full_scale:g}")
     for key in ("dt", "decision_interval", "window"):
         if getattr(expected, key) != getattr(actual, key):
             problems.append(f"{key} {getattr(expected, key)} != {getattr(actual, key)}")
