@@ -184,20 +184,46 @@ def build_grid(settings: Settings) -> tuple[dict[str, TrainJob], list[Task]]:
 
 INFO_CAP = float(np.log(1e15))  # oracle curves are kept up to ARL0 1e15
 _ENVS: dict[str, gym.Env] = {}  # per process: one env per (id, kwargs), reused by its tasks
+#: True in a backend's worker process: there a KeyboardInterrupt is the task's (the sweep's
+#: Ctrl-C goes to the parent alone), in the sweep's own process it is the user's.
+IN_WORKER = False
+
+
+class TaskTimeout(BaseException):
+    """Raised in a task that ran past its time limit (not an Exception: nothing swallows it)."""
+
+
+def _failure(exc: BaseException) -> str:
+    """One line: what a task or a training raised."""
+    if isinstance(exc, TaskTimeout):
+        return str(exc)
+    if isinstance(exc, (DiagnoserError, ValueError)):
+        text = str(exc)
+    else:
+        text = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+    return " ".join(text.split())
+
+
+def _user_interrupt(exc: BaseException) -> bool:
+    return isinstance(exc, KeyboardInterrupt) and not IN_WORKER
 
 
 def train_job(job: TrainJob) -> dict[str, Any]:
-    """Fit the diagnoser; ``{"status": "done", "blob": pickled diagnoser, "seconds"}`` or failed."""
+    """Fit the diagnoser; ``{"status": "done", "blob": pickled diagnoser, "seconds"}`` or failed
+    (any BaseException but the user's Ctrl-C, recorded against every task that needs it)."""
     try:
         budget = Budget(episodes=job.budget)
         trained = train(job.agent, job.env, job.env_kwargs, budget, job.params)
         return {"status": "done", "blob": pickle.dumps(trained.diagnoser), "seconds": trained.train_seconds}
-    except Exception as exc:  # recorded against every task that needs it
-        return {"status": "failed", "error": f"training {job.agent} failed: {exc}"}
+    except BaseException as exc:
+        if _user_interrupt(exc):
+            raise
+        return {"status": "failed", "error": f"training {job.agent} failed: {_failure(exc)}"}
 
 
 def run_task(task: Task, blob: bytes | None) -> dict[str, Any]:
-    """Play or compute one task; never raises for a diagnoser's failure (it is recorded)."""
+    """Play or compute one task; never raises for the task's failure, whatever it raised (but
+    the user's Ctrl-C): it is recorded."""
     t0, cpu0 = time.perf_counter(), time.process_time()
     try:
         if task.kind == "oracle":
@@ -224,8 +250,10 @@ def run_task(task: Task, blob: bytes | None) -> dict[str, Any]:
                 "diagnose_seconds": record.diagnose_seconds,
             }
         result["status"] = "done"
-    except (DiagnoserError, ValueError) as exc:
-        result = {"status": "failed", "error": str(exc)}
+    except BaseException as exc:
+        if _user_interrupt(exc):
+            raise
+        result = {"status": "failed", "error": _failure(exc)}
     result["task_seconds"] = time.perf_counter() - t0
     result["cpu_seconds"] = time.process_time() - cpu0  # beside the wall time: how loaded the worker was
     return result

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -79,6 +80,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--ray-address", default=None, metavar="ADDR", help="existing Ray cluster (default: RAY_ADDRESS or a local Ray)"
     )
+    p.add_argument(
+        "--task-timeout",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="stop a task that runs longer and record it as failed (default: no limit; training has none)",
+    )
+    p.add_argument("--retry-failed", action="store_true", help="on resume, run the failed tasks again")
 
 
 def settings_from_args(args: argparse.Namespace) -> Settings:
@@ -90,6 +99,8 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
         raise UsageError(f"--budget must be >= 1, got {args.budget}")
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {args.workers}")
+    if args.task_timeout is not None and not 0 < args.task_timeout < math.inf:
+        raise UsageError(f"--task-timeout must be a positive number of seconds, got {args.task_timeout:g}")
     return Settings(
         envs=tuple(args.env),
         agents=tuple(args.agent),
@@ -122,12 +133,17 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     jobs, tasks = build_grid(settings)
     err = Console(stderr=True)
     with SweepStore(args.out, settings.to_dict()) as store:
-        done = store.finished()
-        pending = [t for t in tasks if t.id not in done]
-        err.print(
-            f"sweep {args.out}: {len(tasks)} tasks, {len(tasks) - len(pending)} already done, "
-            f"{len(pending)} to run on {args.backend}"
-        )
+        done, finished = store.finished(failed=False), store.finished()
+        ids = {t.id for t in tasks}
+        failed_before = len((finished - done) & ids)
+        pending = [t for t in tasks if t.id not in (done if args.retry_failed else finished)]
+        if args.retry_failed:
+            state = f"{len(tasks) - len(pending)} already done, {failed_before} failed to run again"
+        else:
+            state = f"{len(tasks) - len(pending)} already done" + (
+                f" ({failed_before} failed)" if failed_before else ""
+            )
+        err.print(f"sweep {args.out}: {len(tasks)} tasks, {state}, {len(pending)} to run on {args.backend}")
         failed = 0
         columns = (
             TextColumn("{task.description}"),
@@ -154,7 +170,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                 else:
                     bar.console.print(f"[red]{result['error']}[/red]")
 
-            run_tasks(args.backend, jobs, pending, on_result, on_trained, args.workers, args.ray_address)
+            run_tasks(
+                args.backend, jobs, pending, on_result, on_trained, args.workers, args.ray_address, args.task_timeout
+            )
         seconds = time.perf_counter() - t0
     err.print(
         f"ran {len(pending)} tasks in {seconds:.1f} s ({failed} failed); "

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
+import sys
+import time
 
 import numpy as np
 
@@ -50,3 +53,32 @@ class FailsToFit(BaseDiagnoser):
 
     def train(self, make, budget) -> None:
         raise RuntimeError("no data")
+
+
+class Misbehaves(BaseDiagnoser):
+    """Always healthy, but on an episode whose input starts above 0.5 (the second of the tiny
+    sweep's seeds, in both its scenarios) it ``how``: exits, kills its process, hangs, or raises
+    a BaseException that is no Exception."""
+
+    def __init__(self, how: str = "exit"):
+        super().__init__(how=how)
+        self._first = True
+
+    def reset(self) -> None:
+        super().reset()
+        self._first = True
+
+    def predict(self, obs: np.ndarray) -> np.ndarray:
+        if self._first and obs[-1, 0] > 0.5:
+            how = self.params["how"]
+            if how == "exit":
+                sys.exit(4)
+            if how == "die":
+                os._exit(3)
+            if how == "hang":
+                time.sleep(3600)
+            if how == "interrupt":
+                raise KeyboardInterrupt
+            raise BaseExceptionGroup("several", [SystemExit(1), GeneratorExit()])
+        self._first = False
+        return np.zeros(self.n_components, np.int64)

@@ -171,3 +171,200 @@ def test_ctrl_c_stops_a_process_sweep_at_once(tmp_path):
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=10) == 130
     assert _done(tmp_path) < 28
+
+
+MISBEHAVES = ["sweep", "--agent", "sweep_helpers:Misbehaves", "always-healthy", "--seeds", "2", "--faults", "tf1.bias",
+              "--no-oracle", *TINY[2:]]  # fmt: skip
+
+
+def _by_status(folder, tasks: int = 8) -> dict[str, list[dict]]:
+    with SweepStore(folder) as store:
+        rows = list(store.rows())
+    assert len(rows) == tasks  # every task has a row
+    out: dict[str, list[dict]] = {}
+    for row in rows:
+        out.setdefault(row["status"], []).append(row)
+    return out
+
+
+FAILURES = {
+    "exit": "SystemExit: 4",
+    "group": "BaseExceptionGroup: several",
+    "interrupt": "KeyboardInterrupt",
+    "die": "the worker died (exit code 3)",
+    "hang": "timed out after {limit} s (--task-timeout)",
+}
+
+
+@pytest.mark.parametrize(
+    ("backend", "ways", "limit"),
+    [("serial", ["exit", "group", "hang"], "1"), ("process", list(FAILURES), "2")],  # a new worker starts cold
+    ids=["serial", "process"],
+)
+def test_a_task_that_exits_dies_or_hangs_is_that_tasks_failure(tmp_path, backend, ways, limit):
+    """Before: SystemExit ended the sweep (exit 4), a dead worker gave BrokenProcessPool and no
+    rows (again on resume), a hang hung the sweep. (In the serial backend a KeyboardInterrupt
+    is the user's and stops the sweep, and a task that kills its process kills the sweep.)"""
+    args = [*MISBEHAVES, "--agent-grid", f"how={','.join(ways)}", "--backend", backend, "--workers", "2"]
+    assert main([*args, "--task-timeout", limit, "--out", str(tmp_path)]) == 0
+    status = _by_status(tmp_path, 4 * (len(ways) + 1))  # agents x (healthy, tf1.bias) x 2 seeds
+    assert len(status["done"]) == 4 * len(ways) // 2 + 4
+    for how in ways:
+        failed = [r for r in status["failed"] if r["agent"] == f"sweep_helpers:Misbehaves[how={how}]"]
+        assert len(failed) == 2 and all(r["seed_index"] == 1 for r in failed)
+        assert all(FAILURES[how].format(limit=limit) in r["error"] for r in failed), failed[0]["error"]
+
+
+def test_retry_failed_reruns_only_the_failed_tasks(tmp_path, capsys):
+    args = [*MISBEHAVES, "--agent-param", "how=exit", "--out", str(tmp_path)]
+    assert main(args) == 0
+    before = {r["id"]: r["finished"] for rows in _by_status(tmp_path).values() for r in rows}
+    assert main(args) == 0
+    assert "8 already done (2 failed), 0 to run" in " ".join(capsys.readouterr().err.split())
+    assert main([*args, "--retry-failed"]) == 0
+    assert "6 already done, 2 failed to run again" in " ".join(capsys.readouterr().err.split())
+    after = _by_status(tmp_path)
+    assert len(after["failed"]) == 2
+    rerun = {r["id"] for r in after["failed"] if r["finished"] != before[r["id"]]}
+    assert rerun == {r["id"] for r in after["failed"]}
+    assert all(r["finished"] == before[r["id"]] for r in after["done"])
+
+
+def _processes_with(marker: str) -> list[int]:
+    """Pids whose environment holds ``marker`` (a sweep and every process it started)."""
+    found = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/environ", "rb") as f:
+                    if marker.encode() in f.read():
+                        found.append(int(entry))
+            except OSError:  # gone, or not ours to read
+                continue
+    return found
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="reads /proc")
+def test_a_killed_process_sweep_leaves_no_process_behind(tmp_path):
+    """Before: its 2 workers, the forkserver and the resource tracker stayed (about 190 MB each)."""
+    marker = f"FDD_SWEEP_TEST={os.getpid()}-{time.monotonic_ns()}"
+    tests = os.path.dirname(os.path.abspath(__file__))  # sweep_helpers, for the sweep's processes
+    path = os.pathsep.join(p for p in (tests, os.environ.get("PYTHONPATH")) if p)
+    env = {**os.environ, marker.split("=")[0]: marker.split("=")[1], "PYTHONPATH": path}
+    args = [sys.executable, "-m", "benchmarks.cli", *MISBEHAVES, "--agent-param", "how=hang", "--backend", "process",
+            "--workers", "2", "--out", str(tmp_path)]  # fmt: skip
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    deadline = time.monotonic() + 60
+    while len(_processes_with(marker)) < 4 and time.monotonic() < deadline:  # the sweep, forkserver, workers
+        time.sleep(0.1)
+    started = _processes_with(marker)
+    assert len(started) >= 4, started
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    deadline = time.monotonic() + 20
+    while _processes_with(marker) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert _processes_with(marker) == []
+
+
+def test_a_full_disk_stops_the_sweep_in_one_line_and_leaves_the_store_intact(tmp_path, serial, monkeypatch, capsys):
+    """SQLite's page limit stands in for a full disk: the write of some task fails."""
+    put = SweepStore.put
+    calls = []
+
+    def fills_up(self, task, result):
+        calls.append(task.id)
+        if len(calls) == 5:  # no page to spare from here on
+            pages = self.db.execute("PRAGMA page_count").fetchone()[0]
+            self.db.execute(f"PRAGMA max_page_count = {pages}")
+        put(self, task, result)
+
+    monkeypatch.setattr(SweepStore, "put", fills_up)
+    assert main([*ARGS, "--out", str(tmp_path)]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines[-1].startswith("fdd-bench: error: ") and "database or disk is full" in lines[-1]
+    assert "(the results stored before it are intact)" in lines[-1] and "Traceback" not in "".join(lines)
+    with sqlite3.connect(tmp_path / "sweep.sqlite") as db:
+        assert db.execute("PRAGMA integrity_check").fetchone() == ("ok",)
+        stored = db.execute("SELECT COUNT(*) FROM tasks").fetchone()[0]
+    assert 5 <= stored < 28
+    monkeypatch.setattr(SweepStore, "put", put)
+    assert main([*ARGS, "--out", str(tmp_path)]) == 0  # resumed: the rest
+    assert results(tmp_path) == serial[1]
+
+
+def test_a_store_that_cannot_be_written_is_refused_before_any_work(tmp_path, serial, monkeypatch, capsys):
+    """A read-only store (query_only: what a read-only file or mount gives, also as root) and a
+    garbage file: one line, before the training, and nothing changed."""
+    copy = tmp_path / "copy"
+    copy.mkdir()
+    (copy / "sweep.sqlite").write_bytes((serial[0] / "sweep.sqlite").read_bytes())
+    connect = sqlite3.connect
+
+    def read_only(*args, **kwargs):
+        db = connect(*args, **kwargs)
+        db.execute("PRAGMA query_only = ON")
+        return db
+
+    monkeypatch.setattr(sqlite3, "connect", read_only)
+    trained = []
+    monkeypatch.setattr("benchmarks.backends.train_job", lambda job: trained.append(job))
+    more = [*ARGS, "--retry-failed", "--out", str(copy)]
+    assert main(more) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "sweep.sqlite cannot be written: attempt to write a readonly database" in err[0]
+    assert trained == [] and results(copy) == serial[1]
+    monkeypatch.setattr(sqlite3, "connect", connect)
+    garbage = tmp_path / "garbage"
+    garbage.mkdir()
+    (garbage / "sweep.sqlite").write_bytes(b"not a database at all" * 100)
+    assert main([*ARGS, "--out", str(garbage)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "sweep.sqlite cannot be read as a sweep store: file is not a database" in err[0]
+    assert (garbage / "sweep.sqlite").read_bytes() == b"not a database at all" * 100
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (b"", "holds no sweep results (no manifest and tasks tables)"),
+        (b"garbage" * 200, "cannot be read as a sweep store: file is not a database"),
+        ("dir", "holds no sweep (sweep.sqlite is not a file)"),
+        (None, "holds no sweep (sweep.sqlite is missing)"),
+    ],
+)
+def test_report_on_an_empty_garbage_or_missing_store_is_one_line_and_creates_nothing(
+    tmp_path, capsys, content, message
+):
+    """Before: an empty sweep.sqlite was made a database (and reported empty)."""
+    file = tmp_path / "sweep.sqlite"
+    if content == "dir":
+        file.mkdir()
+    elif content is not None:
+        file.write_bytes(content)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    assert main(["report", str(tmp_path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+    if isinstance(content, bytes):
+        assert file.read_bytes() == content
+
+
+def test_report_reads_a_read_only_store(serial, tmp_path, monkeypatch):
+    """The report only reads: it opens the store read-only, so a read-only file is reported."""
+    copy = tmp_path / "copy"
+    copy.mkdir()
+    (copy / "sweep.sqlite").write_bytes((serial[0] / "sweep.sqlite").read_bytes())
+    os.chmod(copy / "sweep.sqlite", 0o444)
+    connect = sqlite3.connect
+    modes = []
+
+    def spy(database, *args, **kwargs):
+        modes.append(str(database))
+        return connect(database, *args, **kwargs)
+
+    monkeypatch.setattr(sqlite3, "connect", spy)
+    assert main(["report", str(copy), "--out", str(tmp_path / "report")]) == 0
+    assert modes and all(m.endswith("?mode=ro") for m in modes)
+    assert sorted(p.name for p in copy.iterdir()) == ["sweep.sqlite"]
