@@ -131,6 +131,8 @@ class IntruderDiagnoser(BaseDiagnoser):
         seed set its ranges, and the wall's median colour there becomes the fixed reference);
         their object names (``info["wall"]``) are the training labels.
         """
+        if self._schema().name != "IntruderWall":
+            raise ValueError(f"the intruder diagnoser plays fdd_envs/IntruderWall-v0 only, not {self._schema().name}")
         fixed = self.segmentation == "fixed"
         env = make(light="normal" if fixed else "random", p_occupied=1.0)
         try:

@@ -231,7 +231,8 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         n_fit, n_cal = p["episodes"], p["calib_episodes"]
         if budget.episodes is not None:
             per_state = max(2, budget.episodes // n_states)
-            n_fit, n_cal = per_state - per_state // 3, per_state // 3
+            n_cal = max(1, per_state // 3)  # the calibration needs a run: a small budget still gets one
+            n_fit = per_state - n_cal
         rng = np.random.default_rng(p["seed"])
         T, warmup = schema.episode_length, schema.warmup
         scenarios = []

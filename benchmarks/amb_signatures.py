@@ -14,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 
 import fdd_envs  # noqa: F401
+from benchmarks.results import check_output
 from fdd_envs import FaultSpec
 
 AMB_ID = "fdd_envs/AMB-v0"
@@ -73,5 +74,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_output(args.out, "--out", folder=True)
     print(f"wrote {plot(args.out)}")
     return 0

@@ -15,7 +15,6 @@ numba cache) and cached, each in a fresh interpreter.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
@@ -28,6 +27,7 @@ import gymnasium as gym
 import numpy as np
 
 import fdd_envs  # noqa: F401
+from benchmarks.results import check_output, write_json
 from fdd_envs.amb import AMB
 from fdd_envs.amb_physics import SIGNALS
 from fdd_envs.core.rng import NormalStreams
@@ -204,11 +204,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.repeats < 1 or args.samples < 100:
         raise ValueError(f"--repeats must be >= 1 and --samples >= 100, got {args.repeats}, {args.samples}")
+    check_output(args.json, "--json")
     first = first_call_seconds()
     rows = measure(args.repeats, args.samples)
     render(rows, first)
     if args.json:
-        args.json.write_text(json.dumps({"rows": rows, "first_call_s": first}, indent=2))
+        write_json(args.json, {"rows": rows, "first_call_s": first})
     return 0
 
 

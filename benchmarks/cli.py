@@ -13,7 +13,7 @@ import gymnasium as gym
 
 import fdd_envs
 from agents import Budget, available
-from benchmarks.results import write_json
+from benchmarks.results import check_output, write_json
 from benchmarks.runner import DiagnoserError, evaluate, train
 from benchmarks.table import fault_row, render_rows
 from fdd_envs import schema_of
@@ -122,6 +122,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UsageError(f"--seeds must be >= 1, got {args.seeds}")
     if args.budget is not None and args.budget < 1:
         raise UsageError(f"--budget must be >= 1, got {args.budget}")
+    check_output(args.json, "--json")
+    if check_output(args.out, "--out", folder=True) is not None:
+        check_output(args.out / "results.json", "--out")
+        check_output(args.out / "episode.png", "--out")
     env_kwargs = key_values(args.env_param, "--env-param")
     if args.snr is not None:
         env_kwargs["snr_db"] = args.snr
@@ -204,6 +208,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except DiagnoserError as exc:
         print(f"fdd-bench: diagnoser failed: {exc}", file=sys.stderr)
+        return 1
+    except MemoryError as exc:
+        print(f"fdd-bench: error: out of memory ({exc})", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("fdd-bench: interrupted", file=sys.stderr)

@@ -7,6 +7,7 @@ import re
 from pathlib import Path
 
 from benchmarks.report import Sweep, fault_table, markdown_table, smallest_detectable
+from benchmarks.results import check_output
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -90,7 +91,8 @@ def write_report(folder: Path, out: Path) -> Path:
 def cmd_report(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    path = write_report(args.folder, args.out or args.folder / "report")
+    out = check_output(args.out or args.folder / "report", "--out", folder=True)
+    path = write_report(args.folder, out)
     Console(stderr=True).print(f"wrote {path} and its figures")
     return 0
 
@@ -139,6 +141,7 @@ def _num(value: float | None) -> str:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    check_output(args.out, "--out")
     text = compare_markdown(*args.folders)
     print(text)
     if args.out is not None:

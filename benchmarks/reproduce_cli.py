@@ -7,6 +7,7 @@ import importlib
 from pathlib import Path
 
 from benchmarks import reproduce
+from benchmarks.results import check_output
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -17,9 +18,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         module = importlib.import_module(module_name)
         table = names.add_parser(name, help=(module.__doc__ or "").strip().splitlines()[0])
         table.add_argument("--seeds", type=int, default=5, metavar="N", help="seeds per row (default 5)")
-        table.add_argument(
-            "--json", type=Path, default=None, metavar="FILE", help="rows as JSON, the format of fdd-bench run"
-        )
+        if getattr(module, "WRITES_JSON", True):  # a figure of one episode has its PNG only
+            table.add_argument(
+                "--json", type=Path, default=None, metavar="FILE", help="rows as JSON, the format of fdd-bench run"
+            )
         table.add_argument("--out", type=Path, default=None, metavar="DIR", help="folder for figures (PNG)")
         if hasattr(module, "add_arguments"):
             module.add_arguments(table)
@@ -29,4 +31,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     if args.seeds < 1:
         raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
+    check_output(getattr(args, "json", None), "--json")
+    check_output(args.out, "--out", folder=True)
     return args.module.run(args)

@@ -144,7 +144,7 @@ def train(
     t0 = time.perf_counter()
     try:
         diagnoser.fit(EnvMaker(env_id, **env_kwargs), budget)
-    except ValueError:
+    except (ValueError, MemoryError):
         raise
     except Exception as exc:
         raise DiagnoserError(f"{name}.fit() failed: {exc!r}") from exc

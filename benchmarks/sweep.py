@@ -103,6 +103,8 @@ def eval_seeds(root_seed: int, n: int) -> list[int]:
     """``n`` distinct episode seeds from ``SeedSequence(root_seed)``, all below the training seeds."""
     if n < 1:
         raise ValueError(f"seeds must be >= 1, got {n}")
+    if isinstance(root_seed, bool) or not isinstance(root_seed, int) or root_seed < 0:
+        raise ValueError(f"root_seed must be an integer >= 0, got {root_seed!r}")
     words = np.random.SeedSequence(root_seed).generate_state(4 * n + 16, np.uint32)
     return list(dict.fromkeys(int(w) % TRAIN_SEED_BASE for w in words))[:n]
 

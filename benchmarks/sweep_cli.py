@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.backends import BACKENDS, run_tasks
+from benchmarks.results import check_output
 from benchmarks.store import SweepStore
 from benchmarks.sweep import Settings, Task, TrainJob, build_grid
 
@@ -95,6 +96,8 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
 
     if args.seeds < 1:
         raise UsageError(f"--seeds must be >= 1, got {args.seeds}")
+    if args.root_seed < 0:
+        raise UsageError(f"--root-seed must be >= 0, got {args.root_seed}")
     if args.budget is not None and args.budget < 1:
         raise UsageError(f"--budget must be >= 1, got {args.budget}")
     if args.workers is not None and args.workers < 1:
@@ -130,6 +133,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     )
 
     settings = settings_from_args(args)
+    check_output(args.out, "--out", folder=True)
     jobs, tasks = build_grid(settings)
     err = Console(stderr=True)
     with SweepStore(args.out, settings.to_dict()) as store:

@@ -22,7 +22,7 @@ import numpy as np
 
 import fdd_envs
 from agents import EnvMaker, make_diagnoser
-from benchmarks.results import write_json
+from benchmarks.results import check_output, write_json
 from benchmarks.runner import evaluate
 from benchmarks.table import fault_row, render_rows
 from fdd_envs import FaultSpec, schema_of
@@ -59,9 +59,12 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     if args.env not in gym.registry:
         raise UsageError(f"unknown env {args.env!r}; known: {', '.join(fdd_envs.ENV_IDS)}")
-    for flag in ("timesteps", "n_envs", "eval_seeds"):
-        if getattr(args, flag) < 1:
+    for flag in ("timesteps", "n_envs", "eval_seeds", "eval_every"):
+        if getattr(args, flag) is not None and getattr(args, flag) < 1:
             raise UsageError(f"--{flag.replace('_', '-')} must be >= 1, got {getattr(args, flag)}")
+    if check_output(args.out, "--out", folder=True) is not None:
+        for name in ("config.json", "state.npz", "policy.zip", "train.json"):
+            check_output(args.out / name, "--out")
     env_kwargs = key_values(args.env_param, "--env-param")
     if args.snr is not None:
         env_kwargs["snr_db"] = args.snr

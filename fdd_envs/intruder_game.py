@@ -338,7 +338,9 @@ def new_game(rng: np.random.Generator, cfg: Mapping[str, Any], schema: PlantSche
     game_rng, scene_rng = np.random.default_rng(seeds[0]), np.random.default_rng(seeds[1])
     light = options.get("light") or cfg["light"]
     condition_draw = scene_rng.integers(len(CONDITIONS))
-    light = CONDITIONS[int(condition_draw)] if light == "random" else check_choice("light", light, CONDITIONS)
+    light = (
+        CONDITIONS[int(condition_draw)] if light == "random" else check_choice("light", light, (*CONDITIONS, "random"))
+    )
     geometry = _geometry(scene_rng, cfg)
     views = _views(scene_rng, light)
     wall = None if options.get("wall") is None else parse_wall(options["wall"], cfg, "wall")

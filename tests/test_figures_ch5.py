@@ -7,6 +7,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from agents import make_diagnoser
 from benchmarks.cli import main
 from benchmarks.metrics import score_episode
 from benchmarks.reproduce import chapter5, table_5_1
@@ -144,3 +145,21 @@ def test_table_collected_flag_picks_the_whole_plant_bank(flag, expected, monkeyp
         main(["reproduce", "table-5.2", "--seeds", "1", *flag])
     assert seen == [expected]
     assert not expected or {**table_5_1.AMB_PARAMS, **expected}["unit_taps"] == {}  # no per-component taps
+
+
+def test_reproduce_json_is_written_or_refused(monkeypatch, tmp_path, capsys):
+    """table-4.3 --json and figure-4.5 --json exited 0 and wrote nothing."""
+    from benchmarks.reproduce import chapter4
+
+    fake = chapter4.Approach("bank", make_diagnoser("bank"), 1.0, {})
+    monkeypatch.setattr(chapter4, "run", lambda agents, seeds, score=True: [fake])
+    monkeypatch.setattr(chapter4.Approach, "learned_numbers", property(lambda self: 7))
+    out = tmp_path / "t.json"
+    assert main(["reproduce", "table-4.3", "--agents", "bank", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert [(r["agent"], r["learned_numbers"]) for r in rows] == [("bank", 7)] and "TDNN" in rows[0]["ours"]
+    capsys.readouterr()
+    for figure in ("figure-4.5", "figure-4.6", "figure-5.4", "figure-5.5"):
+        assert main(["reproduce", figure, "--json", str(tmp_path / "f.json")]) == 2
+        assert "unrecognized arguments: --json" in capsys.readouterr().err
+    assert not (tmp_path / "f.json").exists()

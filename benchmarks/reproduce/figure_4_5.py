@@ -11,6 +11,8 @@ from benchmarks.plots import plot_diagnosis
 from benchmarks.runner import run_episode, train
 from fdd_envs import FaultSpec
 
+WRITES_JSON = False  # the figure (PNG) is the output: no rows to write
+
 ENV = "fdd_envs/SeriesPlant-v0"
 #: Faults in both blocks, as in the seed's figures: an abrupt bias, then an incipient gain fault.
 SCENARIO = [

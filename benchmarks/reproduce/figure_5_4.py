@@ -16,6 +16,8 @@ from benchmarks.plots import save_figure
 from benchmarks.reproduce import chapter5
 from benchmarks.runner import EpisodeRecord
 
+WRITES_JSON = False  # the figure (PNG) is the output: no rows to write
+
 UNIT = "sensor"
 
 

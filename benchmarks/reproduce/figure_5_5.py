@@ -12,6 +12,8 @@ from pathlib import Path
 from benchmarks.plots import plot_diagnosis
 from benchmarks.reproduce import chapter5
 
+WRITES_JSON = False  # the figure (PNG) is the output: no rows to write
+
 UNIT = "act2"
 
 

@@ -51,8 +51,12 @@ def run_settings(
 def load(path: Path) -> dict[str, Any]:
     if not path.is_file():
         raise ValueError(f"--from {path}: no such file (write one with figure-5.7 --out DIR)")
-    data = json.loads(path.read_text())
-    if not all("runs" in s for s in data.get("settings", [{}])):
+    try:
+        data = json.loads(path.read_text())
+    except (ValueError, UnicodeDecodeError, RecursionError) as exc:
+        raise ValueError(f"--from {path} is not valid JSON: {' '.join(str(exc).split())}") from None
+    settings = data.get("settings") if isinstance(data, dict) else None
+    if not isinstance(settings, list) or not all(isinstance(s, dict) and "runs" in s for s in settings):
         raise ValueError(f"{path} has no per-run scores (settings[].runs): table JSONs hold medians only")
     return data
 

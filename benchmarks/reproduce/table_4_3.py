@@ -6,6 +6,7 @@ import argparse
 
 from benchmarks.reproduce import chapter4
 from benchmarks.reproduce.common import agents_argument, console
+from benchmarks.results import write_json
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -41,4 +42,16 @@ def run(args: argparse.Namespace) -> int:
             chapter4.SEED_NETWORKS[a.agent],
         )
     console().print(table)
+    if args.json is not None:
+        rows = [
+            {
+                "agent": a.agent,
+                "approach": chapter4.SEED[a.agent]["approach"],
+                "ours": describe(a.diagnoser),
+                "learned_numbers": a.learned_numbers,
+                "seed": chapter4.SEED_NETWORKS[a.agent],
+            }
+            for a in approaches
+        ]
+        write_json(args.json, {"table": "4.3", "env": chapter4.ENV, "rows": rows})
     return 0

@@ -29,6 +29,8 @@ from fdd_envs.core.schema import PlantSchema
 
 Scenario = tuple[FaultSpec, ...]
 _ONE, _NONE = np.array([0]), np.array([], np.int64)  # row sets of a batch of one
+#: Longest episode: a played episode's record is ~150 bytes a sample (AMB), 1.5 GB at this length.
+MAX_EPISODE_LENGTH = 10_000_000
 
 
 @dataclass
@@ -46,7 +48,7 @@ class StepResult:
 def build(plant_cls: type[Plant], overrides: Mapping[str, Any], where: str) -> tuple[Plant, dict, PlantSchema]:
     """Merge and check a config; return the plant, the config and the schema."""
     config = merge_config(plant_cls.default_config(), overrides, where)
-    T = config["episode_length"] = check_int("episode_length", config["episode_length"], 2)
+    T = config["episode_length"] = check_int("episode_length", config["episode_length"], 2, MAX_EPISODE_LENGTH)
     K = config["decision_interval"] = check_int("decision_interval", config["decision_interval"], 1, T)
     if T % K:
         raise ValueError(f"episode_length {T} must be a multiple of decision_interval {K}")
