@@ -80,9 +80,10 @@ def run_episode(
                 raise DiagnoserError(f"{name}.predict() failed after sample {length - 1}: {exc!r}") from exc
             diagnose += time.perf_counter() - t0
         try:
-            obs, _, terminated, truncated, info = env.step(action)
+            action = check_labels(action, schema)
         except ValueError as exc:
             raise DiagnoserError(f"{name} gave an invalid action: {exc}") from exc
+        obs, _, terminated, truncated, info = env.step(action)  # its errors are the env's
         start, stop = info["labelled"]
         labels[start:stop] = action
         labelled.append((int(start), int(stop)))

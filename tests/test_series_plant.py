@@ -9,6 +9,8 @@ import pytest
 import scipy.signal as ss
 from gymnasium.utils.env_checker import check_env as gym_check_env
 
+from agents.baselines import AlwaysHealthy
+from benchmarks.runner import run_episode
 from fdd_envs import FaultSpec
 from fdd_envs.series_plant import SeriesPlant, SeriesPlantEnv, SeriesPlantParams
 
@@ -207,6 +209,9 @@ def test_a_diverging_plant_stops_the_episode_with_its_parameters_named():
     ):
         for _ in range(1000):
             env.step(np.zeros(2, np.int64))
+    # in a run it is the env's error, not "the diagnoser gave an invalid action"
+    with pytest.raises(ValueError, match="the simulation diverged"):
+        run_episode(env, AlwaysHealthy().fit(lambda **kw: UncheckedEnv(**kw)), [], seed=0)
 
 
 def test_rgb_array_render_and_sb3_make_vec_env():
