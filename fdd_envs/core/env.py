@@ -49,17 +49,15 @@ def check_labels(action: Any, schema: PlantSchema, batch: int | None = None) -> 
         labels.dtype.kind == "f" and np.all(np.isfinite(labels)) and np.all(labels == np.round(labels))
     ):
         raise ValueError(f"action must hold integer labels, got {action!r}")
-    given = labels
-    labels = labels.astype(np.int64)
-    bad = (given < 0) | (given >= np.array(nvec))
+    bad = (labels < 0) | (labels >= np.array(nvec))  # on the labels as given: no cast wraps them
     if bad.any():
         where = np.argwhere(bad)[0]
         c = schema.components[where[-1]]
         raise ValueError(
-            f"action {action!r}: label {given[tuple(where)]} is not one of the labels of component "
+            f"action {action!r}: label {labels[tuple(where)]} is not one of the labels of component "
             f"{c.name!r}: 0..{len(c.labels) - 1} ({', '.join(c.labels)})"
         )
-    return labels
+    return labels.astype(np.int64)
 
 
 class SchemaProperties:
