@@ -179,7 +179,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         )  # fmt: skip
         self.check_float_params(
             {"a_min": (0, None), "a_max": (0, None), "prior": (0, None), "detect": (0, None), "margin": (0, 1),
-             "quantile": (0, 1), "unknown_below": (0, 1), "explain_away": (1, None), "trim": (0, None)},
+             "quantile": (0, 1), "unknown_below": (0, 1), "explain_away": (None, None), "trim": (0, None)},
             optional=("explain_away", "trim"),
         )  # fmt: skip
         if not 0 < a_min < a_max:

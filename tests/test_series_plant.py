@@ -12,12 +12,11 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from agents.baselines import AlwaysHealthy
 from benchmarks.runner import run_episode
 from fdd_envs import FaultSpec
-from fdd_envs.series_plant import SeriesPlant, SeriesPlantEnv, SeriesPlantParams
+from fdd_envs.series_plant import SeriesPlant, SeriesPlantEnv, SeriesPlantParams, discretize
 
 from conftest import SERIES, play
 
 SUB = 50  # fine-grid substeps per sample
-PRIMES = (2, 3, 5, 7, 11, 13, 17)
 
 
 def noise_free(**kw):
@@ -130,25 +129,18 @@ def test_noise_sigma_matches_snr():
 
 
 def test_the_tf1_gain_cache_refills_without_losing_a_blocks_gains():
-    """An incipient tf1 gain fault of a new size each episode makes 990 new gains an episode; once
-    the cache is full, a block holding both cached gains (the healthy 1.0) and new ones still finds
-    every matrix, and the samples are those of a plant with an empty cache."""
-    whole = {"decision_interval": 1000, "window": 1000}  # an episode per step: one block of 1000 gains
-    env = noise_free(**whole)
-    for episode in range(6):  # sizes sqrt(p) apart: no gain of one episode equals one of another
-        spec = FaultSpec(
-            "tf1",
-            "gain",
-            onset=5,
-            duration=995,
-            magnitude=1 + 0.2 * np.sqrt(PRIMES[episode]),
-            profile="incipient",
-            rise=990,
-        )
-        signals, _, _, _ = play(env, seed=episode, faults=[spec])
-    assert len(env.unwrapped.plant._cache) < 2000  # the sixth episode found the cache full
-    fresh, _, _, _ = play(noise_free(**whole), seed=episode, faults=[spec])
+    """Incipient tf1 gain faults make a new gain every sample, so the cache fills (here with
+    stand-ins: 4096 gains of earlier episodes); a block holding both a cached gain (the healthy
+    1.0) and new ones then found the cache cleared under it (KeyError). The samples are those of
+    a plant with an empty cache."""
+    env = noise_free(decision_interval=10)
+    Ad, Bd = discretize(SeriesPlantParams(), np.array([1.0]))
+    env.unwrapped.plant._cache.update({-1.0 - i: (Ad[0], Bd[0]) for i in range(SeriesPlant.CACHE_SIZE)})
+    spec = FaultSpec("tf1", "gain", onset=405, duration=30, magnitude=2.0, profile="incipient", rise=990)
+    signals, _, _, _ = play(env, seed=3, faults=[spec])
+    fresh, _, _, _ = play(noise_free(decision_interval=10), seed=3, faults=[spec])
     np.testing.assert_array_equal(signals, fresh)
+    assert len(env.unwrapped.plant._cache) < 100  # started afresh at the fault's first block
 
 
 @pytest.mark.parametrize(("K", "window"), [(1, 1), (10, 40)])
