@@ -18,6 +18,7 @@ import contextlib
 import math
 import multiprocessing
 import os
+import select
 import signal
 import threading
 import time
@@ -110,24 +111,33 @@ def run_serial(
 # -- a pool of local processes ----------------------------------------------------------------
 
 
-def _die_with_parent() -> None:
-    """Linux: have the kernel kill this worker when its parent dies. The parent is the
-    forkserver, which exits when the sweep's process does (even by SIGKILL), so a killed sweep
-    leaves no worker busy on a task (an idle one sees its pipe close)."""
-    with contextlib.suppress(OSError, AttributeError):
-        import ctypes
+def _exit_with(sweep_pid: int) -> None:
+    """End this worker when the sweep's process ends, even by SIGKILL and even mid-task. The
+    forkserver it was forked from stays up while any of its children lives, so the worker has to
+    see the sweep go itself: a thread waits on a pidfd of the sweep (Linux), else polls it."""
 
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    def watch() -> None:
+        try:
+            fd = os.pidfd_open(sweep_pid)
+        except (AttributeError, OSError):  # no pidfd here, or the sweep is gone already
+            while True:
+                try:
+                    os.kill(sweep_pid, 0)
+                except ProcessLookupError:
+                    break
+                except PermissionError:  # alive, another user's
+                    pass
+                time.sleep(1.0)
+        else:
+            select.select([fd], [], [])
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-the-sweep", daemon=True).start()
 
 
 def _worker(conn: Connection, sweep_pid: int) -> None:
     """A worker process: run the calls sent down ``conn`` one at a time, send back the results."""
-    _die_with_parent()
-    try:
-        os.kill(sweep_pid, 0)  # the sweep died before the line above: no one to kill us
-    except OSError:
-        return
+    _exit_with(sweep_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the sweep's to handle: it stops us
     sweep.IN_WORKER = True
     while True:

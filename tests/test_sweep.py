@@ -246,7 +246,8 @@ def _processes_with(marker: str) -> list[int]:
 
 @pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="reads /proc")
 def test_a_killed_process_sweep_leaves_no_process_behind(tmp_path):
-    """Before: its 2 workers, the forkserver and the resource tracker stayed (about 190 MB each)."""
+    """Killed while both workers are busy (hung) in a task. Before: the 2 workers, the forkserver
+    and the resource tracker stayed for good (100 to 190 MB each)."""
     marker = f"FDD_SWEEP_TEST={os.getpid()}-{time.monotonic_ns()}"
     tests = os.path.dirname(os.path.abspath(__file__))  # sweep_helpers, for the sweep's processes
     path = os.pathsep.join(p for p in (tests, os.environ.get("PYTHONPATH")) if p)
@@ -255,10 +256,10 @@ def test_a_killed_process_sweep_leaves_no_process_behind(tmp_path):
             "--workers", "2", "--out", str(tmp_path)]  # fmt: skip
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     deadline = time.monotonic() + 60
-    while len(_processes_with(marker)) < 4 and time.monotonic() < deadline:  # the sweep, forkserver, workers
+    while _done(tmp_path) < 6 and time.monotonic() < deadline:  # both workers now hang in a task
         time.sleep(0.1)
     started = _processes_with(marker)
-    assert len(started) >= 4, started
+    assert _done(tmp_path) == 6 and len(started) >= 4, started  # the sweep, forkserver, workers
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     deadline = time.monotonic() + 20
