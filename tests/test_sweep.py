@@ -369,3 +369,18 @@ def test_report_reads_a_read_only_store(serial, tmp_path, monkeypatch):
     assert main(["report", str(copy), "--out", str(tmp_path / "report")]) == 0
     assert modes and all(m.endswith("?mode=ro") for m in modes)
     assert sorted(p.name for p in copy.iterdir()) == ["sweep.sqlite"]
+
+
+@pytest.mark.slow
+def test_ray_records_a_dying_and_a_hanging_task(tmp_path, monkeypatch):
+    pytest.importorskip("ray")
+    tests = os.path.dirname(os.path.abspath(__file__))  # sweep_helpers, for Ray's workers
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(p for p in (tests, os.environ.get("PYTHONPATH")) if p))
+    args = [*MISBEHAVES, "--agent-grid", "how=die,hang,exit", "--backend", "ray", "--workers", "2"]
+    assert main([*args, "--task-timeout", "5", "--out", str(tmp_path)]) == 0
+    status = _by_status(tmp_path, 16)
+    assert len(status["done"]) == 10
+    errors = {r["agent"]: r["error"] for r in status["failed"]}
+    assert "the worker died" in errors["sweep_helpers:Misbehaves[how=die]"]
+    assert "timed out after 5 s" in errors["sweep_helpers:Misbehaves[how=hang]"]
+    assert "SystemExit: 4" in errors["sweep_helpers:Misbehaves[how=exit]"]
