@@ -255,6 +255,7 @@ def test_bad_arguments(kwargs, message):
         ({"faults": [FaultSpec("pos1", "object_removed"), FaultSpec("pos1", "colour_mismatch")]}, "one change per"),
         ({"faults": {"component": "pos1"}}, "must be a list"),
         ({"light": "disco"}, "light must be one of"),
+        ({"light": "sun"}, "light must be one of 'normal', 'dim', 'bright', 'artificial', 'random'; got 'sun'"),
     ],
 )
 def test_bad_reset_options(options, message):
@@ -269,6 +270,8 @@ def test_bad_actions():
         env.step([0, 6, 0])
     with pytest.raises(ValueError, match="one label per component"):
         env.step([0, 0])
+    with pytest.raises(ValueError, match="label 9223372036854775809 is not one of"):  # it showed -9223372036854775807
+        env.step(np.array([0, 2**63 + 1, 0], np.uint64))
 
 
 def test_vector_env_scenarios_per_copy_and_rollout():

@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from agents import make_diagnoser
+from agents import Budget, make_diagnoser
 from agents.bank_decision import CONFIRM, UNKNOWN_RECOVERY
 from agents.base import BaseDiagnoser
 from agents.model_bank import CollectedBankDiagnoser, ModelBankDiagnoser
@@ -263,3 +263,9 @@ def test_a_size_fit_spans_at_least_the_units_horizon():
     np.testing.assert_array_equal(tf2, bank.unit_of == 1)
     assert (tf2_ed._count == 0).all() and (tf2_dd._count == 0).all() and (tf1_ed._count == 5).all()
     np.testing.assert_array_equal(bank._filters["ed"]._count[0], np.where(bank.unit_of == 1, 0, 10))
+
+
+def test_a_small_budget_still_calibrates():
+    """--budget 10 gave 0 calibration runs per state: "num_envs must be in [1, inf], got 0"."""
+    bank = make_diagnoser("bank", epochs=2).fit(SERIES, Budget(episodes=10))
+    assert bank.level.shape == (6,) and np.isfinite(bank.level).all() and (bank.level > 0).all()

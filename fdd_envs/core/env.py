@@ -44,20 +44,28 @@ def check_labels(action: Any, schema: PlantSchema, batch: int | None = None) -> 
     if labels.shape == shape and labels.dtype.kind in "iu" and (labels >= 0).all() and (labels < nvec).all():
         return labels.astype(np.int64, copy=False)
     if labels.shape != shape:
-        raise ValueError(f"action must have shape {shape} (one label per component), got {labels.shape}: {action!r}")
+        raise ValueError(
+            f"action must have shape {shape} (one label per component), got {labels.shape}: {_brief(action)}"
+        )
     if labels.dtype.kind not in "iu" and not (
         labels.dtype.kind == "f" and np.all(np.isfinite(labels)) and np.all(labels == np.round(labels))
     ):
-        raise ValueError(f"action must hold integer labels, got {action!r}")
+        raise ValueError(f"action must hold integer labels, got {_brief(action)}")
     bad = (labels < 0) | (labels >= np.array(nvec))  # on the labels as given: no cast wraps them
     if bad.any():
         where = np.argwhere(bad)[0]
         c = schema.components[where[-1]]
         raise ValueError(
-            f"action {action!r}: label {labels[tuple(where)]} is not one of the labels of component "
+            f"action {_brief(action)}: label {labels[tuple(where)]} is not one of the labels of component "
             f"{c.name!r}: 0..{len(c.labels) - 1} ({', '.join(c.labels)})"
         )
     return labels.astype(np.int64)
+
+
+def _brief(value: Any) -> str:
+    """``repr`` on one line, cut short (an action may be a large array)."""
+    text = " ".join(repr(value).split())
+    return text if len(text) <= 200 else text[:197] + "..."
 
 
 class SchemaProperties:
