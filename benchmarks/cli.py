@@ -198,19 +198,26 @@ def _stdout_console():
     return Console() if sys.stdout.isatty() else Console(width=120)
 
 
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
         return args.func(args)
     except (UsageError, ValueError) as exc:
-        print(f"fdd-bench: error: {exc}", file=sys.stderr)
+        print(f"fdd-bench: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except DiagnoserError as exc:
-        print(f"fdd-bench: diagnoser failed: {exc}", file=sys.stderr)
+        print(f"fdd-bench: diagnoser failed: {_one_line(exc)}", file=sys.stderr)
         return 1
     except MemoryError as exc:
-        print(f"fdd-bench: error: out of memory ({exc})", file=sys.stderr)
+        print(f"fdd-bench: error: out of memory ({_one_line(exc)})", file=sys.stderr)
+        return 1
+    except OSError as exc:  # a write that failed after the checks (a full disk)
+        print(f"fdd-bench: error: {_one_line(exc)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("fdd-bench: interrupted", file=sys.stderr)
