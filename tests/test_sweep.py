@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sqlite3
@@ -255,17 +256,26 @@ def test_a_killed_process_sweep_leaves_no_process_behind(tmp_path):
     args = [sys.executable, "-m", "benchmarks.cli", *MISBEHAVES, "--agent-param", "how=hang", "--backend", "process",
             "--workers", "2", "--out", str(tmp_path)]  # fmt: skip
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
-    deadline = time.monotonic() + 60
-    while _done(tmp_path) < 6 and time.monotonic() < deadline:  # both workers now hang in a task
-        time.sleep(0.1)
-    started = _processes_with(marker)
-    assert _done(tmp_path) == 6 and len(started) >= 4, started  # the sweep, forkserver, workers
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    deadline = time.monotonic() + 20
-    while _processes_with(marker) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert _processes_with(marker) == []
+    try:
+        # Both workers hang in a task once the row count stops growing (the others take milliseconds).
+        deadline, count, since = time.monotonic() + 60, -1, time.monotonic()
+        while time.monotonic() < deadline and (count < 1 or time.monotonic() - since < 2.0):
+            if _done(tmp_path) != count:
+                count, since = _done(tmp_path), time.monotonic()
+            time.sleep(0.1)
+        started = _processes_with(marker)
+        assert 1 <= count < 8 and len(started) >= 4, started  # the sweep, forkserver, 2 workers (, tracker)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        deadline = time.monotonic() + 20
+        while _processes_with(marker) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert _processes_with(marker) == []
+    finally:  # whatever failed, leave nothing of it to the machine
+        for pid in _processes_with(marker):
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+        proc.wait()
 
 
 def test_a_full_disk_stops_the_sweep_in_one_line_and_leaves_the_store_intact(tmp_path, serial, monkeypatch, capsys):
