@@ -56,7 +56,7 @@ class Sweep:
     """A sweep folder's results, grouped for the report."""
 
     def __init__(self, folder: str | Path):
-        with SweepStore(folder) as store:
+        with SweepStore(folder, read_only=True) as store:
             self.settings = store.manifest["settings"]
             rows = list(store.rows())
         self.folder = Path(folder)

@@ -49,17 +49,22 @@ class StoreError(ValueError):
 class SweepStore:
     """The results of one sweep in folder ``path``."""
 
-    def __init__(self, path: str | Path, settings: dict[str, Any] | None = None):
+    def __init__(self, path: str | Path, settings: dict[str, Any] | None = None, *, read_only: bool = False):
         """Open ``path``; with ``settings``, create it or check that it was started with them
-        (and that it can be written); without, read it only (nothing is created or changed)."""
+        (and that it can be written); without, open an existing store (nothing is created), and
+        with ``read_only`` through SQLite's read-only mode (a report: nothing can change)."""
         self.folder = Path(path)
         self.file = file = self.folder / FILE
+        if read_only and settings is not None:
+            raise ValueError("a store opened read-only takes no settings")
         if settings is None and not file.is_file():
             what = "is not a file" if file.exists() else "is missing"
             raise ValueError(f"{self.folder} holds no sweep ({FILE} {what})")
         try:
-            if settings is None:
+            if read_only:
                 self.db = sqlite3.connect(f"{file.resolve().as_uri()}?mode=ro", uri=True, timeout=30)
+            elif settings is None:
+                self.db = sqlite3.connect(file, timeout=30)
             else:
                 self.folder.mkdir(parents=True, exist_ok=True)
                 self.db = sqlite3.connect(file, timeout=30)
