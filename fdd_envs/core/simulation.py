@@ -263,10 +263,11 @@ class Simulation:
         rows = np.flatnonzero(~(np.isfinite(self.state).all(axis=1) & np.isfinite(last).all(axis=1)))
         given, default = self.config.get("params", {}), self.plant.default_config().get("params", {})
         changed = {k: v for k, v in given.items() if default.get(k) != v}
+        which = f"params {changed} (the others default)" if changed else "the default params"
         return ValueError(
             f"{self.plant.name}: the simulation diverged (a non-finite state by sample "
-            f"{int(t0[rows[0]]) + self.schema.decision_interval} of copy {int(rows[0])}) with params "
-            f"{changed or 'default'} (the others default); the plant is unstable there"
+            f"{int(t0[rows[0]]) + self.schema.decision_interval} of copy {int(rows[0])}) with {which}; "
+            "the plant is unstable there"
         )
 
     def _exogenous(self, t0: np.ndarray) -> np.ndarray:
