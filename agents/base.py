@@ -15,6 +15,7 @@ on any env that keeps the contract. The runner never shows it ``info`` (which ho
 
 from __future__ import annotations
 
+import hashlib
 import json
 import stat
 import zipfile
@@ -202,10 +203,12 @@ class BaseDiagnoser:
                 "call super().fit(env, budget) or set self.schema)"
             )
         state = {k: np.asarray(v) for k, v in self.get_state().items()}
+        schema = schema_to_dict(self.schema)
         meta = {
             "class": f"{type(self).__module__}:{type(self).__qualname__}",
             "params": self.params,
-            "schema": schema_to_dict(self.schema),
+            "schema": schema,
+            "schema_sha256": _digest(schema),
             "state": {k: {"shape": list(v.shape), "dtype": v.dtype.str} for k, v in state.items()},
         }
         try:
@@ -243,6 +246,11 @@ class BaseDiagnoser:
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             what = f"has no {exc}" if isinstance(exc, KeyError) else f"is not valid: {exc}"
             raise ValueError(f"{config}: the saved 'schema' {what}") from None
+        if "schema_sha256" in meta and meta["schema_sha256"] != _digest(meta["schema"]):
+            # a full scale or a fault range edited by hand would be trusted silently (and score 0%)
+            raise ValueError(
+                f"{config}: the saved 'schema' was changed after saving (its schema_sha256 does not match)"
+            )
         state = read_state(folder / "state.npz", meta.get("state"), cls.UNBOUNDED_STATE)
         try:
             diagnoser.set_state(state)
@@ -312,6 +320,10 @@ def read_state(file: Path, layout: Any, unbounded: tuple[str, ...] = ()) -> dict
             if bad.any():
                 raise ValueError(f"{file}: array {key!r} holds non-finite values")
     return state
+
+
+def _digest(data: Any) -> str:
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
 
 def _one_line(exc: BaseException) -> str:

@@ -151,13 +151,12 @@ def test_a_corrupted_saved_diagnoser_is_one_value_error(saved, tmp_path, which, 
     assert str(folder) in str(info.value) and "\n" not in str(info.value)
 
 
-def test_a_changed_full_scale_is_refused_on_the_env(saved, tmp_path):
-    """A full scale sets the noise units a diagnoser computes in: another one scored 0% silently."""
+def test_a_changed_full_scale_is_refused_on_load(saved, tmp_path):
+    """A full scale sets the noise units a diagnoser computes in: one edited loaded and scored 0%."""
     folder = shutil.copytree(saved["cusum"], tmp_path / "cusum")
     _config(lambda m: m["schema"]["signals"][1].update(full_scale=8.0))(folder)
-    loaded = CusumDiagnoser.load(folder)
-    with pytest.raises(ValueError, match=r"does not match the env: full scale of y1 8 != 4"):
-        run_episode(gym.make(SERIES), loaded, [], seed=0)
+    with pytest.raises(ValueError, match=r"config.json: the saved 'schema' was changed after saving"):
+        CusumDiagnoser.load(folder)
 
 
 def test_every_builtin_diagnoser_saves_and_loads_through_the_checks(saved, tmp_path):

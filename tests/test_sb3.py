@@ -197,6 +197,7 @@ def test_loaded_policy_runs_at_any_decision_interval_but_only_on_its_plant(tiny,
     assert rows[0]["runs"] == 1
     config = json.loads((path / "config.json").read_text())
     config["schema"]["name"] = "OtherPlant"
+    del config["schema_sha256"]  # a save of another plant: not an edit of this one
     bad = tmp_path / "other"
     bad.mkdir()
     for name in ("state.npz", "policy.zip"):

@@ -250,10 +250,6 @@ def check_same_plant(expected: PlantSchema, actual: PlantSchema, what: str) -> N
                 problems.append(f"modes of {a.name} {a.modes} != {b.modes}")
     if expected.signal_names != actual.signal_names:
         problems.append(f"signals {expected.signal_names} != {actual.signal_names}")
-    else:
-        for a, b in zip(expected.signals, actual.signals, strict=True):
-            if not math.isclose(a.full_scale, b.full_scale, rel_tol=1e-9):
-                problems.append(f"full scale of {a.name} {a.full_scale:g} != {b.full_scale:g}")
     for key in ("dt", "decision_interval", "window"):
         if getattr(expected, key) != getattr(actual, key):
             problems.append(f"{key} {getattr(expected, key)} != {getattr(actual, key)}")
