@@ -103,6 +103,8 @@ class IntruderDiagnoser(BaseDiagnoser):
             epochs=epochs,
             hidden=hidden,
         )
+        self.check_float_params({"alpha": (0, None), "presence": (0, 1), "floor": (None, None), "k": (None, None)})
+        self.check_int_params({"min_area": 0, "train_games": 1, "epochs": 1, "hidden": 1})
         if models not in ("exact", "mlp"):
             raise ValueError(f"models must be 'exact' or 'mlp', got {models!r}")
         if int(epochs) < 1 or int(hidden) < 1:
@@ -129,6 +131,8 @@ class IntruderDiagnoser(BaseDiagnoser):
         seed set its ranges, and the wall's median colour there becomes the fixed reference);
         their object names (``info["wall"]``) are the training labels.
         """
+        if self._schema().name != "IntruderWall":
+            raise ValueError(f"the intruder diagnoser plays fdd_envs/IntruderWall-v0 only, not {self._schema().name}")
         fixed = self.segmentation == "fixed"
         env = make(light="normal" if fixed else "random", p_occupied=1.0)
         try:

@@ -150,6 +150,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
     """
 
     name: ClassVar[str] = "bank"
+    UNBOUNDED_STATE: ClassVar[tuple[str, ...]] = ("y_lo", "y_hi")  # no output clip: +-inf
     collected_default: ClassVar[bool] = False
 
     def __init__(
@@ -216,18 +217,15 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             {"horizon": 1, "in_taps": 1, "out_taps": 0, "hidden": 0, "epochs": 0, "episodes": 1, "calib_episodes": 1, "max_rows": 10, "adapt_noise": 0,
              "active_window": 1, "size_memory": 1, "hold": 0, "band_episodes": 1}
         )  # fmt: skip
+        self.check_float_params(
+            {"a_min": (0, None), "a_max": (0, None), "prior": (0, None), "detect": (0, None), "margin": (0, 1),
+             "quantile": (0, 1), "unknown_below": (0, 1), "explain_away": (None, None), "trim": (0, None),
+             "active_margin": (0, None), "size_z": (0, None), "band_margin": (0, None), "explained": (0, 1),
+             "unknown_margin": (0, None), "band_spread": (0, 0.5)},
+            optional=("explain_away", "trim"),
+        )  # fmt: skip
         if decision not in ("band", "fuzzy"):
             raise ValueError(f"decision must be 'band' or 'fuzzy', got {decision!r}")
-        for name, value, low in (("active_margin", active_margin, 0.0), ("size_z", size_z, 0.0), ("band_margin", band_margin, 0.0),
-                                 ("unknown_margin", unknown_margin, 0.0)):  # fmt: skip
-            if not (
-                isinstance(value, (int, float)) and not isinstance(value, bool) and value > low and np.isfinite(value)
-            ):
-                raise ValueError(f"{name} must be a number > {low:g}, got {value!r}")
-        if not (isinstance(explained, (int, float)) and 0 < explained <= 1):
-            raise ValueError(f"explained must be in (0, 1], got {explained!r}")
-        if not (isinstance(band_spread, (int, float)) and 0 <= band_spread <= 0.5):
-            raise ValueError(f"band_spread must be in [0, 0.5], got {band_spread!r}")
         if not 0 < a_min < a_max:
             raise ValueError(f"need 0 < a_min < a_max, got a_min={a_min!r}, a_max={a_max!r}")
         if not 0 < quantile < 1 or not 0 <= margin < 1 or not 0 < unknown_below < 1:
@@ -278,15 +276,19 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         n_fit, n_cal = p["episodes"], p["calib_episodes"]
         if budget.episodes is not None:
             per_state = max(2, budget.episodes // n_states)
-            n_fit, n_cal = per_state - per_state // 3, per_state // 3
+            n_cal = max(1, per_state // 3)  # the calibration needs a run: a small budget still gets one
+            n_fit = per_state - n_cal
         rng = np.random.default_rng(p["seed"])
         T, warmup = schema.episode_length, schema.warmup
+        # Band decisions: onsets anywhere in the first third after the warm-up. The fuzzy ones
+        # keep the tables' rule (before a third of the episode: on AMB-v0 every fault from the
+        # warm-up's end), which their onset signatures were calibrated on.
+        latest = warmup + (T - warmup) // 3 if p["decision"] == "band" else T // 3
         scenarios = []
         for s in range(n_states):
             name, mode = schema.system_states[s]
             for _ in range(n_fit + n_cal):
-                # Any sample of the first part (not one grid), so that a fault runs long enough to learn.
-                onset = int(rng.integers(warmup, max(warmup + 1, warmup + (T - warmup) // 3)))
+                onset = int(rng.integers(warmup, max(warmup + 1, latest)))
                 scenarios.append([FaultSpec(name, mode, onset=onset, duration=T - onset)] if s else [])
         base = TRAIN_SEED_BASE + 100_000 * p["seed"]
         seeds = np.arange(base, base + len(scenarios))
@@ -683,7 +685,11 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         net = BatchedTDNN.from_arrays(state, "net.")
         self.net, self.sigma, self.level = net, state["sigma"], state["level"]
         n_modes = max(len(u.modes) for u in self.units)
-        self.signature = state.get("signature", np.zeros((len(self.units), n_modes, O)))
+        if state["signature"].shape != (len(self.units), n_modes, O):
+            raise ValueError(
+                f"saved signature has shape {state['signature'].shape}, need {(len(self.units), n_modes, O)}"
+            )
+        self.signature = state["signature"]
         if any(k.startswith("band.") for k in state):
             self.bands = BandCalibration.from_arrays(state, "band.")
 

@@ -13,7 +13,7 @@ import gymnasium as gym
 
 import fdd_envs
 from agents import Budget, available
-from benchmarks.results import write_json
+from benchmarks.results import check_output, write_json
 from benchmarks.runner import DiagnoserError, evaluate, train
 from benchmarks.table import fault_row, render_rows
 from fdd_envs import schema_of
@@ -123,6 +123,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UsageError(f"--seeds must be >= 1, got {args.seeds}")
     if args.budget is not None and args.budget < 1:
         raise UsageError(f"--budget must be >= 1, got {args.budget}")
+    check_output(args.json, "--json")
+    if check_output(args.out, "--out", folder=True) is not None:
+        check_output(args.out / "results.json", "--out")
+        check_output(args.out / "episode.png", "--out")
     env_kwargs = key_values(args.env_param, "--env-param")
     if args.snr is not None:
         env_kwargs["snr_db"] = args.snr
@@ -195,16 +199,26 @@ def _stdout_console():
     return Console() if sys.stdout.isatty() else Console(width=120)
 
 
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
         return args.func(args)
     except (UsageError, ValueError) as exc:
-        print(f"fdd-bench: error: {exc}", file=sys.stderr)
+        print(f"fdd-bench: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except DiagnoserError as exc:
-        print(f"fdd-bench: diagnoser failed: {exc}", file=sys.stderr)
+        print(f"fdd-bench: diagnoser failed: {_one_line(exc)}", file=sys.stderr)
+        return 1
+    except MemoryError as exc:
+        print(f"fdd-bench: error: out of memory ({_one_line(exc)})", file=sys.stderr)
+        return 1
+    except OSError as exc:  # a write that failed after the checks (a full disk)
+        print(f"fdd-bench: error: {_one_line(exc)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("fdd-bench: interrupted", file=sys.stderr)

@@ -104,6 +104,8 @@ def eval_seeds(root_seed: int, n: int) -> list[int]:
     """``n`` distinct episode seeds from ``SeedSequence(root_seed)``, all below the training seeds."""
     if n < 1:
         raise ValueError(f"seeds must be >= 1, got {n}")
+    if isinstance(root_seed, bool) or not isinstance(root_seed, int) or root_seed < 0:
+        raise ValueError(f"root_seed must be an integer >= 0, got {root_seed!r}")
     words = np.random.SeedSequence(root_seed).generate_state(4 * n + 16, np.uint32)
     return list(dict.fromkeys(int(w) % TRAIN_SEED_BASE for w in words))[:n]
 
@@ -201,18 +203,46 @@ def _env(env_id: str, env_kwargs: dict[str, Any]) -> gym.Env:
     return env
 
 
+#: True in a backend's worker process: there a KeyboardInterrupt is the task's (the sweep's
+#: Ctrl-C goes to the parent alone), in the sweep's own process it is the user's.
+IN_WORKER = False
+
+
+class TaskTimeout(BaseException):
+    """Raised in a task that ran past its time limit (not an Exception: nothing swallows it)."""
+
+
+def _failure(exc: BaseException) -> str:
+    """One line: what a task or a training raised."""
+    if isinstance(exc, TaskTimeout):
+        return str(exc)
+    if isinstance(exc, (DiagnoserError, ValueError)):
+        text = str(exc)
+    else:
+        text = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+    return " ".join(text.split())
+
+
+def _user_interrupt(exc: BaseException) -> bool:
+    return isinstance(exc, KeyboardInterrupt) and not IN_WORKER
+
+
 def train_job(job: TrainJob) -> dict[str, Any]:
-    """Fit the diagnoser; ``{"status": "done", "blob": pickled diagnoser, "seconds"}`` or failed."""
+    """Fit the diagnoser; ``{"status": "done", "blob": pickled diagnoser, "seconds"}`` or failed
+    (any BaseException but the user's Ctrl-C, recorded against every task that needs it)."""
     try:
         budget = Budget(episodes=job.budget)
         trained = train(job.agent, job.env, job.env_kwargs, budget, job.params)
         return {"status": "done", "blob": pickle.dumps(trained.diagnoser), "seconds": trained.train_seconds}
-    except Exception as exc:  # recorded against every task that needs it
-        return {"status": "failed", "error": f"training {job.agent} failed: {exc}"}
+    except BaseException as exc:
+        if _user_interrupt(exc):
+            raise
+        return {"status": "failed", "error": f"training {job.agent} failed: {_failure(exc)}"}
 
 
 def run_task(task: Task, blob: bytes | None) -> dict[str, Any]:
-    """Play or compute one task; never raises for a diagnoser's failure (it is recorded)."""
+    """Play or compute one task; never raises for the task's failure, whatever it raised (but
+    the user's Ctrl-C): it is recorded."""
     t0, cpu0 = time.perf_counter(), time.process_time()
     try:
         if task.kind == "oracle":
@@ -241,8 +271,10 @@ def run_task(task: Task, blob: bytes | None) -> dict[str, Any]:
                 n = record.length
                 result["detail"] = episode_detail(record.truth[:n], record.labels[:n], record.scenario, schema_of(env))
         result["status"] = "done"
-    except (DiagnoserError, ValueError) as exc:
-        result = {"status": "failed", "error": str(exc)}
+    except BaseException as exc:
+        if _user_interrupt(exc):
+            raise
+        result = {"status": "failed", "error": _failure(exc)}
     result["task_seconds"] = time.perf_counter() - t0
     result["cpu_seconds"] = time.process_time() - cpu0  # beside the wall time: how loaded the worker was
     return result

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import scipy.linalg
 import scipy.signal
 
-from fdd_envs.core.config import check_range
+from fdd_envs.core.config import check_float, check_range
 from fdd_envs.core.env import FaultEnv
 from fdd_envs.core.excitation import aprbs
 from fdd_envs.core.plant import BASE_CONFIG, Plant
@@ -82,13 +82,14 @@ class SeriesPlant(Plant):
 
     name = "SeriesPlant"
     spread_params = ("k1", "a1", "num2", "den2")
+    CACHE_SIZE: ClassVar[int] = 4096  # discretised tf1 gains kept
 
     def __init__(self, params: SeriesPlantParams):
         self.params = params
         self.dt = params.dt
         _, _, self._c1, self._c2, self._d2 = continuous_series(params, 1.0)
         self._cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
-        fs1, fs2 = (g * params.u_scale for g in params.dc_gains)
+        fs1, fs2 = (abs(g) * params.u_scale for g in params.dc_gains)
         self.components = (
             Component("tf1", _faults(fs1), inputs=("u",), outputs=("y1",), doc="G1 = 2/(s+0.5)"),
             Component("tf2", _faults(fs2), inputs=("y1",), outputs=("y2",), doc="G2 = (s+4)/(s^2+2s+3)"),
@@ -115,12 +116,28 @@ class SeriesPlant(Plant):
     def from_config(cls, config: dict[str, Any]) -> SeriesPlant:
         values = dict(config["params"])
         for name in ("num2", "den2"):
-            values[name] = tuple(float(v) for v in values[name])
+            values[name] = _coefficients(f"params.{name}", values[name])
+        for name, (low, high) in PARAM_RANGES.items():
+            values[name] = check_float(f"params.{name}", values[name], low, high)
         params = SeriesPlantParams(**{f.name: values[f.name] for f in fields(SeriesPlantParams)})
         check_range("params.(u_low, u_high)", (params.u_low, params.u_high))
         check_range("params.(hold_min, hold_max)", (params.hold_min, params.hold_max), params.dt)
-        if params.a1 <= 0 or len(params.den2) <= len(params.num2) - 1 or params.dt <= 0:
-            raise ValueError(f"params must give stable, proper G1 and G2 and dt > 0, got {params}")
+        if params.k1 == 0 or params.u_scale == 0:
+            raise ValueError(
+                f"params.k1 and the excitation range must not be 0, got k1={params.k1}, u={params.u_scale}"
+            )
+        if params.den2[0] == 0 or len(params.num2) > len(params.den2):
+            raise ValueError(
+                f"params.num2 / params.den2 must give a proper G2 (den2 leading coefficient not 0, "
+                f"degree of num2 <= degree of den2), got num2={params.num2}, den2={params.den2}"
+            )
+        poles = np.roots(params.den2)
+        if (poles.real >= 0).any():
+            raise ValueError(
+                f"params.den2 {params.den2} must give a stable G2 (poles in the left half-plane), got poles {poles}"
+            )
+        if params.num2[-1] == 0:
+            raise ValueError(f"params.num2 {params.num2} gives G2 no DC gain: y2's full scale is set from it")
         return cls(params)
 
     def exogenous(self, rng: np.random.Generator, length: int) -> np.ndarray:
@@ -156,13 +173,35 @@ class SeriesPlant(Plant):
         unique, index = np.unique(g1, return_inverse=True)
         missing = [g for g in unique.tolist() if g not in self._cache]
         if missing:
-            if len(self._cache) > 4096:  # incipient gain faults make a new gain every sample
+            # Incipient gain faults make a new gain every sample: start afresh when full, with
+            # every gain of this block (those cached too) discretised again.
+            if len(self._cache) + len(missing) > self.CACHE_SIZE:
                 self._cache.clear()
+                missing = unique.tolist()
             for g, Ad, Bd in zip(missing, *discretize(self.params, np.array(missing)), strict=True):
                 self._cache[g] = (Ad, Bd)
         Ad = np.stack([self._cache[g][0] for g in unique.tolist()])
         Bd = np.stack([self._cache[g][1] for g in unique.tolist()])
         return Ad, Bd, index.reshape(g1.shape)
+
+
+#: Ranges of the scalar parameters: wide, but the discretised series and its full scales stay finite.
+PARAM_RANGES: dict[str, tuple[float, float]] = {
+    "k1": (-1e6, 1e6),
+    "a1": (1e-6, 1e6),  # a stable G1
+    "dt": (1e-6, 1e3),  # [s]
+    "u_low": (-1e6, 1e6),
+    "u_high": (-1e6, 1e6),
+    "hold_min": (0.0, 1e6),
+    "hold_max": (0.0, 1e6),
+}
+
+
+def _coefficients(name: str, value: Any) -> tuple[float, ...]:
+    """A polynomial's coefficients, highest power first, each finite and within +-1e6."""
+    if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple, np.ndarray)) or len(value) == 0:
+        raise ValueError(f"{name} must be a list of coefficients, highest power first, got {value!r}")
+    return tuple(check_float(f"{name}[{i}]", v, -1e6, 1e6) for i, v in enumerate(value))
 
 
 def _faults(full_scale: float) -> tuple[FaultMode, ...]:
@@ -227,7 +266,8 @@ class SeriesPlantEnv(FaultEnv):
     ## Episode End
 
     Truncation after 1000 samples (100 s): the step that labels the last sample returns
-    ``truncated=True``. The plant never fails, so the episode never terminates.
+    ``truncated=True``, and as its observation the plant's next K samples with the input and the
+    faults held as at the last sample. The plant never fails, so the episode never terminates.
 
     ## Info
 
@@ -257,6 +297,74 @@ class SeriesPlantEnv(FaultEnv):
     """
 
     plant_cls = SeriesPlant
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
+    #: Samples drawn by ``render()``: the recent window of signals, truth and labels.
+    RENDER_SAMPLES: ClassVar[int] = 200
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        obs, info = super().reset(seed=seed, options=options)
+        if self.render_mode == "rgb_array":
+            C, S = len(self.schema.components), len(self.schema.signals)
+            self._trace = (np.zeros((0, S)), np.zeros((0, C), np.int64), np.zeros((0, C)), int(info["t"]))
+            self._record(obs, info)
+        return obs, info
+
+    def step(self, action: Any):
+        obs, reward, terminated, truncated, info = super().step(action)
+        if self.render_mode == "rgb_array":
+            self._record(obs, info)
+            _, _, labels, t0 = self._trace
+            start, stop = (int(v) - t0 for v in info["labelled"])
+            labels[max(start, 0) : max(stop, 0)] = np.asarray(action)  # NaN where not yet labelled
+        return obs, reward, terminated, truncated, info
+
+    def _record(self, obs: np.ndarray, info: dict[str, Any]) -> None:
+        """Append the new samples of ``obs`` and their truth; keep the last RENDER_SAMPLES."""
+        signals, truth, labels, t0 = self._trace
+        K, n = self.schema.decision_interval, self.RENDER_SAMPLES
+        if int(info["t"]) == t0 + len(signals):
+            signals = np.vstack([signals, obs[-K:]])
+            truth = np.vstack([truth, info["modes"]])
+            labels = np.vstack([labels, np.full((K, truth.shape[1]), np.nan)])
+        drop = max(len(signals) - n, 0)
+        self._trace = signals[drop:], truth[drop:], labels[drop:], t0 + drop
+
+    def render(self) -> np.ndarray | None:
+        """The recent samples: the signals over their full scales, and per component the true
+        mode beside the label given (an RGB array, 400x600)."""
+        if self.render_mode != "rgb_array":
+            return None
+        if not hasattr(self, "_trace"):
+            raise RuntimeError("call reset() before render()")
+        return render_frame(self.schema, *self._trace)
+
+
+def render_frame(schema: Any, signals: np.ndarray, truth: np.ndarray, labels: np.ndarray, t0: int) -> np.ndarray:
+    """Signals (scaled by their full scales), truth and labels of samples ``t0 ..`` as RGB."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6, 4), dpi=100)
+    canvas = FigureCanvasAgg(fig)
+    C = len(schema.components)
+    axes = fig.subplots(1 + C, 1, sharex=True, gridspec_kw={"height_ratios": [2] + [1] * C})
+    t = t0 + np.arange(len(signals))
+    for k, s in enumerate(schema.signals):
+        axes[0].plot(t, signals[:, k] / s.full_scale, lw=1, label=s.name)
+    axes[0].set(ylim=(-1.5, 1.5), ylabel="/ full scale")
+    axes[0].legend(loc="upper left", fontsize=7, ncol=len(schema.signals))
+    for c, (ax, component) in enumerate(zip(axes[1:], schema.components, strict=True)):
+        ax.step(t, truth[:, c], where="post", color="black", lw=1.5, label="truth")
+        ax.step(t, labels[:, c], where="post", color="tab:red", lw=1, ls="--", label="label")
+        ax.set(ylim=(-0.5, len(component.labels) - 0.5), yticks=range(len(component.labels)), ylabel=component.name)
+        ax.set_yticklabels(component.labels, fontsize=6)
+    axes[1].legend(loc="upper left", fontsize=7, ncol=2)
+    axes[-1].set_xlabel(f"sample (dt = {schema.dt:g} s)")
+    if len(t):
+        axes[-1].set_xlim(t[0], max(t[-1], t[0] + 1))
+    fig.tight_layout(pad=0.4)
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
 
 class SeriesPlantVectorEnv(FaultVectorEnv):

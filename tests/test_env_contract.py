@@ -1,5 +1,6 @@
 """The env contract: spaces, checkers, determinism, vector agreement, reward, validation."""
 
+import re
 import warnings
 
 import gymnasium as gym
@@ -205,7 +206,16 @@ def test_episode_end_and_warmup_scoring():
         ({"random_faults": {"p_healthy": 2}}, r"random_faults.p_healthy must be in \[0, 1\]"),
         ({"random_faults": {"profiles": ["sudden"]}}, "random_faults.profiles must be one of"),
         ({"reward": {"missed": -1}}, r"reward.missed must be in \[0, inf\]"),
-        ({"params": {"dt": -0.1}}, "dt > 0"),
+        ({"params": {"dt": -0.1}}, r"params.dt must be in \[1e-06, 1000\], got -0.1"),
+        ({"params": {"k1": 1e308}}, r"params.k1 must be in \[-1e\+06, 1e\+06\], got 1e\+308"),
+        ({"params": {"a1": float("inf")}}, "params.a1 must be a finite number, got inf"),
+        ({"params": {"dt": float("nan")}}, "params.dt must be a finite number, got nan"),
+        ({"params": {"den2": (1, -2, 3)}}, r"params.den2 \(1.0, -2.0, 3.0\) must give a stable G2"),
+        ({"params": {"den2": (0, 1, 2)}}, "must give a proper G2"),
+        ({"params": {"num2": (0, 0)}}, "gives G2 no DC gain"),
+        ({"params": {"num2": 5}}, "params.num2 must be a list of coefficients, highest power first, got 5"),
+        ({"params": {"num2": ["a"]}}, r"params.num2\[0\] must be a number, got 'a'"),
+        ({"params": {"k1": 0}}, "params.k1 and the excitation range must not be 0"),
         ({"snr": 40}, "unknown SeriesPlant option 'snr'"),
     ],
 )
@@ -237,3 +247,63 @@ def test_bad_reset_options_and_actions(series_env):
         series_env.step([0.5, 0])
     with pytest.raises(ValueError, match="label -1"):
         series_env.step(np.array([0, -1]))
+
+
+@pytest.mark.parametrize(
+    ("env_id", "kwargs", "message"),
+    [
+        (SERIES, {"reward": 5}, "SeriesPlant option 'reward' must be a dict of false_alarm, missed; got 5"),
+        (SERIES, {"params": 5}, "SeriesPlant option 'params' must be a dict of "),
+        (SERIES, {"random_faults": 5}, "SeriesPlant option 'random_faults' must be a dict of "),
+        (SERIES, {"params": {"num2": 5}}, "params.num2 must be a list of coefficients"),
+        (SERIES, {"faults": 5}, "faults must be a list of FaultSpecs or dicts, got 5"),
+        (SERIES, {"random_faults": {"profiles": 5}}, "random_faults.profiles must be a non-empty list"),
+        ("fdd_envs/AMB-v0", {"excitation": 5}, "AMB option 'excitation' must be a dict of amplitude, "),
+        ("fdd_envs/AMB-v0", {"faults": 1.5}, "faults must be a list of FaultSpecs or dicts, got 1.5"),
+        ("fdd_envs/IntruderWall-v0", {"reward": 5}, "IntruderWall option 'reward' must be a dict of"),
+        ("fdd_envs/IntruderWall-v0", {"colours": [[1]]}, "colours must be one of 'red', 'green'"),
+        ("fdd_envs/IntruderWall-v0", {"faults": True}, "faults must be a list of FaultSpecs or dicts, got True"),
+    ],
+)
+def test_wrong_types_of_arguments_are_value_errors(env_id, kwargs, message):
+    """Each was an AttributeError or a TypeError."""
+    with pytest.raises(ValueError, match=re.escape(message)):
+        gym.make(env_id, **kwargs)
+
+
+@pytest.mark.parametrize("env_id", [SERIES, "fdd_envs/IntruderWall-v0"])
+def test_vector_env_takes_faults_from_any_iterable_for_every_copy(env_id):
+    """A generator reached copy 0 only; a numpy array of FaultSpecs failed on its truth value."""
+    vec = gym.make_vec(env_id, num_envs=3, vectorization_mode="vector_entry_point")
+    spec = FaultSpec("tf1", "bias") if env_id == SERIES else FaultSpec("pos2", "object_removed")
+    expected = vec.reset(seed=0, options={"faults": [spec]})[1]["scenario"]
+    assert all(len(s) == 1 for s in expected)
+    for given in ((s for s in [spec]), np.array([spec], dtype=object)):
+        _, info = vec.reset(seed=0, options={"faults": given})
+        assert list(info["scenario"]) == list(expected)
+    per_copy = np.empty(3, dtype=object)
+    per_copy[:] = [[spec], [], None]
+    _, info = vec.reset(seed=0, options={"faults": (list(s) if s is not None else None for s in per_copy)})
+    assert len(info["scenario"][0]) == 1 and info["scenario"][1] == ()
+    for seed in (1.0, "1", True, [1.5, 2, 3]):
+        with pytest.raises(ValueError, match=r"seed must be an int, None or 3 of them \(one per copy\), got"):
+            vec.reset(seed=seed)
+
+
+def test_intruder_vector_env_applies_reset_options_to_the_first_game_only():
+    """As the core vector env: an autoreset draws, as a reset without options would."""
+    options = {"wall": ["red square", None, "green circle"], "faults": [FaultSpec("pos1", "object_removed")]}
+    vec = gym.make_vec("fdd_envs/IntruderWall-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    single = gym.make("fdd_envs/IntruderWall-v0")
+    vec.reset(seed=5, options=options)
+    zeros = np.zeros((2, 3), np.int64)
+    for _ in range(2):
+        vec.step(zeros)
+    obs, _, _, _, infos = vec.step(zeros)  # autoreset: each copy's second game
+    for i in range(2):
+        single.reset(seed=5 + i, options=options)
+        single.step(zeros[0])
+        single.step(zeros[0])
+        o, info = single.reset()
+        np.testing.assert_array_equal(obs[i], o)
+        assert infos["wall"][i] == info["wall"] and infos["change"][i] == info["change"] != "scripted"

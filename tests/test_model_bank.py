@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from agents import EnvMaker, make_diagnoser
+from agents import Budget, EnvMaker, make_diagnoser
 from agents.bank_decision import CONFIRM, UNKNOWN_RECOVERY
 from agents.base import BaseDiagnoser
 from agents.model_bank import CollectedBankDiagnoser, ModelBankDiagnoser
@@ -142,9 +142,11 @@ def test_save_load_round_trip_and_mismatch(bank, tmp_path):
     with pytest.raises(ValueError, match="holds a agents.model_bank:ModelBankDiagnoser, not a"):
         CollectedBankDiagnoser.load(folder)
     state = dict(np.load(folder / "state.npz"))
-    state["net.w1"] = state["net.w1"][:, :-1]
+    state["net.lin_w"] = state["net.lin_w"][:, :-1]
     np.savez(folder / "state.npz", **state)
-    with pytest.raises(ValueError, match="saved bank has arrays"):
+    with pytest.raises(
+        ValueError, match=r"state.npz: array .net.lin_w. is <f4 \(6, 99, 1\), saved as <f4 \(6, 100, 1\)"
+    ):
         ModelBankDiagnoser.load(folder)
 
 
@@ -280,6 +282,12 @@ def test_a_size_fit_spans_at_least_the_units_horizon():
     np.testing.assert_array_equal(tf2, bank.unit_of == 1)
     assert (tf2_ed._count == 0).all() and (tf2_dd._count == 0).all() and (tf1_ed._count == 5).all()
     np.testing.assert_array_equal(bank._filters["ed"]._count[0], np.where(bank.unit_of == 1, 0, 10))
+
+
+def test_a_small_budget_still_calibrates():
+    """--budget 10 gave 0 calibration runs per state: "num_envs must be in [1, inf], got 0"."""
+    bank = make_diagnoser("bank", epochs=2).fit(SERIES, Budget(episodes=10))
+    assert bank.level.shape == (6,) and np.isfinite(bank.level).all() and (bank.level > 0).all()
 
 
 # -- off the trained point: sizes, directions, onsets, a second fault, other units of the plant --

@@ -1,12 +1,18 @@
 """SeriesPlant physics against independent continuous-time simulations."""
 
+import warnings
+from dataclasses import asdict
+
 import gymnasium as gym
 import numpy as np
 import pytest
 import scipy.signal as ss
+from gymnasium.utils.env_checker import check_env as gym_check_env
 
+from agents.baselines import AlwaysHealthy
+from benchmarks.runner import run_episode
 from fdd_envs import FaultSpec
-from fdd_envs.series_plant import SeriesPlantParams
+from fdd_envs.series_plant import SeriesPlant, SeriesPlantEnv, SeriesPlantParams, discretize
 
 from conftest import SERIES, play
 
@@ -120,3 +126,104 @@ def test_noise_sigma_matches_snr():
     np.testing.assert_allclose(err.std(axis=0), full_scale * 1e-2, rtol=0.1)
     partial, _, _, _ = play(gym.make(SERIES, snr_db={"input": None, "sensor": 40.0}), seed=2, faults=[])
     np.testing.assert_array_equal(partial[:, 0], clean[:, 0])
+
+
+def test_the_tf1_gain_cache_refills_without_losing_a_blocks_gains():
+    """Incipient tf1 gain faults make a new gain every sample, so the cache fills (here with
+    stand-ins: 4096 gains of earlier episodes); a block holding both a cached gain (the healthy
+    1.0) and new ones then found the cache cleared under it (KeyError). The samples are those of
+    a plant with an empty cache."""
+    env = noise_free(decision_interval=10)
+    Ad, Bd = discretize(SeriesPlantParams(), np.array([1.0]))
+    env.unwrapped.plant._cache.update({-1.0 - i: (Ad[0], Bd[0]) for i in range(SeriesPlant.CACHE_SIZE)})
+    spec = FaultSpec("tf1", "gain", onset=405, duration=30, magnitude=2.0, profile="incipient", rise=990)
+    signals, _, _, _ = play(env, seed=3, faults=[spec])
+    fresh, _, _, _ = play(noise_free(decision_interval=10), seed=3, faults=[spec])
+    np.testing.assert_array_equal(signals, fresh)
+    assert len(env.unwrapped.plant._cache) < 100  # started afresh at the fault's first block
+
+
+@pytest.mark.parametrize(("K", "window"), [(1, 1), (10, 40)])
+def test_the_final_observation_is_the_plant_after_the_last_sample(K, window):
+    """The step that labels the last sample shows the plant's next K samples, its input and its
+    faults held as at the last sample: not the last window again (y1[T] == y1[T - 1] at K = 1)."""
+    p, T = SeriesPlantParams(), 200
+    env = noise_free(episode_length=T, warmup=0, decision_interval=K, window=window)
+    bias = FaultSpec("tf2", "bias", onset=150, magnitude=0.7)  # on to the end: held past it
+    obs, _ = env.reset(seed=4, options={"faults": [bias]})
+    chunks = [obs[-K:]]
+    while True:
+        obs, _, terminated, truncated, info = env.step(np.zeros(2, np.int64))
+        if terminated or truncated:
+            break
+        chunks.append(obs[-K:])
+    signals = np.concatenate(chunks).astype(np.float64)
+    assert len(signals) == T and truncated and not terminated
+    u = np.concatenate([signals[:, 0], np.repeat(signals[-1, 0], K)])  # held past the end
+    uf, tf = fine(u, p.dt)
+    _, y1, _ = ss.lsim(ss.lti([p.k1], [1.0, p.a1]), uf, tf, interp=False)
+    series = ss.lti(np.polymul([p.k1], p.num2), np.polymul([1.0, p.a1], p.den2))
+    _, y2, _ = ss.lsim(series, uf, tf, interp=False)
+    y2 = y2[::SUB] + 0.7 * (np.arange(T + K) >= 150)
+    expected = np.stack([u, y1[::SUB], y2], axis=1)[T + K - window :]
+    np.testing.assert_allclose(obs, expected, atol=2e-5)
+    assert info["t"] == T and info["modes"].shape == (K, 2) and (info["modes"][:, 1] == 1).all()
+
+
+def test_a_negative_gain_plant_has_positive_full_scales_and_mirrored_outputs():
+    """k1 = -2 was refused with "default -0.4 outside [4.0, -4.0]": full scales are magnitudes."""
+    mirrored = noise_free(params={"k1": -2.0})
+    assert [s.full_scale for s in mirrored.unwrapped.signals] == [1.0, 4.0, 16 / 3]
+    plain, _, _, _ = play(noise_free(), seed=1, faults=[])
+    flipped, _, _, _ = play(mirrored, seed=1, faults=[])
+    np.testing.assert_array_equal(flipped[:, 0], plain[:, 0])
+    np.testing.assert_allclose(flipped[:, 1:], -plain[:, 1:], atol=1e-6)
+
+
+class UncheckedPlant(SeriesPlant):
+    """SeriesPlant without its make-time checks: stands in for any set that slips through them."""
+
+    @classmethod
+    def from_config(cls, config):
+        return cls(SeriesPlantParams(**{**asdict(SeriesPlantParams()), **config["params"]}))
+
+
+class UncheckedEnv(SeriesPlantEnv):
+    plant_cls = UncheckedPlant
+
+
+@pytest.mark.filterwarnings("ignore:overflow:RuntimeWarning")  # numpy's, as the state overflows
+def test_a_diverging_plant_stops_the_episode_with_its_parameters_named():
+    env = UncheckedEnv(snr_db=None, params={"den2": (1.0, -300.0, 3.0)})  # a pole at +300 rad/s
+    env.reset(seed=0)
+    with pytest.raises(
+        ValueError, match=r"SeriesPlant: the simulation diverged .* with params \{'den2': \(1.0, -300.0, 3.0\)\}"
+    ):
+        for _ in range(1000):
+            env.step(np.zeros(2, np.int64))
+    # in a run it is the env's error, not "the diagnoser gave an invalid action"
+    with pytest.raises(ValueError, match="the simulation diverged"):
+        run_episode(env, AlwaysHealthy().fit(lambda **kw: UncheckedEnv(**kw)), [], seed=0)
+
+
+def test_rgb_array_render_and_sb3_make_vec_env():
+    """SB3's make_vec_env asks for render_mode="rgb_array"; SeriesPlant refused it."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    vec = make_vec_env(SERIES, n_envs=2)
+    vec.reset()
+    assert vec.get_images()[0].shape == (400, 600, 3)
+    vec.close()
+    env = gym.make(SERIES, render_mode="rgb_array", decision_interval=5)
+    env.reset(seed=0, options={"faults": [FaultSpec("tf1", "bias", onset=20)]})
+    blank = env.render()
+    for _ in range(10):
+        env.step([1, 0])
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.shape == (400, 600, 3) and frame.std() > 10
+    assert (frame != blank).any()  # the new samples, truth and labels are drawn
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        gym_check_env(gym.make(SERIES, render_mode="rgb_array").unwrapped)
+    assert [str(w.message) for w in caught if "infinity" not in str(w.message)] == []
+    assert gym.make(SERIES).unwrapped.render() is None

@@ -103,7 +103,7 @@ def resolve_scenario(
     """
     if faults is None:
         return ()
-    if isinstance(faults, (FaultSpec, Mapping, str)):
+    if isinstance(faults, (FaultSpec, Mapping, str, bytes)) or not isinstance(faults, Iterable):
         raise ValueError(f"faults must be a list of FaultSpecs or dicts, got {faults!r}")
     resolved: list[FaultSpec] = []
     for raw in faults:
@@ -271,7 +271,7 @@ def check_random_faults(config: Mapping[str, Any], schema: PlantSchema) -> dict[
     if not isinstance(cfg["both_directions"], (bool, np.bool_)):
         raise ValueError(f"random_faults.both_directions must be True or False, got {cfg['both_directions']!r}")
     profiles = cfg["profiles"]
-    if isinstance(profiles, str) or not profiles:
+    if isinstance(profiles, str) or not isinstance(profiles, (list, tuple)) or not profiles:
         raise ValueError(f"random_faults.profiles must be a non-empty list of {PROFILES}, got {profiles!r}")
     cfg["profiles"] = tuple(check_choice("random_faults.profiles", p, PROFILES) for p in profiles)
     return cfg
@@ -298,7 +298,7 @@ def draw_scenario(
         mode = component.faults[int(rng.integers(len(component.faults)))]
         scale = rng.uniform(scale_lo, scale_hi)
         step = scale * (mode.default - mode.neutral)
-        if config["both_directions"] and mode.low <= mode.neutral - step <= mode.high and rng.random() < 0.5:
+        if config.get("both_directions") and mode.low <= mode.neutral - step <= mode.high and rng.random() < 0.5:
             step = -step
         magnitude = min(max(mode.neutral + step, mode.low), mode.high)
         onset = int(rng.integers(onset_lo, onset_hi + 1))
