@@ -167,7 +167,12 @@ def _run(store: SweepStore, p: Any, pending: list, args: argparse.Namespace, err
             bar.update(progress, advance=1, description=f"episodes ({failed} failed)" if failed else "episodes")
 
         def on_trained(job, result) -> None:
-            entry = {"agent": job.agent, "seconds": result.get("seconds"), "error": result.get("error")}
+            entry = {
+                "agent": job.agent,
+                "params": job.params,
+                "seconds": result.get("seconds"),
+                "error": result.get("error"),
+            }
             trained[job.key] = entry
             store.put_manifest("trained", trained)
             if result["status"] == "done":

@@ -132,7 +132,7 @@ def score_cards(folder: Any) -> dict[str, Any]:
         card = agent_card(p.suite, p.schema, p.episodes, results[agent], oracle)
         job = trained.get(agent, {})
         cards[agent] = {
-            "params": p.jobs[p.keys[agent]].params,
+            "params": job.get("params", p.jobs[p.keys[agent]].params),  # as trained (older runs: as planned now)
             "train_seconds": job.get("seconds"),
             "train_error": job.get("error"),
             **card,
