@@ -6,7 +6,7 @@ VENV ?= .venv
 TORCH ?= torch==2.13.0
 BIN := $(VENV)/bin
 
-.PHONY: bench test lint clean
+.PHONY: bench test lint docs clean
 
 bench: $(VENV)/.installed
 	$(BIN)/fdd-bench run --env fdd_envs/SeriesPlant-v0 --agent cusum --seeds 5 --out results/seriesplant-cusum
@@ -15,8 +15,8 @@ test: $(VENV)/.installed
 	$(BIN)/python -m pytest
 
 lint: $(VENV)/.installed
-	$(BIN)/ruff check fdd_envs agents benchmarks tests
-	$(BIN)/ruff format --check fdd_envs agents benchmarks tests
+	$(BIN)/ruff check fdd_envs agents benchmarks tests mkdocs_hooks.py
+	$(BIN)/ruff format --check fdd_envs agents benchmarks tests mkdocs_hooks.py
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,3 +26,6 @@ $(VENV)/.installed: pyproject.toml
 
 clean:
 	rm -rf $(VENV) results .pytest_cache
+
+docs: $(VENV)/.installed
+	$(BIN)/mkdocs build --strict --site-dir site

@@ -66,14 +66,16 @@ class IntruderDiagnoser(BaseDiagnoser):
         alpha: additive smoothing of the three models (a count added to every class).
         presence: probability that a region with a blob holds an object (and without one,
             is empty): the segmentation's reliability.
-        floor, k, min_area: segmentation threshold floor (chromaticity), noise multiple of
-            the ambient-adaptive threshold, smallest blob (px); see :func:`see`.
+        floor: segmentation threshold floor (chromaticity); see :func:`see`.
+        k: noise multiple of the ambient-adaptive threshold.
+        min_area: smallest blob (px).
         train_games: rendered walls the classifiers are trained on (``budget.episodes`` wins).
         segmentation: ``"ambient"`` (thresholds from the observed light) or ``"fixed"`` (the
             seed's fixed colour ranges: the wall as in normal light, a fixed threshold), to
             measure what the ambient thresholds buy.
-        models, epochs, hidden: ``"exact"`` (closed form) or ``"mlp"``: the seed's networks,
-            ``hidden`` sigmoid units trained ``epochs`` full-batch steps on the learn view.
+        models: ``"exact"`` (closed form) or ``"mlp"``: the dissertation's networks.
+        epochs: full-batch steps of the ``"mlp"`` networks on the learn view.
+        hidden: their sigmoid units.
     """
 
     name = "intruder"

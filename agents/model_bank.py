@@ -88,7 +88,8 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             healthy physics still explains, where one a linear model cannot represent (the
             rotor held on a backup bearing) tilts a fit of all.
         wavelet: ``"haar"`` etc., or ``"none"`` to skip the denoiser.
-        wavelet_length, wavelet_level: the sliding window and its decomposition depth.
+        wavelet_length: the denoiser's sliding window.
+        wavelet_level: its decomposition depth.
         window: samples of the moving window of the residual energies (and the trend's span).
         memory: samples over which each fault's size is fitted (default: the energy window;
             400 fits other sizes better, 64% vs 20% accuracy at x0.5/x2, but then a novel
@@ -97,7 +98,8 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             fewer it holds less than one independent sample (on AMB at SNR 55 the coils'
             sizes, 50 ahead, then swung from 0.3 to 1.5 and their shorts' labels with them).
         adapt: fit each fault's magnitude (else the trained magnitude only).
-        a_min, a_max: allowed ``|a_m|`` (fault size relative to the trained one).
+        a_min: the smallest allowed ``|a_m|`` (fault size relative to the trained one; fuzzy).
+        a_max: the largest.
         prior: added to ``x_m`` per octave squared of ``|a_m|`` away from 1: where the data
             cannot tell two faults apart (one operating point: a gain looks like a bias), the
             one nearer its trained size wins.
