@@ -13,7 +13,7 @@ import argparse
 import json
 import os
 import re
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 DOCS = Path(__file__).resolve().parent / "docs"
@@ -48,7 +48,7 @@ def _scorecard(path: Path) -> str:
 
     cards = json.loads(path.read_text())
     started = cards.get("started")
-    when = datetime.fromtimestamp(started, timezone.utc).strftime("%Y-%m-%d") if started else "unknown date"
+    when = datetime.fromtimestamp(started, UTC).strftime("%Y-%m-%d") if started else "unknown date"
     versions = ", ".join(f"{k} {v}" for k, v in cards.get("versions", {}).items())
     text = markdown(cards).replace("## suite", "### suite", 1)
     return f"*Run on {when}; {versions}. Source: `{path.relative_to(DOCS)}`.*\n\n{text}"
