@@ -37,7 +37,9 @@ import numpy as np
 
 from agents.residuals import MovingMean
 
-SHORT_EXPLAINED = 0.005  # the share a mode may leave over the short memory (a fault's: 1e-4, a dynamics change's: 1e-2)
+# The share of the active energy a mode may leave over the short memory: a fault leaves little but
+# the noise there, while any smooth residual (another dynamics) looks roughly like some fault.
+SHORT_EXPLAINED = 0.005
 
 
 @dataclass
@@ -80,7 +82,7 @@ class BandFilter:
     """The streaming state of the decisions over one episode: feed blocks of residuals in
     order; the labels of a block depend on nothing but the samples up to each."""
 
-    def __init__(self, layout: Any, calibration: BandCalibration | None, settings: BandSettings, denoiser: Any):
+    def __init__(self, layout: Any, calibration: BandCalibration, settings: BandSettings, denoiser: Any):
         self.layout, self.cal, self.s = layout, calibration, settings
         self.denoiser = denoiser
         U = len(layout.base)
@@ -101,6 +103,7 @@ class BandFilter:
         self.since = np.zeros(U, np.int64)  # samples it has been held through
         self.F = F
         self.fit: dict[str, np.ndarray] = {}  # the newest sample's fits (explain, traces)
+        self.worst = np.zeros((0, U), np.int64)  # the last block's output that strays most, per unit
 
     def step(self, raw: np.ndarray) -> np.ndarray:
         """Residuals ``raw (M, n, O)`` (noise units, not denoised) of the next ``n`` samples ->
@@ -118,12 +121,12 @@ class BandFilter:
         young = f["n"] < self.s.memory / 2
         found_short &= young | (left <= 2 * self.s.explained)
         best, found = np.where(found, best, short), found | found_short
-        healthy_top = np.maximum(cal.spread_envelope, self.noise_scale * cal.envelope)
+        healthy_top = np.maximum(cal.spread_envelope, f["scale"] * cal.envelope)
         unknown = np.array([len(m) for m in self.models])
         active, strange = f["active"], f["E"] > s.unknown_margin * healthy_top
         raw_labels = np.where(active & found, best + 1, np.where(active & strange, unknown, 0))
         if s.explain_away is not None:
-            raw_labels = self._explain_away(raw_labels, f["E"] / (s.margin * self.noise_scale * cal.envelope))
+            raw_labels = self._explain_away(raw_labels, f["E"] / (s.margin * f["scale"] * cal.envelope))
         labels = self._hold(raw_labels)
         self.fit = {k: v[-1] for k, v in f.items()} if len(raw[0]) else self.fit
         self.worst = f["worst"]
@@ -150,7 +153,7 @@ class BandFilter:
         s, lay = self.s, self.layout
         n, outputs = raw.shape[1], raw.shape[2]
         t = self.t + np.arange(n)
-        self._noise(raw, t)
+        scale = self._noise(raw, t)  # (n, U)
         r = raw if self.denoiser is None else np.moveaxis(self.denoiser.step(np.moveaxis(raw, 0, 1)[None])[0], 1, 0)
         e = r[lay.base]  # (U, n, O)
         D = np.zeros((len(lay.base), self.F, n, outputs))
@@ -158,7 +161,7 @@ class BandFilter:
             D[u, : len(ms) - 1] = e[u][None] - r[ms[1:]]
         ee = (e**2).sum(-1).T  # (n, U)
         E = self.energy.step(ee[None])[0]
-        active = (E > s.margin * self.noise_scale * self.cal.envelope) & (t >= s.warmup)[:, None]
+        active = (E > s.margin * scale * self.cal.envelope) & (t >= s.warmup)[:, None]
         w = active.astype(float)
         products = {
             "ed": np.einsum("ufto,uto->tuf", D, e) * w[..., None],
@@ -166,15 +169,23 @@ class BandFilter:
             "ee": ee * w,
             "n": w,
         }
-        out = {"E": E, "active": active, "worst": np.argmax(np.abs(e), axis=-1).T}  # worst: the output that strays most
+        out = {
+            "E": E,
+            "active": active,
+            "scale": scale,
+            "worst": np.argmax(np.abs(e), axis=-1).T,
+        }  # worst: the output that strays most
         for means, suffix in zip(self.means, ("", "_short"), strict=True):
             m = {k: means[k].step(v[None])[0] for k, v in products.items()}
             dd = np.maximum(m["dd"], 1e-12)
             a = m["ed"] / dd
             J = np.maximum(m["ee"][..., None] - m["ed"] ** 2 / dd, 0.0)
-            # The residual's own variance, not the noise's: a model mismatch widens the error too.
-            count = np.maximum(m["n"] * means["n"].length, 1.0)[..., None]
-            se = np.sqrt(np.maximum(J, self.noise_scale[None, :, None]) / (count * dd))
+            # The size's error from the residual's own variance (a model mismatch widens it too), at
+            # least the noise's, over the signature energy of the active samples. The floor is kept
+            # per memory sample rather than per active one: a young alarm's size stays wide.
+            length, share = means["n"].length, np.maximum(m["n"], 1.0 / means["n"].length)[..., None]
+            se = np.sqrt(np.maximum(J, scale[..., None]) / (share * length * dd))
+            count = m["n"][..., None] * length
             out |= {
                 "ee" + suffix: m["ee"],
                 "a" + suffix: a,
@@ -185,9 +196,12 @@ class BandFilter:
         self.t += n
         return out
 
-    def _noise(self, raw: np.ndarray, t: np.ndarray) -> None:
-        """Collect the raw healthy residuals of the noise window; at its end, set the noise scale."""
+    def _noise(self, raw: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Collect the raw healthy residuals of the noise window; at its end, set the noise scale.
+        Returns the scale each sample of the block is judged with ``(n, U)``: the new one only
+        from the window's end on (a sample never waits on later ones)."""
         s = self.s
+        before = np.broadcast_to(self.noise_scale, (len(t), len(self.noise_scale))).copy()
         inside = (t >= s.noise_from) & (t < s.noise_to)
         if inside.any():
             self._noise_rows.append(np.moveaxis(raw[self.layout.base][:, inside], 1, 0))
@@ -197,6 +211,8 @@ class BandFilter:
             power = noise_power(rows)
             ok = np.isfinite(power) & (self.cal.noise_power > 0)
             self.noise_scale = np.where(ok, np.maximum(power / np.where(ok, self.cal.noise_power, 1.0), 1.0), 1.0)
+            before[t >= s.noise_to] = self.noise_scale
+        return before
 
     def _explain_away(self, labels: np.ndarray, evidence: np.ndarray) -> np.ndarray:
         """A unit's alarm is reported healthy while another unit's alarm that began earlier is on
@@ -254,7 +270,7 @@ def calibrate(
     nominal plant and of healthy units drawn within the spread (``denoiser()``: a fresh one)."""
     U = len(layout.base)
     F = max(int((layout.unit_of == u).sum()) - 1 for u in range(U))
-    start = max(settings.warmup, settings.noise_to) + settings.window
+    start = max(settings.warmup, settings.noise_from) + settings.window  # every labelled sample with filled taps
     blind = BandCalibration(np.ones(U), np.full(U, np.inf), np.full(U, np.inf), np.zeros((U, F)), np.zeros((U, F)))
     envelope, powers = np.zeros(U), []
     for raw in nominal:

@@ -332,6 +332,8 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
 
     def _band_settings(self) -> BandSettings:
         p, schema = self.params, self._schema()
+        # The noise is measured before the warm-up's end, over at most its last 2000 samples (an AMB
+        # lift-off's transient stays out) and at least 64 once every tap is filled.
         noise_to = max(schema.warmup, self.max_lag + 65)
         return BandSettings(
             window=p["active_window"], memory=p["size_memory"], short_memory=max(1, p["size_memory"] // 5),
