@@ -133,6 +133,26 @@ class EnvMaker:
     def env_id(self) -> str | None:
         return self.source if isinstance(self.source, str) else None
 
+    def spread(self, params_spread: float) -> EnvMaker | None:
+        """A maker of plant units drawn within ``params_spread``, or ``None`` when the plant
+        declares no parameters that vary (probed once: the error comes at make time)."""
+        maker = EnvMaker(self, params_spread=params_spread)
+        try:
+            maker().close()
+        except ValueError as exc:
+            if "params_spread" not in str(exc):
+                raise
+            return None
+        return maker
+
+    def config(self) -> dict[str, Any]:
+        """The env's resolved configuration (``unwrapped.config``)."""
+        env = self()
+        try:
+            return dict(env.unwrapped.config)
+        finally:
+            env.close()
+
 
 def check_regular_file(path: Path, what: str) -> Path:
     """``path`` if it is a regular file (a FIFO there would block its read for ever)."""

@@ -135,13 +135,8 @@ class CusumDiagnoser(BaseDiagnoser):
         n = int(counts.sum())
         n_fit = int(counts[0])
         healthy = collect(make, range(base, base + n_fit), [[]] * n_fit)
-        calib_make = make
-        if p["calib_spread"] > 0:
-            calib_make = EnvMaker(make, params_spread=p["calib_spread"])
-            try:  # a plant that declares no parameters that vary: the nominal one
-                calib_make().close()
-            except ValueError:
-                calib_make = make
+        # A plant that declares no parameters that vary calibrates on its nominal unit.
+        calib_make = (make.spread(p["calib_spread"]) if p["calib_spread"] > 0 else None) or make
         calibration = collect(calib_make, range(base + n_fit, base + n), [[]] * (n - n_fit))
         arl0 = 1.0 / p["false_alarm_rate"]
         self.models, self.sigma, h = [], [], []

@@ -309,15 +309,8 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         ``band_spread`` (the healthy envelope and size bands)."""
         p, n = self.params, self.params["band_episodes"]
         nominal = collect(make, list(range(seed, seed + n)), [[]] * n)
-        spread = None
-        if p["band_spread"] > 0:
-            try:
-                spread = collect(
-                    EnvMaker(make, params_spread=p["band_spread"]), list(range(seed + n, seed + 2 * n)), [[]] * n
-                )
-            except ValueError as exc:  # a plant that declares no parameters to spread: the nominal one
-                if "params_spread" not in str(exc):
-                    raise
+        spread_make = make.spread(p["band_spread"]) if p["band_spread"] > 0 else None
+        spread = None if spread_make is None else collect(spread_make, list(range(seed + n, seed + 2 * n)), [[]] * n)
         runs = [self._band_residuals(r.signals, r.length) for r in (nominal, spread) if r is not None]
         self.bands = bank_bands.calibrate(
             self, runs[0], runs[1] if len(runs) > 1 else [], self._band_settings(), self._denoiser_args

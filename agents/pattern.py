@@ -220,16 +220,12 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
         nominal = [np.ones(len(faulty) + n, bool)]
         seed += len(faulty) + n
         if p["train_spread"] > 0:
-            try:
-                spread = EnvMaker(make, params_spread=p["train_spread"])
-                spread().close()
-            except ValueError:  # a plant that declares no parameters that vary
-                spread = None
+            spread = make.spread(p["train_spread"])
             if spread is not None:
                 parts.append(collect(spread, range(seed, seed + n), [[]] * n))
                 nominal.append(np.zeros(n, bool))
                 seed += n
-        snr = make().unwrapped.config.get("snr_db") if p["snr_shift_db"] else None
+        snr = make.config().get("snr_db") if p["snr_shift_db"] else None
         if isinstance(snr, (int, float)):
             for shift in (-p["snr_shift_db"], p["snr_shift_db"]):
                 parts.append(

@@ -39,7 +39,7 @@ def fault(rng: np.random.Generator, schema: PlantSchema, component: str, mode: s
     profile = PROFILES[int(rng.integers(len(PROFILES)))]
     rise = int(rng.integers(1, max(2, duration))) if profile == "incipient" else None
     period = int(rng.integers(max(2, shortest // 2), max(3, duration // 2 + 1))) if profile == "intermittent" else None
-    duty = float(rng.uniform(0.3, 0.7))
+    duty = float(rng.uniform(0.2, 0.8))
     return FaultSpec(
         component, mode, onset, duration, fault_size(rng, schema, component, mode), profile, rise, period, duty
     )
