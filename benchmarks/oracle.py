@@ -28,6 +28,7 @@ import numpy as np
 
 from agents.rollout import collect
 from agents.stats import cusum_threshold, siegmund_arl
+from benchmarks.metrics import false_alarm_rate
 from fdd_envs import FaultSpec, schema_of
 from fdd_envs.core.noise import signal_sigmas
 
@@ -36,6 +37,16 @@ def _check_gamma(gamma: float) -> float:
     if not gamma > 1:
         raise ValueError(f"gamma (the in-control average run length) must be > 1, got {gamma!r}")
     return float(gamma)
+
+
+def held_to(scores: Sequence[Any]) -> tuple[float, bool]:
+    """The ARL0 a diagnoser's oracle is held to, from its healthy episodes' component scores:
+    1 / its false-alarm rate, or (no false alarm seen) the samples it watched, an upper bound.
+    Returns the ARL0 and whether it is exact."""
+    rate = false_alarm_rate(list(scores))
+    if rate:
+        return max(1.0 / rate, 1.0 + 1e-9), True
+    return max(float(sum(s.healthy_samples for s in scores)), 2.0), False
 
 
 def shift_run_length(theta: float, gamma: float) -> float:

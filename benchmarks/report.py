@@ -19,8 +19,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from benchmarks.metrics import ComponentScore, false_alarm_rate, mean_squared_errors
-from benchmarks.oracle import transient_run_length
+from benchmarks.metrics import ComponentScore, mean_squared_errors
+from benchmarks.oracle import held_to, transient_run_length
 from benchmarks.runner import EpisodeRecord
 from benchmarks.store import SweepStore
 from benchmarks.table import fault_row
@@ -109,12 +109,7 @@ class Sweep:
 
     def gamma(self, group: Group) -> tuple[float, bool]:
         """ARL0 the oracle is held to for a group, and whether it is exact (a false alarm was seen)."""
-        scores = [s for r in self.runs[group].get("healthy", []) for s in r.record.scores]
-        rate = false_alarm_rate(scores)
-        healthy = sum(s.healthy_samples for s in scores)
-        if rate:
-            return max(1.0 / rate, 1.0 + 1e-9), True
-        return max(float(healthy), 2.0), False
+        return held_to([s for r in self.runs[group].get("healthy", []) for s in r.record.scores])
 
     def oracle_ratio(self, group: Group, name: str, run: Run) -> float | None:
         """The run's detection run length over the oracle's (missed: the fault duration)."""

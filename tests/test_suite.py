@@ -247,7 +247,7 @@ def test_episode_detail_by_hand():
 
 
 def test_km_median_and_proportions_by_hand():
-    assert km_median([1, 2, 2, 5, 9, None, None, None], [0, 0, 0, 0, 0, 3, 10, 10]) == 5.0  # S: .875 .625 .625 .469
+    assert km_median([1, 2, 2, 5, 9, None, None, None], [0, 0, 0, 0, 0, 3, 10, 10]) == 5.0  # S: .875 .625 .469
     assert km_median([None, None, 4], [10, 10, 10]) is None  # S stays above 1/2
     assert km_median([], []) is None
     p = proportion(0, 300)
@@ -308,6 +308,7 @@ def test_score_card_by_hand():
     results[GROUP_BASE["healthy_variation"]] = _result(truth, lab, [], s)
     episodes.append(ep(GROUP_BASE["fault_free"] + 2, "fault_free", []))  # never played (failed)
     results[GROUP_BASE["fault_free"] + 2] = {"status": "failed", "error": "boom"}
+    episodes.append(ep(GROUP_BASE["fault_free"] + 3, "fault_free", []))  # not run yet
 
     card = agent_card(suite, s, episodes, results, oracle={})
     bias, gain = card["modes"]["tf1.bias"], card["modes"]["tf2.gain"]
@@ -326,6 +327,7 @@ def test_score_card_by_hand():
     assert card["false_alarm_rate"]["fault_free"] == pytest.approx(2 / (2 * 2 * 30))  # 2 of 120 component-samples
     assert card["oracle_gamma"] == pytest.approx(60.0) and card["oracle_gamma_exact"]
     assert card["episodes_played"] == 6 and card["episodes_failed"] == 1 and card["errors"] == ["boom"]
+    assert card["episodes_missing"] == 1
     sizes = {r["key"]: r for r in card["by_size"]}
     assert set(sizes) == {"+1", "-4", "+3"} and sizes["-4"]["detection_rate"] == 0.0
     conf = np.array(card["confusion"]["tf2"]["counts"])
@@ -356,7 +358,7 @@ def test_plan_lays_out_one_training_per_agent_and_every_episode(tmp_path):
 
 STATS = {"episodes", "detection_rate", "isolation_rate", "diagnostic_accuracy", "accuracy_after_ramp", "detected_within",
          "delay_km_median", "detected_within_curve", "oracle_ratio_median", "oracle_episodes", "false_positive_episodes"}  # fmt: skip
-CARD = {"params", "train_seconds", "train_error", "episodes_played", "episodes_failed", "errors",
+CARD = {"params", "train_seconds", "train_error", "episodes_played", "episodes_failed", "episodes_missing", "errors",
         "diagnose_seconds_per_episode", "overall", "modes", "double", "false_positives", "false_alarm_rate",
         "oracle_gamma", "oracle_gamma_exact", "by_size", "by_onset_phase", "by_profile", "confusion"}  # fmt: skip
 

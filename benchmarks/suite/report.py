@@ -106,7 +106,10 @@ def markdown(cards: dict[str, Any]) -> str:
         timing = card["diagnose_seconds_per_episode"]
         train = "-" if card["train_seconds"] is None else f"{card['train_seconds']:.1f} s"
         diag = "-" if timing is None else f"{1e3 * timing['median']:.1f} ms (slowest {1e3 * timing['max']:.1f} ms)"
-        parts.append(f"training {train}; diagnosis per episode {diag}; {card['episodes_failed']} episodes failed")
+        missing = f", {card['episodes_missing']} not run yet" if card.get("episodes_missing") else ""
+        parts.append(
+            f"training {train}; diagnosis per episode {diag}; {card['episodes_failed']} episodes failed{missing}"
+        )
         if card["errors"]:
             parts.append("errors: " + "; ".join(card["errors"]))
         parts += ["", _markdown_table(*mode_rows(card, horizons))]

@@ -9,12 +9,13 @@ Definitions (on top of :mod:`benchmarks.metrics`, per episode and faulty compone
   only from the end of its rise (the other profiles as they are).
 - delays count the misses: the share of episodes detected within ``h`` samples of the onset
   (a miss is never within), and the Kaplan-Meier median of the detection delay with a miss
-  censored at the length of its fault window (``None``: more than half missed).
+  censored at its fault window's last sample (``None``: more than half missed).
 - delay / oracle bound: the detection run length (``delay + 1``) over the oracle's
   (:func:`benchmarks.oracle.transient_run_length`) at the diagnoser's own false-alarm rate in
   the fault-free episodes (no false alarm seen: at an ARL0 of the samples watched, so the
-  ratio is an upper bound, ``oracle_gamma_exact`` false); a miss is an infinite ratio, a fault
-  the oracle itself cannot detect in its window is left out.
+  ratio is an upper bound, ``oracle_gamma_exact`` false); a miss is an infinite ratio (so the
+  median is ``None`` when more than half are misses), a fault the oracle itself cannot detect
+  in its window is left out.
 - false-positive episodes: episodes in which a component without a fault is labelled faulty
   after the warm-up, with an exact (Clopper-Pearson) 95% interval; the false-alarm rate as in
   :func:`benchmarks.metrics.false_alarm_rate` (per healthy component-sample before any fault).
@@ -23,11 +24,12 @@ Definitions (on top of :mod:`benchmarks.metrics`, per episode and faulty compone
 The score card file (``scorecard.json``, format :data:`FORMAT`; rates are shares in [0, 1],
 accuracies in %, delays in samples, ``null`` where there is nothing to measure)::
 
-    format, started, complete (every episode of every agent played), versions {package: version}
+    format, started, complete (every episode of every agent run: played or failed), versions {package: version}
     suite: name, version, env, env_kwargs, snr_db (nominal), scale, split ("held-out" or "validation"),
            episodes {single, double, fault_free, healthy_variation}, distribution (the suite file's data)
     agents: {name: card}, each card:
-        params, train_seconds, train_error, episodes_played, episodes_failed, errors [first five],
+        params, train_seconds, train_error, episodes_played, episodes_failed (raised or timed out),
+        episodes_missing (not run yet), errors [first five],
         diagnose_seconds_per_episode {median, max},
         overall and modes {"component.mode": ...}, each: episodes, detection_rate, isolation_rate,
             diagnostic_accuracy, accuracy_after_ramp, detected_within {h: share}, delay_km_median,
@@ -55,7 +57,7 @@ import numpy as np
 from scipy.stats import CensoredData, binomtest, ecdf
 
 from benchmarks.metrics import ComponentScore, false_alarm_rate
-from benchmarks.oracle import transient_run_length
+from benchmarks.oracle import held_to, transient_run_length
 from benchmarks.suite.episodes import Episode
 from benchmarks.suite.spec import Suite
 from fdd_envs import FaultSpec, PlantSchema
@@ -100,9 +102,10 @@ def proportion(k: int, n: int) -> dict[str, Any]:
 
 
 def km_median(delays: Sequence[int | None], spans: Sequence[int]) -> float | None:
-    """Kaplan-Meier median detection delay, a miss censored at its window's length."""
+    """Kaplan-Meier median detection delay, a miss censored at its window's last delay
+    (``span - 1``: undetected through every sample of it)."""
     events = [d for d in delays if d is not None]
-    censored = [s for d, s in zip(delays, spans, strict=True) if d is None]
+    censored = [max(s - 1, 0) for d, s in zip(delays, spans, strict=True) if d is None]
     if not events:
         return None
     sf = ecdf(CensoredData(uncensored=events, right=censored)).sf
@@ -120,21 +123,13 @@ class Run:
         names = schema.component_names
         self.faulty = [names.index(f.component) for f in episode.faults]
 
-    def faulty_score(self, j: int = 0) -> ComponentScore:
-        return self.scores[self.faulty[j]]
+    def faulty_score(self) -> ComponentScore:
+        """The score of the (first) faulty component."""
+        return self.scores[self.faulty[0]]
 
     @property
     def false_positive(self) -> bool:
         return any(s.false_positive for s in self.scores)
-
-
-def gamma_of(fault_free: Sequence[Run]) -> tuple[float, bool]:
-    """The ARL0 the oracle is held to: 1 / the false-alarm rate, or (none seen) the samples watched."""
-    scores = [s for r in fault_free for s in r.scores]
-    rate = false_alarm_rate(scores)
-    if rate:
-        return max(1.0 / rate, 1.0 + 1e-9), True
-    return max(float(sum(s.healthy_samples for s in scores)), 2.0), False
 
 
 def _mean(values: Iterable[float | None]) -> float | None:
@@ -219,7 +214,7 @@ def agent_card(
     by_group: dict[str, list[Run]] = defaultdict(list)
     for r in played:
         by_group[r.episode.group].append(r)
-    gamma, exact = gamma_of(by_group["fault_free"])
+    gamma, exact = held_to([s for r in by_group["fault_free"] for s in r.scores])
     H = suite.delay_horizons
     single = by_group["single"]
     modes = {}
@@ -242,7 +237,8 @@ def agent_card(
     card = {
         "diagnose_seconds_per_episode": _spread([r.result.get("diagnose_seconds") for r in played]),
         "episodes_played": len(played),
-        "episodes_failed": len(episodes) - len(played),
+        "episodes_failed": sum(r.get("status") != "done" for r in results.values()),
+        "episodes_missing": sum(e.index not in results for e in episodes),
         "errors": sorted({r.get("error", "") for r in results.values() if r.get("status") != "done"})[:5],
         "overall": overall,
         "modes": modes,
