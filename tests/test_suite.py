@@ -101,6 +101,15 @@ def test_suite_checked_against_its_env(sizes, message):
         check_suite(parse_suite(_data(sizes=sizes)), schema(SERIES))
 
 
+def test_two_faults_must_fit_one_episode():
+    data = _data()
+    data["timing"] = {**data["timing"], "min_duration": 480}  # 50 + 2 * 480 > 1000
+    with pytest.raises(ValueError, match="two faults of at least 480 samples each"):
+        check_suite(parse_suite(data), schema(SERIES))
+    data["timing"]["min_duration"] = 475  # 50 + 2 * 475 = 1000: fits
+    check_suite(parse_suite(data), schema(SERIES))
+
+
 def test_a_suite_file_on_disk_and_its_errors(tmp_path):
     good = tmp_path / "mine.toml"
     text = resources.files("benchmarks.suite").joinpath("data", "seriesplant.toml").read_text()

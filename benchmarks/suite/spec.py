@@ -258,6 +258,11 @@ def check_suite(suite: Suite, schema: PlantSchema) -> Suite:
                 f"suite {suite.label}: onsets from {first} with at least {suite.timing.min_duration} samples "
                 f"do not fit an episode of {schema.episode_length}"
             )
+        if suite.episodes["double"] and first + 2 * suite.timing.min_duration > schema.episode_length:
+            raise ValueError(
+                f"suite {suite.label}: two faults of at least {suite.timing.min_duration} samples each from "
+                f"{first} on do not fit an episode of {schema.episode_length}"
+            )
     if suite.episodes["double"] and len(schema.components) < 2:
         raise ValueError(f"suite {suite.label}: two-fault episodes need two components, {schema.name} has one")
     return replace(suite, sizes=ordered)
