@@ -114,3 +114,22 @@ def test_the_bearing_levitates_every_unit_within_five_percent():
 def test_bad_spreads(value, message):
     with pytest.raises(ValueError, match=message):
         gym.make(SERIES, params_spread=value)
+
+
+def test_vector_autoreset_reports_each_restarted_copys_new_unit():
+    kwargs = {"params_spread": 0.05, "episode_length": 100}
+    vec = gym.make_vec(SERIES, num_envs=2, vectorization_mode="vector_entry_point", **kwargs)
+    _, first = vec.reset(seed=3)
+    labels = np.zeros((2, 2), np.int64)
+    done = np.zeros(2, bool)
+    while not done.all():
+        _, _, terminated, truncated, info = vec.step(labels)
+        assert "params" not in info
+        done = terminated | truncated
+    _, _, _, _, info = vec.step(labels)  # the autoreset step
+    assert info["_params"].all()
+    for i in range(2):
+        env = gym.make(SERIES, **kwargs)
+        env.reset(seed=3 + i)
+        _, second = env.reset()  # the next episode of the same stream
+        assert info["params"][i] == second["params"] != first["params"][i]

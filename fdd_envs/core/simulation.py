@@ -287,7 +287,7 @@ class Simulation:
         for i, unit in enumerate(self.units):
             rows = slice(i, i + 1)
             # A slice of the streams is a view: the unit's draws advance the copy's counters.
-            own = NormalStreams(noise.counters[rows], noise.sigma) if isinstance(noise, NormalStreams) else noise[rows]
+            own = noise.select(rows) if isinstance(noise, NormalStreams) else noise[rows]
             parts.append(
                 unit.simulate(
                     self.state[rows], exo[rows], modes[rows], values[rows], own, None if sick is None else sick[rows]
@@ -299,12 +299,15 @@ class Simulation:
     def _diverged(self, t0: np.ndarray, last: np.ndarray) -> ValueError:
         """The error of a plant whose state or signals left the finite numbers: its parameters."""
         rows = np.flatnonzero(~(np.isfinite(self.state).all(axis=1) & np.isfinite(last).all(axis=1)))
-        given, default = self.config.get("params", {}), self.plant.default_config().get("params", {})
+        row = int(rows[0])
+        given, default = self.unit_params[row], self.plant.default_config().get("params", {})
         changed = {k: v for k, v in given.items() if default.get(k) != v}
         which = f"params {changed} (the others default)" if changed else "the default params"
+        if self.units is not None:
+            which += f", a unit drawn within params_spread={self.config['params_spread']}"
         return ValueError(
             f"{self.plant.name}: the simulation diverged (a non-finite state by sample "
-            f"{int(t0[rows[0]]) + self.schema.decision_interval} of copy {int(rows[0])}) with {which}; "
+            f"{int(t0[row]) + self.schema.decision_interval} of copy {row}) with {which}; "
             "the plant is unstable there"
         )
 

@@ -108,6 +108,10 @@ class FaultVectorEnv(PlantEnvSetup, VectorEnv):
         self._done = r.terminated | r.truncated
         infos = self._infos(r.modes, r.in_effect)
         infos["labelled"], infos["reward_components"] = r.labelled, r.reward_components
+        if self._sim.units is not None and len(restart):  # the new units of the copies that restarted
+            params = np.full(self.num_envs, None, dtype=object)
+            params[restart] = [dict(self._sim.unit_params[i]) for i in restart]
+            infos["params"], infos["_params"] = params, np.isin(self._all, restart)
         rewards = r.reward_components.mean(axis=1)
         return self._sim.observation(), rewards, r.terminated, r.truncated, infos
 
