@@ -39,10 +39,6 @@ class Episode:
     env_kwargs: dict[str, Any]  # this episode's settings over the suite's (SNR, parameter spread)
     sizes: tuple[float, ...]  # per fault: where its magnitude lies in its interval, 0 near neutral, 1 far; NaN: default
 
-    @property
-    def snr_db(self) -> Any:
-        return self.env_kwargs.get("snr_db")
-
 
 def counts(suite: Suite, scale: float) -> dict[str, int]:
     """Episodes per group at ``scale`` times the suite's size ("single" per fault mode)."""

@@ -5,7 +5,8 @@ a user's own env gets its own file in the same format (``fdd-bench suite --suite
 format, section by section (see ``data/amb.toml`` for a commented example):
 
 - ``name``, ``version``, ``env`` (the env id), ``description``, ``env_kwargs`` (the task's env
-  settings, e.g. the decision interval), ``delay_horizons`` (samples: "detected within h");
+  settings, e.g. the decision interval: the diagnosers train on the env with them too, as a user
+  would give a diagnoser its task), ``delay_horizons`` (samples: "detected within h");
 - ``[episodes]``: how many of each group, ``single_per_mode`` (one fault), ``double`` (two faults
   on different components), ``fault_free``, ``healthy_variation`` (no fault, another unit of the
   plant and another SNR: any alarm is a false positive);
