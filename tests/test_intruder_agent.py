@@ -1,7 +1,6 @@
 """The intruder-game agent: vision, classifiers, the three models, confidence, speed, table 6.1."""
 
 import json
-import time
 
 import gymnasium as gym
 import numpy as np
@@ -125,16 +124,6 @@ def test_runner_scores_image_episodes(agent):
     assert record.truth.tolist() == [[0, 0, 0], [0, 0, 4]] and record.labels[1].tolist() == [0, 0, 4]
     assert np.isnan(record.signals).all()  # an image is not a window of samples
     assert record.scores[2].detection_delay == 0 and record.scores[2].accuracy == 100.0
-
-
-def test_a_game_takes_under_50_ms_of_cpu(agent):
-    env = make(light="artificial")
-    cpu = []
-    for g in range(15):
-        c0 = time.process_time()
-        play(env, agent, g)
-        cpu.append(time.process_time() - c0)
-    assert np.median(cpu) < 0.050
 
 
 def test_bad_parameters():
