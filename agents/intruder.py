@@ -1,4 +1,4 @@
-"""``intruder``: the seed's intruder-game agent (chapter 6), with the fixes it proposed.
+"""``intruder``: the dissertation's intruder-game agent (chapter 6), with the fixes it proposed.
 
 Per view (see :mod:`agents.intruder_vision`): segmentation with thresholds from the ambient
 light, blobs, then per region a colour class and a pattern class from Gaussian classifiers
@@ -7,11 +7,11 @@ chromaticity, pattern on two rotation-invariant shape measures (no network neede
 rendered walls in every light, square and circle lie more than 8 standard deviations apart in
 roundness, triangle and square more than 5 in each measure; see the tests).
 
-On the learn view the seed's three models are fitted (section 6.3, figure 6.1):
+On the learn view the dissertation's three models are fitted (section 6.3, figure 6.1):
 ``M1`` position -> colour, ``M2`` colour -> pattern, ``M3`` position -> pattern, with "empty"
 a class of colour and pattern. Each is a softmax classifier of a one-hot input; its
 maximum-likelihood weights are the log conditional frequencies of the learn view, so they are
-set in closed form (additive smoothing ``alpha`` as the prior) rather than by the seed's 10000
+set in closed form (additive smoothing ``alpha`` as the prior) rather than by the dissertation's 10000
 epochs of back-propagation, which is where its modelling-error false positives came from.
 
 On the detect view, per position, the learnt wall is predicted as ``M1(c | p) * (M3(s | p) +
@@ -20,7 +20,7 @@ posteriors over what is seen, this gives a probability of every label (the rule 
 added, removed, colour mismatch, else pattern mismatch, else no change); the label is the most
 probable one and the probability is :meth:`confidence`. Where the colour -> pattern relation of
 the learn wall is ambiguous (red seen both round and square), M2 and M3 disagree and the
-confidence drops; where the three agree it is near 1: the redundancy as confidence the seed
+confidence drops; where the three agree it is near 1: the redundancy as confidence the dissertation
 proposed but did not build.
 """
 
@@ -214,7 +214,7 @@ class IntruderDiagnoser(BaseDiagnoser):
         self._m3 = (pattern + a) / (1 + a * pattern.shape[1])
         counts = q.sum(axis=0)  # expected (colour, pattern) co-occurrences on the wall
         self._m2 = (counts + a) / (counts.sum(axis=1, keepdims=True) + a * pattern.shape[1])
-        if self.models == "mlp":  # the seed's way: the same three maps, back-propagated
+        if self.models == "mlp":  # the dissertation's way: the same three maps, back-propagated
             rng = np.random.default_rng(0)
             P, nc = colour.shape
             fit = lambda x, y: train_mlp(x, y, self.hidden, self.epochs, 0.5, rng)  # noqa: E731

@@ -1,6 +1,6 @@
-"""The seed's small networks (section 6.4: one hidden layer of 5, trained for 10000 epochs).
+"""The dissertation's small networks (section 6.4: one hidden layer of 5, trained for 10000 epochs).
 
-The intruder agent fits its three models in closed form by default; this is the seed's way, a
+The intruder agent fits its three models in closed form by default; this is the dissertation's way, a
 one-hidden-layer perceptron (sigmoid hidden units, softmax output, cross-entropy) trained by
 full-batch gradient descent, kept to measure what the closed form buys. Written in numpy
 rather than torch because the nets are 3-5-3: a torch step costs more than the arithmetic.

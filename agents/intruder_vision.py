@@ -1,6 +1,6 @@
 """Seeing the intruder wall: ambient-light segmentation, blobs, colour and shape features.
 
-The seed's robot segmented fixed colour ranges and found that low, bright and artificial light
+The dissertation's robot segmented fixed colour ranges and found that low, bright and artificial light
 broke them; it proposed setting the ranges from the ambient light (section 6.3.2). Here the
 wall, which fills most of the image, *is* the ambient-light probe:
 
@@ -70,7 +70,7 @@ def see(
     """Find the object of each of ``positions`` equal-width regions of an RGB image.
 
     ``fixed_wall`` (DN per channel) replaces the ambient estimate with a fixed reference and
-    the threshold with ``floor``: the seed's fixed colour ranges, for comparison.
+    the threshold with ``floor``: the dissertation's fixed colour ranges, for comparison.
     """
     img = image.astype(np.float32)
     wall = np.maximum(np.median(img.reshape(-1, 3), axis=0), 1.0) if fixed_wall is None else fixed_wall

@@ -30,7 +30,7 @@ and its energy windows restart once every tap of the models has passed the chang
 that still held samples from before the fault would favour whichever fault model happens to
 fit the mixture (and an EWMA would need many samples to forget them).
 
-Set ``adapt=False`` for the seed's fixed-magnitude bank (``a_m = 1``).
+Set ``adapt=False`` for the dissertation's fixed-magnitude bank (``a_m = 1``).
 """
 
 from __future__ import annotations
@@ -108,7 +108,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         explain_away: a unit's alarm is reported as healthy while another unit's alarm, raised
             no later (or cleared within the plant's recovery), has a healthy-model residual
             energy at least this many times larger (its fault reaching this unit through a
-            shared signal, the seed's "unknown input"); ``None``: off. A weaker second fault
+            shared signal, the dissertation's "unknown input"); ``None``: off. A weaker second fault
             during a first one is then missed.
         explain_unknown: a unit's alarm that none of its models explains (``unknown``, or a
             fault label for fewer than 3 decisions) is reported as healthy while an alarm raised

@@ -5,7 +5,7 @@ residual, causal window features of the residual (:mod:`agents.features`), and a
 classifier from features to the unit's mode (a component's modes, or the system states).
 The healthy models are the model bank's time-delay networks (:mod:`agents.networks`), the
 units its layout (:mod:`agents.units`); the training data come from the envs, and making
-them counts in the training time, as in the seed.
+them counts in the training time, as in the dissertation.
 
 At every sample, causally: the healthy model's residual (in noise units) and the unit's
 output over the last ``feature_window`` samples give the features; the classifier gives a

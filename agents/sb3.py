@@ -119,7 +119,7 @@ class SystemStateActions(gym.ActionWrapper):
     """``Discrete(n_states)`` over ``schema.system_states`` -> per-component labels.
 
     State 0 labels every component healthy; state ``s`` labels one component with one fault
-    mode (``schema.state_labels(s)``). The collected view of the seed's chapter 4: one fault at
+    mode (``schema.state_labels(s)``). The collected view of the dissertation's chapter 4: one fault at
     a time, no ``unknown``.
     """
 

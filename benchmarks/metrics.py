@@ -1,4 +1,4 @@
-"""The scores of DESIGN section 4, per episode and component, from truth and label traces.
+"""The benchmark's scores, per episode and component, from truth and label traces.
 
 Per component ``c``: truth ``m[t]`` (0 = healthy), label ``p[t]``, fault window
 ``W = {t : m[t] != 0}`` starting at ``t_on``.
@@ -107,12 +107,12 @@ def arl0(episodes: Sequence[Sequence[ComponentScore]], warmup: int) -> float:
 
 
 def squared_delay(delay: int | None, duration: int) -> float:
-    """The seed's figure-5.7 term: detection delay squared, a missed fault counted as its duration."""
+    """The dissertation's figure-5.7 term: detection delay squared, a missed fault counted as its duration."""
     return float(duration if delay is None else delay) ** 2
 
 
 def mean_squared_errors(runs: Iterable[tuple[int | None, float, int]]) -> tuple[float, float]:
-    """The seed's figs 5.7 and 5.8 over runs ``(detection delay or None = ND, accuracy %, fault duration)``:
+    """The dissertation's figs 5.7 and 5.8 over runs ``(detection delay or None = ND, accuracy %, fault duration)``:
     the mean squared detection delay (ND counted as the duration) and the mean squared
     diagnostic error ``(100 - accuracy)^2``."""
     terms = [(squared_delay(delay, duration), (100.0 - accuracy) ** 2) for delay, accuracy, duration in runs]

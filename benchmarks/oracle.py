@@ -1,11 +1,11 @@
-"""The oracle bound of DESIGN section 4: the shortest detection delay a false-alarm rate allows.
+"""The oracle bound: the shortest detection delay a false-alarm rate allows.
 
 For a residual of i.i.d. Gaussian noise and a known mean shift the matched CUSUM is optimal
 (Lorden, Moustakides); its delay at average run length ``gamma`` follows from Siegmund's
 approximation (``agents.stats``). A vector shift ``d`` in noise of covariance ``Sigma`` is the
 scalar case with ``theta = sqrt(d^T Sigma^-1 d)`` (the log-likelihood ratio's increments have
 mean ``theta^2 / 2`` and variance ``theta^2``). For a transient signature ``d_k`` (a plant's
-response to a fault) DESIGN gives the first ``n`` with ``sum_{k<=n} 0.5 d_k^T Sigma^-1 d_k >= log gamma``;
+response to a fault) the bound is the first ``n`` with ``sum_{k<=n} 0.5 d_k^T Sigma^-1 d_k >= log gamma``;
 that is the asymptotic rule, which overestimates at finite gamma, so :func:`transient_run_length`
 corrects it as Siegmund does a constant shift.
 
@@ -68,7 +68,7 @@ def vector_run_length(d: np.ndarray, sigma: np.ndarray, gamma: float) -> float:
 
 
 def information_run_length(info: np.ndarray, gamma: float) -> int | None:
-    """First ``n`` with the cumulative information ``info[n-1] >= log gamma`` (DESIGN's rule for a
+    """First ``n`` with the cumulative information ``info[n-1] >= log gamma`` (the rule for a
     transient signature); ``None`` if it never gets there within the fault."""
     gamma = _check_gamma(gamma)
     hit = np.flatnonzero(np.asarray(info) >= np.log(gamma))

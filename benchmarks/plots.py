@@ -54,7 +54,7 @@ def plot_episode(record: EpisodeRecord, schema: PlantSchema, path: str | Path, t
 
 
 def error_segments(truth: np.ndarray, labels: np.ndarray, warmup: int, settle: int) -> list[tuple[int, int, str]]:
-    """Runs of wrong labels of one component, classed as the seed's figures mark them.
+    """Runs of wrong labels of one component, classed as the dissertation's figures mark them.
 
     ``m`` (modelling error): labelled faulty while healthy, not just after a fault;
     ``s`` (settling): wrong within ``settle`` samples after the true mode changed;
@@ -86,7 +86,7 @@ def plot_diagnosis(
     settle: int = 50,
     components: Sequence[str] | None = None,
 ) -> Path:
-    """The seed's chapter-4 figures (and fig 5.5): per component (all, or those named) its output
+    """The dissertation's chapter-4 figures (and fig 5.5): per component (all, or those named) its output
     and the labels over time, with faults (f) shaded and wrong labels marked m (modelling
     error), s (settling), e (other)."""
     import matplotlib

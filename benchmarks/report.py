@@ -1,4 +1,4 @@
-"""Tables and plots of a sweep folder: per-fault tables, the seed's MSE bars, trade-off curves,
+"""Tables and plots of a sweep folder: per-fault tables, the dissertation's MSE bars, trade-off curves,
 magnitude curves, and detection delays as ratios to the oracle bound.
 
 Delays against the oracle are compared as run lengths (samples seen up to the alarm:
@@ -141,7 +141,7 @@ def _num(value: float | None, digits: int = 1) -> str:
 
 
 def markdown_table(rows: Sequence[dict[str, Any]], exact: bool = True) -> str:
-    """The per-fault table in markdown (the shape of the seed's Table 5.1, with spreads)."""
+    """The per-fault table in markdown (the shape of the dissertation's Table 5.1, with spreads)."""
     head = "| fault | detected | detection delay (median [range]) | isolation delay | diagnostic accuracy % | false positives | delay / oracle |"
     lines = [head, "|" + "---|" * 7]
     for row in rows:

@@ -1,4 +1,4 @@
-"""``fdd-bench reproduce NAME``: one of the seed's tables, ours beside the seed's."""
+"""``fdd-bench reproduce NAME``: one of the dissertation's tables, ours beside the dissertation's."""
 
 from __future__ import annotations
 
@@ -11,7 +11,9 @@ from benchmarks.results import check_output
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser("reproduce", help="reproduce a table of the seed, ours beside the seed's numbers")
+    parser = sub.add_parser(
+        "reproduce", help="reproduce a table of the dissertation, ours beside the dissertation's numbers"
+    )
     parser.set_defaults(func=_run)
     names = parser.add_subparsers(dest="table", required=True, parser_class=type(parser), metavar="TABLE")
     for name, module_name in reproduce.available().items():

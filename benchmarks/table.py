@@ -1,4 +1,4 @@
-"""Per-fault result rows (the seed's Table 5.1 shape, with spreads over seeds) and their output.
+"""Per-fault result rows (the dissertation's Table 5.1 shape, with spreads over seeds) and their output.
 
 A row is a plain dict, the same in the printed table, ``--json`` and (later) sweep stores:
 ``component``, ``mode``, ``runs``, ``detected_runs``, ``detection_delay`` (median over

@@ -20,7 +20,7 @@ from fdd_envs.core.schema import Component, FaultMode, Signal
 from fdd_envs.core.vector_env import FaultVectorEnv
 
 _INT_PARAMS = ("turns", "ctrl_every")
-#: Physical ranges of the parameters (units as AMBParams): wide around DESIGN 3.2's values, and
+#: Physical ranges of the parameters (units as AMBParams): wide around the design values (the dissertation's chapter 5), and
 #: narrow enough that no state of the plant step overflows.
 PARAM_RANGES: dict[str, tuple[float, float]] = {
     "mass": (1e-2, 1e3),
@@ -117,7 +117,7 @@ class AMB(Plant):
             "fault_duration": 4000,  # samples (40 ms)
             "terminate_on_touchdown": True,  # a touchdown after lift-off ends the episode
             "backend": "numba",  # "numba" (compiled loop) or "numpy" (reference, ~1000x slower)
-            # Test signal on the reference once levitated (0: the seed's fixed centre): an APRBS
+            # Test signal on the reference once levitated (0: the dissertation's fixed centre): an APRBS
             # of levels uniform in +-amplitude, for identification-grade training data.
             "excitation": {
                 "amplitude": 0.0,  # [m]
@@ -252,8 +252,8 @@ class AMBEnv(FaultEnv):
     """
     ## Description
 
-    One vertical axis of an active magnetic bearing, the advanced plant of the seed's chapter 5
-    with the parameters of DESIGN 3.2 (checked to levitate). x is up; two opposing magnets at
+    One vertical axis of an active magnetic bearing, the advanced plant of the dissertation's chapter 5
+    with the dissertation's design parameters (checked to levitate). x is up; two opposing magnets at
     22.5 deg from the vertical pull the rotor up (coil 1, gap ``s0 - x``) and down (coil 2, gap
     ``s0 + x``): ``m x'' = k_m [i1^2/(s0-x)^2 - i2^2/(s0+x)^2] - m g + F_backup(x)``. Each coil
     ``L(x) di/dt = v - R i - i dL/dt``, ``L = 2 k_m/(gap cos theta)``, is driven by an amplifier
@@ -336,7 +336,7 @@ class AMBEnv(FaultEnv):
              random_faults={...}, reward={...}, params={...}, params_spread=0.0)
     ```
     ``excitation`` adds a test signal to the reference once levitated: an APRBS of levels
-    uniform in +-amplitude [m], each held 2-10 ms (off by default, the seed's fixed centre).
+    uniform in +-amplitude [m], each held 2-10 ms (off by default, the dissertation's fixed centre).
     Closed-loop data at one operating point cannot tell a model's inputs apart (and a sensor
     gain fault is invisible at the centre); diagnosers may train on excited runs.
     ``params={"sensor_zero": z}``: the transducer sees ``x + z`` and its fixed offset takes ``z``

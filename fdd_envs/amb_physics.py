@@ -1,4 +1,4 @@
-"""Pure physics of a one-axis active magnetic bearing (seed chapter 5, DESIGN section 3.2).
+"""Pure physics of a one-axis active magnetic bearing (the dissertation's chapter 5).
 
 One plant step (:func:`plant_sample`) is written with elementwise operations only, so the very
 same function runs on scalars inside the compiled loop (numba: one copy at a time, or lane by
@@ -44,7 +44,7 @@ OPEN, SHORT = 1, 2  # actuator modes
 
 @dataclass(frozen=True)
 class AMBParams:
-    """Rotor, magnets, coils, amplifiers and controller of one bearing axis (DESIGN 3.2)."""
+    """Rotor, magnets, coils, amplifiers and controller of one bearing axis (the dissertation's design)."""
 
     mass: float = 5.0  # rotor mass per bearing [kg]
     gravity: float = 9.81  # [m/s^2]

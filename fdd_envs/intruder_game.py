@@ -33,7 +33,7 @@ from fdd_envs.intruder_render import (
 )
 
 #: Per-position modes after "healthy" (no change). A recoloured object whose pattern changed
-#: too is a colour mismatch (the seed's game 7: red square -> green circle).
+#: too is a colour mismatch (the dissertation's game 7: red square -> green circle).
 MODES: tuple[str, ...] = ("colour_mismatch", "pattern_mismatch", "object_added", "object_removed")
 CHANGES: tuple[str, ...] = ("add", "remove", "recolour", "repattern", "swap")
 FEATURES: tuple[str, ...] = ("present", "red", "green", "blue", "area", "roundness", "x", "y")

@@ -1,4 +1,4 @@
-"""The intruder game of the seed's chapter 6: learn a wall of coloured shapes, find what changed."""
+"""The intruder game of the dissertation's chapter 6: learn a wall of coloured shapes, find what changed."""
 
 from __future__ import annotations
 
@@ -41,13 +41,13 @@ class IntruderWallEnv(SchemaProperties, gym.Env[np.ndarray, np.ndarray]):
     """
     ## Description
 
-    The seed's intruder game (chapter 6) with a simulated camera. A wall has ``positions``
+    The dissertation's intruder game (chapter 6) with a simulated camera. A wall has ``positions``
     regions side by side, each empty or holding one flat object of a colour (default red,
     green) and a pattern (default square, circle), of random size, place and rotation in its
     region. The agent sees the wall (the learn view); then the wall is changed or not (an object
     added, removed, recoloured, given another pattern, or two different objects swapped); then
     the agent sees it again (the detect view) and labels every position. Light noise follows
-    the seed (section 6.3.2): ``normal``, ``dim`` (low exposure, so sensor noise counts more),
+    the dissertation (section 6.3.2): ``normal``, ``dim`` (low exposure, so sensor noise counts more),
     ``bright`` (over-exposure clips the wall and washes colours out), ``artificial`` (a yellow
     cast, flicker: the exposure changes between the views and rows band); in all, a lamp off to
     one side gives a light gradient across the wall and each object a soft drop shadow.
@@ -63,7 +63,7 @@ class IntruderWallEnv(SchemaProperties, gym.Env[np.ndarray, np.ndarray]):
     | 4 | object_removed | the object is gone |
 
     A swap of two objects that differ in colour is a colour mismatch at both positions
-    (the seed's game 4), of two objects of one colour a pattern mismatch at both.
+    (the dissertation's game 4), of two objects of one colour a pattern mismatch at both.
 
     ## Action Space
 

@@ -215,7 +215,7 @@ class SeriesPlantEnv(FaultEnv):
     """
     ## Description
 
-    Two linear blocks in series, the simple plant of the seed's chapter 4:
+    Two linear blocks in series, the simple plant of the dissertation's chapter 4:
     ``G1(s) = 2/(s+0.5)`` (component ``tf1``) feeds ``G2(s) = (s+4)/(s^2+2s+3)`` (component
     ``tf2``). Each block can suffer a bias fault (a constant added to its output) or a gain fault
     (its output multiplied). The fault sits in the coupling: tf1's faulty output ``g1 y1 + b1``

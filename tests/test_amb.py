@@ -1,4 +1,4 @@
-"""AMB-v0: the physics against DESIGN 3.2's analytic values, fault signatures, the env contract."""
+"""AMB-v0: the physics against the design's analytic values, fault signatures, the env contract."""
 
 import re
 import warnings
@@ -447,8 +447,8 @@ def test_margins_of_the_simulated_loop_match_the_linear_analysis():
     w = np.logspace(1, np.log10(np.pi / (P.dt * P.ctrl_every)), 20000)
     loop = linear_loop(w)
     crossover = np.argmin(np.abs(np.abs(loop) - 1))
-    assert w[crossover] / (2 * np.pi) == pytest.approx(100, rel=0.05)  # DESIGN: ~100 Hz
-    assert 180 + np.degrees(np.angle(loop[crossover])) == pytest.approx(44, abs=3)  # DESIGN: 41-44 deg
+    assert w[crossover] / (2 * np.pi) == pytest.approx(100, rel=0.05)  # the design: ~100 Hz
+    assert 180 + np.degrees(np.angle(loop[crossover])) == pytest.approx(44, abs=3)  # the design: 41-44 deg
     low = w < w[crossover]
     margin = 1 / np.abs(loop[low][np.argmin(np.abs(np.angle(loop[low]) % (2 * np.pi) - np.pi))])
     # A sensor gain scales the loop: just below the lower gain margin the oscillation grows.

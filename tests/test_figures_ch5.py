@@ -1,4 +1,4 @@
-"""The seed's chapter-5 figures (5.4, 5.5, 5.7, 5.8): each run() draws a PNG; 5.7/5.8's numbers by hand."""
+"""The dissertation's chapter-5 figures (5.4, 5.5, 5.7, 5.8): each run() draws a PNG; 5.7/5.8's numbers by hand."""
 
 import json
 from types import SimpleNamespace

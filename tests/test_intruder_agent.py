@@ -77,7 +77,7 @@ def test_the_seeds_twelve_games(agent):
 
 
 def test_fixed_thresholds_fail_in_artificial_light():
-    """The seed's fixed colour ranges: fine in normal light, lost under a yellow cast."""
+    """The dissertation's fixed colour ranges: fine in normal light, lost under a yellow cast."""
     fixed = make_diagnoser("intruder", segmentation="fixed").fit(ENV, Budget(episodes=40))
     for light, low, high in (("normal", 95, 100), ("artificial", 0, 50)):
         env = make(light=light)

@@ -67,7 +67,7 @@ def test_truth_rule():
     rc, gc = (0, 1), (1, 1)
     assert list(truth([r, None, g], [r, g, None])) == [0, 3, 4]
     assert list(truth([r, rc, r], [g, r, gc])) == [1, 2, 1]  # colour and pattern changed: colour
-    assert list(truth([g, r], [r, g])) == [1, 1]  # the seed's game 4, a swap
+    assert list(truth([g, r], [r, g])) == [1, 1]  # the dissertation's game 4, a swap
     assert list(truth([r, rc], [rc, r])) == [2, 2]
 
 

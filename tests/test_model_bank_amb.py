@@ -87,7 +87,7 @@ def test_a_sensor_bias_is_told_by_its_onset(amb_bank):
 
 
 def test_a_noisier_env_scales_the_noise_unit(amb_bank):
-    """Trained at SNR 80, run at 55 (the seed's table 5.2): with ``adapt_noise`` the episode's
+    """Trained at SNR 80, run at 55 (the dissertation's table 5.2): with ``adapt_noise`` the episode's
     own noise before the warm-up's end sets the noise unit, so nothing is flagged fault-free."""
     env = gym.make(ENV, disable_env_checker=True, snr_db=55.0, **CENTRE)
     assert not any(s.false_positive for s in run_episode(env, amb_bank, [], seed=4).scores)
@@ -116,9 +116,9 @@ def rest_bank():
 
 
 def test_sensor_faults_with_the_seeds_sensor_zero_are_isolated(rest_bank):
-    """With the position read from the rest position (the seed's d(k)), a sensor gain and a
+    """With the position read from the rest position (the dissertation's d(k)), a sensor gain and a
     lost signal move the rotor, and the bank isolates all three sensor faults; the bias stays
-    a bias (its onset fits the bias and not the gain's larger jump), where the seed took it
+    a bias (its onset fits the bias and not the gain's larger jump), where the dissertation took it
     for a gain."""
     kwargs, bank = env_kwargs("rest"), rest_bank
     scenarios = [[], *([FaultSpec("sensor", m)] for m in ("malfunction", "bias", "gain"))]
@@ -134,7 +134,7 @@ def test_explain_unknown_hides_the_echo_of_a_coil_short(amb_bank):
     """A coil short moves the rotor, and the other coil's model (never trained on that) no
     longer fits: an alarm none of its models explains, raised after the short's, is the
     short's echo and is reported healthy; the short's own alarm and label stay. (With the
-    seed's sensor zero the other coil's models fit there: no echo in 10 seeds.)"""
+    dissertation's sensor zero the other coil's models fit there: no echo in 10 seeds.)"""
     env = gym.make(ENV, disable_env_checker=True, **CENTRE)
     spec = [FaultSpec("act1", "short_circuit")]
     act1, act2 = (amb_bank.schema.component_names.index(c) for c in ("act1", "act2"))

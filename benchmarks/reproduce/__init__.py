@@ -1,8 +1,8 @@
-"""Reproductions of the seed's tables and figures, one module per table.
+"""Reproductions of the dissertation's tables and figures, one module per table.
 
 ``fdd-bench reproduce table-4.1`` runs ``benchmarks.reproduce.table_4_1``; a module there has a
 docstring (its help line), ``add_arguments(parser)`` (optional) and ``run(args) -> int``, and
-prints ours beside the seed's numbers. ``--json FILE`` writes rows in the format of
+prints ours beside the dissertation's numbers. ``--json FILE`` writes rows in the format of
 ``fdd-bench run``.
 """
 

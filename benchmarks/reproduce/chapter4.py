@@ -1,7 +1,7 @@
-"""The seed's chapter 4 on SeriesPlant: four approaches trained, scored and set beside its tables.
+"""The dissertation's chapter 4 on SeriesPlant: four approaches trained, scored and set beside its tables.
 
 The approaches are pattern recognition and the fault model bank, each distributed (one per
-component) and collected (one for the plant). The seed's numbers are Tables 4.1 to 4.3 (Matlab,
+component) and collected (one for the plant). The dissertation's numbers are Tables 4.1 to 4.3 (Matlab,
 about 2008 hardware, noise-free); ours run at the env's default SNR (60 dB), on held-out
 seeds 0..N-1, with the default fault magnitudes.
 """
@@ -21,7 +21,7 @@ from fdd_envs import FaultSpec
 
 ENV = "fdd_envs/SeriesPlant-v0"
 
-#: Tables 4.1 and 4.2 of the seed: total, model and classifier training time (s), detection
+#: Tables 4.1 and 4.2 of the dissertation: total, model and classifier training time (s), detection
 #: capability and diagnostic accuracy (%).
 SEED = {
     "pattern": {"approach": "pattern recognition, distributed", "train": 2932, "model": 282, "classifier": 2650, "detection": 100, "accuracy": 25},
@@ -30,7 +30,7 @@ SEED = {
     "bank-collected": {"approach": "fault model bank, collected", "train": 397, "model": 397, "classifier": 0, "detection": 100, "accuracy": 70},
 }  # fmt: skip
 
-#: Table 4.3 of the seed: the networks (hidden neurons, epochs, type).
+#: Table 4.3 of the dissertation: the networks (hidden neurons, epochs, type).
 SEED_NETWORKS = {
     "pattern": "models TDNN 3 and 8 hidden (100, 150 epochs); classifiers TDNN 10 hidden (500 epochs)",
     "pattern-collected": "model TDNN 15 hidden (200 epochs); classifier TDNN 20 hidden (500 epochs)",

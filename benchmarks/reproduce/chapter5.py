@@ -1,5 +1,5 @@
-"""Pieces of the seed's chapter-5 figures on AMB-v0: the bank trained per table, one fault
-episode, and the per-run scores and MSEs of figs 5.7 and 5.8 (ours and the seed's)."""
+"""Pieces of the dissertation's chapter-5 figures on AMB-v0: the bank trained per table, one fault
+episode, and the per-run scores and MSEs of figs 5.7 and 5.8 (ours and the dissertation's)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from benchmarks.reproduce.table_5_1 import ENV, PRESETS, SEED, TableRun, env_kwa
 from benchmarks.runner import EpisodeRecord, run_episode
 from fdd_envs import FaultSpec, schema_of
 
-#: The seed's fault duration (section 5.4.2: "4000 timesteps"), its ND term in figs 5.7/5.8.
+#: The dissertation's fault duration (section 5.4.2: "4000 timesteps"), its ND term in figs 5.7/5.8.
 SEED_DURATION = 4000
 #: The figures' words for a ``--sensor-origin``.
 ORIGIN_WORDS = {"centre": "the centre", "rest": "the rest position"}
@@ -94,10 +94,10 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def seed_nd(table: str) -> int:
-    """How many of the seed's 13 faults its table marks ND."""
+    """How many of the dissertation's 13 faults its table marks ND."""
     return sum(d is None for d, _, _ in SEED[table].values())
 
 
 def seed_mse(table: str) -> tuple[float, float]:
-    """The seed's figs 5.7/5.8 values, from its table (ND = its fault duration)."""
+    """The dissertation's figs 5.7/5.8 values, from its table (ND = its fault duration)."""
     return mean_squared_errors((d, float(a), SEED_DURATION) for d, a, _ in SEED[table].values())

@@ -14,7 +14,7 @@ from fdd_envs import FaultSpec
 WRITES_JSON = False  # the figure (PNG) is the output: no rows to write
 
 ENV = "fdd_envs/SeriesPlant-v0"
-#: Faults in both blocks, as in the seed's figures: an abrupt bias, then an incipient gain fault.
+#: Faults in both blocks, as in the dissertation's figures: an abrupt bias, then an incipient gain fault.
 SCENARIO = [
     FaultSpec("tf1", "bias", onset=250, duration=250),
     FaultSpec("tf2", "gain", onset=600, duration=300, profile="incipient", rise=100),
@@ -23,7 +23,7 @@ AGENT, TITLE = "pattern", "Figure 4.5: distributed pattern recognition"
 
 
 def plot_pattern_episode(diagnoser, path: Path, title: str, seed: int = 0) -> Path:
-    """Play :data:`SCENARIO` with a trained diagnoser and draw it the seed's way."""
+    """Play :data:`SCENARIO` with a trained diagnoser and draw it the dissertation's way."""
     record = run_episode(gym.make(ENV, disable_env_checker=True), diagnoser, SCENARIO, seed)
     return plot_diagnosis(record, diagnoser.schema, path, f"{title} (seed {seed})")
 

@@ -1,4 +1,4 @@
-"""Figure 5.7: mean squared detection delay over the 13 AMB faults per SNR setting, ours beside the seed's.
+"""Figure 5.7: mean squared detection delay over the 13 AMB faults per SNR setting, ours beside the dissertation's.
 
 A fault not detected (ND) counts as its duration. Runs tables 5.1-5.3 (train, then every fault
 at every seed) and writes the per-run numbers to ``figures-5-7-5-8.json`` beside the PNG;
@@ -60,7 +60,7 @@ def load(path: Path) -> dict[str, Any]:
 
 
 def with_mses(data: dict[str, Any]) -> dict[str, Any]:
-    """Each setting with our MSEs (recomputed from its runs) and the seed's."""
+    """Each setting with our MSEs (recomputed from its runs) and the dissertation's."""
     settings = []
     for s in data["settings"]:
         seed_delay, seed_error = chapter5.seed_mse(s["table"])
@@ -71,7 +71,7 @@ def with_mses(data: dict[str, Any]) -> dict[str, Any]:
 
 
 def plot_mse(data: dict[str, Any], metric: str, path: Path, title: str) -> Path:
-    """Bars per setting: ours (mean ± std of the per-seed MSEs) and the seed's."""
+    """Bars per setting: ours (mean ± std of the per-seed MSEs) and the dissertation's."""
     import numpy as np
 
     from benchmarks.report_plots import grouped_bars, plt
@@ -94,14 +94,14 @@ def plot_mse(data: dict[str, Any], metric: str, path: Path, title: str) -> Path:
     grouped_bars(ax, groups, series, annotate=True)
     ax.set_ylabel(unit)
     bars = [v for values, _ in series.values() for v in values if v > 0]
-    if bars and max(bars) > 100 * min(bars):  # ours and the seed's decades apart: both readable
+    if bars and max(bars) > 100 * min(bars):  # ours and the dissertation's decades apart: both readable
         ax.set_yscale("log")
         ax.set_ylabel(f"{unit} (log scale)")
     if any(s["onset_runs"] for s in settings):  # a 0 delay is a label raised before the fault: a false alarm
         at_onset = ", ".join(f"{s['table']}: {s['onset_runs']}" for s in settings)
         fig.text(0.01, 0.01, f"runs already labelled faulty at the onset (delay 0): {at_onset}", fontsize=7)
     zero = data.get("env_kwargs", {}).get("params", {}).get("sensor_zero")  # (older files: none)
-    where = f"\nthe position sensor's zero {zero * 1e6:g} um below the centre (the seed's d(k))" if zero else ""
+    where = f"\nthe position sensor's zero {zero * 1e6:g} um below the centre (the dissertation's d(k))" if zero else ""
     subtitle = f"{axis_title}, {data['env']}, {len(settings[0]['runs'])} runs per setting{where}"
     ax.set_title(f"{title}\n{subtitle}", fontsize=10)
     ax.legend(fontsize=8)

@@ -1,4 +1,4 @@
-"""Figure 5.8: mean squared diagnostic error (100 - accuracy) over the 13 AMB faults per SNR setting, ours beside the seed's.
+"""Figure 5.8: mean squared diagnostic error (100 - accuracy) over the 13 AMB faults per SNR setting, ours beside the dissertation's.
 
 As ``figure-5.7`` (same runs and ``--from FILE``), the other metric.
 """

@@ -1,11 +1,11 @@
-"""Table 4.1 (SeriesPlant): the four chapter-4 approaches beside the seed's rows.
+"""Table 4.1 (SeriesPlant): the four chapter-4 approaches beside the dissertation's rows.
 
 Each bank is trained ``--train-runs`` times (the median training time is reported: the
 machine may be shared) and run causally on every fault and a fault-free run at seeds
 0..N-1. Detection is the share of fault runs detected, diagnostic accuracy the mean over
-fault runs (DESIGN section 4). ``--robustness`` adds runs the banks were not trained on:
+fault runs (the scores of benchmarks.metrics). ``--robustness`` adds runs the banks were not trained on:
 half and double fault magnitudes, incipient faults, early and late onsets. ``--out DIR``
-writes the seed's figures 4.7 and 4.8 (residual energies and labels of one episode with a
+writes the dissertation's figures 4.7 and 4.8 (residual energies and labels of one episode with a
 fault in each block).
 """
 
@@ -124,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
     out.print(table)
     out.print(
         "'learned numbers' (the arrays a trained diagnoser keeps) and 'settings' (its constructor arguments) "
-        "replace the seed's subjective 'simplicity' column."
+        "replace the dissertation's subjective 'simplicity' column."
     )
     if args.robustness:
         rob = Table(title="Robustness (not trained on): diagnostic accuracy % (detection %)", title_justify="left")
@@ -141,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def plot_bank_episode(diagnoser: Any, path: Any, title: str) -> Any:
-    """The seed's figures 4.7/4.8: per bank the residual energy of every model (log scale)
+    """The dissertation's figures 4.7/4.8: per bank the residual energy of every model (log scale)
     and the label against the truth, for one episode with a fault in each block."""
     import gymnasium as gym
     import matplotlib

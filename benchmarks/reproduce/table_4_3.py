@@ -1,4 +1,4 @@
-"""Table 4.3: the networks of the chapter-4 approaches, ours beside the seed's."""
+"""Table 4.3: the networks of the chapter-4 approaches, ours beside the dissertation's."""
 
 from __future__ import annotations
 

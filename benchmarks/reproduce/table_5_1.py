@@ -1,7 +1,7 @@
-"""Table 5.1 (AMB, SNR 80): the distributed fault model bank per fault, beside the seed's.
+"""Table 5.1 (AMB, SNR 80): the distributed fault model bank per fault, beside the dissertation's.
 
 The bank runs causally at a decision every 10 samples (the controller's rate) with the AMB
-settings ``AMB_PARAMS`` (the seed's step 3: a static model where the data show no time
+settings ``AMB_PARAMS`` (the dissertation's step 3: a static model where the data show no time
 dependence, the amplifiers; time-delay models where they do, a longer horizon for the slow
 coils; linear models, a reference test signal in the training runs only; see the README).
 ``table-5.2`` (SNR 55) and ``table-5.3`` (SNR 55, trained at 55) use this module.

@@ -1,4 +1,4 @@
-"""Table 5.2 (AMB, SNR 55): the distributed fault model bank per fault, beside the seed's."""
+"""Table 5.2 (AMB, SNR 55): the distributed fault model bank per fault, beside the dissertation's."""
 
 from __future__ import annotations
 

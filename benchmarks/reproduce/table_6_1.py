@@ -1,6 +1,6 @@
-"""Table 6.1: the intruder game (IntruderWall-v0, agent intruder), ours beside the seed's.
+"""Table 6.1: the intruder game (IntruderWall-v0, agent intruder), ours beside the dissertation's.
 
-First the seed's 12 games (its walls and changes, the other positions filled at random),
+First the dissertation's 12 games (its walls and changes, the other positions filled at random),
 each played at ``--seeds`` seeds in normal light; then ``--games`` random games per light
 condition: intruders found (a changed position labelled as changed) and diagnosed (labelled
 with its true mode), false positives per game (unchanged positions labelled changed),
@@ -25,7 +25,7 @@ from benchmarks.results import write_json
 ENV = "fdd_envs/IntruderWall-v0"
 LIGHTS = ("normal", "dim", "bright", "artificial")
 
-#: The seed's Table 6.1: (position, before, after) per change, its classifier output and the
+#: The dissertation's Table 6.1: (position, before, after) per change, its classifier output and the
 #: positions it marked falsely.
 SEED_GAMES: tuple[tuple[tuple[tuple[int, str | None, str | None], ...], str, tuple[int, ...]], ...] = (
     (((1, "green square", None),), "Col. don't match", ()),
@@ -57,12 +57,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--agent-param", action="append", default=[], metavar="KEY=VALUE", help="agent argument (repeatable)"
     )
     parser.add_argument(
-        "--no-fixed", action="store_true", help="skip the comparison with fixed thresholds (the seed's segmentation)"
+        "--no-fixed",
+        action="store_true",
+        help="skip the comparison with fixed thresholds (the dissertation's segmentation)",
     )
 
 
 def seed_walls(game: int, rng: np.random.Generator) -> tuple[list, list]:
-    """Learn and detect walls of the seed's game ``game`` (0-based); positions it does not
+    """Learn and detect walls of the dissertation's game ``game`` (0-based); positions it does not
     name hold random objects that do not change."""
     objects = [f"{c} {p}" for c in ("red", "green") for p in ("square", "circle")]
     before = [objects[int(i)] for i in rng.integers(len(objects), size=3)]
@@ -141,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
     fixed_rows: dict[str, dict[str, Any]] = {}
     with Progress(*columns, console=err, transient=True) as bar:
         env = gym.make(ENV, disable_env_checker=True, **{**kwargs, "light": "normal"})
-        task = bar.add_task("the seed's 12 games", total=12 * args.seeds)
+        task = bar.add_task("the dissertation's 12 games", total=12 * args.seeds)
         for game in range(12):
             played = []
             for seed in range(args.seeds):
@@ -174,7 +176,7 @@ def run(args: argparse.Namespace) -> int:
                 labels, modes, info, seconds = play(env, agent, g)
                 results.append((labels, modes, info["change"]))
                 times.append(seconds)
-                if fixed is not None:  # the same game seen with the seed's fixed thresholds
+                if fixed is not None:  # the same game seen with the dissertation's fixed thresholds
                     baseline.append((play(env, fixed, g)[0], modes, info["change"]))
                 bar.advance(task)
             env.close()
@@ -182,7 +184,9 @@ def run(args: argparse.Namespace) -> int:
             if fixed is not None:
                 fixed_rows[light] = tally(baseline)
 
-    table = Table(title=f"Table 6.1: the seed's 12 games ({args.seeds} seeds each, normal light)", title_justify="left")
+    table = Table(
+        title=f"Table 6.1: the dissertation's 12 games ({args.seeds} seeds each, normal light)", title_justify="left"
+    )
     for name in ("game", "change (position: before -> after)", "ours (first seed)", "all right", "our FPs",
                  "seed's output", "seed's FPs"):  # fmt: skip
         table.add_column(name)
@@ -219,7 +223,9 @@ def run(args: argparse.Namespace) -> int:
         out.print(summary)
         out.print("(by change: % of games with every position right)")
         if fixed_rows:
-            versus = Table(title="thresholds from the ambient light (ours) vs fixed (the seed's)", title_justify="left")
+            versus = Table(
+                title="thresholds from the ambient light (ours) vs fixed (the dissertation's)", title_justify="left"
+            )
             for name in ("light", "found % ambient", "found % fixed", "FP/100 ambient", "FP/100 fixed"):
                 versus.add_column(name)
             for light, r in random_rows.items():
@@ -262,7 +268,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def plot_views(path: Path, agent: Any) -> Path:
-    """The seed's game 4 (a swap) in every light: learn and detect views, with our labels."""
+    """The dissertation's game 4 (a swap) in every light: learn and detect views, with our labels."""
     import matplotlib
 
     matplotlib.use("Agg")
