@@ -175,21 +175,21 @@ def plot(cards: dict[str, Any], path: str | Path) -> Path:
                 ax.plot(*zip(*pts, strict=True), style, label=f"{agent} {sign}")
     ax.set(xlabel="size quartile of the mode's interval (1: nearest no fault)", ylabel="accuracy %", ylim=(0, 100),
            xticks=[1, 2, 3, 4], title="against fault size (+: above neutral, -: below)")  # fmt: skip
-    ax.legend(fontsize=8)
+    _legend(ax)
     ax = axes[1, 0]
     for agent in agents:
         curve = cards["agents"][agent]["overall"]["detected_within_curve"]
         ax.step(curve["h"], np.array(curve["share"]) * 100, where="post", label=agent)
     ax.set(xscale="log", xlabel="samples after the onset", ylabel="faults detected %", ylim=(0, 100),
            title="detected within h (misses count)")  # fmt: skip
-    ax.legend(fontsize=8)
+    _legend(ax)
     ax = axes[1, 1]
     for agent in agents:
         rows = cards["agents"][agent]["by_onset_phase"]
         if rows:
             ax.plot([r["key"] for r in rows], [r["diagnostic_accuracy"] for r in rows], "-o", label=agent)
     ax.set(xlabel="onset mod decision interval", ylabel="accuracy %", ylim=(0, 100), title="against onset phase")
-    ax.legend(fontsize=8)
+    _legend(ax)
     fig.suptitle(headline(cards), fontsize=10)
     fig.tight_layout()
     path = Path(path)
@@ -225,3 +225,9 @@ def plot_confusion(card: dict[str, Any], agent: str, path: str | Path) -> Path:
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
+
+
+def _legend(ax: Any) -> None:
+    """A legend where something was drawn (an env without sizes or onsets leaves a panel empty)."""
+    if ax.get_legend_handles_labels()[1]:
+        ax.legend(fontsize=8)
