@@ -32,6 +32,14 @@ from agents.rollout import collect
 from agents.units import UnitTaps, settled, unit_modes
 from fdd_envs import FaultSpec
 
+#: The bytes of tapped features built at once in training.
+FEATURE_BYTES = 2 * 2**30
+
+
+def _chunk(numbers_per_run: int) -> int:
+    """Runs per chunk so that their float64 features stay within :data:`FEATURE_BYTES`."""
+    return max(1, FEATURE_BYTES // (8 * max(numbers_per_run, 1)))
+
 
 class PatternDiagnoser(UnitTaps, BaseDiagnoser):
     """Healthy model + residual features + trained classifier, per component or for the plant.
@@ -119,7 +127,13 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
         self._layout_units()
 
     def _residuals(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Healthy-model residuals in noise units and the outputs, each ``(U, ..., T, O)``."""
+        """Healthy-model residuals in noise units and the outputs, each ``(U, ..., T, O)``.
+        Runs ``(E, T, S)`` go through in chunks: their tapped features, ``n_feat`` numbers a
+        sample and unit, would not fit in memory at once (hundreds of long AMB runs)."""
+        step = _chunk(signals.shape[-2] * len(self.units) * self.n_feat)
+        if signals.ndim == 3 and len(signals) > step:
+            parts = [self._residuals(signals[i : i + step]) for i in range(0, len(signals), step)]
+            return np.concatenate([r for r, _ in parts], axis=1), np.concatenate([y for _, y in parts], axis=1)
         feats, targets = self._features(signals)
         lead = feats.shape[1:-1]
         pred = self.net.predict(np.nan_to_num(feats.reshape(len(self.units), -1, self.n_feat)))
@@ -240,17 +254,10 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
         )
 
     def _fit_models(self, signals: np.ndarray, modes: np.ndarray, rng: np.random.Generator) -> None:
-        schema, p = self._schema(), self.params
-        feats, targets = self._features(signals)
-        U = len(self.units)
-        x, y = np.zeros((U, p["max_rows"], self.n_feat)), np.zeros((U, p["max_rows"], self.n_out))
-        for u, unit in enumerate(self.units):
-            mode = unit_modes(unit, schema, modes)
-            rows = settled(mode, self.max_lag) & (mode == 0) & np.isfinite(feats[u]).all(-1)
-            rows[:, : schema.warmup] = False
-            f, t = feats[u][rows], targets[u][rows]
-            pick = rng.choice(len(f), size=p["max_rows"], replace=len(f) < p["max_rows"])
-            x[u], y[u] = f[pick], t[pick]
+        p, U = self.params, len(self.units)
+        step = _chunk(signals.shape[1] * U * self.n_feat)
+        rows = self._model_rows if len(signals) <= step else self._model_rows_chunked
+        x, y = rows(signals, modes, rng, step)
         self.net = BatchedTDNN(U, self.n_feat, p["hidden"], self.n_out, seed=p["seed"])
         self.sigma = np.ones((U, self.n_out))
         self.train_mse = train_bank(self.net, x, y, self.out_mask, epochs=p["epochs"])
@@ -260,14 +267,67 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
         sigma = resid.std(axis=1)
         self.sigma = np.where(sigma > 0, sigma, 1.0)
 
+    def _healthy_rows(self, modes: np.ndarray) -> list[np.ndarray]:
+        """Per unit, its settled healthy samples after the warm-up ``(E, T)``."""
+        schema, out = self._schema(), []
+        for unit in self.units:
+            mode = unit_modes(unit, schema, modes)
+            rows = settled(mode, self.max_lag) & (mode == 0)
+            rows[:, : schema.warmup] = False
+            out.append(rows)
+        return out
+
+    def _model_rows(
+        self, signals: np.ndarray, modes: np.ndarray, rng: np.random.Generator, step: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``max_rows`` healthy training rows per unit ``(U, max_rows, ·)``, drawn from all of them."""
+        n = self.params["max_rows"]
+        feats, targets = self._features(signals)
+        x, y = np.zeros((len(self.units), n, self.n_feat)), np.zeros((len(self.units), n, self.n_out))
+        for u, rows in enumerate(self._healthy_rows(modes)):
+            rows = rows & np.isfinite(feats[u]).all(-1)
+            f, t = feats[u][rows], targets[u][rows]
+            pick = rng.choice(len(f), size=n, replace=len(f) < n)
+            x[u], y[u] = f[pick], t[pick]
+        return x, y
+
+    def _model_rows_chunked(
+        self, signals: np.ndarray, modes: np.ndarray, rng: np.random.Generator, step: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """As :meth:`_model_rows` for runs whose features would not fit in memory at once: each
+        unit's healthy rows thinned at random to a few times ``max_rows`` first, then the
+        features built ``step`` runs at a time."""
+        n, U = self.params["max_rows"], len(self.units)
+        keep = [rows & (rng.random(rows.shape) < 4.0 * n / max(rows.sum(), 1)) for rows in self._healthy_rows(modes)]
+        found: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in range(U)]
+        for i in range(0, len(signals), step):
+            feats, targets = self._features(signals[i : i + step])
+            for u in range(U):
+                rows = keep[u][i : i + step] & np.isfinite(feats[u]).all(-1)
+                found[u].append((feats[u][rows], targets[u][rows]))
+        x, y = np.zeros((U, n, self.n_feat)), np.zeros((U, n, self.n_out))
+        for u in range(U):
+            f, t = (np.concatenate(a) for a in zip(*found[u], strict=True))
+            pick = rng.choice(len(f), size=n, replace=len(f) < n)
+            x[u], y[u] = f[pick], t[pick]
+        return x, y
+
     def _fit_classifiers(self, signals: np.ndarray, modes: np.ndarray, rng: np.random.Generator) -> None:
         schema, p = self._schema(), self.params
         r, y = self._residuals(signals)
         self.classifiers, self.feature_mean, self.feature_std = [], [], []
+        L = p["feature_window"]
         for u, unit in enumerate(self.units):
-            feats = self._unit_features(u, r[u], y[u])  # (E, T, F)
+            n = len(unit.outputs)
+            ru, yu = r[u][..., :n], y[u][..., :n]  # (E, T, O)
+            # The samples whose whole window is finite (where window_features is), found
+            # without building the features of every window: only the picked ones are.
+            valid = np.isfinite(ru).all(-1) & np.isfinite(yu).all(-1)
+            ok = np.zeros(valid.shape, bool)
+            if valid.shape[-1] >= L:
+                ok[:, L - 1 :] = sliding_window_view(valid, L, axis=-1).all(-1)
             mode = unit_modes(unit, schema, modes)
-            ok = np.isfinite(feats).all(-1) & (mode >= 0)
+            ok &= mode >= 0
             ok[:, : schema.warmup] = False
             xs, ys = [], []
             for m in range(len(unit.modes)):
@@ -275,7 +335,9 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
                 if len(rows) == 0:
                     raise ValueError(f"no classifier samples for {unit.name}.{unit.modes[m]}")
                 pick = rng.choice(rows, size=p["max_rows"], replace=len(rows) < p["max_rows"])
-                xs.append(feats.reshape(-1, feats.shape[-1])[pick])
+                run, end = np.divmod(pick, ok.shape[1])
+                span = end[:, None] + np.arange(1 - L, 1)  # each picked sample's window
+                xs.append(window_features(ru[run[:, None], span], yu[run[:, None], span], L)[:, -1])
                 ys.append(np.full(len(pick), m))
             x, labels = np.concatenate(xs), np.concatenate(ys)
             mean, std = x.mean(0), x.std(0)
