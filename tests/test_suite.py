@@ -278,7 +278,9 @@ def test_score_card_by_hand():
     tf2.gain found at once but labelled bias; two fault-free runs (one false alarm), one
     healthy-variation run. Every figure below is counted by hand."""
     s = schema(SERIES, episode_length=40, warmup=10)
-    suite = check_suite(parse_suite(_data()), s)
+    data = _data()
+    data["timing"] = {**data["timing"], "min_duration": 15}  # two faults fit 40 samples
+    suite = check_suite(parse_suite(data), s)
     T, C = 40, 2
 
     def ep(index, group, faults, sizes=()):
