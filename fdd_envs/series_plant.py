@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, fields
 from typing import Any, ClassVar
 
+import numba
 import numpy as np
 import scipy.linalg
 import scipy.signal
@@ -65,16 +68,55 @@ def continuous_series(p: SeriesPlantParams, g1: float) -> tuple[np.ndarray, np.n
 
 def discretize(p: SeriesPlantParams, g1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exact zero-order-hold discretisation for each value of ``g1`` (batched ``expm``)."""
-    mats = []
-    for g in np.atleast_1d(g1):
-        A, B, *_ = continuous_series(p, float(g))
-        n, m = B.shape
-        M = np.zeros((n + m, n + m))
+    A, B, *_ = continuous_series(p, 1.0)
+    n, m = B.shape
+    coupling = A[1:, 0].copy()  # b2 * 1.0: tf1's gain scales only the coupling column
+    mats = np.zeros((len(np.atleast_1d(g1)), n + m, n + m))
+    for M, g in zip(mats, np.atleast_1d(g1).tolist(), strict=True):
+        A[1:, 0] = coupling * g  # as continuous_series(p, g) builds it, without tf2ss each time
         M[:n, :n], M[:n, n:] = A, B
-        mats.append(M * p.dt)
-    E = scipy.linalg.expm(np.stack(mats))
-    n = mats[0].shape[0] - 2
+        M *= p.dt
+    with _one_lapack_thread():
+        E = scipy.linalg.expm(mats)
     return E[:, :n, :n], E[:, :n, n:]
+
+
+def _scipy_openblas_local_threads() -> Any:
+    """``openblas_set_num_threads_local`` of the OpenBLAS that scipy.linalg links, or None."""
+    import ctypes
+    import glob
+    import os
+
+    here = os.path.dirname(os.path.dirname(scipy.linalg.__file__))
+    for path in glob.glob(os.path.join(os.path.dirname(here), "scipy.libs", "libscipy_openblas*.so*")):
+        try:
+            fn = ctypes.CDLL(path).openblas_set_num_threads_local
+        except (OSError, AttributeError):
+            continue
+        fn.argtypes, fn.restype = [ctypes.c_int], ctypes.c_int
+        return fn
+    return None
+
+
+_SET_LOCAL_THREADS = _scipy_openblas_local_threads()
+
+
+@contextlib.contextmanager
+def _one_lapack_thread() -> Iterator[None]:
+    """Run scipy's LAPACK on this thread alone (this thread's setting only, put back after).
+
+    ``expm`` of a 5x5 matrix solves a 5x5 system: waking OpenBLAS's worker threads for a
+    problem this small costs far more than it saves, the more so on a loaded machine, and an
+    incipient tf1 gain fault discretises a new gain every sample. One thread gives the same bits.
+    """
+    if _SET_LOCAL_THREADS is None:
+        yield
+        return
+    previous = _SET_LOCAL_THREADS(1)
+    try:
+        yield
+    finally:
+        _SET_LOCAL_THREADS(previous)
 
 
 class SeriesPlant(Plant):
@@ -154,19 +196,11 @@ class SeriesPlant(Plant):
         gain = np.where(modes == 2, values, 1.0)
         u = exo[..., 0]
         Ad, Bd, index = self._matrices(gain[..., 0])
-        batch, n = u.shape
-        measured = np.empty((batch, n, 3))
-        x = state
-        rows = np.arange(batch)
-        for j in range(n):
-            z1 = gain[:, j, 0] * (x @ self._c1) + bias[:, j, 0]
-            y2 = gain[:, j, 1] * (x @ self._c2 + self._d2 * z1) + bias[:, j, 1]
-            measured[:, j] = np.stack([u[:, j], z1, y2], axis=1)
-            k = index[rows, j]
-            x = np.einsum("bij,bj->bi", Ad[k], x) + np.einsum(
-                "bij,bj->bi", Bd[k], np.stack([u[:, j], bias[:, j, 0]], 1)
-            )
-        return x, measured + noise, np.zeros(batch, bool)
+        if len(self._c1) <= MAX_COMPILED_STATES:
+            x, measured = _series_loop(state, u, gain, bias, Ad, Bd, index, self._c1, self._c2, self._d2)
+        else:
+            x, measured = _series_numpy(state, u, gain, bias, Ad, Bd, index, self._c1, self._c2, self._d2)
+        return x, measured + noise, np.zeros(len(u), bool)
 
     def _matrices(self, g1: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Discretised matrices for every distinct tf1 gain in the block, and their index."""
@@ -183,6 +217,62 @@ class SeriesPlant(Plant):
         Ad = np.stack([self._cache[g][0] for g in unique.tolist()])
         Bd = np.stack([self._cache[g][1] for g in unique.tolist()])
         return Ad, Bd, index.reshape(g1.shape)
+
+
+#: Longest state (G2's order + 1) that the compiled loop takes: up to it its sums add their
+#: terms in the order of numpy's einsum (below), so both give the same bits.
+MAX_COMPILED_STATES = 7
+
+
+def _series_numpy(state, u, gain, bias, Ad, Bd, index, c1, c2, d2):
+    """The samples of a block in numpy, one sample at a time over the copies (the reference)."""
+    batch, n = u.shape
+    measured = np.empty((batch, n, 3))
+    x = state
+    rows = np.arange(batch)
+    for j in range(n):
+        z1 = gain[:, j, 0] * (x @ c1) + bias[:, j, 0]
+        y2 = gain[:, j, 1] * (x @ c2 + d2 * z1) + bias[:, j, 1]
+        measured[:, j] = np.stack([u[:, j], z1, y2], axis=1)
+        k = index[rows, j]
+        x = np.einsum("bij,bj->bi", Ad[k], x) + np.einsum("bij,bj->bi", Bd[k], np.stack([u[:, j], bias[:, j, 0]], 1))
+    return x, measured
+
+
+@numba.njit(cache=True)
+def _series_loop(state, u, gain, bias, Ad, Bd, index, c1, c2, d2):  # pragma: no cover (compiled)
+    """:func:`_series_numpy` compiled, copy by copy. The sums keep numpy's order: the output
+    rows as left-to-right dot products, the state update as einsum adds its terms (two
+    lanes, even and odd terms, then the lanes), so that results do not change with the loop."""
+    batch, n = u.shape
+    nx = state.shape[1]
+    measured = np.empty((batch, n, 3))
+    end = np.empty_like(state)
+    x, nxt = np.empty(nx), np.empty(nx)
+    for b in range(batch):
+        for i in range(nx):
+            x[i] = state[b, i]
+        for j in range(n):
+            dot1, dot2 = 0.0, 0.0
+            for i in range(nx):
+                dot1 += x[i] * c1[i]
+            for i in range(nx):
+                dot2 += x[i] * c2[i]
+            z1 = gain[b, j, 0] * dot1 + bias[b, j, 0]
+            y2 = gain[b, j, 1] * (dot2 + d2 * z1) + bias[b, j, 1]
+            measured[b, j, 0], measured[b, j, 1], measured[b, j, 2] = u[b, j], z1, y2
+            k = index[b, j]
+            for i in range(nx):
+                even, odd = 0.0, 0.0
+                for m in range(0, nx, 2):
+                    even += Ad[k, i, m] * x[m]
+                for m in range(1, nx, 2):
+                    odd += Ad[k, i, m] * x[m]
+                nxt[i] = (even + odd) + (Bd[k, i, 0] * u[b, j] + Bd[k, i, 1] * bias[b, j, 0])
+            x, nxt = nxt, x
+        for i in range(nx):
+            end[b, i] = x[i]
+    return end, measured
 
 
 #: Ranges of the scalar parameters: wide, but the discretised series and its full scales stay finite.
