@@ -362,8 +362,8 @@ class AMBEnv(FaultEnv):
     plant_cls = AMB
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 30}
 
-    def _info(self, modes: np.ndarray, in_effect: np.ndarray) -> dict[str, Any]:
-        info = super()._info(modes, in_effect)
+    def _info(self, modes: np.ndarray, active: tuple) -> dict[str, Any]:
+        info = super()._info(modes, active)
         s = self._sim.state[0]
         info["lifted"], info["touchdown"] = bool(s[phys.LIFTED] > 0), int(s[phys.TOUCHDOWN])
         return info

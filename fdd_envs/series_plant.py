@@ -190,6 +190,9 @@ class SeriesPlant(Plant):
     def initial_state(self, batch: int) -> np.ndarray:
         return np.zeros((batch, len(self._c1)))
 
+    #: The loop of one sample is the same whatever the block, and the plant never fails.
+    plays_ahead = True
+
     def simulate(self, state, exo, modes, values, noise, sick=None):
         # Mode 1 is bias and mode 2 gain for both components (see _faults).
         bias = np.where(modes == 1, values, 0.0)
@@ -399,14 +402,12 @@ class SeriesPlantEnv(FaultEnv):
             self._record(obs, info)
         return obs, info
 
-    def step(self, action: Any):
-        obs, reward, terminated, truncated, info = super().step(action)
+    def _stepped(self, action: Any, obs: np.ndarray, info: dict[str, Any]) -> None:
         if self.render_mode == "rgb_array":
             self._record(obs, info)
             _, _, labels, t0 = self._trace
             start, stop = (int(v) - t0 for v in info["labelled"])
             labels[max(start, 0) : max(stop, 0)] = np.asarray(action)  # NaN where not yet labelled
-        return obs, reward, terminated, truncated, info
 
     def _record(self, obs: np.ndarray, info: dict[str, Any]) -> None:
         """Append the new samples of ``obs`` and their truth; keep the last RENDER_SAMPLES."""

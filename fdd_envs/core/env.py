@@ -13,12 +13,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from fdd_envs.core.ahead import Ahead
 from fdd_envs.core.plant import Plant
 from fdd_envs.core.schema import Component, PlantSchema, Signal
 from fdd_envs.core.simulation import Simulation, build
 
 RESET_OPTIONS = ("faults",)
-_ONE = np.array([0])
 
 
 def check_reset_options(options: Mapping[str, Any] | None, allowed: tuple[str, ...] = RESET_OPTIONS) -> dict[str, Any]:
@@ -105,10 +105,16 @@ class PlantEnvSetup(SchemaProperties):
 
 
 class FaultEnv(PlantEnvSetup, gym.Env[np.ndarray, np.ndarray]):
-    """Base of the sampled-plant envs; see a plant's env for the full documentation."""
+    """Base of the sampled-plant envs; see a plant's env for the full documentation.
+
+    The episode is simulated ahead of the steps (:class:`~fdd_envs.core.ahead.Ahead`): the
+    labels do not act on the plant, so a step only scores them and shows the next window.
+    """
 
     def __init__(self, render_mode: str | None = None, **config: Any):
         self.observation_space, self.action_space = self._setup(render_mode, config, 1)
+        self._ahead = Ahead(self._sim)
+        self._shape, self._nvec = (len(self.schema.components),), self.schema.n_labels
         self._running = False
 
     @property
@@ -119,32 +125,40 @@ class FaultEnv(PlantEnvSetup, gym.Env[np.ndarray, np.ndarray]):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         faults = check_reset_options(options).get("faults")
-        modes, in_effect = self._sim.start([self.np_random], [faults])
+        obs, modes, active = self._ahead.start(self.np_random, faults)
         self._running = True
-        info = self._info(modes[0], in_effect[0])
+        info = self._info(modes, active)
         if self._sim.units is not None:
             info["params"] = dict(self._sim.unit_params[0])  # this episode's unit of the plant
-        return self._sim.observation()[0], info
+        return obs, info
 
     def step(self, action: Any):
         if not self._running:
             raise RuntimeError("the episode is over (or never began): call reset() first")
-        labels = check_labels(action, self.schema)
-        result = self._sim.step(labels[None])
-        terminated, truncated = bool(result.terminated[0]), bool(result.truncated[0])
+        # The common action, an int64 array of the right shape, checked as Python ints.
+        if type(action) is np.ndarray and action.dtype == np.int64 and action.shape == self._shape:
+            labels = action.tolist()
+            if not all(0 <= label < n for label, n in zip(labels, self._nvec, strict=True)):
+                labels = check_labels(action, self.schema).tolist()  # raises
+        else:
+            labels = check_labels(action, self.schema).tolist()
+        obs, reward, components, terminated, truncated, modes, active, labelled = self._ahead.step(labels)
         self._running = not (terminated or truncated)
-        info = self._info(result.modes[0], result.in_effect[0])
-        info["labelled"] = result.labelled[0]
-        info["reward_components"] = result.reward_components[0]
-        reward = float(result.reward_components[0].sum()) / len(self.schema.components)
-        return self._sim.observation()[0], reward, terminated, truncated, info
+        info = self._info(modes, active)
+        info["labelled"] = labelled
+        info["reward_components"] = components
+        if self.render_mode is not None:
+            self._stepped(action, obs, info)
+        return obs, reward, terminated, truncated, info
 
-    def _info(self, modes: np.ndarray, in_effect: np.ndarray) -> dict[str, Any]:
-        scenario = self.scenario
-        K = self.schema.decision_interval
+    def _info(self, modes: np.ndarray, active: tuple) -> dict[str, Any]:
+        """The info of the window shown: its truth ``(K, C)`` and the faults on in it."""
         return {
-            "t": int(self._sim.t[0]) - K,
+            "t": self._ahead.t - self.schema.decision_interval,
             "modes": modes,
-            "scenario": scenario,
-            "active_faults": tuple(s for s, on in zip(scenario, in_effect, strict=False) if on),
+            "scenario": self._sim.scenarios[0],
+            "active_faults": active,
         }
+
+    def _stepped(self, action: Any, obs: np.ndarray, info: dict[str, Any]) -> None:
+        """After a step, with a render mode: what the frames need of it (nothing here)."""

@@ -48,3 +48,29 @@ def fill_state(
                 modes[b, t - start, c] = mode[b, k]
                 values[b, t - start, c] = neutral[b, k] + severity * (magnitude[b, k] - neutral[b, k])
                 on[b, k] = True
+
+
+@numba.njit(cache=True)
+def fill_slots_on(
+    t0: int,
+    block: int,
+    mode: np.ndarray,
+    onset: np.ndarray,
+    end: np.ndarray,
+    profile: np.ndarray,
+    period: np.ndarray,
+    on_samples: np.ndarray,
+    on: np.ndarray,
+) -> None:  # pragma: no cover (compiled)
+    """Which slots of copy 0 are on at some sample of each block of ``block`` samples from
+    ``t0``: ``on`` ``(n_blocks, slots)``, zeroed by the caller. :func:`fill_state`'s ``on``
+    block by block, for the single env, which simulates many blocks ahead in one call."""
+    n = on.shape[0] * block
+    for k in range(mode.shape[1]):
+        if mode[0, k] == 0:
+            continue
+        for t in range(max(onset[0, k], t0), min(end[0, k], t0 + n)):
+            since = t - onset[0, k]
+            if profile[0, k] == INTERMITTENT and since % period[0, k] >= on_samples[0, k]:
+                continue
+            on[(t - t0) // block, k] = True

@@ -82,3 +82,18 @@ class NoiseBank:
             return self.buffer[idx, p : p + self.block] * scale
         rows = pos[:, None] + np.arange(self.block)[None, :]
         return self.buffer[np.arange(len(self.pos))[idx][:, None], rows] * scale
+
+    def draw(self, i: int, n: int, scale: np.ndarray | float = 1.0) -> np.ndarray:
+        """The next ``n`` rows of copy ``i`` times ``scale``, ``(n, width)``, any ``n``: what
+        blocks taken in turn would give (the buffer refills at the same rows either way)."""
+        parts = [np.zeros((0, self.buffer.shape[2]))]
+        while n > 0:
+            if self.pos[i] >= self.chunk:
+                self.buffer[i] = self.rngs[i].standard_normal(self.buffer.shape[1:])
+                self.pos[i] = 0
+            p = int(self.pos[i])
+            m = min(n, self.chunk - p)
+            parts.append(self.buffer[i, p : p + m] * scale)  # a copy: a refill overwrites the buffer
+            self.pos[i] = p + m
+            n -= m
+        return parts[-1] if len(parts) == 2 else np.concatenate(parts)

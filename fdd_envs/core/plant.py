@@ -58,6 +58,11 @@ class Plant(ABC):
     #: tolerance, wear), which ``params_spread`` varies; tuples vary element by element.
     #: Design choices (controller gains, sample time) stay nominal.
     spread_params: ClassVar[tuple[str, ...]] = ()
+    #: True: ``simulate`` over a block gives what it gives over the block's pieces in turn,
+    #: ``failed`` is never set, and a state that leaves the finite numbers shows in the next
+    #: measured sample. The single env then simulates its episode ahead of its steps, many
+    #: decisions in one call (:mod:`fdd_envs.core.ahead`); else one call per decision.
+    plays_ahead: ClassVar[bool] = False
 
     @classmethod
     @abstractmethod
