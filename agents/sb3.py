@@ -86,14 +86,18 @@ class WindowEncoder:
         self.space = spaces.Box(-np.inf, np.inf, (window * per_row,), np.float32)
 
     def __call__(self, window: np.ndarray) -> np.ndarray:
-        window = np.asarray(window, np.float64)[-self.window :]
-        parts = [window / self.scale]
+        return self.batch(np.asarray(window)[None])[0]
+
+    def batch(self, windows: np.ndarray) -> np.ndarray:
+        """Windows ``(n, W', S)`` -> ``(n, D)``: every copy of a vector env in one pass."""
+        windows = np.asarray(windows, np.float64)[:, -self.window :]
+        parts = [windows / self.scale]
         if self.residual_model is not None:
-            r = np.nan_to_num(self.residual_model.residuals(window), nan=0.0)
+            r = np.stack([self.residual_model.residuals(w) for w in windows])
             # Residuals span 1 to ~1000 noise units: arcsinh keeps the sign and every scale in view
             # without a large fault swamping the input layer (2 at 4 sigma, 6 at 200 sigma, /3).
-            parts.insert(0, np.arcsinh(r) / 3.0)
-        return np.hstack(parts).astype(np.float32).ravel()
+            parts.insert(0, np.arcsinh(np.nan_to_num(r, nan=0.0)) / 3.0)
+        return np.concatenate(parts, axis=2).astype(np.float32).reshape(len(windows), -1)
 
 
 class EncodedObservation(gym.ObservationWrapper):

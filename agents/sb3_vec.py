@@ -30,7 +30,8 @@ class FaultVecEnvAdapter(VecEnv):
 
     Args:
         vec: the batched env (``gym.make_vec(id, vectorization_mode="vector_entry_point")``).
-        encode: one copy's observation window -> the policy's flat observation.
+        encode: one copy's observation window -> the policy's flat observation (with a
+            ``batch`` method, ``(n, W, S) -> (n, D)``, every copy in one call).
         observation_space: the space of ``encode``'s output.
         action_table: ``(n_actions, C)`` labels of each Discrete action (DQN); ``None``: labels.
     """
@@ -48,7 +49,8 @@ class FaultVecEnvAdapter(VecEnv):
         super().__init__(vec.num_envs, observation_space, actions)
 
     def _encoded(self, obs: np.ndarray) -> np.ndarray:
-        return np.stack([self.encode(o) for o in obs])
+        batch = getattr(self.encode, "batch", None)  # an encoder of every copy at once
+        return batch(obs) if batch is not None else np.stack([self.encode(o) for o in obs])
 
     def reset(self) -> np.ndarray:
         seeds = None if all(s is None for s in self._seeds) else list(self._seeds)

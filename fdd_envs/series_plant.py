@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, fields
 from typing import Any, ClassVar
@@ -68,7 +69,7 @@ def continuous_series(p: SeriesPlantParams, g1: float) -> tuple[np.ndarray, np.n
 
 def discretize(p: SeriesPlantParams, g1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exact zero-order-hold discretisation for each value of ``g1`` (batched ``expm``)."""
-    A, B, *_ = continuous_series(p, 1.0)
+    A, B = (a.copy() for a in _unit_gain_series(p))
     n, m = B.shape
     coupling = A[1:, 0].copy()  # b2 * 1.0: tf1's gain scales only the coupling column
     mats = np.zeros((len(np.atleast_1d(g1)), n + m, n + m))
@@ -79,6 +80,14 @@ def discretize(p: SeriesPlantParams, g1: np.ndarray) -> tuple[np.ndarray, np.nda
     with _one_lapack_thread():
         E = scipy.linalg.expm(mats)
     return E[:, :n, :n], E[:, :n, n:]
+
+
+@functools.lru_cache(maxsize=256)
+def _unit_gain_series(p: SeriesPlantParams) -> tuple[np.ndarray, np.ndarray]:
+    """``A, B`` of :func:`continuous_series` at tf1's gain 1 (tf2ss once per plant, not per call)."""
+    A, B, *_ = continuous_series(p, 1.0)
+    A.flags.writeable = B.flags.writeable = False
+    return A, B
 
 
 def _scipy_openblas_local_threads() -> Any:
@@ -200,10 +209,39 @@ class SeriesPlant(Plant):
         u = exo[..., 0]
         Ad, Bd, index = self._matrices(gain[..., 0])
         if len(self._c1) <= MAX_COMPILED_STATES:
-            x, measured = _series_loop(state, u, gain, bias, Ad, Bd, index, self._c1, self._c2, self._d2)
+            rows = (self._c1[None], self._c2[None], np.array([self._d2]))
+            x, measured = _series_loop(state, u, gain, bias, Ad, Bd, index, *rows)
         else:
             x, measured = _series_numpy(state, u, gain, bias, Ad, Bd, index, self._c1, self._c2, self._d2)
         return x, measured + noise, np.zeros(len(u), bool)
+
+    @classmethod
+    def simulate_units(cls, units, state, exo, modes, values, noise, sick=None):
+        """Every copy through its own unit in one compiled call: each unit's matrices (of the
+        gains in its copy's block), stacked, and its output rows."""
+        if len(units[0]._c1) > MAX_COMPILED_STATES or len({len(unit._c1) for unit in units}) > 1:
+            return super().simulate_units(units, state, exo, modes, values, noise, sick)
+        bias = np.where(modes == 1, values, 0.0)
+        gain = np.where(modes == 2, values, 1.0)
+        plain = (gain[..., 0] == 1.0).all(axis=1).tolist()  # most blocks: tf1's own gain throughout
+        Ads, Bds, index, offset = [], [], np.empty(gain.shape[:2], np.int64), 0
+        for i, unit in enumerate(units):
+            Ad, Bd, k = unit._nominal if plain[i] else unit._matrices(gain[i : i + 1, :, 0])
+            Ads.append(Ad)
+            Bds.append(Bd)
+            index[i] = k[0] + offset
+            offset += len(Ad)
+        c1, c2, d2 = _output_rows(units)
+        x, measured = _series_loop(
+            state, exo[..., 0], gain, bias, np.concatenate(Ads), np.concatenate(Bds), index, c1, c2, d2
+        )
+        return x, measured + noise, np.zeros(len(units), bool)
+
+    @functools.cached_property
+    def _nominal(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_matrices` of a block with tf1's gain 1 throughout (index 0 everywhere)."""
+        Ad, Bd, _ = self._matrices(np.ones((1, 1)))
+        return Ad, Bd, np.zeros((1, 1), np.int64)
 
     def _matrices(self, g1: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Discretised matrices for every distinct tf1 gain in the block, and their index."""
@@ -220,6 +258,19 @@ class SeriesPlant(Plant):
         Ad = np.stack([self._cache[g][0] for g in unique.tolist()])
         Bd = np.stack([self._cache[g][1] for g in unique.tolist()])
         return Ad, Bd, index.reshape(g1.shape)
+
+
+_last_rows: tuple[tuple, tuple] = ((), ())  # the units of the last call, their stacked output rows
+
+
+def _output_rows(units: list[SeriesPlant]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``c1, c2, d2`` of every unit, stacked; kept while the units stay (they change at restarts)."""
+    global _last_rows
+    last, rows = _last_rows  # one read: another thread may replace the pair
+    if len(last) != len(units) or any(a is not b for a, b in zip(last, units, strict=True)):
+        rows = (np.stack([u._c1 for u in units]), np.stack([u._c2 for u in units]), np.array([u._d2 for u in units]))
+        _last_rows = (tuple(units), rows)
+    return rows
 
 
 #: Longest state (G2's order + 1) that the compiled loop takes: up to it its sums add their
@@ -244,25 +295,27 @@ def _series_numpy(state, u, gain, bias, Ad, Bd, index, c1, c2, d2):
 
 @numba.njit(cache=True)
 def _series_loop(state, u, gain, bias, Ad, Bd, index, c1, c2, d2):  # pragma: no cover (compiled)
-    """:func:`_series_numpy` compiled, copy by copy. The sums keep numpy's order: the output
-    rows as left-to-right dot products, the state update as einsum adds its terms (two
-    lanes, even and odd terms, then the lanes), so that results do not change with the loop."""
+    """:func:`_series_numpy` compiled, copy by copy; the output rows ``c1, c2, d2`` are per copy
+    (a unit each) or one row for all. The sums keep numpy's order: the output rows as
+    left-to-right dot products, the state update as einsum adds its terms (two lanes, even
+    and odd terms, then the lanes), so that results do not change with the loop."""
     batch, n = u.shape
     nx = state.shape[1]
     measured = np.empty((batch, n, 3))
     end = np.empty_like(state)
     x, nxt = np.empty(nx), np.empty(nx)
     for b in range(batch):
+        r = b if len(d2) > 1 else 0
         for i in range(nx):
             x[i] = state[b, i]
         for j in range(n):
             dot1, dot2 = 0.0, 0.0
             for i in range(nx):
-                dot1 += x[i] * c1[i]
+                dot1 += x[i] * c1[r, i]
             for i in range(nx):
-                dot2 += x[i] * c2[i]
+                dot2 += x[i] * c2[r, i]
             z1 = gain[b, j, 0] * dot1 + bias[b, j, 0]
-            y2 = gain[b, j, 1] * (dot2 + d2 * z1) + bias[b, j, 1]
+            y2 = gain[b, j, 1] * (dot2 + d2[r] * z1) + bias[b, j, 1]
             measured[b, j, 0], measured[b, j, 1], measured[b, j, 2] = u[b, j], z1, y2
             k = index[b, j]
             for i in range(nx):

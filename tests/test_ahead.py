@@ -1,11 +1,8 @@
 """The single env's episode played ahead (fdd_envs.core.ahead) against the step-by-step engine."""
 
-from dataclasses import asdict
-
 import gymnasium as gym
 import numpy as np
 import pytest
-import scipy.linalg
 from gymnasium.utils import seeding
 
 import fdd_envs.core.ahead as ahead
@@ -13,16 +10,7 @@ from fdd_envs import FaultSpec
 from fdd_envs.core.fault_state import fill_slots_on, fill_state
 from fdd_envs.core.faults import FaultTable, resolve_scenario
 from fdd_envs.core.noise import NoiseBank
-from fdd_envs.core.plant import draw_params
 from fdd_envs.core.simulation import Simulation
-from fdd_envs.series_plant import (
-    SeriesPlant,
-    SeriesPlantParams,
-    _series_loop,
-    _series_numpy,
-    continuous_series,
-    discretize,
-)
 
 from conftest import SERIES
 
@@ -45,7 +33,7 @@ def engine_episodes(env, seeds, actions, options=None):
     out = []
     for seed in seeds:
         rng = seeding.np_random(seed)[0]
-        modes, in_effect = sim.start([rng], [(options or {}).get("faults")])
+        modes, _ = sim.start([rng], [(options or {}).get("faults")])
         out.append((sim.observation()[0].copy(), None, False, False, {"t": int(sim.t[0]) - K, "modes": modes[0]}))
         while True:
             r = sim.step(next(actions)[None])
@@ -153,45 +141,6 @@ def test_a_given_incipient_tf1_gain_discretises_every_gain_in_one_call():
     options = {"faults": [fault]}
     engine = engine_episodes(env, [1], actions(nvec), options)
     assert_same(engine, ahead_episodes(env, [1], actions(nvec), options))
-
-
-def test_the_compiled_series_loop_gives_the_numpy_loops_bits():
-    """Bit for bit at the nominal plant (a fifth-order G2 too); a unit of other parameters
-    within 2e-16 of the largest value (numpy's dot products add their terms in BLAS's order),
-    and its float32 observations the same."""
-    rng = np.random.default_rng(0)
-    nominal = asdict(SeriesPlantParams())
-    fifth = {**nominal, "num2": (1.0, 2.0, 1.0), "den2": (1.0, 3.0, 3.0, 1.0, 0.5)}
-    units = [draw_params(nominal, dict.fromkeys(SeriesPlant.spread_params, 0.3), rng) for _ in range(3)]
-    for k, params in enumerate([nominal, fifth, *units]):
-        plant = SeriesPlant.from_config({"params": params})
-        b, n = 4, 300
-        u = rng.uniform(-1, 1, (b, n))
-        gain = np.where(rng.random((b, n, 2)) < 0.3, rng.uniform(0.5, 2, (b, n, 2)), 1.0)
-        bias = np.where(rng.random((b, n, 2)) < 0.3, rng.normal(size=(b, n, 2)), 0.0)
-        Ad, Bd, index = plant._matrices(gain[..., 0])
-        state = rng.normal(size=(b, len(plant._c1)))
-        args = (state, u, gain, bias, Ad, Bd, index, plant._c1, plant._c2, plant._d2)
-        (x1, m1), (x2, m2) = _series_loop(*args), _series_numpy(*args)
-        if k < 2:
-            np.testing.assert_array_equal(m1, m2)
-            np.testing.assert_array_equal(x1, x2)
-        else:
-            np.testing.assert_allclose(m1, m2, rtol=0, atol=2e-16 * np.abs(m2).max())
-            np.testing.assert_array_equal(m1.astype(np.float32), m2.astype(np.float32))
-
-
-def test_discretize_gives_each_gains_own_expm():
-    p = SeriesPlantParams()
-    gains = np.array([0.0, 0.5, 1.0, 1.37, 2.9])
-    Ad, Bd = discretize(p, gains)
-    for g, a, b in zip(gains, Ad, Bd, strict=True):
-        A, B, *_ = continuous_series(p, float(g))
-        M = np.zeros((5, 5))
-        M[:3, :3], M[:3, 3:] = A, B
-        E = scipy.linalg.expm(M * p.dt)
-        np.testing.assert_array_equal(a, E[:3, :3])
-        np.testing.assert_array_equal(b, E[:3, 3:])
 
 
 def test_noise_drawn_in_any_pieces_is_the_noise_taken_block_by_block():

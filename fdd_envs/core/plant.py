@@ -8,7 +8,7 @@ code and agree sample for sample.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar
 
 import numpy as np
@@ -117,6 +117,32 @@ class Plant(ABC):
             float32 one may go out as the observation without a copy), and
             ``failed`` ``(batch,)``: the plant has failed (the episode terminates).
         """
+
+    @classmethod
+    def simulate_units(
+        cls,
+        units: Sequence[Plant],
+        state: np.ndarray,
+        exo: np.ndarray,
+        modes: np.ndarray,
+        values: np.ndarray,
+        noise: np.ndarray | NormalStreams,
+        sick: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`simulate` with every copy its own unit of the plant (a parameter spread):
+        ``units[i]`` steps copy ``i``. Here one call per unit; a plant may batch them."""
+        parts = []
+        for i, unit in enumerate(units):
+            rows = slice(i, i + 1)
+            # A slice of the streams is a view: the unit's draws advance the copy's counters.
+            own = noise.select(rows) if isinstance(noise, NormalStreams) else noise[rows]
+            parts.append(
+                unit.simulate(
+                    state[rows], exo[rows], modes[rows], values[rows], own, None if sick is None else sick[rows]
+                )
+            )
+        new_state, measured, failed = (np.concatenate(a) for a in zip(*parts, strict=True))
+        return new_state, measured, failed
 
 
 def check_params_spread(value: Any, plant_cls: type[Plant]) -> dict[str, float]:

@@ -262,7 +262,9 @@ class Simulation:
                 self.state, self._exogenous(t0), modes, values, noise, sick
             )
         else:
-            self.state, measured, failed = self._simulate_units(self._exogenous(t0), modes, values, noise, sick)
+            self.state, measured, failed = type(self.plant).simulate_units(
+                self.units, self.state, self._exogenous(t0), modes, values, noise, sick
+            )
         if not (np.isfinite(self.state).all() and np.isfinite(measured[:, -1]).all()):
             raise self._diverged(t0, measured[:, -1])
         self.failed |= failed
@@ -280,21 +282,6 @@ class Simulation:
                 self.buffer[:, : W - K] = self.buffer[:, K:]
             self.buffer[:, W - K :] = measured
         return modes, in_effect
-
-    def _simulate_units(self, exo, modes, values, noise, sick):
-        """Each copy through its own unit of the plant (a parameter spread), one at a time."""
-        parts = []
-        for i, unit in enumerate(self.units):
-            rows = slice(i, i + 1)
-            # A slice of the streams is a view: the unit's draws advance the copy's counters.
-            own = noise.select(rows) if isinstance(noise, NormalStreams) else noise[rows]
-            parts.append(
-                unit.simulate(
-                    self.state[rows], exo[rows], modes[rows], values[rows], own, None if sick is None else sick[rows]
-                )
-            )
-        state, measured, failed = (np.concatenate(a) for a in zip(*parts, strict=True))
-        return state, measured, failed
 
     def _diverged(self, t0: np.ndarray, last: np.ndarray) -> ValueError:
         """The error of a plant whose state or signals left the finite numbers: its parameters."""
