@@ -33,6 +33,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 
 from agents.residuals import MovingMean
@@ -220,29 +221,59 @@ class BandFilter:
         times this one's or this one is ``unknown``: a fault's effect reaching the unit through
         the loop (the rotor moved under a coil), which its models were not made for. A weaker
         second fault is then missed while the first lasts."""
-        out = labels.copy()
         unknown = np.array([len(m) for m in self.models])
-        for i in range(len(labels)):
-            on = labels[i] != 0
-            self.began = np.where(on, np.where(self.began < 0, self.t_first + i, self.began), -1)
-            if on.sum() < 2:
-                continue
-            earlier = on[None, :] & (self.began[None, :] < self.began[:, None])  # [u, w]: w began before u
-            strong = evidence[i][None, :] >= self.s.explain_away * evidence[i][:, None]
-            hidden = on & (earlier & (strong | (labels[i] == unknown)[:, None])).any(axis=1)
-            out[i] = np.where(hidden, 0, labels[i])
+        out = np.empty_like(labels)
+        _explain_away(labels, evidence, unknown, self.began, self.t_first, float(self.s.explain_away), out)
         return out
 
     def _hold(self, raw_labels: np.ndarray) -> np.ndarray:
         """A fault label stays through up to ``hold`` samples that look healthy."""
-        out = raw_labels.copy()
-        for i in range(len(raw_labels)):
-            row = raw_labels[i]
-            holding = (row == 0) & (self.last != 0) & (self.since < self.s.hold)
-            out[i] = np.where(holding, self.last, row)
-            self.since = np.where(holding, self.since + 1, 0)
-            self.last = np.where(holding, self.last, row)
+        out = np.empty_like(raw_labels)
+        _hold(raw_labels, self.last, self.since, int(self.s.hold), out)
         return out
+
+
+# The two sample-by-sample recursions of the decisions, compiled: they carry a unit's state from
+# one sample to the next, so they do not vectorise over samples (in numpy: a Python loop per sample).
+@numba.njit(cache=True)
+def _explain_away(labels, evidence, unknown, began, t_first, factor, out):  # pragma: no cover (compiled)
+    """``BandFilter._explain_away`` over samples ``labels (n, U)``; updates ``began`` in place."""
+    n, U = labels.shape
+    for i in range(n):
+        on = 0
+        for u in range(U):
+            if labels[i, u] != 0:
+                on += 1
+                if began[u] < 0:
+                    began[u] = t_first + i
+            else:
+                began[u] = -1
+            out[i, u] = labels[i, u]
+        if on < 2:
+            continue
+        for u in range(U):
+            if labels[i, u] == 0:
+                continue
+            for w in range(U):
+                earlier = labels[i, w] != 0 and began[w] < began[u]
+                if earlier and (evidence[i, w] >= factor * evidence[i, u] or labels[i, u] == unknown[u]):
+                    out[i, u] = 0
+                    break
+
+
+@numba.njit(cache=True)
+def _hold(raw, last, since, hold, out):  # pragma: no cover (compiled)
+    """``BandFilter._hold`` over samples ``raw (n, U)``; updates ``last`` and ``since`` in place."""
+    n, U = raw.shape
+    for i in range(n):
+        for u in range(U):
+            if raw[i, u] == 0 and last[u] != 0 and since[u] < hold:
+                out[i, u] = last[u]
+                since[u] += 1
+            else:
+                out[i, u] = raw[i, u]
+                since[u] = 0
+                last[u] = raw[i, u]
 
 
 def noise_power(rows: np.ndarray) -> np.ndarray:

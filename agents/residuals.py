@@ -59,10 +59,10 @@ class WaveletDenoiser:
         difference of the block's half sums over ``2**(l/2)``. ~30x faster than the full
         decomposition of every window (pywt), the bank's hottest loop; tested equal to it."""
         c = np.concatenate([np.zeros_like(data[:, :1]), np.cumsum(data, axis=1)], axis=1)
-        end = np.arange(data.shape[1] - n + 1, data.shape[1] + 1)  # cumsum index after each new sample
+        end = data.shape[1] - n + 1  # cumsum index after the first new sample; the others follow
 
         def block_sum(width: int, back: int) -> np.ndarray:  # sum of `width` samples ending `back` before t
-            return c[:, end - back] - c[:, end - back - width]
+            return c[:, end - back : end - back + n] - c[:, end - back - width : end - back - width + n]
 
         top = 2**self.level
         out = block_sum(top, 0) / top
@@ -127,6 +127,15 @@ class MovingMean:
         n, L = x.shape[1], self.length
         data = np.concatenate([self._buffer, x], axis=1)
         self._buffer = data[:, data.shape[1] - (L - 1) :]
+        full = self._count.min() >= L - 1  # every window full: the count is L throughout
+        if at is None and full and n:
+            # The general path's arithmetic on slices (views, not gathers): sum(data[:L + j])
+            # less sum(data[:j]), the first less 0.
+            csum = np.cumsum(data, axis=1)
+            out = csum[:, L - 1 : L - 1 + n].copy()
+            out[:, 1:] -= csum[:, : n - 1]
+            self._count = np.minimum(self._count + n, L)
+            return out / L
         csum = np.concatenate([np.zeros_like(data[:, :1]), np.cumsum(data, axis=1)], axis=1)
         j = np.arange(n) if at is None else np.asarray(at)
         ahead = (j + 1).reshape(1, len(j), *([1] * (x.ndim - 2)))
