@@ -4,6 +4,7 @@ import copy
 
 import gymnasium as gym
 import numpy as np
+import numpy_reference
 import pytest
 
 from agents import Budget, EnvMaker, make_diagnoser
@@ -192,6 +193,22 @@ def test_predict_episode_gives_the_step_by_step_labels(which, bank, collected):
         batch = run_episode(env, diagnoser, [spec], seed, batch=True)
         assert (step.labels != 0).any()  # something was detected, so restarts were exercised
         np.testing.assert_array_equal(batch.labels, step.labels)
+
+
+@pytest.mark.parametrize(
+    ("faults", "seed"),
+    [([], 0), ([FaultSpec("tf1", "bias", onset=250, duration=150)], 4), ([FaultSpec("tf2", "gain")], 6)],
+)
+def test_the_batch_labels_are_the_numpy_step_by_step_labels(bank, faults, seed, monkeypatch):
+    """The compiled recursions and sliced means over a whole episode at once against the
+    step-by-step path on the numpy code they replaced (tests/numpy_reference.py)."""
+    env = gym.make(SERIES)
+    batch = run_episode(env, bank, faults, seed, batch=True)
+    with monkeypatch.context() as m:
+        numpy_reference.numpy_paths(m)
+        step = run_episode(env, bank, faults, seed, batch=False)
+    assert (step.labels != 0).any() == bool(faults)
+    np.testing.assert_array_equal(batch.labels, step.labels)
 
 
 def test_a_missing_sample_leaves_out_only_the_predictions_that_tap_it(bank):

@@ -3,6 +3,7 @@ the batch path against the step-by-step one, and the settings' errors."""
 
 import gymnasium as gym
 import numpy as np
+import numpy_reference
 import pytest
 
 from agents import EnvMaker
@@ -57,6 +58,22 @@ def test_predict_episode_gives_the_step_by_step_labels_on_amb(amb_bank, fault):
     step = run_episode(env, amb_bank, [fault], seed=2, batch=False)
     batch = run_episode(env, amb_bank, [fault], seed=2, batch=True)
     assert (step.labels != 0).any()
+    np.testing.assert_array_equal(batch.labels, step.labels)
+
+
+@pytest.mark.parametrize(
+    ("faults", "seed"),
+    [([], 4), ([FaultSpec("pa2", "gain")], 5), ([FaultSpec("sensor", "bias"), FaultSpec("act2", "open_circuit")], 6)],
+)
+def test_the_batch_labels_are_the_numpy_step_by_step_labels_on_amb(amb_bank, faults, seed, monkeypatch):
+    """The compiled recursions and sliced means over a whole episode at once against the
+    step-by-step path on the numpy code they replaced (tests/numpy_reference.py)."""
+    env = gym.make(ENV, disable_env_checker=True, **CENTRE, **SHORT)
+    batch = run_episode(env, amb_bank, faults, seed=seed, batch=True)
+    with monkeypatch.context() as m:
+        numpy_reference.numpy_paths(m)
+        step = run_episode(env, amb_bank, faults, seed=seed, batch=False)
+    assert (step.labels != 0).any() == bool(faults)
     np.testing.assert_array_equal(batch.labels, step.labels)
 
 
