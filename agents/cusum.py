@@ -236,6 +236,57 @@ class CusumDiagnoser(BaseDiagnoser):
         self.last_labels = self._labels.copy()
         return self.last_labels
 
+    def predict_episode(self, signals: np.ndarray) -> np.ndarray:
+        """The labels step-by-step :meth:`predict` gives over an episode ``signals (T, S)``, one
+        row per decision (and its state after the last one): each component's residuals and
+        CUSUMs in one pass over the episode, the alarm logic per decision on them, and the
+        isolation on the very history windows the steps would hold."""
+        schema = self._schema()
+        K, window, warmup = schema.decision_interval, self.params["window"], schema.warmup
+        self.reset()
+        signals = np.asarray(signals, dtype=np.float64)
+        n = len(signals) // K
+        T = n * K
+        keep = max(m.max_lag for m in self.models) + PRE_ALARM + window + K
+        decisions = np.zeros((n, self.n_components), np.int64)
+        t = np.arange(T)
+        for c, component in enumerate(schema.components):
+            x, y = self._split(c, signals[:T])
+            z = self.models[c].residual(x, y) / self.sigma[c]
+            w = min(T, warmup)
+            self._adapt_noise(c, z[:w], t[:w])  # the warm-up's rows; the scale set at its end
+            z = z / self._scale[c]
+            z[t < warmup] = np.nan
+            h = self.h[c]
+            up, down = cusum_path(z, self.params["k"], cap=self.params["cap"] * h)
+            over = (np.maximum(up, down).max(axis=1) > h).reshape(n, K)
+            any_over, first_over = over.any(axis=1).tolist(), over.argmax(axis=1).tolist()
+            cleared = (np.maximum(up[K - 1 :: K], down[K - 1 :: K]).max(axis=1) == 0.0).tolist()
+            alarm, label = None, 0
+            for b in range(n):
+                end = (b + 1) * K  # the steps' self._t
+                if alarm is None and any_over[b]:
+                    alarm = b * K + first_over[b]
+                elif alarm is not None and cleared[b]:
+                    alarm = None
+                if alarm is None:
+                    label = 0
+                elif end - alarm <= window + K:
+                    first = max(0, end - keep)
+                    hx, hy = self._split(c, signals[first:end])
+                    feats = self._features(c, hx, hy, max(alarm - PRE_ALARM - first, 0), len(hy))
+                    self._cos[c] = self.signatures[c] @ _unit(feats)
+                    best = int(np.argmax(self._cos[c]))
+                    label = best + 1 if self._cos[c][best] >= self.params["unknown_below"] else component.unknown
+                decisions[b, c] = label
+            self._labels[c], self._alarm_at[c] = label, alarm
+            if n:
+                self._g[c] = np.stack([up[-1], down[-1]])
+        self._t = T
+        self._history = signals[max(0, T - keep) : T].copy()
+        self.last_labels = self._labels.copy()
+        return decisions
+
     def _adapt_noise(self, c: int, z: np.ndarray, t: np.ndarray) -> None:
         """Collect the residuals of the warm-up; at its end, scale the noise unit up where this
         episode is noisier than the calibration (the MAD: robust to a start-up transient)."""

@@ -10,6 +10,7 @@ Siegmund's approximation of the average run length of a one-sided CUSUM with ref
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from scipy.optimize import brentq
 
@@ -40,10 +41,18 @@ def cusum_path(
     T, m = z.shape
     gp, gm = (np.zeros(m), np.zeros(m)) if start is None else (start[0].copy(), start[1].copy())
     up, down = np.empty((T, m)), np.empty((T, m))
-    for t in range(T):
-        zt = z[t]
-        ok = np.isfinite(zt)
-        gp = np.where(ok, np.minimum(np.maximum(0.0, gp + zt - k), cap), gp)
-        gm = np.where(ok, np.minimum(np.maximum(0.0, gm - zt - k), cap), gm)
-        up[t], down[t] = gp, gm
+    _cusum(np.ascontiguousarray(z, np.float64), float(k), gp, gm, float(cap), up, down)
     return up, down
+
+
+@numba.njit(cache=True)
+def _cusum(z, k, gp, gm, cap, up, down):  # pragma: no cover (compiled)
+    """The recursion, sample by sample (a state carried through time: no vectorising over it)."""
+    for t in range(z.shape[0]):
+        for j in range(z.shape[1]):
+            zt = z[t, j]
+            if np.isfinite(zt):
+                p, q = gp[j] + zt - k, gm[j] - zt - k
+                gp[j] = min(p if p > 0.0 else 0.0, cap)
+                gm[j] = min(q if q > 0.0 else 0.0, cap)
+            up[t, j], down[t, j] = gp[j], gm[j]

@@ -2,13 +2,14 @@
 
 import gymnasium as gym
 import numpy as np
+import numpy_reference
 import pytest
 
 from agents.arx import ArxModel
 from agents.baselines import AlwaysHealthy
 from agents.cusum import CusumDiagnoser
 from agents.stats import cusum_path, cusum_threshold, siegmund_arl
-from benchmarks.runner import evaluate
+from benchmarks.runner import evaluate, run_episode
 from fdd_envs import FaultSpec
 
 from conftest import SERIES
@@ -109,6 +110,30 @@ def test_save_and_load_give_the_same_labels(fitted, tmp_path):
         AlwaysHealthy.load(tmp_path / "cusum")
     with pytest.raises(ValueError, match="no saved diagnoser"):
         CusumDiagnoser.load(tmp_path / "nothing")
+
+
+@pytest.mark.parametrize(
+    ("faults", "seed"),
+    [
+        ([], 0),
+        ([FaultSpec("tf1", "gain")], 3),
+        ([FaultSpec("tf2", "bias", onset=300, duration=200)], 5),  # the alarm clears, the label returns
+        ([FaultSpec("tf1", "bias", onset=200), FaultSpec("tf2", "gain", onset=500)], 7),
+    ],
+)
+def test_predict_episode_gives_the_numpy_step_by_step_labels(fitted, faults, seed, monkeypatch):
+    """The batch path (compiled CUSUM over the whole episode) against step-by-step predict
+    with the numpy recursion it replaced: the runner scores whichever it is given."""
+    env = gym.make(SERIES)
+    batch = run_episode(env, fitted, faults, seed, batch=True)
+    after_batch = fitted.explain(), fitted.confidence()
+    with monkeypatch.context() as m:
+        numpy_reference.numpy_paths(m)
+        step = run_episode(env, fitted, faults, seed, batch=False)
+    assert (step.labels != 0).any() == bool(faults)
+    np.testing.assert_array_equal(batch.labels, step.labels)
+    assert after_batch[0] == fitted.explain()  # and the state it ends in
+    np.testing.assert_array_equal(np.concatenate(after_batch[1]), np.concatenate(fitted.confidence()))
 
 
 def test_bad_parameters():
