@@ -38,7 +38,11 @@ def _cli_reference() -> str:
     parser = build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     parts = ["```text", parser.format_help().rstrip(), "```"]
+    seen: set[int] = set()
     for name, child in sub.choices.items():
+        if id(child) in seen:  # an alias (amb-speed for speed): documented under its command
+            continue
+        seen.add(id(child))
         parts += [f"## `fdd-bench {name}`", "", "```text", child.format_help().rstrip(), "```", ""]
     return "\n".join(parts)
 

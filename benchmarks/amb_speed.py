@@ -1,4 +1,4 @@
-"""``fdd-bench amb-speed``: simulated samples per second of AMB-v0 on one core.
+"""``fdd-bench speed --amb-detail`` (and ``amb-speed``): simulated samples per second of AMB-v0 on one core.
 
 Times, side by side in one run, the plant physics alone (``AMB.simulate`` on blocks of one
 decision interval with the noise it draws in its loop, compiled numba loop and plain numpy;
@@ -14,20 +14,17 @@ numba cache) and cached, each in a fresh interpreter.
 
 from __future__ import annotations
 
-import argparse
 import os
 import subprocess
 import sys
 import tempfile
 import time
 from collections.abc import Callable
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
 import fdd_envs  # noqa: F401
-from benchmarks.results import check_output, write_json
 from fdd_envs.amb import AMB
 from fdd_envs.amb_physics import SIGNALS
 from fdd_envs.core.rng import NormalStreams
@@ -193,27 +190,7 @@ def render(rows: list[dict], first: dict[str, float]) -> None:
     )
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser("amb-speed", help="samples/s of AMB-v0: physics, single env, vector env at 1/64/1024")
-    parser.add_argument("--repeats", type=int, default=5, help="runs per figure; the median is shown (default 5)")
-    parser.add_argument("--samples", type=int, default=2_000_000, help="samples per run (default 2e6)")
-    parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the figures as JSON")
-    parser.set_defaults(func=run)
+if __name__ == "__main__":  # the breakdown with the issue-18 table: ``fdd-bench amb-speed``
+    from benchmarks.cli import main
 
-
-def run(args: argparse.Namespace) -> int:
-    if args.repeats < 1 or args.samples < 100:
-        raise ValueError(f"--repeats must be >= 1 and --samples >= 100, got {args.repeats}, {args.samples}")
-    check_output(args.json, "--json")
-    first = first_call_seconds()
-    rows = measure(args.repeats, args.samples)
-    render(rows, first)
-    if args.json:
-        write_json(args.json, {"rows": rows, "first_call_s": first})
-    return 0
-
-
-if __name__ == "__main__":
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.amb_speed", description=__doc__)
-    add_parser(parser.add_subparsers(dest="command"))
-    sys.exit(run(parser.parse_args(["amb-speed", *sys.argv[1:]])))
+    sys.exit(main(["amb-speed", *sys.argv[1:]]))

@@ -50,7 +50,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "benchmarks.suite.cli",
     "benchmarks.report_cli",
     "benchmarks.train_cli",
-    "benchmarks.amb_speed",
+    "benchmarks.speed",
     "benchmarks.amb_signatures",
 )
 

@@ -1,0 +1,351 @@
+"""``fdd-bench speed`` (alias ``amb-speed``): the everyday loop's speed beside a reference, in one run.
+
+Each row of issue 18's table with its reference measured in the same run:
+
+- ``SeriesPlant-v0`` single-env step via ``gym.make`` (its default wrappers), against
+  ``CartPole-v1``'s step: steps/s and their ratio;
+- ``AMB-v0`` single env at K=100: samples/s as a multiple of real time (the plant's own ``dt``);
+- the ``AMB-v0`` vector env of 1024 copies, samples/s, against gymnasium's ``CartPoleVectorEnv``
+  of 1024 copies, steps/s (the issue's comparison: one AMB step is K samples);
+- the band bank on ``AMB-v0`` (the suite's preset): ``predict_episode`` over played episodes
+  (what the runner and the suite call) as a multiple of real time per core, against its
+  step-by-step ``predict``.
+
+A figure is the median of ``--repeats`` runs of about ``--seconds`` each; a row's runs alternate
+with its reference's, so a change of the machine's load falls on both. Wall and CPU time of this
+process are both kept: the machine may be shared, and the ratios are taken on CPU time (the
+wall-time ones beside them); the load average before and after the run is printed with them.
+``--amb-detail`` adds the AMB breakdown (physics alone, numpy and numba, 1/64/1024 copies, the
+first call) that ``amb-speed`` printed before; ``amb-speed`` still prints it, after the table. ``--quick`` is a small run to check the output's
+shape: its figures mean nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from collections.abc import Callable
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import fdd_envs  # noqa: F401
+from benchmarks.results import check_output, write_json
+
+SERIES_ID, AMB_ID, CARTPOLE_ID = "fdd_envs/SeriesPlant-v0", "fdd_envs/AMB-v0", "CartPole-v1"
+COPIES = 1024
+AMB_K = 100
+
+Runner = Callable[[int], int]  # run(n) does n units of work and returns what it counts (steps, samples)
+
+
+def _timed(run: Runner, n: int) -> tuple[int, float, float]:
+    t0, c0 = time.perf_counter(), time.process_time()
+    count = run(n)
+    return count, time.perf_counter() - t0, time.process_time() - c0
+
+
+def size_for(run: Runner, seconds: float) -> int:
+    """The ``n`` for which ``run(n)`` takes about ``seconds`` of wall time (its first call warms it)."""
+    n = 1
+    _timed(run, n)  # compiled code loaded, arrays allocated
+    while True:
+        _, wall, _ = _timed(run, n)
+        if wall >= min(0.05, seconds / 4) or n >= 1 << 30:
+            return max(1, round(n * seconds / max(wall, 1e-9)))
+        n *= 4
+
+
+def paired_rates(runs: dict[str, Runner], repeats: int, seconds: float) -> dict[str, dict[str, float]]:
+    """Per runner the medians over ``repeats`` of its count per wall second and per CPU second,
+    the runners' repeats interleaved."""
+    sizes = {name: size_for(run, seconds) for name, run in runs.items()}
+    wall: dict[str, list[float]] = {name: [] for name in runs}
+    cpu: dict[str, list[float]] = {name: [] for name in runs}
+    for _ in range(repeats):
+        for name, run in runs.items():
+            count, w, c = _timed(run, sizes[name])
+            wall[name].append(count / max(w, 1e-9))
+            cpu[name].append(count / max(c, 1e-9))
+    return {name: {"wall": float(np.median(wall[name])), "cpu": float(np.median(cpu[name]))} for name in runs}
+
+
+# -- what is timed ------------------------------------------------------------------------------
+def single_steps(env_id: str, **kwargs: Any) -> Runner:
+    """Steps of one env made by ``gym.make`` with its default wrappers, on through its episodes
+    (the resets counted in), the actions drawn beforehand from its action space."""
+    env = gym.make(env_id, **kwargs)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    actions = [env.action_space.sample() for _ in range(256)]
+
+    def run(n: int) -> int:
+        for i in range(n):
+            _, _, terminated, truncated, _ = env.step(actions[i & 255])
+            if terminated or truncated:
+                env.reset()
+        return n
+
+    return run
+
+
+def vector_steps(env_id: str, copies: int, per_step: int, **kwargs: Any) -> Runner:
+    """Steps of ``copies`` copies in one vector env (its own autoreset), counting ``per_step``
+    per copy and step (1: steps; K: samples)."""
+    env = gym.make_vec(env_id, num_envs=copies, vectorization_mode="vector_entry_point", **kwargs)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    actions = [env.action_space.sample() for _ in range(16)]
+
+    def run(n: int) -> int:
+        for i in range(n):
+            env.step(actions[i & 15])
+        return n * copies * per_step
+
+    return run
+
+
+def played_episodes(env_id: str, episodes: int, **kwargs: Any) -> list[np.ndarray]:
+    """The signals of ``episodes`` episodes of the env's own random scenarios, labelled healthy."""
+    from agents import EnvMaker
+    from agents.baselines import AlwaysHealthy
+    from benchmarks.runner import run_episode
+
+    healthy = AlwaysHealthy().fit(EnvMaker(env_id, **kwargs))
+    env = gym.make(env_id, disable_env_checker=True, **kwargs)
+    records = [run_episode(env, healthy, None, seed=1000 + i, batch=False) for i in range(episodes)]
+    return [r.signals[: r.length] for r in records]
+
+
+def bank_runners(quick: bool) -> tuple[dict[str, Runner], float]:
+    """The suite's band bank on AMB-v0, fitted, over played episodes: the batch path and the
+    step-by-step one, counting samples; and the plant's ``dt``."""
+    from agents import EnvMaker
+    from agents.model_bank import ModelBankDiagnoser
+    from agents.presets import preset
+
+    kwargs: dict[str, Any] = {"episode_length": 8000, "fault_onset": 6000, "fault_duration": 1500} if quick else {}
+    params = preset("bank", "AMB") | ({"band_episodes": 2, "epochs": 0} if quick else {})
+    bank = ModelBankDiagnoser(**params).fit(EnvMaker(AMB_ID, **kwargs))
+    episodes = played_episodes(AMB_ID, 1 if quick else 4, **kwargs)
+    K = bank.schema.decision_interval
+
+    def batch(n: int) -> int:
+        samples = 0
+        for i in range(n):
+            signals = episodes[i % len(episodes)]
+            bank.predict_episode(signals)
+            samples += len(signals) // K * K
+        return samples
+
+    def steps(n: int) -> int:
+        samples = 0
+        for i in range(n):
+            signals = episodes[i % len(episodes)]
+            bank.reset()
+            for b in range(len(signals) // K):
+                bank.predict(signals[b * K : (b + 1) * K])
+            samples += len(signals) // K * K
+        return samples
+
+    return {"batch": batch, "steps": steps}, bank.schema.dt
+
+
+# -- the table ----------------------------------------------------------------------------------
+def _row(what: str, unit: str, value: dict, reference: str | None = None, ref: dict | None = None, **extra) -> dict:
+    row: dict[str, Any] = {"what": what, "unit": unit, "value": value["wall"], "value_cpu": value["cpu"]}
+    if reference is not None and ref is not None:
+        row |= {
+            "reference": reference,
+            "reference_value": ref["wall"],
+            "reference_cpu": ref["cpu"],
+            "ratio": value["cpu"] / ref["cpu"],
+            "ratio_wall": value["wall"] / ref["wall"],
+        }
+    return row | extra
+
+
+def measure(repeats: int, seconds: float, quick: bool, log: Callable[[str], None]) -> list[dict]:
+    rows = []
+    log("SeriesPlant-v0 and CartPole-v1 single-env steps")
+    r = paired_rates({"series": single_steps(SERIES_ID), "cartpole": single_steps(CARTPOLE_ID)}, repeats, seconds)
+    rows.append(
+        _row(
+            "SeriesPlant-v0 step, gym.make (K=1)",
+            "steps/s",
+            r["series"],
+            "CartPole-v1 step",
+            r["cartpole"],
+            target="ratio >= 1",
+        )
+    )
+
+    log("AMB-v0 single env, K=100")
+    amb = gym.make(AMB_ID)
+    dt = amb.unwrapped.schema.dt
+    amb.close()
+    r = paired_rates({"amb": _samples(single_steps(AMB_ID, decision_interval=AMB_K), AMB_K)}, repeats, seconds)
+    rows.append(
+        _row(
+            "AMB-v0 single env, K=100",
+            "x real time",
+            _scaled(r["amb"], dt),
+            samples_per_s=r["amb"]["wall"],
+            samples_per_cpu_s=r["amb"]["cpu"],
+            target=">= 30",
+        )
+    )
+
+    copies = 32 if quick else COPIES
+    log(f"AMB-v0 vector env and CartPoleVectorEnv, {copies} copies")
+    r = paired_rates(
+        {
+            "amb": vector_steps(AMB_ID, copies, AMB_K, decision_interval=AMB_K),
+            "cartpole": vector_steps(CARTPOLE_ID, copies, 1),
+        },
+        repeats,
+        seconds,
+    )
+    rows.append(
+        _row(
+            f"AMB-v0 vector env, {copies} copies (K=100)",
+            "samples/s",
+            r["amb"],
+            f"CartPoleVectorEnv, {copies} copies (steps/s)",
+            r["cartpole"],
+            copies=copies,
+        )
+    )
+
+    log("band bank on AMB-v0: fit, play, then predict_episode and step-by-step predict")
+    runs, dt = bank_runners(quick)
+    r = paired_rates(runs, repeats, seconds)
+    rows.append(
+        _row(
+            "bank on AMB-v0, predict_episode (per core)",
+            "x real time",
+            _scaled(r["batch"], dt),
+            "step-by-step predict",
+            _scaled(r["steps"], dt),
+            target=">= 30 (CPU)",
+        )
+    )
+    return rows
+
+
+def _samples(run: Runner, K: int) -> Runner:
+    return lambda n: run(n) * K
+
+
+def _scaled(rate: dict[str, float], dt: float) -> dict[str, float]:
+    """Samples per second as a multiple of real time (a sample every ``dt`` s)."""
+    return {k: v * dt for k, v in rate.items()}
+
+
+def load_average() -> list[float]:
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except OSError:  # not every system reports one
+        return []
+
+
+def render(result: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"fdd-bench speed, {result['date']} (medians of {result['repeats']}; ratios on CPU time)")
+    for col in ("what", "unit", "wall", "CPU", "reference", "ref wall", "ref CPU", "ratio", "ratio (wall)", "target"):
+        table.add_column(col, justify="left" if col in ("what", "reference", "target") else "right")
+    for r in result["rows"]:
+        has = "reference" in r
+        table.add_row(
+            r["what"],
+            r["unit"],
+            f"{r['value']:.3g}",
+            f"{r['value_cpu']:.3g}",
+            r.get("reference", "-"),
+            f"{r['reference_value']:.3g}" if has else "-",
+            f"{r['reference_cpu']:.3g}" if has else "-",
+            f"{r['ratio']:.3g}" if has else "-",
+            f"{r['ratio_wall']:.3g}" if has else "-",
+            r.get("target", ""),
+        )
+    console = Console(width=200)
+    console.print(table)
+    console.print(
+        f"load average (1, 5, 15 min): before {_load(result['load_before'])}; after {_load(result['load_after'])}; "
+        f"{result['cpus']} CPUs; {result['seconds']:.0f} s in all"
+    )
+
+
+def _load(values: list[float]) -> str:
+    return ", ".join(f"{v:.2f}" for v in values) if values else "n/a"
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser(
+        "speed",
+        aliases=["amb-speed"],
+        help="the everyday loop's speed beside its references (single and vector env steps, the bank)",
+        description=__doc__.split("\n\n")[1] if __doc__ else None,
+    )
+    parser.add_argument("--repeats", type=int, default=5, help="runs per figure; the median is shown (default 5)")
+    parser.add_argument(
+        "--seconds", type=float, default=1.0, help="wall seconds per run of a figure (default 1; --quick: 0.02)"
+    )
+    parser.add_argument("--quick", action="store_true", help="a small run to check the output, not to quote")
+    parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the figures as JSON")
+    parser.add_argument(
+        "--amb-detail", action="store_true", help="add the AMB-v0 breakdown (physics numpy/numba, 1/64/1024 copies)"
+    )
+    parser.add_argument(
+        "--samples", type=int, default=2_000_000, help="with --amb-detail: samples per run (default 2e6)"
+    )
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    seconds = 0.02 if args.quick and args.seconds == 1.0 else args.seconds
+    repeats = min(args.repeats, 2) if args.quick else args.repeats
+    if repeats < 1 or not seconds > 0 or args.samples < 100:
+        raise ValueError(
+            f"--repeats must be >= 1, --seconds > 0 and --samples >= 100, got {args.repeats}, {args.seconds}, {args.samples}"
+        )
+    check_output(args.json, "--json")
+    start, before = time.perf_counter(), load_average()
+    result: dict[str, Any] = {
+        "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        "quick": bool(args.quick),
+        "repeats": repeats,
+        "seconds_per_run": seconds,
+        "cpus": os.cpu_count(),
+        "load_before": before,
+    }
+    result["rows"] = measure(repeats, seconds, args.quick, lambda s: print(f"speed: {s}", file=sys.stderr))
+    detail = args.amb_detail or getattr(args, "command", None) == "amb-speed"  # the alias prints what it did
+    if detail:
+        from benchmarks import amb_speed
+
+        samples = min(args.samples, 20_000) if args.quick else args.samples
+        result["amb_detail"] = {
+            "rows": amb_speed.measure(repeats, samples),
+            "first_call_s": amb_speed.first_call_seconds(),
+        }
+    result["load_after"], result["seconds"] = load_average(), time.perf_counter() - start
+    render(result)
+    if detail:
+        amb_speed.render(result["amb_detail"]["rows"], result["amb_detail"]["first_call_s"])
+    if args.json:
+        write_json(args.json, result)
+    return 0
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.speed", description=__doc__)
+    add_parser(parser.add_subparsers(dest="command"))
+    sys.exit(run(parser.parse_args(["speed", *sys.argv[1:]])))

@@ -1,0 +1,34 @@
+"""``fdd-bench speed --quick``: every row and its reference in the table and the JSON (the
+shape only: its figures come from runs far too short to mean anything)."""
+
+import json
+
+from benchmarks.cli import build_parser, main
+
+
+def test_speed_quick_prints_and_writes_every_row(tmp_path, capsys):
+    out = tmp_path / "speed.json"
+    assert main(["speed", "--quick", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    rows = {r["what"].split(",")[0]: r for r in data["rows"]}
+    assert list(rows) == [
+        "SeriesPlant-v0 step",
+        "AMB-v0 single env",
+        "AMB-v0 vector env",
+        "bank on AMB-v0",
+    ]
+    for what in ("SeriesPlant-v0 step", "AMB-v0 vector env", "bank on AMB-v0"):
+        row = rows[what]
+        assert row["reference"] and all(row[k] > 0 for k in ("value", "value_cpu", "reference_value", "ratio"))
+    assert rows["SeriesPlant-v0 step"]["reference"] == "CartPole-v1 step"
+    assert rows["AMB-v0 single env"]["unit"] == rows["bank on AMB-v0"]["unit"] == "x real time"
+    assert "CartPoleVectorEnv" in rows["AMB-v0 vector env"]["reference"]
+    assert data["quick"] and len(data["load_before"]) == len(data["load_after"]) == 3
+    printed = capsys.readouterr().out
+    assert "CartPole-v1 step" in printed and "load average (1, 5, 15 min): before" in printed
+
+
+def test_amb_speed_is_the_speed_command():
+    parser = build_parser()
+    alias, command = parser.parse_args(["amb-speed", "--repeats", "3"]), parser.parse_args(["speed"])
+    assert alias.func is command.func and alias.repeats == 3 and alias.samples == command.samples
