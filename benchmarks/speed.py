@@ -9,7 +9,7 @@ Each row of issue 18's table with its reference measured in the same run:
   of 1024 copies, steps/s (the issue's comparison: one AMB step is K samples);
 - the band bank on ``AMB-v0`` (the suite's preset): ``predict_episode`` over played episodes
   (what the runner and the suite call) as a multiple of real time per core, against its
-  step-by-step ``predict``.
+  step-by-step ``predict``; and the CUSUM diagnoser's on ``SeriesPlant-v0`` likewise, in samples/s.
 
 A figure is the median of ``--repeats`` runs of about ``--seconds`` each; a row's runs alternate
 with its reference's, so a change of the machine's load falls on both. Wall and CPU time of this
@@ -122,24 +122,17 @@ def played_episodes(env_id: str, episodes: int, **kwargs: Any) -> list[np.ndarra
     return [r.signals[: r.length] for r in records]
 
 
-def bank_runners(quick: bool) -> tuple[dict[str, Runner], float]:
-    """The suite's band bank on AMB-v0, fitted, over played episodes: the batch path and the
-    step-by-step one, counting samples; and the plant's ``dt``."""
-    from agents import EnvMaker
-    from agents.model_bank import ModelBankDiagnoser
-    from agents.presets import preset
-
-    kwargs: dict[str, Any] = {"episode_length": 8000, "fault_onset": 6000, "fault_duration": 1500} if quick else {}
-    params = preset("bank", "AMB") | ({"band_episodes": 2, "epochs": 0} if quick else {})
-    bank = ModelBankDiagnoser(**params).fit(EnvMaker(AMB_ID, **kwargs))
-    episodes = played_episodes(AMB_ID, 1 if quick else 4, **kwargs)
-    K = bank.schema.decision_interval
+def diagnosis_runners(diagnoser: Any, episodes: list[np.ndarray]) -> dict[str, Runner]:
+    """A fitted diagnoser over played episodes in turn, counting samples: ``batch``, its
+    ``predict_episode`` (what the runner and the suite call), and ``steps``, ``predict`` a
+    decision at a time (what they called before, and the labels it must equal)."""
+    K = diagnoser.schema.decision_interval
 
     def batch(n: int) -> int:
         samples = 0
         for i in range(n):
             signals = episodes[i % len(episodes)]
-            bank.predict_episode(signals)
+            diagnoser.predict_episode(signals)
             samples += len(signals) // K * K
         return samples
 
@@ -147,13 +140,34 @@ def bank_runners(quick: bool) -> tuple[dict[str, Runner], float]:
         samples = 0
         for i in range(n):
             signals = episodes[i % len(episodes)]
-            bank.reset()
+            diagnoser.reset()
             for b in range(len(signals) // K):
-                bank.predict(signals[b * K : (b + 1) * K])
+                diagnoser.predict(signals[b * K : (b + 1) * K])
             samples += len(signals) // K * K
         return samples
 
-    return {"batch": batch, "steps": steps}, bank.schema.dt
+    return {"batch": batch, "steps": steps}
+
+
+def bank_runners(quick: bool) -> tuple[dict[str, Runner], float]:
+    """The suite's band bank on AMB-v0 (its preset), fitted, over played episodes; and the
+    plant's ``dt``. ``quick``: shorter episodes and a bank fitted in a fraction of the time."""
+    from agents import EnvMaker
+    from agents.model_bank import ModelBankDiagnoser
+    from agents.presets import preset
+
+    kwargs: dict[str, Any] = {"episode_length": 8000, "fault_onset": 6000, "fault_duration": 1500} if quick else {}
+    params = preset("bank", "AMB") | ({"band_episodes": 2, "epochs": 0} if quick else {})
+    bank = ModelBankDiagnoser(**params).fit(EnvMaker(AMB_ID, **kwargs))
+    return diagnosis_runners(bank, played_episodes(AMB_ID, 1 if quick else 4, **kwargs)), bank.schema.dt
+
+
+def cusum_runners(quick: bool) -> dict[str, Runner]:
+    """The CUSUM diagnoser on SeriesPlant-v0, fitted, over played episodes."""
+    from agents.cusum import CusumDiagnoser
+
+    cusum = CusumDiagnoser().fit(SERIES_ID)
+    return diagnosis_runners(cusum, played_episodes(SERIES_ID, 1 if quick else 8))
 
 
 # -- the table ----------------------------------------------------------------------------------
@@ -234,6 +248,12 @@ def measure(repeats: int, seconds: float, quick: bool, log: Callable[[str], None
             _scaled(r["steps"], dt),
             target=">= 30 (CPU)",
         )
+    )
+
+    log("cusum on SeriesPlant-v0: fit, play, then predict_episode and step-by-step predict")
+    r = paired_rates(cusum_runners(quick), repeats, seconds)
+    rows.append(
+        _row("cusum on SeriesPlant-v0, predict_episode", "samples/s", r["batch"], "step-by-step predict", r["steps"])
     )
     return rows
 

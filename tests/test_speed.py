@@ -16,8 +16,9 @@ def test_speed_quick_prints_and_writes_every_row(tmp_path, capsys):
         "AMB-v0 single env",
         "AMB-v0 vector env",
         "bank on AMB-v0",
+        "cusum on SeriesPlant-v0",
     ]
-    for what in ("SeriesPlant-v0 step", "AMB-v0 vector env", "bank on AMB-v0"):
+    for what in ("SeriesPlant-v0 step", "AMB-v0 vector env", "bank on AMB-v0", "cusum on SeriesPlant-v0"):
         row = rows[what]
         assert row["reference"] and all(row[k] > 0 for k in ("value", "value_cpu", "reference_value", "ratio"))
     assert rows["SeriesPlant-v0 step"]["reference"] == "CartPole-v1 step"
