@@ -136,6 +136,22 @@ def test_predict_episode_gives_the_numpy_step_by_step_labels(fitted, faults, see
     np.testing.assert_array_equal(np.concatenate(after_batch[1]), np.concatenate(fitted.confidence()))
 
 
+@pytest.fixture(scope="module")
+def fitted_amb():
+    return CusumDiagnoser().fit("fdd_envs/AMB-v0")
+
+
+@pytest.mark.parametrize(("faults", "seed"), [([FaultSpec("pa1", "bias")], 2), (None, 4)])  # None: the env's draw
+def test_predict_episode_gives_the_numpy_step_by_step_labels_on_amb(fitted_amb, faults, seed, monkeypatch):
+    env = gym.make("fdd_envs/AMB-v0", disable_env_checker=True)
+    batch = run_episode(env, fitted_amb, faults, seed, batch=True)
+    with monkeypatch.context() as m:
+        numpy_reference.numpy_paths(m)
+        step = run_episode(env, fitted_amb, faults, seed, batch=False)
+    assert (step.labels != 0).any()
+    np.testing.assert_array_equal(batch.labels, step.labels)
+
+
 def test_bad_parameters():
     with pytest.raises(ValueError, match="false_alarm_rate must be in"):
         CusumDiagnoser(false_alarm_rate=2)
