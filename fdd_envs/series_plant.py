@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
+import functools
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, fields
 from typing import Any, ClassVar
 
+import numba
 import numpy as np
 import scipy.linalg
 import scipy.signal
@@ -65,16 +69,63 @@ def continuous_series(p: SeriesPlantParams, g1: float) -> tuple[np.ndarray, np.n
 
 def discretize(p: SeriesPlantParams, g1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exact zero-order-hold discretisation for each value of ``g1`` (batched ``expm``)."""
-    mats = []
-    for g in np.atleast_1d(g1):
-        A, B, *_ = continuous_series(p, float(g))
-        n, m = B.shape
-        M = np.zeros((n + m, n + m))
+    A, B = (a.copy() for a in _unit_gain_series(p))
+    n, m = B.shape
+    coupling = A[1:, 0].copy()  # b2 * 1.0: tf1's gain scales only the coupling column
+    mats = np.zeros((len(np.atleast_1d(g1)), n + m, n + m))
+    for M, g in zip(mats, np.atleast_1d(g1).tolist(), strict=True):
+        A[1:, 0] = coupling * g  # as continuous_series(p, g) builds it, without tf2ss each time
         M[:n, :n], M[:n, n:] = A, B
-        mats.append(M * p.dt)
-    E = scipy.linalg.expm(np.stack(mats))
-    n = mats[0].shape[0] - 2
+        M *= p.dt
+    with _one_lapack_thread():
+        E = scipy.linalg.expm(mats)
     return E[:, :n, :n], E[:, :n, n:]
+
+
+@functools.lru_cache(maxsize=256)
+def _unit_gain_series(p: SeriesPlantParams) -> tuple[np.ndarray, np.ndarray]:
+    """``A, B`` of :func:`continuous_series` at tf1's gain 1 (tf2ss once per plant, not per call)."""
+    A, B, *_ = continuous_series(p, 1.0)
+    A.flags.writeable = B.flags.writeable = False
+    return A, B
+
+
+def _scipy_openblas_local_threads() -> Any:
+    """``openblas_set_num_threads_local`` of the OpenBLAS that scipy.linalg links, or None."""
+    import ctypes
+    import glob
+    import os
+
+    here = os.path.dirname(os.path.dirname(scipy.linalg.__file__))
+    for path in glob.glob(os.path.join(os.path.dirname(here), "scipy.libs", "libscipy_openblas*.so*")):
+        try:
+            fn = ctypes.CDLL(path).openblas_set_num_threads_local
+        except (OSError, AttributeError):
+            continue
+        fn.argtypes, fn.restype = [ctypes.c_int], ctypes.c_int
+        return fn
+    return None
+
+
+_SET_LOCAL_THREADS = _scipy_openblas_local_threads()
+
+
+@contextlib.contextmanager
+def _one_lapack_thread() -> Iterator[None]:
+    """Run scipy's LAPACK on this thread alone (this thread's setting only, put back after).
+
+    ``expm`` of a 5x5 matrix solves a 5x5 system: waking OpenBLAS's worker threads for a
+    problem this small costs far more than it saves, the more so on a loaded machine, and an
+    incipient tf1 gain fault discretises a new gain every sample. One thread gives the same bits.
+    """
+    if _SET_LOCAL_THREADS is None:
+        yield
+        return
+    previous = _SET_LOCAL_THREADS(1)
+    try:
+        yield
+    finally:
+        _SET_LOCAL_THREADS(previous)
 
 
 class SeriesPlant(Plant):
@@ -148,25 +199,49 @@ class SeriesPlant(Plant):
     def initial_state(self, batch: int) -> np.ndarray:
         return np.zeros((batch, len(self._c1)))
 
+    #: The loop of one sample is the same whatever the block, and the plant never fails.
+    plays_ahead = True
+
     def simulate(self, state, exo, modes, values, noise, sick=None):
         # Mode 1 is bias and mode 2 gain for both components (see _faults).
         bias = np.where(modes == 1, values, 0.0)
         gain = np.where(modes == 2, values, 1.0)
         u = exo[..., 0]
         Ad, Bd, index = self._matrices(gain[..., 0])
-        batch, n = u.shape
-        measured = np.empty((batch, n, 3))
-        x = state
-        rows = np.arange(batch)
-        for j in range(n):
-            z1 = gain[:, j, 0] * (x @ self._c1) + bias[:, j, 0]
-            y2 = gain[:, j, 1] * (x @ self._c2 + self._d2 * z1) + bias[:, j, 1]
-            measured[:, j] = np.stack([u[:, j], z1, y2], axis=1)
-            k = index[rows, j]
-            x = np.einsum("bij,bj->bi", Ad[k], x) + np.einsum(
-                "bij,bj->bi", Bd[k], np.stack([u[:, j], bias[:, j, 0]], 1)
-            )
-        return x, measured + noise, np.zeros(batch, bool)
+        if len(self._c1) <= MAX_COMPILED_STATES:
+            rows = (self._c1[None], self._c2[None], np.array([self._d2]))
+            x, measured = _series_loop(state, u, gain, bias, Ad, Bd, index, *rows)
+        else:
+            x, measured = _series_numpy(state, u, gain, bias, Ad, Bd, index, self._c1, self._c2, self._d2)
+        return x, measured + noise, np.zeros(len(u), bool)
+
+    @classmethod
+    def simulate_units(cls, units, state, exo, modes, values, noise, sick=None):
+        """Every copy through its own unit in one compiled call: each unit's matrices (of the
+        gains in its copy's block), stacked, and its output rows."""
+        if len(units[0]._c1) > MAX_COMPILED_STATES or len({len(unit._c1) for unit in units}) > 1:
+            return super().simulate_units(units, state, exo, modes, values, noise, sick)
+        bias = np.where(modes == 1, values, 0.0)
+        gain = np.where(modes == 2, values, 1.0)
+        plain = (gain[..., 0] == 1.0).all(axis=1).tolist()  # most blocks: tf1's own gain throughout
+        Ads, Bds, index, offset = [], [], np.empty(gain.shape[:2], np.int64), 0
+        for i, unit in enumerate(units):
+            Ad, Bd, k = unit._nominal if plain[i] else unit._matrices(gain[i : i + 1, :, 0])
+            Ads.append(Ad)
+            Bds.append(Bd)
+            index[i] = k[0] + offset
+            offset += len(Ad)
+        c1, c2, d2 = _output_rows(units)
+        x, measured = _series_loop(
+            state, exo[..., 0], gain, bias, np.concatenate(Ads), np.concatenate(Bds), index, c1, c2, d2
+        )
+        return x, measured + noise, np.zeros(len(units), bool)
+
+    @functools.cached_property
+    def _nominal(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_matrices` of a block with tf1's gain 1 throughout (index 0 everywhere)."""
+        Ad, Bd, _ = self._matrices(np.ones((1, 1)))
+        return Ad, Bd, np.zeros((1, 1), np.int64)
 
     def _matrices(self, g1: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Discretised matrices for every distinct tf1 gain in the block, and their index."""
@@ -183,6 +258,77 @@ class SeriesPlant(Plant):
         Ad = np.stack([self._cache[g][0] for g in unique.tolist()])
         Bd = np.stack([self._cache[g][1] for g in unique.tolist()])
         return Ad, Bd, index.reshape(g1.shape)
+
+
+_last_rows: tuple[tuple, tuple] = ((), ())  # the units of the last call, their stacked output rows
+
+
+def _output_rows(units: list[SeriesPlant]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``c1, c2, d2`` of every unit, stacked; kept while the units stay (they change at restarts)."""
+    global _last_rows
+    last, rows = _last_rows  # one read: another thread may replace the pair
+    if len(last) != len(units) or any(a is not b for a, b in zip(last, units, strict=True)):
+        rows = (np.stack([u._c1 for u in units]), np.stack([u._c2 for u in units]), np.array([u._d2 for u in units]))
+        _last_rows = (tuple(units), rows)
+    return rows
+
+
+#: Longest state (G2's order + 1) that the compiled loop takes: up to it its sums add their
+#: terms in the order of numpy's einsum (below), so both give the same bits.
+MAX_COMPILED_STATES = 7
+
+
+def _series_numpy(state, u, gain, bias, Ad, Bd, index, c1, c2, d2):
+    """The samples of a block in numpy, one sample at a time over the copies (the reference)."""
+    batch, n = u.shape
+    measured = np.empty((batch, n, 3))
+    x = state
+    rows = np.arange(batch)
+    for j in range(n):
+        z1 = gain[:, j, 0] * (x @ c1) + bias[:, j, 0]
+        y2 = gain[:, j, 1] * (x @ c2 + d2 * z1) + bias[:, j, 1]
+        measured[:, j] = np.stack([u[:, j], z1, y2], axis=1)
+        k = index[rows, j]
+        x = np.einsum("bij,bj->bi", Ad[k], x) + np.einsum("bij,bj->bi", Bd[k], np.stack([u[:, j], bias[:, j, 0]], 1))
+    return x, measured
+
+
+@numba.njit(cache=True)
+def _series_loop(state, u, gain, bias, Ad, Bd, index, c1, c2, d2):  # pragma: no cover (compiled)
+    """:func:`_series_numpy` compiled, copy by copy; the output rows ``c1, c2, d2`` are per copy
+    (a unit each) or one row for all. The sums keep numpy's order: the output rows as
+    left-to-right dot products, the state update as einsum adds its terms (two lanes, even
+    and odd terms, then the lanes), so that results do not change with the loop."""
+    batch, n = u.shape
+    nx = state.shape[1]
+    measured = np.empty((batch, n, 3))
+    end = np.empty_like(state)
+    x, nxt = np.empty(nx), np.empty(nx)
+    for b in range(batch):
+        r = b if len(d2) > 1 else 0
+        for i in range(nx):
+            x[i] = state[b, i]
+        for j in range(n):
+            dot1, dot2 = 0.0, 0.0
+            for i in range(nx):
+                dot1 += x[i] * c1[r, i]
+            for i in range(nx):
+                dot2 += x[i] * c2[r, i]
+            z1 = gain[b, j, 0] * dot1 + bias[b, j, 0]
+            y2 = gain[b, j, 1] * (dot2 + d2[r] * z1) + bias[b, j, 1]
+            measured[b, j, 0], measured[b, j, 1], measured[b, j, 2] = u[b, j], z1, y2
+            k = index[b, j]
+            for i in range(nx):
+                even, odd = 0.0, 0.0
+                for m in range(0, nx, 2):
+                    even += Ad[k, i, m] * x[m]
+                for m in range(1, nx, 2):
+                    odd += Ad[k, i, m] * x[m]
+                nxt[i] = (even + odd) + (Bd[k, i, 0] * u[b, j] + Bd[k, i, 1] * bias[b, j, 0])
+            x, nxt = nxt, x
+        for i in range(nx):
+            end[b, i] = x[i]
+    return end, measured
 
 
 #: Ranges of the scalar parameters: wide, but the discretised series and its full scales stay finite.
@@ -309,14 +455,12 @@ class SeriesPlantEnv(FaultEnv):
             self._record(obs, info)
         return obs, info
 
-    def step(self, action: Any):
-        obs, reward, terminated, truncated, info = super().step(action)
+    def _stepped(self, action: Any, obs: np.ndarray, info: dict[str, Any]) -> None:
         if self.render_mode == "rgb_array":
             self._record(obs, info)
             _, _, labels, t0 = self._trace
             start, stop = (int(v) - t0 for v in info["labelled"])
             labels[max(start, 0) : max(stop, 0)] = np.asarray(action)  # NaN where not yet labelled
-        return obs, reward, terminated, truncated, info
 
     def _record(self, obs: np.ndarray, info: dict[str, Any]) -> None:
         """Append the new samples of ``obs`` and their truth; keep the last RENDER_SAMPLES."""
