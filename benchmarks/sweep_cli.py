@@ -121,8 +121,8 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
     )
 
 
-def cmd_sweep(args: argparse.Namespace) -> int:
-    from rich.console import Console
+def task_progress(console: Any) -> Any:
+    """A transient bar of tasks done, with the time taken and left (rich), on ``console``."""
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -131,6 +131,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         TimeElapsedColumn,
         TimeRemainingColumn,
     )
+
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    return Progress(*columns, TimeRemainingColumn(), console=console, transient=True)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from rich.console import Console
 
     settings = settings_from_args(args)
     check_output(args.out, "--out", folder=True)
@@ -149,15 +156,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             )
         err.print(f"sweep {args.out}: {len(tasks)} tasks, {state}, {len(pending)} to run on {args.backend}")
         failed = 0
-        columns = (
-            TextColumn("{task.description}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeElapsedColumn(),
-            TimeRemainingColumn(),
-        )
         t0 = time.perf_counter()
-        with Progress(*columns, console=err, transient=True) as bar:
+        with task_progress(err) as bar:
             progress = bar.add_task("tasks", total=len(pending))
 
             def on_result(task: Task, result: dict[str, Any]) -> None:

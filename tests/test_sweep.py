@@ -247,8 +247,8 @@ def _processes_with(marker: str) -> list[int]:
 
 @pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="reads /proc")
 def test_a_killed_process_sweep_leaves_no_process_behind(tmp_path):
-    """Killed while both workers are busy (hung) in a task. Before: the 2 workers, the forkserver
-    and the resource tracker stayed for good (100 to 190 MB each)."""
+    """Killed while both workers are busy (hung) in a task, the sweep leaves none of its
+    processes (workers, forkserver, resource tracker) behind: each holds 100-200 MB."""
     marker = f"FDD_SWEEP_TEST={os.getpid()}-{time.monotonic_ns()}"
     tests = os.path.dirname(os.path.abspath(__file__))  # sweep_helpers, for the sweep's processes
     path = os.pathsep.join(p for p in (tests, os.environ.get("PYTHONPATH")) if p)
@@ -264,7 +264,8 @@ def test_a_killed_process_sweep_leaves_no_process_behind(tmp_path):
                 count, since = _done(tmp_path), time.monotonic()
             time.sleep(0.1)
         started = _processes_with(marker)
-        assert 1 <= count < 8 and len(started) >= 4, started  # the sweep, forkserver, 2 workers (, tracker)
+        # The precondition: the sweep, its forkserver and 2 workers (and a tracker) are up, mid-sweep.
+        assert 1 <= count < 8 and len(started) >= 4, started
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
         deadline = time.monotonic() + 20

@@ -138,26 +138,12 @@ def _check_folder(out: Path) -> None:
 
 
 def _run(store: SweepStore, p: Any, pending: list, args: argparse.Namespace, err: Any) -> tuple[float, bool]:
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
+    from benchmarks.sweep_cli import task_progress
 
     failed = 0
-    columns = (
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-    )
     t0 = time.perf_counter()
     trained = dict(store.manifest.get("trained", {}))
-    with Progress(*columns, console=err, transient=True) as bar:
+    with task_progress(err) as bar:
         progress = bar.add_task("episodes", total=len(pending))
 
         def on_result(task, result) -> None:
