@@ -9,12 +9,14 @@ Per unit and sample, causally (``decision="band"`` of :class:`~agents.model_bank
 2. this episode's noise power, from the first differences of the raw healthy residual before
    the warm-up's end (slow model mismatch cancels in them), over the calibration's: a noisier
    env than the training one widens what counts as noise;
-3. ``E``, the mean of ``|e|^2`` over the last ``window`` samples; samples where it exceeds the
-   noise envelope (the largest ``E`` of fault-free calibration runs, times ``margin`` and the
-   episode's noise) are *active*: a fault, or a healthy unit that differs from the nominal one;
+3. ``E``, the mean of ``|e|^2`` over the last ``window`` samples; samples where it, or the same
+   mean over the size memory, exceeds its noise envelope (the largest of fault-free calibration
+   runs, times ``margin`` and the episode's noise) are *active*: a fault, or a healthy unit that
+   differs from the nominal one;
 4. over the active samples of the last ``memory`` samples, each fault model's size ``a_m``
    (least squares of ``e`` on ``d_m``), its standard error and the energy ``J_m`` it leaves;
-   sizes are free, of either sign: a fault of another size or direction is still that fault;
+   sizes are free, of either sign where the fault can go either way: a fault of another size
+   or direction is still that fault (a share lost, of a coil or an amplifier, is never negative);
 5. a mode is a candidate where ``|a_m|`` is beyond its healthy band by ``z`` standard errors
    (the band: the largest such size in fault-free runs of units drawn within ``band_spread`` of
    the nominal plant, times ``band_margin``) and it explains the active residual (``J_m`` at most
@@ -41,6 +43,9 @@ from agents.residuals import MovingMean
 # The share of the active energy a mode may leave over the short memory: a fault leaves little but
 # the noise there, while any smooth residual (another dynamics) looks roughly like some fault.
 SHORT_EXPLAINED = 0.005
+# Standard deviations over the healthy runs' mean largest size that a size band reaches at least
+# (a run's largest size over 1 in 700 units of the spread, were they normal).
+TAIL_SIGMAS = 3.0
 
 
 @dataclass
@@ -53,13 +58,18 @@ class BandCalibration:
     spread_envelope: np.ndarray  # (U,) the same over healthy units drawn within the spread
     band: np.ndarray  # (U, F) largest |a_m| - z se_m of those healthy units over the long memory (0 where none)
     band_short: np.ndarray  # (U, F) the same over the short memory
+    envelope_long: np.ndarray  # (U,) largest |e|^2 over the size memory, fault-free (active_long: the spread's)
+    band_joint: np.ndarray  # (U, F) the healthy units' largest |a| - z se of the joint fit (inf: no joint test)
 
     def arrays(self, prefix: str) -> dict[str, np.ndarray]:
         return {prefix + k: np.asarray(v) for k, v in vars(self).items()}
 
     @classmethod
     def from_arrays(cls, state: dict[str, np.ndarray], prefix: str) -> BandCalibration:
-        return cls(**{k: state[prefix + k] for k in cls.__dataclass_fields__})
+        # Banks saved before the long-window test had no long envelope: without one, it never fires.
+        U, F = state[prefix + "band"].shape
+        missing = {"envelope_long": np.full(U, np.inf), "band_joint": np.full((U, F), np.inf)}
+        return cls(**{k: state.get(prefix + k, missing.get(k)) for k in cls.__dataclass_fields__})
 
 
 @dataclass(frozen=True)
@@ -74,6 +84,9 @@ class BandSettings:
     unknown_margin: float  # over the healthy units' envelope: unknown
     hold: int  # samples
     explain_away: float | None  # a unit's alarm this many times weaker than another's: that one's effect
+    joint: bool  # a size beyond its band in the joint fit of the unit's signatures also makes a candidate
+    size_prior: float  # added to the share a mode leaves, per octave squared of its size from the trained one
+    active_long: bool  # the energy over the size memory also marks active samples
     warmup: int  # samples never labelled (the env's warm-up)
     noise_from: int  # first sample of the noise estimate (every tap filled)
     noise_to: int  # one past its last
@@ -90,16 +103,19 @@ class BandFilter:
         self.models = [np.flatnonzero(layout.unit_of == u) for u in range(U)]
         F = max(len(m) - 1 for m in self.models)
         self.energy = MovingMean(settings.window)
+        self.energy_long = MovingMean(settings.memory)
         # Sizes over two memories: the long one to estimate them well, the short one to follow
         # a change (an onset, a ramp) that a constant size over the long one does not explain.
         self.means = [
             {k: MovingMean(m) for k in ("ed", "dd", "ee", "n")} for m in (settings.memory, settings.short_memory)
         ]
+        self.gram = MovingMean(settings.memory)  # the joint fit's cross products of the signatures
         self.t = 0
         self.noise_scale = np.ones(U)  # the episode's noise power over the calibration's (>= 1)
         self._noise_rows: list[np.ndarray] = []  # raw healthy residuals (n, U, O) of the noise window
         self.last = np.zeros(U, np.int64)  # the held label per unit
         self.began = np.full(U, -1)  # the first sample of each unit's current alarm (-1: none)
+        self.quiet = np.zeros(U, np.int64)  # samples each unit has looked healthy in a row
         self.t_first = 0  # the first sample of the block being decided
         self.since = np.zeros(U, np.int64)  # samples it has been held through
         self.F = F
@@ -113,7 +129,7 @@ class BandFilter:
         f = self.fits(raw)
         s, cal = self.s, self.cal
         known = np.arange(self.F)[None, :] < np.array([len(m) - 1 for m in self.models])[:, None]  # (U, F)
-        best, found = self._candidate(f, "", known)
+        best, found = self._candidate(f, "", known, joint=s.joint)
         short, found_short = self._candidate(f, "_short", known)
         # The short memory follows a change (an onset, a ramp) the long one has not caught up
         # with; where the long one is full and no fault explains it even roughly, the residual
@@ -127,24 +143,41 @@ class BandFilter:
         active, strange = f["active"], f["E"] > s.unknown_margin * healthy_top
         raw_labels = np.where(active & found, best + 1, np.where(active & strange, unknown, 0))
         if s.explain_away is not None:
-            raw_labels = self._explain_away(raw_labels, f["E"] / (s.margin * f["scale"] * cal.envelope))
+            # Evidence over what healthy units reach: units differ in how much a residual their
+            # healthy spread makes (an amplifier's fast current loop makes a huge one), and an
+            # amplifier fault must not explain away every other unit's alarm by that alone.
+            raw_labels = self._explain_away(raw_labels, f["E"] / np.maximum(s.margin * healthy_top, 1e-12))
         labels = self._hold(raw_labels)
         self.fit = {k: v[-1] for k, v in f.items()} if len(raw[0]) else self.fit
         self.worst = f["worst"]
         return labels
 
-    def _candidate(self, f: dict[str, np.ndarray], suffix: str, known: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _candidate(
+        self, f: dict[str, np.ndarray], suffix: str, known: np.ndarray, joint: bool = False
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Per sample and unit the fault mode that explains the active residual at a size beyond
         its healthy band and leaves the least, and whether there is one."""
-        s = self.s
+        s, sign = self.s, self.layout.size_sign
         a, se, J, ee = (f[k + suffix] for k in ("a", "se", "J", "ee"))
         beyond = np.abs(a) - s.z * se > s.band_margin * (self.cal.band_short if suffix else self.cal.band)
+        beyond &= a * sign >= 0  # a size the fault cannot have (a negative share lost)
+        if joint:
+            # Or beyond its band in the joint fit of all the unit's signatures: where healthy
+            # spread already moves the residual as one fault would (an amplifier whose current
+            # loop amplifies a gain mismatch looks like one whose loop gain is lost), the joint
+            # fit gives each parameter its own share, and a lost loop gain stands out.
+            aj, sej = f["a_joint"], f["se_joint"]
+            beyond |= (np.abs(aj) - s.z * sej > s.band_margin * self.cal.band_joint) & (aj * sign >= 0)
         left = J / np.maximum(ee, 1e-12)[..., None]  # the share of the active energy each mode leaves
         # Rounded: modes that explain alike (a bias and a gain at one operating point) tie exactly,
         # and the tie goes to the first, whatever the rounding of the sums (step and batch agree).
         # Over a short memory any smooth residual looks like some fault: it must explain nearly all.
         explained = SHORT_EXPLAINED if suffix else s.explained
-        cost = np.where(beyond & (left <= explained) & known[None], np.round(left, 6), np.inf)
+        # Modes that explain alike (a lost share of the sensor signal and a sensor gain below 1 are
+        # one fault family) go to the one whose trained size is nearer, by ``size_prior`` per
+        # octave squared of the fitted size.
+        nearer = s.size_prior * np.log2(np.maximum(np.abs(a), 1e-12)) ** 2
+        cost = np.where(beyond & (left <= explained) & known[None], np.round(left + nearer, 6), np.inf)
         best = np.argmin(cost, axis=-1)  # (n, U)
         return best, np.isfinite(np.take_along_axis(cost, best[..., None], axis=-1)[..., 0])
 
@@ -162,7 +195,13 @@ class BandFilter:
             D[u, : len(ms) - 1] = e[u][None] - r[ms[1:]]
         ee = (e**2).sum(-1).T  # (n, U)
         E = self.energy.step(ee[None])[0]
-        active = (E > s.margin * scale * self.cal.envelope) & (t >= s.warmup)[:, None]
+        # A small persistent residual (a sensor bias the loop holds the rotor against) stays
+        # under the short window's envelope at most samples; over the size memory it stands out.
+        E_long = self.energy_long.step(ee[None])[0]
+        loud = E > s.margin * scale * self.cal.envelope
+        if s.active_long:
+            loud |= E_long > s.margin * scale * self.cal.envelope_long
+        active = loud & (t >= s.warmup)[:, None]
         w = active.astype(float)
         products = {
             "ed": np.einsum("ufto,uto->tuf", D, e) * w[..., None],
@@ -172,12 +211,15 @@ class BandFilter:
         }
         out = {
             "E": E,
+            "E_long": E_long,
             "active": active,
             "scale": scale,
             "worst": np.argmax(np.abs(e), axis=-1).T,
         }  # worst: the output that strays most
         for means, suffix in zip(self.means, ("", "_short"), strict=True):
             m = {k: means[k].step(v[None])[0] for k, v in products.items()}
+            if not suffix:
+                out |= self._joint(D, w, scale, m)
             dd = np.maximum(m["dd"], 1e-12)
             a = m["ed"] / dd
             J = np.maximum(m["ee"][..., None] - m["ed"] ** 2 / dd, 0.0)
@@ -196,6 +238,32 @@ class BandFilter:
             }
         self.t += n
         return out
+
+    def _joint(
+        self, D: np.ndarray, w: np.ndarray, scale: np.ndarray, m: dict[str, np.ndarray]
+    ) -> dict[str, np.ndarray]:
+        """Sizes of all the unit's fault signatures fitted together over the long memory (least
+        squares of ``e`` on every ``d_m`` at once, from that memory's means ``m``): ``a_joint``,
+        ``se_joint`` ``(n, U, F)``."""
+        G = np.einsum("ufto,ugto->tufg", D, D) * w[..., None, None]
+        G = self.gram.step(G[None])[0]
+        ed, m_ee, m_n = m["ed"], m["ee"], m["n"]
+        F = G.shape[-1]
+        diag = np.einsum("tuff->tuf", G)
+        # A signature that is all zeros (a padded mode, a model that never moves) gets a unit
+        # diagonal: its size is then 0 and it does not disturb the others.
+        ridge = np.where(diag > 1e-12, 1e-9 * diag, 1.0)
+        # Only where the memory holds active samples: elsewhere G is 0 and its inverse the identity.
+        inv = np.broadcast_to(np.eye(F), G.shape).copy()
+        busy = m_n > 0
+        inv[busy] = np.linalg.inv(G[busy] + ridge[busy][..., None] * np.eye(F))
+        a = np.einsum("tufg,tug->tuf", inv, ed)
+        J = np.maximum(m_ee - np.einsum("tuf,tuf->tu", a, ed), 0.0)
+        length = self.means[0]["n"].length
+        share = np.maximum(m_n, 1.0 / length)
+        var = np.maximum(J, scale) / (share * length)
+        se = np.sqrt(var[..., None] * np.maximum(np.einsum("tuff->tuf", inv), 0.0))
+        return {"a_joint": a, "se_joint": se}
 
     def _noise(self, raw: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Collect the raw healthy residuals of the noise window; at its end, set the noise scale.
@@ -223,7 +291,17 @@ class BandFilter:
         second fault is then missed while the first lasts."""
         unknown = np.array([len(m) for m in self.models])
         out = np.empty_like(labels)
-        _explain_away(labels, evidence, unknown, self.began, self.t_first, float(self.s.explain_away), out)
+        _explain_away(
+            labels,
+            evidence,
+            unknown,
+            self.began,
+            self.quiet,
+            self.s.memory,
+            self.t_first,
+            float(self.s.explain_away),
+            out,
+        )
         return out
 
     def _hold(self, raw_labels: np.ndarray) -> np.ndarray:
@@ -236,18 +314,24 @@ class BandFilter:
 # The two sample-by-sample recursions of the decisions, compiled: they carry a unit's state from
 # one sample to the next, so they do not vectorise over samples (in numpy: a Python loop per sample).
 @numba.njit(cache=True)
-def _explain_away(labels, evidence, unknown, began, t_first, factor, out):  # pragma: no cover (compiled)
-    """``BandFilter._explain_away`` over samples ``labels (n, U)``; updates ``began`` in place."""
+def _explain_away(labels, evidence, unknown, began, quiet, settle, t_first, factor, out):  # pragma: no cover
+    """``BandFilter._explain_away`` over samples ``labels (n, U)``; updates ``began`` and
+    ``quiet`` in place. An alarm's start is kept through gaps shorter than ``settle`` samples:
+    a fault that a unit's models explain only at times (a coil short away from its trained
+    size) is still the first alarm, not a newer one that any later consequence explains away."""
     n, U = labels.shape
     for i in range(n):
         on = 0
         for u in range(U):
             if labels[i, u] != 0:
                 on += 1
+                quiet[u] = 0
                 if began[u] < 0:
                     began[u] = t_first + i
             else:
-                began[u] = -1
+                quiet[u] += 1
+                if quiet[u] >= settle:
+                    began[u] = -1
             out[i, u] = labels[i, u]
         if on < 2:
             continue
@@ -302,22 +386,43 @@ def calibrate(
     U = len(layout.base)
     F = max(int((layout.unit_of == u).sum()) - 1 for u in range(U))
     start = max(settings.warmup, settings.noise_from) + settings.window  # every labelled sample with filled taps
-    blind = BandCalibration(np.ones(U), np.full(U, np.inf), np.full(U, np.inf), np.zeros((U, F)), np.zeros((U, F)))
-    envelope, powers = np.zeros(U), []
+    inf = np.full(U, np.inf)
+    blind = BandCalibration(np.ones(U), inf, inf, np.zeros((U, F)), np.zeros((U, F)), inf, np.full((U, F), np.inf))
+    envelope, envelope_long, powers = np.zeros(U), np.zeros(U), []
     for raw in nominal:
         f = BandFilter(layout, blind, settings, denoiser()).fits(raw)
         envelope = np.maximum(envelope, f["E"][start:].max(axis=0, initial=0.0))
+        envelope_long = np.maximum(envelope_long, f["E_long"][start + settings.memory :].max(axis=0, initial=0.0))
         inside = slice(settings.noise_from, settings.noise_to)
         powers.append(noise_power(np.moveaxis(raw[layout.base][:, inside], 1, 0)))
     power = np.nanmedian(np.array(powers), axis=0) if powers else np.ones(U)
     power = np.where(np.isfinite(power) & (power > 0), power, 1.0)
-    cal = BandCalibration(power, envelope, envelope, np.zeros((U, F)), np.zeros((U, F)))
-    top, bands = envelope.copy(), {"": np.zeros((U, F)), "_short": np.zeros((U, F))}
+    zeros = np.zeros((U, F))
+    cal = BandCalibration(power, envelope, envelope, zeros, zeros, envelope_long, zeros)
+    if settings.active_long and spread:
+        # The long window looks for a persistent residual beyond what healthy units make (the
+        # spread moves the currents that hold the rotor as a sensor bias of a few um would):
+        # its envelope is the spread runs'.
+        highs = [BandFilter(layout, cal, settings, denoiser()).fits(raw)["E_long"] for raw in spread]
+        highs = [h[start + settings.memory :].max(axis=0, initial=0.0) for h in highs]
+        cal.envelope_long = np.maximum(envelope_long, _tail(np.array(highs)))
+    top, runs = envelope.copy(), {k: [] for k in ("", "_short", "_joint")}
     for raw in spread or nominal:
         f = BandFilter(layout, cal, settings, denoiser()).fits(raw)
         top = np.maximum(top, f["E"][start:].max(axis=0, initial=0.0))
-        for suffix, band in bands.items():
+        for suffix, highs in runs.items():
             low = np.maximum(np.abs(f["a" + suffix]) - settings.z * f["se" + suffix], 0.0)[start:]
             low[~f["active"][start:]] = 0.0
-            bands[suffix] = np.maximum(band, low.max(axis=0, initial=0.0))
-    return BandCalibration(power, envelope, top, bands[""], bands["_short"])
+            highs.append(low.max(axis=0, initial=0.0))
+    bands = {k: _tail(np.array(v)) if v else np.zeros((U, F)) for k, v in runs.items()}
+    return BandCalibration(power, envelope, top, bands[""], bands["_short"], cal.envelope_long, bands["_joint"])
+
+
+def _tail(highs: np.ndarray) -> np.ndarray:
+    """A band from the healthy runs' largest sizes ``(runs, ...)``: their largest, or their mean
+    plus ``TAIL_SIGMAS`` standard deviations where that is more. A few dozen units drawn
+    within the spread seldom reach its corners, where a plant's parameters all err one way:
+    the largest of 16 runs is the 94th percentile of a run's largest size, and a held-out
+    unit beyond it is a false alarm."""
+    spread = highs.std(axis=0, ddof=1) if len(highs) > 1 else 0.0
+    return np.maximum(highs.max(axis=0), highs.mean(axis=0) + TAIL_SIGMAS * spread)

@@ -139,6 +139,16 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         size_memory: (band) samples over which each fault's size is fitted.
         active_margin: (band) over the fault-free runs' largest short-window energy: active.
         size_z: (band) standard errors a size must lie beyond its healthy band.
+        joint: (band) a mode is also a candidate where the joint fit of all its unit's signatures
+            puts its size beyond that fit's healthy band: where healthy spread moves the residual
+            as a fault would (an amplifier whose fast current loop amplifies a gain mismatch
+            looks like one that lost its loop gain), each parameter gets its own share.
+        size_prior: (band) added to the share of the residual a mode leaves, per octave squared
+            of its fitted size away from the trained one, when the candidates are ranked: of modes
+            that explain alike (a lost share of the signal and a gain below 1), the one trained
+            nearer the size wins.
+        active_long: (band) the residual energy over ``size_memory`` samples also marks active
+            samples (a small persistent residual: a sensor bias the loop holds the rotor against).
         band_spread: (band) the units of the plant the healthy bands are learnt from: fault-free
             runs with ``params_spread`` this (0: the nominal plant only).
         band_margin: (band) the healthy bands times this.
@@ -195,6 +205,9 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         size_memory: int = 100,
         active_margin: float = 1.3,
         size_z: float = 2.0,
+        joint: bool = False,
+        size_prior: float = 0.0,
+        active_long: bool = False,
         band_spread: float = 0.05,
         band_margin: float = 1.2,
         explained: float = 0.2,
@@ -212,6 +225,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             wavelet=wavelet, wavelet_length=wavelet_length, wavelet_level=wavelet_level, window=window, memory=memory, adapt=adapt,
             a_min=a_min, a_max=a_max, prior=prior, detect=detect, margin=margin, explain_away=explain_away, explain_unknown=bool(explain_unknown), onset_signatures=bool(onset_signatures), adapt_noise=adapt_noise, unknown_below=unknown_below, quantile=quantile, level_on=level_on,
             decision=decision, active_window=active_window, size_memory=size_memory, active_margin=active_margin, size_z=size_z,
+            joint=joint, size_prior=size_prior, active_long=active_long,
             band_spread=band_spread, band_margin=band_margin, explained=explained, unknown_margin=unknown_margin, hold=hold,
             band_episodes=band_episodes, seed=seed,
         )  # fmt: skip
@@ -223,9 +237,13 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             {"a_min": (0, None), "a_max": (0, None), "prior": (0, None), "detect": (0, None), "margin": (0, 1),
              "quantile": (0, 1), "unknown_below": (0, 1), "explain_away": (None, None), "trim": (0, None),
              "active_margin": (0, None), "size_z": (0, None), "band_margin": (0, None), "explained": (0, 1),
-             "unknown_margin": (0, None), "band_spread": (0, 0.5)},
+             "unknown_margin": (0, None), "band_spread": (0, 0.5), "size_prior": (0, None)},
             optional=("explain_away", "trim"),
         )  # fmt: skip
+        for name, value in (("adapt", adapt), ("clip_outputs", clip_outputs), ("explain_unknown", explain_unknown),
+                            ("onset_signatures", onset_signatures), ("joint", joint), ("active_long", active_long)):  # fmt: skip
+            if not isinstance(value, (bool, np.bool_)):
+                raise ValueError(f"{name} must be true or false, got {value!r}")
         if decision not in ("band", "fuzzy"):
             raise ValueError(f"decision must be 'band' or 'fuzzy', got {decision!r}")
         if not 0 < a_min < a_max:
@@ -263,6 +281,24 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         self.unit_of = np.array([u for u, unit in enumerate(self.units) for _ in unit.modes])
         self._mode_of = np.array([i for unit in self.units for i in range(len(unit.modes))])
         self.base = np.array([np.flatnonzero(self.unit_of == u)[0] for u in range(len(self.units))])
+        self.size_sign = self._size_signs()
+
+    def _size_signs(self) -> np.ndarray:
+        """Per unit and fault mode ``(U, F)`` the sign a fitted size must have: +1 where the mode's
+        magnitude cannot cross its neutral value (a share of a coil or amplifier lost is in
+        [0, 1]; a sensor bias that a lost signal's model fits at a negative share is a bias), 0
+        where it can go either way."""
+        schema = self._schema()
+        F = max(len(u.modes) for u in self.units) - 1
+        sign = np.zeros((len(self.units), F))
+        for u, unit in enumerate(self.units):
+            for i, name in enumerate(unit.modes[1:]):
+                comp, mode = (unit.name, name) if unit.component is not None else name.split(".", 1)
+                fault = next(c for c in schema.components if c.name == comp).fault(mode)
+                lo, hi = sorted(((fault.low - fault.neutral) / (fault.default - fault.neutral),
+                                 (fault.high - fault.neutral) / (fault.default - fault.neutral)))  # fmt: skip
+                sign[u, i] = 1.0 if lo >= 0 else -1.0 if hi <= 0 else 0.0
+        return sign
 
     # -- training ---------------------------------------------------------------------------
     def train(self, make: EnvMaker, budget: Budget) -> None:
@@ -332,7 +368,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             window=p["active_window"], memory=p["size_memory"], short_memory=max(1, p["size_memory"] // 5),
             margin=p["active_margin"], z=p["size_z"],
             band_margin=p["band_margin"], explained=p["explained"], unknown_margin=p["unknown_margin"], hold=p["hold"],
-            explain_away=p["explain_away"],
+            explain_away=p["explain_away"], joint=p["joint"], size_prior=p["size_prior"], active_long=p["active_long"],
             warmup=schema.warmup, noise_from=max(self.max_lag + 1, noise_to - 2000), noise_to=noise_to,
         )  # fmt: skip
 

@@ -53,10 +53,20 @@ BANK_AMB_TABLES_COLLECTED: dict[str, Any] = {
 BANK_AMB: dict[str, Any] = {
     **{k: v for k, v in BANK_AMB_TABLES.items() if k in ("horizon", "in_taps", "out_taps", "unit_taps", "hidden",
                                                          "fit_from", "trim", "train_env", "episodes", "calib_episodes")},
+    # The sensor as an output-error model (the position from the coil currents alone): with its
+    # own older outputs as taps a 0.1 ms prediction follows any offset, and a sensor bias or gain
+    # (the loop then holds the rotor off its rest position) leaves no residual once the loop settles.
+    "unit_taps": {**BANK_AMB_TABLES["unit_taps"], "sensor": {"in_taps": 20, "out_taps": 0}},
     "decision": "band",
+    # An amplifier's fast current loop turns a healthy unit's gain spread into a residual the
+    # size of a lost loop gain's: the joint fit of its signatures tells them apart.
+    "joint": True,
+    "active_long": True,  # a sensor bias leaves a residual of about one noise unit once the loop settles
     "clip_outputs": False,
     "explain_away": 3.0,
-    "band_episodes": 16,
+    # Healthy units' sensor residuals are heavy-tailed over the spread (most within the noise, one
+    # in five off by what a sensor bias of 5-20 um makes): 16 runs seldom meet the tail.
+    "band_episodes": 40,
 }  # fmt: skip
 BANK_AMB_COLLECTED: dict[str, Any] = {**BANK_AMB, "collected": True, "unit_taps": {}, "horizon": 30, "in_taps": 40}
 #: The bank as the dissertation's chapter-4 tables run it on SeriesPlant: time-delay networks

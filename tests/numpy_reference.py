@@ -31,7 +31,11 @@ def explain_away(self, labels, evidence):
     unknown = np.array([len(m) for m in self.models])
     for i in range(len(labels)):
         on = labels[i] != 0
-        self.began = np.where(on, np.where(self.began < 0, self.t_first + i, self.began), -1)
+        self.quiet = np.where(on, 0, self.quiet + 1)
+        gone = ~on & (self.quiet >= self.s.memory)  # an alarm's start is kept through shorter gaps
+        self.began = np.where(
+            on, np.where(self.began < 0, self.t_first + i, self.began), np.where(gone, -1, self.began)
+        )
         if on.sum() < 2:
             continue
         earlier = on[None, :] & (self.began[None, :] < self.began[:, None])  # [u, w]: w began before u

@@ -30,10 +30,11 @@ def _filter(rng, U=4):
     return SimpleNamespace(
         models=models,
         began=np.full(U, -1),
+        quiet=np.zeros(U, np.int64),
         t_first=0,
         last=np.zeros(U, np.int64),
         since=np.zeros(U, np.int64),
-        s=SimpleNamespace(explain_away=2.0, hold=3),
+        s=SimpleNamespace(explain_away=2.0, hold=3, memory=15),
     )
 
 
@@ -60,7 +61,7 @@ def test_the_compiled_explain_away_and_hold_give_the_numpy_loops_labels(seed):
     got, want = np.concatenate(got), np.concatenate(want)
     np.testing.assert_array_equal(got, want)
     assert (got != labels).any() and (labels != 0).sum(axis=1).max() >= 2  # both rules acted
-    for name in ("began", "last", "since"):
+    for name in ("began", "quiet", "last", "since"):
         np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name))
 
 

@@ -90,7 +90,12 @@ def cmd_suite(args: argparse.Namespace) -> int:
 
     err.print(
         headline({"suite": _suite_line(p, settings)})
-        + f"; seeds from 2**40 (never trained on); agents {', '.join(args.agent)}"
+        + (
+            "; validation seeds from 2**39 (the development split)"
+            if args.validation
+            else "; seeds from 2**40 (never trained on)"
+        )
+        + f"; agents {', '.join(args.agent)}"
     )
     with SweepStore(out, settings.to_dict()) as store:
         done = store.finished()

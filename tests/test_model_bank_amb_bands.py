@@ -1,0 +1,72 @@
+"""The fault model bank on AMB-v0 with its suite settings (size-band decisions): partial
+amplifier failures against the healthy spread of the amplifiers, sensor faults the loop holds
+the rotor against, and a second fault during a first."""
+
+import gymnasium as gym
+import pytest
+
+from agents import EnvMaker, make_diagnoser
+from agents.presets import preset
+from benchmarks.runner import run_episode
+from fdd_envs import FaultSpec
+
+ENV = "fdd_envs/AMB-v0"
+KW = {"decision_interval": 10}
+ONSET, T = 6000, 15000  # samples of the default episode
+
+
+@pytest.fixture(scope="module")
+def bank():
+    return make_diagnoser("bank", **{**preset("bank", "AMB"), "band_episodes": 8}).fit(EnvMaker(ENV, **KW))
+
+
+def _labels(bank, faults, seed, **kwargs):
+    env = gym.make(ENV, disable_env_checker=True, **KW, **kwargs)
+    try:
+        record = run_episode(env, bank, faults, seed=seed)
+    finally:
+        env.close()
+    return record.labels[: record.length]
+
+
+def _share(labels, component, label, since=ONSET + 500):
+    return float((labels[since:, component] == label).mean())
+
+
+@pytest.mark.parametrize("size", [0.45, 0.8])
+def test_a_partial_amplifier_failure_is_a_failure(bank, size):
+    """Trained on a total failure; half the loop gain lost is the same fault, not healthy, while
+    the amplifiers of healthy units within the spread (whose gain mismatch the current loop
+    amplifies as much) stay healthy."""
+    pa1 = bank.schema.component_names.index("pa1")
+    labels = _labels(bank, [FaultSpec("pa1", "failure", magnitude=size, onset=ONSET, duration=T - ONSET)], seed=11)
+    assert _share(labels, pa1, 1) > 0.9
+    assert not labels[:ONSET].any()
+
+
+@pytest.mark.parametrize("seed", [21, 22])
+def test_healthy_units_within_the_spread_raise_no_alarm(bank, seed):
+    labels = _labels(bank, [], seed=seed, params_spread=0.03)
+    assert not labels.any()
+
+
+@pytest.mark.parametrize("magnitude", [40e-6, -40e-6])
+def test_a_sensor_bias_is_a_sensor_fault_after_the_loop_settles(bank, magnitude):
+    """The loop holds the rotor off its rest position and the sensor's residual falls to about a
+    noise unit; it is still a sensor fault (a bias and a gain are one offset at one operating
+    point, so which of them is not asserted) and no other component's."""
+    labels = _labels(bank, [FaultSpec("sensor", "bias", magnitude=magnitude, onset=ONSET, duration=T - ONSET)], seed=12)
+    assert float((labels[ONSET + 2000 :, 0] != 0).mean()) > 0.8
+    assert not labels[ONSET + 2000 :, 1:].any()
+
+
+def test_a_second_fault_shows_while_the_first_is_on(bank):
+    """An amplifier bias, then a coil opening on the other side: both are labelled."""
+    faults = [
+        FaultSpec("pa1", "bias", magnitude=0.5, onset=ONSET, duration=T - ONSET),
+        FaultSpec("act2", "open_circuit", magnitude=0.7, onset=ONSET + 3000, duration=T - ONSET - 3000),
+    ]
+    labels = _labels(bank, faults, seed=13)
+    names = bank.schema.component_names
+    assert _share(labels, names.index("pa1"), 2) > 0.8
+    assert _share(labels, names.index("act2"), 1, since=ONSET + 3500) > 0.8
