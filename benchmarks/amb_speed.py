@@ -25,8 +25,8 @@ import gymnasium as gym
 import numpy as np
 
 import fdd_envs  # noqa: F401
-from fdd_envs.amb import AMB
-from fdd_envs.amb_physics import SIGNALS
+from fdd_envs.amb.env import AMB
+from fdd_envs.amb.physics import SIGNALS
 from fdd_envs.core.rng import NormalStreams
 
 AMB_ID = "fdd_envs/AMB-v0"

@@ -33,7 +33,7 @@ from benchmarks.sweep import Task, TaskTimeout, TrainJob, run_task, train_job
 
 BACKENDS = ("serial", "process", "ray")
 #: Imported once in the forkserver, so a new worker starts warm (a time limit counts no imports).
-PRELOAD = ("fdd_envs.series_plant", "fdd_envs.amb", "fdd_envs.intruder_wall", "benchmarks.oracle")
+PRELOAD = ("fdd_envs.series_plant", "fdd_envs.amb.env", "fdd_envs.intruder.env", "benchmarks.oracle")
 OnResult = Callable[[Task, dict[str, Any]], None]
 OnTrained = Callable[[TrainJob, dict[str, Any]], None]
 

@@ -19,8 +19,8 @@ ENV_IDS: tuple[str, ...] = ("fdd_envs/SeriesPlant-v0", "fdd_envs/AMB-v0", "fdd_e
 
 _ENTRY_POINTS = {
     "fdd_envs/SeriesPlant-v0": "fdd_envs.series_plant:SeriesPlant",
-    "fdd_envs/AMB-v0": "fdd_envs.amb:AMB",
-    "fdd_envs/IntruderWall-v0": "fdd_envs.intruder_wall:IntruderWall",
+    "fdd_envs/AMB-v0": "fdd_envs.amb.env:AMB",
+    "fdd_envs/IntruderWall-v0": "fdd_envs.intruder.env:IntruderWall",
 }
 
 for _id, _target in _ENTRY_POINTS.items():

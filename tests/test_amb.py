@@ -14,9 +14,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from fdd_envs import FaultSpec
-from fdd_envs import amb_physics as phys
-from fdd_envs.amb import AMB
-from fdd_envs.amb_physics import AMBParams
+from fdd_envs.amb import physics as phys
+from fdd_envs.amb.env import AMB
+from fdd_envs.amb.physics import AMBParams
 
 from conftest import play
 

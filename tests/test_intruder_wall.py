@@ -10,9 +10,9 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import fdd_envs  # noqa: F401
 from fdd_envs import FaultSpec
-from fdd_envs.intruder_game import truth
-from fdd_envs.intruder_render import PALETTE, WALL, Scene, View, coverage, render
-from fdd_envs.intruder_wall import IntruderWallEnv, IntruderWallVectorEnv
+from fdd_envs.intruder.env import IntruderWallEnv, IntruderWallVectorEnv
+from fdd_envs.intruder.game import truth
+from fdd_envs.intruder.render import PALETTE, WALL, Scene, View, coverage, render
 
 ENV = "fdd_envs/IntruderWall-v0"
 KNOWN_WARNINGS = ("infinity", "unconventional shape")

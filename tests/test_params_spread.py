@@ -6,8 +6,8 @@ import pytest
 
 import fdd_envs  # noqa: F401
 from fdd_envs import FaultSpec
-from fdd_envs.amb import AMB
-from fdd_envs.amb_physics import AMBParams
+from fdd_envs.amb.env import AMB
+from fdd_envs.amb.physics import AMBParams
 from fdd_envs.series_plant import SeriesPlant, SeriesPlantParams
 
 from conftest import SERIES, play

@@ -211,7 +211,7 @@ def test_no_built_in_diagnoser_trains_on_a_held_out_seed(monkeypatch):
     """Every reset seed a built-in diagnoser's fit asks for, single or vector, lies below the suite's."""
     from fdd_envs.core.env import FaultEnv
     from fdd_envs.core.vector_env import FaultVectorEnv
-    from fdd_envs.intruder_wall import IntruderWallEnv, IntruderWallVectorEnv
+    from fdd_envs.intruder.env import IntruderWallEnv, IntruderWallVectorEnv
 
     seen: list[int] = []
     for cls in (FaultEnv, FaultVectorEnv, IntruderWallEnv, IntruderWallVectorEnv):

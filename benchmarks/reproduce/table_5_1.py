@@ -22,7 +22,7 @@ from benchmarks.results import write_json
 from benchmarks.runner import EpisodeRecord, Trained, evaluate, train
 from benchmarks.table import fault_row
 from fdd_envs import FaultSpec
-from fdd_envs.amb_physics import AMBParams
+from fdd_envs.amb.physics import AMBParams
 
 ENV = "fdd_envs/AMB-v0"
 ENV_KWARGS: dict[str, Any] = {"decision_interval": 10}  # beside the SNR, for training and the runs

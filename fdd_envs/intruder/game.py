@@ -1,6 +1,6 @@
 """The intruder game's rules: walls, changes, their truth, and a batch of games.
 
-Shared by :class:`~fdd_envs.intruder_wall.IntruderWallEnv` and its vector env. A game is a
+Shared by :class:`~fdd_envs.intruder.env.IntruderWallEnv` and its vector env. A game is a
 learn wall, a change (or none) and the wall after it; the truth per position follows from
 the two walls alone, so a swap, a scripted game and a random one are scored alike.
 """
@@ -18,7 +18,7 @@ from fdd_envs.core.env import check_reset_options
 from fdd_envs.core.faults import FaultSpec
 from fdd_envs.core.reward import label_reward
 from fdd_envs.core.schema import Component, FaultMode, PlantSchema, Signal
-from fdd_envs.intruder_render import (
+from fdd_envs.intruder.render import (
     CONDITIONS,
     LIGHTS,
     PALETTE,
@@ -43,9 +43,9 @@ CHUNK = 4  # games rendered per numpy batch
 
 DEFAULT_CONFIG: dict[str, Any] = {
     "positions": 3,  # wall regions, left to right (components pos1..posN)
-    "colours": ("red", "green"),  # object colours, from intruder_render.PALETTE
-    "patterns": ("square", "circle"),  # object patterns, from intruder_render.PATTERNS
-    "light": "normal",  # light condition of every game (intruder_render.LIGHTS) or "random"
+    "colours": ("red", "green"),  # object colours, from render.PALETTE
+    "patterns": ("square", "circle"),  # object patterns, from render.PATTERNS
+    "light": "normal",  # light condition of every game (render.LIGHTS) or "random"
     "obs_mode": "rgb",  # "rgb": camera image; "symbolic": noisy blob features per position
     "image_shape": (96, 128),  # camera image height, width [px]
     "size": (6.0, 12.0),  # object size range: circle radius / square half side / triangle circumradius [px]

@@ -15,7 +15,7 @@ from fdd_envs.core.config import check_int
 from fdd_envs.core.env import SchemaProperties, check_labels
 from fdd_envs.core.schema import PlantSchema
 from fdd_envs.core.vector_env import copy_generators, per_copy_faults
-from fdd_envs.intruder_game import MODES, Game, Games, check_config, check_options, make_schema, new_game, observe
+from fdd_envs.intruder.game import MODES, Game, Games, check_config, check_options, make_schema, new_game, observe
 
 #: Keys of ``gymnasium.utils.play``: a position's digit with a label's letter.
 LABEL_KEYS: dict[str, int] = {"c": 1, "p": 2, "a": 3, "r": 4, "u": 5}

@@ -9,8 +9,8 @@ from typing import Any, ClassVar
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
-from fdd_envs import amb_physics as phys
-from fdd_envs.amb_physics import AMBParams
+from fdd_envs.amb import physics as phys
+from fdd_envs.amb.physics import AMBParams
 from fdd_envs.core.config import check_choice, check_float, check_int
 from fdd_envs.core.env import FaultEnv
 from fdd_envs.core.excitation import aprbs
@@ -51,7 +51,7 @@ PARAM_RANGES: dict[str, tuple[float, float]] = {
 
 
 class AMB(Plant):
-    """Batched physics of the bearing (see :mod:`fdd_envs.amb_physics`)."""
+    """Batched physics of the bearing (see :mod:`fdd_envs.amb.physics`)."""
 
     name = "AMB"
     draws_noise = True  # in the compiled loop (see fdd_envs.core.rng)
