@@ -1,0 +1,19 @@
+"""The module paths of the layout before issue 19, kept for one release: they give the same objects."""
+
+import importlib
+
+import pytest
+
+MOVED = [
+    ("fdd_envs.amb_physics", "AMBParams", "fdd_envs.amb.physics"),
+    ("fdd_envs.amb_physics", "plant_sample", "fdd_envs.amb.physics"),
+    ("fdd_envs.amb", "AMBEnv", "fdd_envs.amb.env"),
+    ("fdd_envs.amb", "AMBParams", "fdd_envs.amb.physics"),
+    ("fdd_envs.intruder_wall", "IntruderWallEnv", "fdd_envs.intruder.env"),
+    ("fdd_envs.intruder_wall", "IntruderWallVectorEnv", "fdd_envs.intruder.env"),
+]
+
+
+@pytest.mark.parametrize(("old", "name", "new"), MOVED)
+def test_old_module_paths_give_the_new_objects(old, name, new):
+    assert getattr(importlib.import_module(old), name) is getattr(importlib.import_module(new), name)
