@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-import benchmarks.cli
-import benchmarks.sweep_cli
+import benchmarks.cli.run
+import benchmarks.cli.sweep
 from benchmarks.cli import main
 
 UNWRITABLE = Path("/sys/fdd-bench-test")  # not even root may write there
@@ -139,7 +139,7 @@ def no_work(monkeypatch):
     def work(*args, **kwargs):
         raise AssertionError("the work began before the input was refused")
 
-    for module, name in ((benchmarks.cli, "evaluate"), (benchmarks.sweep_cli, "run_tasks")):
+    for module, name in ((benchmarks.cli.run, "evaluate"), (benchmarks.cli.sweep, "run_tasks")):
         monkeypatch.setattr(module, name, work)
     monkeypatch.setattr("agents.sb3.Sb3Diagnoser.train", work)
     monkeypatch.setattr("agents.cusum.CusumDiagnoser.train", work)

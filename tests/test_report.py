@@ -7,9 +7,9 @@ import pytest
 from sweep_helpers import TINY
 
 from benchmarks.cli import main
+from benchmarks.cli.report import compare_markdown, write_report
 from benchmarks.oracle import shift_run_length
 from benchmarks.report import Sweep, fault_table, mse_by_seed, smallest_detectable
-from benchmarks.report_cli import compare_markdown, write_report
 from benchmarks.runner import evaluate, train
 from benchmarks.store import SweepStore
 from benchmarks.sweep import Task, eval_seeds

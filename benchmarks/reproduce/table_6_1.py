@@ -19,6 +19,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents import Budget, EnvMaker, make_diagnoser
+from benchmarks.cli.common import key_values
 from benchmarks.plots import save_figure
 from benchmarks.results import write_json
 
@@ -122,8 +123,6 @@ def run(args: argparse.Namespace) -> int:
 
     if args.games < 0 or args.train_games < 1:
         raise ValueError(f"--games must be >= 0 and --train-games >= 1, got {args.games}, {args.train_games}")
-    from benchmarks.cli import key_values
-
     err, out = Console(stderr=True), Console()
     kwargs = {**key_values(args.env_param, "--env-param"), "obs_mode": args.obs_mode}
     params = key_values(args.agent_param, "--agent-param")

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.backends import BACKENDS, run_tasks
+from benchmarks.cli.common import UsageError, key_values, task_progress
 from benchmarks.results import check_output
 from benchmarks.store import SweepStore
 from benchmarks.sweep import Settings, Task, TrainJob, build_grid
@@ -17,8 +18,6 @@ from benchmarks.sweep import Settings, Task, TrainJob, build_grid
 
 def _grid(items: list[str]) -> dict[str, list[Any]]:
     """``KEY=V1,V2,...`` -> ``{KEY: [V1, V2, ...]}`` (values read as JSON when they parse)."""
-    from benchmarks.cli import UsageError
-
     out: dict[str, list[Any]] = {}
     for item in items:
         key, sep, raw = item.partition("=")
@@ -92,8 +91,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def settings_from_args(args: argparse.Namespace) -> Settings:
-    from benchmarks.cli import UsageError, key_values
-
     if args.seeds < 1:
         raise UsageError(f"--seeds must be >= 1, got {args.seeds}")
     if args.root_seed < 0:
@@ -119,21 +116,6 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
         budget=args.budget,
         oracle=not args.no_oracle,
     )
-
-
-def task_progress(console: Any) -> Any:
-    """A transient bar of tasks done, with the time taken and left (rich), on ``console``."""
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    return Progress(*columns, TimeRemainingColumn(), console=console, transient=True)
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:

@@ -22,6 +22,7 @@ import numpy as np
 
 import fdd_envs
 from agents import EnvMaker, make_diagnoser
+from benchmarks.cli.common import UsageError, key_values
 from benchmarks.results import check_output, write_json
 from benchmarks.runner import evaluate
 from benchmarks.table import fault_row, render_rows
@@ -55,7 +56,6 @@ def cmd_train(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     from agents.sb3 import VALIDATION_SEED_BASE
-    from benchmarks.cli import UsageError, key_values
 
     if args.env not in gym.registry:
         raise UsageError(f"unknown env {args.env!r}; known: {', '.join(fdd_envs.ENV_IDS)}")

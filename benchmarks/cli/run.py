@@ -1,63 +1,23 @@
-"""``fdd-bench``: list envs and diagnosers, run a diagnoser on an env and score it."""
+"""``fdd-bench list`` (envs and diagnosers) and ``fdd-bench run`` (train a diagnoser, run it on every fault and score it)."""
 
 from __future__ import annotations
 
 import argparse
-import importlib
-import json
-import sys
 from pathlib import Path
-from typing import Any, NoReturn
 
 import gymnasium as gym
 
 import fdd_envs
 from agents import Budget, available
+from benchmarks.cli.common import UsageError, key_values, stdout_console
 from benchmarks.results import check_output, write_json
-from benchmarks.runner import DiagnoserError, evaluate, train
+from benchmarks.runner import evaluate, train
 from benchmarks.table import fault_row, render_rows
 from fdd_envs import schema_of
 from fdd_envs.core.faults import parse_fault_list
 
 
-class UsageError(ValueError):
-    """A bad argument: reported in one line, exit status 2."""
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:
-        raise UsageError(message)
-
-
-def key_values(items: list[str], flag: str) -> dict[str, Any]:
-    """``key=value`` pairs; values are read as JSON when they parse (numbers, lists, null)."""
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, raw = item.partition("=")
-        if not sep or not key:
-            raise UsageError(f"{flag} takes key=value, got {item!r}")
-        try:
-            out[key] = json.loads(raw)
-        except json.JSONDecodeError:
-            out[key] = raw
-    return out
-
-
-#: Modules that add subcommands: each has ``add_parser(subparsers)`` setting ``func``.
-COMMAND_MODULES: tuple[str, ...] = (
-    "benchmarks.reproduce_cli",
-    "benchmarks.sweep_cli",
-    "benchmarks.suite.cli",
-    "benchmarks.report_cli",
-    "benchmarks.train_cli",
-    "benchmarks.speed",
-    "benchmarks.amb_signatures",
-)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="fdd-bench", description="Fault detection and diagnosis benchmark.")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+def add_parser(sub: argparse._SubParsersAction) -> None:
     sub.add_parser("list", help="envs with their components and modes; diagnosers").set_defaults(func=cmd_list)
     run = sub.add_parser("run", help="train a diagnoser, run it on every fault and score it")
     run.set_defaults(func=cmd_run)
@@ -83,15 +43,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--out", type=Path, default=None, metavar="DIR", help="write results.json and episode.png here")
     run.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the results as JSON")
-    for name in COMMAND_MODULES:
-        importlib.import_module(name).add_parser(sub)
-    return parser
 
 
 def cmd_list(args: argparse.Namespace) -> int:
     from rich.table import Table
 
-    console = _stdout_console()
+    console = stdout_console()
     envs = Table(title="envs", title_justify="left")
     for name in ("id", "component", "inputs -> outputs", "modes"):
         envs.add_column(name)
@@ -175,7 +132,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         " - INTERRUPTED" if interrupted else ""
     )
     if rows:
-        _stdout_console().print(render_rows(rows, title))
+        stdout_console().print(render_rows(rows, title))
     if args.json is not None:
         write_json(args.json, result)
     if args.out is not None:
@@ -190,40 +147,3 @@ def cmd_run(args: argparse.Namespace) -> int:
         err.print(f"interrupted: {len(rows)} of {len(scenarios)} rows finished and written")
         return 130
     return 0
-
-
-def _stdout_console():
-    """A console for tables; wide when the output is a file or a pipe, where nothing wraps it."""
-    from rich.console import Console
-
-    return Console() if sys.stdout.isatty() else Console(width=120)
-
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-        return args.func(args)
-    except (UsageError, ValueError) as exc:
-        print(f"fdd-bench: error: {_one_line(exc)}", file=sys.stderr)
-        return 2
-    except DiagnoserError as exc:
-        print(f"fdd-bench: diagnoser failed: {_one_line(exc)}", file=sys.stderr)
-        return 1
-    except MemoryError as exc:
-        print(f"fdd-bench: error: out of memory ({_one_line(exc)})", file=sys.stderr)
-        return 1
-    except OSError as exc:  # a write that failed after the checks (a full disk)
-        print(f"fdd-bench: error: {_one_line(exc)}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("fdd-bench: interrupted", file=sys.stderr)
-        return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,4 +1,4 @@
-"""``fdd-bench suite``: the held-out scenario suite of an env, every diagnoser scored on it."""
+"""``fdd-bench suite``: the held-out scenario suite of an env (:mod:`benchmarks.suite`), every diagnoser scored on it."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.backends import BACKENDS, run_tasks
+from benchmarks.cli.common import UsageError, key_values, stdout_console, task_progress
 from benchmarks.store import SweepStore
 from benchmarks.suite.spec import BUILTIN, read_suite
 
@@ -58,7 +59,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def cmd_suite(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from benchmarks.cli import UsageError, key_values
     from benchmarks.suite.run import plan, suite_settings
 
     if not args.scale > 0:
@@ -126,8 +126,6 @@ def _suite_line(p: Any, settings: Any) -> dict[str, Any]:
 
 def _check_folder(out: Path) -> None:
     """Fail before any work if the results cannot be written."""
-    from benchmarks.cli import UsageError
-
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} is a file, not a folder")
     probe = out if out.exists() else next((q for q in out.parents if q.exists()), Path("."))
@@ -138,8 +136,6 @@ def _check_folder(out: Path) -> None:
 
 
 def _run(store: SweepStore, p: Any, pending: list, args: argparse.Namespace, err: Any) -> tuple[float, bool]:
-    from benchmarks.sweep_cli import task_progress
-
     failed = 0
     t0 = time.perf_counter()
     trained = dict(store.manifest.get("trained", {}))
@@ -196,7 +192,6 @@ def _file_name(agent: str) -> str:
 def _print_summary(cards: dict[str, Any], summary_rows) -> None:
     from rich.table import Table
 
-    from benchmarks.cli import _stdout_console
     from benchmarks.suite.report import headline
 
     head, rows = summary_rows(cards)
@@ -207,4 +202,4 @@ def _print_summary(cards: dict[str, Any], summary_rows) -> None:
         table.add_column(head[i], justify="left" if i == 0 else "right")
     for r in rows:
         table.add_row(*(r[i].split(" [")[0] for i in keep))  # the intervals: in scorecard.md
-    _stdout_console().print(table)
+    stdout_console().print(table)
