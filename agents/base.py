@@ -41,6 +41,9 @@ TRAIN_SEED_BASE = 1 << 20
 #: Seeds from here up are the held-out suite's (``fdd-bench suite``): the envs a diagnoser is
 #: given to train on (:class:`EnvMaker`) refuse them, so no diagnoser can fit or calibrate on them.
 HELD_OUT_SEED_BASE = 1 << 40
+#: Modules that diagnoser classes were saved from before they moved (``config.json`` names the
+#: class by ``module:Class``): a save from before the move loads.
+MOVED_MODULES: dict[str, str] = {"agents.sb3": "agents.rl.sb3", "agents.intruder": "agents.intruder.diagnoser"}
 
 
 def check_training_seed(seed: Any) -> None:
@@ -282,7 +285,7 @@ class BaseDiagnoser:
         config = folder / "config.json"
         meta = read_config(folder)
         expected = f"{cls.__module__}:{cls.__qualname__}"
-        if meta.get("class") != expected:
+        if current_class_path(meta.get("class")) != expected:
             raise ValueError(f"{folder} holds a {meta.get('class')}, not a {expected}")
         params = meta.get("params")
         if not isinstance(params, dict):
@@ -312,6 +315,14 @@ class BaseDiagnoser:
             text = " ".join(str(exc).split())
             raise ValueError(f"{folder / 'state.npz'}: the arrays do not fit a {cls.__name__}: {text}") from None
         return diagnoser
+
+
+def current_class_path(saved: Any) -> Any:
+    """A saved ``module:Class`` under its module's current name (see :data:`MOVED_MODULES`)."""
+    if not isinstance(saved, str):
+        return saved
+    module, sep, name = saved.partition(":")
+    return f"{MOVED_MODULES.get(module, module)}{sep}{name}"
 
 
 def read_config(folder: Path) -> dict[str, Any]:

@@ -17,10 +17,10 @@ BUILTIN: dict[str, str] = {
     "always-healthy": "agents.baselines:AlwaysHealthy",
     "random": "agents.baselines:RandomDiagnoser",
     "cusum": "agents.cusum:CusumDiagnoser",
-    "intruder": "agents.intruder:IntruderDiagnoser",
-    "sb3-ppo": "agents.sb3:PPODiagnoser",
-    "sb3-a2c": "agents.sb3:A2CDiagnoser",
-    "sb3-dqn": "agents.sb3:DQNDiagnoser",
+    "intruder": "agents.intruder.diagnoser:IntruderDiagnoser",
+    "sb3-ppo": "agents.rl.sb3:PPODiagnoser",
+    "sb3-a2c": "agents.rl.sb3:A2CDiagnoser",
+    "sb3-dqn": "agents.rl.sb3:DQNDiagnoser",
     "pattern": "agents.pattern:PatternDiagnoser",
     "pattern-collected": "agents.pattern:CollectedPatternDiagnoser",
     "bank": "agents.model_bank:ModelBankDiagnoser",
@@ -62,7 +62,7 @@ def diagnoser_class(name: str) -> type:
 def make_diagnoser(name: str, **params: Any) -> Any:
     """An instance of the diagnoser ``name`` built with ``params``; ``sb3:PATH`` loads a trained policy."""
     if name.startswith("sb3:"):
-        from agents.sb3 import load_policy
+        from agents.rl.sb3 import load_policy
 
         return load_policy(name[4:], **params)
     cls = diagnoser_class(name)

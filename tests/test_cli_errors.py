@@ -141,7 +141,7 @@ def no_work(monkeypatch):
 
     for module, name in ((benchmarks.cli.run, "evaluate"), (benchmarks.cli.sweep, "run_tasks")):
         monkeypatch.setattr(module, name, work)
-    monkeypatch.setattr("agents.sb3.Sb3Diagnoser.train", work)
+    monkeypatch.setattr("agents.rl.sb3.Sb3Diagnoser.train", work)
     monkeypatch.setattr("agents.cusum.CusumDiagnoser.train", work)
     monkeypatch.setattr("benchmarks.reproduce.chapter4.run", work)
 

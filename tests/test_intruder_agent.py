@@ -9,7 +9,7 @@ import pytest
 import fdd_envs  # noqa: F401
 from agents import Budget, EnvMaker, make_diagnoser
 from agents.intruder import IntruderDiagnoser
-from agents.intruder_vision import see
+from agents.intruder.vision import see
 from benchmarks.cli import main
 from benchmarks.reproduce.table_6_1 import SEED_GAMES, play, seed_walls, tally
 from benchmarks.runner import run_episode
@@ -38,7 +38,7 @@ def test_segmentation_finds_every_object_in_every_light(light):
 
 
 def test_shape_measures_separate_the_patterns():
-    """The claim in agents/intruder.py: square and circle lie > 8 sigma apart in roundness,
+    """The claim in agents/intruder/diagnoser.py: square and circle lie > 8 sigma apart in roundness,
     triangle and square > 5 sigma in each measure."""
     env = make(light="random", patterns=("square", "circle", "triangle"), p_occupied=1.0)
     measures = {"square": [], "circle": [], "triangle": []}
@@ -118,6 +118,17 @@ def test_save_load_round_trip(agent, tmp_path):
         np.testing.assert_array_equal(a, b)
 
 
+def test_a_save_under_the_old_module_path_loads(agent, tmp_path):
+    folder = agent.save(tmp_path / "a")
+    config = json.loads((folder / "config.json").read_text())
+    assert config["class"] == "agents.intruder.diagnoser:IntruderDiagnoser"
+    (folder / "config.json").write_text(json.dumps({**config, "class": "agents.intruder:IntruderDiagnoser"}))
+    loaded = IntruderDiagnoser.load(folder)
+    a, *_ = play(make(), agent, 0)
+    b, *_ = play(make(), loaded, 0)
+    np.testing.assert_array_equal(a, b)
+
+
 def test_runner_scores_image_episodes(agent):
     env = make()
     record = run_episode(env, agent, [FaultSpec("pos3", "object_removed")], seed=1)
@@ -148,7 +159,7 @@ def test_reproduce_table_6_1_cli(tmp_path, capsys):
 
 
 def test_seed_networks_fit_and_play():
-    from agents.intruder_nets import train_mlp
+    from agents.intruder.nets import train_mlp
 
     x, y = np.eye(3), np.array([[1.0, 0, 0], [0, 0, 1], [0, 1, 0]])
     net = train_mlp(x, y, hidden=5, epochs=3000, lr=0.5, rng=np.random.default_rng(0))

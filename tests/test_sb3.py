@@ -13,8 +13,8 @@ from stable_baselines3.common.env_checker import check_env
 
 from agents import Budget, EnvMaker, make_diagnoser
 from agents.baselines import AlwaysHealthy
-from agents.residual_models import ArxResiduals, ResidualModel
-from agents.sb3 import (
+from agents.rl.residual_models import ArxResiduals, ResidualModel
+from agents.rl.sb3 import (
     VALIDATION_SEED_BASE,
     EncodedObservation,
     PPODiagnoser,
@@ -188,6 +188,19 @@ def test_save_load_round_trip_and_registry(tiny, schema):
     assert len(loaded.confidence()) == 2 and np.isclose(loaded.confidence()[0].sum(), 1.0)
     assert "ppo policy on the residuals window" in loaded.explain()
     env.close()
+
+
+def test_a_policy_saved_under_the_old_module_path_loads(tiny, tmp_path):
+    d, path = tiny
+    config = json.loads((path / "config.json").read_text())
+    assert config["class"] == "agents.rl.sb3:PPODiagnoser"
+    old = tmp_path / "old"
+    old.mkdir()
+    for name in ("state.npz", "policy.zip"):
+        (old / name).write_bytes((path / name).read_bytes())
+    (old / "config.json").write_text(json.dumps({**config, "class": "agents.sb3:PPODiagnoser"}))  # before issue 19
+    for loaded in (load_policy(old), PPODiagnoser.load(old)):
+        assert isinstance(loaded, PPODiagnoser) and loaded.model.num_timesteps == d.model.num_timesteps
 
 
 def test_loaded_policy_runs_at_any_decision_interval_but_only_on_its_plant(tiny, tmp_path):

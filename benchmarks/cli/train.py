@@ -55,7 +55,7 @@ def add_parser(sub: Any) -> None:
 def cmd_train(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from agents.sb3 import VALIDATION_SEED_BASE
+    from agents.rl.sb3 import VALIDATION_SEED_BASE
 
     if args.env not in gym.registry:
         raise UsageError(f"unknown env {args.env!r}; known: {', '.join(fdd_envs.ENV_IDS)}")

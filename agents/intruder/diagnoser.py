@@ -1,6 +1,6 @@
 """``intruder``: the dissertation's intruder-game agent (chapter 6), with the fixes it proposed.
 
-Per view (see :mod:`agents.intruder_vision`): segmentation with thresholds from the ambient
+Per view (see :mod:`agents.intruder.vision`): segmentation with thresholds from the ambient
 light, blobs, then per region a colour class and a pattern class from Gaussian classifiers
 (quadratic discriminants) trained on rendered walls: colour on the white-balanced
 chromaticity, pattern on two rotation-invariant shape measures (no network needed: on
@@ -31,8 +31,8 @@ from typing import Any
 import numpy as np
 
 from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker
-from agents.intruder_nets import train_mlp
-from agents.intruder_vision import Blobs, read_symbolic, see
+from agents.intruder.nets import train_mlp
+from agents.intruder.vision import Blobs, read_symbolic, see
 
 
 def fit_gaussians(x: np.ndarray, y: np.ndarray, n: int, ridge: float) -> tuple[np.ndarray, np.ndarray]:

@@ -6,7 +6,7 @@ so a policy learns to diagnose from the reward alone. The pieces:
 - :class:`WindowEncoder` and :class:`EncodedObservation`: the observation the policy sees, flat and
   scaled: ``"raw"`` is the window of signals divided by each signal's full scale;
   ``"residuals"`` adds, per component output, a residual in noise units from a
-  :class:`~agents.residual_models.ResidualModel` (ARX models fitted on fault-free runs; a model bank
+  :class:`~agents.rl.residual_models.ResidualModel` (ARX models fitted on fault-free runs; a model bank
   can plug in), compressed by ``arcsinh``, beside the scaled window (a gain fault's residual grows with the
   signal level, so the policy needs both to tell a gain from a bias).
 - :class:`SystemStateActions`: a ``Discrete`` action over the collected system states
@@ -37,8 +37,17 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker, EnvSource, check_regular_file, read_config
-from agents.residual_models import ArxResiduals, ResidualModel
+from agents.base import (
+    TRAIN_SEED_BASE,
+    BaseDiagnoser,
+    Budget,
+    EnvMaker,
+    EnvSource,
+    check_regular_file,
+    current_class_path,
+    read_config,
+)
+from agents.rl.residual_models import ArxResiduals, ResidualModel
 from fdd_envs import PlantSchema, schema_of
 from fdd_envs.core.schema import check_same_plant
 
@@ -172,7 +181,7 @@ class Sb3Diagnoser(BaseDiagnoser):
         arx_na, arx_nb: ARX output and input lags of the residual models.
         algo_kwargs: further SB3 arguments (override :data:`ALGO_DEFAULTS`).
         vec_env: ``fault`` (the env's own numpy-batched vector env through
-            :class:`~agents.sb3_vec.FaultVecEnvAdapter`; ``dummy`` if the env has none), ``dummy``
+            :class:`~agents.rl.vec_env.FaultVecEnvAdapter`; ``dummy`` if the env has none), ``dummy``
             (SB3's, one Python env per copy) or ``subproc`` (one process per copy).
         torch_threads: torch threads while training (1 is fastest for these small networks).
         train_faults: the training env's ``random_faults`` (default :data:`TRAIN_FAULTS`: sizes
@@ -311,7 +320,7 @@ class Sb3Diagnoser(BaseDiagnoser):
         """``n`` wrapped training envs in an SB3 vec env, copy i seeded ``seed + i``."""
         from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-        from agents.sb3_vec import FaultVecEnvAdapter
+        from agents.rl.vec_env import FaultVecEnvAdapter
 
         train_make = EnvMaker(make, **self.training_overrides(), **self.training_distribution())
         kind = self.params["vec_env"]
@@ -533,7 +542,7 @@ def load_policy(path: str | Path, **params: Any) -> Sb3Diagnoser:
         raise ValueError(f"sb3:{path} is a trained policy and takes no parameters, got {params}")
     folder = Path(path)
     try:
-        target = read_config(folder).get("class", "")
+        target = current_class_path(read_config(folder).get("class", ""))
     except ValueError as exc:
         raise ValueError(f"sb3:{path}: {exc}") from None
     classes = {f"{c.__module__}:{c.__qualname__}": c for c in (Sb3Diagnoser, PPODiagnoser, A2CDiagnoser, DQNDiagnoser)}
