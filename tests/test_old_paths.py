@@ -11,6 +11,13 @@ MOVED = [
     ("fdd_envs.amb", "AMBParams", "fdd_envs.amb.physics"),
     ("fdd_envs.intruder_wall", "IntruderWallEnv", "fdd_envs.intruder.env"),
     ("fdd_envs.intruder_wall", "IntruderWallVectorEnv", "fdd_envs.intruder.env"),
+    ("agents.sb3", "PPODiagnoser", "agents.rl.sb3"),
+    ("agents.sb3", "load_policy", "agents.rl.sb3"),
+    ("agents.sb3", "VALIDATION_SEED_BASE", "agents.rl.sb3"),
+    ("agents.sb3_vec", "FaultVecEnvAdapter", "agents.rl.vec_env"),
+    ("agents.residual_models", "ResidualModel", "agents.rl.residual_models"),
+    ("agents.residual_models", "ArxResiduals", "agents.rl.residual_models"),
+    ("agents.intruder", "IntruderDiagnoser", "agents.intruder.diagnoser"),
 ]
 
 
