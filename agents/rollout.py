@@ -10,6 +10,7 @@ import numpy as np
 
 from agents.base import EnvMaker
 from fdd_envs import schema_of
+from fdd_envs.core.episode import EpisodeRecorder
 
 
 @dataclass
@@ -68,52 +69,30 @@ def check_signal_window(space, schema) -> None:
         )
 
 
-def _allocate(schema, n: int) -> tuple[np.ndarray, np.ndarray]:
-    T, S, C = schema.episode_length, len(schema.signals), len(schema.components)
-    return np.full((n, T, S), np.nan), np.zeros((n, T, C), np.int64)
-
-
 def _collect_single(env, seed: int, scenario: Any) -> Episodes:
     schema = schema_of(env)
     check_signal_window(env.observation_space, schema)
-    K = schema.decision_interval
-    signals, modes = _allocate(schema, 1)
+    record = EpisodeRecorder(schema)
     obs, info = env.reset(seed=int(seed), options={"faults": scenario})
-    length = 0
+    record.add(obs, info)
     labels = np.zeros(len(schema.components), np.int64)
-    while True:
-        t = int(info["t"])
-        if t == length:
-            signals[0, t : t + K], modes[0, t : t + K] = obs[-K:], info["modes"]
-            length = t + K
+    terminated = truncated = False
+    while not (terminated or truncated):
         obs, _, terminated, truncated, info = env.step(labels)
-        if truncated or terminated:
-            if terminated and int(info["t"]) == length:
-                signals[0, length : length + K], modes[0, length : length + K] = obs[-K:], info["modes"]
-                length += K
-            break
-    return Episodes(signals, modes, np.array([length]), [tuple(info["scenario"])])
+        record.add(obs, info, terminated, truncated)
+    return Episodes(record.signals, record.truth, record.length, [tuple(info["scenario"])])
 
 
 def _collect_vector(vec, seeds: Sequence[int], scenarios: list[Any]) -> Episodes:
     schema = schema_of(vec)
     check_signal_window(vec.single_observation_space, schema)
-    n, K, T = len(seeds), schema.decision_interval, schema.episode_length
-    signals, modes = _allocate(schema, n)
+    n = len(seeds)
+    record = EpisodeRecorder(schema, n)
     obs, info = vec.reset(seed=[int(s) for s in seeds], options={"faults": scenarios})
     recorded = list(info["scenario"])
-    alive = np.ones(n, bool)
-    length = np.zeros(n, np.int64)
+    record.add_batch(obs, info)
     labels = np.zeros((n, len(schema.components)), np.int64)
-    for _ in range(T // K):
-        t = info["t"]
-        new = alive & (t == length)
-        for i in np.flatnonzero(new):
-            signals[i, t[i] : t[i] + K], modes[i, t[i] : t[i] + K] = obs[i, -K:], info["modes"][i]
-        length[new] += K
+    for _ in range(schema.episode_length // schema.decision_interval):
         obs, _, terminated, truncated, info = vec.step(labels)
-        for i in np.flatnonzero(alive & terminated):
-            signals[i, length[i] : length[i] + K], modes[i, length[i] : length[i] + K] = obs[i, -K:], info["modes"][i]
-            length[i] += K
-        alive &= ~(terminated | truncated)
-    return Episodes(signals, modes, length, recorded)
+        record.add_batch(obs, info, terminated, truncated)
+    return Episodes(record.signals, record.truth, record.length, recorded)

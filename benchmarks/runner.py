@@ -15,6 +15,7 @@ from agents.presets import preset
 from benchmarks.metrics import ComponentScore, score_episode
 from fdd_envs import FaultSpec, PlantSchema, schema_of
 from fdd_envs.core.env import check_labels
+from fdd_envs.core.episode import EpisodeRecorder
 from fdd_envs.core.schema import check_same_plant
 
 
@@ -52,80 +53,95 @@ def run_episode(
     if isinstance(fitted, PlantSchema):
         check_same_plant(fitted, schema, f"diagnoser {type(diagnoser).__name__}")
     batch = hasattr(diagnoser, "predict_episode") if batch is None else batch
-    T, K, S, C = schema.episode_length, schema.decision_interval, len(schema.signals), len(schema.components)
-    signals = np.full((T, S), np.nan)
-    truth = np.zeros((T, C), np.int64)
-    labels = np.zeros((T, C), np.int64)
-    name = type(diagnoser).__name__
     t_env = time.perf_counter()
     obs, info = env.reset(seed=seed, options={"faults": None if faults is None else list(faults)})
     scenario = tuple(info["scenario"])
-    diagnose = 0.0
-    length = 0
-    labelled: list[tuple[int, int]] = []
-    action = np.zeros(C, np.int64)
-    if not batch:
-        try:
-            diagnoser.reset()
-        except Exception as exc:
-            raise DiagnoserError(f"{name}.reset() failed: {exc!r}") from exc
-    while True:
-        if int(info["t"]) == length:
-            signals[length : length + K], truth[length : length + K] = _samples(obs, K, S), info["modes"]
-            length += K
-        if not batch:
-            t0 = time.perf_counter()
-            try:
-                action = diagnoser.predict(obs)
-            except Exception as exc:
-                raise DiagnoserError(f"{name}.predict() failed after sample {length - 1}: {exc!r}") from exc
-            diagnose += time.perf_counter() - t0
-        try:
-            action = check_labels(action, schema)
-        except ValueError as exc:
-            raise DiagnoserError(f"{name} gave an invalid action: {exc}") from exc
-        obs, _, terminated, truncated, info = env.step(action)  # its errors are the env's
-        start, stop = info["labelled"]
-        labels[start:stop] = action
-        labelled.append((int(start), int(stop)))
-        if terminated and int(info["t"]) == length:
-            signals[length : length + K], truth[length : length + K] = _samples(obs, K, S), info["modes"]
-            length += K
-        if terminated or truncated:
-            break
-    if batch:
-        t0 = time.perf_counter()
-        try:
-            decisions = np.asarray(diagnoser.predict_episode(signals[:length]))
-        except Exception as exc:
-            raise DiagnoserError(f"{name}.predict_episode() failed: {exc!r}") from exc
-        diagnose = time.perf_counter() - t0
-        if decisions.ndim != 2 or len(decisions) < len(labelled):
-            raise DiagnoserError(f"{name}.predict_episode() gave shape {decisions.shape}, need ({len(labelled)}, {C})")
-        try:
-            decisions = check_labels(decisions[: len(labelled)], schema, len(labelled))
-        except ValueError as exc:
-            raise DiagnoserError(f"{name} gave an invalid action: {exc}") from exc
-        for (start, stop), decision in zip(labelled, decisions, strict=True):
-            labels[start:stop] = decision
-    record = EpisodeRecord(
+    record = EpisodeRecorder(schema)
+    record.add(obs, info)
+    play = _play_then_predict if batch else _play_step_by_step
+    labels, diagnose = play(env, diagnoser, schema, obs, record)
+    length = int(record.length[0])
+    truth = record.truth[0]
+    episode = EpisodeRecord(
         seed=seed,
         scenario=scenario,
-        signals=signals,
+        signals=record.signals[0],
         truth=truth,
         labels=labels,
         length=length,
         diagnose_seconds=diagnose,
         env_seconds=time.perf_counter() - t_env - diagnose,
     )
-    record.scores = score_episode(truth[:length], labels[:length], min(schema.warmup, length))
-    return record
+    episode.scores = score_episode(truth[:length], labels[:length], min(schema.warmup, length))
+    return episode
 
 
-def _samples(obs: np.ndarray, K: int, S: int) -> np.ndarray:
-    """The newest K samples of an observation window; NaN for an image observation."""
-    obs = np.asarray(obs)
-    return obs[-K:] if obs.ndim == 2 and obs.shape[1] == S else np.full((K, S), np.nan)
+def _play_step_by_step(
+    env: gym.Env, diagnoser: Any, schema: PlantSchema, obs: Any, record: EpisodeRecorder
+) -> tuple[np.ndarray, float]:
+    """The diagnoser labels each window as the env shows it; returns the labels per sample and
+    the seconds spent in the diagnoser."""
+    name = type(diagnoser).__name__
+    labels = np.zeros((schema.episode_length, len(schema.components)), np.int64)
+    try:
+        diagnoser.reset()
+    except Exception as exc:
+        raise DiagnoserError(f"{name}.reset() failed: {exc!r}") from exc
+    diagnose = 0.0
+    terminated = truncated = False
+    while not (terminated or truncated):
+        t0 = time.perf_counter()
+        try:
+            action = diagnoser.predict(obs)
+        except Exception as exc:
+            raise DiagnoserError(f"{name}.predict() failed after sample {record.length[0] - 1}: {exc!r}") from exc
+        diagnose += time.perf_counter() - t0
+        action = _checked(action, schema, name)
+        obs, _, terminated, truncated, info = env.step(action)  # its errors are the env's
+        start, stop = info["labelled"]
+        labels[start:stop] = action
+        record.add(obs, info, terminated, truncated)
+    return labels, diagnose
+
+
+def _play_then_predict(
+    env: gym.Env, diagnoser: Any, schema: PlantSchema, obs: Any, record: EpisodeRecorder
+) -> tuple[np.ndarray, float]:
+    """The env plays to its end (labels do not act on the plant), then ``predict_episode`` gives
+    every decision at once, each held over the samples its step labelled."""
+    name = type(diagnoser).__name__
+    C = len(schema.components)
+    healthy = np.zeros(C, np.int64)
+    labelled: list[tuple[int, int]] = []
+    terminated = truncated = False
+    while not (terminated or truncated):
+        obs, _, terminated, truncated, info = env.step(healthy)  # its errors are the env's
+        start, stop = info["labelled"]
+        labelled.append((int(start), int(stop)))
+        record.add(obs, info, terminated, truncated)
+    t0 = time.perf_counter()
+    try:
+        decisions = np.asarray(diagnoser.predict_episode(record.signals[0, : record.length[0]]))
+    except Exception as exc:
+        raise DiagnoserError(f"{name}.predict_episode() failed: {exc!r}") from exc
+    diagnose = time.perf_counter() - t0
+    if decisions.ndim != 2 or len(decisions) < len(labelled):
+        raise DiagnoserError(f"{name}.predict_episode() gave shape {decisions.shape}, need ({len(labelled)}, {C})")
+    try:
+        decisions = check_labels(decisions[: len(labelled)], schema, len(labelled))
+    except ValueError as exc:
+        raise DiagnoserError(f"{name} gave an invalid action: {exc}") from exc
+    labels = np.zeros((schema.episode_length, C), np.int64)
+    for (start, stop), decision in zip(labelled, decisions, strict=True):
+        labels[start:stop] = decision
+    return labels, diagnose
+
+
+def _checked(action: Any, schema: PlantSchema, name: str) -> np.ndarray:
+    try:
+        return check_labels(action, schema)
+    except ValueError as exc:
+        raise DiagnoserError(f"{name} gave an invalid action: {exc}") from exc
 
 
 @dataclass

@@ -7,26 +7,28 @@ import numpy as np
 import pytest
 
 import fdd_envs  # noqa: F401
+from fdd_envs.core.episode import EpisodeRecorder
 
 SERIES = "fdd_envs/SeriesPlant-v0"
 
 
 def play(env: gym.Env, labels=None, seed: int = 0, faults=None):
-    """Run one episode with constant labels; return signals (T, S), truth (T, C), rewards, infos."""
+    """Run one episode with constant labels; return signals (T, S), truth (T, C), rewards, infos
+    (T: the samples the episode ran, up to a failure)."""
     unwrapped = env.unwrapped
-    K = unwrapped.schema.decision_interval
     obs, info = env.reset(seed=seed, options=None if faults is None else {"faults": faults})
     labels = np.zeros(len(unwrapped.components), np.int64) if labels is None else np.asarray(labels)
-    signals, truth, rewards, infos = [obs[-K:]], [info["modes"]], [], [info]
-    while True:
+    record = EpisodeRecorder(unwrapped.schema)
+    record.add(obs, info)
+    rewards, infos = [], [info]
+    terminated = truncated = False
+    while not (terminated or truncated):
         obs, reward, terminated, truncated, info = env.step(labels)
         rewards.append(reward)
         infos.append(info)
-        if terminated or truncated:
-            break
-        signals.append(obs[-K:])
-        truth.append(info["modes"])
-    return np.concatenate(signals), np.concatenate(truth), np.array(rewards), infos
+        record.add(obs, info, terminated, truncated)
+    n = record.length[0]
+    return record.signals[0, :n], record.truth[0, :n], np.array(rewards), infos
 
 
 @pytest.fixture

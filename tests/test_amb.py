@@ -93,7 +93,7 @@ def signature(component, mode, magnitude=None, **kw):
 def test_amplifier_failure_and_open_coil_drop_the_rotor(fault):
     signals, truth, info, _ = signature(*fault)
     assert 6000 < info["touchdown"] < 9000 and info["lifted"]
-    end = min(info["touchdown"], len(signals))  # the terminating step's window is not shown
+    end = min(info["touchdown"], len(signals))  # up to the touchdown
     if fault[0] == "pa1":  # the dead amplifier gives no voltage; the coil current decays
         assert np.abs(signals[6000:end, V1]).max() < 1e-9
         assert signals[end - 1, I1] > 0.3
@@ -187,7 +187,7 @@ def test_lost_sensor_signal_with_its_zero_at_rest_pulls_the_rotor_up():
     within a few ms, where at the centre zero it drifts for tens of ms."""
     signals, _, info, state = signature("sensor", "malfunction", **ZERO_AT_REST)
     assert 6000 < info["touchdown"] < 6600 and state[phys.X] > 0  # the upper bearing
-    end = min(info["touchdown"], len(signals))  # the terminating step's window is not shown
+    end = min(info["touchdown"], len(signals))  # up to the touchdown
     assert np.abs(signals[6001:end, X_M] + P.clearance).max() < 1e-9
     assert signals[end - 1, I1] > signals[5990, I1] + 0.3  # coil 1 (up) pulls
 
