@@ -140,14 +140,15 @@ def _fault(
         duration = _log_uniform_int(rng, min(shortest, room), room)
     odds = np.array([timing.profiles[p] for p in PROFILES])
     profile = PROFILES[int(rng.choice(len(PROFILES), p=odds / odds.sum()))]
-    rise = period = None
-    duty = 0.5
+    shape: dict[str, Any] = {}  # the profile's own fields; the others keep FaultSpec's defaults
     if profile == "incipient":
-        rise = _log_uniform_int(rng, timing.rise_min, max(timing.rise_min, int(timing.rise_max_share * duration)))
+        shape["rise"] = _log_uniform_int(
+            rng, timing.rise_min, max(timing.rise_min, int(timing.rise_max_share * duration))
+        )
     elif profile == "intermittent":
-        period = _log_uniform_int(rng, timing.period_min, max(timing.period_min, duration // 2))
-        duty = float(rng.uniform(*timing.duty))
-    spec = FaultSpec(component, mode, onset, duration, magnitude, profile, rise, period, duty)
+        shape["period"] = _log_uniform_int(rng, timing.period_min, max(timing.period_min, duration // 2))
+        shape["duty"] = float(rng.uniform(*timing.duty))
+    spec = FaultSpec(component, mode, onset, duration, magnitude, profile, **shape)
     return spec, q
 
 

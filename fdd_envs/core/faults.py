@@ -28,7 +28,7 @@ class FaultSpec:
 
     Fields left as ``None`` take the env's defaults when the scenario is resolved
     (``onset``/``duration`` from the env config, ``magnitude`` from the mode's default,
-    ``rise`` = half the duration, ``period`` = a quarter of the duration).
+    ``rise`` and ``period`` from the duration: :func:`default_timing`).
 
     Profiles: ``abrupt`` (a step at ``onset``), ``incipient`` (the magnitude ramps linearly
     from the mode's neutral value over ``rise`` samples, then holds), ``intermittent`` (on for
@@ -89,6 +89,12 @@ class FaultSpec:
         return self.onset + self.duration
 
 
+def default_timing(duration: int) -> tuple[int, int]:
+    """``rise`` and ``period`` of a fault of ``duration`` samples that gives none: half and a
+    quarter of the duration (at least 1 and 2 samples)."""
+    return max(1, duration // 2), max(2, duration // 4)
+
+
 def resolve_scenario(
     faults: Iterable[FaultSpec | Mapping[str, Any]] | None,
     schema: PlantSchema,
@@ -124,8 +130,9 @@ def resolve_scenario(
                 f"fault {spec.component}.{spec.mode}: magnitude {magnitude} outside "
                 f"[{mode.low}, {mode.high}] {mode.unit}".rstrip()
             )
-        rise = spec.rise if spec.rise is not None else max(1, duration // 2)
-        period = spec.period if spec.period is not None else max(2, duration // 4)
+        rise, period = default_timing(duration)
+        rise = spec.rise if spec.rise is not None else rise
+        period = spec.period if spec.period is not None else period
         resolved.append(replace(spec, onset=onset, duration=duration, magnitude=magnitude, rise=rise, period=period))
     for i, a in enumerate(resolved):
         for b in resolved[i + 1 :]:
@@ -303,6 +310,7 @@ def draw_scenario(
         magnitude = min(max(mode.neutral + step, mode.low), mode.high)
         onset = int(rng.integers(onset_lo, onset_hi + 1))
         duration = min(int(rng.integers(dur_lo, dur_hi + 1)), schema.episode_length - onset)
+        rise, period = default_timing(duration)  # as resolve_scenario sets them
         faults.append(
             FaultSpec(
                 component=component.name,
@@ -311,8 +319,8 @@ def draw_scenario(
                 duration=duration,
                 magnitude=float(magnitude),
                 profile=str(config["profiles"][int(rng.integers(len(config["profiles"])))]),
-                rise=max(1, duration // 2),  # the defaults, as resolve_scenario sets them
-                period=max(2, duration // 4),
+                rise=rise,
+                period=period,
             )
         )
     return faults
