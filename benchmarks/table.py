@@ -35,21 +35,36 @@ def fault_row(records: Sequence[EpisodeRecord], schema: PlantSchema) -> dict[str
     """Aggregate the runs of one single-fault scenario (or a healthy one)."""
     names = schema.component_names
     scenario = records[0].scenario
-    scores = [s for r in records for s in r.scores]
     fps = sorted({names[c] for r in records for c, s in enumerate(r.scores) if s.false_positive}, key=names.index)
     row: dict[str, Any] = {"scenario": scenario_name(scenario), "runs": len(records)}
     if not scenario:
-        row.update(component=None, mode="healthy")
-        row["false_positives"] = fps
-        row["false_alarm_rate"] = false_alarm_rate(scores)
-        a = arl0([r.scores for r in records], schema.warmup)
-        row["arl0"] = None if a == float("inf") else a  # None: no false alarm at all
-        row["healthy_samples"] = sum(s.healthy_samples for s in scores)
-        return row
+        return _healthy_row(row, records, fps, schema)
+    return _faulty_row(row, records, fps, names)
+
+
+def _healthy_row(
+    row: dict[str, Any], records: Sequence[EpisodeRecord], fps: list[str], schema: PlantSchema
+) -> dict[str, Any]:
+    """False alarms of fault-free runs: which components, how often, the mean run length to one."""
+    scores = [s for r in records for s in r.scores]
+    row.update(component=None, mode="healthy")
+    row["false_positives"] = fps
+    row["false_alarm_rate"] = false_alarm_rate(scores)
+    a = arl0([r.scores for r in records], schema.warmup)
+    row["arl0"] = None if a == float("inf") else a  # None: no false alarm at all
+    row["healthy_samples"] = sum(s.healthy_samples for s in scores)
+    return row
+
+
+def _faulty_row(
+    row: dict[str, Any], records: Sequence[EpisodeRecord], fps: list[str], names: Sequence[str]
+) -> dict[str, Any]:
+    """Detection, isolation and accuracy on the faulty components (a run's first of them to be seen)."""
+    scenario = records[0].scenario
     faulty = [names.index(s.component) for s in scenario]
     targets = [[r.scores[c] for c in faulty] for r in records]
-    detected = [min(d) for t in targets if (d := [s.detection_delay for s in t if s.detection_delay is not None])]
-    isolated = [min(d) for t in targets if (d := [s.isolation_delay for s in t if s.isolation_delay is not None])]
+    detected = _first_delays(targets, "detection_delay")
+    isolated = _first_delays(targets, "isolation_delay")
     accuracy = [float(np.mean([s.accuracy for s in t])) for t in targets]
     row.update(
         component="+".join(s.component for s in scenario),
@@ -62,9 +77,14 @@ def fault_row(records: Sequence[EpisodeRecord], schema: PlantSchema) -> dict[str
         diagnostic_accuracy=float(np.mean(accuracy)),
         diagnostic_accuracy_std=float(np.std(accuracy)),
         false_positives=fps,
-        false_alarm_rate=false_alarm_rate(scores),
+        false_alarm_rate=false_alarm_rate([s for r in records for s in r.scores]),
     )
     return row
+
+
+def _first_delays(targets: list[list[Any]], delay: str) -> list[int]:
+    """Per run that has one, the earliest ``delay`` among the faulty components' scores."""
+    return [min(d) for t in targets if (d := [getattr(s, delay) for s in t if getattr(s, delay) is not None])]
 
 
 def _fmt(value: Any, digits: int = 0) -> str:

@@ -31,13 +31,19 @@ def _snr(snr: float | None) -> str:
 
 def write_report(folder: Path, out: Path) -> Path:
     """Write ``report.md`` and its PNGs to ``out``; returns the markdown's path."""
-    from benchmarks.report_plots import magnitude_plot, mse_bars, trade_off_plot
-
     sweep = Sweep(folder)
     out.mkdir(parents=True, exist_ok=True)
     groups = sorted(sweep.runs, key=lambda g: (g[0], g[2] is not None, g[2] or 0, g[1]))
-    envs = list(dict.fromkeys(g[0] for g in groups))
-    snrs = {env: list(dict.fromkeys(g[2] for g in groups if g[0] == env)) for env in envs}
+    lines = _header(sweep, folder)
+    for env in dict.fromkeys(g[0] for g in groups):
+        lines += _env_section(sweep, env, [g for g in groups if g[0] == env], out)
+    path = out / "report.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def _header(sweep: Sweep, folder: Path) -> list[str]:
+    """The title, the sweep's settings, how to read the delays, and the failed tasks."""
     s = sweep.settings
     lines = [
         f"# Sweep report: {folder}",
@@ -50,42 +56,59 @@ def write_report(folder: Path, out: Path) -> Path:
     ]
     if sweep.failed:
         lines += [f"**{len(sweep.failed)} tasks failed**, e.g. `{sweep.failed[0]['error']}`", ""]
-    for env in envs:
-        lines.append(f"## {env}")
-        for snr in snrs[env]:
-            for magnitude in sweep.magnitudes:
-                for group in (g for g in groups if g[0] == env and g[2] == snr):
-                    rows = fault_table(sweep, group, magnitude)
-                    lines += [
-                        f"### {group[1]}, {_snr(snr)}, magnitude x{magnitude:g}",
-                        "",
-                        markdown_table(rows, exact=sweep.gamma(group)[1]),
-                        "",
-                    ]
-                png = trade_off_plot(sweep, env, snr, magnitude, out / f"tradeoff-{_slug(env, snr, magnitude)}.png")
-                if png:
-                    lines += [f"![delay vs false-alarm rate]({png.name})", ""]
-            png = magnitude_plot(sweep, env, snr, out / f"magnitude-{_slug(env, snr)}.png")
-            if png:
-                lines += [f"![delay and accuracy vs magnitude]({png.name})", ""]
-                lines += [f"Smallest magnitude (x default) detected in every run, {_snr(snr)}:", ""]
-                table = {g[1]: smallest_detectable(sweep, g) for g in groups if g[0] == env and g[2] == snr}
-                names = list(dict.fromkeys(n for v in table.values() for n in v))
-                lines += ["| agent | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
-                for agent, found in table.items():
-                    lines.append(
-                        f"| {agent} | "
-                        + " | ".join("ND" if found.get(n) is None else f"{found[n]:g}" for n in names)
-                        + " |"
-                    )
-                lines.append("")
-        for magnitude in sweep.magnitudes:
-            png = mse_bars(sweep, env, magnitude, out / f"mse-{_slug(env, magnitude)}.png")
-            if png:
-                lines += [f"![mean squared delay and error]({png.name})", ""]
-    path = out / "report.md"
-    path.write_text("\n".join(lines))
-    return path
+    return lines
+
+
+def _env_section(sweep: Sweep, env: str, groups: list, out: Path) -> list[str]:
+    """One env: per SNR its fault tables and plots, then the error bars per magnitude."""
+    from benchmarks.report_plots import mse_bars
+
+    lines = [f"## {env}"]
+    for snr in dict.fromkeys(g[2] for g in groups):
+        lines += _snr_section(sweep, env, snr, [g for g in groups if g[2] == snr], out)
+    for magnitude in sweep.magnitudes:
+        png = mse_bars(sweep, env, magnitude, out / f"mse-{_slug(env, magnitude)}.png")
+        if png:
+            lines += [f"![mean squared delay and error]({png.name})", ""]
+    return lines
+
+
+def _snr_section(sweep: Sweep, env: str, snr: float | None, groups: list, out: Path) -> list[str]:
+    """One env at one SNR: per magnitude each agent's fault table and the trade-off plot, then
+    the magnitude plot and the smallest magnitude each agent detects."""
+    from benchmarks.report_plots import magnitude_plot, trade_off_plot
+
+    lines: list[str] = []
+    for magnitude in sweep.magnitudes:
+        for group in groups:
+            rows = fault_table(sweep, group, magnitude)
+            lines += [
+                f"### {group[1]}, {_snr(snr)}, magnitude x{magnitude:g}",
+                "",
+                markdown_table(rows, exact=sweep.gamma(group)[1]),
+                "",
+            ]
+        png = trade_off_plot(sweep, env, snr, magnitude, out / f"tradeoff-{_slug(env, snr, magnitude)}.png")
+        if png:
+            lines += [f"![delay vs false-alarm rate]({png.name})", ""]
+    png = magnitude_plot(sweep, env, snr, out / f"magnitude-{_slug(env, snr)}.png")
+    if png:
+        lines += [f"![delay and accuracy vs magnitude]({png.name})", ""]
+        lines += [f"Smallest magnitude (x default) detected in every run, {_snr(snr)}:", ""]
+        lines += _smallest_table({g[1]: smallest_detectable(sweep, g) for g in groups})
+        lines.append("")
+    return lines
+
+
+def _smallest_table(table: dict[str, dict[str, float | None]]) -> list[str]:
+    """Agents by faults: the smallest magnitude detected in every run (ND: none)."""
+    names = list(dict.fromkeys(n for v in table.values() for n in v))
+    lines = ["| agent | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for agent, found in table.items():
+        lines.append(
+            f"| {agent} | " + " | ".join("ND" if found.get(n) is None else f"{found[n]:g}" for n in names) + " |"
+        )
+    return lines
 
 
 def cmd_report(args: argparse.Namespace) -> int:

@@ -51,12 +51,7 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    if args.train_runs < 1:
-        raise ValueError(f"--train-runs must be >= 1, got {args.train_runs}")
-    agents = [a.strip() for a in args.agents.split(",") if a.strip()]
-    unknown = [a for a in agents if a not in SEED_ROWS]
-    if unknown:
-        raise ValueError(f"--agents: unknown {unknown}; allowed: {', '.join(SEED_ROWS)}")
+    agents = chosen_agents(args)
     err, out = Console(stderr=True), console()
     seeds = list(range(args.seeds))
     results: dict[str, Any] = {"env": ENV, "seeds": seeds, "agents": {}}
@@ -66,52 +61,20 @@ def run(args: argparse.Namespace) -> int:
     for name in ("approach", "training time (s)", "detection (%)", "diagnostic accuracy (%)", "false-positive rows",
                  "learned numbers", "settings"):  # fmt: skip
         table.add_column(name, justify="left" if name == "approach" else "right", no_wrap=name == "approach")
+    schema = None
     for agent in agents:
-        times = []
-        for _ in range(args.train_runs):
-            with err.status(f"training {agent}"):
-                trained = train(agent, ENV, {}, params=table_preset(agent, "SeriesPlant"))
-            times.append(trained.train_seconds)
-        diagnoser = trained.diagnoser
+        diagnoser, entry = run_agent(agent, args, seeds, err, out)
         schema = diagnoser.schema
-        scenarios = [[], *([FaultSpec(c, m)] for c, m in schema.system_states[1:])]
-        t0 = time.perf_counter()
-        with err.status(f"running {agent} on {len(scenarios) * len(seeds)} episodes"):
-            records = evaluate(ENV, diagnoser, scenarios, seeds)
-        err.print(
-            f"{agent}: trained in {statistics.median(times):.1f} s (median of {len(times)}), ran in {time.perf_counter() - t0:.0f} s"
-        )
-        rows = [fault_row(r, schema) for r in records]
-        s = summary(rows)
-        entry: dict[str, Any] = {
-            "train_seconds": times,
-            "train_seconds_median": statistics.median(times),
-            "rows": rows,
-            **s,
-            "diagnose_seconds": sum(r.diagnose_seconds for row in records for r in row),
-            "samples": sum(r.length for row in records for r in row),
-        }
-        out.print(render_rows(rows, f"{agent} on {ENV}"))
-        if args.robustness:
-            entry["robustness"] = {}
-            for label, scen in variants(schema, ONSETS).items():
-                with err.status(f"{agent}: {label}"):
-                    vrows = [fault_row(r, schema) for r in evaluate(ENV, diagnoser, scen, seeds)]
-                entry["robustness"][label] = {"rows": vrows, **summary(vrows)}
-                err.print(
-                    f"{agent} {label}: detection {entry['robustness'][label]['detection_pct']:.0f}%, accuracy {entry['robustness'][label]['diagnostic_accuracy']:.1f}%"
-                )
         seed_time, seed_det, seed_acc = SEED_ROWS[agent]
-        approach = chapter4.Approach(agent, diagnoser, statistics.median(times), {}, rows)
-        entry["learned_numbers"], entry["settings"] = approach.learned_numbers, approach.settings
+        median = entry["train_seconds_median"]
         table.add_row(
             chapter4.SEED[agent]["approach"],
-            f"{statistics.median(times):.1f} | {seed_time}",
-            f"{s['detection_pct']:.0f} | {seed_det}",
-            f"{s['diagnostic_accuracy']:.1f} | {seed_acc}",
-            f"{s['false_positive_rows']} of {len(rows)} | -",
-            str(approach.learned_numbers),
-            str(approach.settings),
+            f"{median:.1f} | {seed_time}",
+            f"{entry['detection_pct']:.0f} | {seed_det}",
+            f"{entry['diagnostic_accuracy']:.1f} | {seed_acc}",
+            f"{entry['false_positive_rows']} of {len(entry['rows'])} | -",
+            str(entry["learned_numbers"]),
+            str(entry["settings"]),
         )
         results["agents"][agent] = entry
         if args.out is not None:
@@ -127,17 +90,76 @@ def run(args: argparse.Namespace) -> int:
         "replace the dissertation's subjective 'simplicity' column."
     )
     if args.robustness:
-        rob = Table(title="Robustness (not trained on): diagnostic accuracy % (detection %)", title_justify="left")
-        rob.add_column("variant")
-        for agent in agents:
-            rob.add_column(agent, justify="right")
-        for label in variants(schema, ONSETS):
-            cells = [results["agents"][a]["robustness"][label] for a in agents]
-            rob.add_row(label, *(f"{c['diagnostic_accuracy']:.1f} ({c['detection_pct']:.0f})" for c in cells))
-        out.print(rob)
+        out.print(robustness_table(results, agents, schema))
     if args.json is not None:
         write_json(args.json, results)
     return 0
+
+
+def chosen_agents(args: argparse.Namespace) -> list[str]:
+    """The approaches of ``--agents``, checked (with ``--train-runs``)."""
+    if args.train_runs < 1:
+        raise ValueError(f"--train-runs must be >= 1, got {args.train_runs}")
+    agents = [a.strip() for a in args.agents.split(",") if a.strip()]
+    unknown = [a for a in agents if a not in SEED_ROWS]
+    if unknown:
+        raise ValueError(f"--agents: unknown {unknown}; allowed: {', '.join(SEED_ROWS)}")
+    return agents
+
+
+def run_agent(agent: str, args: argparse.Namespace, seeds: list[int], err: Any, out: Any) -> tuple[Any, dict]:
+    """Train ``agent`` ``--train-runs`` times, run the last one on every fault (and with
+    ``--robustness`` the variants); the diagnoser and its JSON entry."""
+    times = []
+    for _ in range(args.train_runs):
+        with err.status(f"training {agent}"):
+            trained = train(agent, ENV, {}, params=table_preset(agent, "SeriesPlant"))
+        times.append(trained.train_seconds)
+    diagnoser = trained.diagnoser
+    schema = diagnoser.schema
+    scenarios = [[], *([FaultSpec(c, m)] for c, m in schema.system_states[1:])]
+    t0 = time.perf_counter()
+    with err.status(f"running {agent} on {len(scenarios) * len(seeds)} episodes"):
+        records = evaluate(ENV, diagnoser, scenarios, seeds)
+    err.print(
+        f"{agent}: trained in {statistics.median(times):.1f} s (median of {len(times)}), ran in {time.perf_counter() - t0:.0f} s"
+    )
+    rows = [fault_row(r, schema) for r in records]
+    entry: dict[str, Any] = {
+        "train_seconds": times,
+        "train_seconds_median": statistics.median(times),
+        "rows": rows,
+        **summary(rows),
+        "diagnose_seconds": sum(r.diagnose_seconds for row in records for r in row),
+        "samples": sum(r.length for row in records for r in row),
+    }
+    out.print(render_rows(rows, f"{agent} on {ENV}"))
+    if args.robustness:
+        entry["robustness"] = {}
+        for label, scen in variants(schema, ONSETS).items():
+            with err.status(f"{agent}: {label}"):
+                vrows = [fault_row(r, schema) for r in evaluate(ENV, diagnoser, scen, seeds)]
+            entry["robustness"][label] = {"rows": vrows, **summary(vrows)}
+            err.print(
+                f"{agent} {label}: detection {entry['robustness'][label]['detection_pct']:.0f}%, accuracy {entry['robustness'][label]['diagnostic_accuracy']:.1f}%"
+            )
+    approach = chapter4.Approach(agent, diagnoser, statistics.median(times), {}, rows)
+    entry["learned_numbers"], entry["settings"] = approach.learned_numbers, approach.settings
+    return diagnoser, entry
+
+
+def robustness_table(results: dict[str, Any], agents: list[str], schema: Any) -> Any:
+    """Per variant the agents' diagnostic accuracy (detection)."""
+    from rich.table import Table
+
+    rob = Table(title="Robustness (not trained on): diagnostic accuracy % (detection %)", title_justify="left")
+    rob.add_column("variant")
+    for agent in agents:
+        rob.add_column(agent, justify="right")
+    for label in variants(schema, ONSETS):
+        cells = [results["agents"][a]["robustness"][label] for a in agents]
+        rob.add_row(label, *(f"{c['diagnostic_accuracy']:.1f} ({c['detection_pct']:.0f})" for c in cells))
+    return rob
 
 
 def plot_bank_episode(diagnoser: Any, path: Any, title: str) -> Any:

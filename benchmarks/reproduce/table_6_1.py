@@ -119,124 +119,20 @@ def tally(results: list[tuple[np.ndarray, np.ndarray, str]]) -> dict[str, Any]:
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-    from rich.table import Table
 
     if args.games < 0 or args.train_games < 1:
         raise ValueError(f"--games must be >= 0 and --train-games >= 1, got {args.games}, {args.train_games}")
     err, out = Console(stderr=True), Console()
     kwargs = {**key_values(args.env_param, "--env-param"), "obs_mode": args.obs_mode}
     params = key_values(args.agent_param, "--agent-param")
-    agent = make_diagnoser("intruder", **params)
-    t0 = time.perf_counter()
-    skip_fixed = args.no_fixed or args.obs_mode == "symbolic"
-    fixed = None if skip_fixed else make_diagnoser("intruder", **{**params, "segmentation": "fixed"})
-    with err.status("training the intruder agent's classifiers"):
-        agent.fit(EnvMaker(ENV, **kwargs), Budget(episodes=args.train_games))
-        if fixed is not None:
-            fixed.fit(EnvMaker(ENV, **kwargs), Budget(episodes=args.train_games))
-    err.print(f"trained in {time.perf_counter() - t0:.1f} s on {args.train_games} rendered walls")
-    names = agent.schema.components[0].modes
+    agent, fixed = train_agents(args, kwargs, params, err)
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    seed_rows, times = [], []
-    random_rows: dict[str, dict[str, Any]] = {}
-    fixed_rows: dict[str, dict[str, Any]] = {}
     with Progress(*columns, console=err, transient=True) as bar:
-        env = gym.make(ENV, disable_env_checker=True, **{**kwargs, "light": "normal"})
-        task = bar.add_task("the dissertation's 12 games", total=12 * args.seeds)
-        for game in range(12):
-            played = []
-            for seed in range(args.seeds):
-                before, after = seed_walls(game, np.random.default_rng([game, seed]))
-                labels, modes, info, _ = play(env, agent, seed, {"wall": before, "after": after})
-                played.append((labels, modes, info))
-                bar.advance(task)
-            labels, modes, info = played[0]
-            fp = [sum(int((m == 0) & (lab > 0)) for lab, m in zip(p[0], p[1], strict=True)) for p in played]
-            seed_rows.append(
-                {
-                    "game": game + 1,
-                    "wall": list(info["wall"]),
-                    "wall_after": list(info["wall_after"]),
-                    "ours": [names[i] for i in labels],
-                    "truth": [names[i] for i in modes],
-                    "all_correct_runs": sum(bool(np.all(p[0] == p[1])) for p in played),
-                    "false_positives": sum(fp),
-                    "runs": args.seeds,
-                    "seed_output": SEED_GAMES[game][1],
-                    "seed_false_positive_positions": list(SEED_GAMES[game][2]),
-                }
-            )
-        env.close()
-        for light in args.light:
-            env = gym.make(ENV, disable_env_checker=True, **{**kwargs, "light": light})
-            task = bar.add_task(f"random games, {light} light", total=args.games)
-            results, baseline = [], []
-            for g in range(args.games):
-                labels, modes, info, seconds = play(env, agent, g)
-                results.append((labels, modes, info["change"]))
-                times.append(seconds)
-                if fixed is not None:  # the same game seen with the dissertation's fixed thresholds
-                    baseline.append((play(env, fixed, g)[0], modes, info["change"]))
-                bar.advance(task)
-            env.close()
-            random_rows[light] = tally(results)
-            if fixed is not None:
-                fixed_rows[light] = tally(baseline)
-
-    table = Table(
-        title=f"Table 6.1: the dissertation's 12 games ({args.seeds} seeds each, normal light)", title_justify="left"
-    )
-    for name in ("game", "change (position: before -> after)", "ours (first seed)", "all right", "our FPs",
-                 "seed's output", "seed's FPs"):  # fmt: skip
-        table.add_column(name)
-    for row, (changes, _, seed_fp) in zip(seed_rows, SEED_GAMES, strict=True):
-        text = ", ".join(f"{p}: {b or 'empty'} -> {a or 'empty'}" for p, b, a in changes) or "none"
-        ours = ", ".join(f"{i + 1}: {lab}" for i, lab in enumerate(row["ours"]) if lab != "healthy") or "no intruder"
-        table.add_row(
-            str(row["game"]),
-            text,
-            ours,
-            f"{row['all_correct_runs']}/{row['runs']}",
-            str(row["false_positives"]),
-            row["seed_output"],
-            ", ".join(map(str, seed_fp)) or "-",
-        )
-    out.print(table)
-    total_fp = sum(r["false_positives"] for r in seed_rows)
-    intruders = sum(len(g[0]) for g in SEED_GAMES) * args.seeds
-    found = sum(r["all_correct_runs"] for r in seed_rows if SEED_GAMES[r["game"] - 1][0])
-    out.print(
-        f"ours: {found}/{9 * args.seeds} changed games fully diagnosed, {total_fp} false positives in "
-        f"{12 * args.seeds} games ({intruders} intruders); seed: all {SEED_INTRUDERS} intruders found, "
-        f"{SEED_FALSE_POSITIVES} false positives in 12 games"
-    )
+        seed_rows = play_seed_games(agent, args.seeds, kwargs, bar)
+        random_rows, fixed_rows, times = play_random_games(agent, fixed, args, kwargs, bar)
+    print_seed_games(out, seed_rows, args.seeds)
     if args.games and random_rows:
-        summary = Table(title=f"{args.games} random games per light ({args.obs_mode})", title_justify="left")
-        kinds = ("add", "remove", "recolour", "repattern", "swap", "none")
-        for name in ("light", "intruders", "found %", "diagnosed %", "FP/100 games", *kinds):
-            summary.add_column(name)
-        for light, r in random_rows.items():
-            acc = [_pct(r["accuracy_by_change_pct"].get(k)) for k in kinds]
-            fp = r["false_positives_per_100_games"]
-            summary.add_row(light, str(r["intruders"]), _pct(r["found_pct"]), _pct(r["diagnosed_pct"]), _pct(fp), *acc)
-        out.print(summary)
-        out.print("(by change: % of games with every position right)")
-        if fixed_rows:
-            versus = Table(
-                title="thresholds from the ambient light (ours) vs fixed (the dissertation's)", title_justify="left"
-            )
-            for name in ("light", "found % ambient", "found % fixed", "FP/100 ambient", "FP/100 fixed"):
-                versus.add_column(name)
-            for light, r in random_rows.items():
-                f = fixed_rows[light]
-                versus.add_row(
-                    light,
-                    _pct(r["found_pct"]),
-                    _pct(f["found_pct"]),
-                    _pct(r["false_positives_per_100_games"]),
-                    _pct(f["false_positives_per_100_games"]),
-                )
-            out.print(versus)
+        print_random_games(out, random_rows, fixed_rows, args)
     if times:
         wall, cpu = (1e3 * np.array(t) for t in zip(*times, strict=True))
         out.print(
@@ -264,6 +160,143 @@ def run(args: argparse.Namespace) -> int:
             },
         )
     return 0
+
+
+def train_agents(args: argparse.Namespace, kwargs: dict[str, Any], params: dict[str, Any], err: Any) -> tuple:
+    """The agent, and the one with the dissertation's fixed thresholds (``None`` if not compared)."""
+    agent = make_diagnoser("intruder", **params)
+    t0 = time.perf_counter()
+    skip_fixed = args.no_fixed or args.obs_mode == "symbolic"
+    fixed = None if skip_fixed else make_diagnoser("intruder", **{**params, "segmentation": "fixed"})
+    with err.status("training the intruder agent's classifiers"):
+        agent.fit(EnvMaker(ENV, **kwargs), Budget(episodes=args.train_games))
+        if fixed is not None:
+            fixed.fit(EnvMaker(ENV, **kwargs), Budget(episodes=args.train_games))
+    err.print(f"trained in {time.perf_counter() - t0:.1f} s on {args.train_games} rendered walls")
+    return agent, fixed
+
+
+def play_seed_games(agent: Any, seeds: int, kwargs: dict[str, Any], bar: Any) -> list[dict[str, Any]]:
+    """The dissertation's 12 games at ``seeds`` seeds each, in normal light: a row per game."""
+    names = agent.schema.components[0].modes
+    rows = []
+    env = gym.make(ENV, disable_env_checker=True, **{**kwargs, "light": "normal"})
+    task = bar.add_task("the dissertation's 12 games", total=12 * seeds)
+    for game in range(12):
+        played = []
+        for seed in range(seeds):
+            before, after = seed_walls(game, np.random.default_rng([game, seed]))
+            labels, modes, info, _ = play(env, agent, seed, {"wall": before, "after": after})
+            played.append((labels, modes, info))
+            bar.advance(task)
+        labels, modes, info = played[0]
+        fp = [sum(int((m == 0) & (lab > 0)) for lab, m in zip(p[0], p[1], strict=True)) for p in played]
+        rows.append(
+            {
+                "game": game + 1,
+                "wall": list(info["wall"]),
+                "wall_after": list(info["wall_after"]),
+                "ours": [names[i] for i in labels],
+                "truth": [names[i] for i in modes],
+                "all_correct_runs": sum(bool(np.all(p[0] == p[1])) for p in played),
+                "false_positives": sum(fp),
+                "runs": seeds,
+                "seed_output": SEED_GAMES[game][1],
+                "seed_false_positive_positions": list(SEED_GAMES[game][2]),
+            }
+        )
+    env.close()
+    return rows
+
+
+def play_random_games(agent: Any, fixed: Any, args: argparse.Namespace, kwargs: dict[str, Any], bar: Any) -> tuple:
+    """``--games`` random games per light: the agent's tally, the fixed thresholds' (on the same
+    games) and the (wall, CPU) time of every game."""
+    random_rows: dict[str, dict[str, Any]] = {}
+    fixed_rows: dict[str, dict[str, Any]] = {}
+    times = []
+    for light in args.light:
+        env = gym.make(ENV, disable_env_checker=True, **{**kwargs, "light": light})
+        task = bar.add_task(f"random games, {light} light", total=args.games)
+        results, baseline = [], []
+        for g in range(args.games):
+            labels, modes, info, seconds = play(env, agent, g)
+            results.append((labels, modes, info["change"]))
+            times.append(seconds)
+            if fixed is not None:  # the same game seen with the dissertation's fixed thresholds
+                baseline.append((play(env, fixed, g)[0], modes, info["change"]))
+            bar.advance(task)
+        env.close()
+        random_rows[light] = tally(results)
+        if fixed is not None:
+            fixed_rows[light] = tally(baseline)
+    return random_rows, fixed_rows, times
+
+
+def print_seed_games(out: Any, seed_rows: list[dict[str, Any]], seeds: int) -> None:
+    """Ours beside the dissertation's output, game by game, and the totals."""
+    from rich.table import Table
+
+    table = Table(
+        title=f"Table 6.1: the dissertation's 12 games ({seeds} seeds each, normal light)", title_justify="left"
+    )
+    for name in ("game", "change (position: before -> after)", "ours (first seed)", "all right", "our FPs",
+                 "seed's output", "seed's FPs"):  # fmt: skip
+        table.add_column(name)
+    for row, (changes, _, seed_fp) in zip(seed_rows, SEED_GAMES, strict=True):
+        text = ", ".join(f"{p}: {b or 'empty'} -> {a or 'empty'}" for p, b, a in changes) or "none"
+        ours = ", ".join(f"{i + 1}: {lab}" for i, lab in enumerate(row["ours"]) if lab != "healthy") or "no intruder"
+        table.add_row(
+            str(row["game"]),
+            text,
+            ours,
+            f"{row['all_correct_runs']}/{row['runs']}",
+            str(row["false_positives"]),
+            row["seed_output"],
+            ", ".join(map(str, seed_fp)) or "-",
+        )
+    out.print(table)
+    total_fp = sum(r["false_positives"] for r in seed_rows)
+    intruders = sum(len(g[0]) for g in SEED_GAMES) * seeds
+    found = sum(r["all_correct_runs"] for r in seed_rows if SEED_GAMES[r["game"] - 1][0])
+    out.print(
+        f"ours: {found}/{9 * seeds} changed games fully diagnosed, {total_fp} false positives in "
+        f"{12 * seeds} games ({intruders} intruders); seed: all {SEED_INTRUDERS} intruders found, "
+        f"{SEED_FALSE_POSITIVES} false positives in 12 games"
+    )
+
+
+def print_random_games(
+    out: Any, random_rows: dict[str, Any], fixed_rows: dict[str, Any], args: argparse.Namespace
+) -> None:
+    """Per light the tally of the random games, and the ambient thresholds beside the fixed ones."""
+    from rich.table import Table
+
+    summary = Table(title=f"{args.games} random games per light ({args.obs_mode})", title_justify="left")
+    kinds = ("add", "remove", "recolour", "repattern", "swap", "none")
+    for name in ("light", "intruders", "found %", "diagnosed %", "FP/100 games", *kinds):
+        summary.add_column(name)
+    for light, r in random_rows.items():
+        acc = [_pct(r["accuracy_by_change_pct"].get(k)) for k in kinds]
+        fp = r["false_positives_per_100_games"]
+        summary.add_row(light, str(r["intruders"]), _pct(r["found_pct"]), _pct(r["diagnosed_pct"]), _pct(fp), *acc)
+    out.print(summary)
+    out.print("(by change: % of games with every position right)")
+    if not fixed_rows:
+        return
+    versus = Table(title="thresholds from the ambient light (ours) vs fixed (the dissertation's)", title_justify="left")
+    for name in ("light", "found % ambient", "found % fixed", "FP/100 ambient", "FP/100 fixed"):
+        versus.add_column(name)
+    for light, r in random_rows.items():
+        f = fixed_rows[light]
+        versus.add_row(
+            light,
+            _pct(r["found_pct"]),
+            _pct(f["found_pct"]),
+            _pct(r["false_positives_per_100_games"]),
+            _pct(f["false_positives_per_100_games"]),
+        )
+    out.print(versus)
 
 
 def plot_views(path: Path, agent: Any) -> Path:
