@@ -116,7 +116,7 @@ class AMB(Plant):
             "fault_onset": 6000,  # samples (60 ms)
             "fault_duration": 4000,  # samples (40 ms)
             "terminate_on_touchdown": True,  # a touchdown after lift-off ends the episode
-            "backend": "numba",  # "numba" (compiled loop) or "numpy" (reference, ~1000x slower)
+            "backend": "numba",  # "numba" (compiled loop) or "numpy" (the reference, far slower)
             # Test signal on the reference once levitated (0: the dissertation's fixed centre): an APRBS
             # of levels uniform in +-amplitude, for identification-grade training data.
             "excitation": {
@@ -210,8 +210,8 @@ class AMB(Plant):
 
 @functools.lru_cache(maxsize=8)
 def _reference(params: AMBParams, length: int) -> np.ndarray:
-    """The ramp, the same for every copy: computed once (44 us a copy at each restart; the
-    core keeps one when there is no excitation), read-only."""
+    """The ramp, the same for every copy: computed once, not at each copy's restart (the core
+    keeps one when there is no excitation), read-only."""
     r = phys.reference(params, length)
     r.flags.writeable = False
     return r

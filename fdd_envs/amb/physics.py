@@ -117,7 +117,7 @@ class AMBParams:
         return min(self.u0, self.i_sat / self.k_pa - self.u0)
 
 
-# Constants of one plant step, as a float array (numba takes an array ~10x faster than a
+# Constants of one plant step, as a float array (numba takes an array in less time than a
 # named tuple: it matters at one call per decision interval), indexed by these names.
 (
     P_MASS,
@@ -215,7 +215,7 @@ def _coil(psi, A, gap, R, g, i_ref, kc, vmax, w_i, w_v, dt, inv_dt):
 
     Written for a short dependency chain (the compiled loop is latency-bound): the two
     denominators come from the gap alone, and a clipped voltage corrects the unclipped
-    solution ``i_lin`` instead of solving again (1.1x, measured).
+    solution ``i_lin`` instead of solving again.
     """
     den = g * A + dt * R * gap  # (g L + dt R) gap
     inv_lin, inv_clip = gap / (den + dt * g * kc * gap), gap / den
@@ -228,14 +228,14 @@ def _coil(psi, A, gap, R, g, i_ref, kc, vmax, w_i, w_v, dt, inv_dt):
     return np.maximum(i, 0.0), v
 
 
-@register_jitable(inline="always")  # inlined in numba IR: 1.3x faster than a call per sample
+@register_jitable(inline="always")  # inlined in numba IR: no call per sample
 def plant_sample(s, f, w, r, P: np.ndarray):
     """One plant sample: returns the next state and the measured signals, both tuples.
 
     ``s``: the ``N_STATE`` state variables; ``f``: mode and magnitude of each component in turn
     ``(m_sensor, f_sensor, m_pa1, f_pa1, ...)``; ``w``: the noise of each signal (scaled);
     ``r``: the reference. Each item is a scalar (one copy, compiled: the state stays in
-    registers, 1.5x faster than an array in memory, measured) or a batch array (numpy).
+    registers, not in an array in memory) or a batch array (numpy).
     Measured ``x_m`` is the sensor at the step's start, the controller's input; ``u``, ``v``
     hold over the step; ``i`` is at its end.
     """
@@ -322,7 +322,7 @@ def simulate_numpy(
 
 
 # Fast-math without the approximate functions and reassociation, so rounding stays close to
-# numpy's: nnan/ninf let min/max compile to single instructions (1.2x, measured).
+# numpy's: nnan/ninf let min/max compile to single instructions.
 _FASTMATH = {"nnan", "ninf", "nsz", "arcp", "contract"}
 _HEALTHY = (0, 0.0, 0, 0.0, 0, 0.0, 0, 0.0, 0, 0.0)
 
@@ -347,7 +347,7 @@ if numba is not None:
         """One sample's noise of the 8 signals from their counters ``c`` (tuples: registers).
 
         The fast paths of all 8 first, then one branch (taken 94% of samples): the draws do
-        not serialise behind 8 loops (1.5x the samples/s of drawing one at a time, measured).
+        not serialise behind 8 loops.
         """
         x0, d0, k0 = _fast(c[0], sg[0])
         x1, d1, k1 = _fast(c[1], sg[1])
@@ -374,10 +374,10 @@ if numba is not None:
     def _row8(a):
         return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7])
 
-    # error_model="numpy": no ZeroDivisionError check per division (2.6x faster, measured).
+    # error_model="numpy": no ZeroDivisionError check per division.
     # The noise is drawn in the sample loop with the counters in registers: the draws overlap
-    # the plant's latency-bound chain (1.9e7 samples/s at 1024 copies; 8.9e6 drawing them
-    # apart into a buffer first, 4.9e6 with the counters in memory; measured).
+    # the plant's latency-bound chain (rather than drawing them apart into a buffer first, or
+    # keeping the counters in memory).
     @numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
     def _copy_healthy(sb, rb, ob, cb, sg, eb, P):  # pragma: no cover (compiled)
         """One copy's block without faults (the fault terms fold away), into ``ob``, ``cb``, ``eb``."""
@@ -407,15 +407,14 @@ if numba is not None:
         for k in range(N_STATE):
             eb[k] = s[k]
 
-    # Tiles of TILE copies stepped side by side, the lanes innermost, so that LLVM vectorises
-    # the plant across copies (AVX2/AVX-512: 1.5x the samples/s with noise, 2.2x without, at
-    # 1024 copies; measured). What that takes: one local buffer for the tile, of a constant shape (LLVM
-    # then proves its rows apart, where separate arrays could alias); the step constants as a
-    # tuple (no loads that the stores might overwrite); a run-time lane count (a constant one
-    # gets the loop fully unrolled, and numba leaves the SLP vectoriser off); no array passed
-    # to a function inside the lane loop (its reference counting stops the vectoriser). The
-    # noise is stored unscaled and scaled in the plant's loop as in the per-copy loop: the
-    # same operations, so the two give the same bits (tested).
+    # Tiles of TILE copies stepped side by side, the lanes innermost, so that LLVM vectorises the
+    # plant across copies (AVX2/AVX-512). What that takes: one local buffer for the tile, of a
+    # constant shape (LLVM then proves its rows apart, where separate arrays could alias); the step
+    # constants as a tuple (no loads that the stores might overwrite); a run-time lane count (a
+    # constant one gets the loop fully unrolled, and numba leaves the SLP vectoriser off); no array
+    # passed to a function inside the lane loop (its reference counting stops the vectoriser). The
+    # noise is stored unscaled and scaled in the plant's loop as in the per-copy loop: the same
+    # operations, so the two give the same bits (tested).
     TILE = 32
     _W, _Y, _R, _F = N_STATE, N_STATE + 8, N_STATE + 16, N_STATE + 17  # rows: noise, outputs, r, faults
     _ROWS = _F + 2 * N_COMPONENTS
@@ -479,8 +478,8 @@ if numba is not None:
             for k in range(8):
                 ctr[idx[t], k] = cb[k, t]
 
-    # One compiled function per kind of copy: each loop gets its own registers (1.25x faster
-    # than both loops in one function, measured). The copies of a kind go in full tiles; the
+    # One compiled function per kind of copy: each loop gets its own registers (rather than
+    # both loops sharing one function's). The copies of a kind go in full tiles; the
     # rest (fewer than a tile) one at a time. Each copy gets the same bits either way.
     @numba.njit(cache=True, error_model="numpy")
     def _simulate_jit(state, r, modes, values, ctr, sigma, P, sick):  # pragma: no cover (compiled)
@@ -516,7 +515,7 @@ def simulate_numba(
     if numba is None:  # pragma: no cover
         raise ValueError("backend 'numba' needs numba installed (pip install numba); or use backend='numpy'")
     # Any layout works (numba compiles one loop per layout); no copies to contiguous arrays.
-    # The env passes ``sick``: the modes of healthy copies stay unread (2 ms a step at 1024).
+    # The env passes ``sick``: the modes of healthy copies stay unread.
     return _simulate_jit(state, r, modes, values, noise.counters, noise.sigma, P, sick)
 
 

@@ -1,9 +1,9 @@
 """The true modes and effective magnitudes of a block of samples, from a fault table's arrays.
 
 A compiled loop over each copy's fault slots and only the samples each covers: the vector env
-has a fault on in most copies for a third of an episode, and the numpy pass over
-``(batch, n, slots)`` with its temporaries took 2.4 ms a step at 1024 copies (this loop:
-0.1 ms, measured). The arithmetic is that of the profiles in :mod:`fdd_envs.core.faults`.
+has a fault on in most copies for a third of an episode, and a numpy pass over
+``(batch, n, slots)`` builds temporaries of that size at every step. The arithmetic is that of
+the profiles in :mod:`fdd_envs.core.faults`.
 """
 
 from __future__ import annotations

@@ -225,8 +225,8 @@ class FaultTable:
 
     def with_rows(self, idx: np.ndarray, scenarios: Sequence[Sequence[FaultSpec]], schema: PlantSchema) -> FaultTable:
         """This table with rows ``idx`` replaced by ``scenarios`` (copies restarting; the
-        others' rows are not rebuilt: 5 ms at 1024 copies). In place where the slots suffice,
-        else a new table with more slots."""
+        others' rows are kept, not rebuilt). In place where the slots suffice, else a new table
+        with more slots."""
         new = FaultTable.build(scenarios, schema)
         k = new.mode.shape[1]
         table = self
@@ -288,7 +288,8 @@ def draw_scenario(
     rng: np.random.Generator, schema: PlantSchema, config: Mapping[str, Any], default_duration: int
 ) -> list[FaultSpec]:
     """A random scenario: fault-free with probability ``p_healthy``, else 1+ faults; resolved
-    (what :func:`resolve_scenario` would give it: each env restart draws one, 10 us saved)."""
+    (what :func:`resolve_scenario` would give it: each env restart draws one, and need not
+    resolve it)."""
     if rng.random() < config["p_healthy"]:
         return []
     lo, hi = config["n_faults"]

@@ -79,7 +79,7 @@ def held_reward(
     ``(batch, K, C)``), the first of them sample ``first``; samples in ``[warmup, end)`` score.
 
     A compiled loop over the truth where it lies: the numpy form gathered and joined the held
-    truth and took 2.1 ms a step at 1024 copies with faults on, this 0.25 ms (measured).
+    truth into new arrays at every step.
     """
     return _held(labels, last, modes, rows, first, warmup, end, weights["false_alarm"], weights["missed"])
 

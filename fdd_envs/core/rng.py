@@ -5,10 +5,9 @@ hashed by SplitMix64's finaliser (a counter-based generator; it passes BigCrush)
 standard normals by the 256-layer ziggurat (Marsaglia and Tsang 2000, the layout numpy uses).
 
 Why not numpy's generators: a compiled loop cannot step 1024 numpy ``Generator`` objects at
-one call per block, and drawing the normals with numpy first cost more than the plant itself
-(AMB-v0 at 1024 copies: 13.6 ms of noise per 100-sample step against 7.2 ms of physics;
-``standard_normal`` 15 ns a normal, against 1.7 ns a normal drawn in the plant's loop, where
-the draws overlap its latency-bound chain; measured). No new dependency: numba was one.
+one call per block, and drawing the normals with numpy first cost more than the plant itself,
+where draws inside the plant's loop overlap its latency-bound chain. No new dependency: numba
+was one.
 
 A stream is a function of its counter alone, so a copy's noise does not depend on the copies
 beside it, on the block size, on the fault scenario or on other signals' SNR. Counters start
@@ -74,8 +73,8 @@ def mix64(z):
 @register_jitable
 def normal_fast(c):
     """The next draw's fast path without a branch: ``(x, advanced counter, ok)``; where not
-    ``ok`` (0.7% of draws), :func:`normal` from the same counter gives the draw. Compiled code:
-    checking 8 signals' draws with one branch is 1.5x faster than 8 loops (measured)."""
+    ``ok`` (0.7% of draws), :func:`normal` from the same counter gives the draw. Compiled code
+    then checks 8 signals' draws with one branch, not 8 loops."""
     c = c + GAMMA
     r = mix64(c)
     idx = np.intp(r & _LOW8)

@@ -243,8 +243,8 @@ class Simulation:
         """
         K, C, W = self.schema.decision_interval, len(self.schema.components), self.schema.window
         t0 = self.t.copy()
-        # The magnitudes go to the plant alone: one buffer, its rows written last time re-zeroed
-        # (a fresh zeroed array cost 0.15 ms a step at 1024 copies).
+        # The magnitudes go to the plant alone: one buffer, its rows written last time re-zeroed,
+        # rather than a fresh zeroed array at every step.
         if self._values is None:
             self._values = np.zeros((self.batch, K, C))
         self._values[self._dirty] = 0.0
@@ -254,7 +254,7 @@ class Simulation:
             modes[past_end], values[past_end], in_effect[past_end] = held
         noise = self.noise if isinstance(self.noise, NormalStreams) else self.noise.take(slice(None), self.sigma)
         # Which copies have a fault on: the plant, and the truth below, then leave the others'
-        # (fresh, untouched) zero pages unread; reading them cost 2 ms a step at 1024 copies.
+        # (fresh, untouched) zero pages unread.
         sick = in_effect.any(axis=1) if self.batch > 1 else None  # one copy: cheaper in the plant
         self._dirty = np.flatnonzero(sick) if sick is not None else _ONE
         if self.units is None:
@@ -305,8 +305,8 @@ class Simulation:
         if len(t0) == 1 or (t0 == start).all():  # copies in step: a slice, no gather
             block = self.exo[:, start : start + K] if start < T else np.repeat(self.exo[:, T - 1 :], K, axis=1)
             return np.repeat(block, self.batch, axis=0) if shared else block
-        # Each copy's K samples from its own t0, as blocks of a sliding-window view (8x faster
-        # than an index per sample). A copy past its end holds its last sample.
+        # Each copy's K samples from its own t0, as blocks of a sliding-window view (not an index
+        # per sample). A copy past its end holds its last sample.
         blocks = sliding_window_view(self.exo, K, axis=1)  # (batch or 1, T - K + 1, n_exo, K)
         rows = np.zeros(self.batch, np.int64) if shared else np.arange(self.batch)
         out = blocks[rows, np.minimum(t0, T - K)].transpose(0, 2, 1)
@@ -325,9 +325,9 @@ class Simulation:
         """Every copy's window, float32.
 
         With a window of one decision interval every copy's window is rewritten at each step,
-        so the buffer itself goes out (no copy; 0.5 ms a step at 1024 copies, measured) and is
-        copied before any write in place. A longer window keeps older samples: it goes out as a
-        copy, so that an observation changed by its user cannot change the next one.
+        so the buffer itself goes out (no copy at every step) and is copied before any write in
+        place. A longer window keeps older samples: it goes out as a copy, so that an observation
+        changed by its user cannot change the next one.
         """
         if self.schema.window == self.schema.decision_interval and not self._lent:
             self._lent = True

@@ -117,12 +117,12 @@ class FaultVectorEnv(PlantEnvSetup, VectorEnv):
 
     def _infos(self, modes: np.ndarray, in_effect: np.ndarray) -> dict[str, Any]:
         sim = self._sim
-        scenarios = sim.scenario_array.copy()  # (a loop over copies: 0.1 ms a step at 1024)
+        scenarios = sim.scenario_array.copy()  # one array copy, not a loop over the copies
         active = np.empty(self.num_envs, dtype=object)
         active.fill(())
         on = in_effect.any(axis=1)
         # Copies with every fault of their scenario on (the usual one fault) take the scenario
-        # itself; only the others are looped over (a loop over all: 0.5 ms a step at 1024).
+        # itself; only the others are looped over.
         whole = on & (in_effect == (sim.table.mode[:, : in_effect.shape[1]] > 0)).all(axis=1)
         active[whole] = scenarios[whole]
         for k in np.flatnonzero(on & ~whole):

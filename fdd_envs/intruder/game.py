@@ -399,8 +399,8 @@ def observe(games: Sequence[Game], view: int, cfg: Mapping[str, Any]) -> np.ndar
     Each game draws its noise from its own stream, so a game's images do not depend on the
     batch it is rendered in. ``rgb``: ``(B, H, W, 3)`` uint8; ``symbolic``: ``(B, 1, P * 8)`` float32.
     """
-    # The image arithmetic is per pixel and memory-bound: batches of 4 stay in cache (measured,
-    # 64 copies: 3.4 ms CPU a game in batches of 4, 4.5 ms in one batch of 64).
+    # The image arithmetic is per pixel and memory-bound: batches of 4 stay in cache, where one
+    # batch of every game would not.
     return np.concatenate([_observe(games[i : i + CHUNK], view, cfg) for i in range(0, len(games), CHUNK)])
 
 

@@ -98,7 +98,7 @@ def crops(
     Returns ``alpha`` ``(B, P, S, S)`` in [0, 1] and the crops' top-left rows and columns
     ``(B, P)``. Each shape is a signed distance (positive inside, px) blurred linearly over
     ``soft`` px; ``dx, dy`` shift the shapes (scalars or ``(B, 1)``), for drop shadows. Only
-    the crop is computed (not the whole image): ~7x less work at the default sizes.
+    the crop is computed, not the whole image.
     """
     H, W = shape
     S = min(H, W, int(np.ceil(2 * (REACH * float(scene.size.max(initial=1.0)) + soft))) + 2)
