@@ -211,20 +211,20 @@ class Ahead:
         last = np.empty((blocks, C), np.int64)
         last[0] = self._last
         last[1:] = modes[K - 1 : (blocks - 1) * K : K]
-        sick = np.flatnonzero(last.any(axis=1) | on.any(axis=1))
+        with_fault = np.flatnonzero(last.any(axis=1) | on.any(axis=1))
         self._held = {}
-        if len(sick) == 0:
+        if len(with_fault) == 0:
             return
-        span = np.empty((len(sick), K, C), np.int64)
-        span[:, 0] = last[sick]
-        span[:, 1:] = modes.reshape(blocks, K, C)[sick, : K - 1]
-        ok = (np.arange(K) >= lo[sick, None]) & (np.arange(K) < hi[sick, None])  # (s, K) scored
+        span = np.empty((len(with_fault), K, C), np.int64)
+        span[:, 0] = last[with_fault]
+        span[:, 1:] = modes.reshape(blocks, K, C)[with_fault, : K - 1]
+        ok = (np.arange(K) >= lo[with_fault, None]) & (np.arange(K) < hi[with_fault, None])  # (s, K) scored
         agree = ((span[..., None] == labels) & ok[:, :, None, None]).sum(axis=1)  # (s, C, L)
         n_healthy = ((span == 0) & ok[:, :, None]).sum(axis=1)  # (s, C)
         wrong = np.where(
             labels != 0,
             false_alarm * n_healthy[..., None],
-            missed * (n_scored[sick][:, None, None] - n_healthy[..., None]),
+            missed * (n_scored[with_fault][:, None, None] - n_healthy[..., None]),
         )
-        held = ((agree - wrong) / K).reshape(len(sick), C * L).tolist()
-        self._held = dict(zip(sick.tolist(), held, strict=True))
+        held = ((agree - wrong) / K).reshape(len(with_fault), C * L).tolist()
+        self._held = dict(zip(with_fault.tolist(), held, strict=True))

@@ -216,10 +216,9 @@ class FaultTable:
         if quiet:  # most blocks: no fault anywhere near
             return modes, values, np.zeros(self.mode.shape, bool)
         on = np.zeros(self.mode.shape, bool)
-        f = self
         fill_state(
-            np.asarray(t0, np.int64), f.component, f.mode, f.onset, f.end, f.profile, f.rise, f.period,
-            f.on_samples, f.magnitude, f.neutral, modes, values, on,
+            np.asarray(t0, np.int64), self.component, self.mode, self.onset, self.end, self.profile, self.rise,
+            self.period, self.on_samples, self.magnitude, self.neutral, modes, values, on,
         )  # fmt: skip
         return modes, values, on
 

@@ -88,9 +88,9 @@ class Simulation:
         self.t = np.zeros(batch, np.int64)  # samples simulated so far
         self.state = plant.initial_state(batch)
         self.buffer = np.zeros((batch, W, S), np.float32)  # the observation window of each copy
-        self._lent = False  # the buffer went out as an observation: copy it before writing in place
+        self._buffer_handed_out = False  # as an observation: then copied before a write in place
         self._values: np.ndarray | None = None  # the fault magnitudes handed to the plant, reused
-        self._dirty = _NONE  # its rows written last time
+        self._values_written = _NONE  # its rows written last time, re-zeroed before the next
         self.last_modes = np.zeros((batch, C), np.int64)  # truth of the last sample simulated
         self.failed = np.zeros(batch, bool)
         self.exo: np.ndarray | None = None  # (batch, T, n_exo), allocated at the first start
@@ -211,12 +211,12 @@ class Simulation:
         # The labels cover the last sample seen and the first K - 1 of the new window; a copy
         # with neither a fault there nor one in effect is scored without the (b, K, C) pass.
         if len(first) == 1:
-            sick = _ONE if last.any() or in_effect.any() else _NONE
+            with_fault = _ONE if last.any() or in_effect.any() else _NONE
         else:
-            sick = np.flatnonzero(last.any(axis=1) | in_effect.any(axis=1))
+            with_fault = np.flatnonzero(last.any(axis=1) | in_effect.any(axis=1))
         reward = healthy_reward(labels, n_scored, self.config["reward"], K)
-        if len(sick):
-            reward[sick] = held_reward(labels, last, modes, sick, first, warmup, T, self.config["reward"])
+        if len(with_fault):
+            reward[with_fault] = held_reward(labels, last, modes, with_fault, first, warmup, T, self.config["reward"])
         if len(first) == 1:
             labelled = np.array([[lo, min(lo + K, T)]])
         else:
@@ -247,7 +247,7 @@ class Simulation:
         # rather than a fresh zeroed array at every step.
         if self._values is None:
             self._values = np.zeros((self.batch, K, C))
-        self._values[self._dirty] = 0.0
+        self._values[self._values_written] = 0.0
         modes, values, in_effect = self.table.state(t0, K, C, self._values)
         if past_end is not None and len(past_end):
             held = self._table_rows(past_end).state(t0[past_end] - 1, 1, C)
@@ -255,27 +255,27 @@ class Simulation:
         noise = self.noise if isinstance(self.noise, NormalStreams) else self.noise.take(slice(None), self.sigma)
         # Which copies have a fault on: the plant, and the truth below, then leave the others'
         # (fresh, untouched) zero pages unread.
-        sick = in_effect.any(axis=1) if self.batch > 1 else None  # one copy: cheaper in the plant
-        self._dirty = np.flatnonzero(sick) if sick is not None else _ONE
+        faulty = in_effect.any(axis=1) if self.batch > 1 else None  # one copy: cheaper in the plant
+        self._values_written = np.flatnonzero(faulty) if faulty is not None else _ONE
         if self.units is None:
             self.state, measured, failed = self.plant.simulate(
-                self.state, self._exogenous(t0), modes, values, noise, sick
+                self.state, self._exogenous(t0), modes, values, noise, faulty
             )
         else:
             self.state, measured, failed = type(self.plant).simulate_units(
-                self.units, self.state, self._exogenous(t0), modes, values, noise, sick
+                self.units, self.state, self._exogenous(t0), modes, values, noise, faulty
             )
         if not (np.isfinite(self.state).all() and np.isfinite(measured[:, -1]).all()):
             raise self._diverged(t0, measured[:, -1])
         self.failed |= failed
         self.t = t0 + K
-        if sick is None:  # the single env: no reductions
+        if faulty is None:  # the single env: no reductions
             self.last_modes = modes[:, -1].copy()
         else:
             self.last_modes = np.zeros((self.batch, C), np.int64)
-            self.last_modes[self._dirty] = modes[self._dirty, -1]
+            self.last_modes[self._values_written] = modes[self._values_written, -1]
         if W == K and measured.shape == self.buffer.shape and measured.dtype == np.float32:
-            self.buffer, self._lent = measured, False  # the plant's fresh array: adopted, not copied
+            self.buffer, self._buffer_handed_out = measured, False  # the plant's fresh array: adopted, not copied
         else:
             self._own_buffer()
             if W > K:
@@ -329,11 +329,11 @@ class Simulation:
         place. A longer window keeps older samples: it goes out as a copy, so that an observation
         changed by its user cannot change the next one.
         """
-        if self.schema.window == self.schema.decision_interval and not self._lent:
-            self._lent = True
+        if self.schema.window == self.schema.decision_interval and not self._buffer_handed_out:
+            self._buffer_handed_out = True
             return self.buffer
         return self.buffer.copy()
 
     def _own_buffer(self) -> None:
-        if self._lent:
-            self.buffer, self._lent = self.buffer.copy(), False
+        if self._buffer_handed_out:
+            self.buffer, self._buffer_handed_out = self.buffer.copy(), False
