@@ -256,7 +256,7 @@ class BandFilter:
         # Only where the memory holds active samples: elsewhere G is 0 and its inverse the identity.
         inv = np.broadcast_to(np.eye(F), G.shape).copy()
         busy = m_n > 0
-        inv[busy] = np.linalg.inv(G[busy] + ridge[busy][..., None] * np.eye(F))
+        inv[busy] = _inverse(G[busy] + ridge[busy][..., None] * np.eye(F))
         a = np.einsum("tufg,tug->tuf", inv, ed)
         J = np.maximum(m_ee - np.einsum("tuf,tuf->tu", a, ed), 0.0)
         length = self.means[0]["n"].length
@@ -358,6 +358,27 @@ def _hold(raw, last, since, hold, out):  # pragma: no cover (compiled)
                 out[i, u] = raw[i, u]
                 since[u] = 0
                 last[u] = raw[i, u]
+
+
+def _inverse(A: np.ndarray) -> np.ndarray:
+    """Inverses of a stack of small symmetric positive definite matrices ``(..., F, F)``: by
+    the adjugate up to 3 x 3 (a unit's modes; LAPACK's per-matrix overhead dominates there), else
+    by LAPACK."""
+    F = A.shape[-1]
+    if F == 1:
+        return 1.0 / A
+    if F == 2:
+        a, b, d = A[..., 0, 0], A[..., 0, 1], A[..., 1, 1]
+        det = a * d - b * b
+        return np.stack([np.stack([d, -b], -1), np.stack([-b, a], -1)], -2) / det[..., None, None]
+    if F == 3:
+        a, b, c = A[..., 0, 0], A[..., 0, 1], A[..., 0, 2]
+        d, e, f = A[..., 1, 1], A[..., 1, 2], A[..., 2, 2]
+        co = [d * f - e * e, c * e - b * f, b * e - c * d, a * f - c * c, b * c - a * e, a * d - b * b]
+        det = a * co[0] + b * co[1] + c * co[2]
+        rows = [[co[0], co[1], co[2]], [co[1], co[3], co[4]], [co[2], co[4], co[5]]]
+        return np.stack([np.stack(r, -1) for r in rows], -2) / det[..., None, None]
+    return np.linalg.inv(A)
 
 
 def noise_power(rows: np.ndarray) -> np.ndarray:

@@ -131,3 +131,13 @@ def test_of_modes_that_explain_alike_the_one_trained_nearer_the_size_wins():
     near = _filter(size_prior=0.01).step(_raw(e, d, np.random.default_rng(5)))
     assert (tie[ONSET + 10 :, 0] == 1).mean() > 0.95
     assert (near[ONSET + 10 :, 0] == 2).mean() > 0.95
+
+
+@pytest.mark.parametrize("F", [1, 2, 3, 5])
+def test_the_small_inverses_are_lapacks(F):
+    from agents.bank_bands import _inverse
+
+    rng = np.random.default_rng(F)
+    X = rng.normal(size=(50, 4, 8, F))
+    A = np.einsum("ukni,uknj->ukij", X, X) + 1e-3 * np.eye(F)
+    np.testing.assert_allclose(_inverse(A), np.linalg.inv(A), rtol=1e-9, atol=1e-12)
