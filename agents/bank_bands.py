@@ -85,7 +85,6 @@ class BandSettings:
     hold: int  # samples
     explain_away: float | None  # a unit's alarm this many times weaker than another's: that one's effect
     joint: bool  # a size beyond its band in the joint fit of the unit's signatures also makes a candidate
-    size_prior: float  # added to the share a mode leaves, per octave squared of its size from the trained one
     active_long: bool  # the energy over the size memory also marks active samples
     warmup: int  # samples never labelled (the env's warm-up)
     noise_from: int  # first sample of the noise estimate (every tap filled)
@@ -173,11 +172,7 @@ class BandFilter:
         # and the tie goes to the first, whatever the rounding of the sums (step and batch agree).
         # Over a short memory any smooth residual looks like some fault: it must explain nearly all.
         explained = SHORT_EXPLAINED if suffix else s.explained
-        # Modes that explain alike (a lost share of the sensor signal and a sensor gain below 1 are
-        # one fault family) go to the one whose trained size is nearer, by ``size_prior`` per
-        # octave squared of the fitted size.
-        nearer = s.size_prior * np.log2(np.maximum(np.abs(a), 1e-12)) ** 2
-        cost = np.where(beyond & (left <= explained) & known[None], np.round(left + nearer, 6), np.inf)
+        cost = np.where(beyond & (left <= explained) & known[None], np.round(left, 6), np.inf)
         best = np.argmin(cost, axis=-1)  # (n, U)
         return best, np.isfinite(np.take_along_axis(cost, best[..., None], axis=-1)[..., 0])
 

@@ -143,10 +143,6 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             puts its size beyond that fit's healthy band: where healthy spread moves the residual
             as a fault would (an amplifier whose fast current loop amplifies a gain mismatch
             looks like one that lost its loop gain), each parameter gets its own share.
-        size_prior: (band) added to the share of the residual a mode leaves, per octave squared
-            of its fitted size away from the trained one, when the candidates are ranked: of modes
-            that explain alike (a lost share of the signal and a gain below 1), the one trained
-            nearer the size wins.
         active_long: (band) the residual energy over ``size_memory`` samples also marks active
             samples (a small persistent residual: a sensor bias the loop holds the rotor against).
         band_spread: (band) the units of the plant the healthy bands are learnt from: fault-free
@@ -206,7 +202,6 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         active_margin: float = 1.3,
         size_z: float = 2.0,
         joint: bool = False,
-        size_prior: float = 0.0,
         active_long: bool = False,
         band_spread: float = 0.05,
         band_margin: float = 1.2,
@@ -225,7 +220,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             wavelet=wavelet, wavelet_length=wavelet_length, wavelet_level=wavelet_level, window=window, memory=memory, adapt=adapt,
             a_min=a_min, a_max=a_max, prior=prior, detect=detect, margin=margin, explain_away=explain_away, explain_unknown=bool(explain_unknown), onset_signatures=bool(onset_signatures), adapt_noise=adapt_noise, unknown_below=unknown_below, quantile=quantile, level_on=level_on,
             decision=decision, active_window=active_window, size_memory=size_memory, active_margin=active_margin, size_z=size_z,
-            joint=joint, size_prior=size_prior, active_long=active_long,
+            joint=joint, active_long=active_long,
             band_spread=band_spread, band_margin=band_margin, explained=explained, unknown_margin=unknown_margin, hold=hold,
             band_episodes=band_episodes, seed=seed,
         )  # fmt: skip
@@ -237,7 +232,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             {"a_min": (0, None), "a_max": (0, None), "prior": (0, None), "detect": (0, None), "margin": (0, 1),
              "quantile": (0, 1), "unknown_below": (0, 1), "explain_away": (None, None), "trim": (0, None),
              "active_margin": (0, None), "size_z": (0, None), "band_margin": (0, None), "explained": (0, 1),
-             "unknown_margin": (0, None), "band_spread": (0, 0.5), "size_prior": (0, None)},
+             "unknown_margin": (0, None), "band_spread": (0, 0.5)},
             optional=("explain_away", "trim"),
         )  # fmt: skip
         for name, value in (("adapt", adapt), ("clip_outputs", clip_outputs), ("explain_unknown", explain_unknown),
@@ -368,7 +363,7 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
             window=p["active_window"], memory=p["size_memory"], short_memory=max(1, p["size_memory"] // 5),
             margin=p["active_margin"], z=p["size_z"],
             band_margin=p["band_margin"], explained=p["explained"], unknown_margin=p["unknown_margin"], hold=p["hold"],
-            explain_away=p["explain_away"], joint=p["joint"], size_prior=p["size_prior"], active_long=p["active_long"],
+            explain_away=p["explain_away"], joint=p["joint"], active_long=p["active_long"],
             warmup=schema.warmup, noise_from=max(self.max_lag + 1, noise_to - 2000), noise_to=noise_to,
         )  # fmt: skip
 

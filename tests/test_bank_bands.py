@@ -14,7 +14,7 @@ T, WARMUP, ONSET = 600, 100, 200
 def _settings(**over):
     base = dict(
         window=3, memory=100, short_memory=20, margin=1.3, z=2.0, band_margin=1.2, explained=0.2,
-        unknown_margin=3.0, hold=3, explain_away=None, joint=False, size_prior=0.0, active_long=False,
+        unknown_margin=3.0, hold=3, explain_away=None, joint=False, active_long=False,
         warmup=WARMUP, noise_from=10, noise_to=WARMUP,
     )  # fmt: skip
     return BandSettings(**{**base, **over})
@@ -117,20 +117,6 @@ def test_an_alarm_keeps_its_start_through_a_gap_shorter_than_the_memory(gap):
         assert not out[100 + gap :, 1].any()  # unit 0 is back: still the first alarm
     else:
         assert out[100 + gap :, 1].all()  # unit 0's new alarm came after unit 1's
-
-
-def test_of_modes_that_explain_alike_the_one_trained_nearer_the_size_wins():
-    """Signatures 0 and 1 are one direction, mode 0's trained twice as far (a lost share of the
-    signal and a gain below 1): a residual at half of mode 1's trained size ties without the
-    prior (the first mode wins) and goes to mode 1 with it."""
-    rng = np.random.default_rng(4)
-    d = rng.normal(size=(3, T)) * 5
-    d[0] = 2 * d[1]
-    e = 0.5 * d[1] + 0.05 * rng.normal(size=T)
-    tie = _filter().step(_raw(e, d, np.random.default_rng(5)))
-    near = _filter(size_prior=0.01).step(_raw(e, d, np.random.default_rng(5)))
-    assert (tie[ONSET + 10 :, 0] == 1).mean() > 0.95
-    assert (near[ONSET + 10 :, 0] == 2).mean() > 0.95
 
 
 @pytest.mark.parametrize("F", [1, 2, 3, 5])
