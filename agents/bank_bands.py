@@ -141,6 +141,7 @@ class BandFilter:
         unknown = np.array([len(m) for m in self.models])
         active, strange = f["active"], f["E"] > s.unknown_margin * healthy_top
         raw_labels = np.where(active & found, best + 1, np.where(active & strange, unknown, 0))
+        raw_labels[self.t_first + np.arange(len(raw_labels)) < s.warmup] = 0  # the warm-up is never labelled
         if s.explain_away is not None:
             # Evidence over what healthy units reach: units differ in how much a residual their
             # healthy spread makes (an amplifier's fast current loop makes a huge one), and an
@@ -196,7 +197,9 @@ class BandFilter:
         loud = E > s.margin * scale * self.cal.envelope
         if s.active_long:
             loud |= E_long > s.margin * scale * self.cal.envelope_long
-        active = loud & (t >= s.warmup)[:, None]
+        # The fits run from the noise window on, so that the first labelled samples see full
+        # memories rather than a few samples' fits (which any residual looks like some fault over).
+        active = loud & (t >= min(s.warmup, s.noise_from))[:, None]
         w = active.astype(float)
         products = {
             "ed": np.einsum("ufto,uto->tuf", D, e) * w[..., None],

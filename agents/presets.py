@@ -68,7 +68,11 @@ BANK_AMB: dict[str, Any] = {
     # in five off by what a sensor bias of 5-20 um makes): 16 runs seldom meet the tail.
     "band_episodes": 40,
 }  # fmt: skip
-BANK_AMB_COLLECTED: dict[str, Any] = {**BANK_AMB, "collected": True, "unit_taps": {}, "horizon": 30, "in_taps": 40}
+#: The whole-plant bank: one unit of 13 fault modes, whose joint fit of 13 signatures makes each
+#: calibration run dearer; 16 runs keep its training within the AMB budget.
+BANK_AMB_COLLECTED: dict[str, Any] = {
+    **BANK_AMB, "collected": True, "unit_taps": {}, "horizon": 30, "in_taps": 40, "band_episodes": 16,
+}  # fmt: skip
 #: The bank as the dissertation's chapter-4 tables run it on SeriesPlant: time-delay networks
 #: with 10 tanh units and the Mamdani decisions.
 BANK_SERIES_TABLES: dict[str, Any] = {"decision": "fuzzy", "horizon": 5, "in_taps": 6, "out_taps": 3, "hidden": 10}
