@@ -38,7 +38,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from agents.residuals import MovingMean
+from agents.common.residuals import MovingMean
 
 # The share of the active energy a mode may leave over the short memory: a fault leaves little but
 # the noise there, while any smooth residual (another dynamics) looks roughly like some fault.

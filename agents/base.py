@@ -43,7 +43,12 @@ TRAIN_SEED_BASE = 1 << 20
 HELD_OUT_SEED_BASE = 1 << 40
 #: Modules that diagnoser classes were saved from before they moved (``config.json`` names the
 #: class by ``module:Class``): a save from before the move loads.
-MOVED_MODULES: dict[str, str] = {"agents.sb3": "agents.rl.sb3", "agents.intruder": "agents.intruder.diagnoser"}
+MOVED_MODULES: dict[str, str] = {
+    "agents.sb3": "agents.rl.sb3",
+    "agents.intruder": "agents.intruder.diagnoser",
+    "agents.cusum": "agents.cusum.diagnoser",
+    "agents.pattern": "agents.pattern.diagnoser",
+}
 
 
 def check_training_seed(seed: Any) -> None:

@@ -3,12 +3,12 @@
 A *unit* is what one bank explains: a component with its own input and output signals
 (``bank``, distributed) or the whole plant, exogenous inputs to all outputs, with one mode per
 system state (``bank-collected``). Per unit and mode a small time-delay network
-(:mod:`agents.networks`) predicts the unit's outputs ``horizon`` samples ahead from its inputs
+(:mod:`agents.common.networks`) predicts the unit's outputs ``horizon`` samples ahead from its inputs
 and its own older outputs; all models of all units train at once. At every sample, causally:
 
 1. residuals of every model, in units of the healthy model's noise;
 2. every model's residual is denoised (sliding-window Haar shrinkage,
-   :class:`~agents.residuals.WaveletDenoiser`); ``e`` is the healthy model's, and each fault
+   :class:`~agents.common.residuals.WaveletDenoiser`); ``e`` is the healthy model's, and each fault
    model's signature ``d_m = e - r_m`` is the change the fault makes to the prediction;
 3. per fault model the size ``a_m`` that best explains ``e`` as ``a_m d_m`` is fitted over the
    last ``memory`` samples, and at least the unit's horizon (several operating points: over a
@@ -43,11 +43,11 @@ from agents import bank_bands
 from agents.bank_bands import BandCalibration, BandFilter, BandSettings
 from agents.bank_decision import FUZZY_INPUTS, FUZZY_OUTPUT, FUZZY_RULES, BankDecisions
 from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker
+from agents.common.networks import BatchedTDNN, train_bank
+from agents.common.residuals import MovingMean, Trend, WaveletDenoiser
+from agents.common.rollout import collect
+from agents.common.units import UnitTaps, settled, unit_modes
 from agents.fuzzy import Mamdani
-from agents.networks import BatchedTDNN, train_bank
-from agents.residuals import MovingMean, Trend, WaveletDenoiser
-from agents.rollout import collect
-from agents.units import UnitTaps, settled, unit_modes
 from fdd_envs import FaultSpec
 
 SIGNATURE_FLOOR = 1.0  # mean square of a fault model's signature (noise units^2) below which its size is not fitted

@@ -16,13 +16,13 @@ ENTRY_POINT_GROUP = "fdd_bench.diagnosers"
 BUILTIN: dict[str, str] = {
     "always-healthy": "agents.baselines:AlwaysHealthy",
     "random": "agents.baselines:RandomDiagnoser",
-    "cusum": "agents.cusum:CusumDiagnoser",
+    "cusum": "agents.cusum.diagnoser:CusumDiagnoser",
     "intruder": "agents.intruder.diagnoser:IntruderDiagnoser",
     "sb3-ppo": "agents.rl.sb3:PPODiagnoser",
     "sb3-a2c": "agents.rl.sb3:A2CDiagnoser",
     "sb3-dqn": "agents.rl.sb3:DQNDiagnoser",
-    "pattern": "agents.pattern:PatternDiagnoser",
-    "pattern-collected": "agents.pattern:CollectedPatternDiagnoser",
+    "pattern": "agents.pattern.diagnoser:PatternDiagnoser",
+    "pattern-collected": "agents.pattern.diagnoser:CollectedPatternDiagnoser",
     "bank": "agents.model_bank:ModelBankDiagnoser",
     "bank-collected": "agents.model_bank:CollectedBankDiagnoser",
 }

@@ -2,7 +2,7 @@
 
 For a residual of i.i.d. Gaussian noise and a known mean shift the matched CUSUM is optimal
 (Lorden, Moustakides); its delay at average run length ``gamma`` follows from Siegmund's
-approximation (``agents.stats``). A vector shift ``d`` in noise of covariance ``Sigma`` is the
+approximation (``agents.cusum.stats``). A vector shift ``d`` in noise of covariance ``Sigma`` is the
 scalar case with ``theta = sqrt(d^T Sigma^-1 d)`` (the log-likelihood ratio's increments have
 mean ``theta^2 / 2`` and variance ``theta^2``). For a transient signature ``d_k`` (a plant's
 response to a fault) the bound is the first ``n`` with ``sum_{k<=n} 0.5 d_k^T Sigma^-1 d_k >= log gamma``;
@@ -26,8 +26,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from agents.rollout import collect
-from agents.stats import cusum_threshold, siegmund_arl
+from agents.common.rollout import collect
+from agents.cusum.stats import cusum_threshold, siegmund_arl
 from benchmarks.metrics import false_alarm_rate
 from fdd_envs import FaultSpec, schema_of
 from fdd_envs.core.noise import signal_sigmas
@@ -121,7 +121,7 @@ def signature_information(
 
 
 class _EvaluationEnvs:
-    """Envs for :func:`~agents.rollout.collect` that are not a diagnoser's training envs (an
+    """Envs for :func:`~agents.common.rollout.collect` that are not a diagnoser's training envs (an
     :class:`~agents.EnvMaker` refuses the held-out seeds the oracle runs at)."""
 
     def __init__(self, env_id: str, kwargs: dict[str, Any]):

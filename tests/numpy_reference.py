@@ -10,7 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pywt
 
-from agents import bank_bands, cusum, residuals
+from agents import bank_bands
+from agents.common import residuals
+from agents.cusum import diagnoser as cusum
 
 
 def cusum_path(z, k, start=None, cap=np.inf):

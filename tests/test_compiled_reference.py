@@ -9,8 +9,8 @@ import numpy_reference as ref
 import pytest
 
 from agents.bank_bands import BandFilter
-from agents.residuals import MovingMean, WaveletDenoiser
-from agents.stats import cusum_path
+from agents.common.residuals import MovingMean, WaveletDenoiser
+from agents.cusum.stats import cusum_path
 
 
 def test_the_compiled_cusum_gives_the_numpy_recursions_bits():

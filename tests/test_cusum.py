@@ -1,14 +1,16 @@
 """The statistical baseline: CUSUM theory, the ARX fit, and the diagnoser end to end."""
 
+import json
+
 import gymnasium as gym
 import numpy as np
 import numpy_reference
 import pytest
 
-from agents.arx import ArxModel
 from agents.baselines import AlwaysHealthy
+from agents.common.arx import ArxModel
 from agents.cusum import CusumDiagnoser
-from agents.stats import cusum_path, cusum_threshold, siegmund_arl
+from agents.cusum.stats import cusum_path, cusum_threshold, siegmund_arl
 from benchmarks.runner import evaluate, run_episode
 from fdd_envs import FaultSpec
 
@@ -106,10 +108,21 @@ def test_save_and_load_give_the_same_labels(fitted, tmp_path):
             obs, *_ = env.step(a)
         out.append(np.array(labels))
     np.testing.assert_array_equal(out[0], out[1])
-    with pytest.raises(ValueError, match="holds a agents.cusum:CusumDiagnoser, not a"):
+    with pytest.raises(ValueError, match="holds a agents.cusum.diagnoser:CusumDiagnoser, not a"):
         AlwaysHealthy.load(tmp_path / "cusum")
     with pytest.raises(ValueError, match="no saved diagnoser"):
         CusumDiagnoser.load(tmp_path / "nothing")
+
+
+def test_a_save_under_the_old_module_path_loads(fitted, tmp_path):
+    folder = fitted.save(tmp_path / "cusum")
+    config = json.loads((folder / "config.json").read_text())
+    assert config["class"] == "agents.cusum.diagnoser:CusumDiagnoser"
+    old = {**config, "class": "agents.cusum:CusumDiagnoser"}  # as saved before issue 19
+    (folder / "config.json").write_text(json.dumps(old))
+    loaded = CusumDiagnoser.load(folder)
+    signals = run_episode(gym.make(SERIES), fitted, [FaultSpec("tf1", "gain")], seed=9).signals
+    np.testing.assert_array_equal(loaded.predict_episode(signals), fitted.predict_episode(signals))
 
 
 @pytest.mark.parametrize(

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from agents.features import n_features, window_features
+from agents.pattern.features import n_features, window_features
 
 T = 300
 Y = (2 * np.sin(np.arange(T) / 10) + 1)[:, None]

@@ -296,7 +296,7 @@ def test_bad_actions():
 
 def test_vector_env_scenarios_per_copy_and_rollout():
     from agents.base import EnvMaker
-    from agents.rollout import collect
+    from agents.common.rollout import collect
 
     scenarios = [[], [FaultSpec("pos1", "object_removed")], None]
     episodes = collect(EnvMaker(ENV, obs_mode="symbolic"), [0, 1, 2], scenarios)

@@ -10,9 +10,9 @@ import pytest
 from agents import Budget, EnvMaker, make_diagnoser
 from agents.bank_decision import CONFIRM, UNKNOWN_RECOVERY
 from agents.base import BaseDiagnoser
+from agents.common.units import collected_units, distributed_units
 from agents.model_bank import CollectedBankDiagnoser, ModelBankDiagnoser
 from agents.presets import BANK_SERIES_TABLES
-from agents.units import collected_units, distributed_units
 from benchmarks.runner import DiagnoserError, evaluate, run_episode
 from fdd_envs import FaultSpec
 

@@ -18,6 +18,9 @@ MOVED = [
     ("agents.residual_models", "ResidualModel", "agents.rl.residual_models"),
     ("agents.residual_models", "ArxResiduals", "agents.rl.residual_models"),
     ("agents.intruder", "IntruderDiagnoser", "agents.intruder.diagnoser"),
+    ("agents.cusum", "CusumDiagnoser", "agents.cusum.diagnoser"),
+    ("agents.pattern", "PatternDiagnoser", "agents.pattern.diagnoser"),
+    ("agents.pattern", "CollectedPatternDiagnoser", "agents.pattern.diagnoser"),
 ]
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.stats import cusum_threshold
+from agents.cusum.stats import cusum_threshold
 from benchmarks.oracle import (
     information_run_length,
     shift_run_length,

@@ -1,5 +1,7 @@
 """Pattern-recognition diagnosers: causal, batch == step by step, learns the faults, persists."""
 
+import json
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -76,6 +78,17 @@ def test_save_load_and_explain(pattern, tmp_path):
     assert "tf1:" in loaded.explain() and "classifier:" in loaded.explain()
     assert set(pattern.timing) == {"data_seconds", "model_seconds", "classifier_seconds"}
     assert pattern.n_parameters["classifiers"] > 0
+
+
+def test_a_save_under_the_old_module_path_loads(pattern, tmp_path):
+    signals, _ = play_steps(pattern, [FaultSpec("tf2", "bias", onset=300)], seed=4)
+    folder = pattern.save(tmp_path / "p")
+    config = json.loads((folder / "config.json").read_text())
+    assert config["class"] == "agents.pattern.diagnoser:PatternDiagnoser"
+    old = {**config, "class": "agents.pattern:PatternDiagnoser"}  # as saved before issue 19
+    (folder / "config.json").write_text(json.dumps(old))
+    loaded = PatternDiagnoser.load(folder)
+    np.testing.assert_array_equal(loaded.predict_episode(signals), pattern.predict_episode(signals))
 
 
 @pytest.mark.parametrize(

@@ -7,9 +7,9 @@ import torch
 from numpy.lib.stride_tricks import sliding_window_view
 
 from agents.bank_decision import FUZZY_INPUTS, FUZZY_OUTPUT, FUZZY_RULES
+from agents.common.networks import BatchedTDNN, robust_lstsq, tapped, train_bank
+from agents.common.residuals import Ewma, MovingMean, Trend, WaveletDenoiser, noise_gain, step_lag
 from agents.fuzzy import INF, Mamdani, rule, trapezoid
-from agents.networks import BatchedTDNN, robust_lstsq, tapped, train_bank
-from agents.residuals import Ewma, MovingMean, Trend, WaveletDenoiser, noise_gain, step_lag
 
 
 @pytest.mark.parametrize("make", [lambda: WaveletDenoiser(16, "haar", 2), lambda: Ewma(4.0), lambda: MovingMean(5)])

@@ -13,9 +13,9 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from agents.arx import ArxModel
 from agents.base import EnvMaker
-from agents.rollout import collect
+from agents.common.arx import ArxModel
+from agents.common.rollout import collect
 from fdd_envs import PlantSchema
 
 

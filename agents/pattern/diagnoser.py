@@ -1,10 +1,10 @@
 """``pattern`` and ``pattern-collected``: pattern-recognition diagnosers (seed 2.2.1, 4.2.2).
 
 One model of the *healthy* unit (a component, or the whole plant for the collected twin), its
-residual, causal window features of the residual (:mod:`agents.features`), and a trained
+residual, causal window features of the residual (:mod:`agents.pattern.features`), and a trained
 classifier from features to the unit's mode (a component's modes, or the system states).
-The healthy models are the model bank's time-delay networks (:mod:`agents.networks`), the
-units its layout (:mod:`agents.units`); the training data come from the envs, and making
+The healthy models are the model bank's time-delay networks (:mod:`agents.common.networks`), the
+units its layout (:mod:`agents.common.units`); the training data come from the envs, and making
 them counts in the training time, as in the dissertation.
 
 At every sample, causally: the healthy model's residual (in noise units) and the unit's
@@ -24,12 +24,12 @@ import torch
 from numpy.lib.stride_tricks import sliding_window_view
 from torch import nn
 
-from agents import scenarios
 from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker
-from agents.features import window_features
-from agents.networks import BatchedTDNN, train_bank
-from agents.rollout import collect
-from agents.units import UnitTaps, settled, unit_modes
+from agents.common.networks import BatchedTDNN, train_bank
+from agents.common.rollout import collect
+from agents.common.units import UnitTaps, settled, unit_modes
+from agents.pattern import scenarios
+from agents.pattern.features import window_features
 from fdd_envs import FaultSpec
 
 #: The bytes of tapped features built at once in training.
@@ -221,7 +221,7 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
         self, make: EnvMaker, rng: np.random.Generator, n: int, seed: int
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per fault state ``n`` runs of sizes, directions, onsets and profiles over the range
-        of :mod:`agents.scenarios`; ``n`` healthy runs of the nominal plant and ``n`` of units
+        of :mod:`agents.pattern.scenarios`; ``n`` healthy runs of the nominal plant and ``n`` of units
         drawn within ``params_spread``, at the env's noise and ``snr_shift_db`` away. Returns
         their signals, truth and whether each is the nominal plant."""
         schema, p = self._schema(), self.params

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.networks import tapped
+from agents.common.networks import tapped
 from fdd_envs import PlantSchema
 from fdd_envs.core.schema import HEALTHY
 

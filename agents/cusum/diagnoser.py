@@ -23,10 +23,10 @@ from typing import Any
 
 import numpy as np
 
-from agents.arx import ArxModel
 from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker
-from agents.rollout import collect
-from agents.stats import cusum_path, cusum_threshold
+from agents.common.arx import ArxModel
+from agents.common.rollout import collect
+from agents.cusum.stats import cusum_path, cusum_threshold
 from fdd_envs import FaultSpec
 
 
