@@ -48,6 +48,7 @@ MOVED_MODULES: dict[str, str] = {
     "agents.intruder": "agents.intruder.diagnoser",
     "agents.cusum": "agents.cusum.diagnoser",
     "agents.pattern": "agents.pattern.diagnoser",
+    "agents.model_bank": "agents.bank.diagnoser",
 }
 
 

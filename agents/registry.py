@@ -23,8 +23,8 @@ BUILTIN: dict[str, str] = {
     "sb3-dqn": "agents.rl.sb3:DQNDiagnoser",
     "pattern": "agents.pattern.diagnoser:PatternDiagnoser",
     "pattern-collected": "agents.pattern.diagnoser:CollectedPatternDiagnoser",
-    "bank": "agents.model_bank:ModelBankDiagnoser",
-    "bank-collected": "agents.model_bank:CollectedBankDiagnoser",
+    "bank": "agents.bank.diagnoser:ModelBankDiagnoser",
+    "bank-collected": "agents.bank.diagnoser:CollectedBankDiagnoser",
 }
 
 

@@ -153,7 +153,7 @@ def bank_runners(quick: bool) -> tuple[dict[str, Runner], float]:
     """The suite's band bank on AMB-v0 (its preset), fitted, over played episodes; and the
     plant's ``dt``. ``quick``: shorter episodes and a bank fitted in a fraction of the time."""
     from agents import EnvMaker
-    from agents.model_bank import ModelBankDiagnoser
+    from agents.bank import ModelBankDiagnoser
     from agents.presets import preset
 
     kwargs: dict[str, Any] = {"episode_length": 8000, "fault_onset": 6000, "fault_duration": 1500} if quick else {}

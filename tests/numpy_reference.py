@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pywt
 
-from agents import bank_bands
+from agents.bank import bands
 from agents.common import residuals
 from agents.cusum import diagnoser as cusum
 
@@ -91,8 +91,8 @@ def haar_last(self, data, n):
 
 def numpy_paths(monkeypatch) -> None:
     """The numpy code above in place of the compiled or sliced code, until ``monkeypatch`` undoes it."""
-    monkeypatch.setattr(bank_bands.BandFilter, "_explain_away", explain_away)
-    monkeypatch.setattr(bank_bands.BandFilter, "_hold", hold)
+    monkeypatch.setattr(bands.BandFilter, "_explain_away", explain_away)
+    monkeypatch.setattr(bands.BandFilter, "_hold", hold)
     monkeypatch.setattr(residuals.MovingMean, "step", moving_mean_step)
     monkeypatch.setattr(residuals.WaveletDenoiser, "_haar_last", haar_last)
     monkeypatch.setattr(cusum, "cusum_path", cusum_path)

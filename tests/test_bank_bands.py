@@ -6,7 +6,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from agents.bank_bands import BandCalibration, BandFilter, BandSettings
+from agents.bank.bands import BandCalibration, BandFilter, BandSettings
 
 T, WARMUP, ONSET = 600, 100, 200
 

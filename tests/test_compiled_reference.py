@@ -8,7 +8,7 @@ import numpy as np
 import numpy_reference as ref
 import pytest
 
-from agents.bank_bands import BandFilter
+from agents.bank.bands import BandFilter
 from agents.common.residuals import MovingMean, WaveletDenoiser
 from agents.cusum.stats import cusum_path
 

@@ -8,10 +8,10 @@ import numpy_reference
 import pytest
 
 from agents import Budget, EnvMaker, make_diagnoser
-from agents.bank_decision import CONFIRM, UNKNOWN_RECOVERY
+from agents.bank import CollectedBankDiagnoser, ModelBankDiagnoser
+from agents.bank.fuzzy_decisions import CONFIRM, UNKNOWN_RECOVERY
 from agents.base import BaseDiagnoser
 from agents.common.units import collected_units, distributed_units
-from agents.model_bank import CollectedBankDiagnoser, ModelBankDiagnoser
 from agents.presets import BANK_SERIES_TABLES
 from benchmarks.runner import DiagnoserError, evaluate, run_episode
 from fdd_envs import FaultSpec
@@ -140,7 +140,7 @@ def test_save_load_round_trip_and_mismatch(bank, tmp_path):
     np.testing.assert_array_equal(a.labels, b.labels)
     with pytest.raises(ValueError, match="does not match the env: decision_interval 1 != 5"):
         run_episode(gym.make(SERIES, decision_interval=5), loaded, [], seed=0)
-    with pytest.raises(ValueError, match="holds a agents.model_bank:ModelBankDiagnoser, not a"):
+    with pytest.raises(ValueError, match="holds a agents.bank.diagnoser:ModelBankDiagnoser, not a"):
         CollectedBankDiagnoser.load(folder)
     state = dict(np.load(folder / "state.npz"))
     state["net.lin_w"] = state["net.lin_w"][:, :-1]
@@ -251,7 +251,7 @@ def test_explain_unknown_hides_an_unexplained_alarm_that_follows_another(fuzzy_b
 
 def test_fit_from_fault_free_starts_the_healthy_models_from_fault_free_runs(monkeypatch):
     """The healthy models' first fit sees only the fault-free runs' rows; each fault model all its own."""
-    import agents.model_bank as model_bank
+    import agents.bank.diagnoser as model_bank
 
     seen = {}
 

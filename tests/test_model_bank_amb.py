@@ -7,7 +7,7 @@ import numpy_reference
 import pytest
 
 from agents import EnvMaker
-from agents.model_bank import ModelBankDiagnoser
+from agents.bank import ModelBankDiagnoser
 from benchmarks.reproduce.table_5_1 import AMB_PARAMS, ENV, ENV_KWARGS, env_kwargs
 from benchmarks.runner import evaluate, run_episode
 from fdd_envs import FaultSpec

@@ -6,10 +6,10 @@ import pywt
 import torch
 from numpy.lib.stride_tricks import sliding_window_view
 
-from agents.bank_decision import FUZZY_INPUTS, FUZZY_OUTPUT, FUZZY_RULES
+from agents.bank.fuzzy import INF, Mamdani, rule, trapezoid
+from agents.bank.fuzzy_decisions import FUZZY_INPUTS, FUZZY_OUTPUT, FUZZY_RULES
 from agents.common.networks import BatchedTDNN, robust_lstsq, tapped, train_bank
 from agents.common.residuals import Ewma, MovingMean, Trend, WaveletDenoiser, noise_gain, step_lag
-from agents.fuzzy import INF, Mamdani, rule, trapezoid
 
 
 @pytest.mark.parametrize("make", [lambda: WaveletDenoiser(16, "haar", 2), lambda: Ewma(4.0), lambda: MovingMean(5)])

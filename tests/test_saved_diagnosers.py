@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from agents import BaseDiagnoser, make_diagnoser
+from agents.bank import ModelBankDiagnoser
 from agents.cusum import CusumDiagnoser
-from agents.model_bank import ModelBankDiagnoser
 from benchmarks.runner import run_episode
 
 from conftest import SERIES

@@ -6,7 +6,7 @@ restart once every tap has passed the change, and it is ``unknown`` until isolat
 which the most likely mode wins with hysteresis; alarms explained by another unit's (the
 seed's "unknown input") are reported healthy. ``predict_episode`` gives the labels of
 step-by-step ``predict`` in one vectorised pass. A mixin of
-:class:`~agents.model_bank.ModelBankDiagnoser`, which provides the models and energies.
+:class:`~agents.bank.diagnoser.ModelBankDiagnoser`, which provides the models and energies.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.fuzzy import INF
+from agents.bank.fuzzy import INF
 from fdd_envs.core.schema import UNKNOWN
 
 # Terms of the fuzzy inputs: x (residual energy over its fault-free level), the gap to the

@@ -19,11 +19,11 @@ and its own older outputs; all models of all units train at once. At every sampl
    one's); over its calibrated fault-free level, plus ``prior`` per octave squared of
    ``|a_m|``, it is ``x_m`` (about 1 when the model is right);
 4. ``x_m``, its distance to the smallest ``x`` (the residual nearest zero) and its trend go into
-   a Mamdani classifier (:mod:`agents.fuzzy`) that gives each mode a likelihood;
+   a Mamdani classifier (:mod:`agents.bank.fuzzy`) that gives each mode a likelihood;
 5. the label is the most likely mode, switched only when a new mode beats the current one by
    ``margin`` (hysteresis); no mode likelier than ``unknown_below`` gives ``unknown``.
 
-The decisions (:mod:`agents.bank_decision`): a unit labelled healthy leaves healthy only when
+The decisions (:mod:`agents.bank.fuzzy_decisions`): a unit labelled healthy leaves healthy only when
 its healthy model clearly stops explaining its residual (``x_0 >= detect``; a medium residual
 with no better model is not a fault). It is labelled ``unknown`` (detected, not yet isolated)
 and its energy windows restart once every tap of the models has passed the change: a window
@@ -39,15 +39,15 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from agents import bank_bands
-from agents.bank_bands import BandCalibration, BandFilter, BandSettings
-from agents.bank_decision import FUZZY_INPUTS, FUZZY_OUTPUT, FUZZY_RULES, BankDecisions
+from agents.bank import bands as bank_bands
+from agents.bank.bands import BandCalibration, BandFilter, BandSettings
+from agents.bank.fuzzy import Mamdani
+from agents.bank.fuzzy_decisions import FUZZY_INPUTS, FUZZY_OUTPUT, FUZZY_RULES, BankDecisions
 from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker
 from agents.common.networks import BatchedTDNN, train_bank
 from agents.common.residuals import MovingMean, Trend, WaveletDenoiser
 from agents.common.rollout import collect
 from agents.common.units import UnitTaps, settled, unit_modes
-from agents.fuzzy import Mamdani
 from fdd_envs import FaultSpec
 
 SIGNATURE_FLOOR = 1.0  # mean square of a fault model's signature (noise units^2) below which its size is not fitted
@@ -130,10 +130,10 @@ class ModelBankDiagnoser(BankDecisions, UnitTaps, BaseDiagnoser):
         level_on: a healthy model's level from every sample its unit is healthy (``"healthy"``,
             the other units' faults included) or from fault-free runs only (``"fault-free"``:
             more sensitive where other units' faults drive the plant far from normal).
-        decision: ``"band"`` (:mod:`agents.bank_bands`: a fault is what a fault model explains at
+        decision: ``"band"`` (:mod:`agents.bank.bands`: a fault is what a fault model explains at
             a size no healthy unit of the plant reaches, per sample) or ``"fuzzy"`` (the
             dissertation's: residual energies over their levels into a Mamdani classifier, with
-            the sequential rules of :mod:`agents.bank_decision`; the settings above from
+            the sequential rules of :mod:`agents.bank.fuzzy_decisions`; the settings above from
             ``window`` to ``level_on`` are its).
         active_window: (band) samples of the short energy window that marks active samples.
         size_memory: (band) samples over which each fault's size is fitted.
