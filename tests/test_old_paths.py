@@ -21,6 +21,8 @@ MOVED = [
     ("agents.cusum", "CusumDiagnoser", "agents.cusum.diagnoser"),
     ("agents.pattern", "PatternDiagnoser", "agents.pattern.diagnoser"),
     ("agents.pattern", "CollectedPatternDiagnoser", "agents.pattern.diagnoser"),
+    ("agents.model_bank", "ModelBankDiagnoser", "agents.bank.diagnoser"),
+    ("agents.model_bank", "CollectedBankDiagnoser", "agents.bank.diagnoser"),
 ]
 
 

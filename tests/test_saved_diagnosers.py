@@ -17,6 +17,7 @@ from agents import BaseDiagnoser, make_diagnoser
 from agents.bank import ModelBankDiagnoser
 from agents.cusum import CusumDiagnoser
 from benchmarks.runner import run_episode
+from fdd_envs import FaultSpec
 
 from conftest import SERIES
 
@@ -167,6 +168,17 @@ def test_every_builtin_diagnoser_saves_and_loads_through_the_checks(saved, tmp_p
         assert isinstance(loaded, BaseDiagnoser) and loaded.schema is not None
         record = run_episode(env, loaded, [], seed=1)
         assert record.length == 1000
+
+
+def test_a_bank_saved_under_the_old_module_path_loads(saved, tmp_path):
+    folder = shutil.copytree(saved["bank"], tmp_path / "bank")
+    config = json.loads((folder / "config.json").read_text())
+    assert config["class"] == "agents.bank.diagnoser:ModelBankDiagnoser"
+    old = {**config, "class": "agents.model_bank:ModelBankDiagnoser"}  # as saved before issue 19
+    (folder / "config.json").write_text(json.dumps(old))
+    env, faults = gym.make(SERIES), [FaultSpec("tf1", "bias")]
+    want = run_episode(env, ModelBankDiagnoser.load(saved["bank"]), faults, seed=2).labels
+    np.testing.assert_array_equal(run_episode(env, ModelBankDiagnoser.load(folder), faults, seed=2).labels, want)
 
 
 class FitsItsOwnWay(BaseDiagnoser):
