@@ -163,6 +163,24 @@ class EnvMaker:
             env.close()
 
 
+def check_ints(values: dict[str, Any], lows: dict[str, int]) -> None:
+    """Each named value must be an integer (not a bool) at least its low bound."""
+    for key, low in lows.items():
+        value = values[key]
+        if not isinstance(value, int) or isinstance(value, bool) or value < low:
+            raise ValueError(f"{key} must be an integer >= {low}, got {value!r}")
+
+
+def check_floats(
+    values: dict[str, Any], bounds: dict[str, tuple[float | None, float | None]], optional: tuple[str, ...] = ()
+) -> None:
+    """Each named value must be a finite number in ``[low, high]`` (or ``None``, for ``optional``)."""
+    for key, (low, high) in bounds.items():
+        if values[key] is None and key in optional:
+            continue
+        check_float(key, values[key], low, high)
+
+
 def check_regular_file(path: Path, what: str) -> Path:
     """``path`` if it is a regular file (a FIFO there would block its read for ever)."""
     try:
@@ -203,19 +221,13 @@ class BaseDiagnoser:
 
     def check_int_params(self, lows: dict[str, int]) -> None:
         """Each named parameter must be an integer at least its low bound."""
-        for key, low in lows.items():
-            value = self.params[key]
-            if not isinstance(value, int) or isinstance(value, bool) or value < low:
-                raise ValueError(f"{key} must be an integer >= {low}, got {value!r}")
+        check_ints(self.params, lows)
 
     def check_float_params(
         self, bounds: dict[str, tuple[float | None, float | None]], optional: tuple[str, ...] = ()
     ) -> None:
         """Each named parameter must be a finite number in ``[low, high]`` (or ``None``, for ``optional``)."""
-        for key, (low, high) in bounds.items():
-            if self.params[key] is None and key in optional:
-                continue
-            check_float(key, self.params[key], low, high)
+        check_floats(self.params, bounds, optional)
 
     def train(self, make: EnvMaker, budget: Budget) -> None:
         """Learn from envs made by ``make``; the default learns nothing."""

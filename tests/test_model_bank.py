@@ -1,6 +1,8 @@
 """The fault model bank diagnosers on SeriesPlant: accuracy, causality, novel faults, persistence."""
 
 import copy
+import dataclasses
+import inspect
 
 import gymnasium as gym
 import numpy as np
@@ -9,6 +11,7 @@ import pytest
 
 from agents import Budget, EnvMaker, make_diagnoser
 from agents.bank import CollectedBankDiagnoser, ModelBankDiagnoser
+from agents.bank.config import BankConfig
 from agents.bank.fuzzy_decisions import CONFIRM, UNKNOWN_RECOVERY
 from agents.base import BaseDiagnoser
 from agents.common.units import collected_units, distributed_units
@@ -168,6 +171,13 @@ def test_registry_and_errors():
         run_episode(gym.make(SERIES), ModelBankDiagnoser(), [], seed=0)
 
 
+def test_the_keywords_are_the_configs_fields():
+    """The documented signature and the typed settings list the same keywords and defaults."""
+    assert list(inspect.signature(ModelBankDiagnoser).parameters) == [f.name for f in dataclasses.fields(BankConfig)]
+    assert ModelBankDiagnoser().config == BankConfig()
+    assert CollectedBankDiagnoser().config == BankConfig(collected=True)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("table", ["table-4.1", "table-5.1"])
 def test_reproduce_tables_write_rows(table, tmp_path):
@@ -214,14 +224,16 @@ def test_the_batch_labels_are_the_numpy_step_by_step_labels(bank, faults, seed, 
 def test_a_missing_sample_leaves_out_only_the_predictions_that_tap_it(bank):
     env = gym.make(SERIES)
     signals = run_episode(env, bank, [], seed=0).signals
-    whole, _ = bank._predict_all(signals)
+    whole, _ = bank.models.predict_all(signals)
     gap = signals.copy()
     gap[400, 0] = np.nan
-    pred, _ = bank._predict_all(gap)
+    pred, _ = bank.models.predict_all(gap)
     lost = np.isnan(pred).any(axis=(0, 2))
-    assert np.isnan(whole[:, : bank.unit_lag.min()]).all() and not np.isnan(whole[:, bank.max_lag :]).any()
+    assert (
+        np.isnan(whole[:, : bank.models.unit_lag.min()]).all() and not np.isnan(whole[:, bank.models.max_lag :]).any()
+    )
     assert lost[400] or lost[401]  # the models that tap signal 0 there
-    assert not lost[bank.max_lag : 400].any() and not lost[400 + bank.max_lag + 1 :].any()
+    assert not lost[bank.models.max_lag : 400].any() and not lost[400 + bank.models.max_lag + 1 :].any()
     np.testing.assert_array_equal(pred[~np.isnan(pred)], whole[~np.isnan(pred)])
 
 
@@ -229,29 +241,30 @@ def test_explain_unknown_hides_an_unexplained_alarm_that_follows_another(fuzzy_b
     b = copy.deepcopy(fuzzy_bank)
     b.params["explain_unknown"] = True
     b.reset()
+    e = b.decisions  # the episode's state
     unknown = len(b.units[1].modes)  # tf2's label for "detected, not isolated"
-    b._t = 500
-    b._onset[:], b._raised_at[:], b._onset_x[:] = [100, 110], [100, 110], [9.0, 20.0]
-    b._unit_labels[:], b._isolated_for[:] = [1, unknown], [5, 0]
-    assert b._unknown_consequence().tolist() == [False, True]  # tf2's alarm came after tf1's
-    assert b._component_labels().tolist() == [1, 0]
-    b._isolated_for[1], b._unit_labels[1] = CONFIRM, 2  # isolated long enough: shown
-    assert b._component_labels().tolist() == [1, 2]
-    b._onset[:], b._raised_at[:], b._unit_labels[:], b._isolated_for[:] = 100, 100, unknown, 0
-    assert b._unknown_consequence().tolist() == [True, False]  # the same decision: the weaker one
-    b._onset[:], b._raised_at[:] = [-1, 110], [100, 110]  # tf1's alarm ended at 400
-    b._unit_labels[:], b._cleared[0] = [0, unknown], 400
-    span = b.max_lag + b.params["window"] + b.params["wavelet_length"]
-    assert b._unknown_consequence().tolist() == [False, True]  # within its recovery
-    b._t = 400 + UNKNOWN_RECOVERY * span + 1
-    assert b._unknown_consequence().tolist() == [False, False]  # after it
-    b._t, b.params["explain_unknown"] = 500, False
-    assert not b._unknown_consequence().any()
+    e._t = 500
+    e._onset[:], e._raised_at[:], e._onset_x[:] = [100, 110], [100, 110], [9.0, 20.0]
+    e._unit_labels[:], e._isolated_for[:] = [1, unknown], [5, 0]
+    assert e._unknown_consequence().tolist() == [False, True]  # tf2's alarm came after tf1's
+    assert e._component_labels().tolist() == [1, 0]
+    e._isolated_for[1], e._unit_labels[1] = CONFIRM, 2  # isolated long enough: shown
+    assert e._component_labels().tolist() == [1, 2]
+    e._onset[:], e._raised_at[:], e._unit_labels[:], e._isolated_for[:] = 100, 100, unknown, 0
+    assert e._unknown_consequence().tolist() == [True, False]  # the same decision: the weaker one
+    e._onset[:], e._raised_at[:] = [-1, 110], [100, 110]  # tf1's alarm ended at 400
+    e._unit_labels[:], e._cleared[0] = [0, unknown], 400
+    span = b.models.max_lag + b.params["window"] + b.params["wavelet_length"]
+    assert e._unknown_consequence().tolist() == [False, True]  # within its recovery
+    e._t = 400 + UNKNOWN_RECOVERY * span + 1
+    assert e._unknown_consequence().tolist() == [False, False]  # after it
+    e._t, e.config = 500, dataclasses.replace(e.config, explain_unknown=False)  # read at reset()
+    assert not e._unknown_consequence().any()
 
 
 def test_fit_from_fault_free_starts_the_healthy_models_from_fault_free_runs(monkeypatch):
     """The healthy models' first fit sees only the fault-free runs' rows; each fault model all its own."""
-    import agents.bank.diagnoser as model_bank
+    import agents.bank.models as model_bank
 
     seen = {}
 
@@ -262,7 +275,7 @@ def test_fit_from_fault_free_starts_the_healthy_models_from_fault_free_runs(monk
     spy.__wrapped__ = model_bank.train_bank
     monkeypatch.setattr(model_bank, "train_bank", spy)
     bank = ModelBankDiagnoser(fit_from="fault-free", trim=3.0, episodes=2).fit(SERIES)
-    start, healthy = seen["start"], bank.base
+    start, healthy = seen["start"], bank.models.base
     # SeriesPlant, 2 training runs per system state: a healthy tf1 learns from the fault-free
     # runs, tf2's faults' runs and tf1's faults' runs before their onsets (the same for tf2);
     # the first and the last are fault-free.
@@ -277,9 +290,9 @@ def test_a_size_fit_spans_at_least_the_units_horizon():
     """A residual 8 samples ahead sums 8 samples' noise: its unit's sizes are fitted over 8
     samples, not over the 5 of ``memory``; step and batch still agree."""
     bank = ModelBankDiagnoser(**BANK_SERIES_TABLES, memory=5, unit_taps={"tf2": {"horizon": 8}}, episodes=2).fit(SERIES)
-    memories = bank._memories()
+    memories = bank.models.memories()
     assert sorted(memories) == [5, 8]
-    np.testing.assert_array_equal(memories[8], bank.unit_of == 1)
+    np.testing.assert_array_equal(memories[8], bank.models.unit_of == 1)
     env = gym.make(SERIES)
     step = run_episode(env, bank, [FaultSpec("tf2", "gain")], seed=3, batch=False)
     batch = run_episode(env, bank, [FaultSpec("tf2", "gain")], seed=3, batch=True)
@@ -287,24 +300,26 @@ def test_a_size_fit_spans_at_least_the_units_horizon():
     np.testing.assert_array_equal(batch.labels, step.labels)
     # A detection restarts the unit's windows, the long size-fit means of its models too
     bank.reset()
-    M, rng = len(bank.unit_of), np.random.default_rng(0)
+    e = bank.decisions  # the episode's state
+    M, rng = len(bank.models.unit_of), np.random.default_rng(0)
     products = {k: rng.random((1, 40, M)) for k in ("ed", "dd")} | {
         "ee": rng.random((1, 40, 2)),
-        "e": rng.normal(size=(1, 40, 2, bank.n_out)),
+        "e": rng.normal(size=(1, 40, 2, bank.models.n_out)),
     }
-    bank._windows(products, bank._filters, None)
-    bank._restart_at[:] = [-1, 0]
-    bank._restart_due(0)
-    (_, tf1_ed, _), (tf2, tf2_ed, tf2_dd) = bank._filters["long"]  # memories 5 and 8
-    np.testing.assert_array_equal(tf2, bank.unit_of == 1)
+    bank.models.windows(products, e._filters, None)
+    e._restart_at[:] = [-1, 0]
+    e._restart_due(0)
+    (_, tf1_ed, _), (tf2, tf2_ed, tf2_dd) = e._filters["long"]  # memories 5 and 8
+    np.testing.assert_array_equal(tf2, bank.models.unit_of == 1)
     assert (tf2_ed._count == 0).all() and (tf2_dd._count == 0).all() and (tf1_ed._count == 5).all()
-    np.testing.assert_array_equal(bank._filters["ed"]._count[0], np.where(bank.unit_of == 1, 0, 10))
+    np.testing.assert_array_equal(e._filters["ed"]._count[0], np.where(bank.models.unit_of == 1, 0, 10))
 
 
 def test_a_small_budget_still_calibrates():
     """--budget 10 gave 0 calibration runs per state: "num_envs must be in [1, inf], got 0"."""
     bank = make_diagnoser("bank", epochs=2).fit(SERIES, Budget(episodes=10))
-    assert bank.level.shape == (6,) and np.isfinite(bank.level).all() and (bank.level > 0).all()
+    level = bank.models.level
+    assert level.shape == (6,) and np.isfinite(level).all() and (level > 0).all()
 
 
 # -- off the trained point: sizes, directions, onsets, a second fault, other units of the plant --

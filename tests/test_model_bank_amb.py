@@ -84,8 +84,8 @@ def test_unit_settings_errors(amb_bank):
         ModelBankDiagnoser(unit_taps={"pa1": {"lags": 1}}).fit(EnvMaker(ENV, **SHORT), None)
     with pytest.raises(ValueError, match="explain_away must be None or a ratio >= 1, got 0.5"):
         ModelBankDiagnoser(explain_away=0.5)
-    assert amb_bank.lags[1] == ([0], [])  # the amplifier: static
-    assert amb_bank.unit_lag.tolist() == [19, 0, 0, 59, 59]  # oldest tap per unit
+    assert amb_bank.models.lags[1] == ([0], [])  # the amplifier: static
+    assert amb_bank.models.unit_lag.tolist() == [19, 0, 0, 59, 59]  # oldest tap per unit
 
 
 def test_a_sensor_bias_is_told_by_its_onset(amb_bank):
@@ -110,7 +110,7 @@ def test_a_noisier_env_scales_the_noise_unit(amb_bank):
     assert not any(s.false_positive for s in run_episode(env, amb_bank, [], seed=4).scores)
     faulty = run_episode(env, amb_bank, [FaultSpec("pa2", "bias")], seed=4)
     assert faulty.scores[2].accuracy >= 90 and not any(s.false_positive for s in faulty.scores)
-    assert (amb_bank._noise_scale > 5).all()  # ~18x the calibration noise (25 dB)
+    assert (amb_bank.decisions._noise_scale > 5).all()  # ~18x the calibration noise (25 dB)
     amb_bank.params["adapt_noise"] = 0
     try:
         flagged = run_episode(env, amb_bank, [], seed=4)

@@ -1,7 +1,9 @@
-"""The fault model bank: the diagnosers (:mod:`~agents.bank.diagnoser`), the size-band decisions
-(:mod:`~agents.bank.bands`), the dissertation's Mamdani decisions
-(:mod:`~agents.bank.fuzzy_decisions`) and their rules engine (:mod:`~agents.bank.fuzzy`)."""
+"""The fault model bank: the diagnosers (:mod:`~agents.bank.diagnoser`), composed of their settings
+(:mod:`~agents.bank.config`), their fitted models (:mod:`~agents.bank.models`) and one episode of
+decisions: size bands (:mod:`~agents.bank.band_decisions` over :mod:`~agents.bank.bands`) or the
+dissertation's Mamdani rules (:mod:`~agents.bank.fuzzy_decisions` over :mod:`~agents.bank.fuzzy`)."""
 
+from agents.bank.config import BankConfig
 from agents.bank.diagnoser import CollectedBankDiagnoser, ModelBankDiagnoser
 
-__all__ = ["CollectedBankDiagnoser", "ModelBankDiagnoser"]
+__all__ = ["BankConfig", "CollectedBankDiagnoser", "ModelBankDiagnoser"]

@@ -5,8 +5,12 @@ sequential part: a healthy unit leaves healthy only on a clear detection (its wi
 restart once every tap has passed the change, and it is ``unknown`` until isolated), after
 which the most likely mode wins with hysteresis; alarms explained by another unit's (the
 seed's "unknown input") are reported healthy. ``predict_episode`` gives the labels of
-step-by-step ``predict`` in one vectorised pass. A mixin of
-:class:`~agents.bank.diagnoser.ModelBankDiagnoser`, which provides the models and energies.
+step-by-step ``predict`` in one vectorised pass.
+
+:class:`FuzzyDecisions` is one episode of them: its state, over the fitted
+:class:`~agents.bank.models.BankModels` (the layout and the residual pipeline) and the
+settings it was started with; :class:`~agents.bank.diagnoser.ModelBankDiagnoser` starts one
+at every ``reset()`` with ``decision="fuzzy"``.
 """
 
 from __future__ import annotations
@@ -16,7 +20,9 @@ from typing import Any
 
 import numpy as np
 
-from agents.bank.fuzzy import INF
+from agents.bank.config import BankConfig
+from agents.bank.fuzzy import INF, Mamdani
+from agents.bank.models import BankModels
 from fdd_envs.core.schema import UNKNOWN
 
 # Terms of the fuzzy inputs: x (residual energy over its fault-free level), the gap to the
@@ -34,6 +40,8 @@ FUZZY_RULES = (
     "residual medium and trend not falling -> low",
     "residual large -> low",
 )
+#: The classifier of those terms and rules (it keeps no state between calls).
+FUZZY = Mamdani(FUZZY_INPUTS, FUZZY_OUTPUT, FUZZY_RULES)
 
 
 MIN_WINDOW = 3  # samples in a restarted energy window before it decides
@@ -52,7 +60,7 @@ class _ChunkFuzzy:
     models only from the first decision that needs them: in most decisions most units are
     healthy and read no likelihoods. Rows not yet needed stay zero."""
 
-    def __init__(self, bank: BankDecisions, x: np.ndarray, trend: np.ndarray):
+    def __init__(self, bank: FuzzyDecisions, x: np.ndarray, trend: np.ndarray):
         self.bank, self.x, self.trend = bank, x, trend
         self.like, self.gap = np.zeros_like(x), np.zeros_like(x)
         self.strengths = np.zeros((*x.shape, len(bank.fuzzy.rules)))
@@ -73,18 +81,23 @@ class _ChunkFuzzy:
         return self.like[i], self.strengths[i], self.gap[i]
 
 
-class BankDecisions:
-    """Diagnosis of a trained bank (see the module docstring); needs the bank's layout
-    (``units``, ``unit_of``, ``base``, ``unit_lag``, ``max_lag``), ``fuzzy``, ``params`` and
-    its residual pipeline (``_predict_all``, ``_energies``, ``_new_filters``, ``_memories``)."""
+class FuzzyDecisions:
+    """One episode of the Mamdani decisions (see the module docstring) over fitted ``models``,
+    with the decision settings of ``config``; each decision is appended to ``trace`` when it is
+    a list (``t``: samples so far)."""
 
-    params: dict[str, Any]
-    trace: list[dict[str, Any]] | None
-
-    def reset(self) -> None:
-        super().reset()
-        self._start_episode()
-        self._filters = self._new_filters()
+    def __init__(self, models: BankModels, config: BankConfig, trace: list[dict[str, Any]] | None = None):
+        self.models, self.config, self.schema, self.trace = models, config, models.schema, trace
+        self.fuzzy = FUZZY
+        # The layout, read at every decision (the models' arrays; nothing here changes them).
+        self.units, self.unit_of, self.base = models.units, models.unit_of, models.base
+        self.unit_lag, self.max_lag = models.unit_lag, models.max_lag
+        self.collected = models.config.collected
+        self.last_labels: np.ndarray | None = None
+        self._history = np.zeros((0, len(self.schema.signals)))
+        self._t = 0
+        self._strengths: np.ndarray | None = None  # the rule strengths of the last likelihoods
+        self._filters = models.new_filters()
         self._unit_labels = np.zeros(len(self.units), np.int64)
         self._n_modes = np.array([len(unit.modes) for unit in self.units])  # a label this high: unknown
         self._by_onset = np.zeros(len(self.units), bool)  # its label came from an onset signature
@@ -101,11 +114,11 @@ class BankDecisions:
         self._isolated_for = np.zeros(len(self.units), np.int64)  # decisions in a row with a fault label
         self._cleared = np.full(len(self.units), -(10**9))  # sample at which its last alarm cleared
         self._last: dict[str, np.ndarray] = {}
-        self._noise_scale = np.ones_like(self.sigma)
-        self._abs_sum, self._abs_n = np.zeros_like(self.sigma), 0  # healthy |residual| before the filters start
+        self._noise_scale = np.ones_like(models.sigma)  # (U, O) this episode's noise over the calibration's
+        self._abs_sum, self._abs_n = np.zeros_like(models.sigma), 0  # healthy |residual| before the filters start
 
     def predict(self, obs: np.ndarray) -> np.ndarray:
-        schema = self._schema()
+        schema = self.schema
         K = schema.decision_interval
         new = np.asarray(obs, dtype=np.float64)[-K:]
         self._history = np.vstack([self._history, new])[-(self.max_lag + K) :]
@@ -113,15 +126,17 @@ class BankDecisions:
         self._t += K
         feed = self._feed_from()
         if self._t <= feed:  # long before the first decision: nothing to filter yet
-            if self._t > feed - self.params["adapt_noise"]:
-                pred, target = self._predict_all(self._history)
+            if self._t > feed - self.config.adapt_noise:
+                pred, target = self.models.predict_all(self._history)
                 self._add_noise(pred[:, -K:], target[:, -K:])
             if self._t == feed:
                 self._set_noise_scale()
             self.last_labels = np.zeros(len(schema.components), np.int64)
             return self.last_labels
-        pred, target = self._predict_all(self._history)
-        out = self._energies(pred[:, None, -K:], target[:, None, -K:], self._filters, at=np.array([K - 1]))
+        pred, target = self.models.predict_all(self._history)
+        out = self.models.energies(
+            pred[:, None, -K:], target[:, None, -K:], self._filters, np.array([K - 1]), self._noise_scale
+        )
         last = {k: v[0, -1] for k, v in out.items()}
         if self._t > max(self.max_lag, schema.warmup):
             self._likelihood, self._strengths, gap = self._fuzzy(last["x"], last["trend"])
@@ -133,24 +148,23 @@ class BankDecisions:
 
     def predict_episode(self, signals: np.ndarray) -> np.ndarray:
         """All decisions of an episode ``signals (T, S)`` at once, ``(T // K, C)``: the labels
-        of ``reset()`` and ``predict()`` on each window, ~50x faster.
+        of ``predict()`` on each window of a fresh episode, ~50x faster.
 
         The networks run once over the episode, the filters and the fuzzy classifier over
         ``CHUNK`` decisions at a time: a detection restarts some windows at a later sample, so
         the filters are rewound to that sample (from the chunk's snapshot) and go on from there.
         """
-        schema = self._schema()
+        schema = self.schema
         K = schema.decision_interval
-        self.reset()
         signals = np.asarray(signals, dtype=np.float64)
         n = len(signals) // K
         decisions = np.zeros((n, len(schema.components)), np.int64)
         feed = self._feed_from()
         b = feed // K  # the blocks before are all healthy, unfiltered (as in predict)
-        quiet = max(0, feed - self.params["adapt_noise"]) // K * K  # the noise window's first sample
+        quiet = max(0, feed - self.config.adapt_noise) // K * K  # the noise window's first sample
         offset = max(0, min(b * K, quiet) - self.max_lag)
-        pred, target = self._predict_all(signals[offset : n * K])
-        if self.params["adapt_noise"] and feed <= n * K:
+        pred, target = self.models.predict_all(signals[offset : n * K])
+        if self.config.adapt_noise and feed <= n * K:
             self._add_noise(pred[:, quiet - offset : feed - offset], target[:, quiet - offset : feed - offset])
             self._set_noise_scale()
         gate = max(self.max_lag, schema.warmup)
@@ -158,8 +172,11 @@ class BankDecisions:
         # No restart reaches the denoiser and the products: once over the episode, in pieces of
         # a chunk (a whole episode's temporaries fall out of the cache: 2x slower, measured).
         pieces = [
-            self._products(
-                pred[:, None, s : s + CHUNK * K], target[:, None, s : s + CHUNK * K], self._filters["denoise"]
+            self.models.products(
+                pred[:, None, s : s + CHUNK * K],
+                target[:, None, s : s + CHUNK * K],
+                self._filters["denoise"],
+                self._noise_scale,
             )
             for s in range(first, n * K - offset, CHUNK * K)
         ]
@@ -169,14 +186,14 @@ class BankDecisions:
             stop = min(n, b + CHUNK)
             start, snapshot = b * K - offset - first, copy.deepcopy(self._filters)
             ends = np.arange(1, stop - b + 1) * K - 1  # each block's last sample in the chunk
-            out = self._windows(
+            out = self.models.windows(
                 {k: v[:, start : start + len(ends) * K] for k, v in products.items()}, self._filters, ends
             )
             x, trend = out["x"][0], out["trend"][0]
             # A block where every unit is and stays healthy changes no state: skip its work,
             # the fuzzy classifier included until a unit leaves healthy (the last block is kept
             # for explain() and confidence()).
-            trigger = (x[:, self.base] >= self.params["detect"]).any(axis=1)
+            trigger = (x[:, self.base] >= self.config.detect).any(axis=1)
             trigger[-1] |= stop == n
             fuzzy = _ChunkFuzzy(self, x, trend)
             restart = None
@@ -198,7 +215,7 @@ class BankDecisions:
                     if self._update(x[i], like, gap, out["em"][0, i]):
                         pending = self._restart_at[self._restart_at >= 0]
                         next_restart = int(pending.min())
-                if self.trace is not None or self.params["collected"] or block == n - 1:  # who reads it
+                if self.trace is not None or self.collected or block == n - 1:  # who reads it
                     self._last = {k: v[0, i] for k, v in out.items()}
                 decisions[block] = self._component_labels()
                 self.last_labels = decisions[block]
@@ -208,7 +225,7 @@ class BankDecisions:
                 continue
             self._filters = snapshot  # rewind to the restart's sample
             end = start + (restart - b) * K
-            self._windows({k: v[:, start:end] for k, v in products.items()}, self._filters, ends[: restart - b])
+            self.models.windows({k: v[:, start:end] for k, v in products.items()}, self._filters, ends[: restart - b])
             b = restart
         self.last_labels = decisions[-1] if n else np.zeros(len(schema.components), np.int64)
         return decisions
@@ -216,14 +233,14 @@ class BankDecisions:
     def _feed_from(self) -> int:
         """The first sample the filters see: one energy window and the denoiser's span before
         the first decision (a multiple of K, the same for ``predict`` and ``predict_episode``)."""
-        schema = self._schema()
-        K, p = schema.decision_interval, self.params
-        settle = p["wavelet_length"] + max(p["window"], *self._memories()) + K
+        schema = self.schema
+        K, p = schema.decision_interval, self.models.config  # the filters' spans
+        settle = p.wavelet_length + max(p.window, *self.models.memories()) + K
         return max(0, max(self.max_lag, schema.warmup) - settle) // K * K
 
     def _add_noise(self, pred: np.ndarray, target: np.ndarray) -> None:
         """Accumulate the healthy models' |residual| (calibration noise units) of a block."""
-        r = (target - pred[self.base]) / self.sigma[:, None, :]  # (U, n, O)
+        r = (target - pred[self.base]) / self.models.sigma[:, None, :]  # (U, n, O)
         ok = np.isfinite(r).all(axis=(0, 2))
         self._abs_sum += np.abs(r[:, ok]).sum(axis=1)
         self._abs_n += int(ok.sum())
@@ -273,7 +290,7 @@ class BankDecisions:
         """One decision per unit (the sequential part: detection, holds and hysteresis);
         ``em (U, O)``: the healthy residuals' mean over the last window. True if a unit was
         detected (its windows will restart)."""
-        p = self.params
+        p = self.config
         flagged = self._unit_labels != 0
         if flagged.any():
             self._peak[flagged] = np.maximum(self._peak[flagged], x[self.base[flagged]])
@@ -283,7 +300,7 @@ class BankDecisions:
                 continue  # isolating: wait for the restarted windows to fill a little
             current = self._unit_labels[u]
             if current == 0:  # a healthy unit leaves healthy only on a clear detection
-                if x[self.base[u]] >= p["detect"]:
+                if x[self.base[u]] >= p.detect:
                     self._onset_gap[u] = self._onset_gaps(u, em[u])
                     self._unit_labels[u] = self._onset_match(self._onset_gap[u])  # else unknown until isolated
                     self._by_onset[u] = self._unit_labels[u] < len(unit.modes)
@@ -300,10 +317,10 @@ class BankDecisions:
                 self._onset_hold(u, x, like, em[u])
                 continue
             best = int(np.argmax(like - 0.01 * np.minimum(gap[own], 10.0)))  # ties: the smallest residual
-            candidate = best if like[best] >= p["unknown_below"] else len(unit.modes)
-            held = like[current] if current < len(unit.modes) else p["unknown_below"]
-            challenger = like[candidate] if candidate < len(unit.modes) else p["unknown_below"] + p["margin"]
-            if candidate != current and (challenger >= held + p["margin"] or held < p["unknown_below"]):
+            candidate = best if like[best] >= p.unknown_below else len(unit.modes)
+            held = like[current] if current < len(unit.modes) else p.unknown_below
+            challenger = like[candidate] if candidate < len(unit.modes) else p.unknown_below + p.margin
+            if candidate != current and (challenger >= held + p.margin or held < p.unknown_below):
                 self._unit_labels[u] = candidate
                 if candidate == 0:
                     self._onset[u], self._cleared[u], self._explained[u] = -1, self._t, False
@@ -319,15 +336,15 @@ class BankDecisions:
         explains better (a fault that shows all along has ended) or by the reverse jump (the
         end of one the loop hides); replaced by another fault mode only when that fits
         clearly better."""
-        p, current = self.params, self._unit_labels[u]
-        s = self.signature[u, current] / self._noise_scale[u]
+        p, current = self.config, self._unit_labels[u]
+        s = self.models.signature[u, current] / self._noise_scale[u]
         ne, ns = np.linalg.norm(em), np.linalg.norm(s)
-        reverse = em @ s <= -0.9 * ne * ns and p["a_min"] <= ne / ns <= p["a_max"]
+        reverse = em @ s <= -0.9 * ne * ns and p.a_min <= ne / ns <= p.a_max
         # The healthy model fits and the fault's does not, decision after decision (not just
         # in a transient after the onset, where the fault model can lag).
-        ended = like[0] >= HEALTHY_FIT and like[current] < p["unknown_below"]
+        ended = like[0] >= HEALTHY_FIT and like[current] < p.unknown_below
         self._ended_for[u] = self._ended_for[u] + 1 if ended else 0
-        if (x[self.base[u]] >= p["detect"] and reverse) or self._ended_for[u] >= ENDED_FOR:
+        if (x[self.base[u]] >= p.detect and reverse) or self._ended_for[u] >= ENDED_FOR:
             self._unit_labels[u], self._by_onset[u] = 0, False
             self._onset[u], self._cleared[u], self._explained[u] = -1, self._t, False
             self._hold_until[u] = self._t + RECOVERY * self.unit_lag[u] + MIN_WINDOW  # the echo, the recovery
@@ -344,7 +361,7 @@ class BankDecisions:
         if 0.0 <= gaps[current] <= np.log(1.25):
             rivals[np.isfinite(gaps) & (gaps > gaps[current] + np.log(2.0))] = -np.inf
         best = int(np.argmax(rivals))
-        if rivals[best] >= max(held + p["margin"], p["unknown_below"]):
+        if rivals[best] >= max(held + p.margin, p.unknown_below):
             self._unit_labels[u], self._by_onset[u] = best, False
 
     @staticmethod
@@ -362,24 +379,24 @@ class BankDecisions:
         the mode's onset signature where it matches (see :meth:`_onset_match`), ``inf`` where
         not; -1 for modes without an onset to speak of in training (and healthy), ``inf`` for
         all without ``onset_signatures``."""
-        unit, p = self.units[u], self.params
+        unit, p = self.units[u], self.config
         gaps = np.full(len(unit.modes), np.inf)
-        if not p["onset_signatures"]:
+        if not p.onset_signatures:
             return gaps
         gaps[0] = -1.0
         nv = np.linalg.norm(em)
         for i in range(1, len(unit.modes)):
-            s = self.signature[u, i] / self._noise_scale[u]  # in this episode's noise units
+            s = self.models.signature[u, i] / self._noise_scale[u]  # in this episode's noise units
             ns = np.linalg.norm(s)
-            if ns < p["detect"] ** 0.5:
+            if ns < p.detect**0.5:
                 gaps[i] = -1.0  # no onset to speak of in training
-            elif nv > 0 and em @ s / (ns * nv) >= 0.9 and p["a_min"] <= nv / ns <= p["a_max"]:
+            elif nv > 0 and em @ s / (ns * nv) >= 0.9 and p.a_min <= nv / ns <= p.a_max:
                 gaps[i] = abs(np.log(nv / ns))
         return gaps
 
     def _explained_away(self) -> np.ndarray:
         """Per unit: its alarm is now another's consequence (see ``explain_away``)."""
-        ratio = self.params["explain_away"]
+        ratio = self.config.explain_away
         on = self._onset >= 0
         if ratio is None or not on.any():
             return np.zeros(len(self.units), bool)
@@ -405,21 +422,22 @@ class BankDecisions:
         """Per unit: its alarm follows another's, now, and it is not (or not yet for ``CONFIRM``
         decisions) isolated; see ``explain_unknown``."""
         on = self._onset >= 0
-        if not self.params["explain_unknown"] or not on.any():
+        if not self.config.explain_unknown or not on.any():
             return np.zeros(len(self.units), bool)
         return on & (self._isolated_for < CONFIRM) & self._follows_another()
 
     def _recently_cleared(self, spans: int = RECOVERY) -> np.ndarray:
         """Per unit: its last alarm cleared within ``spans`` of the models' memory, so that its
         effect can still be in the others' taps while the plant recovers."""
-        within = spans * (self.max_lag + self.params["window"] + self.params["wavelet_length"])
+        p = self.models.config  # the filters' spans
+        within = spans * (self.max_lag + p.window + p.wavelet_length)
         if self._t - self._cleared.max() > within:  # the common case, in one reduction
             return np.zeros(len(self.units), bool)
         return (self._onset < 0) & (self._t - self._cleared <= within)
 
     def _component_labels(self) -> np.ndarray:
-        schema = self._schema()
-        if not self.params["collected"]:
+        schema = self.schema
+        if not self.collected:
             if not self._unit_labels.any():
                 return self._unit_labels.copy()
             hidden = self._explained | self._explained_away() | self._unknown_consequence()
@@ -429,7 +447,7 @@ class BankDecisions:
             return schema.state_labels(state)
         # Unknown to the plant's bank: blame the component whose outputs stray most.
         labels = np.zeros(len(schema.components), np.int64)
-        e = np.abs(self._last["e"][0]) if "e" in self._last else np.zeros(self.n_out)
+        e = np.abs(self._last["e"][0]) if "e" in self._last else np.zeros(self.models.n_out)
         worst = self.units[0].outputs[int(np.argmax(e))]
         c = next(i for i, comp in enumerate(schema.components) if worst in comp.outputs)
         labels[c] = schema.components[c].unknown
@@ -437,11 +455,11 @@ class BankDecisions:
 
     def confidence(self) -> list[np.ndarray]:
         """Per component, the likelihoods (and ``1 - best`` for unknown), normalised."""
-        schema = self._schema()
+        schema = self.schema
         like = self._likelihood
         out = []
         for c, comp in enumerate(schema.components):
-            if self.params["collected"]:
+            if self.collected:
                 w = np.zeros(len(comp.labels))
                 for s, (name, mode) in enumerate(schema.system_states):
                     i = comp.mode_index(mode) if name == comp.name else 0  # a fault elsewhere: c healthy
@@ -468,7 +486,7 @@ class BankDecisions:
                 for i, m in enumerate(own)
             )
             why = ""
-            if label < len(unit.modes) and hasattr(self, "_strengths"):
+            if label < len(unit.modes) and self._strengths is not None:
                 w = self._strengths[own[label]]
                 why = f"; rule: {rules[int(np.argmax(w))]} ({w.max():.2f})"
             parts.append(f"{unit.name}: {name} ({ranked}{why})")

@@ -8,7 +8,6 @@ Shared by the fault model bank and pattern recognition.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -65,24 +64,34 @@ def settled(mode: np.ndarray, samples: int) -> np.ndarray:
 TAP_KEYS = ("horizon", "in_taps", "out_taps")
 
 
-class UnitTaps:
-    """Mixin for diagnosers with ``collected``, ``in_taps``, ``horizon`` and ``out_taps`` params
-    (and optionally ``unit_taps``, per unit name overrides of those three): the unit layout
-    and each unit's tapped, scaled network inputs."""
+class UnitLayout:
+    """A plant's units for one diagnoser's settings, and each unit's tapped, scaled network
+    inputs: what the bank's models and pattern recognition's healthy models read.
 
-    params: dict[str, Any]
+    ``horizon``, ``in_taps`` and ``out_taps`` hold for every unit but those ``unit_taps`` (per
+    unit name, overrides of those three) names. Raises ``ValueError`` for taps that do not fit
+    the plant, at fit or load time (the units come from the schema).
+    """
 
-    def _layout_units(self) -> None:
-        schema = self._schema()
-        p = self.params
-        self.units = collected_units(schema) if p["collected"] else distributed_units(schema)
-        overrides = p.get("unit_taps") or {}
+    def __init__(
+        self,
+        schema: PlantSchema,
+        collected: bool,
+        horizon: int,
+        in_taps: int,
+        out_taps: int,
+        unit_taps: dict[str, dict[str, int]] | None = None,
+    ):
+        self.schema = schema
+        self.units = collected_units(schema) if collected else distributed_units(schema)
+        overrides = unit_taps or {}
         unknown = sorted(set(overrides) - {u.name for u in self.units})
         if unknown:
             raise ValueError(f"unit_taps names units {unknown}; the units are {[u.name for u in self.units]}")
+        defaults = {"horizon": horizon, "in_taps": in_taps, "out_taps": out_taps}
         self.lags: list[tuple[list[int], list[int]]] = []  # per unit: input and output taps
         for unit in self.units:
-            taps = {k: p[k] for k in TAP_KEYS} | overrides.get(unit.name, {})
+            taps = defaults | overrides.get(unit.name, {})
             if set(taps) != set(TAP_KEYS) or not all(isinstance(v, int) and v >= 0 for v in taps.values()):
                 raise ValueError(
                     f"unit_taps[{unit.name!r}] takes integers >= 0 for {TAP_KEYS}, got {overrides[unit.name]!r}"
@@ -104,9 +113,9 @@ class UnitTaps:
         scale = np.array([s.full_scale for s in schema.signals])
         self.scale = np.where(scale > 0, scale, 1.0)
 
-    def _features(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def features(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per unit padded features ``(U, ..., T, F)`` and targets ``(U, ..., T, O)`` of scaled signals."""
-        schema = self._schema()
+        schema = self.schema
         x = signals / self.scale
         feats = np.zeros((len(self.units), *x.shape[:-1], self.n_feat))
         targets = np.zeros((len(self.units), *x.shape[:-1], self.n_out))
@@ -117,20 +126,13 @@ class UnitTaps:
             targets[u, ..., : len(outputs)] = x[..., outputs]
         return feats, targets
 
-    def _features_by_unit(self, signals: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    def features_by_unit(self, signals: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """Per unit its own features ``(T, F_u)`` (float32, unpadded; NaN where a tap reaches
         before the first sample) and targets ``(T, O_u)``, of one episode's ``signals (T, S)``."""
-        schema = self._schema()
+        schema = self.schema
         x = (signals / self.scale).astype(np.float32)
         out = []
         for u, unit in enumerate(self.units):
             inputs, outputs = schema.signal_index(unit.inputs), schema.signal_index(unit.outputs)
             out.append((tapped(x, inputs, outputs, *self.lags[u]), x[:, outputs]))
         return out
-
-    def _start_episode(self) -> None:
-        """Reset the sample history of a fitted diagnoser (a clear error if it is not)."""
-        if getattr(self, "net", None) is None:
-            raise RuntimeError(f"{type(self).__name__} must be fit(env) or loaded before use")
-        self._history = np.zeros((0, len(self._schema().signals)))
-        self._t = 0

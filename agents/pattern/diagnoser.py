@@ -27,7 +27,7 @@ from torch import nn
 from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker
 from agents.common.networks import BatchedTDNN, train_bank
 from agents.common.rollout import collect
-from agents.common.units import UnitTaps, settled, unit_modes
+from agents.common.units import Unit, UnitLayout, settled, unit_modes
 from agents.pattern import scenarios
 from agents.pattern.features import window_features
 from fdd_envs import FaultSpec
@@ -41,7 +41,7 @@ def _chunk(numbers_per_run: int) -> int:
     return max(1, FEATURE_BYTES // (8 * max(numbers_per_run, 1)))
 
 
-class PatternDiagnoser(UnitTaps, BaseDiagnoser):
+class PatternDiagnoser(BaseDiagnoser):
     """Healthy model + residual features + trained classifier, per component or for the plant.
 
     Args:
@@ -117,6 +117,7 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
             raise ValueError(f"unknown_below must be in [0, 1), got {unknown_below!r}")
         if healthy_weight is not None and not healthy_weight > 0:
             raise ValueError(f"healthy_weight must be > 0, got {healthy_weight!r}")
+        self.layout: UnitLayout | None = None
         self.net: BatchedTDNN | None = None
         self.classifiers: list[nn.Module] = []
         self.gate = np.zeros((2, 0))  # per unit the healthy windowed residual energies (see _fit_gate)
@@ -124,20 +125,26 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
 
     # -- layout -----------------------------------------------------------------------------
     def _layout(self) -> None:
-        self._layout_units()
+        p = self.params
+        self.layout = UnitLayout(self._schema(), p["collected"], p["horizon"], p["in_taps"], p["out_taps"])
+
+    @property
+    def units(self) -> list[Unit]:
+        """The units it labels (one per component, or the plant); none before it is fitted or loaded."""
+        return [] if self.layout is None else self.layout.units
 
     def _residuals(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Healthy-model residuals in noise units and the outputs, each ``(U, ..., T, O)``.
         Runs ``(E, T, S)`` go through in chunks: their tapped features, ``n_feat`` numbers a
         sample and unit, would not fit in memory at once (hundreds of long AMB runs)."""
-        step = _chunk(signals.shape[-2] * len(self.units) * self.n_feat)
+        step = _chunk(signals.shape[-2] * len(self.units) * self.layout.n_feat)
         if signals.ndim == 3 and len(signals) > step:
             parts = [self._residuals(signals[i : i + step]) for i in range(0, len(signals), step)]
             return np.concatenate([r for r, _ in parts], axis=1), np.concatenate([y for _, y in parts], axis=1)
-        feats, targets = self._features(signals)
+        feats, targets = self.layout.features(signals)
         lead = feats.shape[1:-1]
-        pred = self.net.predict(np.nan_to_num(feats.reshape(len(self.units), -1, self.n_feat)))
-        pred = pred.reshape(len(self.units), *lead, self.n_out)
+        pred = self.net.predict(np.nan_to_num(feats.reshape(len(self.units), -1, self.layout.n_feat)))
+        pred = pred.reshape(len(self.units), *lead, self.layout.n_out)
         pred[~np.isfinite(feats).all(axis=-1)] = np.nan
         return (targets - pred) / self.sigma[:, *([None] * len(lead)), :], targets
 
@@ -201,7 +208,7 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
         self.gate = np.zeros((2, len(self.units)))
         for u, unit in enumerate(self.units):
             mode = unit_modes(unit, schema, modes)
-            rows = settled(mode, self.max_lag + p["feature_window"]) & (mode == 0) & np.isfinite(energy[u])
+            rows = settled(mode, self.layout.max_lag + p["feature_window"]) & (mode == 0) & np.isfinite(energy[u])
             rows[:, : schema.warmup] = False
             for g, runs in enumerate((nominal, np.ones_like(nominal))):
                 kept = rows & runs[:, None]
@@ -255,12 +262,12 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
 
     def _fit_models(self, signals: np.ndarray, modes: np.ndarray, rng: np.random.Generator) -> None:
         p, U = self.params, len(self.units)
-        step = _chunk(signals.shape[1] * U * self.n_feat)
+        step = _chunk(signals.shape[1] * U * self.layout.n_feat)
         rows = self._model_rows if len(signals) <= step else self._model_rows_chunked
         x, y = rows(signals, modes, rng, step)
-        self.net = BatchedTDNN(U, self.n_feat, p["hidden"], self.n_out, seed=p["seed"])
-        self.sigma = np.ones((U, self.n_out))
-        self.train_mse = train_bank(self.net, x, y, self.out_mask, epochs=p["epochs"])
+        self.net = BatchedTDNN(U, self.layout.n_feat, p["hidden"], self.layout.n_out, seed=p["seed"])
+        self.sigma = np.ones((U, self.layout.n_out))
+        self.train_mse = train_bank(self.net, x, y, self.layout.out_mask, epochs=p["epochs"])
         # Noise units from the healthy training rows (the network has seen them; good enough
         # for scaling, the classifier learns the real spread).
         resid = y - self.net.predict(x)
@@ -272,7 +279,7 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
         schema, out = self._schema(), []
         for unit in self.units:
             mode = unit_modes(unit, schema, modes)
-            rows = settled(mode, self.max_lag) & (mode == 0)
+            rows = settled(mode, self.layout.max_lag) & (mode == 0)
             rows[:, : schema.warmup] = False
             out.append(rows)
         return out
@@ -282,8 +289,8 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
     ) -> tuple[np.ndarray, np.ndarray]:
         """``max_rows`` healthy training rows per unit ``(U, max_rows, ·)``, drawn from all of them."""
         n = self.params["max_rows"]
-        feats, targets = self._features(signals)
-        x, y = np.zeros((len(self.units), n, self.n_feat)), np.zeros((len(self.units), n, self.n_out))
+        feats, targets = self.layout.features(signals)
+        x, y = np.zeros((len(self.units), n, self.layout.n_feat)), np.zeros((len(self.units), n, self.layout.n_out))
         for u, rows in enumerate(self._healthy_rows(modes)):
             rows = rows & np.isfinite(feats[u]).all(-1)
             f, t = feats[u][rows], targets[u][rows]
@@ -301,11 +308,11 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
         keep = [rows & (rng.random(rows.shape) < 4.0 * n / max(rows.sum(), 1)) for rows in self._healthy_rows(modes)]
         found: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in range(U)]
         for i in range(0, len(signals), step):
-            feats, targets = self._features(signals[i : i + step])
+            feats, targets = self.layout.features(signals[i : i + step])
             for u in range(U):
                 rows = keep[u][i : i + step] & np.isfinite(feats[u]).all(-1)
                 found[u].append((feats[u][rows], targets[u][rows]))
-        x, y = np.zeros((U, n, self.n_feat)), np.zeros((U, n, self.n_out))
+        x, y = np.zeros((U, n, self.layout.n_feat)), np.zeros((U, n, self.layout.n_out))
         for u in range(U):
             f, t = (np.concatenate(a) for a in zip(*found[u], strict=True))
             pick = rng.choice(len(f), size=n, replace=len(f) < n)
@@ -367,7 +374,10 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
     # -- diagnosis --------------------------------------------------------------------------
     def reset(self) -> None:
         super().reset()
-        self._start_episode()
+        if self.net is None:
+            raise RuntimeError(f"{type(self).__name__} must be fit(env) or loaded before use")
+        self._history = np.zeros((0, len(self._schema().signals)))
+        self._t = 0
         self._unit_labels = np.zeros(len(self.units), np.int64)
         self._streak = np.zeros(len(self.units), np.int64)
         self._candidate = np.zeros(len(self.units), np.int64)
@@ -377,7 +387,7 @@ class PatternDiagnoser(UnitTaps, BaseDiagnoser):
         schema, p = self._schema(), self.params
         K, L = schema.decision_interval, p["feature_window"]
         new = np.asarray(obs, dtype=np.float64)[-K:]
-        self._history = np.vstack([self._history, new])[-(self.max_lag + L + K) :]
+        self._history = np.vstack([self._history, new])[-(self.layout.max_lag + L + K) :]
         self._t += K
         if self._t > schema.warmup:
             r, y = self._residuals(self._history)

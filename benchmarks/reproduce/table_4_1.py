@@ -194,7 +194,7 @@ def plot_bank_episode(diagnoser: Any, path: Any, title: str) -> Any:
         constrained_layout=True,
     )
     for ax, (u, unit) in zip(axes, enumerate(units), strict=False):
-        for i, m in enumerate(np.flatnonzero(diagnoser.unit_of == u)):
+        for i, m in enumerate(np.flatnonzero(diagnoser.models.unit_of == u)):
             ax.semilogy(t, np.maximum(x[:, m], 1e-3), lw=0.9, label=unit.modes[i])
         ax.axhline(1.0, color="k", lw=0.5, ls=":")
         ax.set_ylabel(f"{unit.name}\nresidual energy x")
