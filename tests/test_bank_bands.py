@@ -121,7 +121,7 @@ def test_an_alarm_keeps_its_start_through_a_gap_shorter_than_the_memory(gap):
 
 @pytest.mark.parametrize("F", [1, 2, 3, 5])
 def test_the_small_inverses_are_lapacks(F):
-    from agents.bank_bands import _inverse
+    from agents.bank.bands import _inverse
 
     rng = np.random.default_rng(F)
     X = rng.normal(size=(50, 4, 8, F))
