@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import warnings
+
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import fdd_envs  # noqa: F401
 from fdd_envs.core.episode import EpisodeRecorder
@@ -36,3 +40,18 @@ def series_env():
     env = gym.make(SERIES)
     yield env
     env.close()
+
+
+#: Checker warnings every env gives by design: unbounded signal spaces, image-like window shapes.
+KNOWN_WARNINGS = ("infinity", "unconventional shape")
+
+
+def check_env_contract(env: gym.Env, sb3: bool = True) -> None:
+    """Gymnasium's checker (its render checks too, with a render mode) and SB3's on ``env``
+    (unwrapped); no warning but the known ones."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        gym_check_env(env)
+        if sb3:
+            sb3_check_env(env)
+    assert [str(w.message) for w in caught if not any(k in str(w.message) for k in KNOWN_WARNINGS)] == []

@@ -1,7 +1,6 @@
 """AMB-v0: the physics against the design's analytic values, fault signatures, the env contract."""
 
 import re
-import warnings
 
 import gymnasium as gym
 import matplotlib.image
@@ -9,7 +8,6 @@ import numpy as np
 import pytest
 import scipy.optimize
 import scipy.signal
-from gymnasium.utils.env_checker import check_env as gym_check_env
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -18,7 +16,7 @@ from fdd_envs.amb import physics as phys
 from fdd_envs.amb.env import AMB
 from fdd_envs.amb.physics import AMBParams
 
-from conftest import play
+from conftest import check_env_contract, play
 
 AMB_ID = "fdd_envs/AMB-v0"
 P = AMBParams()
@@ -353,10 +351,7 @@ def test_render_rgb_array():
     frame = env.render()
     assert frame.dtype == np.uint8 and frame.shape == (400, 400, 3)
     assert frame.std() > 10  # something is drawn
-    with warnings.catch_warnings(record=True) as caught:  # the checker's render checks too
-        warnings.simplefilter("always")
-        gym_check_env(gym.make(AMB_ID, render_mode="rgb_array").unwrapped)
-    assert [str(w.message) for w in caught if "infinity" not in str(w.message)] == []
+    check_env_contract(gym.make(AMB_ID, render_mode="rgb_array").unwrapped, sb3=False)  # its render checks
     env = gym.make(AMB_ID)
     env.reset(seed=0)
     assert env.render() is None

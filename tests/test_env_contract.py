@@ -1,24 +1,18 @@
 """The env contract: spaces, checkers, determinism, vector agreement, reward, validation."""
 
 import re
-import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.envs.registration import load_env_creator
-from gymnasium.utils.env_checker import check_env as gym_check_env
-from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import fdd_envs
 import fdd_envs.series_plant
 from fdd_envs import FaultSpec
 from fdd_envs.core.env import FaultEnv
 
-from conftest import SERIES, play
-
-KNOWN_WARNINGS = ("infinity", "unconventional shape")
-
+from conftest import SERIES, check_env_contract, play
 
 # Sampled plants (FaultEnv) also take a decision interval and a longer window; the intruder game does not.
 SAMPLED = [i for i in fdd_envs.ENV_IDS if issubclass(load_env_creator(gym.spec(i).entry_point), FaultEnv)]
@@ -29,13 +23,7 @@ SAMPLED = [i for i in fdd_envs.ENV_IDS if issubclass(load_env_creator(gym.spec(i
     [(i, {}) for i in fdd_envs.ENV_IDS] + [(i, {"decision_interval": 10, "window": 20}) for i in SAMPLED],
 )
 def test_checkers_pass(env_id, kwargs):
-    env = gym.make(env_id, **kwargs).unwrapped
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        gym_check_env(env)
-        sb3_check_env(env)
-    unexpected = [str(w.message) for w in caught if not any(k in str(w.message) for k in KNOWN_WARNINGS)]
-    assert unexpected == []
+    check_env_contract(gym.make(env_id, **kwargs).unwrapped)
 
 
 def test_schema_and_spaces(series_env):

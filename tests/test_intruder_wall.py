@@ -1,12 +1,8 @@
 """IntruderWall-v0: the camera model, the game rules, the env contract, the vector env, errors."""
 
-import warnings
-
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env as gym_check_env
-from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import fdd_envs  # noqa: F401
 from fdd_envs import FaultSpec
@@ -14,8 +10,9 @@ from fdd_envs.intruder.env import IntruderWallEnv, IntruderWallVectorEnv
 from fdd_envs.intruder.game import truth
 from fdd_envs.intruder.render import PALETTE, WALL, Scene, View, coverage, render
 
+from conftest import check_env_contract
+
 ENV = "fdd_envs/IntruderWall-v0"
-KNOWN_WARNINGS = ("infinity", "unconventional shape")
 WALL_A = ["red square", "green circle", None]
 
 
@@ -35,12 +32,7 @@ def game(env, seed=0, labels=None, **options):
 
 @pytest.mark.parametrize("kwargs", [{}, {"obs_mode": "symbolic"}, {"positions": 4, "size": (5, 9), "light": "random"}])
 def test_checkers_pass(kwargs):
-    env = gym.make(ENV, **kwargs).unwrapped
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        gym_check_env(env)
-        sb3_check_env(env)
-    assert [str(w.message) for w in caught if not any(k in str(w.message) for k in KNOWN_WARNINGS)] == []
+    check_env_contract(gym.make(ENV, **kwargs).unwrapped)
 
 
 def test_schema_and_spaces():

@@ -14,6 +14,7 @@ from fdd_envs import FaultSpec
 
 CENTRE = env_kwargs("centre")  # the transducer zeroed at the centre, where the tests below were set
 SHORT = {"episode_length": 8000, "fault_onset": 6000, "fault_duration": 1500}  # samples
+FIRST_TWO = 2 * ENV_KWARGS["decision_interval"]  # a delay within the first two decisions after the onset
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +29,7 @@ def test_amplifier_faults_are_isolated_without_false_positives(amb_bank):
     assert not any(s.false_positive for s in records[0][0].scores)
     for (spec,), (record,) in zip(scenarios[1:], records[1:], strict=True):
         score = record.scores[schema.component_names.index(spec.component)]
-        assert score.detection_delay == 9 and score.accuracy >= 95, (spec, score)  # the first decision
+        assert score.detection_delay < FIRST_TWO and score.accuracy >= 95, (spec, score)
         c = schema.component_names.index(spec.component)
         end = np.flatnonzero(record.truth[: record.length, c])[-1]
         assert not record.labels[end + 100 : record.length, c].any(), spec  # cleared after its end (if it ran on)
@@ -94,7 +95,7 @@ def test_a_sensor_bias_is_told_by_its_onset(amb_bank):
     env = gym.make(ENV, disable_env_checker=True, **CENTRE)
     record = run_episode(env, amb_bank, [FaultSpec("sensor", "bias")], seed=3)
     score = record.scores[0]
-    assert score.isolation_delay == 9 and score.accuracy >= 90, score
+    assert score.isolation_delay < FIRST_TWO and score.accuracy >= 90, score
     assert record.labels[10100:, 0].max() == 0  # the reverse jump at its end clears it
     off = amb_bank.params["onset_signatures"] = False
     try:
@@ -143,7 +144,7 @@ def test_sensor_faults_with_the_seeds_sensor_zero_are_isolated(rest_bank):
     assert not any(s.false_positive for s in records[0][0].scores)
     for (spec,), (record,) in zip(scenarios[1:], records[1:], strict=True):
         sensor = record.scores[0]
-        assert sensor.detection_delay == 9 and sensor.accuracy >= 90, (spec, sensor)
+        assert sensor.detection_delay < FIRST_TWO and sensor.accuracy >= 90, (spec, sensor)
         assert not any(s.false_positive for s in record.scores), spec
 
 

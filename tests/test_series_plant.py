@@ -1,20 +1,18 @@
 """SeriesPlant physics against independent continuous-time simulations."""
 
-import warnings
 from dataclasses import asdict
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import scipy.signal as ss
-from gymnasium.utils.env_checker import check_env as gym_check_env
 
 from agents.baselines import AlwaysHealthy
 from benchmarks.runner import run_episode
 from fdd_envs import FaultSpec
 from fdd_envs.series_plant import SeriesPlant, SeriesPlantEnv, SeriesPlantParams, discretize
 
-from conftest import SERIES, play
+from conftest import SERIES, check_env_contract, play
 
 SUB = 50  # fine-grid substeps per sample
 
@@ -222,8 +220,5 @@ def test_rgb_array_render_and_sb3_make_vec_env():
     frame = env.render()
     assert frame.dtype == np.uint8 and frame.shape == (400, 600, 3) and frame.std() > 10
     assert (frame != blank).any()  # the new samples, truth and labels are drawn
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        gym_check_env(gym.make(SERIES, render_mode="rgb_array").unwrapped)
-    assert [str(w.message) for w in caught if "infinity" not in str(w.message)] == []
+    check_env_contract(gym.make(SERIES, render_mode="rgb_array").unwrapped, sb3=False)  # its render checks
     assert gym.make(SERIES).unwrapped.render() is None
