@@ -153,7 +153,7 @@ def measure(repeats: int, samples: int) -> list[dict]:
     for b in BATCHES:
         add("physics numba", b, physics(b, "numba", samples))
     add("physics numba, no noise", BATCHES[-1], physics(BATCHES[-1], "numba", samples, noisy=False))
-    for b in BATCHES:  # the plain-numpy reference is ~10^3 slower at one copy: fewer samples
+    for b in BATCHES:  # the plain-numpy reference is far slower at one copy: fewer samples
         add("physics numpy", b, physics(b, "numpy", max(b * 100, samples // 200 * (1 if b == 1 else 10))))
     add("single env", 1, single_env(samples // 4))
     for b in BATCHES:

@@ -170,7 +170,7 @@ class FuzzyDecisions:
         gate = max(self.max_lag, schema.warmup)
         first = b * K - offset
         # No restart reaches the denoiser and the products: once over the episode, in pieces of
-        # a chunk (a whole episode's temporaries fall out of the cache: 2x slower, measured).
+        # a chunk (a whole episode's temporaries would fall out of the cache).
         pieces = [
             self.models.products(
                 pred[:, None, s : s + CHUNK * K],

@@ -20,10 +20,10 @@ import torch
 from numpy.lib.stride_tricks import sliding_window_view
 from torch import nn
 
-# Small batched matmuls: one thread is fastest. Measured on the shared 2-core machine, one
-# forward+backward of 6 models x 4000 rows: 1.1-1.3 ms on 1 thread, 12-40 ms on 2 (contention).
+# Small batched matmuls: one thread is fastest (more threads spend the time contending, and a
+# sweep runs one process per core anyway).
 torch.set_num_threads(1)
-DTYPE = torch.float32  # bmm in float32 is ~8x faster than float64 here; residuals need ~1e-5
+DTYPE = torch.float32  # the residuals need ~1e-5 relative; float64 bmm would cost several times more
 
 
 def tapped(
