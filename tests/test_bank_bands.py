@@ -48,7 +48,7 @@ def test_the_joint_fit_gives_each_signature_its_own_size():
     rng = np.random.default_rng(0)
     d = _signatures(rng)
     e = 0.5 * d[0] - 0.8 * d[1] + 0.1 * rng.normal(size=T)
-    f = _filter().fits(_raw(e, d, rng))
+    f = _filter(joint=True).fits(_raw(e, d, rng))
     np.testing.assert_allclose(f["a_joint"][-1, 0], [0.5, -0.8, 0.0], atol=0.02)
     assert (f["se_joint"][-1, 0] < 0.1).all()  # at least the noise floor: one noise unit over the memory
     assert abs(f["a"][-1, 0, 0] - 0.5) > 0.2  # a fit of one signature alone takes the other's share

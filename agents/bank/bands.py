@@ -216,7 +216,7 @@ class BandFilter:
         }  # worst: the output that strays most
         for means, suffix in zip(self.means, ("", "_short"), strict=True):
             m = {k: means[k].step(v[None])[0] for k, v in products.items()}
-            if not suffix:
+            if not suffix and s.joint:
                 out |= self._joint(D, w, scale, m)
             dd = np.maximum(m["dd"], 1e-12)
             a = m["ed"] / dd
@@ -246,21 +246,22 @@ class BandFilter:
         G = np.einsum("ufto,ugto->tufg", D, D) * w[..., None, None]
         G = self.gram.step(G[None])[0]
         ed, m_ee, m_n = m["ed"], m["ee"], m["n"]
-        F = G.shape[-1]
-        diag = np.einsum("tuff->tuf", G)
-        # A signature that is all zeros (a padded mode, a model that never moves) gets a unit
-        # diagonal: its size is then 0 and it does not disturb the others.
-        ridge = np.where(diag > 1e-12, 1e-9 * diag, 1.0)
-        # Only where the memory holds active samples: elsewhere G is 0 and its inverse the identity.
-        inv = np.broadcast_to(np.eye(F), G.shape).copy()
+        F, length = G.shape[-1], self.means[0]["n"].length
+        # Where the memory holds no active sample G and ed are 0: the size is 0 and its error the
+        # noise floor's. Elsewhere the fit, with a signature that is all zeros (a padded mode, a
+        # model that never moves) given a unit diagonal: its size is then 0 and it does not
+        # disturb the others.
+        a = np.zeros(ed.shape)
+        se = np.broadcast_to(np.sqrt(scale)[..., None], ed.shape).copy()
         busy = m_n > 0
-        inv[busy] = _inverse(G[busy] + ridge[busy][..., None] * np.eye(F))
-        a = np.einsum("tufg,tug->tuf", inv, ed)
-        J = np.maximum(m_ee - np.einsum("tuf,tuf->tu", a, ed), 0.0)
-        length = self.means[0]["n"].length
-        share = np.maximum(m_n, 1.0 / length)
-        var = np.maximum(J, scale) / (share * length)
-        se = np.sqrt(var[..., None] * np.maximum(np.einsum("tuff->tuf", inv), 0.0))
+        Gb, edb = G[busy], ed[busy]
+        diag = np.einsum("kff->kf", Gb)
+        ridge = np.where(diag > 1e-12, 1e-9 * diag, 1.0)
+        inv = _inverse(Gb + ridge[..., None] * np.eye(F))
+        a[busy] = np.einsum("kfg,kg->kf", inv, edb)
+        J = np.maximum(m_ee[busy] - np.einsum("kf,kf->k", a[busy], edb), 0.0)
+        var = np.maximum(J, scale[busy]) / (np.maximum(m_n[busy], 1.0 / length) * length)
+        se[busy] = np.sqrt(var[..., None] * np.maximum(np.einsum("kff->kf", inv), 0.0))
         return {"a_joint": a, "se_joint": se}
 
     def _noise(self, raw: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -425,7 +426,7 @@ def calibrate(
         highs = [BandFilter(layout, cal, settings, denoiser()).fits(raw)["E_long"] for raw in spread]
         highs = [h[start + settings.memory :].max(axis=0, initial=0.0) for h in highs]
         cal.envelope_long = np.maximum(envelope_long, _tail(np.array(highs)))
-    top, runs = envelope.copy(), {k: [] for k in ("", "_short", "_joint")}
+    top, runs = envelope.copy(), {k: [] for k in ("", "_short", *(("_joint",) if settings.joint else ()))}
     for raw in spread or nominal:
         f = BandFilter(layout, cal, settings, denoiser()).fits(raw)
         top = np.maximum(top, f["E"][start:].max(axis=0, initial=0.0))
@@ -434,6 +435,7 @@ def calibrate(
             low[~f["active"][start:]] = 0.0
             highs.append(low.max(axis=0, initial=0.0))
     bands = {k: _tail(np.array(v)) if v else np.zeros((U, F)) for k, v in runs.items()}
+    bands.setdefault("_joint", np.full((U, F), np.inf))  # no joint fit: no joint test
     return BandCalibration(power, envelope, top, bands[""], bands["_short"], cal.envelope_long, bands["_joint"])
 
 

@@ -159,7 +159,8 @@ class ModelBankDiagnoser(BaseDiagnoser):
     """
 
     name: ClassVar[str] = "bank"
-    UNBOUNDED_STATE: ClassVar[tuple[str, ...]] = ("y_lo", "y_hi")  # no output clip: +-inf
+    # +-inf: no output clip; no joint fit (joint=False), so no joint band.
+    UNBOUNDED_STATE: ClassVar[tuple[str, ...]] = ("y_lo", "y_hi", "band_joint")
     collected_default: ClassVar[bool] = False
 
     def __init__(
