@@ -9,7 +9,10 @@ Each row of issue 18's table with its reference measured in the same run:
   of 1024 copies, steps/s (the issue's comparison: one AMB step is K samples);
 - the band bank on ``AMB-v0`` (the suite's preset): ``predict_episode`` over played episodes
   (what the runner and the suite call) as a multiple of real time per core, against its
-  step-by-step ``predict``; and the CUSUM diagnoser's on ``SeriesPlant-v0`` likewise, in samples/s.
+  step-by-step ``predict``; and the CUSUM diagnoser's on ``SeriesPlant-v0`` likewise, in samples/s;
+- the process backend with 2 workers against the serial one on a CPU-bound sweep (long
+  ``AMB-v0`` episodes of the ``random`` diagnoser): tasks per wall second (what a user waits) and
+  per CPU second of the tasks themselves (the work), their ratios.
 
 A figure is the median of ``--repeats`` runs of about ``--seconds`` each; a row's runs alternate
 with its reference's, so a change of the machine's load falls on both. Wall and CPU time of this
@@ -255,7 +258,47 @@ def measure(repeats: int, seconds: float, quick: bool, log: Callable[[str], None
     rows.append(
         _row("cusum on SeriesPlant-v0, predict_episode", "samples/s", r["batch"], "step-by-step predict", r["steps"])
     )
+
+    log("process backend, 2 workers, against the serial one: a CPU-bound sweep of AMB-v0 episodes")
+    r = backend_rates(repeats, quick)
+    rows.append(
+        _row(
+            f"process backend, 2 workers, {r['process']['tasks']} AMB-v0 episodes",
+            "tasks/s",
+            r["process"],
+            "serial backend",
+            r["serial"],
+            target="ratio (wall) >= 1.8",
+        )
+    )
     return rows
+
+
+def backend_rates(repeats: int, quick: bool, workers: int = 2) -> dict[str, dict[str, float]]:
+    """Tasks per wall second and per CPU second of a CPU-bound sweep (AMB-v0 episodes of
+    ``random``, no training) on the serial backend and on the process backend with ``workers``
+    workers, the medians over ``repeats`` runs of each, alternating. The CPU seconds are the
+    tasks' own (each process's), so the per-CPU-second figures compare the work, the wall
+    ones what a user waits."""
+    from benchmarks.backends import run_tasks
+    from benchmarks.sweep import Settings, build_grid
+
+    seeds = 2 if quick else 6
+    length = 20_000 if quick else 200_000
+    settings = Settings(envs=(AMB_ID,), agents=("random",), seeds=seeds, oracle=False,
+                        env_params={"decision_interval": AMB_K, "episode_length": length})  # fmt: skip
+    jobs, tasks = build_grid(settings)
+    out: dict[str, dict[str, list[float]]] = {b: {"wall": [], "cpu": []} for b in ("serial", "process")}
+    for _ in range(repeats):
+        for backend in out:
+            results: list[dict[str, Any]] = []
+            t0 = time.perf_counter()
+            run_tasks(backend, jobs, tasks, lambda task, result, into=results: into.append(result), workers=workers)
+            wall = time.perf_counter() - t0
+            cpu = sum(r.get("cpu_seconds", 0.0) for r in results)
+            out[backend]["wall"].append(len(tasks) / max(wall, 1e-9))
+            out[backend]["cpu"].append(len(tasks) / max(cpu, 1e-9))
+    return {b: {k: float(np.median(v)) for k, v in rates.items()} | {"tasks": len(tasks)} for b, rates in out.items()}
 
 
 def _samples(run: Runner, K: int) -> Runner:

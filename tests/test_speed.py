@@ -17,13 +17,21 @@ def test_speed_quick_prints_and_writes_every_row(tmp_path, capsys):
         "AMB-v0 vector env",
         "bank on AMB-v0",
         "cusum on SeriesPlant-v0",
+        "process backend",
     ]
-    for what in ("SeriesPlant-v0 step", "AMB-v0 vector env", "bank on AMB-v0", "cusum on SeriesPlant-v0"):
+    for what in (
+        "SeriesPlant-v0 step",
+        "AMB-v0 vector env",
+        "bank on AMB-v0",
+        "cusum on SeriesPlant-v0",
+        "process backend",
+    ):
         row = rows[what]
         assert row["reference"] and all(row[k] > 0 for k in ("value", "value_cpu", "reference_value", "ratio"))
     assert rows["SeriesPlant-v0 step"]["reference"] == "CartPole-v1 step"
     assert rows["AMB-v0 single env"]["unit"] == rows["bank on AMB-v0"]["unit"] == "x real time"
     assert "CartPoleVectorEnv" in rows["AMB-v0 vector env"]["reference"]
+    assert rows["process backend"]["reference"] == "serial backend" and rows["process backend"]["unit"] == "tasks/s"
     assert data["quick"] and len(data["load_before"]) == len(data["load_after"]) == 3
     printed = capsys.readouterr().out
     assert "CartPole-v1 step" in printed and "load average (1, 5, 15 min): before" in printed
