@@ -10,6 +10,8 @@ Each row of issue 18's table with its reference measured in the same run:
 - the band bank on ``AMB-v0`` (the suite's preset): ``predict_episode`` over played episodes
   (what the runner and the suite call) as a multiple of real time per core, against its
   step-by-step ``predict``; and the CUSUM diagnoser's on ``SeriesPlant-v0`` likewise, in samples/s;
+- ``fdd-bench train --agent sb3-ppo``'s training on ``SeriesPlant-v0`` against SB3's PPO on
+  ``CartPole-v1`` with the same PPO settings and number of envs, timesteps/s;
 - the process backend with 2 workers against the serial one on a CPU-bound sweep (long
   ``AMB-v0`` episodes of the ``random`` diagnoser): tasks per wall second (what a user waits) and
   per CPU second of the tasks themselves (the work), their ratios.
@@ -259,6 +261,19 @@ def measure(repeats: int, seconds: float, quick: bool, log: Callable[[str], None
         _row("cusum on SeriesPlant-v0, predict_episode", "samples/s", r["batch"], "step-by-step predict", r["steps"])
     )
 
+    log("sb3-ppo training on SeriesPlant-v0 and SB3 PPO on CartPole-v1, the same settings")
+    r = ppo_rates(min(repeats, 3), quick)
+    rows.append(
+        _row(
+            "sb3-ppo training on SeriesPlant-v0",
+            "timesteps/s",
+            r["series"],
+            "SB3 PPO on CartPole-v1, same settings",
+            r["cartpole"],
+            target="ratio >= 0.8",
+        )
+    )
+
     log("process backend, 2 workers, against the serial one: a CPU-bound sweep of AMB-v0 episodes")
     r = backend_rates(repeats, quick)
     rows.append(
@@ -299,6 +314,52 @@ def backend_rates(repeats: int, quick: bool, workers: int = 2) -> dict[str, dict
             out[backend]["wall"].append(len(tasks) / max(wall, 1e-9))
             out[backend]["cpu"].append(len(tasks) / max(cpu, 1e-9))
     return {b: {k: float(np.median(v)) for k, v in rates.items()} | {"tasks": len(tasks)} for b, rates in out.items()}
+
+
+def ppo_rates(repeats: int, quick: bool) -> dict[str, dict[str, float]]:
+    """PPO's training timesteps per wall and CPU second: ``fdd-bench train --agent sb3-ppo``'s
+    diagnoser on SeriesPlant-v0 (its suite preset) against SB3's PPO on ``CartPole-v1`` with the
+    same PPO settings and number of envs. Each is timed at two lengths and the rate taken from
+    their difference, so that what does not grow with the timesteps (the residual models' fit,
+    making the envs and the networks) falls out; the medians over the repeats, alternating."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from agents import EnvMaker, make_diagnoser
+    from agents.presets import preset
+    from agents.rl.sb3 import ALGO_DEFAULTS
+
+    params = preset("sb3-ppo", "SeriesPlant")
+    probe = make_diagnoser("sb3-ppo", **params)
+    n_envs, net_arch, gamma = probe.params["n_envs"], probe.params["net_arch"], probe.params["gamma"]
+    short = ALGO_DEFAULTS["ppo"]["n_steps"] * n_envs  # one rollout
+    long = short * (2 if quick else 5)
+
+    def ours(timesteps: int) -> None:
+        make_diagnoser("sb3-ppo", **params, timesteps=timesteps).fit(EnvMaker(SERIES_ID))
+
+    def cartpole(timesteps: int) -> None:
+        vec = make_vec_env(CARTPOLE_ID, n_envs=n_envs, seed=0)
+        kwargs = {**ALGO_DEFAULTS["ppo"], "gamma": gamma}
+        PPO(
+            "MlpPolicy", vec, policy_kwargs={"net_arch": list(net_arch)}, seed=0, device="cpu", verbose=0, **kwargs
+        ).learn(timesteps)
+        vec.close()
+
+    rates: dict[str, dict[str, list[float]]] = {k: {"wall": [], "cpu": []} for k in ("series", "cartpole")}
+    for _ in range(repeats):
+        for name, run in (("series", ours), ("cartpole", cartpole)):
+            (w0, c0), (w1, c1) = _seconds(run, short), _seconds(run, long)
+            rates[name]["wall"].append((long - short) / max(w1 - w0, 1e-9))
+            rates[name]["cpu"].append((long - short) / max(c1 - c0, 1e-9))
+    return {k: {m: float(np.median(v)) for m, v in r.items()} for k, r in rates.items()}
+
+
+def _seconds(run: Callable[[int], None], n: int) -> tuple[float, float]:
+    """Wall and CPU seconds of ``run(n)``."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    run(n)
+    return time.perf_counter() - t0, time.process_time() - c0
 
 
 def _samples(run: Runner, K: int) -> Runner:

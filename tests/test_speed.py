@@ -3,6 +3,8 @@ shape only: its figures come from runs far too short to mean anything)."""
 
 import json
 
+import numpy as np
+
 from benchmarks.cli import build_parser, main
 
 
@@ -17,6 +19,7 @@ def test_speed_quick_prints_and_writes_every_row(tmp_path, capsys):
         "AMB-v0 vector env",
         "bank on AMB-v0",
         "cusum on SeriesPlant-v0",
+        "sb3-ppo training on SeriesPlant-v0",
         "process backend",
     ]
     for what in (
@@ -32,6 +35,9 @@ def test_speed_quick_prints_and_writes_every_row(tmp_path, capsys):
     assert rows["AMB-v0 single env"]["unit"] == rows["bank on AMB-v0"]["unit"] == "x real time"
     assert "CartPoleVectorEnv" in rows["AMB-v0 vector env"]["reference"]
     assert rows["process backend"]["reference"] == "serial backend" and rows["process backend"]["unit"] == "tasks/s"
+    ppo = rows["sb3-ppo training on SeriesPlant-v0"]  # rates from the difference of two short runs
+    assert ppo["reference"].startswith("SB3 PPO on CartPole-v1") and ppo["unit"] == "timesteps/s"
+    assert all(np.isfinite(ppo[k]) for k in ("value", "reference_value", "ratio"))
     assert data["quick"] and len(data["load_before"]) == len(data["load_after"]) == 3
     printed = capsys.readouterr().out
     assert "CartPole-v1 step" in printed and "load average (1, 5, 15 min): before" in printed
