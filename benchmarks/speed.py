@@ -339,12 +339,18 @@ def ppo_rates(repeats: int, quick: bool) -> dict[str, dict[str, float]]:
         make_diagnoser("sb3-ppo", **params, timesteps=timesteps).fit(EnvMaker(SERIES_ID))
 
     def cartpole(timesteps: int) -> None:
+        import torch
+
         vec = make_vec_env(CARTPOLE_ID, n_envs=n_envs, seed=0)
         kwargs = {**ALGO_DEFAULTS["ppo"], "gamma": gamma}
-        PPO(
-            "MlpPolicy", vec, policy_kwargs={"net_arch": list(net_arch)}, seed=0, device="cpu", verbose=0, **kwargs
-        ).learn(timesteps)
-        vec.close()
+        threads = torch.get_num_threads()
+        torch.set_num_threads(probe.params["torch_threads"])  # as the diagnoser trains
+        try:
+            PPO("MlpPolicy", vec, policy_kwargs={"net_arch": list(net_arch)}, seed=0, device="cpu", verbose=0,
+                **kwargs).learn(timesteps)  # fmt: skip
+        finally:
+            torch.set_num_threads(threads)
+            vec.close()
 
     rates: dict[str, dict[str, list[float]]] = {k: {"wall": [], "cpu": []} for k in ("series", "cartpole")}
     for _ in range(repeats):
