@@ -1,7 +1,7 @@
 """The fault model bank's size-band decisions: a fault is what a fault model explains at a size
 no healthy unit of the plant reaches.
 
-Per unit and sample, causally (``decision="band"`` of :class:`~agents.model_bank.ModelBankDiagnoser`):
+Per unit and sample, causally (``decision="band"`` of :class:`~agents.bank.diagnoser.ModelBankDiagnoser`):
 
 1. every model's residual in the calibration's noise units, denoised; ``e`` the healthy one's,
    ``d_m = e - r_m`` each fault model's signature (how far the fault at its trained size moves
@@ -17,14 +17,17 @@ Per unit and sample, causally (``decision="band"`` of :class:`~agents.model_bank
    (least squares of ``e`` on ``d_m``), its standard error and the energy ``J_m`` it leaves;
    sizes are free, of either sign where the fault can go either way: a fault of another size
    or direction is still that fault (a share lost, of a coil or an amplifier, is never negative);
-5. a mode is a candidate where ``|a_m|`` is beyond its healthy band by ``z`` standard errors
-   (the band: the largest such size in fault-free runs of units drawn within ``band_spread`` of
-   the nominal plant, times ``band_margin``) and it explains the active residual (``J_m`` at most
+   with ``joint``, also the sizes of all the unit's signatures fitted together;
+5. a mode is a candidate where ``|a_m|`` (or, with ``joint``, its joint size) is beyond its
+   healthy band by ``z`` standard errors (the band: the largest such size in fault-free runs of
+   units drawn within ``band_spread`` of the nominal plant, at least their mean plus
+   ``TAIL_SIGMAS`` deviations, times ``band_margin``) and it explains the active residual (``J_m`` at most
    ``explained`` of its energy); the label is the candidate that leaves the least, else
    ``unknown`` where ``E`` exceeds ``unknown_margin`` times the healthy units' envelope (nothing
    the bank knows), else healthy;
-6. a fault label holds through up to ``hold`` samples that look healthy (a gain fault whose
-   output passes near zero).
+6. an alarm that an earlier, stronger one on another unit explains is reported healthy
+   (``explain_away``), and a fault label holds through up to ``hold`` samples that look
+   healthy (a gain fault whose output passes near zero).
 
 No decision depends on where an onset falls on the decision grid: everything above runs per
 sample, and a decision reads the state after its last sample.
