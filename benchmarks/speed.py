@@ -5,6 +5,7 @@ Each row of issue 18's table with its reference measured in the same run:
 - ``SeriesPlant-v0`` single-env step via ``gym.make`` (its default wrappers), against
   ``CartPole-v1``'s step: steps/s and their ratio;
 - ``AMB-v0`` single env at K=100: samples/s as a multiple of real time (the plant's own ``dt``);
+- ``IntruderWall-v0`` games via ``gym.make`` (a reset and its few steps), games/s;
 - the ``AMB-v0`` vector env of 1024 copies, samples/s, against gymnasium's ``CartPoleVectorEnv``
   of 1024 copies, steps/s (the issue's comparison: one AMB step is K samples);
 - the band bank on ``AMB-v0`` (the suite's preset): ``predict_episode`` over played episodes
@@ -43,6 +44,7 @@ import fdd_envs  # noqa: F401
 from benchmarks.results import check_output, write_json
 
 SERIES_ID, AMB_ID, CARTPOLE_ID = "fdd_envs/SeriesPlant-v0", "fdd_envs/AMB-v0", "CartPole-v1"
+INTRUDER_ID = "fdd_envs/IntruderWall-v0"
 COPIES = 1024
 AMB_K = 100
 
@@ -94,6 +96,26 @@ def single_steps(env_id: str, **kwargs: Any) -> Runner:
             _, _, terminated, truncated, _ = env.step(actions[i & 255])
             if terminated or truncated:
                 env.reset()
+        return n
+
+    return run
+
+
+def games(env_id: str, **kwargs: Any) -> Runner:
+    """Whole episodes (a reset and its steps until the end) of one env made by ``gym.make``:
+    the intruder game's unit of work, a few steps each."""
+    env = gym.make(env_id, **kwargs)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    actions = [env.action_space.sample() for _ in range(256)]
+
+    def run(n: int) -> int:
+        for g in range(n):
+            env.reset()
+            for i in range(1 << 16):
+                _, _, terminated, truncated, _ = env.step(actions[(g + i) & 255])
+                if terminated or truncated:
+                    break
         return n
 
     return run
@@ -219,6 +241,10 @@ def measure(repeats: int, seconds: float, quick: bool, log: Callable[[str], None
             target=">= 30",
         )
     )
+
+    log("IntruderWall-v0 games, gym.make")
+    r = paired_rates({"intruder": games(INTRUDER_ID)}, repeats, seconds)
+    rows.append(_row("IntruderWall-v0 game, gym.make (reset and its steps)", "games/s", r["intruder"]))
 
     copies = 32 if quick else COPIES
     log(f"AMB-v0 vector env and CartPoleVectorEnv, {copies} copies")

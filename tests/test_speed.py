@@ -16,6 +16,7 @@ def test_speed_quick_prints_and_writes_every_row(tmp_path, capsys):
     assert list(rows) == [
         "SeriesPlant-v0 step",
         "AMB-v0 single env",
+        "IntruderWall-v0 game",
         "AMB-v0 vector env",
         "bank on AMB-v0",
         "cusum on SeriesPlant-v0",
@@ -38,6 +39,7 @@ def test_speed_quick_prints_and_writes_every_row(tmp_path, capsys):
     ppo = rows["sb3-ppo training on SeriesPlant-v0"]  # rates from the difference of two short runs
     assert ppo["reference"].startswith("SB3 PPO on CartPole-v1") and ppo["unit"] == "timesteps/s"
     assert all(np.isfinite(ppo[k]) for k in ("value", "reference_value", "ratio"))
+    assert rows["IntruderWall-v0 game"]["unit"] == "games/s" and rows["IntruderWall-v0 game"]["value"] > 0
     assert data["quick"] and len(data["load_before"]) == len(data["load_after"]) == 3
     printed = capsys.readouterr().out
     assert "CartPole-v1 step" in printed and "load average (1, 5, 15 min): before" in printed
