@@ -86,10 +86,7 @@ def paired_rates(runs: dict[str, Runner], repeats: int, seconds: float) -> dict[
 def single_steps(env_id: str, **kwargs: Any) -> Runner:
     """Steps of one env made by ``gym.make`` with its default wrappers, on through its episodes
     (the resets counted in), the actions drawn beforehand from its action space."""
-    env = gym.make(env_id, **kwargs)
-    env.reset(seed=0)
-    env.action_space.seed(0)
-    actions = [env.action_space.sample() for _ in range(256)]
+    env, actions = _env_and_actions(env_id, **kwargs)
 
     def run(n: int) -> int:
         for i in range(n):
@@ -101,13 +98,19 @@ def single_steps(env_id: str, **kwargs: Any) -> Runner:
     return run
 
 
-def games(env_id: str, **kwargs: Any) -> Runner:
-    """Whole episodes (a reset and its steps until the end) of one env made by ``gym.make``:
-    the intruder game's unit of work, a few steps each."""
+def _env_and_actions(env_id: str, **kwargs: Any) -> tuple[gym.Env, list[Any]]:
+    """An env made by ``gym.make`` (its default wrappers), reset, and 256 actions drawn
+    beforehand from its action space (so that drawing them is not timed)."""
     env = gym.make(env_id, **kwargs)
     env.reset(seed=0)
     env.action_space.seed(0)
-    actions = [env.action_space.sample() for _ in range(256)]
+    return env, [env.action_space.sample() for _ in range(256)]
+
+
+def games(env_id: str, **kwargs: Any) -> Runner:
+    """Whole episodes (a reset and its steps until the end) of one env made by ``gym.make``:
+    the intruder game's unit of work, a few steps each."""
+    env, actions = _env_and_actions(env_id, **kwargs)
 
     def run(n: int) -> int:
         for g in range(n):
