@@ -51,7 +51,7 @@ BANK_AMB_TABLES_COLLECTED: dict[str, Any] = {
 #: cannot follow a fault of the other sign past its training range), and an alarm that another
 #: unit's earlier, three times stronger one explains reported healthy.
 BANK_AMB: dict[str, Any] = {
-    **{k: v for k, v in BANK_AMB_TABLES.items() if k in ("horizon", "in_taps", "out_taps", "unit_taps", "hidden",
+    **{k: v for k, v in BANK_AMB_TABLES.items() if k in ("horizon", "in_taps", "out_taps", "hidden",
                                                          "fit_from", "trim", "train_env", "episodes", "calib_episodes")},
     # The sensor as an output-error model (the position from the coil currents alone): with its
     # own older outputs as taps a 0.1 ms prediction follows any offset, and a sensor bias or gain

@@ -364,10 +364,11 @@ def ppo_rates(repeats: int, quick: bool) -> dict[str, dict[str, float]]:
     short = ALGO_DEFAULTS["ppo"]["n_steps"] * n_envs  # one rollout
     long = short * (2 if quick else 5)
 
-    def ours(timesteps: int) -> None:
+    def ours(timesteps: int) -> int:
         make_diagnoser("sb3-ppo", **params, timesteps=timesteps).fit(EnvMaker(SERIES_ID))
+        return timesteps
 
-    def cartpole(timesteps: int) -> None:
+    def cartpole(timesteps: int) -> int:
         import torch
 
         vec = make_vec_env(CARTPOLE_ID, n_envs=n_envs, seed=0)
@@ -380,21 +381,15 @@ def ppo_rates(repeats: int, quick: bool) -> dict[str, dict[str, float]]:
         finally:
             torch.set_num_threads(threads)
             vec.close()
+        return timesteps
 
     rates: dict[str, dict[str, list[float]]] = {k: {"wall": [], "cpu": []} for k in ("series", "cartpole")}
     for _ in range(repeats):
         for name, run in (("series", ours), ("cartpole", cartpole)):
-            (w0, c0), (w1, c1) = _seconds(run, short), _seconds(run, long)
+            (_, w0, c0), (_, w1, c1) = _timed(run, short), _timed(run, long)
             rates[name]["wall"].append((long - short) / max(w1 - w0, 1e-9))
             rates[name]["cpu"].append((long - short) / max(c1 - c0, 1e-9))
     return {k: {m: float(np.median(v)) for m, v in r.items()} for k, r in rates.items()}
-
-
-def _seconds(run: Callable[[int], None], n: int) -> tuple[float, float]:
-    """Wall and CPU seconds of ``run(n)``."""
-    t0, c0 = time.perf_counter(), time.process_time()
-    run(n)
-    return time.perf_counter() - t0, time.process_time() - c0
 
 
 def _samples(run: Runner, K: int) -> Runner:

@@ -91,20 +91,19 @@ class BankModels:
         return self.layout.scale
 
     def _size_signs(self) -> np.ndarray:
-        """Per unit and fault mode ``(U, F)`` the sign a fitted size must have: +1 where the mode's
-        magnitude cannot cross its neutral value (a share of a coil or amplifier lost is in
+        """Per unit and fault mode ``(U, F)``: 1 where a fitted size must be positive, the mode's
+        magnitude unable to cross its neutral value (a share of a coil or amplifier lost is in
         [0, 1]; a sensor bias that a lost signal's model fits at a negative share is a bias), 0
         where it can go either way."""
-        schema = self.schema
         F = max(len(u.modes) for u in self.units) - 1
         sign = np.zeros((len(self.units), F))
         for u, unit in enumerate(self.units):
             for i, name in enumerate(unit.modes[1:]):
                 comp, mode = (unit.name, name) if unit.component is not None else name.split(".", 1)
-                fault = next(c for c in schema.components if c.name == comp).fault(mode)
-                lo, hi = sorted(((fault.low - fault.neutral) / (fault.default - fault.neutral),
-                                 (fault.high - fault.neutral) / (fault.default - fault.neutral)))  # fmt: skip
-                sign[u, i] = 1.0 if lo >= 0 else -1.0 if hi <= 0 else 0.0
+                f = self.schema.component(comp).fault(mode)
+                # Sizes are relative to the trained (default) magnitude, so a fault that cannot pass
+                # its neutral value on the far side from its default never has a negative size.
+                sign[u, i] = float(f.low >= f.neutral if f.default > f.neutral else f.high <= f.neutral)
         return sign
 
     # -- training -----------------------------------------------------------------------------
