@@ -79,6 +79,11 @@ BANK_SERIES_TABLES: dict[str, Any] = {"decision": "fuzzy", "horizon": 5, "in_tap
 #: Pattern recognition as the chapter-4 tables run it: a time-delay healthy model with 8 tanh units.
 PATTERN_SERIES_TABLES: dict[str, Any] = {"horizon": 5, "in_taps": 10, "out_taps": 3, "hidden": 8}
 
+#: CUSUM on SeriesPlant: the input (APRBS) rests 10-80 samples at a level, over which a gain fault
+#: leaves what a bias would; isolating over 200 samples, and on an earlier alarm's samples when
+#: the statistics cleared while a gain's input rested near zero, lets the input move first.
+CUSUM_SERIES: dict[str, Any] = {"window": 200, "rejoin": 200}
+
 #: The policies learn from residual observations (the ARX models' residuals beside the window):
 #: from the raw window alone they would have to learn the plant's dynamics to see a fault.
 SB3: dict[str, Any] = {"observation": "residuals"}
@@ -88,6 +93,7 @@ SB3_AMB: dict[str, Any] = {**SB3, "vec_env": "dummy"}
 PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     ("bank", "AMB"): BANK_AMB,
     ("bank-collected", "AMB"): BANK_AMB_COLLECTED,
+    ("cusum", "SeriesPlant"): CUSUM_SERIES,
     **{(f"sb3-{a}", "SeriesPlant"): SB3 for a in ("ppo", "a2c", "dqn")},
     **{(f"sb3-{a}", "AMB"): SB3_AMB for a in ("ppo", "a2c", "dqn")},
 }

@@ -149,6 +149,33 @@ def test_predict_episode_gives_the_numpy_step_by_step_labels(fitted, faults, see
     np.testing.assert_array_equal(np.concatenate(after_batch[1]), np.concatenate(fitted.confidence()))
 
 
+@pytest.mark.parametrize("seed", [7, 11])
+def test_predict_episode_gives_the_step_by_step_labels_with_rejoin(seed):
+    d = CusumDiagnoser(rejoin=200).fit(SERIES)
+    env, faults = gym.make(SERIES), [FaultSpec("tf2", "gain", magnitude=1.3, onset=300, duration=400)]
+    batch = run_episode(env, d, faults, seed, batch=True)
+    step = run_episode(env, d, faults, seed, batch=False)
+    np.testing.assert_array_equal(batch.labels, step.labels)
+
+
+def _runs(labels: np.ndarray) -> list[int]:
+    """The label of each run of equal labels, in order."""
+    return [int(labels[0])] + [int(v) for v in labels[1:][np.diff(labels) != 0]]
+
+
+def test_an_alarm_that_soon_follows_another_isolates_on_both():
+    """A gain fault of tf2 whose input rests near zero leaves next to nothing: the alarm clears
+    during the fault, and a fresh start would isolate the new alarm's first samples (one input
+    level) as a bias; rejoined with the last alarm's samples it stays a gain fault."""
+    env, faults = gym.make(SERIES), [FaultSpec("tf2", "gain", magnitude=1.3, onset=300, duration=400)]
+    fresh, rejoined = (
+        run_episode(env, CusumDiagnoser(rejoin=r).fit(SERIES), faults, 7, batch=True).labels[300:700, 1]
+        for r in (0, 200)
+    )
+    assert _runs(fresh)[2:] == [0, 1, 2]  # healthy while the fault rests, then a bias before the gain
+    assert _runs(rejoined)[2:] == [0, 2]
+
+
 @pytest.fixture(scope="module")
 def fitted_amb():
     return CusumDiagnoser().fit("fdd_envs/AMB-v0")
@@ -170,6 +197,10 @@ def test_bad_parameters():
         CusumDiagnoser(false_alarm_rate=2)
     with pytest.raises(ValueError, match="window must be a positive integer"):
         CusumDiagnoser(window=0)
+    with pytest.raises(ValueError, match="rejoin must be a non-negative integer, got -1"):
+        CusumDiagnoser(rejoin=-1)
+    with pytest.raises(ValueError, match="rejoin must be a non-negative integer, got True"):
+        CusumDiagnoser(rejoin=True)
 
 
 def test_refuses_an_env_without_signal_observations():

@@ -14,7 +14,9 @@ Per component (distributed: each sees only its own inputs and outputs):
    mode's signature, learnt from simulated runs of that mode; no match above
    ``unknown_below`` (cosine) gives ``unknown``;
 4. the label returns to healthy when both CUSUM statistics, capped at ``cap`` times the
-   threshold, have decayed to 0.
+   threshold, have decayed to 0. An alarm that follows within ``rejoin`` samples isolates on
+   the previous alarm's samples too: a gain fault leaves next to nothing while its input
+   rests near zero, and a fresh first window there would see a bias.
 """
 
 from __future__ import annotations
@@ -74,6 +76,8 @@ class CusumDiagnoser(BaseDiagnoser):
         window: samples of residual used for isolation.
         cap: statistics are capped at ``cap * h`` so the label clears soon after a fault ends.
         unknown_below: cosine to the best signature below which a fault is ``unknown``.
+        rejoin: an alarm starting at most this many samples after the last one cleared isolates
+            from the last one's start (at most ``window`` samples back); 0: every alarm afresh.
         train_episodes: fault-free runs for the ARX fit.
         calib_episodes: fault-free runs for the threshold.
         signature_episodes: runs per fault mode for the isolation signatures.
@@ -95,6 +99,7 @@ class CusumDiagnoser(BaseDiagnoser):
         window: int = 100,
         cap: float = 2.0,
         unknown_below: float = 0.3,
+        rejoin: int = 0,
         train_episodes: int = 8,
         calib_episodes: int = 16,
         signature_episodes: int = 1,
@@ -103,14 +108,15 @@ class CusumDiagnoser(BaseDiagnoser):
     ):
         super().__init__(
             na=na, nb=nb, k=k, false_alarm_rate=false_alarm_rate, window=window, cap=cap,
-            unknown_below=unknown_below, train_episodes=train_episodes, calib_episodes=calib_episodes,
+            unknown_below=unknown_below, rejoin=rejoin, train_episodes=train_episodes, calib_episodes=calib_episodes,
             signature_episodes=signature_episodes, calib_spread=calib_spread, seed=seed,
         )  # fmt: skip
-        for name in ("na", "nb", "window", "train_episodes", "calib_episodes", "signature_episodes"):
+        for name in ("na", "nb", "rejoin", "window", "train_episodes", "calib_episodes", "signature_episodes"):
             value = self.params[name]
-            if not isinstance(value, int) or value < (0 if name in ("na", "nb") else 1):
+            may_be_zero = name in ("na", "nb", "rejoin")
+            if not isinstance(value, int) or isinstance(value, bool) or value < (0 if may_be_zero else 1):
                 raise ValueError(
-                    f"{name} must be a {'non-negative' if name in ('na', 'nb') else 'positive'} integer, got {value!r}"
+                    f"{name} must be a {'non-negative' if may_be_zero else 'positive'} integer, got {value!r}"
                 )
         self.check_float_params({"k": (0, None), "false_alarm_rate": (0, 1), "cap": (1, None), "unknown_below": (0, 1)})
         if not 0 < false_alarm_rate < 1:
@@ -182,9 +188,9 @@ class CusumDiagnoser(BaseDiagnoser):
             :, self.schema.signal_index(component.outputs)
         ]
 
-    def _features(self, c: int, x: np.ndarray, y: np.ndarray, start: int, stop: int) -> np.ndarray:
-        """Isolation features of rows ``start`` to ``stop`` (at most ``window`` + a few)."""
-        stop = min(stop, start + PRE_ALARM + self.params["window"], len(y))
+    def _features(self, c: int, x: np.ndarray, y: np.ndarray, start: int, stop: int, extra: int = 0) -> np.ndarray:
+        """Isolation features of rows ``start`` to ``stop`` (at most ``extra`` + ``window`` + a few)."""
+        stop = min(stop, start + extra + PRE_ALARM + self.params["window"], len(y))
         start = max(start, self.models[c].max_lag)
         sim = self.models[c].simulate(x[:stop], y[:stop], start)
         return isolation_features((y[:stop] - sim)[start:], sim[start:], self.sigma[c])
@@ -197,6 +203,8 @@ class CusumDiagnoser(BaseDiagnoser):
         self._t = 0
         self._g = [np.zeros((2, len(c.outputs))) for c in self.schema.components]
         self._alarm_at: list[int | None] = [None] * C
+        self._iso_from: list[int | None] = [None] * C  # where the alarm's isolation starts
+        self._ended_at: list[int | None] = [None] * C  # where the last alarm cleared
         self._labels = np.zeros(C, np.int64)
         self._cos = [np.zeros(len(c.faults)) for c in self.schema.components]
         self._scale = [np.ones(len(c.outputs)) for c in self.schema.components]  # this episode's noise / calibration's
@@ -206,12 +214,12 @@ class CusumDiagnoser(BaseDiagnoser):
         schema = self._schema()
         K, window = schema.decision_interval, self.params["window"]
         new = np.asarray(obs, dtype=np.float64)[-K:]
-        keep = max(m.max_lag for m in self.models) + PRE_ALARM + window + K
+        keep = self._history_rows()
         self._history = np.vstack([self._history, new])[-keep:]
         t_new = self._t + np.arange(K)  # sample index of each new row
         self._t += K
         first = self._t - len(self._history)  # sample index of the first history row
-        for c, component in enumerate(schema.components):
+        for c in range(self.n_components):
             x, y = self._split(c, self._history)
             z = self.models[c].residual(x, y)[-K:] / self.sigma[c]
             self._adapt_noise(c, z, t_new)
@@ -221,18 +229,12 @@ class CusumDiagnoser(BaseDiagnoser):
             up, down = cusum_path(z, self.params["k"], self._g[c], cap=self.params["cap"] * h)
             self._g[c] = np.stack([up[-1], down[-1]])
             over = np.flatnonzero(np.maximum(up, down).max(axis=1) > h)
-            if self._alarm_at[c] is None and len(over):
-                self._alarm_at[c] = int(t_new[over[0]])
-            elif self._alarm_at[c] is not None and self._g[c].max() == 0.0:
-                self._alarm_at[c] = None
+            self._next_alarm(c, int(t_new[over[0]]) if len(over) else None, self._g[c].max() == 0.0, self._t)
             alarm = self._alarm_at[c]
             if alarm is None:
                 self._labels[c] = 0
             elif self._t - alarm <= window + K:  # isolate on the first `window` samples, then hold
-                feats = self._features(c, x, y, max(alarm - PRE_ALARM - first, 0), len(y))
-                self._cos[c] = self.signatures[c] @ _unit(feats)
-                best = int(np.argmax(self._cos[c]))
-                self._labels[c] = best + 1 if self._cos[c][best] >= self.params["unknown_below"] else component.unknown
+                self._labels[c] = self._isolate(c, x, y, first)
         self.last_labels = self._labels.copy()
         return self.last_labels
 
@@ -247,10 +249,10 @@ class CusumDiagnoser(BaseDiagnoser):
         signals = np.asarray(signals, dtype=np.float64)
         n = len(signals) // K
         T = n * K
-        keep = max(m.max_lag for m in self.models) + PRE_ALARM + window + K
+        keep = self._history_rows()
         decisions = np.zeros((n, self.n_components), np.int64)
         t = np.arange(T)
-        for c, component in enumerate(schema.components):
+        for c in range(self.n_components):
             x, y = self._split(c, signals[:T])
             z = self.models[c].residual(x, y) / self.sigma[c]
             w = min(T, warmup)
@@ -262,30 +264,50 @@ class CusumDiagnoser(BaseDiagnoser):
             over = (np.maximum(up, down).max(axis=1) > h).reshape(n, K)
             any_over, first_over = over.any(axis=1).tolist(), over.argmax(axis=1).tolist()
             cleared = (np.maximum(up[K - 1 :: K], down[K - 1 :: K]).max(axis=1) == 0.0).tolist()
-            alarm, label = None, 0
+            label = 0
             for b in range(n):
                 end = (b + 1) * K  # the steps' self._t
-                if alarm is None and any_over[b]:
-                    alarm = b * K + first_over[b]
-                elif alarm is not None and cleared[b]:
-                    alarm = None
+                self._next_alarm(c, b * K + first_over[b] if any_over[b] else None, cleared[b], end)
+                alarm = self._alarm_at[c]
                 if alarm is None:
                     label = 0
                 elif end - alarm <= window + K:
                     first = max(0, end - keep)
                     hx, hy = self._split(c, signals[first:end])
-                    feats = self._features(c, hx, hy, max(alarm - PRE_ALARM - first, 0), len(hy))
-                    self._cos[c] = self.signatures[c] @ _unit(feats)
-                    best = int(np.argmax(self._cos[c]))
-                    label = best + 1 if self._cos[c][best] >= self.params["unknown_below"] else component.unknown
+                    label = self._isolate(c, hx, hy, first)
                 decisions[b, c] = label
-            self._labels[c], self._alarm_at[c] = label, alarm
+            self._labels[c] = label
             if n:
                 self._g[c] = np.stack([up[-1], down[-1]])
         self._t = T
         self._history = signals[max(0, T - keep) : T].copy()
         self.last_labels = self._labels.copy()
         return decisions
+
+    def _history_rows(self) -> int:
+        """Rows of signal history the isolation can reach back to."""
+        p = self.params
+        back = p["window"] if p["rejoin"] else 0  # a rejoined alarm's earlier samples
+        return max(m.max_lag for m in self.models) + PRE_ALARM + p["window"] + back + self._schema().decision_interval
+
+    def _next_alarm(self, c: int, over_at: int | None, cleared: bool, end: int) -> None:
+        """Component ``c``'s alarm after a decision ending before sample ``end``: ``over_at``, the
+        decision's first sample over the threshold; ``cleared``, both statistics at 0 at its end."""
+        if self._alarm_at[c] is None and over_at is not None:
+            ended, start = self._ended_at[c], self._iso_from[c]
+            again = ended is not None and start is not None and over_at - ended < self.params["rejoin"]
+            self._iso_from[c] = max(start, over_at - self.params["window"]) if again else over_at
+            self._alarm_at[c] = over_at
+        elif self._alarm_at[c] is not None and cleared:
+            self._alarm_at[c], self._ended_at[c] = None, end
+
+    def _isolate(self, c: int, x: np.ndarray, y: np.ndarray, first: int) -> int:
+        """The label of component ``c``'s alarm from history rows ``x, y`` (row 0: sample ``first``)."""
+        alarm, start = self._alarm_at[c], self._iso_from[c]
+        feats = self._features(c, x, y, max(start - PRE_ALARM - first, 0), len(y), extra=alarm - start)
+        self._cos[c] = self.signatures[c] @ _unit(feats)
+        best = int(np.argmax(self._cos[c]))
+        return best + 1 if self._cos[c][best] >= self.params["unknown_below"] else self.schema.components[c].unknown
 
     def _adapt_noise(self, c: int, z: np.ndarray, t: np.ndarray) -> None:
         """Collect the residuals of the warm-up; at its end, scale the noise unit up where this
