@@ -93,6 +93,42 @@ def test_encoder_scales_by_full_scale(schema, arx):
     np.testing.assert_allclose(x[:, :4], np.arcsinh(r) / 3, rtol=1e-5)
 
 
+class LoopOnly:
+    """A user's own residual model: the ARX one without ``residuals_batch``, counting its calls."""
+
+    def __init__(self, model: ArxResiduals):
+        self.model, self.n_residuals, self.calls = model, model.n_residuals, 0
+
+    def residuals(self, window):
+        self.calls += 1
+        return self.model.residuals(window)
+
+    def get_state(self):
+        return self.model.get_state()
+
+    def set_state(self, state):
+        self.model.set_state(state)
+
+
+def test_encoder_batch_equals_per_window_call_and_the_loop_fallback(schema, arx):
+    env = gym.make(SERIES, decision_interval=1000, window=1000)
+    signals, _ = env.reset(seed=3, options={"faults": [FaultSpec("tf1", "gain", onset=300)]})
+    env.close()
+    windows = np.stack([signals[t : t + 50] for t in range(200, 900, 100)])  # longer than the encoder's 40
+    windows[2, 30:33, 1] = np.nan  # a gap in y1: NaN residuals, zeros in the observation
+    encoder = WindowEncoder(schema, 40, arx)
+    batch = encoder.batch(windows)
+    np.testing.assert_allclose(batch, np.stack([encoder(w) for w in windows]), rtol=1e-6, atol=1e-7)
+    # A model without residuals_batch: the encoder loops over the copies, to the same numbers.
+    own = LoopOnly(arx)
+    assert isinstance(own, ResidualModel) and not hasattr(own, "residuals_batch")
+    looped = WindowEncoder(schema, 40, own).batch(windows)
+    assert own.calls == len(windows)
+    np.testing.assert_allclose(batch, looped, rtol=1e-6, atol=1e-7)
+    residuals = batch.reshape(len(windows), 40, 7)[:, :, :4]
+    assert np.all(residuals[2, 20:23, :3] == 0) and np.abs(residuals).max() > 0.5
+
+
 def test_wrapped_envs_pass_sb3_check_env(schema, arx):
     env = gym.make(SERIES, decision_interval=10, window=40)
     check_env(EncodedObservation(env, WindowEncoder(schema, 40, arx)))

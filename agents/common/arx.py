@@ -4,6 +4,10 @@ Per output ``y``: ``y[t] = sum_i a_i y[t-i] + sum_j b_j . x[t-j] + c`` with lags
 of that output and ``j = 0..nb`` of every input (lag 0 is allowed: both are measured at
 sample t). The one-step residual detects; the simulated (output-error) response, which sees
 only the inputs, tells how a fault changes the output.
+
+The ``*_batch`` methods take ``(n, T, m)`` stacks of equally long windows (a vector env's
+copies) and give what the per-window methods give for each, in a few numpy calls instead of
+a Python loop over the copies.
 """
 
 from __future__ import annotations
@@ -22,6 +26,33 @@ def lagged(signals: np.ndarray, lags: Sequence[int]) -> np.ndarray:
     for k, lag in enumerate(lags):
         out[lag:, k * m : (k + 1) * m] = signals[: T - lag] if lag else signals
     return out
+
+
+def lagged_batch(signals: np.ndarray, max_lag: int) -> np.ndarray:
+    """``out[k, t, j] = signals[k, t - j]`` for lags ``j = 0..max_lag`` (NaN before the start),
+    ``(n, T, max_lag + 1, m)`` from ``(n, T, m)``: the lag products of every window become one
+    ``einsum``."""
+    n, T, m = signals.shape
+    out = np.full((n, T, max_lag + 1, m), np.nan)
+    for j in range(max_lag + 1):
+        out[:, j:, j] = signals[:, : T - j]
+    return out
+
+
+def all_pole_zi(a: np.ndarray, past: np.ndarray) -> np.ndarray:
+    """``lfiltic([1.0], a, p)`` for every row ``p`` of ``past``, ``(n, len(a) - 1)``: the initial
+    states with which one ``lfilter([1.0], a, x, axis=1, zi=...)`` starts every window from its own past.
+
+    ``past``: ``(n, L)`` outputs, newest first (zeros beyond ``L``, as lfiltic pads). lfiltic's own
+    sums for ``b = [1]`` and ``a[0] = 1``, ``zi[m] = -sum(a[m+1:] * y[:N-m])``, over the rows at once.
+    """
+    N = len(a) - 1
+    y = np.zeros((len(past), N))
+    y[:, : min(N, past.shape[1])] = past[:, :N]
+    zi = np.zeros((len(past), N))
+    for m in range(N):
+        zi[:, m] -= (a[m + 1 :] * y[:, : N - m]).sum(axis=1)
+    return zi
 
 
 @dataclass
@@ -93,6 +124,34 @@ class ArxModel:
             zi = lfiltic([1.0], den, past) if self.na else None
             u = np.nan_to_num(drive[start:, o])
             sim[start:, o] = lfilter([1.0], den, u, zi=zi)[0] if self.na else u
+        return sim
+
+    def _input_part_batch(self, inputs: np.ndarray, start: int = 0) -> np.ndarray:
+        """:meth:`_input_part` of ``(n, T, n_in)`` windows from row ``start`` on, ``(n, T - start, n_out)``."""
+        b = self.theta[self.na : -1].reshape(self.nb + 1, inputs.shape[2], -1)  # (lag, input, output)
+        return np.einsum("ktji,jio->kto", lagged_batch(inputs, self.nb)[:, start:], b) + self.theta[-1]
+
+    def residual_batch(self, inputs: np.ndarray, outputs: np.ndarray) -> np.ndarray:
+        """:meth:`residual` of ``(n, T, ·)`` windows at once, ``(n, T, n_out)``."""
+        self._check()
+        pred = self._input_part_batch(inputs)
+        pred += np.einsum("ktjo,jo->kto", lagged_batch(outputs, self.na)[:, :, 1:], self.theta[: self.na])
+        return outputs - pred
+
+    def simulate_batch(self, inputs: np.ndarray, outputs: np.ndarray, start: int) -> np.ndarray:
+        """:meth:`simulate` of ``(n, T, ·)`` windows at once: one ``lfilter`` per output over all of them."""
+        self._check()
+        sim = outputs.astype(np.float64)  # a copy
+        if start >= outputs.shape[1]:
+            return sim
+        drive = np.nan_to_num(self._input_part_batch(inputs, start))
+        if not self.na:
+            sim[:, start:] = drive
+            return sim
+        for o in range(outputs.shape[2]):
+            den = np.concatenate([[1.0], -self.theta[: self.na, o]])
+            past = outputs[:, max(0, start - self.na) : start, o][:, ::-1]
+            sim[:, start:, o] = lfilter([1.0], den, drive[:, :, o], axis=1, zi=all_pole_zi(den, past))[0]
         return sim
 
     def _check(self) -> None:

@@ -21,7 +21,13 @@ from fdd_envs import PlantSchema
 
 @runtime_checkable
 class ResidualModel(Protocol):
-    """Maps a window of signals to residuals; fitted before use."""
+    """Maps a window of signals to residuals; fitted before use.
+
+    A model may also have ``residuals_batch(windows)``: ``(n, W, n_signals)`` ->
+    ``(n, W, n_residuals)``, the same numbers for every window at once. The encoder of a vector
+    env calls it, when it is there, once per step instead of :meth:`residuals` once per copy
+    (a Python loop per copy would dominate the training time); it is optional.
+    """
 
     n_residuals: int  # residual channels (columns of :meth:`residuals`)
 
@@ -90,6 +96,20 @@ class ArxResiduals:
             e[: m.max_lag] = np.nan
             output_error.append(e / s)
         return np.hstack(one_step + output_error)
+
+    def residuals_batch(self, windows: np.ndarray) -> np.ndarray:
+        """:meth:`residuals` of every window of ``(n, W, S)`` at once, ``(n, W, n_residuals)``:
+        a vector env's copies in a few numpy calls per component, not a loop over them."""
+        if not self.sigma:
+            raise RuntimeError("fit the residual model first")
+        one_step, output_error = [], []
+        for m, x, y, s in zip(self.models, self._x, self._y, self.sigma, strict=True):
+            inputs, outputs = windows[..., x], windows[..., y]
+            one_step.append(m.residual_batch(inputs, outputs) / s)
+            e = outputs - m.simulate_batch(inputs, outputs, m.max_lag)
+            e[:, : m.max_lag] = np.nan
+            output_error.append(e / s)
+        return np.concatenate(one_step + output_error, axis=2)
 
     def get_state(self) -> dict[str, np.ndarray]:
         state = {}

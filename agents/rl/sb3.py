@@ -102,7 +102,8 @@ class WindowEncoder:
         windows = np.asarray(windows, np.float64)[:, -self.window :]
         parts = [windows / self.scale]
         if self.residual_model is not None:
-            r = np.stack([self.residual_model.residuals(w) for w in windows])
+            batch = getattr(self.residual_model, "residuals_batch", None)  # optional (see ResidualModel)
+            r = batch(windows) if batch is not None else np.stack([self.residual_model.residuals(w) for w in windows])
             # Residuals span 1 to ~1000 noise units: arcsinh keeps the sign and every scale in view
             # without a large fault swamping the input layer (2 at 4 sigma, 6 at 200 sigma, /3).
             parts.insert(0, np.arcsinh(np.nan_to_num(r, nan=0.0)) / 3.0)
