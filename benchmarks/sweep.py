@@ -111,11 +111,19 @@ def eval_seeds(root_seed: int, n: int) -> list[int]:
 
 
 def accepted_params(agent: str) -> set[str]:
-    """Named constructor arguments of a diagnoser (not ``**kwargs``; none for a saved ``sb3:DIR``)."""
+    """Named constructor arguments of a diagnoser (none for a saved ``sb3:DIR``); a constructor
+    that passes ``**kwargs`` on (``sb3-ppo``'s) takes its base class's too."""
     if agent.startswith("sb3:"):
         return set()
-    params = inspect.signature(diagnoser_class(agent).__init__).parameters.values()
-    return {p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY) and p.name != "self"}
+    names: set[str] = set()
+    for cls in diagnoser_class(agent).__mro__:
+        if "__init__" not in vars(cls):
+            continue
+        params = inspect.signature(cls.__init__).parameters.values()
+        names |= {p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY) and p.name != "self"}
+        if not any(p.kind is p.VAR_KEYWORD for p in params):
+            break
+    return names
 
 
 def variants(settings: Settings) -> list[tuple[str, str, dict[str, Any]]]:

@@ -91,6 +91,63 @@ def test_a_save_under_the_old_module_path_loads(pattern, tmp_path):
     np.testing.assert_array_equal(loaded.predict_episode(signals), pattern.predict_episode(signals))
 
 
+# -- off the trained point: sizes, directions, onsets, a second fault, other units of the plant --
+
+
+@pytest.fixture(scope="module")
+def pattern_full():
+    """At its defaults, as the suite trains it: sizes, directions, onsets and profiles drawn."""
+    return PatternDiagnoser().fit(SERIES)
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [
+        FaultSpec("tf1", "bias", magnitude=-0.6),
+        FaultSpec("tf1", "bias", magnitude=1.6),
+        FaultSpec("tf1", "gain", magnitude=0.6),
+        FaultSpec("tf2", "gain", magnitude=1.8),
+    ],
+)
+def test_sizes_and_directions_off_the_default_one(pattern_full, spec):
+    record = run_episode(gym.make(SERIES), pattern_full, [spec], seed=6)
+    c = pattern_full.schema.component_names.index(spec.component)
+    assert record.scores[c].detection_delay is not None and record.scores[c].accuracy >= 80, (spec, record.scores[c])
+    assert not record.scores[1 - c].false_positive
+
+
+@pytest.mark.parametrize("onset", [401, 437, 562])
+def test_an_onset_anywhere(pattern_full, onset):
+    env = gym.make(SERIES)
+    for spec in (
+        FaultSpec("tf1", "bias", onset=onset, magnitude=-0.8),
+        FaultSpec("tf2", "gain", onset=onset, magnitude=1.5),
+    ):
+        record = run_episode(env, pattern_full, [spec], seed=2)
+        c = pattern_full.schema.component_names.index(spec.component)
+        assert record.scores[c].detection_delay is not None and record.scores[c].accuracy >= 70, (spec, record.scores[c])
+
+
+def test_a_second_fault_on_the_other_component_shows_while_the_first_is_on(pattern_full):
+    faults = [
+        FaultSpec("tf1", "bias", onset=300, duration=500, magnitude=0.8),
+        FaultSpec("tf2", "gain", onset=500, duration=400, magnitude=0.7),
+    ]
+    record = run_episode(gym.make(SERIES), pattern_full, faults, seed=3)
+    assert record.scores[0].accuracy >= 85 and record.scores[1].accuracy >= 60, record.scores
+
+
+@pytest.mark.parametrize("kwargs", [{"params_spread": 0.05}, {"snr_db": 50.0}])
+def test_healthy_units_of_the_plant_and_a_noisier_env_raise_no_alarm(pattern_full, kwargs):
+    """It learnt healthy units within the plant's 5% tolerance and 10 dB either way as healthy;
+    a fault still shows under both."""
+    env = gym.make(SERIES, **kwargs)
+    for seed in range(4):
+        assert not any(s.false_positive for s in run_episode(env, pattern_full, [], seed=seed).scores), (kwargs, seed)
+    record = run_episode(env, pattern_full, [FaultSpec("tf2", "bias", magnitude=1.2)], seed=9)
+    assert record.scores[1].accuracy >= 80
+
+
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [({"hold": 0}, "hold must be an integer >= 1"), ({"healthy_weight": 0}, "healthy_weight must be > 0"),

@@ -16,7 +16,7 @@ from sweep_helpers import TINY, results
 from agents import TRAIN_SEED_BASE
 from benchmarks.cli import main
 from benchmarks.store import SweepStore
-from benchmarks.sweep import Settings, build_grid, eval_seeds, variants
+from benchmarks.sweep import Settings, accepted_params, build_grid, eval_seeds, variants
 
 
 def test_eval_seeds_come_from_the_root_seed():
@@ -45,6 +45,13 @@ def test_grid_counts_and_training_once_per_setting():
         if t.magnitude == 0.5 and t.scenario and t.scenario[0].mode == "bias" and t.scenario[0].component == "tf1"
     ]
     assert half[0].scenario[0].magnitude == pytest.approx(0.2)  # half of the default bias 0.4
+
+
+def test_a_constructor_passing_its_keywords_on_takes_its_base_class_arguments():
+    """sb3-ppo's constructor is ``**params`` over Sb3Diagnoser's: its named arguments are those."""
+    assert {"timesteps", "n_envs", "observation", "algorithm"} <= accepted_params("sb3-ppo")
+    assert [v[2] for v in variants(Settings(agents=("sb3-ppo",), agent_params={"timesteps": 64}))] == [{"timesteps": 64}]
+    assert "timesteps" not in accepted_params("cusum")
 
 
 def test_agent_grid_variants_and_bad_parameters():
