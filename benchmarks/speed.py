@@ -323,11 +323,13 @@ def backend_rates(repeats: int, quick: bool, workers: int = 2) -> dict[str, dict
     ``random``, no training) on the serial backend and on the process backend with ``workers``
     workers, the medians over ``repeats`` runs of each, alternating. The CPU seconds are the
     tasks' own (each process's), so the per-CPU-second figures compare the work, the wall
-    ones what a user waits."""
+    ones what a user waits. The sweep lasts about half a minute serially: a pool's start (each
+    worker's first imports and loads of compiled code, a few tenths of a second) weighs in it as
+    in a real sweep, not as in one of a few seconds."""
     from benchmarks.backends import run_tasks
     from benchmarks.sweep import Settings, build_grid
 
-    seeds = 2 if quick else 6
+    seeds = 2 if quick else 24
     length = 20_000 if quick else 200_000
     settings = Settings(envs=(AMB_ID,), agents=("random",), seeds=seeds, oracle=False,
                         env_params={"decision_interval": AMB_K, "episode_length": length})  # fmt: skip
