@@ -190,7 +190,7 @@ def render(rows: list[dict], first: dict[str, float]) -> None:
     )
 
 
-if __name__ == "__main__":  # the breakdown with the issue-18 table: ``fdd-bench amb-speed``
+if __name__ == "__main__":  # the breakdown with the speed table: ``fdd-bench amb-speed``
     from benchmarks.cli import main
 
     sys.exit(main(["amb-speed", *sys.argv[1:]]))

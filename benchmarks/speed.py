@@ -1,13 +1,13 @@
 """``fdd-bench speed`` (alias ``amb-speed``): the everyday loop's speed beside a reference, in one run.
 
-Each row of issue 18's table with its reference measured in the same run:
+Each row of the speed table with its reference measured in the same run:
 
 - ``SeriesPlant-v0`` single-env step via ``gym.make`` (its default wrappers), against
   ``CartPole-v1``'s step: steps/s and their ratio;
 - ``AMB-v0`` single env at K=100: samples/s as a multiple of real time (the plant's own ``dt``);
 - ``IntruderWall-v0`` games via ``gym.make`` (a reset and its few steps), games/s;
 - the ``AMB-v0`` vector env of 1024 copies, samples/s, against gymnasium's ``CartPoleVectorEnv``
-  of 1024 copies, steps/s (the issue's comparison: one AMB step is K samples);
+  of 1024 copies, steps/s (one AMB step is K samples);
 - the band bank on ``AMB-v0`` (the suite's preset): ``predict_episode`` over played episodes
   (what the runner and the suite call) as a multiple of real time per core, against its
   step-by-step ``predict``; and the CUSUM diagnoser's on ``SeriesPlant-v0`` likewise, in samples/s;

@@ -118,7 +118,7 @@ def test_a_save_under_the_old_module_path_loads(fitted, tmp_path):
     folder = fitted.save(tmp_path / "cusum")
     config = json.loads((folder / "config.json").read_text())
     assert config["class"] == "agents.cusum.diagnoser:CusumDiagnoser"
-    old = {**config, "class": "agents.cusum:CusumDiagnoser"}  # as saved before issue 19
+    old = {**config, "class": "agents.cusum:CusumDiagnoser"}  # as saved in the layout before the packages
     (folder / "config.json").write_text(json.dumps(old))
     loaded = CusumDiagnoser.load(folder)
     signals = run_episode(gym.make(SERIES), fitted, [FaultSpec("tf1", "gain")], seed=9).signals

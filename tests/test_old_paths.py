@@ -1,4 +1,4 @@
-"""The module paths of the layout before issue 19, kept for one release: they give the same objects."""
+"""The module paths of the layout before the packages, kept for one release: they give the same objects."""
 
 import importlib
 

@@ -85,7 +85,7 @@ def test_a_save_under_the_old_module_path_loads(pattern, tmp_path):
     folder = pattern.save(tmp_path / "p")
     config = json.loads((folder / "config.json").read_text())
     assert config["class"] == "agents.pattern.diagnoser:PatternDiagnoser"
-    old = {**config, "class": "agents.pattern:PatternDiagnoser"}  # as saved before issue 19
+    old = {**config, "class": "agents.pattern:PatternDiagnoser"}  # as saved in the layout before the packages
     (folder / "config.json").write_text(json.dumps(old))
     loaded = PatternDiagnoser.load(folder)
     np.testing.assert_array_equal(loaded.predict_episode(signals), pattern.predict_episode(signals))
@@ -125,7 +125,10 @@ def test_an_onset_anywhere(pattern_full, onset):
     ):
         record = run_episode(env, pattern_full, [spec], seed=2)
         c = pattern_full.schema.component_names.index(spec.component)
-        assert record.scores[c].detection_delay is not None and record.scores[c].accuracy >= 70, (spec, record.scores[c])
+        assert record.scores[c].detection_delay is not None and record.scores[c].accuracy >= 70, (
+            spec,
+            record.scores[c],
+        )
 
 
 def test_a_second_fault_on_the_other_component_shows_while_the_first_is_on(pattern_full):

@@ -174,7 +174,7 @@ def test_a_bank_saved_under_the_old_module_path_loads(saved, tmp_path):
     folder = shutil.copytree(saved["bank"], tmp_path / "bank")
     config = json.loads((folder / "config.json").read_text())
     assert config["class"] == "agents.bank.diagnoser:ModelBankDiagnoser"
-    old = {**config, "class": "agents.model_bank:ModelBankDiagnoser"}  # as saved before issue 19
+    old = {**config, "class": "agents.model_bank:ModelBankDiagnoser"}  # as saved in the layout before the packages
     (folder / "config.json").write_text(json.dumps(old))
     env, faults = gym.make(SERIES), [FaultSpec("tf1", "bias")]
     want = run_episode(env, ModelBankDiagnoser.load(saved["bank"]), faults, seed=2).labels

@@ -234,7 +234,9 @@ def test_a_policy_saved_under_the_old_module_path_loads(tiny, tmp_path):
     old.mkdir()
     for name in ("state.npz", "policy.zip"):
         (old / name).write_bytes((path / name).read_bytes())
-    (old / "config.json").write_text(json.dumps({**config, "class": "agents.sb3:PPODiagnoser"}))  # before issue 19
+    (old / "config.json").write_text(
+        json.dumps({**config, "class": "agents.sb3:PPODiagnoser"})
+    )  # the layout before the packages
     for loaded in (load_policy(old), PPODiagnoser.load(old)):
         assert isinstance(loaded, PPODiagnoser) and loaded.model.num_timesteps == d.model.num_timesteps
 

@@ -50,7 +50,9 @@ def test_grid_counts_and_training_once_per_setting():
 def test_a_constructor_passing_its_keywords_on_takes_its_base_class_arguments():
     """sb3-ppo's constructor is ``**params`` over Sb3Diagnoser's: its named arguments are those."""
     assert {"timesteps", "n_envs", "observation", "algorithm"} <= accepted_params("sb3-ppo")
-    assert [v[2] for v in variants(Settings(agents=("sb3-ppo",), agent_params={"timesteps": 64}))] == [{"timesteps": 64}]
+    assert [v[2] for v in variants(Settings(agents=("sb3-ppo",), agent_params={"timesteps": 64}))] == [
+        {"timesteps": 64}
+    ]
     assert "timesteps" not in accepted_params("cusum")
 
 
