@@ -386,6 +386,8 @@ def ppo_rates(repeats: int, quick: bool) -> dict[str, dict[str, float]]:
         return timesteps
 
     rates: dict[str, dict[str, list[float]]] = {k: {"wall": [], "cpu": []} for k in ("series", "cartpole")}
+    for run in (ours, cartpole):
+        run(short)  # untimed: a first training's imports and compiled-code loads would shrink the difference
     for _ in range(repeats):
         for name, run in (("series", ours), ("cartpole", cartpole)):
             (_, w0, c0), (_, w1, c1) = _timed(run, short), _timed(run, long)
