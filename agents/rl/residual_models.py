@@ -26,7 +26,7 @@ class ResidualModel(Protocol):
     A model may also have ``residuals_batch(windows)``: ``(n, W, n_signals)`` ->
     ``(n, W, n_residuals)``, the same numbers for every window at once. The encoder of a vector
     env calls it, when it is there, once per step instead of :meth:`residuals` once per copy
-    (a Python loop per copy would dominate the training time); it is optional.
+    (a Python loop over the copies at every step of training); it is optional.
     """
 
     n_residuals: int  # residual channels (columns of :meth:`residuals`)
