@@ -24,7 +24,7 @@ from agents.rl.sb3 import (
     load_policy,
 )
 from benchmarks.cli import main
-from benchmarks.runner import evaluate
+from benchmarks.runner import evaluate, run_episode
 from benchmarks.table import fault_row
 from fdd_envs import FaultSpec, schema_of
 
@@ -351,6 +351,37 @@ def test_dqn_labels_through_system_states_and_a2c_trains(schema):
         assert labels.shape == (2,) and d.model.num_timesteps >= 600
     assert tuple(dqn.predict(np.ones((1, 3), np.float32))) in states
     assert type(dqn.model).__name__ == "DQN" and dqn.model.action_space.n == 5
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "faults", "seed"),
+    [
+        ({}, [FaultSpec("tf1", "bias", magnitude=0.8)], 1),
+        ({"decision_interval": 10}, [FaultSpec("tf2", "gain", onset=303)], 2),
+    ],
+)
+def test_predict_episode_gives_the_step_by_step_labels(tiny, kwargs, faults, seed):
+    """Every decision's window through the encoder and the policy at once: the labels, and the
+    state an episode ends in, of a policy call per decision (K = 1 and 10: its own buffer)."""
+    _, path = tiny
+    d = load_policy(path).fit(EnvMaker(SERIES, **kwargs))
+    env = gym.make(SERIES, **kwargs)
+    batch = run_episode(env, d, faults, seed, batch=True)
+    after = d.explain(), np.concatenate(d.confidence())
+    step = run_episode(env, d, faults, seed, batch=False)
+    assert (step.labels != 0).any()
+    np.testing.assert_array_equal(batch.labels, step.labels)
+    assert after[0] == d.explain()
+    np.testing.assert_allclose(after[1], np.concatenate(d.confidence()), rtol=1e-6)
+
+
+def test_predict_episode_maps_dqn_actions_to_labels(schema):
+    dqn = make_diagnoser("sb3-dqn", timesteps=600, n_envs=2, algo_kwargs={"learning_starts": 100}).fit(SERIES)
+    env = gym.make(SERIES)
+    batch = run_episode(env, dqn, [FaultSpec("tf2", "bias")], 3, batch=True)
+    step = run_episode(env, dqn, [FaultSpec("tf2", "bias")], 3, batch=False)
+    np.testing.assert_array_equal(batch.labels, step.labels)
+    assert dqn.predict_episode(np.zeros((0, 3))).shape == (0, 2)
 
 
 def test_budget_seconds_stops_training_and_episodes_set_timesteps():

@@ -36,6 +36,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from numpy.lib.stride_tricks import sliding_window_view
 
 from agents.base import (
     TRAIN_SEED_BASE,
@@ -374,6 +375,32 @@ class Sb3Diagnoser(BaseDiagnoser):
         if self.params["algorithm"] == "dqn":
             labels = self._schema().state_labels(int(labels[0]))
         self.last_labels = labels
+        return labels
+
+    def predict_episode(self, signals: np.ndarray) -> np.ndarray:
+        """The labels step-by-step :meth:`predict` gives over an episode ``signals (T, S)``, one row
+        per decision (and its state after the last one): every decision's window through the
+        encoder and the policy as one batch, not a policy call per decision."""
+        if self.model is None:
+            raise RuntimeError("Sb3Diagnoser must be fit (or loaded) before predict_episode")
+        self.reset()
+        schema, W = self._schema(), self.params["window"]
+        K = schema.decision_interval
+        signals = np.asarray(signals, np.float64)
+        n = len(signals) // K
+        if n == 0:
+            return np.zeros((0, len(schema.components)), np.int64)
+        # The buffer predict keeps: the first sample W times (as the env pads), then every sample.
+        padded = np.vstack([np.repeat(signals[:1], W, axis=0), signals[: n * K]])
+        starts = (np.arange(n) + 1) * K  # decision b sees padded[starts[b] : starts[b] + W]
+        windows = sliding_window_view(padded, W, axis=0)[starts].transpose(0, 2, 1)
+        x = self._encoder.batch(windows)
+        actions, _ = self.model.predict(x, deterministic=True)
+        labels = np.asarray(actions, np.int64).reshape(n, -1)
+        if self.params["algorithm"] == "dqn":
+            labels = state_table(schema)[labels[:, 0]]
+        self._buffer, self._x = windows[-1].copy(), x[-1]
+        self.last_labels = labels[-1].copy()
         return labels
 
     def confidence(self) -> list[np.ndarray]:
