@@ -76,7 +76,7 @@ class CusumDiagnoser(BaseDiagnoser):
         window: samples of residual used for isolation.
         cap: statistics are capped at ``cap * h`` so the label clears soon after a fault ends.
         unknown_below: cosine to the best signature below which a fault is ``unknown``.
-        rejoin: an alarm starting at most this many samples after the last one cleared isolates
+        rejoin: an alarm starting fewer than this many samples after the last one cleared isolates
             from the last one's start (at most ``window`` samples back); 0: every alarm afresh.
         train_episodes: fault-free runs for the ARX fit.
         calib_episodes: fault-free runs for the threshold.
