@@ -180,6 +180,22 @@ def test_sensor_gain_with_its_zero_at_rest_moves_the_rotor():
     assert np.abs(signals[12000:, X_M]).max() < 1e-6 and info["touchdown"] == -1
 
 
+@pytest.mark.parametrize("g", [1.3, 0.8])
+def test_settled_sensor_gain_is_the_bias_that_holds_the_rotor_where_it_does(g):
+    """Once the loop has settled, a sensor gain ``g`` and a bias ``(g - 1) z / g`` hold the rotor
+    at the same place with the same currents: only the transient after the onset (a jump of
+    ``(g - 1) z`` against the bias's own size) tells them apart."""
+    b = (g - 1) * P.clearance / g
+    gain, _, _, end_gain = signature("sensor", "gain", g)
+    bias, _, _, end_bias = signature("sensor", "bias", b)
+    assert end_gain[phys.X] == pytest.approx(end_bias[phys.X], abs=1e-7)
+    early = np.abs(gain[6000:6500, : V2 + 1] - bias[6000:6500, : V2 + 1]).max(axis=0)
+    late = np.abs(gain[13000:, : V2 + 1] - bias[13000:, : V2 + 1]).max(axis=0)
+    # The onsets differ: the jumps (g - 1) z and b are |g - 1| |b| apart.
+    assert early[X_M] == pytest.approx(abs(g - 1) * abs(b), rel=0.05) and early[I1] > 0.05
+    assert (late < 0.01 * early).all(), late / early  # 70 ms on, every signal agrees
+
+
 def test_lost_sensor_signal_with_its_zero_at_rest_pulls_the_rotor_up():
     """A lost signal reads "at rest" (x_m = -z): the loop pulls the rotor onto the upper bearing
     within a few ms, where at the centre zero it drifts for tens of ms."""

@@ -39,6 +39,35 @@ def test_batch_decisions_equal_step_by_step(pattern):
     np.testing.assert_array_equal(pattern.predict_episode(signals), labels)
 
 
+def test_linear_residuals_equal_the_tapped_rows(pattern):
+    """A linear healthy model's residuals come from strided windows of the signals; they are the
+    tapped rows' (to float32 rounding), NaN where a tap is missing, for one run or a batch."""
+    signals, _ = play_steps(pattern, [FaultSpec("tf1", "bias", onset=300)], seed=5)
+    signals[400, 0] = np.nan  # a lost input sample
+    feats, targets = pattern.layout.features(signals)
+    pred = pattern.net.predict(np.nan_to_num(feats))
+    pred[~np.isfinite(feats).all(axis=-1)] = np.nan
+    want = (targets - pred) / pattern.sigma[:, None, :]
+    got, outputs = pattern._residuals(signals)
+    np.testing.assert_allclose(got, want, atol=1e-2, equal_nan=True)  # noise units of rows in float32
+    np.testing.assert_array_equal(outputs, targets)
+    batch, _ = pattern._residuals(np.stack([signals, signals]))
+    np.testing.assert_array_equal(batch[:, 1], got)
+
+
+def test_healthy_from_fault_free_samples_and_unit_taps():
+    """``fit_from="fault-free"`` and per-unit taps train, still detect, and stay quiet healthy."""
+    p = PatternDiagnoser(**SMALL, fit_from="fault-free", unit_taps={"tf1": {"horizon": 1, "in_taps": 4, "out_taps": 2}})
+    p.fit(SERIES)
+    assert p.layout.lags[0] == ([0, 1, 2, 3], [1, 2]) and p.layout.lags[1][0] == list(range(100))
+    env = gym.make(SERIES)
+    score = run_episode(env, p, [FaultSpec("tf1", "bias", onset=300)], seed=11).scores[0]
+    assert score.isolation_delay is not None and score.accuracy >= 60
+    assert not run_episode(env, p, [], seed=12).labels.any()
+    with pytest.raises(ValueError, match=r"unit_taps names units \['tf9'\]"):
+        PatternDiagnoser(**SMALL, unit_taps={"tf9": {"in_taps": 2}}).fit(SERIES)
+
+
 def test_causal_a_later_change_leaves_earlier_labels(pattern):
     signals, _ = play_steps(pattern, [], seed=5)
     changed = signals.copy()
@@ -154,7 +183,8 @@ def test_healthy_units_of_the_plant_and_a_noisier_env_raise_no_alarm(pattern_ful
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [({"hold": 0}, "hold must be an integer >= 1"), ({"healthy_weight": 0}, "healthy_weight must be > 0"),
-     ({"feature_window": 2}, "feature_window")],
+     ({"feature_window": 2}, "feature_window"),
+     ({"fit_from": "faulty"}, r"fit_from must be one of \('healthy', 'fault-free'\), got 'faulty'")],
 )  # fmt: skip
 def test_bad_parameters(kwargs, message):
     with pytest.raises(ValueError, match=message):

@@ -289,20 +289,9 @@ class BankModels:
         return pred, targets
 
     def _predict_linear(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`predict_all` of linear models, from strided windows of the signals instead of
-        tapped rows (the AMB tables' 60-tap coils: 3x faster); a missing sample's NaN reaches
-        the rows that tap it through the window (the taps are contiguous ranges)."""
-        schema, x = self.schema, signals / self.scale
-        pred = np.empty((len(self.unit_of), len(signals), self.n_out))
-        targets = np.zeros((len(self.units), len(signals), self.n_out))
-        for u, unit in enumerate(self.units):
-            inputs, outputs = schema.signal_index(unit.inputs), schema.signal_index(unit.outputs)
-            (in_lags, out_lags), models = self.lags[u], np.flatnonzero(self.unit_of == u)
-            taps = [(inputs, in_lags), *([(outputs, out_lags)] if out_lags else [])]
-            pred[models] = self.net.predict_linear_taps(x, models, taps)
-            pred[models, : self.unit_lag[u]] = np.nan
-            targets[u, :, : len(outputs)] = x[:, outputs]
-        return pred, targets
+        """:meth:`predict_all` of linear models (:meth:`UnitLayout.predict_linear`)."""
+        models = [np.flatnonzero(self.unit_of == u) for u in range(len(self.units))]
+        return self.layout.predict_linear(self.net, signals, models)
 
     def new_filters(self) -> dict[str, Any]:
         """Fresh streaming filters of the fuzzy decisions' energies (see :meth:`energies`)."""

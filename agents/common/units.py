@@ -7,11 +7,12 @@ Shared by the fault model bank and pattern recognition.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from agents.common.networks import tapped
+from agents.common.networks import BatchedTDNN, tapped
 from fdd_envs import PlantSchema
 from fdd_envs.core.schema import HEALTHY
 
@@ -125,6 +126,26 @@ class UnitLayout:
             feats[u, ..., : f.shape[-1]] = f
             targets[u, ..., : len(outputs)] = x[..., outputs]
         return feats, targets
+
+    def predict_linear(
+        self, net: BatchedTDNN, signals: np.ndarray, models: Sequence[np.ndarray]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Predictions ``(M, T, O)`` of the linear networks ``net`` (``models[u]``: unit ``u``'s
+        model indices) and unit targets ``(U, T, O)`` of one episode's ``signals (T, S)``, from
+        strided windows of the signals instead of tapped rows (60-tap coils: 3x faster, and no
+        rows to hold in memory); NaN where a model's taps are not all there (before the oldest
+        tap, or tapping a missing sample)."""
+        schema, x = self.schema, signals / self.scale
+        pred = np.empty((int(sum(len(m) for m in models)), len(signals), self.n_out))
+        targets = np.zeros((len(self.units), len(signals), self.n_out))
+        for u, unit in enumerate(self.units):
+            inputs, outputs = schema.signal_index(unit.inputs), schema.signal_index(unit.outputs)
+            in_lags, out_lags = self.lags[u]
+            taps = [(inputs, in_lags), *([(outputs, out_lags)] if out_lags else [])]
+            pred[models[u]] = net.predict_linear_taps(x, models[u], taps)
+            pred[models[u], : self.unit_lag[u]] = np.nan
+            targets[u, :, : len(outputs)] = x[:, outputs]
+        return pred, targets
 
     def features_by_unit(self, signals: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """Per unit its own features ``(T, F_u)`` (float32, unpadded; NaN where a tap reaches

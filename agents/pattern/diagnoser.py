@@ -32,6 +32,8 @@ from agents.pattern import scenarios
 from agents.pattern.features import window_features
 from fdd_envs import FaultSpec
 
+#: What counts as a healthy sample (``fit_from``): its unit healthy, or the whole plant.
+FIT_FROM = ("healthy", "fault-free")
 #: The bytes of tapped features built at once in training.
 FEATURE_BYTES = 2 * 2**30
 
@@ -50,6 +52,8 @@ class PatternDiagnoser(BaseDiagnoser):
         in_taps: input taps ``0 .. in_taps - 1``.
         out_taps: output taps ``horizon .. horizon + out_taps - 1`` (the default, none: an
             output-error model, whose residual shows a persistent fault as long as it lasts).
+        unit_taps: per unit name, overrides of ``horizon``, ``in_taps``, ``out_taps`` (a static
+            amplifier and a slow coil want other taps than a sensor).
         hidden: tanh units of the healthy model (beside its linear part).
         epochs: Adam steps of the healthy model.
         feature_window: samples of residual per feature vector.
@@ -71,6 +75,10 @@ class PatternDiagnoser(BaseDiagnoser):
         train_spread: healthy runs of units of the plant drawn within ``params_spread`` this
             (0: none): the healthy class is every unit, not the nominal one.
         snr_shift_db: healthy runs this many dB noisier and quieter than the env (0: none).
+        fit_from: the samples that count as healthy for the healthy models, their noise units
+            and the gate: every sample its unit is healthy (``"healthy"``), or only those where
+            the whole plant is (``"fault-free"``: where another unit's fault takes the plant into
+            a regime its healthy model was never meant for, a rotor on its backup bearing).
         seed: training seeds and initialisation.
     """
 
@@ -84,6 +92,7 @@ class PatternDiagnoser(BaseDiagnoser):
         horizon: int = 5,
         in_taps: int = 100,
         out_taps: int = 0,
+        unit_taps: dict[str, dict[str, int]] | None = None,
         hidden: int = 0,
         epochs: int = 200,
         feature_window: int = 32,
@@ -99,15 +108,17 @@ class PatternDiagnoser(BaseDiagnoser):
         sure: float = 0.97,
         train_spread: float = 0.05,
         snr_shift_db: float = 10.0,
+        fit_from: str = "healthy",
         seed: int = 0,
     ):
         collected = self.collected_default if collected is None else bool(collected)
         super().__init__(
-            collected=collected, horizon=horizon, in_taps=in_taps, out_taps=out_taps, hidden=hidden, epochs=epochs,
+            collected=collected, horizon=horizon, in_taps=in_taps, out_taps=out_taps,
+            unit_taps={k: dict(v) for k, v in (unit_taps or {}).items()}, hidden=hidden, epochs=epochs,
             feature_window=feature_window, classifier_hidden=classifier_hidden, classifier_epochs=classifier_epochs,
             episodes=episodes, max_rows=max_rows, hold=hold, unknown_below=unknown_below,
             healthy_weight=healthy_weight, spread_factor=spread_factor, gate_margin=gate_margin, sure=sure, train_spread=train_spread,
-            snr_shift_db=snr_shift_db, seed=seed,
+            snr_shift_db=snr_shift_db, fit_from=fit_from, seed=seed,
         )  # fmt: skip
         self.check_int_params(
             {"horizon": 1, "in_taps": 1, "out_taps": 0, "hidden": 0, "epochs": 0, "feature_window": 4, "classifier_hidden": 1, "classifier_epochs": 1, "episodes": 2, "max_rows": 10, "hold": 1}
@@ -117,6 +128,8 @@ class PatternDiagnoser(BaseDiagnoser):
             raise ValueError(f"unknown_below must be in [0, 1), got {unknown_below!r}")
         if healthy_weight is not None and not healthy_weight > 0:
             raise ValueError(f"healthy_weight must be > 0, got {healthy_weight!r}")
+        if fit_from not in FIT_FROM:
+            raise ValueError(f"fit_from must be one of {FIT_FROM}, got {fit_from!r}")
         self.layout: UnitLayout | None = None
         self.net: BatchedTDNN | None = None
         self.classifiers: list[nn.Module] = []
@@ -126,7 +139,9 @@ class PatternDiagnoser(BaseDiagnoser):
     # -- layout -----------------------------------------------------------------------------
     def _layout(self) -> None:
         p = self.params
-        self.layout = UnitLayout(self._schema(), p["collected"], p["horizon"], p["in_taps"], p["out_taps"])
+        self.layout = UnitLayout(
+            self._schema(), p["collected"], p["horizon"], p["in_taps"], p["out_taps"], p.get("unit_taps")
+        )
 
     @property
     def units(self) -> list[Unit]:
@@ -137,6 +152,8 @@ class PatternDiagnoser(BaseDiagnoser):
         """Healthy-model residuals in noise units and the outputs, each ``(U, ..., T, O)``.
         Runs ``(E, T, S)`` go through in chunks: their tapped features, ``n_feat`` numbers a
         sample and unit, would not fit in memory at once (hundreds of long AMB runs)."""
+        if not self.params["hidden"]:
+            return self._residuals_linear(signals)
         step = _chunk(signals.shape[-2] * len(self.units) * self.layout.n_feat)
         if signals.ndim == 3 and len(signals) > step:
             parts = [self._residuals(signals[i : i + step]) for i in range(0, len(signals), step)]
@@ -147,6 +164,19 @@ class PatternDiagnoser(BaseDiagnoser):
         pred = pred.reshape(len(self.units), *lead, self.layout.n_out)
         pred[~np.isfinite(feats).all(axis=-1)] = np.nan
         return (targets - pred) / self.sigma[:, *([None] * len(lead)), :], targets
+
+    def _residuals_linear(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_residuals` of linear healthy models, a run at a time from strided windows of
+        its signals (:meth:`UnitLayout.predict_linear`): no tapped rows in memory."""
+        runs = signals.reshape(-1, *signals.shape[-2:])
+        U, n_out = len(self.units), self.layout.n_out
+        r, y = (np.empty((U, len(runs), runs.shape[1], n_out)) for _ in range(2))
+        models = [np.array([u]) for u in range(U)]
+        for e, run in enumerate(runs):
+            pred, y[:, e] = self.layout.predict_linear(self.net, run, models)
+            r[:, e] = (y[:, e] - pred) / self.sigma[:, None, :]
+        shape = (U, *signals.shape[:-1], n_out)
+        return r.reshape(shape), y.reshape(shape)
 
     def _unit_features(self, u: int, r: np.ndarray, y: np.ndarray) -> np.ndarray:
         n = len(self.units[u].outputs)
@@ -201,7 +231,9 @@ class PatternDiagnoser(BaseDiagnoser):
         """Per unit, ``gate_margin`` times the largest windowed residual energy of its healthy
         training samples: of the nominal plant at every noise level (``gate[0]``; below it the
         unit is healthy without asking the classifier), and of every unit of the plant too
-        (``gate[1]``; up to it a fault is named only when the classifier is ``sure`` of it)."""
+        (``gate[1]``; up to it a fault is named only when the classifier is ``sure`` of it).
+        With ``fit_from="fault-free"``, of the runs that never had a fault: a fault's aftermath
+        (the plant recovering once it ends) is the classifier's to call healthy."""
         schema, p = self._schema(), self.params
         r, _ = self._residuals(signals)
         energy = self._window_energy(r)  # (U, E, T)
@@ -209,6 +241,8 @@ class PatternDiagnoser(BaseDiagnoser):
         for u, unit in enumerate(self.units):
             mode = unit_modes(unit, schema, modes)
             rows = settled(mode, self.layout.max_lag + p["feature_window"]) & (mode == 0) & np.isfinite(energy[u])
+            if p["fit_from"] == "fault-free":
+                rows &= ~modes.any(axis=(1, 2))[:, None]
             rows[:, : schema.warmup] = False
             for g, runs in enumerate((nominal, np.ones_like(nominal))):
                 kept = rows & runs[:, None]
@@ -274,12 +308,16 @@ class PatternDiagnoser(BaseDiagnoser):
         sigma = resid.std(axis=1)
         self.sigma = np.where(sigma > 0, sigma, 1.0)
 
+    def _plant_ok(self, modes: np.ndarray) -> np.ndarray | bool:
+        """Where ``fit_from`` lets a healthy unit's sample count as healthy ``(E, T)`` (or everywhere)."""
+        return ~modes.any(axis=-1) if self.params["fit_from"] == "fault-free" else True
+
     def _healthy_rows(self, modes: np.ndarray) -> list[np.ndarray]:
         """Per unit, its settled healthy samples after the warm-up ``(E, T)``."""
         schema, out = self._schema(), []
         for unit in self.units:
             mode = unit_modes(unit, schema, modes)
-            rows = settled(mode, self.layout.max_lag) & (mode == 0)
+            rows = settled(mode, self.layout.max_lag) & (mode == 0) & self._plant_ok(modes)
             rows[:, : schema.warmup] = False
             out.append(rows)
         return out
