@@ -68,6 +68,25 @@ def test_healthy_from_fault_free_samples_and_unit_taps():
         PatternDiagnoser(**SMALL, unit_taps={"tf9": {"in_taps": 2}}).fit(SERIES)
 
 
+def test_release_keeps_a_fault_through_healthy_looking_decisions(pattern):
+    """A fault label goes back to healthy after ``hold`` healthy decisions, or ``release``."""
+    healthy, fault = pattern._healthy(0), np.eye(3)[1]
+    try:
+        for release, back_after in ((None, 5), (20, 20)):
+            pattern.params["release"] = release
+            pattern.reset()
+            for _ in range(5):
+                pattern._update(0, fault)
+            assert pattern._unit_labels[0] == 1
+            steps = 0
+            while pattern._unit_labels[0] != 0 and steps < 100:
+                pattern._update(0, healthy)
+                steps += 1
+            assert steps == back_after
+    finally:
+        pattern.params["release"] = None
+
+
 def test_causal_a_later_change_leaves_earlier_labels(pattern):
     signals, _ = play_steps(pattern, [], seed=5)
     changed = signals.copy()
@@ -184,6 +203,7 @@ def test_healthy_units_of_the_plant_and_a_noisier_env_raise_no_alarm(pattern_ful
     ("kwargs", "message"),
     [({"hold": 0}, "hold must be an integer >= 1"), ({"healthy_weight": 0}, "healthy_weight must be > 0"),
      ({"feature_window": 2}, "feature_window"),
+     ({"release": 0}, "release must be an integer >= 1 or None, got 0"),
      ({"fit_from": "faulty"}, r"fit_from must be one of \('healthy', 'fault-free'\), got 'faulty'")],
 )  # fmt: skip
 def test_bad_parameters(kwargs, message):

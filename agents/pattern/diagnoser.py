@@ -62,6 +62,8 @@ class PatternDiagnoser(BaseDiagnoser):
         episodes: training episodes per system state, half for the model, half for the classifier.
         max_rows: training rows per model and per classifier class.
         hold: decisions a new mode must stay the most probable before the label changes.
+        release: decisions healthy must stay the most probable before a fault's label goes back to
+            healthy (None: ``hold``); a gain fault leaves nothing while its output passes zero.
         unknown_below: below this best probability the label is ``unknown``.
         healthy_weight: loss weight of the healthy class against 1 for each fault mode (None:
             twice the number of fault modes, so that healthy outweighs all faults together: a
@@ -101,6 +103,7 @@ class PatternDiagnoser(BaseDiagnoser):
         episodes: int = 6,
         max_rows: int = 4000,
         hold: int = 5,
+        release: int | None = None,
         unknown_below: float = 0.4,
         healthy_weight: float | None = None,
         spread_factor: int = 4,
@@ -116,7 +119,8 @@ class PatternDiagnoser(BaseDiagnoser):
             collected=collected, horizon=horizon, in_taps=in_taps, out_taps=out_taps,
             unit_taps={k: dict(v) for k, v in (unit_taps or {}).items()}, hidden=hidden, epochs=epochs,
             feature_window=feature_window, classifier_hidden=classifier_hidden, classifier_epochs=classifier_epochs,
-            episodes=episodes, max_rows=max_rows, hold=hold, unknown_below=unknown_below,
+            episodes=episodes, max_rows=max_rows, hold=hold, release=release,
+            unknown_below=unknown_below,
             healthy_weight=healthy_weight, spread_factor=spread_factor, gate_margin=gate_margin, sure=sure, train_spread=train_spread,
             snr_shift_db=snr_shift_db, fit_from=fit_from, seed=seed,
         )  # fmt: skip
@@ -128,6 +132,8 @@ class PatternDiagnoser(BaseDiagnoser):
             raise ValueError(f"unknown_below must be in [0, 1), got {unknown_below!r}")
         if healthy_weight is not None and not healthy_weight > 0:
             raise ValueError(f"healthy_weight must be > 0, got {healthy_weight!r}")
+        if release is not None and (isinstance(release, bool) or not isinstance(release, int) or release < 1):
+            raise ValueError(f"release must be an integer >= 1 or None, got {release!r}")
         if fit_from not in FIT_FROM:
             raise ValueError(f"fit_from must be one of {FIT_FROM}, got {fit_from!r}")
         self.layout: UnitLayout | None = None
@@ -483,7 +489,8 @@ class PatternDiagnoser(BaseDiagnoser):
         candidate = best if probs[best] >= p["unknown_below"] else len(self.units[u].modes)
         self._streak[u] = self._streak[u] + 1 if candidate == self._candidate[u] else 1
         self._candidate[u] = candidate
-        if self._streak[u] >= p["hold"]:
+        back = candidate == 0 and self._unit_labels[u] != 0
+        if self._streak[u] >= (p["release"] or p["hold"] if back else p["hold"]):
             self._unit_labels[u] = candidate
 
     def _component_labels(self) -> np.ndarray:
