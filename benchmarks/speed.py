@@ -192,6 +192,20 @@ def bank_runners(quick: bool) -> tuple[dict[str, Runner], float]:
     return diagnosis_runners(bank, played_episodes(AMB_ID, 1 if quick else 4, **kwargs)), bank.schema.dt
 
 
+def pattern_runners(quick: bool) -> tuple[dict[str, Runner], float]:
+    """Pattern recognition on AMB-v0 (the suite's preset), fitted, over played episodes; and
+    the plant's ``dt``. ``quick``: shorter episodes and a small training."""
+    from agents import EnvMaker
+    from agents.pattern import PatternDiagnoser
+    from agents.presets import preset
+
+    kwargs: dict[str, Any] = {"episode_length": 8000, "fault_onset": 6000, "fault_duration": 1500} if quick else {}
+    small = {"episodes": 2, "epochs": 20, "classifier_epochs": 20, "max_rows": 200, "spread_factor": 1}
+    pattern = PatternDiagnoser(**preset("pattern", "AMB") | (small if quick else {}))
+    pattern.fit(EnvMaker(AMB_ID, **kwargs))
+    return diagnosis_runners(pattern, played_episodes(AMB_ID, 1 if quick else 4, **kwargs)), pattern.schema.dt
+
+
 def cusum_runners(quick: bool) -> dict[str, Runner]:
     """The CUSUM diagnoser on SeriesPlant-v0, fitted, over played episodes."""
     from agents.cusum import CusumDiagnoser
@@ -281,6 +295,19 @@ def measure(repeats: int, seconds: float, quick: bool, log: Callable[[str], None
             "step-by-step predict",
             _scaled(r["steps"], dt),
             target=">= 30 (CPU)",
+        )
+    )
+
+    log("pattern recognition on AMB-v0: fit, play, then predict_episode and step-by-step predict")
+    runs, dt = pattern_runners(quick)
+    r = paired_rates(runs, repeats, seconds)
+    rows.append(
+        _row(
+            "pattern on AMB-v0, predict_episode (per core)",
+            "x real time",
+            _scaled(r["batch"], dt),
+            "step-by-step predict",
+            _scaled(r["steps"], dt),
         )
     )
 

@@ -19,6 +19,7 @@ def test_speed_quick_prints_and_writes_every_row(tmp_path, capsys):
         "IntruderWall-v0 game",
         "AMB-v0 vector env",
         "bank on AMB-v0",
+        "pattern on AMB-v0",
         "cusum on SeriesPlant-v0",
         "sb3-ppo training on SeriesPlant-v0",
         "process backend",
@@ -27,6 +28,7 @@ def test_speed_quick_prints_and_writes_every_row(tmp_path, capsys):
         "SeriesPlant-v0 step",
         "AMB-v0 vector env",
         "bank on AMB-v0",
+        "pattern on AMB-v0",
         "cusum on SeriesPlant-v0",
         "process backend",
     ):
@@ -34,6 +36,7 @@ def test_speed_quick_prints_and_writes_every_row(tmp_path, capsys):
         assert row["reference"] and all(row[k] > 0 for k in ("value", "value_cpu", "reference_value", "ratio"))
     assert rows["SeriesPlant-v0 step"]["reference"] == "CartPole-v1 step"
     assert rows["AMB-v0 single env"]["unit"] == rows["bank on AMB-v0"]["unit"] == "x real time"
+    assert rows["pattern on AMB-v0"]["unit"] == "x real time"
     assert "CartPoleVectorEnv" in rows["AMB-v0 vector env"]["reference"]
     assert rows["process backend"]["reference"] == "serial backend" and rows["process backend"]["unit"] == "tasks/s"
     ppo = rows["sb3-ppo training on SeriesPlant-v0"]  # rates from the difference of two short runs
