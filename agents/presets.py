@@ -79,21 +79,16 @@ BANK_SERIES_TABLES: dict[str, Any] = {"decision": "fuzzy", "horizon": 5, "in_tap
 #: Pattern recognition as the chapter-4 tables run it: a time-delay healthy model with 8 tanh units.
 PATTERN_SERIES_TABLES: dict[str, Any] = {"horizon": 5, "in_taps": 10, "out_taps": 3, "hidden": 8}
 
-#: Pattern recognition in the suite: a fault's label goes back to healthy only after 100 decisions
-#: that look healthy, since a gain fault leaves nothing while its output rests near zero (an
-#: intermittent fault's off phases and a fault's end are then labelled faulty for that long).
-PATTERN_SERIES: dict[str, Any] = {"release": 100}
 #: Pattern recognition on AMB-v0: the band bank's units (a static amplifier, a coil over 0.5 ms,
 #: the sensor as an output-error model of the currents), learning what healthy is from fault-free
 #: samples only: another unit's fault takes the rotor onto a backup bearing, where a healthy
 #: unit's residual is no measure of its noise.
 PATTERN_AMB: dict[str, Any] = {
     "horizon": 10, "in_taps": 20, "out_taps": 3, "unit_taps": BANK_AMB["unit_taps"], "fit_from": "fault-free",
-    "release": 100,
 }  # fmt: skip
 #: The whole-plant twin: the collected bank's taps (the reference to every output, 0.3 ms ahead).
 PATTERN_AMB_COLLECTED: dict[str, Any] = {
-    "horizon": 30, "in_taps": 40, "out_taps": 3, "fit_from": "fault-free", "release": 100,
+    "horizon": 30, "in_taps": 40, "out_taps": 3, "fit_from": "fault-free",
 }  # fmt: skip
 
 #: CUSUM on SeriesPlant: the input (APRBS) rests 10-80 samples at a level, over which a gain fault
@@ -111,8 +106,6 @@ PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     ("bank", "AMB"): BANK_AMB,
     ("bank-collected", "AMB"): BANK_AMB_COLLECTED,
     ("cusum", "SeriesPlant"): CUSUM_SERIES,
-    ("pattern", "SeriesPlant"): PATTERN_SERIES,
-    ("pattern-collected", "SeriesPlant"): PATTERN_SERIES,
     ("pattern", "AMB"): PATTERN_AMB,
     ("pattern-collected", "AMB"): PATTERN_AMB_COLLECTED,
     **{(f"sb3-{a}", "SeriesPlant"): SB3 for a in ("ppo", "a2c", "dqn")},
