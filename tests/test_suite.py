@@ -16,7 +16,7 @@ from benchmarks.cli import main
 from benchmarks.metrics import score_episode
 from benchmarks.suite import SuiteSettings, check_suite, draw_episodes, load_suite, parse_suite, plan, read_suite
 from benchmarks.suite.episodes import GROUP_BASE, Episode
-from benchmarks.suite.score import FORMAT, agent_card, episode_detail, km_median, proportion
+from benchmarks.suite.score import FORMAT, agent_card, episode_detail, healthy_labelled_faulty, km_median, proportion
 from benchmarks.suite.spec import BUILTIN
 from benchmarks.sweep import eval_seeds
 from fdd_envs import FaultSpec, schema_of
@@ -343,6 +343,10 @@ def test_score_card_by_hand():
     assert set(sizes) == {"+1", "-4", "+3"} and sizes["-4"]["detection_rate"] == 0.0
     conf = np.array(card["confusion"]["tf2"]["counts"])
     assert conf[2, 1] == 25 and conf[0, 1] == 2  # the gain's samples labelled bias; the false alarm
+    # Healthy component-samples after the warm-up in the 6 played runs: 40 + 50 + 35 + 3 * 60 = 305;
+    # labelled a fault: the fault-free run's 2 (the tf1.bias run's early label 3 is on a faulty sample).
+    assert healthy_labelled_faulty(card) == pytest.approx(2 / 305)
+    assert healthy_labelled_faulty({"confusion": {}}) is None
 
 
 # -- running ----------------------------------------------------------------------------------

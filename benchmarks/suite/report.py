@@ -7,6 +7,8 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks.suite.score import healthy_labelled_faulty
+
 GROUP_WORDS = {
     "single": "single-fault",
     "double": "two-fault",
@@ -45,14 +47,15 @@ def summary_rows(cards: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
     head = [
         "diagnoser", "accuracy %", "after ramp %", "worst mode %", "detected %", "isolated %",
         "detected within " + "/".join(map(str, horizons)) + " %", "median delay", "delay / oracle",
-        "FP fault-free % [95% CI]", "FP healthy variation % [95% CI]", "two faults: both isolated %",
+        "FP fault-free % [95% CI]", "FP healthy variation % [95% CI]", "healthy samples labelled a fault %",
+        "two faults: both isolated %",
     ]  # fmt: skip
     rows = []
     for agent, card in cards["agents"].items():
         o = card["overall"]
         if not o.get("episodes"):
             fps = [_fp(card["false_positives"][g]) for g in ("fault_free", "healthy_variation")]
-            rows.append([agent, *["-"] * (len(head) - 4), *fps, "-"])
+            rows.append([agent, *["-"] * (len(head) - 5), *fps, _pct(healthy_labelled_faulty(card), 2), "-"])
             continue
         worst = o.get("worst_mode")
         worst_text = "-" if worst is None else f"{worst} {card['modes'][worst]['diagnostic_accuracy']:.1f}"
@@ -64,7 +67,7 @@ def summary_rows(cards: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
             agent, _num(o["diagnostic_accuracy"]), _num(o["accuracy_after_ramp"]), worst_text,
             _pct(o["detection_rate"]), _pct(o["isolation_rate"]), within, _num(o["delay_km_median"], 0), ratio,
             _fp(card["false_positives"]["fault_free"]), _fp(card["false_positives"]["healthy_variation"]),
-            _pct(card["double"]["both_isolated_rate"]),
+            _pct(healthy_labelled_faulty(card), 2), _pct(card["double"]["both_isolated_rate"]),
         ])  # fmt: skip
     return head, rows
 

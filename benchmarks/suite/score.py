@@ -19,7 +19,10 @@ Definitions (on top of :mod:`benchmarks.metrics`, per episode and faulty compone
 - false-positive episodes: episodes in which a component without a fault is labelled faulty
   after the warm-up, with an exact (Clopper-Pearson) 95% interval; the false-alarm rate as in
   :func:`benchmarks.metrics.false_alarm_rate` (per healthy component-sample before any fault).
-- confusion: per component, samples after the warm-up by (true mode, label).
+- confusion: per component, samples after the warm-up by (true mode, label); from it
+  :func:`healthy_labelled_faulty`, the share of the samples whose component is healthy that are
+  labelled anything else, in every episode (false alarms, a fault's consequence named on another
+  component, a label held past a fault's end or through an intermittent fault's off phases).
 
 The score card file (``scorecard.json``, format :data:`FORMAT`; rates are shares in [0, 1],
 accuracies in %, delays in samples, ``null`` where there is nothing to measure)::
@@ -274,6 +277,15 @@ def agent_card(
 def _spread(values: Iterable[float | None]) -> dict[str, float] | None:
     kept = [v for v in values if v is not None]
     return {"median": float(np.median(kept)), "max": float(np.max(kept))} if kept else None
+
+
+def healthy_labelled_faulty(card: dict[str, Any]) -> float | None:
+    """The share of the samples whose component is healthy labelled anything but healthy, over
+    every played episode and component after the warm-up, from ``card["confusion"]`` (``None``:
+    no such sample)."""
+    counts = [np.asarray(c["counts"], np.int64) for c in card.get("confusion", {}).values()]
+    healthy = sum(int(c[0].sum()) for c in counts)
+    return sum(int(c[0, 1:].sum()) for c in counts) / healthy if healthy else None
 
 
 def _confusion(runs: Sequence[Run], schema: PlantSchema) -> dict[str, Any]:
