@@ -231,3 +231,23 @@ def test_figure_4_5_is_drawn(tmp_path):
 
     assert main(["reproduce", "figure-4.5", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "figure-4-5.png").stat().st_size > 20_000
+
+
+@pytest.mark.slow
+def test_amb_preset_detects_faults_and_stays_quiet_on_a_healthy_rotor():
+    """AMB-v0 with the suite's preset (the bank's units, healthy learnt from fault-free samples):
+    an amplifier bias and a coil short are named on their own component; a healthy run, and a
+    unit within the 5% parameter spread, raise no alarm."""
+    from agents.base import EnvMaker
+    from agents.presets import preset
+
+    kw = {"decision_interval": 10}
+    p = PatternDiagnoser(**preset("pattern", "AMB"), episodes=2).fit(EnvMaker("fdd_envs/AMB-v0", **kw))
+    env = gym.make("fdd_envs/AMB-v0", **kw)
+    for c, fault in ((1, FaultSpec("pa1", "bias", onset=6000, duration=9000, magnitude=0.5)),
+                     (3, FaultSpec("act1", "short_circuit", onset=6000, duration=9000, magnitude=0.25))):  # fmt: skip
+        record = run_episode(env, p, [fault], seed=21)
+        assert record.scores[c].isolation_delay is not None and record.scores[c].accuracy >= 50
+    assert not run_episode(env, p, [], seed=22).labels.any()
+    spread = gym.make("fdd_envs/AMB-v0", params_spread=0.05, **kw)
+    assert not run_episode(spread, p, [], seed=23).labels.any()
