@@ -284,32 +284,16 @@ def measure(repeats: int, seconds: float, quick: bool, log: Callable[[str], None
         )
     )
 
-    log("band bank on AMB-v0: fit, play, then predict_episode and step-by-step predict")
-    runs, dt = bank_runners(quick)
-    r = paired_rates(runs, repeats, seconds)
-    rows.append(
-        _row(
-            "bank on AMB-v0, predict_episode (per core)",
-            "x real time",
-            _scaled(r["batch"], dt),
-            "step-by-step predict",
-            _scaled(r["steps"], dt),
-            target=">= 30 (CPU)",
-        )
-    )
-
-    log("pattern recognition on AMB-v0: fit, play, then predict_episode and step-by-step predict")
-    runs, dt = pattern_runners(quick)
-    r = paired_rates(runs, repeats, seconds)
-    rows.append(
-        _row(
-            "pattern on AMB-v0, predict_episode (per core)",
-            "x real time",
-            _scaled(r["batch"], dt),
-            "step-by-step predict",
-            _scaled(r["steps"], dt),
-        )
-    )
+    for name, short, runners, extra in (
+        ("band bank", "bank", bank_runners, {"target": ">= 30 (CPU)"}),
+        ("pattern recognition", "pattern", pattern_runners, {}),
+    ):
+        log(f"{name} on AMB-v0: fit, play, then predict_episode and step-by-step predict")
+        runs, dt = runners(quick)
+        r = paired_rates(runs, repeats, seconds)
+        batch, steps = _scaled(r["batch"], dt), _scaled(r["steps"], dt)
+        what = f"{short} on AMB-v0, predict_episode (per core)"
+        rows.append(_row(what, "x real time", batch, "step-by-step predict", steps, **extra))
 
     log("cusum on SeriesPlant-v0: fit, play, then predict_episode and step-by-step predict")
     r = paired_rates(cusum_runners(quick), repeats, seconds)
