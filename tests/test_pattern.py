@@ -39,26 +39,40 @@ def test_batch_decisions_equal_step_by_step(pattern):
     np.testing.assert_array_equal(pattern.predict_episode(signals), labels)
 
 
-def test_linear_residuals_equal_the_tapped_rows(pattern):
+def _tapped_residuals(p, signals):
+    """What the residuals of ``p``'s healthy models are from tapped rows (the nonlinear path)."""
+    feats, targets = p.layout.features(signals)
+    pred = p.net.predict(np.nan_to_num(feats))
+    pred[~np.isfinite(feats).all(axis=-1)] = np.nan
+    return (targets - pred) / p.sigma[:, None, :], targets
+
+
+@pytest.fixture(scope="module")
+def pattern_taps():
+    """Output taps on tf1, and healthy learnt from fault-free samples only."""
+    taps = {"tf1": {"horizon": 1, "in_taps": 4, "out_taps": 2}}
+    return PatternDiagnoser(**SMALL, fit_from="fault-free", unit_taps=taps).fit(SERIES)
+
+
+@pytest.mark.parametrize("which", ["pattern", "pattern_taps"])
+def test_linear_residuals_equal_the_tapped_rows(which, request):
     """A linear healthy model's residuals come from strided windows of the signals; they are the
     tapped rows' (to float32 rounding), NaN where a tap is missing, for one run or a batch."""
-    signals, _ = play_steps(pattern, [FaultSpec("tf1", "bias", onset=300)], seed=5)
+    p = request.getfixturevalue(which)
+    signals, _ = play_steps(p, [FaultSpec("tf1", "bias", onset=300)], seed=5)
     signals[400, 0] = np.nan  # a lost input sample
-    feats, targets = pattern.layout.features(signals)
-    pred = pattern.net.predict(np.nan_to_num(feats))
-    pred[~np.isfinite(feats).all(axis=-1)] = np.nan
-    want = (targets - pred) / pattern.sigma[:, None, :]
-    got, outputs = pattern._residuals(signals)
+    want, targets = _tapped_residuals(p, signals)
+    got, outputs = p._residuals_linear(signals)
     np.testing.assert_allclose(got, want, atol=1e-2, equal_nan=True)  # noise units of rows in float32
     np.testing.assert_array_equal(outputs, targets)
-    batch, _ = pattern._residuals(np.stack([signals, signals]))
+    np.testing.assert_array_equal(p._residuals(signals)[0], got)  # the path a linear model takes
+    batch, _ = p._residuals(np.stack([signals, signals]))
     np.testing.assert_array_equal(batch[:, 1], got)
 
 
-def test_healthy_from_fault_free_samples_and_unit_taps():
+def test_healthy_from_fault_free_samples_and_unit_taps(pattern_taps):
     """``fit_from="fault-free"`` and per-unit taps train, still detect, and stay quiet healthy."""
-    p = PatternDiagnoser(**SMALL, fit_from="fault-free", unit_taps={"tf1": {"horizon": 1, "in_taps": 4, "out_taps": 2}})
-    p.fit(SERIES)
+    p = pattern_taps
     assert p.layout.lags[0] == ([0, 1, 2, 3], [1, 2]) and p.layout.lags[1][0] == list(range(100))
     env = gym.make(SERIES)
     score = run_episode(env, p, [FaultSpec("tf1", "bias", onset=300)], seed=11).scores[0]
@@ -66,6 +80,18 @@ def test_healthy_from_fault_free_samples_and_unit_taps():
     assert not run_episode(env, p, [], seed=12).labels.any()
     with pytest.raises(ValueError, match=r"unit_taps names units \['tf9'\]"):
         PatternDiagnoser(**SMALL, unit_taps={"tf9": {"in_taps": 2}}).fit(SERIES)
+
+
+def test_fault_free_keeps_other_units_faults_out_of_what_is_healthy(pattern, pattern_taps):
+    """tf2 faulty from sample 300 of run 0: with ``fit_from="healthy"`` tf1's later samples still
+    count as healthy, with ``"fault-free"`` they do not; a run that never had a fault counts whole."""
+    modes = np.zeros((2, 1000, 2), np.int64)
+    modes[0, 300:, 1] = 2
+    late = slice(400, 1000)
+    unit, plant = pattern._healthy_rows(modes)[0], pattern_taps._healthy_rows(modes)[0]
+    assert unit[0, late].all() and not plant[0, late].any()
+    assert plant[0, 200:300].all() and plant[1, 200:].all()
+    assert np.array_equal(pattern_taps._plant_ok(modes), ~modes.any(axis=-1))
 
 
 def test_release_keeps_a_fault_through_healthy_looking_decisions(pattern):
@@ -204,6 +230,8 @@ def test_healthy_units_of_the_plant_and_a_noisier_env_raise_no_alarm(pattern_ful
     [({"hold": 0}, "hold must be an integer >= 1"), ({"healthy_weight": 0}, "healthy_weight must be > 0"),
      ({"feature_window": 2}, "feature_window"),
      ({"release": 0}, "release must be an integer >= 1 or None, got 0"),
+     ({"unit_taps": ["tf1"]}, r"unit_taps must map unit names to dicts of"),
+     ({"unit_taps": {"tf1": 3}}, r"unit_taps must map unit names to dicts of"),
      ({"fit_from": "faulty"}, r"fit_from must be one of \('healthy', 'fault-free'\), got 'faulty'")],
 )  # fmt: skip
 def test_bad_parameters(kwargs, message):

@@ -132,11 +132,11 @@ class UnitLayout:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Predictions ``(M, T, O)`` of the linear networks ``net`` (``models[u]``: unit ``u``'s
         model indices) and unit targets ``(U, T, O)`` of one episode's ``signals (T, S)``, from
-        strided windows of the signals instead of tapped rows (60-tap coils: 3x faster, and no
-        rows to hold in memory); NaN where a model's taps are not all there (before the oldest
-        tap, or tapping a missing sample)."""
+        strided windows of the signals instead of tapped rows (no rows of 100-odd taps to build
+        and hold in memory); NaN where a model's taps are not all there (before the oldest tap,
+        or tapping a missing sample), and for a model no unit lists."""
         schema, x = self.schema, signals / self.scale
-        pred = np.empty((int(sum(len(m) for m in models)), len(signals), self.n_out))
+        pred = np.full((net.lin_w.shape[0], len(signals), self.n_out), np.nan)
         targets = np.zeros((len(self.units), len(signals), self.n_out))
         for u, unit in enumerate(self.units):
             inputs, outputs = schema.signal_index(unit.inputs), schema.signal_index(unit.outputs)

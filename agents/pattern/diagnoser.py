@@ -27,7 +27,7 @@ from torch import nn
 from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker
 from agents.common.networks import BatchedTDNN, train_bank
 from agents.common.rollout import collect
-from agents.common.units import Unit, UnitLayout, settled, unit_modes
+from agents.common.units import TAP_KEYS, Unit, UnitLayout, settled, unit_modes
 from agents.pattern import scenarios
 from agents.pattern.features import window_features
 from fdd_envs import FaultSpec
@@ -62,8 +62,9 @@ class PatternDiagnoser(BaseDiagnoser):
         episodes: training episodes per system state, half for the model, half for the classifier.
         max_rows: training rows per model and per classifier class.
         hold: decisions a new mode must stay the most probable before the label changes.
-        release: decisions healthy must stay the most probable before a fault's label goes back to
-            healthy (None: ``hold``); a gain fault leaves nothing while its output passes zero.
+        release: decisions healthy must stay the most probable before a fault's (or unknown's)
+            label goes back to healthy (None: ``hold``); a gain fault leaves nothing while its output
+            passes zero.
         unknown_below: below this best probability the label is ``unknown``.
         healthy_weight: loss weight of the healthy class against 1 for each fault mode (None:
             twice the number of fault modes, so that healthy outweighs all faults together: a
@@ -79,8 +80,9 @@ class PatternDiagnoser(BaseDiagnoser):
         snr_shift_db: healthy runs this many dB noisier and quieter than the env (0: none).
         fit_from: the samples that count as healthy for the healthy models, their noise units
             and the gate: every sample its unit is healthy (``"healthy"``), or only those where
-            the whole plant is (``"fault-free"``: where another unit's fault takes the plant into
-            a regime its healthy model was never meant for, a rotor on its backup bearing).
+            the whole plant is, and for the gate only runs that never had a fault
+            (``"fault-free"``: where another unit's fault takes the plant into a regime its
+            healthy model was never meant for, a rotor on its backup bearing).
         seed: training seeds and initialisation.
     """
 
@@ -114,6 +116,10 @@ class PatternDiagnoser(BaseDiagnoser):
         fit_from: str = "healthy",
         seed: int = 0,
     ):
+        if unit_taps is not None and not (
+            isinstance(unit_taps, dict) and all(isinstance(v, dict) for v in unit_taps.values())
+        ):
+            raise ValueError(f"unit_taps must map unit names to dicts of {TAP_KEYS}, got {unit_taps!r}")
         collected = self.collected_default if collected is None else bool(collected)
         super().__init__(
             collected=collected, horizon=horizon, in_taps=in_taps, out_taps=out_taps,
@@ -489,8 +495,9 @@ class PatternDiagnoser(BaseDiagnoser):
         candidate = best if probs[best] >= p["unknown_below"] else len(self.units[u].modes)
         self._streak[u] = self._streak[u] + 1 if candidate == self._candidate[u] else 1
         self._candidate[u] = candidate
-        back = candidate == 0 and self._unit_labels[u] != 0
-        if self._streak[u] >= (p["release"] or p["hold"] if back else p["hold"]):
+        back = candidate == 0 and self._unit_labels[u] != 0  # from a fault (or unknown) to healthy
+        need = p["release"] if back and p["release"] is not None else p["hold"]
+        if self._streak[u] >= need:
             self._unit_labels[u] = candidate
 
     def _component_labels(self) -> np.ndarray:
