@@ -121,9 +121,11 @@ def test_an_alarm_keeps_its_start_through_a_gap_shorter_than_the_memory(gap):
 
 @pytest.mark.parametrize("F", [1, 2, 3, 5])
 def test_the_small_inverses_are_lapacks(F):
-    from agents.bank.bands import _inverse
+    from agents.bank.band_kernel import _inv_small
 
     rng = np.random.default_rng(F)
-    X = rng.normal(size=(50, 4, 8, F))
-    A = np.einsum("ukni,uknj->ukij", X, X) + 1e-3 * np.eye(F)
-    np.testing.assert_allclose(_inverse(A), np.linalg.inv(A), rtol=1e-9, atol=1e-12)
+    for _ in range(20):
+        X = rng.normal(size=(8, F))
+        A, inv = X.T @ X + 1e-3 * np.eye(F), np.zeros((F, F))
+        _inv_small(A, F, inv)
+        np.testing.assert_allclose(inv, np.linalg.inv(A), rtol=1e-9, atol=1e-12)

@@ -79,11 +79,90 @@ def test_the_moving_mean_on_slices_gives_the_gathered_means_bits(length):
             slow.restart(where)
 
 
-def test_the_haar_denoiser_on_slices_gives_the_gathered_bits():
+@pytest.mark.parametrize("level", [1, 2, 3])
+def test_the_compiled_haar_denoiser_gives_the_cumulative_sums_numbers(level):
+    """Against the cumulative sums it replaced (to rounding: each block is summed afresh), and
+    the same bits whatever the blocks the samples come in."""
     rng = np.random.default_rng(3)
     x = rng.standard_normal((2, 300, 3)) * 2
     x[:, 150:] += 5.0
-    fast, slow = WaveletDenoiser(16, "haar", 2), WaveletDenoiser(16, "haar", 2)
+    fast, slow, whole = (WaveletDenoiser(16, "haar", level) for _ in range(3))
     for a, b in ((0, 1), (1, 100), (100, 300)):
         data = np.concatenate([np.zeros((2, 15, 3)), x[:, :b]], axis=1)
-        np.testing.assert_array_equal(fast._haar_last(data, b - a), ref.haar_last(slow, data, b - a))
+        np.testing.assert_allclose(fast._haar_last(data, b - a), ref.haar_last(slow, data, b - a), rtol=1e-12, atol=1e-12)
+    blocks = np.concatenate([fast.step(x[:, a:b]) for a, b in ((0, 7), (7, 8), (8, 300))], axis=1)
+    np.testing.assert_array_equal(blocks, whole.step(x))
+
+
+def _band_filter(seed, denoised):
+    """Three units of 1-3 fault modes (and two outputs) with calibrations that let faults,
+    unknowns and healthy samples all occur, joint fit and long window on."""
+    from agents.bank.bands import BandCalibration, BandSettings
+
+    counts = [2, 4, 3]  # models per unit, healthy first
+    unit_of = np.repeat(np.arange(3), counts)
+    layout = SimpleNamespace(
+        base=np.r_[0, np.cumsum(counts)[:-1]], unit_of=unit_of, size_sign=np.array([[1, 0, 0], [0, 1, 0], [0, 0, 0]])
+    )
+    U, F = 3, 3
+    cal = BandCalibration(
+        noise_power=np.full(U, 2.0), envelope=np.full(U, 3.0), spread_envelope=np.full(U, 4.0),
+        band=np.full((U, F), 0.3), band_short=np.full((U, F), 0.5), envelope_long=np.full(U, 2.5),
+        band_joint=np.full((U, F), 0.4),
+    )  # fmt: skip
+    settings = BandSettings(
+        window=3, memory=50, short_memory=10, margin=1.3, z=2.0, band_margin=1.2, explained=0.2, unknown_margin=3.0,
+        hold=3, explain_away=3.0, joint=True, active_long=True, warmup=200, noise_from=20, noise_to=200,
+    )  # fmt: skip
+    denoiser = WaveletDenoiser(16, "haar", 2) if denoised else None
+    return BandFilter(layout, cal, settings, denoiser)
+
+
+def _band_residuals(rng, T=3000):
+    """Residuals ``(M, T, 2)``: noise, then per unit runs of a fault's signature at a random
+    size (either sign), of a shape no model has, or nothing."""
+    counts = [2, 4, 3]
+    out = []
+    for n in counts:
+        e = rng.normal(size=(T, 2))
+        d = 3 * rng.normal(size=(n - 1, T, 2))
+        for start in range(300, T, 400):
+            kind = rng.integers(3)
+            seg = slice(start, start + int(rng.integers(50, 350)))
+            if kind == 0:  # a known fault: the healthy residual is a multiple of a signature
+                e[seg] += rng.choice([-1, 1]) * rng.uniform(0.2, 2.0) * d[int(rng.integers(n - 1)), seg]
+            elif kind == 1:  # something else
+                e[seg] += 4 * np.sin(np.arange(T)[seg] / 3)[:, None]
+        out += [e, *(e - d)]
+    return np.stack(out)
+
+
+@pytest.mark.parametrize(("seed", "denoised"), [(0, False), (1, True), (2, True)])
+def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised):
+    """The compiled per-sample fits and candidates (running sums) against the numpy moving means
+    and candidate rules they replaced, on three units at once: the same sizes, errors and
+    energies to rounding, the same labels; and the compiled filter's labels do not depend on
+    how the episode is cut into blocks."""
+    rng = np.random.default_rng(seed)
+    raw = _band_residuals(rng)
+    T = raw.shape[1]
+    fast, whole, slow = (_band_filter(seed, denoised) for _ in range(3))
+    cuts = np.unique(np.r_[0, rng.integers(0, T, 15), T])
+    blocks = [fast.step(raw[:, a:b]) for a, b in itertools.pairwise(cuts)]
+    got = np.concatenate(blocks)
+    np.testing.assert_array_equal(got, whole.step(raw))
+    want = ref.band_step(slow, raw)
+    np.testing.assert_array_equal(got, want)
+    assert len(np.unique(got)) >= 4  # healthy, faults of several modes and unknown all came out
+    f, g = _band_filter(seed, denoised).fits(raw), ref.band_fits(_band_filter(seed, denoised), raw)
+    np.testing.assert_array_equal(f["active"], g["active"])
+    for key in ("E", "E_long"):
+        np.testing.assert_allclose(f[key], g[key], rtol=1e-7, atol=1e-9, err_msg=key)
+    read = f["active"] & (np.arange(T) >= 200)[:, None]  # the fits are made where labels read them
+    assert read.mean() > 0.2
+    for key in ("ee", "a", "se", "J", "a_short", "se_short", "J_short"):
+        np.testing.assert_allclose(f[key][read], g[key][read], rtol=1e-7, atol=1e-9, err_msg=key)
+    # The joint fit over a few active samples is singular but for its ridge: rounding moves it there.
+    posed = read & (f["n"] >= 10)
+    for key in ("a_joint", "se_joint"):
+        np.testing.assert_allclose(f[key][posed], g[key][posed], rtol=1e-6, atol=1e-9, err_msg=key)

@@ -30,7 +30,9 @@ Per unit and sample, causally (``decision="band"`` of :class:`~agents.bank.diagn
    healthy (a gain fault whose output passes near zero).
 
 No decision depends on where an onset falls on the decision grid: everything above runs per
-sample, and a decision reads the state after its last sample.
+sample, and a decision reads the state after its last sample. Steps 3-5 run compiled, one sample
+after another (:mod:`agents.bank.band_kernel`), with moving sums carried from sample to sample: a
+sample's label is the same whether the episode comes a decision at a time or all at once.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from agents.common.residuals import MovingMean
+from agents.bank.band_kernel import BandState, band_fits
 
 # The share of the active energy a mode may leave over the short memory: a fault leaves little but
 # the noise there, while any smooth residual (another dynamics) looks roughly like some fault.
@@ -104,14 +106,12 @@ class BandFilter:
         U = len(layout.base)
         self.models = [np.flatnonzero(layout.unit_of == u) for u in range(U)]
         F = max(len(m) - 1 for m in self.models)
-        self.energy = MovingMean(settings.window)
-        self.energy_long = MovingMean(settings.memory)
-        # Sizes over two memories: the long one to estimate them well, the short one to follow
-        # a change (an onset, a ramp) that a constant size over the long one does not explain.
-        self.means = [
-            {k: MovingMean(m) for k in ("ed", "dd", "ee", "n")} for m in (settings.memory, settings.short_memory)
-        ]
-        self.gram = MovingMean(settings.memory)  # the joint fit's cross products of the signatures
+        # The moving sums of steps 3-4, carried from one sample to the next (compiled).
+        self.state = BandState(U, F, settings.window, settings.memory, settings.short_memory)
+        self.table = np.full((U, F + 1), -1, np.int64)  # each unit's model indices, healthy first
+        for u, m in enumerate(self.models):
+            self.table[u, : len(m)] = m
+        self.n_models = np.array([len(m) for m in self.models], np.int64)
         self.t = 0
         self.noise_scale = np.ones(U)  # the episode's noise power over the calibration's (>= 1)
         self._noise_rows: list[np.ndarray] = []  # raw healthy residuals (n, U, O) of the noise window
@@ -129,143 +129,31 @@ class BandFilter:
         unit labels ``(n, U)`` (0 healthy, a mode index, or the unit's ``unknown``)."""
         self.t_first = self.t
         f = self.fits(raw)
-        s, cal = self.s, self.cal
-        known = np.arange(self.F)[None, :] < np.array([len(m) - 1 for m in self.models])[:, None]  # (U, F)
-        best, found = self._candidate(f, "", known, joint=s.joint)
-        short, found_short = self._candidate(f, "_short", known)
-        # The short memory follows a change (an onset, a ramp) the long one has not caught up
-        # with; where the long one is full and no fault explains it even roughly, the residual
-        # is not a fault the bank knows (another dynamics, which over a few samples looks like one).
-        left = (f["J"] / np.maximum(f["ee"], 1e-12)[..., None]).min(axis=-1)
-        young = f["n"] < self.s.memory / 2
-        found_short &= young | (left <= 2 * self.s.explained)
-        best, found = np.where(found, best, short), found | found_short
-        healthy_top = np.maximum(cal.spread_envelope, f["scale"] * cal.envelope)
-        unknown = np.array([len(m) for m in self.models])
-        active, strange = f["active"], f["E"] > s.unknown_margin * healthy_top
-        raw_labels = np.where(active & found, best + 1, np.where(active & strange, unknown, 0))
-        raw_labels[self.t_first + np.arange(len(raw_labels)) < s.warmup] = 0  # the warm-up is never labelled
+        s = self.s
+        raw_labels = f["raw_labels"]
         if s.explain_away is not None:
             # Evidence over what healthy units reach: units differ in how much a residual their
             # healthy spread makes (an amplifier's fast current loop makes a huge one), and an
             # amplifier fault must not explain away every other unit's alarm by that alone.
-            raw_labels = self._explain_away(raw_labels, f["E"] / np.maximum(s.margin * healthy_top, 1e-12))
+            raw_labels = self._explain_away(raw_labels, f["evidence"])
         labels = self._hold(raw_labels)
         self.fit = {k: v[-1] for k, v in f.items()} if len(raw[0]) else self.fit
         self.worst = f["worst"]
         return labels
 
-    def _candidate(
-        self, f: dict[str, np.ndarray], suffix: str, known: np.ndarray, joint: bool = False
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Per sample and unit the fault mode that explains the active residual at a size beyond
-        its healthy band and leaves the least, and whether there is one."""
-        s, sign = self.s, self.layout.size_sign
-        a, se, J, ee = (f[k + suffix] for k in ("a", "se", "J", "ee"))
-        beyond = np.abs(a) - s.z * se > s.band_margin * (self.cal.band_short if suffix else self.cal.band)
-        beyond &= a * sign >= 0  # a size the fault cannot have (a negative share lost)
-        if joint:
-            # Or beyond its band in the joint fit of all the unit's signatures: where healthy
-            # spread already moves the residual as one fault would (an amplifier whose current
-            # loop amplifies a gain mismatch looks like one whose loop gain is lost), the joint
-            # fit gives each parameter its own share, and a lost loop gain stands out.
-            aj, sej = f["a_joint"], f["se_joint"]
-            beyond |= (np.abs(aj) - s.z * sej > s.band_margin * self.cal.band_joint) & (aj * sign >= 0)
-        left = J / np.maximum(ee, 1e-12)[..., None]  # the share of the active energy each mode leaves
-        # Rounded: modes that explain alike (a bias and a gain at one operating point) tie exactly,
-        # and the tie goes to the first, whatever the rounding of the sums (step and batch agree).
-        # Over a short memory any smooth residual looks like some fault: it must explain nearly all.
-        explained = SHORT_EXPLAINED if suffix else s.explained
-        cost = np.where(beyond & (left <= explained) & known[None], np.round(left, 6), np.inf)
-        best = np.argmin(cost, axis=-1)  # (n, U)
-        return best, np.isfinite(np.take_along_axis(cost, best[..., None], axis=-1)[..., 0])
-
     def fits(self, raw: np.ndarray) -> dict[str, np.ndarray]:
-        """Steps 1-4 over the next ``n`` samples: per sample ``E``, ``active`` ``(n, U)``; the
-        active energy ``ee`` ``(n, U)``; ``a``, ``se``, ``J`` ``(n, U, F)``."""
-        s, lay = self.s, self.layout
-        n, outputs = raw.shape[1], raw.shape[2]
-        t = self.t + np.arange(n)
+        """Steps 1-5 over the next ``n`` samples: per sample ``E``, ``active``, the active energy
+        ``ee`` and ``raw_labels`` ``(n, U)``; ``a``, ``se``, ``J`` ``(n, U, F)`` (and ``_short``,
+        ``_joint``; see :func:`~agents.bank.band_kernel.band_fits`)."""
+        t = self.t + np.arange(raw.shape[1])
         scale = self._noise(raw, t)  # (n, U)
         r = raw if self.denoiser is None else np.moveaxis(self.denoiser.step(np.moveaxis(raw, 0, 1)[None])[0], 1, 0)
-        e = r[lay.base]  # (U, n, O)
-        D = np.zeros((len(lay.base), self.F, n, outputs))
-        for u, ms in enumerate(self.models):
-            D[u, : len(ms) - 1] = e[u][None] - r[ms[1:]]
-        ee = (e**2).sum(-1).T  # (n, U)
-        E = self.energy.step(ee[None])[0]
-        # A small persistent residual (a sensor bias the loop holds the rotor against) stays
-        # under the short window's envelope at most samples; over the size memory it stands out.
-        E_long = self.energy_long.step(ee[None])[0]
-        loud = E > s.margin * scale * self.cal.envelope
-        if s.active_long:
-            loud |= E_long > s.margin * scale * self.cal.envelope_long
-        # The fits run from the noise window on, so that the first labelled samples see full
-        # memories rather than a few samples' fits (which any residual looks like some fault over).
-        active = loud & (t >= min(s.warmup, s.noise_from))[:, None]
-        w = active.astype(float)
-        products = {
-            "ed": np.einsum("ufto,uto->tuf", D, e) * w[..., None],
-            "dd": np.einsum("ufto,ufto->tuf", D, D) * w[..., None],
-            "ee": ee * w,
-            "n": w,
-        }
-        out = {
-            "E": E,
-            "E_long": E_long,
-            "active": active,
-            "scale": scale,
-            "worst": np.argmax(np.abs(e), axis=-1).T,
-        }  # worst: the output that strays most
-        for means, suffix in zip(self.means, ("", "_short"), strict=True):
-            m = {k: means[k].step(v[None])[0] for k, v in products.items()}
-            if not suffix and s.joint:
-                out |= self._joint(D, w, scale, m)
-            dd = np.maximum(m["dd"], 1e-12)
-            a = m["ed"] / dd
-            J = np.maximum(m["ee"][..., None] - m["ed"] ** 2 / dd, 0.0)
-            # The size's error from the residual's own variance (a model mismatch widens it too), at
-            # least the noise's, over the signature energy of the active samples. The floor is kept
-            # per memory sample rather than per active one: a young alarm's size stays wide.
-            length, share = means["n"].length, np.maximum(m["n"], 1.0 / means["n"].length)[..., None]
-            se = np.sqrt(np.maximum(J, scale[..., None]) / (share * length * dd))
-            count = m["n"][..., None] * length
-            out |= {
-                "ee" + suffix: m["ee"],
-                "a" + suffix: a,
-                "se" + suffix: se,
-                "J" + suffix: J,
-                "n" + suffix: count[..., 0],
-            }
-        self.t += n
-        return out
-
-    def _joint(
-        self, D: np.ndarray, w: np.ndarray, scale: np.ndarray, m: dict[str, np.ndarray]
-    ) -> dict[str, np.ndarray]:
-        """Sizes of all the unit's fault signatures fitted together over the long memory (least
-        squares of ``e`` on every ``d_m`` at once, from that memory's means ``m``): ``a_joint``,
-        ``se_joint`` ``(n, U, F)``."""
-        G = np.einsum("ufto,ugto->tufg", D, D) * w[..., None, None]
-        G = self.gram.step(G[None])[0]
-        ed, m_ee, m_n = m["ed"], m["ee"], m["n"]
-        F, length = G.shape[-1], self.means[0]["n"].length
-        # Where the memory holds no active sample G and ed are 0: the size is 0 and its error the
-        # noise floor's. Elsewhere the fit, with a signature that is all zeros (a padded mode, a
-        # model that never moves) given a unit diagonal: its size is then 0 and it does not
-        # disturb the others.
-        a = np.zeros(ed.shape)
-        se = np.broadcast_to(np.sqrt(scale)[..., None], ed.shape).copy()
-        busy = m_n > 0
-        Gb, edb = G[busy], ed[busy]
-        diag = np.einsum("kff->kf", Gb)
-        ridge = np.where(diag > 1e-12, 1e-9 * diag, 1.0)
-        inv = _inverse(Gb + ridge[..., None] * np.eye(F))
-        a[busy] = np.einsum("kfg,kg->kf", inv, edb)
-        J = np.maximum(m_ee[busy] - np.einsum("kf,kf->k", a[busy], edb), 0.0)
-        var = np.maximum(J, scale[busy]) / (np.maximum(m_n[busy], 1.0 / length) * length)
-        se[busy] = np.sqrt(var[..., None] * np.maximum(np.einsum("kff->kf", inv), 0.0))
-        return {"a_joint": a, "se_joint": se}
+        out = band_fits(
+            np.ascontiguousarray(r, dtype=np.float64), self.table, self.n_models, self.layout.size_sign,
+            scale, self.cal, self.s, self.state, SHORT_EXPLAINED,
+        )  # fmt: skip
+        self.t += raw.shape[1]
+        return out | {"scale": scale}
 
     def _noise(self, raw: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Collect the raw healthy residuals of the noise window; at its end, set the noise scale.
@@ -360,27 +248,6 @@ def _hold(raw, last, since, hold, out):  # pragma: no cover (compiled)
                 out[i, u] = raw[i, u]
                 since[u] = 0
                 last[u] = raw[i, u]
-
-
-def _inverse(A: np.ndarray) -> np.ndarray:
-    """Inverses of a stack of small symmetric positive definite matrices ``(..., F, F)``: by
-    the adjugate up to 3 x 3 (a unit's modes; LAPACK's per-matrix overhead dominates there), else
-    by LAPACK."""
-    F = A.shape[-1]
-    if F == 1:
-        return 1.0 / A
-    if F == 2:
-        a, b, d = A[..., 0, 0], A[..., 0, 1], A[..., 1, 1]
-        det = a * d - b * b
-        return np.stack([np.stack([d, -b], -1), np.stack([-b, a], -1)], -2) / det[..., None, None]
-    if F == 3:
-        a, b, c = A[..., 0, 0], A[..., 0, 1], A[..., 0, 2]
-        d, e, f = A[..., 1, 1], A[..., 1, 2], A[..., 2, 2]
-        co = [d * f - e * e, c * e - b * f, b * e - c * d, a * f - c * c, b * c - a * e, a * d - b * b]
-        det = a * co[0] + b * co[1] + c * co[2]
-        rows = [[co[0], co[1], co[2]], [co[1], co[3], co[4]], [co[2], co[4], co[5]]]
-        return np.stack([np.stack(r, -1) for r in rows], -2) / det[..., None, None]
-    return np.linalg.inv(A)
 
 
 def noise_power(rows: np.ndarray) -> np.ndarray:

@@ -8,6 +8,7 @@ the output at sample t never uses a sample after t.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pywt
 from numpy.lib.stride_tricks import sliding_window_view
@@ -56,21 +57,41 @@ class WaveletDenoiser:
         """The same newest sample in closed form. With Haar and a window a multiple of
         ``2**level`` long, it depends on the last ``2**level`` samples only: their mean minus
         each level's shrunk detail of its last block, ``T(d_l) / 2**(l/2)`` with ``d_l`` the
-        difference of the block's half sums over ``2**(l/2)``. ~30x faster than the full
-        decomposition of every window (pywt), the bank's hottest loop; tested equal to it."""
-        c = np.concatenate([np.zeros_like(data[:, :1]), np.cumsum(data, axis=1)], axis=1)
-        end = data.shape[1] - n + 1  # cumsum index after the first new sample; the others follow
+        difference of the block's half sums over ``2**(l/2)``. Compiled, summing each block
+        afresh: a sample's output depends on those samples alone, not on where a block of
+        samples began (tested equal to the full decomposition)."""
+        flat = np.ascontiguousarray(data.reshape(data.shape[0], data.shape[1], -1), dtype=np.float64)
+        out = np.empty((flat.shape[0], n, flat.shape[2]))
+        _haar_newest(flat, n, self.level, float(self.threshold), out)
+        return out.reshape(data.shape[0], n, *data.shape[2:])
 
-        def block_sum(width: int, back: int) -> np.ndarray:  # sum of `width` samples ending `back` before t
-            return c[:, end - back : end - back + n] - c[:, end - back - width : end - back - width + n]
 
-        top = 2**self.level
-        out = block_sum(top, 0) / top
-        for level in range(1, self.level + 1):
-            half = 2 ** (level - 1)
-            d = (block_sum(half, half) - block_sum(half, 0)) / 2 ** (level / 2)
-            out = out - pywt.threshold(d, self.threshold, mode="soft") / 2 ** (level / 2)
-        return out
+@numba.njit(cache=True)
+def _haar_newest(data, n, level, threshold, out):  # pragma: no cover (compiled)
+    """:meth:`WaveletDenoiser._haar_last` over ``data (B, m, C)``: the last ``n`` samples' outputs
+    into ``out (B, n, C)``."""
+    B, m, C = data.shape
+    top = 2**level
+    inv = np.array([2 ** (-lev / 2) for lev in range(level + 1)])  # 1 / 2**(l/2)
+    for b in range(B):
+        for j in range(n):
+            t = m - n + j  # the sample
+            for c in range(C):
+                total = 0.0
+                for k in range(top):
+                    total += data[b, t - k, c]
+                y = total * (1.0 / top)
+                half = 1
+                for lev in range(1, level + 1):
+                    new, old = 0.0, 0.0
+                    for k in range(half):
+                        new += data[b, t - k, c]
+                        old += data[b, t - half - k, c]
+                    d = (old - new) * inv[lev]
+                    shrunk = max(abs(d) - threshold, 0.0)
+                    y -= (shrunk if d > 0 else -shrunk) * inv[lev]
+                    half *= 2
+                out[b, j, c] = y
 
 
 class Ewma:

@@ -1,0 +1,283 @@
+"""The size-band decisions' per-sample recursion, compiled (steps 3-5 of :mod:`agents.bank.bands`).
+
+Every sample's fits read moving sums over the last ``window``, ``memory`` and ``short_memory``
+samples; here each sum is carried from one sample to the next in a ring buffer (the sample
+leaving the window subtracted, the new one added), and recomputed from its ring once per turn
+so that rounding cannot build up over a long episode. A sample's result therefore depends on
+the samples before it alone, not on how an episode is cut into blocks: ``predict`` a decision
+at a time and ``predict_episode`` over the whole episode give the same numbers, bit for bit.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+class BandState:
+    """The ring buffers and running sums of one episode's decisions, ``U`` units of at most
+    ``F`` fault modes; ``t`` samples seen."""
+
+    def __init__(self, U: int, F: int, window: int, memory: int, short_memory: int):
+        self.t = np.zeros(1, np.int64)
+        self.lengths = np.array([window, memory, memory, short_memory], np.int64)  # E, E_long; long, short fits
+        # Energy rings (length, U) of |e|^2 over the short window and over the memory.
+        self.ring_E, self.sum_E = np.zeros((window, U)), np.zeros(U)
+        self.ring_El, self.sum_El = np.zeros((memory, U)), np.zeros(U)
+        # Per fit memory (long, short): the active samples' e.d, d.d, |e|^2 and count.
+        self.ring_long = np.zeros((memory, U, 2 * F + 2))
+        self.ring_short = np.zeros((short_memory, U, 2 * F + 2))
+        self.sum_long, self.sum_short = np.zeros((U, 2 * F + 2)), np.zeros((U, 2 * F + 2))
+        # The joint fit's cross products d_f . d_g over the long memory.
+        self.ring_gram, self.sum_gram = np.zeros((memory, U, F, F)), np.zeros((U, F, F))
+
+
+#: What :func:`band_fits` writes per sample: ``(n, U)`` arrays, then ``(n, U, F)`` ones.
+PER_UNIT = ("E", "E_long", "active", "worst", "ee", "n", "ee_short", "n_short", "raw_labels", "evidence")
+PER_MODE = ("a", "se", "J", "a_short", "se_short", "J_short", "a_joint", "se_joint")
+
+
+def band_fits(r, models, n_models, size_sign, scale, cal, s, state: BandState, short_explained: float):
+    """Steps 3-5 over the next samples of denoised residuals ``r (M, n, O)`` (noise units):
+    ``models (U, F + 1)`` each unit's model indices (healthy first, -1 padding), ``n_models (U,)``,
+    ``size_sign (U, F)``, ``scale (n, U)`` the episode's noise scale per sample, ``cal`` a
+    :class:`~agents.bank.bands.BandCalibration`, ``s`` the :class:`~agents.bank.bands.BandSettings`.
+    Returns the per-sample arrays named in :data:`PER_UNIT` and :data:`PER_MODE`; ``raw_labels``
+    are the unit labels before explain-away and hold (0 healthy, ``1 + mode``, or ``n_models`` for
+    unknown), ``evidence`` the active energy over its threshold. The fits (``a``, ``se``, ``J``,
+    ``ee``, ``n`` and the short and joint ones) are made only where a unit is active from the
+    warm-up's end on, the only samples a label or a band reads them at; they are 0 elsewhere."""
+    U, F = size_sign.shape
+    n = r.shape[1]
+    out = {k: np.zeros((n, U)) for k in PER_UNIT}
+    out |= {k: np.zeros((n, U, F)) for k in PER_MODE}
+    labels, worst = np.zeros((n, U), np.int64), np.zeros((n, U), np.int64)
+    active = np.zeros((n, U), np.bool_)
+    _band_fits(
+        r, models, n_models, size_sign, scale,
+        cal.envelope, cal.spread_envelope, cal.envelope_long, cal.band, cal.band_short, cal.band_joint,
+        s.margin, s.z, s.band_margin, s.explained, short_explained, s.unknown_margin,
+        s.joint, s.active_long, min(s.warmup, s.noise_from), s.warmup, s.memory,
+        state.t, state.lengths, state.ring_E, state.sum_E, state.ring_El, state.sum_El,
+        state.ring_long, state.sum_long, state.ring_short, state.sum_short, state.ring_gram, state.sum_gram,
+        out["E"], out["E_long"], active, worst, out["ee"], out["n"], out["ee_short"], out["n_short"],
+        out["a"], out["se"], out["J"], out["a_short"], out["se_short"], out["J_short"],
+        out["a_joint"], out["se_joint"], labels, out["evidence"],
+    )  # fmt: skip
+    out |= {"active": active, "worst": worst, "raw_labels": labels}
+    return out
+
+
+@numba.njit(cache=True)
+def _resum(ring, total):  # pragma: no cover (compiled)
+    """``total`` afresh as the sum of the ``ring``'s rows."""
+    total[:] = 0.0
+    for i in range(ring.shape[0]):
+        total += ring[i]
+
+
+@numba.njit(cache=True)
+def _inv_small(G, F, inv):  # pragma: no cover (compiled)
+    """Inverse of the symmetric positive definite ``G (F, F)`` into ``inv``: the adjugate up to
+    3 x 3 (a distributed unit's modes), else LAPACK."""
+    if F == 1:
+        inv[0, 0] = 1.0 / G[0, 0]
+    elif F == 2:
+        a, b, d = G[0, 0], G[0, 1], G[1, 1]
+        det = a * d - b * b
+        inv[0, 0], inv[0, 1], inv[1, 0], inv[1, 1] = d / det, -b / det, -b / det, a / det
+    elif F == 3:
+        a, b, c = G[0, 0], G[0, 1], G[0, 2]
+        d, e, f = G[1, 1], G[1, 2], G[2, 2]
+        c0, c1, c2 = d * f - e * e, c * e - b * f, b * e - c * d
+        c3, c4, c5 = a * f - c * c, b * c - a * e, a * d - b * b
+        det = a * c0 + b * c1 + c * c2
+        inv[0, 0], inv[0, 1], inv[0, 2] = c0 / det, c1 / det, c2 / det
+        inv[1, 0], inv[1, 1], inv[1, 2] = c1 / det, c3 / det, c4 / det
+        inv[2, 0], inv[2, 1], inv[2, 2] = c2 / det, c4 / det, c5 / det
+    else:
+        inv[:, :] = np.linalg.inv(G)
+
+
+@numba.njit(cache=True)
+def _band_fits(  # pragma: no cover (compiled)
+    r, models, n_models, size_sign, scale,
+    envelope, spread_envelope, envelope_long, band, band_short, band_joint,
+    margin, z, band_margin, explained, short_explained, unknown_margin,
+    joint, active_long, fit_from, warmup, memory,
+    t0, lengths, ring_E, sum_E, ring_El, sum_El, ring_long, sum_long, ring_short, sum_short, ring_gram, sum_gram,
+    E_out, El_out, active_out, worst_out, ee_out, n_out, ee_s_out, n_s_out,
+    a_out, se_out, J_out, a_s_out, se_s_out, J_s_out, aj_out, sej_out, labels_out, evidence_out,
+):  # fmt: skip
+    U, F = size_sign.shape
+    n, n_o = r.shape[1], r.shape[2]
+    Lw, Lm, Ls = lengths[0], lengths[1], lengths[3]
+    e = np.zeros(n_o)
+    D = np.zeros((F, n_o))
+    row = np.zeros(2 * F + 2)
+    gram = np.zeros((F, F))
+    G = np.zeros((F, F))
+    inv = np.zeros((F, F))
+    for i in range(n):
+        t = t0[0] + i
+        pw, pm, ps = t % Lw, t % Lm, t % Ls
+        for u in range(U):
+            base = models[u, 0]
+            nf = n_models[u] - 1
+            ee = 0.0
+            big, worst = -1.0, 0
+            for o in range(n_o):
+                e[o] = r[base, i, o]
+                ee += e[o] * e[o]
+                if abs(e[o]) > big:
+                    big, worst = abs(e[o]), o
+            worst_out[i, u] = worst
+            # Step 3: the short window's energy and the memory's; active samples.
+            sum_E[u] += ee - ring_E[pw, u]
+            ring_E[pw, u] = ee
+            sum_El[u] += ee - ring_El[pm, u]
+            ring_El[pm, u] = ee
+            E, El = sum_E[u] / Lw, sum_El[u] / Lm
+            sc = scale[i, u]
+            loud = E > margin * sc * envelope[u]
+            if active_long:
+                loud = loud or El > margin * sc * envelope_long[u]
+            act = loud and t >= fit_from
+            # Step 4: the products each fit sums, over the long and the short memory (an inactive
+            # sample adds nothing: zeros).
+            row[:] = 0.0
+            gram[:, :] = 0.0
+            if act:
+                for f in range(nf):
+                    for o in range(n_o):
+                        D[f, o] = e[o] - r[models[u, f + 1], i, o]
+                for f in range(nf):
+                    ed, dd = 0.0, 0.0
+                    for o in range(n_o):
+                        ed += D[f, o] * e[o]
+                        dd += D[f, o] * D[f, o]
+                    row[f], row[F + f] = ed, dd
+                    for g in range(nf):
+                        x = 0.0
+                        for o in range(n_o):
+                            x += D[f, o] * D[g, o]
+                        gram[f, g] = x
+                row[2 * F], row[2 * F + 1] = ee, 1.0
+            # A memory without an active sample (its count, a sum of 0s and 1s, is exact) holds
+            # zeros only: an inactive sample changes nothing there, and its sums are set to exactly
+            # 0 rather than what rounding left of the samples that went (a size fitted on nothing is 0).
+            if act or sum_long[u, 2 * F + 1] > 0.0:
+                for k in range(2 * F + 2):
+                    sum_long[u, k] += row[k] - ring_long[pm, u, k]
+                    ring_long[pm, u, k] = row[k]
+                for f in range(F):
+                    for g in range(F):
+                        sum_gram[u, f, g] += gram[f, g] - ring_gram[pm, u, f, g]
+                        ring_gram[pm, u, f, g] = gram[f, g]
+                if sum_long[u, 2 * F + 1] == 0.0:
+                    sum_long[u, :] = 0.0
+                    sum_gram[u, :, :] = 0.0
+            if act or sum_short[u, 2 * F + 1] > 0.0:
+                for k in range(2 * F + 2):
+                    sum_short[u, k] += row[k] - ring_short[ps, u, k]
+                    ring_short[ps, u, k] = row[k]
+                if sum_short[u, 2 * F + 1] == 0.0:
+                    sum_short[u, :] = 0.0
+            E_out[i, u], El_out[i, u], active_out[i, u] = E, El, act
+            top = max(spread_envelope[u], sc * envelope[u])
+            evidence_out[i, u] = E / max(margin * top, 1e-12)
+            if not act or t < warmup:  # labelled healthy whatever the fits: none are made (0)
+                continue
+            # Per memory: each mode's size alone, its error and what it leaves.
+            for which in range(2):
+                sums = sum_long[u] if which == 0 else sum_short[u]
+                L = Lm if which == 0 else Ls
+                m_ee, m_n = sums[2 * F] / L, sums[2 * F + 1] / L
+                share = max(m_n, 1.0 / L)
+                for f in range(F):
+                    m_ed, dd = sums[f] / L, max(sums[F + f] / L, 1e-12)
+                    a = m_ed / dd
+                    J = max(m_ee - m_ed * m_ed / dd, 0.0)
+                    se = np.sqrt(max(J, sc) / (share * L * dd))
+                    if which == 0:
+                        a_out[i, u, f], se_out[i, u, f], J_out[i, u, f] = a, se, J
+                    else:
+                        a_s_out[i, u, f], se_s_out[i, u, f], J_s_out[i, u, f] = a, se, J
+                if which == 0:
+                    ee_out[i, u], n_out[i, u] = m_ee, m_n * L
+                else:
+                    ee_s_out[i, u], n_s_out[i, u] = m_ee, m_n * L
+            # The joint fit of all the unit's signatures over the long memory.
+            m_n = sum_long[u, 2 * F + 1] / Lm
+            if joint:
+                if m_n > 0:
+                    for f in range(F):
+                        for g in range(F):
+                            G[f, g] = sum_gram[u, f, g] / Lm
+                    for f in range(F):
+                        G[f, f] += 1e-9 * G[f, f] if G[f, f] > 1e-12 else 1.0
+                    _inv_small(G, F, inv)
+                    fit = 0.0
+                    for f in range(F):
+                        a = 0.0
+                        for g in range(F):
+                            a += inv[f, g] * (sum_long[u, g] / Lm)
+                        aj_out[i, u, f] = a
+                        fit += a * (sum_long[u, f] / Lm)
+                    J = max(sum_long[u, 2 * F] / Lm - fit, 0.0)
+                    var = max(J, sc) / (max(m_n, 1.0 / Lm) * Lm)
+                    for f in range(F):
+                        sej_out[i, u, f] = np.sqrt(var * max(inv[f, f], 0.0))
+                else:
+                    for f in range(F):
+                        aj_out[i, u, f], sej_out[i, u, f] = 0.0, np.sqrt(sc)
+            # Step 5: the candidate of each memory, then the label.
+            best, best_cost = -1, np.inf
+            short, short_cost = -1, np.inf
+            left_min = np.inf
+            ee_l = max(ee_out[i, u], 1e-12)
+            ee_s = max(ee_s_out[i, u], 1e-12)
+            for f in range(F):
+                left = J_out[i, u, f] / ee_l
+                left_min = min(left_min, left)
+                if f >= nf:
+                    continue
+                sign = size_sign[u, f]
+                a, se = a_out[i, u, f], se_out[i, u, f]
+                beyond = abs(a) - z * se > band_margin * band[u, f] and a * sign >= 0
+                if joint:
+                    aj, sej = aj_out[i, u, f], sej_out[i, u, f]
+                    beyond = beyond or (abs(aj) - z * sej > band_margin * band_joint[u, f] and aj * sign >= 0)
+                # Rounded: modes that explain alike (a bias and a gain at one operating point) tie
+                # exactly, and the tie goes to the first.
+                if beyond and left <= explained:
+                    cost = np.rint(left * 1e6) / 1e6
+                    if cost < best_cost:
+                        best, best_cost = f, cost
+                a, se = a_s_out[i, u, f], se_s_out[i, u, f]
+                left_s = J_s_out[i, u, f] / ee_s
+                if abs(a) - z * se > band_margin * band_short[u, f] and a * sign >= 0 and left_s <= short_explained:
+                    cost = np.rint(left_s * 1e6) / 1e6
+                    if cost < short_cost:
+                        short, short_cost = f, cost
+            # The short memory follows a change the long one has not caught up with; where the long
+            # one is full and no fault explains it even roughly, the residual is not a known fault.
+            young = n_out[i, u] < memory / 2
+            if short >= 0 and not (young or left_min <= 2 * explained):
+                short = -1
+            if best < 0:
+                best = short
+            if best >= 0:
+                labels_out[i, u] = best + 1
+            elif E > unknown_margin * top:
+                labels_out[i, u] = n_models[u]
+        # Once per turn of a ring, its sum afresh from the ring.
+        if pw == Lw - 1:
+            _resum(ring_E, sum_E)
+        if pm == Lm - 1:
+            _resum(ring_El, sum_El)
+            _resum(ring_long, sum_long)
+            _resum(ring_gram, sum_gram)
+        if ps == Ls - 1:
+            _resum(ring_short, sum_short)
+    t0[0] += n
