@@ -27,7 +27,7 @@ class BandState:
         # Per fit memory (long, short): the active samples' e.d, d.d, |e|^2 and count.
         self.ring_long = np.zeros((memory, U, 2 * F + 2))
         self.ring_short = np.zeros((short_memory, U, 2 * F + 2))
-        self.sum_long, self.sum_short = np.zeros((U, 2 * F + 2)), np.zeros((U, 2 * F + 2))
+        self.sums = np.zeros((2, U, 2 * F + 2))  # the two rings' running sums
         # The joint fit's cross products d_f . d_g over the long memory.
         self.ring_gram, self.sum_gram = np.zeros((memory, U, F, F)), np.zeros((U, F, F))
 
@@ -59,7 +59,7 @@ def band_fits(r, models, n_models, size_sign, scale, cal, s, state: BandState, s
         s.margin, s.z, s.band_margin, s.explained, short_explained, s.unknown_margin,
         s.joint, s.active_long, min(s.warmup, s.noise_from), s.warmup, s.memory,
         state.t, state.lengths, state.ring_E, state.sum_E, state.ring_El, state.sum_El,
-        state.ring_long, state.sum_long, state.ring_short, state.sum_short, state.ring_gram, state.sum_gram,
+        state.ring_long, state.ring_short, state.sums, state.ring_gram, state.sum_gram,
         out["E"], out["E_long"], active, worst, out["ee"], out["n"], out["ee_short"], out["n_short"],
         out["a"], out["se"], out["J"], out["a_short"], out["se_short"], out["J_short"],
         out["a_joint"], out["se_joint"], labels, out["evidence"],
@@ -105,7 +105,7 @@ def _band_fits(  # pragma: no cover (compiled)
     envelope, spread_envelope, envelope_long, band, band_short, band_joint,
     margin, z, band_margin, explained, short_explained, unknown_margin,
     joint, active_long, fit_from, warmup, memory,
-    t0, lengths, ring_E, sum_E, ring_El, sum_El, ring_long, sum_long, ring_short, sum_short, ring_gram, sum_gram,
+    t0, lengths, ring_E, sum_E, ring_El, sum_El, ring_long, ring_short, sums, ring_gram, sum_gram,
     E_out, El_out, active_out, worst_out, ee_out, n_out, ee_s_out, n_s_out,
     a_out, se_out, J_out, a_s_out, se_s_out, J_s_out, aj_out, sej_out, labels_out, evidence_out,
 ):  # fmt: skip
@@ -145,8 +145,12 @@ def _band_fits(  # pragma: no cover (compiled)
             act = loud and t >= fit_from
             # Step 4: the products each fit sums, over the long and the short memory (an inactive
             # sample adds nothing: zeros).
-            row[:] = 0.0
-            gram[:, :] = 0.0
+            # (Element loops rather than slices here and below: a slice is a view, counted in and out.)
+            for k in range(2 * F + 2):
+                row[k] = 0.0
+            for f in range(F):
+                for g in range(F):
+                    gram[f, g] = 0.0
             if act:
                 for f in range(nf):
                     for o in range(n_o):
@@ -166,23 +170,27 @@ def _band_fits(  # pragma: no cover (compiled)
             # A memory without an active sample (its count, a sum of 0s and 1s, is exact) holds
             # zeros only: an inactive sample changes nothing there, and its sums are set to exactly
             # 0 rather than what rounding left of the samples that went (a size fitted on nothing is 0).
-            if act or sum_long[u, 2 * F + 1] > 0.0:
+            if act or sums[0, u, 2 * F + 1] > 0.0:
                 for k in range(2 * F + 2):
-                    sum_long[u, k] += row[k] - ring_long[pm, u, k]
+                    sums[0, u, k] += row[k] - ring_long[pm, u, k]
                     ring_long[pm, u, k] = row[k]
                 for f in range(F):
                     for g in range(F):
                         sum_gram[u, f, g] += gram[f, g] - ring_gram[pm, u, f, g]
                         ring_gram[pm, u, f, g] = gram[f, g]
-                if sum_long[u, 2 * F + 1] == 0.0:
-                    sum_long[u, :] = 0.0
-                    sum_gram[u, :, :] = 0.0
-            if act or sum_short[u, 2 * F + 1] > 0.0:
+                if sums[0, u, 2 * F + 1] == 0.0:
+                    for k in range(2 * F + 2):
+                        sums[0, u, k] = 0.0
+                    for f in range(F):
+                        for g in range(F):
+                            sum_gram[u, f, g] = 0.0
+            if act or sums[1, u, 2 * F + 1] > 0.0:
                 for k in range(2 * F + 2):
-                    sum_short[u, k] += row[k] - ring_short[ps, u, k]
+                    sums[1, u, k] += row[k] - ring_short[ps, u, k]
                     ring_short[ps, u, k] = row[k]
-                if sum_short[u, 2 * F + 1] == 0.0:
-                    sum_short[u, :] = 0.0
+                if sums[1, u, 2 * F + 1] == 0.0:
+                    for k in range(2 * F + 2):
+                        sums[1, u, k] = 0.0
             E_out[i, u], El_out[i, u], active_out[i, u] = E, El, act
             top = max(spread_envelope[u], sc * envelope[u])
             evidence_out[i, u] = E / max(margin * top, 1e-12)
@@ -190,12 +198,11 @@ def _band_fits(  # pragma: no cover (compiled)
                 continue
             # Per memory: each mode's size alone, its error and what it leaves.
             for which in range(2):
-                sums = sum_long[u] if which == 0 else sum_short[u]
                 L = Lm if which == 0 else Ls
-                m_ee, m_n = sums[2 * F] / L, sums[2 * F + 1] / L
+                m_ee, m_n = sums[which, u, 2 * F] / L, sums[which, u, 2 * F + 1] / L
                 share = max(m_n, 1.0 / L)
                 for f in range(F):
-                    m_ed, dd = sums[f] / L, max(sums[F + f] / L, 1e-12)
+                    m_ed, dd = sums[which, u, f] / L, max(sums[which, u, F + f] / L, 1e-12)
                     a = m_ed / dd
                     J = max(m_ee - m_ed * m_ed / dd, 0.0)
                     se = np.sqrt(max(J, sc) / (share * L * dd))
@@ -208,7 +215,7 @@ def _band_fits(  # pragma: no cover (compiled)
                 else:
                     ee_s_out[i, u], n_s_out[i, u] = m_ee, m_n * L
             # The joint fit of all the unit's signatures over the long memory.
-            m_n = sum_long[u, 2 * F + 1] / Lm
+            m_n = sums[0, u, 2 * F + 1] / Lm
             if joint:
                 if m_n > 0:
                     for f in range(F):
@@ -221,10 +228,10 @@ def _band_fits(  # pragma: no cover (compiled)
                     for f in range(F):
                         a = 0.0
                         for g in range(F):
-                            a += inv[f, g] * (sum_long[u, g] / Lm)
+                            a += inv[f, g] * (sums[0, u, g] / Lm)
                         aj_out[i, u, f] = a
-                        fit += a * (sum_long[u, f] / Lm)
-                    J = max(sum_long[u, 2 * F] / Lm - fit, 0.0)
+                        fit += a * (sums[0, u, f] / Lm)
+                    J = max(sums[0, u, 2 * F] / Lm - fit, 0.0)
                     var = max(J, sc) / (max(m_n, 1.0 / Lm) * Lm)
                     for f in range(F):
                         sej_out[i, u, f] = np.sqrt(var * max(inv[f, f], 0.0))
@@ -276,8 +283,8 @@ def _band_fits(  # pragma: no cover (compiled)
             _resum(ring_E, sum_E)
         if pm == Lm - 1:
             _resum(ring_El, sum_El)
-            _resum(ring_long, sum_long)
+            _resum(ring_long, sums[0])
             _resum(ring_gram, sum_gram)
         if ps == Ls - 1:
-            _resum(ring_short, sum_short)
+            _resum(ring_short, sums[1])
     t0[0] += n
