@@ -121,6 +121,7 @@ def band_step(self, raw):
     self.worst = f["worst"]
     return labels
 
+
 def band_candidate(self, f, suffix, known, joint=False):
     """Per sample and unit the fault mode that explains the active residual at a size beyond
     its healthy band and leaves the least, and whether there is one."""
@@ -143,6 +144,7 @@ def band_candidate(self, f, suffix, known, joint=False):
     cost = np.where(beyond & (left <= explained) & known[None], np.round(left, 6), np.inf)
     best = np.argmin(cost, axis=-1)  # (n, U)
     return best, np.isfinite(np.take_along_axis(cost, best[..., None], axis=-1)[..., 0])
+
 
 def band_fits(self, raw):
     """Steps 1-4 over the next ``n`` samples: per sample ``E``, ``active`` ``(n, U)``; the
@@ -208,6 +210,7 @@ def band_fits(self, raw):
     self.t += n
     return out
 
+
 def band_joint(self, D, w, scale, m):
     """Sizes of all the unit's fault signatures fitted together over the long memory (least
     squares of ``e`` on every ``d_m`` at once, from that memory's means ``m``): ``a_joint``,
@@ -232,6 +235,7 @@ def band_joint(self, D, w, scale, m):
     var = np.maximum(J, scale[busy]) / (np.maximum(m_n[busy], 1.0 / length) * length)
     se[busy] = np.sqrt(var[..., None] * np.maximum(np.einsum("kff->kf", inv), 0.0))
     return {"a_joint": a, "se_joint": se}
+
 
 def inverse(A):
     F = A.shape[-1]

@@ -89,7 +89,9 @@ def test_the_compiled_haar_denoiser_gives_the_cumulative_sums_numbers(level):
     fast, slow, whole = (WaveletDenoiser(16, "haar", level) for _ in range(3))
     for a, b in ((0, 1), (1, 100), (100, 300)):
         data = np.concatenate([np.zeros((2, 15, 3)), x[:, :b]], axis=1)
-        np.testing.assert_allclose(fast._haar_last(data, b - a), ref.haar_last(slow, data, b - a), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            fast._haar_last(data, b - a), ref.haar_last(slow, data, b - a), rtol=1e-12, atol=1e-12
+        )
     blocks = np.concatenate([fast.step(x[:, a:b]) for a, b in ((0, 7), (7, 8), (8, 300))], axis=1)
     np.testing.assert_array_equal(blocks, whole.step(x))
 
