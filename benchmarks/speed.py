@@ -12,7 +12,9 @@ Each row of the speed table with its reference measured in the same run:
   (what the runner and the suite call) as a multiple of real time per core, against its
   step-by-step ``predict``; and the CUSUM diagnoser's on ``SeriesPlant-v0`` likewise, in samples/s;
 - ``fdd-bench train --agent sb3-ppo``'s training on ``SeriesPlant-v0`` against SB3's PPO on
-  ``CartPole-v1`` with the same PPO settings and number of envs, timesteps/s;
+  ``CartPole-v1`` with the same PPO settings and number of envs, timesteps/s; and against SB3's
+  PPO on an env with the diagnoser's observation and action spaces and no plant behind them
+  (what learning those spaces costs, whatever the env);
 - the process backend with 2 workers against the serial one on a CPU-bound sweep (long
   ``AMB-v0`` episodes of the ``random`` diagnoser): tasks per wall second (what a user waits) and
   per CPU second of the tasks themselves (the work), their ratios.
@@ -29,6 +31,7 @@ shape: its figures mean nothing.
 from __future__ import annotations
 
 import argparse
+import copy
 import os
 import sys
 import time
@@ -313,6 +316,15 @@ def measure(repeats: int, seconds: float, quick: bool, log: Callable[[str], None
             target="ratio >= 0.8",
         )
     )
+    rows.append(
+        _row(
+            "sb3-ppo training on SeriesPlant-v0 (beside its spaces alone)",
+            "timesteps/s",
+            r["series"],
+            "SB3 PPO, same settings, on an env of its spaces and no plant",
+            r["twin"],
+        )
+    )
 
     log("process backend, 2 workers, against the serial one: a CPU-bound sweep of AMB-v0 episodes")
     r = backend_rates(repeats, quick)
@@ -358,10 +370,33 @@ def backend_rates(repeats: int, quick: bool, workers: int = 2) -> dict[str, dict
     return {b: {k: float(np.median(v)) for k, v in rates.items()} | {"tasks": len(tasks)} for b, rates in out.items()}
 
 
+class SpacesTwin(gym.Env):
+    """An env with given observation and action spaces and nothing behind them: observations
+    from a fixed pool of samples of the space, reward 0, episodes of ``length`` steps. SB3 on it
+    costs what the learning of those spaces costs, whatever env they come from."""
+
+    def __init__(self, observation_space: gym.Space, action_space: gym.Space, length: int = 200):
+        self.observation_space, self.action_space, self.length = observation_space, action_space, length
+        observation_space.seed(0)
+        self._pool = [observation_space.sample() for _ in range(64)]
+        self._t = 0
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[Any, dict]:
+        super().reset(seed=seed)
+        self._t = 0
+        return copy.deepcopy(self._pool[0]), {}  # a new object each call, as any env's
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+        self._t += 1
+        return copy.deepcopy(self._pool[self._t % len(self._pool)]), 0.0, False, self._t >= self.length, {}
+
+
 def ppo_rates(repeats: int, quick: bool) -> dict[str, dict[str, float]]:
     """PPO's training timesteps per wall and CPU second: ``fdd-bench train --agent sb3-ppo``'s
-    diagnoser on SeriesPlant-v0 (its suite preset) against SB3's PPO on ``CartPole-v1`` with the
-    same PPO settings and number of envs. Each is timed at two lengths and the rate taken from
+    diagnoser on SeriesPlant-v0 (its suite preset) against SB3's PPO with the same PPO settings
+    and number of envs on ``CartPole-v1`` (``cartpole``) and on a :class:`SpacesTwin` of the
+    diagnoser's own observation and action spaces (``twin``: the part of the gap that is the
+    learning of wider spaces, not the env). Each is timed at two lengths and the rate taken from
     their difference, so that what does not grow with the timesteps (the residual models' fit,
     making the envs and the networks) falls out; the medians over the repeats, alternating."""
     from stable_baselines3 import PPO
@@ -376,15 +411,17 @@ def ppo_rates(repeats: int, quick: bool) -> dict[str, dict[str, float]]:
     n_envs, net_arch, gamma = probe.params["n_envs"], probe.params["net_arch"], probe.params["gamma"]
     short = ALGO_DEFAULTS["ppo"]["n_steps"] * n_envs  # one rollout
     long = short * (2 if quick else 5)
+    spaces: list[gym.Space] = []
 
     def ours(timesteps: int) -> int:
-        make_diagnoser("sb3-ppo", **params, timesteps=timesteps).fit(EnvMaker(SERIES_ID))
+        fitted = make_diagnoser("sb3-ppo", **params, timesteps=timesteps).fit(EnvMaker(SERIES_ID))
+        spaces[:] = [fitted.model.observation_space, fitted.model.action_space]
         return timesteps
 
-    def cartpole(timesteps: int) -> int:
+    def sb3_ppo(make_env: Any, timesteps: int) -> int:
         import torch
 
-        vec = make_vec_env(CARTPOLE_ID, n_envs=n_envs, seed=0)
+        vec = make_vec_env(make_env, n_envs=n_envs, seed=0)
         kwargs = {**ALGO_DEFAULTS["ppo"], "gamma": gamma}
         threads = torch.get_num_threads()
         torch.set_num_threads(probe.params["torch_threads"])  # as the diagnoser trains
@@ -396,11 +433,18 @@ def ppo_rates(repeats: int, quick: bool) -> dict[str, dict[str, float]]:
             vec.close()
         return timesteps
 
-    rates: dict[str, dict[str, list[float]]] = {k: {"wall": [], "cpu": []} for k in ("series", "cartpole")}
-    for run in (ours, cartpole):
+    def cartpole(timesteps: int) -> int:
+        return sb3_ppo(CARTPOLE_ID, timesteps)
+
+    def twin(timesteps: int) -> int:
+        return sb3_ppo(lambda: SpacesTwin(*spaces), timesteps)
+
+    runs = {"series": ours, "cartpole": cartpole, "twin": twin}
+    rates: dict[str, dict[str, list[float]]] = {k: {"wall": [], "cpu": []} for k in runs}
+    for run in runs.values():
         run(short)  # untimed: a first training's imports and compiled-code loads would shrink the difference
     for _ in range(repeats):
-        for name, run in (("series", ours), ("cartpole", cartpole)):
+        for name, run in runs.items():
             (_, w0, c0), (_, w1, c1) = _timed(run, short), _timed(run, long)
             rates[name]["wall"].append((long - short) / max(w1 - w0, 1e-9))
             rates[name]["cpu"].append((long - short) / max(c1 - c0, 1e-9))

@@ -22,6 +22,7 @@ def test_speed_quick_prints_and_writes_every_row(tmp_path, capsys):
         "pattern on AMB-v0",
         "cusum on SeriesPlant-v0",
         "sb3-ppo training on SeriesPlant-v0",
+        "sb3-ppo training on SeriesPlant-v0 (beside its spaces alone)",
         "process backend",
     ]
     for what in (
@@ -42,6 +43,8 @@ def test_speed_quick_prints_and_writes_every_row(tmp_path, capsys):
     ppo = rows["sb3-ppo training on SeriesPlant-v0"]  # rates from the difference of two short runs
     assert ppo["reference"].startswith("SB3 PPO on CartPole-v1") and ppo["unit"] == "timesteps/s"
     assert all(np.isfinite(ppo[k]) for k in ("value", "reference_value", "ratio"))
+    twin = rows["sb3-ppo training on SeriesPlant-v0 (beside its spaces alone)"]
+    assert twin["reference"].startswith("SB3 PPO, same settings, on an env of its spaces") and twin["ratio"] > 0
     assert rows["IntruderWall-v0 game"]["unit"] == "games/s" and rows["IntruderWall-v0 game"]["value"] > 0
     assert data["quick"] and len(data["load_before"]) == len(data["load_after"]) == 3
     printed = capsys.readouterr().out
@@ -52,3 +55,17 @@ def test_amb_speed_is_the_speed_command():
     parser = build_parser()
     alias, command = parser.parse_args(["amb-speed", "--repeats", "3"]), parser.parse_args(["speed"])
     assert alias.func is command.func and alias.repeats == 3 and alias.samples == command.samples
+
+
+def test_the_spaces_twin_is_an_env_of_those_spaces_and_nothing_else():
+    from gymnasium import spaces
+    from gymnasium.utils.env_checker import check_env
+
+    from benchmarks.speed import SpacesTwin
+
+    env = SpacesTwin(spaces.Box(-1.0, 1.0, (7,)), spaces.MultiDiscrete([3, 2]), length=5)
+    check_env(env, skip_render_check=True)
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    ends = [env.step(env.action_space.sample())[3] for _ in range(5)]
+    assert ends == [False] * 4 + [True]
