@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pywt
 
-from agents.bank import bands
+from agents.bank import band_kernel, bands
 from agents.common import residuals
 from agents.common.residuals import MovingMean
 from agents.cusum import diagnoser as cusum
@@ -228,7 +228,7 @@ def band_joint(self, D, w, scale, m):
     busy = m_n > 0
     Gb, edb = G[busy], ed[busy]
     diag = np.einsum("kff->kf", Gb)
-    ridge = np.where(diag > 1e-12, 1e-9 * diag, 1.0)
+    ridge = np.where(diag > 1e-12, band_kernel.JOINT_RIDGE * diag, 1.0)  # the ridge is a setting, not the code
     inv = inverse(Gb + ridge[..., None] * np.eye(F))
     a[busy] = np.einsum("kfg,kg->kf", inv, edb)
     J = np.maximum(m_ee[busy] - np.einsum("kf,kf->k", a[busy], edb), 0.0)

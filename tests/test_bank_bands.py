@@ -129,3 +129,22 @@ def test_the_small_inverses_are_lapacks(F):
         A, inv = X.T @ X + 1e-3 * np.eye(F), np.zeros((F, F))
         _inv_small(A, F, inv)
         np.testing.assert_allclose(inv, np.linalg.inv(A), rtol=1e-9, atol=1e-12)
+
+
+def test_the_joint_sizes_of_signatures_alike_do_not_hang_on_rounding():
+    """Two signatures alike to one part in a million (a sensor's gain and partial loss of signal,
+    the same physics): a change of the residuals in their twelfth digit, what another order of
+    summation makes, must not move the joint fit's largest healthy size (what a band is made of)."""
+    rng = np.random.default_rng(5)
+    d = rng.normal(size=(3, T)) * 5
+    d[1] = d[0] * (1 + 1e-6 * rng.normal(size=T))
+    e = 0.3 * d[0] + 0.5 * rng.normal(size=T)  # a healthy unit of the spread: a small share of one
+
+    def largest(raw):
+        f = _filter(joint=True).fits(raw)
+        low = np.abs(f["a_joint"]) - 2.0 * f["se_joint"]
+        return np.where(f["active"][..., None], low, 0.0)[WARMUP:].max(axis=0)[0]
+
+    raw = _raw(e, d, rng)
+    nudged = raw * (1 + 1e-12 * rng.normal(size=raw.shape))
+    np.testing.assert_allclose(largest(nudged), largest(raw), rtol=1e-3, atol=1e-6)

@@ -32,6 +32,13 @@ class BandState:
         self.ring_gram, self.sum_gram = np.zeros((memory, U, F, F)), np.zeros((U, F, F))
 
 
+#: The joint fit's ridge, a share of each signature's own energy. Signatures alike to a part in a
+#: million or more (a sensor's gain and its partial loss of signal are one physics) leave the fit
+#: singular but for it: a smaller ridge let their joint sizes, and the bands made of them, swing
+#: with the last digits of the sums; a larger one blurs signatures the fit is there to tell apart
+#: (an amplifier's failure from its gain).
+JOINT_RIDGE = 1e-6
+
 #: What :func:`band_fits` writes per sample: ``(n, U)`` arrays, then ``(n, U, F)`` ones.
 PER_UNIT = ("E", "E_long", "active", "worst", "ee", "n", "ee_short", "n_short", "raw_labels", "evidence")
 PER_MODE = ("a", "se", "J", "a_short", "se_short", "J_short", "a_joint", "se_joint")
@@ -56,7 +63,7 @@ def band_fits(r, models, n_models, size_sign, scale, cal, s, state: BandState, s
     _band_fits(
         r, models, n_models, size_sign, scale,
         cal.envelope, cal.spread_envelope, cal.envelope_long, cal.band, cal.band_short, cal.band_joint,
-        s.margin, s.z, s.band_margin, s.explained, short_explained, s.unknown_margin,
+        s.margin, s.z, s.band_margin, s.explained, short_explained, s.unknown_margin, JOINT_RIDGE,
         s.joint, s.active_long, min(s.warmup, s.noise_from), s.warmup, s.memory,
         state.t, state.lengths, state.ring_E, state.sum_E, state.ring_El, state.sum_El,
         state.ring_long, state.ring_short, state.sums, state.ring_gram, state.sum_gram,
@@ -103,7 +110,7 @@ def _inv_small(G, F, inv):  # pragma: no cover (compiled)
 def _band_fits(  # pragma: no cover (compiled)
     r, models, n_models, size_sign, scale,
     envelope, spread_envelope, envelope_long, band, band_short, band_joint,
-    margin, z, band_margin, explained, short_explained, unknown_margin,
+    margin, z, band_margin, explained, short_explained, unknown_margin, ridge,
     joint, active_long, fit_from, warmup, memory,
     t0, lengths, ring_E, sum_E, ring_El, sum_El, ring_long, ring_short, sums, ring_gram, sum_gram,
     E_out, El_out, active_out, worst_out, ee_out, n_out, ee_s_out, n_s_out,
@@ -222,7 +229,7 @@ def _band_fits(  # pragma: no cover (compiled)
                         for g in range(F):
                             G[f, g] = sum_gram[u, f, g] / Lm
                     for f in range(F):
-                        G[f, f] += 1e-9 * G[f, f] if G[f, f] > 1e-12 else 1.0
+                        G[f, f] += ridge * G[f, f] if G[f, f] > 1e-12 else 1.0
                     _inv_small(G, F, inv)
                     fit = 0.0
                     for f in range(F):
