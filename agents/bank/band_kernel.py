@@ -10,6 +10,8 @@ at a time and ``predict_episode`` over the whole episode give the same numbers, 
 
 from __future__ import annotations
 
+from typing import Any
+
 import numba
 import numpy as np
 
@@ -20,7 +22,7 @@ class BandState:
 
     def __init__(self, U: int, F: int, window: int, memory: int, short_memory: int):
         self.t = np.zeros(1, np.int64)
-        self.lengths = np.array([window, memory, memory, short_memory], np.int64)  # E, E_long; long, short fits
+        self.lengths = np.array([window, memory, short_memory], np.int64)
         # Energy rings (length, U) of |e|^2 over the short window and over the memory.
         self.ring_E, self.sum_E = np.zeros((window, U)), np.zeros(U)
         self.ring_El, self.sum_El = np.zeros((memory, U)), np.zeros(U)
@@ -39,19 +41,31 @@ class BandState:
 #: (an amplifier's failure from its gain).
 JOINT_RIDGE = 1e-6
 
-#: What :func:`band_fits` writes per sample: ``(n, U)`` arrays, then ``(n, U, F)`` ones.
-PER_UNIT = ("E", "E_long", "active", "worst", "ee", "n", "ee_short", "n_short", "raw_labels", "evidence")
+#: What :func:`band_fits` writes per sample besides ``active``, ``worst`` and ``raw_labels``:
+#: ``(n, U)`` arrays, then ``(n, U, F)`` ones.
+PER_UNIT = ("E", "E_long", "ee", "n", "ee_short", "n_short", "evidence")
 PER_MODE = ("a", "se", "J", "a_short", "se_short", "J_short", "a_joint", "se_joint")
 
 
-def band_fits(r, models, n_models, size_sign, scale, cal, s, state: BandState, short_explained: float):
+def band_fits(
+    r: np.ndarray,
+    models: np.ndarray,
+    n_models: np.ndarray,
+    size_sign: np.ndarray,
+    scale: np.ndarray,
+    cal: Any,
+    s: Any,
+    state: BandState,
+    short_explained: float,
+) -> dict[str, np.ndarray]:
     """Steps 3-5 over the next samples of denoised residuals ``r (M, n, O)`` (noise units):
     ``models (U, F + 1)`` each unit's model indices (healthy first, -1 padding), ``n_models (U,)``,
     ``size_sign (U, F)``, ``scale (n, U)`` the episode's noise scale per sample, ``cal`` a
     :class:`~agents.bank.bands.BandCalibration`, ``s`` the :class:`~agents.bank.bands.BandSettings`.
-    Returns the per-sample arrays named in :data:`PER_UNIT` and :data:`PER_MODE`; ``raw_labels``
-    are the unit labels before explain-away and hold (0 healthy, ``1 + mode``, or ``n_models`` for
-    unknown), ``evidence`` the active energy over its threshold. The fits (``a``, ``se``, ``J``,
+    Returns per sample the arrays named in :data:`PER_UNIT` and :data:`PER_MODE` and, per unit,
+    ``active``, ``worst`` (the output that strays most) and ``raw_labels``, the labels before
+    explain-away and hold (0 healthy, ``1 + mode``, or ``n_models`` for unknown); ``evidence`` is
+    the active energy over its threshold. The fits (``a``, ``se``, ``J``,
     ``ee``, ``n`` and the short and joint ones) are made only where a unit is active from the
     warm-up's end on, the only samples a label or a band reads them at; they are 0 elsewhere."""
     U, F = size_sign.shape
@@ -118,7 +132,7 @@ def _band_fits(  # pragma: no cover (compiled)
 ):  # fmt: skip
     U, F = size_sign.shape
     n, n_o = r.shape[1], r.shape[2]
-    Lw, Lm, Ls = lengths[0], lengths[1], lengths[3]
+    Lw, Lm, Ls = lengths[0], lengths[1], lengths[2]
     e = np.zeros(n_o)
     D = np.zeros((F, n_o))
     row = np.zeros(2 * F + 2)
