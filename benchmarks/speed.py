@@ -304,7 +304,7 @@ def measure(repeats: int, seconds: float, quick: bool, log: Callable[[str], None
         _row("cusum on SeriesPlant-v0, predict_episode", "samples/s", r["batch"], "step-by-step predict", r["steps"])
     )
 
-    log("sb3-ppo training on SeriesPlant-v0 and SB3 PPO on CartPole-v1, the same settings")
+    log("sb3-ppo training on SeriesPlant-v0, SB3 PPO on CartPole-v1 and on an env of its spaces, the same settings")
     r = ppo_rates(min(repeats, 3), quick)
     rows.append(
         _row(
