@@ -439,7 +439,7 @@ def ppo_rates(repeats: int, quick: bool) -> dict[str, dict[str, float]]:
     def twin(timesteps: int) -> int:
         return sb3_ppo(lambda: SpacesTwin(*spaces), timesteps)
 
-    runs = {"series": ours, "cartpole": cartpole, "twin": twin}
+    runs = {"series": ours, "cartpole": cartpole, "twin": twin}  # ours first: the twin takes its spaces
     rates: dict[str, dict[str, list[float]]] = {k: {"wall": [], "cpu": []} for k in runs}
     for run in runs.values():
         run(short)  # untimed: a first training's imports and compiled-code loads would shrink the difference

@@ -96,7 +96,8 @@ def band_step(self, raw):
     self.t_first = self.t
     f = band_fits(self, raw)
     s, cal = self.s, self.cal
-    known = np.arange(self.F)[None, :] < np.array([len(m) - 1 for m in self.models])[:, None]  # (U, F)
+    F = self.table.shape[1] - 1
+    known = np.arange(F)[None, :] < np.array([len(m) - 1 for m in self.models])[:, None]  # (U, F)
     best, found = band_candidate(self, f, "", known, joint=s.joint)
     short, found_short = band_candidate(self, f, "_short", known)
     # The short memory follows a change (an onset, a ramp) the long one has not caught up
@@ -159,7 +160,7 @@ def band_fits(self, raw):
     scale = self._noise(raw, t)  # (n, U)
     r = raw if self.denoiser is None else np.moveaxis(self.denoiser.step(np.moveaxis(raw, 0, 1)[None])[0], 1, 0)
     e = r[lay.base]  # (U, n, O)
-    D = np.zeros((len(lay.base), self.F, n, outputs))
+    D = np.zeros((len(lay.base), self.table.shape[1] - 1, n, outputs))
     for u, ms in enumerate(self.models):
         D[u, : len(ms) - 1] = e[u][None] - r[ms[1:]]
     ee = (e**2).sum(-1).T  # (n, U)

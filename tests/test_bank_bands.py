@@ -102,7 +102,7 @@ def test_an_alarm_keeps_its_start_through_a_gap_shorter_than_the_memory(gap):
     a gap as long as the memory it is a new alarm."""
     layout = SimpleNamespace(models=[np.arange(3), np.arange(3)])
     f = SimpleNamespace(
-        models=layout.models, began=np.full(2, -1), quiet=np.zeros(2, np.int64), t_first=0,
+        models=layout.models, n_models=np.array([3, 3]), began=np.full(2, -1), quiet=np.zeros(2, np.int64), t_first=0,
         s=SimpleNamespace(explain_away=3.0, memory=100),
     )  # fmt: skip
     n = 100 + gap + 50

@@ -29,6 +29,7 @@ def _filter(rng, U=4):
     models = [np.arange(m) for m in rng.integers(2, 5, U)]
     return SimpleNamespace(
         models=models,
+        n_models=np.array([len(m) for m in models], np.int64),
         began=np.full(U, -1),
         quiet=np.zeros(U, np.int64),
         t_first=0,

@@ -120,7 +120,6 @@ class BandFilter:
         self.quiet = np.zeros(U, np.int64)  # samples each unit has looked healthy in a row
         self.t_first = 0  # the first sample of the block being decided
         self.since = np.zeros(U, np.int64)  # samples it has been held through
-        self.F = F
         self.fit: dict[str, np.ndarray] = {}  # the newest sample's fits (explain, traces)
         self.worst = np.zeros((0, U), np.int64)  # the last block's output that strays most, per unit
 
@@ -179,12 +178,11 @@ class BandFilter:
         times this one's or this one is ``unknown``: a fault's effect reaching the unit through
         the loop (the rotor moved under a coil), which its models were not made for. A weaker
         second fault is then missed while the first lasts."""
-        unknown = np.array([len(m) for m in self.models])
         out = np.empty_like(labels)
         _explain_away(
             labels,
             evidence,
-            unknown,
+            self.n_models,  # a unit's unknown label
             self.began,
             self.quiet,
             self.s.memory,
