@@ -23,6 +23,7 @@ from agents.rl.sb3 import (
     WindowEncoder,
     load_policy,
 )
+from agents.rl.vec_env import EncodedVecEnv
 from benchmarks.cli import main
 from benchmarks.runner import evaluate, run_episode
 from benchmarks.table import fault_row
@@ -168,6 +169,56 @@ def test_fault_vec_adapter_matches_dummy_vec_env_sample_for_sample(schema):
             np.testing.assert_array_equal(i1[0]["terminal_observation"], i2[0]["terminal_observation"])
             assert i2[0]["TimeLimit.truncated"]
     assert [k for k, (_, d, _) in enumerate(out["fault"][1]) if d.any()] == [99, 199]
+
+
+def test_encoded_vec_env_gives_the_per_copy_wrappers_observations_with_copies_ending_apart(schema, arx):
+    """Encoding every copy in one call changes nothing a policy sees, terminal windows included,
+    when copies end at different steps (episodes of 300, 500 and 1000 samples)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    encoder = WindowEncoder(schema, 20, arx)
+    lengths = (300, 500, 1000)
+    per_copy = DummyVecEnv(
+        [
+            lambda n=n: EncodedObservation(gym.make(SERIES, episode_length=n, decision_interval=10, window=20), encoder)
+            for n in lengths
+        ]
+    )
+    batched = EncodedVecEnv(
+        DummyVecEnv([lambda n=n: gym.make(SERIES, episode_length=n, decision_interval=10, window=20) for n in lengths]),
+        encoder,
+        encoder.space,
+    )
+    assert batched.observation_space == per_copy.observation_space
+    actions = np.random.default_rng(1).integers(0, 3, (120, 3, 2))
+    ended = 0
+    for vec in (per_copy, batched):
+        vec.seed(5)
+    np.testing.assert_array_equal(per_copy.reset(), batched.reset())
+    for a in actions:
+        o1, r1, d1, i1 = per_copy.step(a)
+        o2, r2, d2, i2 = batched.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_array_equal(r1, r2)
+        np.testing.assert_array_equal(d1, d2)
+        for k in np.flatnonzero(d1):
+            ended += 1
+            np.testing.assert_array_equal(i1[k]["terminal_observation"], i2[k]["terminal_observation"])
+            assert i2[k]["terminal_observation"].shape == encoder.space.shape
+    assert ended == 4 + 2 + 1  # 30, 50 and 100 steps of 10 samples in 120 steps
+    per_copy.close()
+    batched.close()
+
+
+def test_sb3_training_leaves_no_log_folder(tmp_path, monkeypatch):
+    """SB3's default logger makes an empty folder in the temp dir at every learn()."""
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", None)  # re-read TMPDIR
+    PPODiagnoser(timesteps=64, n_envs=2, residual_episodes=2, algo_kwargs={"n_steps": 32, "batch_size": 32}).fit(SERIES)
+    assert tempfile.gettempdir() == str(tmp_path)
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith("SB3-")] == []
 
 
 @pytest.mark.parametrize(

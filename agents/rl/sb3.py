@@ -322,26 +322,31 @@ class Sb3Diagnoser(BaseDiagnoser):
         """``n`` wrapped training envs in an SB3 vec env, copy i seeded ``seed + i``."""
         from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-        from agents.rl.vec_env import FaultVecEnvAdapter
+        from agents.rl.vec_env import EncodedVecEnv, FaultVecEnvAdapter
 
         train_make = EnvMaker(make, **self.training_overrides(), **self.training_distribution())
         kind = self.params["vec_env"]
         batched = train_make.vector(n) if kind == "fault" else None
+        encoder = self.encoder()
         if batched is not None:
-            encoder = self.encoder()
             table = state_table(self._schema()) if self.params["algorithm"] == "dqn" else None
             vec = FaultVecEnvAdapter(batched, encoder, encoder.space, table)
+        elif kind == "subproc":  # each worker encodes its own copy's windows, in parallel
+            vec = SubprocVecEnv([partial(_wrapped, self, train_make) for _ in range(n)])
         else:
-            fns = [partial(_wrapped, self, train_make) for _ in range(n)]
-            vec = SubprocVecEnv(fns) if kind == "subproc" else DummyVecEnv(fns)
+            vec = EncodedVecEnv(
+                DummyVecEnv([partial(_labelled, self, train_make) for _ in range(n)]), encoder, encoder.space
+            )
         vec.seed(seed)
         return vec
 
     def _new_model(self, vec: Any) -> Any:
+        from stable_baselines3.common.logger import Logger
+
         p = self.params
         kwargs = {**ALGO_DEFAULTS[p["algorithm"]], **(p["algo_kwargs"] or {}), "gamma": p["gamma"]}
         try:
-            return _algorithm(p["algorithm"])(
+            model = _algorithm(p["algorithm"])(
                 "MlpPolicy",
                 vec,
                 policy_kwargs={"net_arch": list(p["net_arch"])},
@@ -352,6 +357,9 @@ class Sb3Diagnoser(BaseDiagnoser):
             )
         except TypeError as exc:
             raise ValueError(f"algo_kwargs {p['algo_kwargs']} do not suit {p['algorithm']}: {exc}") from None
+        # SB3's default logger makes a folder in the temp dir at every learn(), even writing nothing.
+        model.set_logger(Logger(folder=None, output_formats=[]))
+        return model
 
     def encoder(self) -> WindowEncoder:
         return WindowEncoder(self._schema(), self.params["window"], self.residual_model)
@@ -535,6 +543,12 @@ def _zero(_: float) -> float:
 
 def _wrapped(diagnoser: Sb3Diagnoser, make: EnvMaker) -> gym.Env:
     return diagnoser.wrap(make())
+
+
+def _labelled(diagnoser: Sb3Diagnoser, make: EnvMaker) -> gym.Env:
+    """A training env with the policy's actions but raw windows (encoded by the vec env)."""
+    env = make()
+    return SystemStateActions(env) if diagnoser.params["algorithm"] == "dqn" else env
 
 
 def _algorithm(name: str) -> type:

@@ -1,4 +1,8 @@
-"""An SB3 ``VecEnv`` over the project's numpy-batched ``FaultVectorEnv``.
+"""SB3 ``VecEnv``s that encode every copy's observation window in one call.
+
+:class:`FaultVecEnvAdapter` runs over the project's numpy-batched ``FaultVectorEnv``;
+:class:`EncodedVecEnv` over any SB3 vec env of raw windows (a ``DummyVecEnv``, whose copies
+end apart: AMB-v0's touchdowns).
 
 SB3's ``DummyVecEnv`` steps one Python env per copy; a ``FaultVectorEnv`` steps every copy in
 one numpy batch (about 8x faster at 8 copies on SeriesPlant, measured in the README). The
@@ -22,7 +26,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 
 class FaultVecEnvAdapter(VecEnv):
@@ -98,3 +102,33 @@ class FaultVecEnvAdapter(VecEnv):
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: Any = None) -> list[bool]:
         return [False for _ in self._indices(indices)]
+
+
+class EncodedVecEnv(VecEnvWrapper):
+    """An SB3 vec env of raw observation windows -> the policy's observations, every copy (and
+    every finished copy's ``terminal_observation``) in one ``encode.batch`` call per step.
+
+    An observation wrapper on each copy of a ``DummyVecEnv`` encodes one window per call, and
+    the residual models' numpy calls cost nearly as much for one window as for all of them.
+
+    Args:
+        venv: the vec env of raw windows ``(W, S)``.
+        encode: with ``batch``, ``(n, W, S) -> (n, D)``.
+        observation_space: the space of ``encode``'s output.
+    """
+
+    def __init__(self, venv: VecEnv, encode: Any, observation_space: spaces.Space):
+        super().__init__(venv, observation_space=observation_space)
+        self.encode = encode
+
+    def reset(self) -> np.ndarray:
+        return self.encode.batch(self.venv.reset())
+
+    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        ended = [i for i, info in enumerate(infos) if "terminal_observation" in info]
+        if ended:
+            last = self.encode.batch(np.stack([infos[i]["terminal_observation"] for i in ended]))
+            for i, o in zip(ended, last, strict=True):
+                infos[i]["terminal_observation"] = o
+        return self.encode.batch(obs), rewards, dones, infos
