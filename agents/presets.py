@@ -67,11 +67,16 @@ BANK_AMB: dict[str, Any] = {
     # Healthy units' sensor residuals are heavy-tailed over the spread (most within the noise, one
     # in five off by what a sensor bias of 5-20 um makes): 16 runs seldom meet the tail.
     "band_episodes": 40,
+    # Each mode also at minus and twice its default deviation: a coil short's effect goes with the
+    # square of the turns left, and the magnets' force is not linear in the rotor's offset, so a
+    # model trained at one size does not scale to the others.
+    "size_levels": (-1.0, 2.0),
 }  # fmt: skip
 #: The whole-plant bank: one unit of 13 fault modes, whose joint fit of 13 signatures makes each
 #: calibration run dearer; 16 runs keep its training within the AMB budget.
 BANK_AMB_COLLECTED: dict[str, Any] = {
     **BANK_AMB, "collected": True, "unit_taps": {}, "horizon": 30, "in_taps": 40, "band_episodes": 16,
+    "size_levels": (),  # a model per system state: no sizes beside them (the distributed bank's only)
 }  # fmt: skip
 #: The bank as the dissertation's chapter-4 tables run it on SeriesPlant: time-delay networks
 #: with 10 tanh units and the Mamdani decisions.

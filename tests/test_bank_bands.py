@@ -20,9 +20,12 @@ def _settings(**over):
     return BandSettings(**{**base, **over})
 
 
-def _filter(sign=(0.0, 0.0, 0.0), band=0.1, envelope=0.5, envelope_long=0.4, **over):
-    """One unit, a healthy model and three fault models (residual rows 0..3)."""
-    layout = SimpleNamespace(base=np.array([0]), unit_of=np.array([0, 0, 0, 0]), size_sign=np.array([sign]))
+def _filter(sign=(0.0, 0.0, 0.0), band=0.1, envelope=0.5, envelope_long=0.4, label_of=(0, 1, 2, 3), **over):
+    """One unit, a healthy model and three fault models (residual rows 0..3), naming the modes
+    ``label_of`` (the models of a mode's other sizes name it too)."""
+    layout = SimpleNamespace(
+        base=np.array([0]), unit_of=np.array([0, 0, 0, 0]), label_of=np.array(label_of), size_sign=np.array([sign])
+    )
     cal = BandCalibration(
         noise_power=np.ones(1), envelope=np.array([envelope]), spread_envelope=np.array([envelope]),
         band=np.full((1, 3), band), band_short=np.full((1, 3), band), envelope_long=np.array([envelope_long]),
@@ -102,7 +105,7 @@ def test_an_alarm_keeps_its_start_through_a_gap_shorter_than_the_memory(gap):
     a gap as long as the memory it is a new alarm."""
     layout = SimpleNamespace(models=[np.arange(3), np.arange(3)])
     f = SimpleNamespace(
-        models=layout.models, n_models=np.array([3, 3]), began=np.full(2, -1), quiet=np.zeros(2, np.int64), t_first=0,
+        models=layout.models, unknown=np.array([3, 3]), began=np.full(2, -1), quiet=np.zeros(2, np.int64), t_first=0,
         s=SimpleNamespace(explain_away=3.0, memory=100),
     )  # fmt: skip
     n = 100 + gap + 50
@@ -148,3 +151,26 @@ def test_the_joint_sizes_of_signatures_alike_do_not_hang_on_rounding():
     raw = _raw(e, d, rng)
     nudged = raw * (1 + 1e-12 * rng.normal(size=raw.shape))
     np.testing.assert_allclose(largest(nudged), largest(raw), rtol=1e-3, atol=1e-6)
+
+
+def test_a_model_of_another_size_names_its_mode_and_stays_out_of_the_joint_fit():
+    """Models 1 and 2 are two modes at their default sizes, model 3 mode 1 at another size
+    (``size_levels``): a residual along model 3's signature is labelled mode 1, never 3 (the
+    unit's unknown is 3: one past its modes); the joint fit takes models 1 and 2 only."""
+    rng = np.random.default_rng(4)
+    d = rng.normal(size=(3, T)) * 5
+    e = 0.7 * d[2] + 0.05 * rng.normal(size=T)
+    plain = _filter().step(_raw(e, d, rng))
+    assert (plain[ONSET + 10 :, 0] == 3).mean() > 0.95  # three modes: model 3's own label
+    levelled = _filter(label_of=(0, 1, 2, 1), joint=True)
+    f = levelled.fits(_raw(e, d, rng))
+    assert (f["raw_labels"][ONSET + 10 :, 0] == 3).mean() > 0.95  # the kernel picks model 3 ...
+    labels = _filter(label_of=(0, 1, 2, 1), joint=True).step(_raw(e, d, rng))
+    assert (labels[ONSET + 10 :, 0] == 1).mean() > 0.95  # ... which names mode 1
+    everything = _filter(joint=True).fits(_raw(e, d, rng))["a_joint"][-1, 0]
+    np.testing.assert_allclose(everything, [0, 0, 0.7], atol=0.02)  # all three signatures: model 3 takes it
+    assert (f["a_joint"][ONSET + 10 :, 0, 2] == 0).all()  # models 1 and 2 alone: it is left out
+    assert np.abs(f["a_joint"][-1, 0, :2]).max() > 0.001
+    unknown = _filter(label_of=(0, 1, 2, 1), envelope=0.01, band=1e3).step(_raw(5 * rng.normal(size=T), d, rng))
+    assert set(np.unique(unknown[WARMUP:, 0])) <= {0, 3}  # nothing explains it: unknown is 3
+    assert (unknown[ONSET:, 0] == 3).mean() > 0.9

@@ -29,7 +29,7 @@ def _filter(rng, U=4):
     models = [np.arange(m) for m in rng.integers(2, 5, U)]
     return SimpleNamespace(
         models=models,
-        n_models=np.array([len(m) for m in models], np.int64),
+        unknown=np.array([len(m) for m in models], np.int64),
         began=np.full(U, -1),
         quiet=np.zeros(U, np.int64),
         t_first=0,
@@ -105,7 +105,10 @@ def _band_filter(seed, denoised):
     counts = [2, 4, 3]  # models per unit, healthy first
     unit_of = np.repeat(np.arange(3), counts)
     layout = SimpleNamespace(
-        base=np.r_[0, np.cumsum(counts)[:-1]], unit_of=unit_of, size_sign=np.array([[1, 0, 0], [0, 1, 0], [0, 0, 0]])
+        base=np.r_[0, np.cumsum(counts)[:-1]],
+        unit_of=unit_of,
+        label_of=np.concatenate([np.arange(c) for c in counts]),
+        size_sign=np.array([[1, 0, 0], [0, 1, 0], [0, 0, 0]]),
     )
     U, F = 3, 3
     cal = BandCalibration(

@@ -171,6 +171,24 @@ def test_registry_and_errors():
         run_episode(gym.make(SERIES), ModelBankDiagnoser(), [], seed=0)
 
 
+@pytest.mark.parametrize(
+    ("params", "message"),
+    [
+        ({"size_levels": 2}, r"size_levels .* must be a list of numbers, got 2"),
+        ({"size_levels": [2, 1]}, r"size_levels .* must be finite numbers other than 0 and 1, got 1"),
+        ({"size_levels": [0]}, r"other than 0 and 1, got 0"),
+        ({"size_levels": ["2"]}, r"other than 0 and 1, got '2'"),
+        ({"size_levels": [float("nan")]}, r"other than 0 and 1, got nan"),
+        ({"size_levels": [2, 2.0]}, r"must not repeat a level, got \[2, 2.0\]"),
+        ({"size_levels": [2], "collected": True}, r"need a distributed bank with band decisions, got collected=True"),
+        ({"size_levels": [2], "decision": "fuzzy"}, r"need a distributed bank .* decision='fuzzy'"),
+    ],
+)
+def test_bad_size_levels(params, message):
+    with pytest.raises(ValueError, match=message):
+        ModelBankDiagnoser(**params)
+
+
 def test_the_keywords_are_the_configs_fields():
     """The documented signature and the typed settings list the same keywords and defaults."""
     assert list(inspect.signature(ModelBankDiagnoser).parameters) == [f.name for f in dataclasses.fields(BankConfig)]
@@ -382,3 +400,73 @@ def test_healthy_units_of_the_plant_and_a_noisier_env_raise_no_alarm(bank, kwarg
         assert not any(s.false_positive for s in run_episode(env, bank, [], seed=seed).scores), (kwargs, seed)
     record = run_episode(env, bank, [FaultSpec("tf2", "bias", magnitude=1.2)], seed=9)
     assert record.scores[1].accuracy >= 75  # named later: another unit's own gain blurs a bias
+
+
+# -- fault models at more sizes than the default (size_levels) --
+
+
+@pytest.fixture(scope="module")
+def levelled():
+    return ModelBankDiagnoser(size_levels=[-1, 2.5]).fit(SERIES)
+
+
+def test_size_levels_add_a_model_per_mode_and_size_the_range_allows(levelled):
+    m, schema = levelled.models, levelled.schema
+    expected = []
+    for c in schema.components:
+        expected += [f"{c.name}.healthy", *(f"{c.name}.{f.name}" for f in c.faults)]
+        for f in c.faults:
+            for k in (-1, 2.5):
+                size = f.neutral + k * (f.default - f.neutral)
+                if f.low <= size <= f.high:
+                    expected.append(f"{c.name}.{f.name}@{size:g}")
+    assert [m.model_name(i) for i in range(len(m.unit_of))] == expected
+    assert len(expected) > 6  # more than one model per mode
+    assert m.label_of.tolist() == [
+        schema.components[u].mode_index(name.split(".")[1].split("@")[0])
+        for u, name in zip(m.unit_of, expected, strict=True)
+    ]
+    run_episode(
+        gym.make(SERIES), levelled, [FaultSpec("tf1", "bias", magnitude=-0.9, onset=400, duration=600)], 2, batch=False
+    )
+    assert "tf1: bias (energy" in levelled.explain() and "bias@-0.4 size" in levelled.explain()  # every model's fit
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [
+        FaultSpec("tf1", "bias", magnitude=-0.9),
+        FaultSpec("tf1", "gain", magnitude=2.0),
+        FaultSpec("tf2", "bias", magnitude=2.5),
+        FaultSpec("tf2", "gain", magnitude=0.7),
+    ],
+)
+def test_a_levelled_bank_labels_the_mode_never_a_model(levelled, spec):
+    """Labels are the component's modes (or unknown), whichever of a mode's models fits."""
+    env = gym.make(SERIES)
+    record = run_episode(env, levelled, [spec], seed=8, batch=True)
+    c = levelled.schema.component_names.index(spec.component)
+    assert record.labels.max() <= levelled.schema.components[c].unknown
+    assert record.scores[c].accuracy >= 85, (spec, record.scores[c])
+    assert not record.scores[1 - c].false_positive
+    np.testing.assert_array_equal(run_episode(env, levelled, [spec], seed=8, batch=False).labels, record.labels)
+
+
+def test_a_levelled_bank_saves_and_loads(levelled, tmp_path):
+    loaded = ModelBankDiagnoser.load(levelled.save(tmp_path / "bank"))
+    assert loaded.params["size_levels"] == (-1.0, 2.5)
+    env = gym.make(SERIES)
+    spec = [FaultSpec("tf1", "bias", magnitude=-0.9)]
+    np.testing.assert_array_equal(
+        run_episode(env, levelled, spec, seed=3).labels, run_episode(env, loaded, spec, seed=3).labels
+    )
+
+
+def test_the_training_truth_of_a_models_episodes_is_its_place():
+    from agents.bank.models import _relabelled
+
+    modes = np.array([[[0, 0], [2, 0], [2, 1]], [[0, 0], [0, 2], [0, 2]]])  # (E=2, T=3, C=2)
+    out = _relabelled(modes, [(0, 2, 5), None])
+    assert out.tolist() == [[[0, 0], [5, 0], [5, 1]], [[0, 0], [0, 2], [0, 2]]]
+    assert modes[0, 1, 0] == 2  # the truth itself is left as it was
+    assert _relabelled(modes, [None, None]) is modes

@@ -70,3 +70,16 @@ def test_a_second_fault_shows_while_the_first_is_on(bank):
     names = bank.schema.component_names
     assert _share(labels, names.index("pa1"), 2) > 0.8
     assert _share(labels, names.index("act2"), 1, since=ONSET + 3500) > 0.8
+
+
+@pytest.mark.parametrize("size", [0.15, 0.25])
+def test_a_coil_short_off_its_trained_size_is_a_short(bank, size):
+    """Inductance and force go with the square of the turns left, so the model trained at 20%
+    does not scale to 25% (its fit leaves the residual unexplained: unknown); the model of the
+    same mode at 40% (``size_levels``) explains it."""
+    act1 = bank.schema.component_names.index("act1")
+    labels = _labels(
+        bank, [FaultSpec("act1", "short_circuit", magnitude=size, onset=ONSET, duration=T - ONSET)], seed=14
+    )
+    assert _share(labels, act1, 2) > 0.8
+    assert not labels[:ONSET].any()

@@ -65,9 +65,11 @@ class BandDecisions:
             if not f["active"][u]:
                 parts.append(f"{unit.name}: {name} (residual within the noise)")
                 continue
+            own = band.models[u][1:]  # the unit's fault models, in the fits' order
             fits = ", ".join(
-                f"{m} size {f['a'][u, i]:+.2f}x (left {100 * f['J'][u, i] / max(f['ee'][u], 1e-12):.0f}%)"
-                for i, m in enumerate(unit.modes[1:])
+                f"{self.models.model_name(m).split('.', 1)[1]} size {f['a'][u, i]:+.2f}x "
+                f"(left {100 * f['J'][u, i] / max(f['ee'][u], 1e-12):.0f}%)"
+                for i, m in enumerate(own)
             )
             parts.append(f"{unit.name}: {name} (energy {f['E'][u]:.3g} noise units; {fits})")
         return "; ".join(parts)

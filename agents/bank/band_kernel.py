@@ -18,9 +18,10 @@ import numpy as np
 
 class BandState:
     """The ring buffers and running sums of one episode's decisions, ``U`` units of at most
-    ``F`` fault modes; ``t`` samples seen."""
+    ``F`` fault models, ``F_joint`` of them in the joint fit; ``t`` samples seen."""
 
-    def __init__(self, U: int, F: int, window: int, memory: int, short_memory: int):
+    def __init__(self, U: int, F: int, window: int, memory: int, short_memory: int, F_joint: int | None = None):
+        Fj = F if F_joint is None else F_joint
         self.t = np.zeros(1, np.int64)
         self.lengths = np.array([window, memory, short_memory], np.int64)
         # Energy rings (length, U) of |e|^2 over the short window and over the memory.
@@ -31,7 +32,7 @@ class BandState:
         self.ring_short = np.zeros((short_memory, U, 2 * F + 2))
         self.sums = np.zeros((2, U, 2 * F + 2))  # the two rings' running sums
         # The joint fit's cross products d_f . d_g over the long memory.
-        self.ring_gram, self.sum_gram = np.zeros((memory, U, F, F)), np.zeros((U, F, F))
+        self.ring_gram, self.sum_gram = np.zeros((memory, U, Fj, Fj)), np.zeros((U, Fj, Fj))
 
 
 #: The joint fit's ridge, a share of each signature's own energy. Signatures alike to a part in a
@@ -51,6 +52,7 @@ def band_fits(
     r: np.ndarray,
     models: np.ndarray,
     n_models: np.ndarray,
+    n_joint: np.ndarray,
     size_sign: np.ndarray,
     scale: np.ndarray,
     cal: Any,
@@ -60,11 +62,12 @@ def band_fits(
 ) -> dict[str, np.ndarray]:
     """Steps 3-5 over the next samples of denoised residuals ``r (M, n, O)`` (noise units):
     ``models (U, F + 1)`` each unit's model indices (healthy first, -1 padding), ``n_models (U,)``,
-    ``size_sign (U, F)``, ``scale (n, U)`` the episode's noise scale per sample, ``cal`` a
+    ``n_joint (U,)`` its first models that the joint fit takes (healthy included), ``size_sign (U, F)``, ``scale (n, U)`` the episode's noise scale per sample, ``cal`` a
     :class:`~agents.bank.bands.BandCalibration`, ``s`` the :class:`~agents.bank.bands.BandSettings`.
     Returns per sample the arrays named in :data:`PER_UNIT` and :data:`PER_MODE` and, per unit,
     ``active``, ``worst`` (the output that strays most) and ``raw_labels``, the labels before
-    explain-away and hold (0 healthy, ``1 + mode``, or ``n_models`` for unknown); ``evidence`` is
+    explain-away and hold (0 healthy, ``1 +`` the model's place among the unit's fault models, or
+    ``n_models`` for unknown); ``evidence`` is
     the active energy over its threshold. The fits (``a``, ``se``, ``J``,
     ``ee``, ``n`` and the short and joint ones) are made only where a unit is active from the
     warm-up's end on, the only samples a label or a band reads them at; they are 0 elsewhere."""
@@ -75,7 +78,7 @@ def band_fits(
     labels, worst = np.zeros((n, U), np.int64), np.zeros((n, U), np.int64)
     active = np.zeros((n, U), np.bool_)
     _band_fits(
-        r, models, n_models, size_sign, scale,
+        r, models, n_models, n_joint, size_sign, scale,
         cal.envelope, cal.spread_envelope, cal.envelope_long, cal.band, cal.band_short, cal.band_joint,
         s.margin, s.z, s.band_margin, s.explained, short_explained, s.unknown_margin, JOINT_RIDGE,
         s.joint, s.active_long, min(s.warmup, s.noise_from), s.warmup, s.memory,
@@ -122,7 +125,7 @@ def _inv_small(G, F, inv):  # pragma: no cover (compiled)
 
 @numba.njit(cache=True)
 def _band_fits(  # pragma: no cover (compiled)
-    r, models, n_models, size_sign, scale,
+    r, models, n_models, n_joint, size_sign, scale,
     envelope, spread_envelope, envelope_long, band, band_short, band_joint,
     margin, z, band_margin, explained, short_explained, unknown_margin, ridge,
     joint, active_long, fit_from, warmup, memory,
@@ -131,20 +134,22 @@ def _band_fits(  # pragma: no cover (compiled)
     a_out, se_out, J_out, a_s_out, se_s_out, J_s_out, aj_out, sej_out, labels_out, evidence_out,
 ):  # fmt: skip
     U, F = size_sign.shape
+    Fj = sum_gram.shape[1]  # the joint fit's size: the most models of default size a unit has
     n, n_o = r.shape[1], r.shape[2]
     Lw, Lm, Ls = lengths[0], lengths[1], lengths[2]
     e = np.zeros(n_o)
     D = np.zeros((F, n_o))
     row = np.zeros(2 * F + 2)
-    gram = np.zeros((F, F))
-    G = np.zeros((F, F))
-    inv = np.zeros((F, F))
+    gram = np.zeros((Fj, Fj))
+    G = np.zeros((Fj, Fj))
+    inv = np.zeros((Fj, Fj))
     for i in range(n):
         t = t0[0] + i
         pw, pm, ps = t % Lw, t % Lm, t % Ls
         for u in range(U):
             base = models[u, 0]
             nf = n_models[u] - 1
+            nj = min(n_joint[u] - 1, Fj)  # of them, the joint fit's
             ee = 0.0
             big, worst = -1.0, 0
             for o in range(n_o):
@@ -169,8 +174,8 @@ def _band_fits(  # pragma: no cover (compiled)
             # (Element loops rather than slices here and below: a slice is a view, counted in and out.)
             for k in range(2 * F + 2):
                 row[k] = 0.0
-            for f in range(F):
-                for g in range(F):
+            for f in range(Fj):
+                for g in range(Fj):
                     gram[f, g] = 0.0
             if act:
                 for f in range(nf):
@@ -182,7 +187,8 @@ def _band_fits(  # pragma: no cover (compiled)
                         ed += D[f, o] * e[o]
                         dd += D[f, o] * D[f, o]
                     row[f], row[F + f] = ed, dd
-                    for g in range(nf):
+                for f in range(nj):
+                    for g in range(nj):
                         x = 0.0
                         for o in range(n_o):
                             x += D[f, o] * D[g, o]
@@ -195,15 +201,15 @@ def _band_fits(  # pragma: no cover (compiled)
                 for k in range(2 * F + 2):
                     sums[0, u, k] += row[k] - ring_long[pm, u, k]
                     ring_long[pm, u, k] = row[k]
-                for f in range(F):
-                    for g in range(F):
+                for f in range(Fj):
+                    for g in range(Fj):
                         sum_gram[u, f, g] += gram[f, g] - ring_gram[pm, u, f, g]
                         ring_gram[pm, u, f, g] = gram[f, g]
                 if sums[0, u, 2 * F + 1] == 0.0:
                     for k in range(2 * F + 2):
                         sums[0, u, k] = 0.0
-                    for f in range(F):
-                        for g in range(F):
+                    for f in range(Fj):
+                        for g in range(Fj):
                             sum_gram[u, f, g] = 0.0
             if act or sums[1, u, 2 * F + 1] > 0.0:
                 for k in range(2 * F + 2):
@@ -235,27 +241,27 @@ def _band_fits(  # pragma: no cover (compiled)
                     ee_out[i, u], n_out[i, u] = m_ee, m_n * L
                 else:
                     ee_s_out[i, u], n_s_out[i, u] = m_ee, m_n * L
-            # The joint fit of all the unit's signatures over the long memory.
+            # The joint fit of the unit's signatures (its first n_joint models') over the long memory.
             m_n = sums[0, u, 2 * F + 1] / Lm
             if joint:
                 if m_n > 0:
-                    for f in range(F):
-                        for g in range(F):
+                    for f in range(Fj):
+                        for g in range(Fj):
                             G[f, g] = sum_gram[u, f, g] / Lm
-                    for f in range(F):
+                    for f in range(Fj):
                         G[f, f] += ridge * G[f, f] if G[f, f] > 1e-12 else 1.0
-                    _inv_small(G, F, inv)
+                    _inv_small(G, Fj, inv)
                     fit = 0.0
-                    for f in range(F):
+                    for f in range(nj):
                         a = 0.0
-                        for g in range(F):
+                        for g in range(nj):
                             a += inv[f, g] * (sums[0, u, g] / Lm)
                         aj_out[i, u, f] = a
                         fit += a * (sums[0, u, f] / Lm)
                     J = max(sums[0, u, 2 * F] / Lm - fit, 0.0)
                     var = max(J, sc) / (max(m_n, 1.0 / Lm) * Lm)
                     for f in range(F):
-                        sej_out[i, u, f] = np.sqrt(var * max(inv[f, f], 0.0))
+                        sej_out[i, u, f] = np.sqrt(var * max(inv[f, f], 0.0)) if f < Fj else np.sqrt(var)
                 else:
                     for f in range(F):
                         aj_out[i, u, f], sej_out[i, u, f] = 0.0, np.sqrt(sc)

@@ -106,12 +106,20 @@ class BandFilter:
         U = len(layout.base)
         self.models = [np.flatnonzero(layout.unit_of == u) for u in range(U)]
         F = max(len(m) - 1 for m in self.models)
-        # The moving sums of steps 3-4, carried from one sample to the next (compiled).
-        self.state = BandState(U, F, settings.window, settings.memory, settings.short_memory)
         self.table = np.full((U, F + 1), -1, np.int64)  # each unit's model indices, healthy first
         for u, m in enumerate(self.models):
             self.table[u, : len(m)] = m
         self.n_models = np.array([len(m) for m in self.models], np.int64)
+        # The modes each unit's models name (several for a mode of size_levels), and its unknown.
+        self.unknown = np.array([layout.label_of[m].max() + 1 for m in self.models], np.int64)
+        self.n_joint = self.unknown.copy()  # the joint fit: the models of each mode's default size
+        self.label_of = np.zeros((U, F + 2), np.int64)
+        for u, m in enumerate(self.models):
+            self.label_of[u, : len(m)] = layout.label_of[m]
+            self.label_of[u, len(m)] = self.unknown[u]
+        # The moving sums of steps 3-4, carried from one sample to the next (compiled).
+        F_joint = int(self.n_joint.max()) - 1 if settings.joint else 0
+        self.state = BandState(U, F, settings.window, settings.memory, settings.short_memory, F_joint)
         self.t = 0
         self.noise_scale = np.ones(U)  # the episode's noise power over the calibration's (>= 1)
         self._noise_rows: list[np.ndarray] = []  # raw healthy residuals (n, U, O) of the noise window
@@ -129,7 +137,7 @@ class BandFilter:
         self.t_first = self.t
         f = self.fits(raw)
         s = self.s
-        raw_labels = f["raw_labels"]
+        raw_labels = self.label_of[np.arange(len(self.models)), f["raw_labels"]]  # model -> mode
         if s.explain_away is not None:
             # Evidence over what healthy units reach: units differ in how much a residual their
             # healthy spread makes (an amplifier's fast current loop makes a huge one), and an
@@ -148,7 +156,7 @@ class BandFilter:
         scale = self._noise(raw, t)  # (n, U)
         r = raw if self.denoiser is None else np.moveaxis(self.denoiser.step(np.moveaxis(raw, 0, 1)[None])[0], 1, 0)
         out = band_fits(
-            np.ascontiguousarray(r, dtype=np.float64), self.table, self.n_models, self.layout.size_sign,
+            np.ascontiguousarray(r, dtype=np.float64), self.table, self.n_models, self.n_joint, self.layout.size_sign,
             scale, self.cal, self.s, self.state, SHORT_EXPLAINED,
         )  # fmt: skip
         self.t += raw.shape[1]
@@ -182,7 +190,7 @@ class BandFilter:
         _explain_away(
             labels,
             evidence,
-            self.n_models,  # a unit's unknown label
+            self.unknown,
             self.began,
             self.quiet,
             self.s.memory,

@@ -52,6 +52,7 @@ class BankConfig:
     epochs: int = 300
     episodes: int = 4
     calib_episodes: int = 2
+    size_levels: tuple[float, ...] = ()
     max_rows: int = 4000
     train_snr_db: float | None = None
     train_env: dict[str, Any] = field(default_factory=dict)
@@ -109,6 +110,7 @@ class BankConfig:
             set_(self, name, bool(getattr(self, name)))
         if self.decision not in ("band", "fuzzy"):
             raise ValueError(f"decision must be 'band' or 'fuzzy', got {self.decision!r}")
+        set_(self, "size_levels", self._checked_levels(self.size_levels))
         a_min, a_max, quantile, margin, below = self.a_min, self.a_max, self.quantile, self.margin, self.unknown_below
         if not 0 < a_min < a_max:
             raise ValueError(f"need 0 < a_min < a_max, got a_min={a_min!r}, a_max={a_max!r}")
@@ -123,6 +125,23 @@ class BankConfig:
                 raise ValueError(f"{name} must be 'healthy' or 'fault-free', got {getattr(self, name)!r}")
         self.denoiser()  # checks the wavelet settings
         MovingMean(self.window), MovingMean(self.memory)  # check the windows
+
+    def _checked_levels(self, levels: Any) -> tuple[float, ...]:
+        where = "size_levels (multiples of each mode's default deviation from no fault, besides 1)"
+        if not isinstance(levels, (list, tuple)):
+            raise ValueError(f"{where} must be a list of numbers, got {levels!r}")
+        out = []
+        for k in levels:
+            if isinstance(k, bool) or not isinstance(k, (int, float)) or not np.isfinite(k) or k in (0, 1):
+                raise ValueError(f"{where} must be finite numbers other than 0 and 1, got {k!r}")
+            out.append(float(k))
+        if len(set(out)) != len(out):
+            raise ValueError(f"{where} must not repeat a level, got {list(levels)!r}")
+        if out and (self.collected or self.decision != "band"):
+            raise ValueError(
+                f"{where} need a distributed bank with band decisions, got collected={self.collected}, decision={self.decision!r}"
+            )
+        return tuple(out)
 
     def as_params(self) -> dict[str, Any]:
         """The settings as the diagnoser's ``params`` (what ``save`` writes), in keyword order;

@@ -74,6 +74,12 @@ class ModelBankDiagnoser(BaseDiagnoser):
         epochs: full-batch Adam steps after the least-squares start.
         episodes: training episodes per system state (each with the state throughout).
         calib_episodes: calibration episodes per system state.
+        size_levels: (band, distributed) more fault models per mode, trained at these multiples
+            of its default magnitude's deviation from no fault (where the mode's range allows;
+            e.g. ``(-1, 2)``: a bias of 20 also at -20 and 40, a gain of 1.3 at 0.7 and 1.6);
+            each explains the residual on its own and names its mode. For a fault whose effect
+            does not scale with its size (a coil short: inductance and force go with the square
+            of the turns left), the model nearest the fault's size fits; ``()``: one per mode.
         max_rows: training rows per model (sampled).
         train_snr_db: SNR of the training data (``None``: the env's).
         train_env: other env settings for the training and calibration runs, e.g. a test
@@ -174,6 +180,7 @@ class ModelBankDiagnoser(BaseDiagnoser):
         epochs: int = 300,
         episodes: int = 4,
         calib_episodes: int = 2,
+        size_levels: tuple[float, ...] | list[float] = (),
         max_rows: int = 4000,
         train_snr_db: float | None = None,
         train_env: dict[str, Any] | None = None,

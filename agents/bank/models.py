@@ -35,8 +35,10 @@ class BankModels:
     :meth:`fit` or :meth:`from_arrays`.
 
     The layout: ``units`` (:class:`~agents.common.units.UnitLayout`), then the models, unit by
-    unit and healthy first: ``unit_of`` and ``mode_of`` ``(M,)``, ``base`` ``(U,)`` (each unit's
-    healthy model), ``size_sign`` ``(U, F)``. Fitted: ``net``, ``sigma`` ``(U, O)`` (healthy
+    unit and healthy first, then one per mode, then those of ``size_levels`` (``levels``, per
+    unit ``(mode, magnitude)``): ``unit_of``, ``mode_of`` (the model's place in its unit) and
+    ``label_of`` (the mode it names) ``(M,)``, ``base`` ``(U,)`` (each unit's healthy model),
+    ``size_sign`` ``(U, F)``. Fitted: ``net``, ``sigma`` ``(U, O)`` (healthy
     residual noise per unit output), ``level`` ``(M,)`` (fault-free residual energy level),
     ``signature`` ``(U, modes, O)`` (onset signatures) and ``bands`` (size-band decisions).
     """
@@ -46,8 +48,17 @@ class BankModels:
         self.layout = UnitLayout(
             schema, config.collected, config.horizon, config.in_taps, config.out_taps, config.unit_taps
         )
-        self.unit_of = np.array([u for u, unit in enumerate(self.units) for _ in unit.modes])
-        self.mode_of = np.array([i for unit in self.units for i in range(len(unit.modes))])
+        self.levels = self._level_models()
+        n_slots = [len(unit.modes) + len(extra) for unit, extra in zip(self.units, self.levels, strict=True)]
+        self.unit_of = np.array([u for u, n in enumerate(n_slots) for _ in range(n)])
+        self.mode_of = np.array([i for n in n_slots for i in range(n)])
+        self.label_of = np.array(
+            [
+                i
+                for unit, extra in zip(self.units, self.levels, strict=True)
+                for i in (*range(len(unit.modes)), *(m for m, _ in extra))
+            ]
+        )
         self.base = np.array([np.flatnonzero(self.unit_of == u)[0] for u in range(len(self.units))])
         self.size_sign = self._size_signs()
         self.net: BatchedTDNN | None = None
@@ -90,20 +101,45 @@ class BankModels:
     def scale(self) -> np.ndarray:
         return self.layout.scale
 
+    def _level_models(self) -> list[list[tuple[int, float]]]:
+        """Per unit the fault models beyond one per mode, ``(mode index, magnitude)``: each mode
+        at ``size_levels`` times its default magnitude's deviation from neutral, where the mode's
+        range holds it."""
+        out: list[list[tuple[int, float]]] = []
+        for unit in self.units:
+            extra = []
+            faults = () if unit.component is None else self.schema.components[unit.component].faults
+            for i, f in enumerate(faults, start=1):
+                for k in self.config.size_levels:
+                    magnitude = f.neutral + k * (f.default - f.neutral)
+                    if f.low <= magnitude <= f.high and magnitude != f.neutral:
+                        extra.append((i, magnitude))
+            out.append(extra)
+        return out
+
+    def model_name(self, m: int) -> str:
+        """``unit.mode`` of model ``m``, with its magnitude for a model of ``size_levels``."""
+        u, slot = int(self.unit_of[m]), int(self.mode_of[m])
+        unit = self.units[u]
+        name = f"{unit.name}.{unit.modes[self.label_of[m]]}"
+        return name if slot < len(unit.modes) else f"{name}@{self.levels[u][slot - len(unit.modes)][1]:g}"
+
     def _size_signs(self) -> np.ndarray:
-        """Per unit and fault mode ``(U, F)``: 1 where a fitted size must be positive, the mode's
+        """Per unit and fault model ``(U, F)``: 1 where a fitted size must be positive, the mode's
         magnitude unable to cross its neutral value (a share of a coil or amplifier lost is in
         [0, 1]; a sensor bias that a lost signal's model fits at a negative share is a bias), 0
         where it can go either way."""
-        F = max(len(u.modes) for u in self.units) - 1
+        F = max(int((self.unit_of == u).sum()) for u in range(len(self.units))) - 1
         sign = np.zeros((len(self.units), F))
-        for u, unit in enumerate(self.units):
-            for i, name in enumerate(unit.modes[1:]):
-                comp, mode = (unit.name, name) if unit.component is not None else name.split(".", 1)
-                f = self.schema.component(comp).fault(mode)
-                # Sizes are relative to the trained (default) magnitude, so a fault that cannot pass
-                # its neutral value on the far side from its default never has a negative size.
-                sign[u, i] = float(f.low >= f.neutral if f.default > f.neutral else f.high <= f.neutral)
+        for m in np.flatnonzero(self.mode_of > 0):
+            u, unit = int(self.unit_of[m]), self.units[self.unit_of[m]]
+            name, slot = unit.modes[self.label_of[m]], int(self.mode_of[m])
+            comp, mode = (unit.name, name) if unit.component is not None else name.split(".", 1)
+            f = self.schema.component(comp).fault(mode)
+            trained = f.default if slot < len(unit.modes) else self.levels[u][slot - len(unit.modes)][1]
+            # Sizes are relative to the trained magnitude, so a fault that cannot pass its neutral
+            # value on the far side from its trained one never has a negative size.
+            sign[u, slot - 1] = float(f.low >= f.neutral if trained > f.neutral else f.high <= f.neutral)
         return sign
 
     # -- training -----------------------------------------------------------------------------
@@ -115,10 +151,17 @@ class BankModels:
         p = self.config
         if p.train_snr_db is not None:
             make = EnvMaker(make, snr_db=p.train_snr_db)
-        n_states = len(schema.system_states)
+        # Per system state, then per model of size_levels (its mode at its magnitude, whose
+        # episodes carry the model's place in its unit as their truth: the rows it learns from).
+        states: list[tuple[str, str, float | None, tuple[int, int, int] | None]] = [
+            (name, mode, None, None) for name, mode in schema.system_states
+        ]
+        for unit, extra in zip(self.units, self.levels, strict=True):
+            for slot, (i, magnitude) in enumerate(extra, start=len(unit.modes)):
+                states.append((unit.name, unit.modes[i], magnitude, (int(unit.component), i, slot)))
         n_fit, n_cal = p.episodes, p.calib_episodes
         if budget.episodes is not None:
-            per_state = max(2, budget.episodes // n_states)
+            per_state = max(2, budget.episodes // len(states))
             n_cal = max(1, per_state // 3)  # the calibration needs a run: a small budget still gets one
             n_fit = per_state - n_cal
         rng = np.random.default_rng(p.seed)
@@ -127,23 +170,29 @@ class BankModels:
         # keep the tables' rule (before a third of the episode: on AMB-v0 every fault from the
         # warm-up's end), which their onset signatures were calibrated on.
         latest = warmup + (T - warmup) // 3 if p.decision == "band" else T // 3
-        scenarios = []
-        for s in range(n_states):
-            name, mode = schema.system_states[s]
+        scenarios, relabel = [], []
+        for s, (name, mode, magnitude, moved) in enumerate(states):
             for _ in range(n_fit + n_cal):
                 onset = int(rng.integers(warmup, max(warmup + 1, latest)))
-                scenarios.append([FaultSpec(name, mode, onset=onset, duration=T - onset)] if s else [])
+                spec = FaultSpec(name, mode, onset=onset, duration=T - onset, magnitude=magnitude)
+                scenarios.append([spec] if s else [])
+                relabel.append(moved)
         base = TRAIN_SEED_BASE + 100_000 * p.seed
-        seeds = np.arange(base, base + len(scenarios))
-        fit = np.tile(np.r_[np.ones(n_fit, bool), np.zeros(n_cal, bool)], n_states)
-        pick = [scenarios[i] for i in np.flatnonzero(fit)], [scenarios[i] for i in np.flatnonzero(~fit)]
-        # The models learn from the training signal (if any); the levels come from the plant as it runs.
-        runs = collect(EnvMaker(make, **p.train_env) if p.train_env else make, seeds[fit].tolist(), pick[0])
-        self._fit_models(runs.signals, runs.modes, rng)
-        runs = collect(make, seeds[~fit].tolist(), pick[1])
-        self._calibrate(runs.signals, runs.modes)
+        # The system states' runs, then the band calibration's (both as without size_levels: the
+        # same healthy units calibrate a bank with or without them), then the size levels' runs.
+        n_plain = len(schema.system_states) * (n_fit + n_cal)
+        band_seed = base + n_plain
+        seeds = np.r_[np.arange(base, band_seed), band_seed + 2 * p.band_episodes + np.arange(len(scenarios) - n_plain)]
+        fit = np.tile(np.r_[np.ones(n_fit, bool), np.zeros(n_cal, bool)], len(states))
+        pick = [np.flatnonzero(fit), np.flatnonzero(~fit)]
+        # The models learn from the training signal (if any); the energy levels come from the plant as it runs.
+        train_make = EnvMaker(make, **p.train_env) if p.train_env else make
+        runs = collect(train_make, seeds[fit].tolist(), [scenarios[i] for i in pick[0]])
+        self._fit_models(runs.signals, _relabelled(runs.modes, [relabel[i] for i in pick[0]]), rng)
+        runs = collect(make, seeds[~fit].tolist(), [scenarios[i] for i in pick[1]])
+        self._calibrate(runs.signals, _relabelled(runs.modes, [relabel[i] for i in pick[1]]))
         if p.decision == "band":
-            self._calibrate_bands(make, int(seeds[-1]) + 1)
+            self._calibrate_bands(make, band_seed)
 
     def _calibrate_bands(self, make: EnvMaker, seed: int) -> None:
         """Fault-free runs of the nominal plant (the noise envelope) and of units drawn within
@@ -179,10 +228,19 @@ class BankModels:
         )  # fmt: skip
 
     def _fit_models(self, signals: np.ndarray, modes: np.ndarray, rng: np.random.Generator) -> None:
-        """Sample ``max_rows`` rows per model, an episode at a time (long episodes, many taps)."""
+        """Sample ``max_rows`` rows per model, an episode at a time (long episodes, many taps),
+        from up to twice as many spread evenly over the episodes that hold the model's mode (a
+        fault model's rows are in its own episodes only, and a failure's end in a touchdown)."""
         p, schema = self.config, self.schema
         M, E = len(self.unit_of), len(signals)
-        per_episode = -(-2 * p.max_rows // E)
+        held = np.zeros(M)
+        for u, unit in enumerate(self.units):
+            mode = unit_modes(unit, schema, modes)
+            steady = settled(mode, self.max_lag)
+            steady[:, : schema.warmup] = False
+            for m in np.flatnonzero(self.unit_of == u):
+                held[m] = ((mode == self.mode_of[m]) & steady).any(axis=1).sum()
+        per_episode = -(-2 * p.max_rows // np.maximum(held, 1)).astype(np.int64)  # rows per model and episode
         parts: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = [[] for _ in range(M)]
         for e in range(E):
             feats, targets = self.layout.features(signals[e])  # (U, T, F), (U, T, O)
@@ -193,10 +251,10 @@ class BankModels:
                 steady = settled(mode, self.max_lag)[0]
                 steady[: schema.warmup] = False
                 ok = steady & np.isfinite(feats[u]).all(-1) & np.isfinite(targets[u]).all(-1)
-                for i in range(len(unit.modes)):
+                for i in range(int((self.unit_of == u).sum())):
                     rows = np.flatnonzero(ok & (mode[0] == i))
-                    if len(rows) > per_episode:
-                        rows = rng.choice(rows, size=per_episode, replace=False)
+                    if len(rows) > per_episode[m]:
+                        rows = rng.choice(rows, size=per_episode[m], replace=False)
                     parts[m].append((feats[u][rows], targets[u][rows], fault_free[rows] | (i > 0)))
                     m += 1
         x = np.zeros((M, p.max_rows, self.n_feat))
@@ -207,10 +265,7 @@ class BankModels:
             t = np.concatenate([t for _, t, _ in parts[m]])
             trusted = np.concatenate([ok for _, _, ok in parts[m]])
             if len(f) == 0:
-                unit = self.units[self.unit_of[m]]
-                raise ValueError(
-                    f"no training samples for {unit.name}.{unit.modes[self.mode_of[m]]}: episodes too short for the taps"
-                )
+                raise ValueError(f"no training samples for {self.model_name(m)}: episodes too short for the taps")
             pick = rng.choice(len(f), size=p.max_rows, replace=len(f) < p.max_rows)
             x[m], y[m], start[m] = f[pick], t[pick], trusted[pick]
         self.net = BatchedTDNN(M, self.n_feat, p.hidden, self.n_out, seed=p.seed)
@@ -406,9 +461,7 @@ class BankModels:
             if denoiser is None
             else denoiser.step(np.nan_to_num(r)[None].transpose(0, 2, 1, 3))[0].transpose(1, 0, 2)
         )
-        names = [
-            f"{self.units[u].name}.{self.units[u].modes[i]}" for u, i in zip(self.unit_of, self.mode_of, strict=True)
-        ]
+        names = [self.model_name(m) for m in range(len(self.unit_of))]
         raw = np.where(valid, np.sqrt((np.nan_to_num(r) ** 2).sum(-1)), np.nan)
         return {"names": names, "unit": self.unit_of.copy(), "raw": raw,
                 "denoised": np.where(valid, np.sqrt((smooth**2).sum(-1)), np.nan)}  # fmt: skip
@@ -446,3 +499,16 @@ class BankModels:
         if any(k.startswith("band.") for k in state):
             models.bands = BandCalibration.from_arrays(state, "band.")
         return models
+
+
+def _relabelled(modes: np.ndarray, moves: list[tuple[int, int, int] | None]) -> np.ndarray:
+    """The truth ``modes (E, T, C)`` with, in episode ``e`` where ``moves[e]`` is
+    ``(component, mode, slot)``, that component's mode written as the model's place ``slot``."""
+    if not any(moves):
+        return modes
+    out = modes.copy()
+    for e, move in enumerate(moves):
+        if move is not None:
+            c, i, slot = move
+            out[e, :, c] = np.where(out[e, :, c] == i, slot, out[e, :, c])
+    return out
