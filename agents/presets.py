@@ -16,6 +16,7 @@ from typing import Any
 #: runs only, and the Mamdani decisions.
 BANK_AMB_TABLES: dict[str, Any] = {
     "decision": "fuzzy",
+    "size_levels": (),  # one model per mode, the dissertation's (over the suite preset's, when merged)
     "horizon": 10,  # the sensor: 0.1 ms ahead from its older outputs and 0.2 ms of currents
     "in_taps": 20,
     "out_taps": 3,

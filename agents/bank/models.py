@@ -229,12 +229,14 @@ class BankModels:
 
     def _fit_models(self, signals: np.ndarray, modes: np.ndarray, rng: np.random.Generator) -> None:
         """Sample ``max_rows`` rows per model, an episode at a time (long episodes, many taps),
-        from up to twice as many spread evenly over the episodes that hold the model's mode (a
-        fault model's rows are in its own episodes only, and a failure's end in a touchdown)."""
+        from up to twice as many. Band decisions: spread evenly over the episodes that hold the
+        model's mode (a fault model's rows are in its own episodes only, and a failure's end in a
+        touchdown); the fuzzy ones keep the tables' share per episode, the same for every model,
+        which their levels and onset signatures were calibrated on."""
         p, schema = self.config, self.schema
         M, E = len(self.unit_of), len(signals)
-        held = np.zeros(M)
-        for u, unit in enumerate(self.units):
+        held = np.full(M, float(E))
+        for u, unit in enumerate(self.units if p.decision == "band" else ()):
             mode = unit_modes(unit, schema, modes)
             steady = settled(mode, self.max_lag)
             steady[:, : schema.warmup] = False
