@@ -62,13 +62,13 @@ def band_fits(
 ) -> dict[str, np.ndarray]:
     """Steps 3-5 over the next samples of denoised residuals ``r (M, n, O)`` (noise units):
     ``models (U, F + 1)`` each unit's model indices (healthy first, -1 padding), ``n_models (U,)``,
-    ``n_joint (U,)`` its first models that the joint fit takes (healthy included), ``size_sign (U, F)``, ``scale (n, U)`` the episode's noise scale per sample, ``cal`` a
+    ``n_joint (U,)`` how many of its first models the joint fit takes (healthy included),
+    ``size_sign (U, F)``, ``scale (n, U)`` the episode's noise scale per sample, ``cal`` a
     :class:`~agents.bank.bands.BandCalibration`, ``s`` the :class:`~agents.bank.bands.BandSettings`.
     Returns per sample the arrays named in :data:`PER_UNIT` and :data:`PER_MODE` and, per unit,
     ``active``, ``worst`` (the output that strays most) and ``raw_labels``, the labels before
     explain-away and hold (0 healthy, ``1 +`` the model's place among the unit's fault models, or
-    ``n_models`` for unknown); ``evidence`` is
-    the active energy over its threshold. The fits (``a``, ``se``, ``J``,
+    ``n_models`` for unknown); ``evidence`` is the active energy over its threshold. The fits (``a``, ``se``, ``J``,
     ``ee``, ``n`` and the short and joint ones) are made only where a unit is active from the
     warm-up's end on, the only samples a label or a band reads them at; they are 0 elsewhere."""
     U, F = size_sign.shape
