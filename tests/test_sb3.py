@@ -210,6 +210,17 @@ def test_encoded_vec_env_gives_the_per_copy_wrappers_observations_with_copies_en
     batched.close()
 
 
+def test_a_policy_trained_on_a_dummy_vec_env_pickles_for_the_process_backend():
+    """The process backend sends trained diagnosers to its workers; the vec env a policy was
+    trained on (SB3's DummyVecEnv under the batch encoder) must not travel with it."""
+    d = make_diagnoser("sb3-a2c", timesteps=200, n_envs=2, residual_episodes=2, vec_env="dummy")
+    d.fit(EnvMaker(SERIES, decision_interval=10))
+    copy = pickle.loads(pickle.dumps(d))
+    env = gym.make(SERIES, decision_interval=10)
+    spec = [FaultSpec("tf1", "bias")]
+    np.testing.assert_array_equal(run_episode(env, copy, spec, seed=3).labels, run_episode(env, d, spec, seed=3).labels)
+
+
 def test_sb3_training_leaves_no_log_folder(tmp_path, monkeypatch):
     """SB3's default logger makes an empty folder in the temp dir at every learn()."""
     monkeypatch.setenv("TMPDIR", str(tmp_path))

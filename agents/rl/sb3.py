@@ -294,6 +294,9 @@ class Sb3Diagnoser(BaseDiagnoser):
         finally:
             vec.close()
             torch.set_num_threads(threads)
+        # The closed training envs are of no more use; a trained diagnoser is pickled to the
+        # process backend's workers, and an SB3 vec env wrapper does not pickle.
+        self.model.env = None
 
     def training_distribution(self) -> dict[str, Any]:
         """Env config of what the training envs draw: ``random_faults`` and ``params_spread``."""
