@@ -210,12 +210,20 @@ def test_encoded_vec_env_gives_the_per_copy_wrappers_observations_with_copies_en
     batched.close()
 
 
-def test_a_policy_trained_on_a_dummy_vec_env_pickles_for_the_process_backend():
-    """The process backend sends trained diagnosers to its workers; the vec env a policy was
-    trained on (SB3's DummyVecEnv under the batch encoder) must not travel with it."""
-    d = make_diagnoser("sb3-a2c", timesteps=200, n_envs=2, residual_episodes=2, vec_env="dummy")
+@pytest.mark.parametrize("algorithm", ["a2c", "dqn"])
+def test_a_trained_policy_pickles_small_for_the_process_backend(algorithm):
+    """The process backend sends trained diagnosers to its workers with every task; neither the
+    vec env a policy was trained on (SB3's DummyVecEnv under the batch encoder, which does not
+    pickle) nor its training buffers travel with it (DQN's replay buffer of 20000 transitions of
+    this observation alone pickled to 20 MB)."""
+    algo_kwargs = {"buffer_size": 20000, "learning_starts": 50} if algorithm == "dqn" else None
+    d = make_diagnoser(
+        f"sb3-{algorithm}", timesteps=200, n_envs=2, residual_episodes=2, vec_env="dummy", algo_kwargs=algo_kwargs
+    )
     d.fit(EnvMaker(SERIES, decision_interval=10))
-    copy = pickle.loads(pickle.dumps(d))
+    data = pickle.dumps(d)
+    assert len(data) < 2_000_000, len(data)
+    copy = pickle.loads(data)
     env = gym.make(SERIES, decision_interval=10)
     spec = [FaultSpec("tf1", "bias")]
     np.testing.assert_array_equal(run_episode(env, copy, spec, seed=3).labels, run_episode(env, d, spec, seed=3).labels)

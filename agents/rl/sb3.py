@@ -294,9 +294,13 @@ class Sb3Diagnoser(BaseDiagnoser):
         finally:
             vec.close()
             torch.set_num_threads(threads)
-        # The closed training envs are of no more use; a trained diagnoser is pickled to the
-        # process backend's workers, and an SB3 vec env wrapper does not pickle.
+        # What only training reads goes: a trained diagnoser is pickled to the process backend's
+        # workers with every task, an SB3 vec env wrapper does not pickle, and DQN's replay buffer
+        # (a million transitions by default) made that pickle hundreds of MB.
         self.model.env = None
+        for buffer in ("replay_buffer", "rollout_buffer"):
+            if hasattr(self.model, buffer):
+                setattr(self.model, buffer, None)
 
     def training_distribution(self) -> dict[str, Any]:
         """Env config of what the training envs draw: ``random_faults`` and ``params_spread``."""
