@@ -112,13 +112,13 @@ class BandFilter:
         self.n_models = np.array([len(m) for m in self.models], np.int64)
         # The modes each unit's models name (several for a mode of size_levels), and its unknown.
         self.unknown = np.array([layout.label_of[m].max() + 1 for m in self.models], np.int64)
-        self.n_joint = self.unknown.copy()  # the joint fit: the models of each mode's default size
         self.label_of = np.zeros((U, F + 2), np.int64)
         for u, m in enumerate(self.models):
             self.label_of[u, : len(m)] = layout.label_of[m]
             self.label_of[u, len(m)] = self.unknown[u]
         # The moving sums of steps 3-4, carried from one sample to the next (compiled).
-        F_joint = int(self.n_joint.max()) - 1 if settings.joint else 0
+        # The joint fit takes each mode's default model: a unit's first `unknown` models (healthy first).
+        F_joint = int(self.unknown.max()) - 1 if settings.joint else 0
         self.state = BandState(U, F, settings.window, settings.memory, settings.short_memory, F_joint)
         self.t = 0
         self.noise_scale = np.ones(U)  # the episode's noise power over the calibration's (>= 1)
@@ -156,7 +156,7 @@ class BandFilter:
         scale = self._noise(raw, t)  # (n, U)
         r = raw if self.denoiser is None else np.moveaxis(self.denoiser.step(np.moveaxis(raw, 0, 1)[None])[0], 1, 0)
         out = band_fits(
-            np.ascontiguousarray(r, dtype=np.float64), self.table, self.n_models, self.n_joint, self.layout.size_sign,
+            np.ascontiguousarray(r, dtype=np.float64), self.table, self.n_models, self.unknown, self.layout.size_sign,
             scale, self.cal, self.s, self.state, SHORT_EXPLAINED,
         )  # fmt: skip
         self.t += raw.shape[1]
