@@ -201,6 +201,8 @@ class SeriesPlant(Plant):
 
     #: The loop of one sample is the same whatever the block, and the plant never fails.
     plays_ahead = True
+    #: Both blocks start from a zero state (``initial_state``), which u = 0 holds.
+    starts_at_rest = True
 
     def simulate(self, state, exo, modes, values, noise, sick=None):
         # Mode 1 is bias and mode 2 gain for both components (see _faults).
@@ -404,7 +406,9 @@ class SeriesPlantEnv(FaultEnv):
 
     ## Starting State
 
-    Both blocks at rest (zero state). Without a given scenario one is drawn from the env's
+    Both blocks at rest (zero state, which u = 0 holds): every signal was 0 before the first
+    sample, and the schema says so (``starts_at_rest``), so that a diagnoser's models can read
+    their taps there as zeros rather than wait 10 s for them to fill. Without a given scenario one is drawn from the env's
     ``np_random``: fault-free with probability 0.2, else one fault of a random component and
     mode, onset uniform in [warmup, 600], 400 samples long, at the default magnitude
     (see ``random_faults``).

@@ -359,6 +359,7 @@ def test_schema():
     assert list(env.action_space.nvec) == [5, 5, 5, 4, 4]
     assert env.signals[0].name == "x_m" and env.observation_space.shape == (100, 8)
     assert env.components[3].inputs == ("v1", "x_m") and env.components[3].outputs == ("i1",)
+    assert not env.schema.starts_at_rest  # the rotor lifts off a bearing under a running controller
 
 
 def test_render_rgb_array():

@@ -216,7 +216,12 @@ def test_reproduce_tables_write_rows(table, tmp_path):
 def test_predict_episode_gives_the_step_by_step_labels(which, bank, collected):
     diagnoser = bank if which == "bank" else collected
     env = gym.make(SERIES)
-    for spec, seed in ((FaultSpec("tf1", "gain"), 3), (FaultSpec("tf2", "bias", onset=300, duration=200), 5)):
+    cases = (
+        (FaultSpec("tf1", "gain"), 3),
+        (FaultSpec("tf2", "bias", onset=300, duration=200), 5),
+        (FaultSpec("tf1", "bias", onset=55, duration=200, magnitude=-0.9), 7),  # before the taps fill
+    )
+    for spec, seed in cases:
         step = run_episode(env, diagnoser, [spec], seed, batch=False)
         batch = run_episode(env, diagnoser, [spec], seed, batch=True)
         assert (step.labels != 0).any()  # something was detected, so restarts were exercised
@@ -253,6 +258,21 @@ def test_a_missing_sample_leaves_out_only_the_predictions_that_tap_it(bank):
     assert lost[400] or lost[401]  # the models that tap signal 0 there
     assert not lost[bank.models.max_lag : 400].any() and not lost[400 + bank.models.max_lag + 1 :].any()
     np.testing.assert_array_equal(pred[~np.isnan(pred)], whole[~np.isnan(pred)])
+
+
+def test_the_taps_before_the_first_sample_are_the_plants_rest(bank):
+    """SeriesPlant starts at rest: the models read their taps before the first sample as zeros,
+    which is the plant's own past (the healthy residual there is noise, not a start-up
+    transient), and a fault right after the warm-up shows long before 99 samples of taps fill."""
+    lag = bank.models.max_lag
+    assert bank.schema.starts_at_rest and lag > 90 and bank.models.layout.lead_in == lag
+    signals = run_episode(gym.make(SERIES, snr_db=None), bank, [], seed=0).signals
+    pred, target = bank.models.predict_all(signals, from_start=True)
+    error = np.abs(target[bank.models.unit_of] - pred)[bank.models.base]  # healthy models (U, T, O)
+    assert np.isfinite(error).all() and error[:, 1:lag].max() < 2 * error[:, lag : 3 * lag].max()
+    assert np.isnan(bank.models.predict_all(signals)[0][:, : bank.models.unit_lag.min()]).all()  # not from the start
+    record = run_episode(gym.make(SERIES), bank, [FaultSpec("tf1", "bias", onset=55, magnitude=-0.9)], seed=1)
+    assert record.scores[0].detection_delay is not None and record.scores[0].detection_delay < 20, record.scores[0]
 
 
 def test_explain_unknown_hides_an_unexplained_alarm_that_follows_another(fuzzy_bank):

@@ -10,6 +10,7 @@ import scipy.signal as ss
 from agents.baselines import AlwaysHealthy
 from benchmarks.runner import run_episode
 from fdd_envs import FaultSpec
+from fdd_envs.core.schema import schema_from_dict, schema_to_dict
 from fdd_envs.series_plant import SeriesPlant, SeriesPlantEnv, SeriesPlantParams, discretize
 
 from conftest import SERIES, check_env_contract, play
@@ -38,6 +39,20 @@ def test_healthy_output_matches_fine_grid_lsim_of_the_series():
     # The env's observations are float32: compare at its resolution; the physics below at 1e-12.
     np.testing.assert_allclose(y1, y1_ref[::SUB], atol=2e-6 * 4)
     np.testing.assert_allclose(y2, y2_ref[::SUB], atol=2e-6 * 6)
+
+
+def test_it_starts_at_rest_and_its_schema_says_so_saved_too():
+    """The first outputs are those of a plant at rest (zero state: y1 = y2 = 0 at sample 0,
+    whatever the input), which the schema states for diagnosers; a schema saved before the flag
+    existed reads as not at rest."""
+    signals, _, _, _ = play(noise_free(), seed=3, faults=[])
+    assert signals[0, 0] != 0 and (signals[0, 1:] == 0).all()
+    schema = gym.make(SERIES).unwrapped.schema
+    data = schema_to_dict(schema)
+    assert schema.starts_at_rest and schema_from_dict(data) == schema
+    assert not schema_from_dict({k: v for k, v in data.items() if k != "starts_at_rest"}).starts_at_rest
+    with pytest.raises(ValueError, match="starts_at_rest must be true or false, got 'yes'"):
+        schema_from_dict({**data, "starts_at_rest": "yes"})
 
 
 def test_physics_in_float64_agrees_to_1e12():

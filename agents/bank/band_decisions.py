@@ -25,7 +25,7 @@ class BandDecisions:
         self.band = BandFilter(models, models.bands, models.band_settings(config), models.config.denoiser())
         self.unit_labels = np.zeros(len(models.units), np.int64)
         self.last_labels: np.ndarray | None = None
-        self._history = np.zeros((0, len(self.schema.signals)))
+        self._history = np.zeros((models.layout.lead_in, len(self.schema.signals)))  # before the first sample
         self._t = 0
 
     def predict(self, obs: np.ndarray) -> np.ndarray:
@@ -45,7 +45,7 @@ class BandDecisions:
         K = self.schema.decision_interval
         signals = np.asarray(signals, dtype=np.float64)
         n = len(signals) // K
-        pred, target = self.models.predict_all(signals[: n * K])
+        pred, target = self.models.predict_all(signals[: n * K], from_start=True)
         labels = self.band.step(residuals(self.models, pred, target))[K - 1 :: K]
         self._t = n * K
         decisions = self.component_labels(labels, self.band.worst[K - 1 :: K])

@@ -209,7 +209,7 @@ class BankModels:
     def _band_residuals(self, signals: np.ndarray, length: np.ndarray) -> list[np.ndarray]:
         out = []
         for sig, n in zip(signals, length, strict=True):
-            pred, target = self.predict_all(sig[:n])
+            pred, target = self.predict_all(sig[:n], from_start=True)
             out.append(band_residuals(self, pred, target))
         return out
 
@@ -218,13 +218,14 @@ class BankModels:
         p, schema = config, self.schema
         # The noise is measured before the warm-up's end, over at most its last 2000 samples (an AMB
         # lift-off's transient stays out) and at least 64 once every tap is filled.
-        noise_to = max(schema.warmup, self.max_lag + 65)
+        filled = self.layout.filled
+        noise_to = max(schema.warmup, filled + 65)
         return BandSettings(
             window=p.active_window, memory=p.size_memory, short_memory=max(1, p.size_memory // 5),
             margin=p.active_margin, z=p.size_z,
             band_margin=p.band_margin, explained=p.explained, unknown_margin=p.unknown_margin, hold=p.hold,
             explain_away=p.explain_away, joint=p.joint, active_long=p.active_long,
-            warmup=schema.warmup, noise_from=max(self.max_lag + 1, noise_to - 2000), noise_to=noise_to,
+            warmup=schema.warmup, noise_from=max(filled + 1, noise_to - 2000), noise_to=noise_to,
         )  # fmt: skip
 
     def _fit_models(self, signals: np.ndarray, modes: np.ndarray, rng: np.random.Generator) -> None:
@@ -323,9 +324,15 @@ class BankModels:
         return out
 
     # -- the residual pipeline ----------------------------------------------------------------
-    def predict_all(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def predict_all(self, signals: np.ndarray, from_start: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Predictions of every model ``(M, T, O)`` and unit targets ``(U, T, O)`` of one
-        episode's ``signals (T, S)`` (NaN where a model's taps are not all there)."""
+        episode's ``signals (T, S)`` (NaN where a model's taps are not all there); with
+        ``from_start`` (the signals begin at the episode's first sample), taps before it read
+        the zeros of a plant that starts at rest (:attr:`UnitLayout.lead_in`)."""
+        pad = self.layout.lead_in if from_start else 0
+        if pad:
+            pred, target = self.predict_all(self.layout.from_start(signals))
+            return pred[:, pad:], target[:, pad:]
         if not self.config.hidden:
             return self._predict_linear(signals)
         gaps = bool(np.isnan(signals).any())
@@ -450,9 +457,10 @@ class BankModels:
 
         Returns ``names`` (``unit.mode`` per model), ``unit`` (its unit index per model),
         ``raw`` and ``denoised`` ``(M, T)``: the residual of each model in units of its unit's
-        healthy noise (root sum of squares over the unit's outputs; NaN before the taps fill).
+        healthy noise (root sum of squares over the unit's outputs; NaN before the taps fill, where the
+        plant does not start at rest).
         """
-        pred, target = self.predict_all(np.asarray(signals, dtype=np.float64))
+        pred, target = self.predict_all(np.asarray(signals, dtype=np.float64), from_start=True)
         sigma = self.sigma[self.unit_of][:, None, :]
         mask = self.out_mask[self.unit_of][:, None, :]
         r = (target[self.unit_of] - pred) / sigma * mask  # (M, T, O)

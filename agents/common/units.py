@@ -54,8 +54,13 @@ def unit_modes(unit: Unit, schema: PlantSchema, modes: np.ndarray) -> np.ndarray
     return states[inverse.ravel()].reshape(modes.shape[:-1])
 
 
-def settled(mode: np.ndarray, samples: int) -> np.ndarray:
-    """True where ``mode (E, T)`` has not changed over the last ``samples`` samples."""
+def settled(mode: np.ndarray, samples: int, before: int | None = None) -> np.ndarray:
+    """True where ``mode (E, T)`` has not changed over the last ``samples`` samples; ``before``:
+    the mode before the first sample, where known (a plant that starts at rest was healthy, 0),
+    else no sample within the first ``samples`` is settled."""
+    if before is not None:
+        lead = np.full((len(mode), samples), before, mode.dtype)
+        return settled(np.concatenate([lead, mode], axis=1), samples)[:, samples:]
     changes = np.concatenate([np.zeros_like(mode[:, :1]), np.cumsum(np.diff(mode, axis=1) != 0, axis=1)], axis=1)
     out = np.zeros(mode.shape, bool)
     out[:, samples:] = changes[:, samples:] == changes[:, :-samples] if samples else True
@@ -113,6 +118,25 @@ class UnitLayout:
             self.out_mask[u, : len(unit.outputs)] = 1.0
         scale = np.array([s.full_scale for s in schema.signals])
         self.scale = np.where(scale > 0, scale, 1.0)
+
+    @property
+    def lead_in(self) -> int:
+        """Samples of zeros before an episode's first that the models tap: every tap's worth
+        where the plant starts at rest (its signals were 0 there), none otherwise. Without them
+        nothing is predicted before the oldest tap fills: a fault that starts earlier goes unseen."""
+        return self.max_lag if self.schema.starts_at_rest else 0
+
+    @property
+    def filled(self) -> int:
+        """The first sample of an episode at which every model's taps are there (with the
+        :attr:`lead_in` zeros where the plant starts at rest: 0)."""
+        return self.max_lag - self.lead_in
+
+    def from_start(self, signals: np.ndarray) -> np.ndarray:
+        """An episode's signals ``(..., T, S)`` from its first sample, with the :attr:`lead_in`
+        zeros before them (strip the first ``lead_in`` samples of what is computed from them)."""
+        pad = np.zeros((*signals.shape[:-2], self.lead_in, signals.shape[-1]))
+        return np.concatenate([pad, signals], axis=-2)
 
     def features(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per unit padded features ``(U, ..., T, F)`` and targets ``(U, ..., T, O)`` of scaled signals."""

@@ -160,10 +160,16 @@ class PatternDiagnoser(BaseDiagnoser):
         """The units it labels (one per component, or the plant); none before it is fitted or loaded."""
         return [] if self.layout is None else self.layout.units
 
-    def _residuals(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Healthy-model residuals in noise units and the outputs, each ``(U, ..., T, O)``.
+    def _residuals(self, signals: np.ndarray, from_start: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Healthy-model residuals in noise units and the outputs, each ``(U, ..., T, O)``;
+        with ``from_start`` (whole episodes), taps before the first sample read the zeros of a
+        plant that starts at rest (:attr:`~agents.common.units.UnitLayout.lead_in`).
         Runs ``(E, T, S)`` go through in chunks: their tapped features, ``n_feat`` numbers a
         sample and unit, would not fit in memory at once (hundreds of long AMB runs)."""
+        pad = self.layout.lead_in if from_start else 0
+        if pad:
+            r, y = self._residuals(self.layout.from_start(signals))
+            return r[..., pad:, :], y[..., pad:, :]
         if not self.params["hidden"]:
             return self._residuals_linear(signals)
         step = _chunk(signals.shape[-2] * len(self.units) * self.layout.n_feat)
@@ -247,12 +253,16 @@ class PatternDiagnoser(BaseDiagnoser):
         With ``fit_from="fault-free"``, of the runs that never had a fault: a fault's aftermath
         (the plant recovering once it ends) is the classifier's to call healthy."""
         schema, p = self._schema(), self.params
-        r, _ = self._residuals(signals)
+        r, _ = self._residuals(signals, from_start=True)
         energy = self._window_energy(r)  # (U, E, T)
         self.gate = np.zeros((2, len(self.units)))
         for u, unit in enumerate(self.units):
             mode = unit_modes(unit, schema, modes)
-            rows = settled(mode, self.layout.max_lag + p["feature_window"]) & (mode == 0) & np.isfinite(energy[u])
+            # Settled over the taps and the window: a fault's aftermath is not healthy energy.
+            since = 0 if self.layout.lead_in else None  # a plant at rest was healthy before its first sample
+            rows = (
+                settled(mode, self.layout.max_lag + p["feature_window"], since) & (mode == 0) & np.isfinite(energy[u])
+            )
             if p["fit_from"] == "fault-free":
                 rows &= ~modes.any(axis=(1, 2))[:, None]
             rows[:, : schema.warmup] = False
@@ -371,7 +381,7 @@ class PatternDiagnoser(BaseDiagnoser):
 
     def _fit_classifiers(self, signals: np.ndarray, modes: np.ndarray, rng: np.random.Generator) -> None:
         schema, p = self._schema(), self.params
-        r, y = self._residuals(signals)
+        r, y = self._residuals(signals, from_start=True)
         self.classifiers, self.feature_mean, self.feature_std = [], [], []
         L = p["feature_window"]
         for u, unit in enumerate(self.units):
@@ -426,7 +436,7 @@ class PatternDiagnoser(BaseDiagnoser):
         super().reset()
         if self.net is None:
             raise RuntimeError(f"{type(self).__name__} must be fit(env) or loaded before use")
-        self._history = np.zeros((0, len(self._schema().signals)))
+        self._history = np.zeros((self.layout.lead_in, len(self._schema().signals)))  # before the first sample
         self._t = 0
         self._unit_labels = np.zeros(len(self.units), np.int64)
         self._streak = np.zeros(len(self.units), np.int64)
@@ -456,7 +466,7 @@ class PatternDiagnoser(BaseDiagnoser):
         schema = self._schema()
         K = schema.decision_interval
         self.reset()
-        r, y = self._residuals(np.asarray(signals, dtype=np.float64))
+        r, y = self._residuals(np.asarray(signals, dtype=np.float64), from_start=True)
         ends = np.arange(K - 1, len(signals), K)  # the last sample of each decision's window
         scored = ends >= schema.warmup
         decisions = np.zeros((len(ends), len(schema.components)), np.int64)

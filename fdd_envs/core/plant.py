@@ -63,6 +63,10 @@ class Plant(ABC):
     #: measured sample. The single env then simulates its episode ahead of its steps, many
     #: decisions in one call (:mod:`fdd_envs.core.ahead`); else one call per decision.
     plays_ahead: ClassVar[bool] = False
+    #: True: the plant starts every episode at rest at zero input (``initial_state`` is the
+    #: state that zero inputs hold), so every signal is 0 before the first sample and a model
+    #: of a unit may read its taps there as zeros instead of waiting for them to fill.
+    starts_at_rest: ClassVar[bool] = False
 
     @classmethod
     @abstractmethod

@@ -105,6 +105,7 @@ class PlantSchema:
     decision_interval: int  # samples per env step (K); one label per component per step
     window: int  # samples per observation (the last ``window`` samples, window >= K)
     warmup: int  # samples at the start of an episode that are never scored
+    starts_at_rest: bool = False  # every signal is 0 before the first sample (see Plant.starts_at_rest)
     _index: dict[str, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -200,6 +201,7 @@ def schema_to_dict(schema: PlantSchema) -> dict:
         "decision_interval": schema.decision_interval,
         "window": schema.window,
         "warmup": schema.warmup,
+        "starts_at_rest": schema.starts_at_rest,
     }
 
 
@@ -218,7 +220,10 @@ def schema_from_dict(data: dict) -> PlantSchema:
     )
     signals = tuple(Signal(**s) for s in data["signals"])
     keys = ("name", "dt", "episode_length", "decision_interval", "window", "warmup")
-    schema = PlantSchema(components=components, signals=signals, **{k: data[k] for k in keys})
+    at_rest = data.get("starts_at_rest", False)  # files saved before it was part of the schema: not
+    if not isinstance(at_rest, bool):
+        raise ValueError(f"starts_at_rest must be true or false, got {at_rest!r}")
+    schema = PlantSchema(components=components, signals=signals, starts_at_rest=at_rest, **{k: data[k] for k in keys})
     for s in schema.signals:
         if not isinstance(s.full_scale, (int, float)) or not 0 < s.full_scale < math.inf:
             raise ValueError(f"signal {s.name!r}: full_scale must be a positive finite number, got {s.full_scale!r}")

@@ -70,6 +70,7 @@ def build(plant_cls: type[Plant], overrides: Mapping[str, Any], where: str) -> t
         decision_interval=K,
         window=config["window"],
         warmup=config["warmup"],
+        starts_at_rest=plant.starts_at_rest,
     )
     signal_sigmas(plant.signals, config["snr_db"])  # checks snr_db
     config["random_faults"] = check_random_faults(config["random_faults"], schema)
