@@ -45,11 +45,25 @@ class RandomDiagnoser(BaseDiagnoser):
         self._episode += 1
 
     def predict(self, obs: np.ndarray) -> np.ndarray:
-        labels = []
-        for component in self._schema().components:
-            n = len(component.modes)
-            p = self.params["p_healthy"]
-            probs = None if p is None else np.r_[p, np.full(n - 1, (1 - p) / (n - 1))]
-            labels.append(self._rng.choice(n, p=probs))
-        self.last_labels = np.array(labels, dtype=np.int64)
+        self.last_labels = self._labels(self._rng.random(self.n_components))
         return self.last_labels
+
+    def predict_episode(self, signals: np.ndarray) -> np.ndarray:
+        """All decisions of an episode at once, ``(T // K, C)``: those of ``reset()`` and
+        ``predict()`` on each window (one uniform number per component and decision, drawn from
+        the same stream in the same order)."""
+        self.reset()
+        n = len(signals) // self._schema().decision_interval
+        labels = self._labels(self._rng.random((n, self.n_components)))
+        self.last_labels = labels[-1] if n else np.zeros(self.n_components, np.int64)
+        return labels
+
+    def _labels(self, u: np.ndarray) -> np.ndarray:
+        """The labels ``(..., C)`` that uniform numbers ``u (..., C)`` in [0, 1) draw: each
+        component's modes by their cumulative probabilities."""
+        p, out = self.params["p_healthy"], np.empty(u.shape, np.int64)
+        for c, component in enumerate(self._schema().components):
+            n = len(component.modes)
+            probs = np.full(n, 1 / n) if p is None else np.r_[p, np.full(n - 1, (1 - p) / (n - 1))]
+            out[..., c] = np.minimum(np.searchsorted(np.cumsum(probs), u[..., c], side="right"), n - 1)
+        return out

@@ -31,6 +31,21 @@ def test_lookup_errors(name, message):
         diagnoser_class(name)
 
 
+@pytest.mark.parametrize(("p_healthy", "env"), [(None, SERIES), (0.9, SERIES), (None, "fdd_envs/AMB-v0")])
+def test_random_predict_episode_gives_the_step_by_step_labels(p_healthy, env):
+    """Episode after episode (each reseeds it), with K = 1 and K = 10 and five components."""
+    d = RandomDiagnoser(seed=4, p_healthy=p_healthy).fit(env)
+    twin = RandomDiagnoser(seed=4, p_healthy=p_healthy).fit(env)
+    for episode in range(2):
+        signals = np.zeros((d.schema.episode_length, len(d.schema.signals)))
+        batch = d.predict_episode(signals)
+        twin.reset()
+        K = d.schema.decision_interval
+        step = np.array([twin.predict(signals[: (n + 1) * K]) for n in range(len(signals) // K)])
+        np.testing.assert_array_equal(batch, step, err_msg=f"episode {episode}")
+        assert batch.shape == (len(signals) // K, d.n_components) and len(np.unique(batch)) > 1
+
+
 def test_bad_params():
     with pytest.raises(ValueError, match="does not take these parameters"):
         make_diagnoser("cusum", windoww=3)
@@ -46,6 +61,10 @@ def test_random_is_uniform_and_reproducible():
     counts = np.bincount(a[:, 0], minlength=3) / 3000
     np.testing.assert_allclose(counts, 1 / 3, atol=0.04)
     assert a.max() <= 2  # never 'unknown'
+    skewed = RandomDiagnoser(seed=2, p_healthy=0.7).fit(SERIES)
+    skewed.reset()
+    b = np.array([skewed.predict(None) for _ in range(4000)])
+    np.testing.assert_allclose(np.bincount(b.ravel(), minlength=3) / b.size, [0.7, 0.15, 0.15], atol=0.02)
     healthy = AlwaysHealthy().fit(SERIES)
     assert list(healthy.predict(None)) == [0, 0]
     assert healthy.confidence()[0].tolist() == [1.0, 0.0, 0.0, 0.0]

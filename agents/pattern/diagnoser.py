@@ -463,23 +463,31 @@ class PatternDiagnoser(BaseDiagnoser):
     def predict_episode(self, signals: np.ndarray) -> np.ndarray:
         """All decisions of an episode at once, ``(T // K, C)``: the same labels as ``reset()``
         and ``predict()`` on each window, computed in one vectorised causal pass."""
-        schema = self._schema()
+        schema, L = self._schema(), self.params["feature_window"]
         K = schema.decision_interval
         self.reset()
         r, y = self._residuals(np.asarray(signals, dtype=np.float64), from_start=True)
         ends = np.arange(K - 1, len(signals), K)  # the last sample of each decision's window
-        scored = ends >= schema.warmup
+        scored = ends >= max(schema.warmup, L - 1)
         decisions = np.zeros((len(ends), len(schema.components)), np.int64)
         probs, usable = [], []
         energy = self._window_energy(r)[:, ends]
-        for u in range(len(self.units)):
-            f = self._unit_features(u, r[u], y[u])[ends]
-            ok = np.isfinite(f).all(-1) & scored
+        span = np.arange(1 - L, 1)
+        for u, unit in enumerate(self.units):
+            # A decision reads the features of the window that ends at it: built only for the
+            # decisions that ask the classifier (a tenth of the samples or fewer), each from its
+            # own window as predict() builds it.
+            n = len(unit.outputs)
+            finite = (np.isfinite(r[u][:, :n]) & np.isfinite(y[u][:, :n])).all(-1)
+            missing = np.concatenate([[0], np.cumsum(~finite)])
+            ok = scored & (missing[ends + 1] == missing[np.maximum(ends + 1 - L, 0)])  # a whole finite window
             usable.append(ok)
             probs.append(np.tile(self._healthy(u), (len(ends), 1)))
             ask = ok & (energy[u] > self.gate[0, u])
             if ask.any():
-                probs[u][ask] = self._gated(u, self._classify(u, f[ask]), energy[u][ask])
+                window = ends[ask][:, None] + span
+                f = self._unit_features(u, r[u][window], y[u][window])[:, -1]
+                probs[u][ask] = self._gated(u, self._classify(u, f), energy[u][ask])
         for n in range(len(ends)):
             for u in range(len(self.units)):
                 if usable[u][n]:
