@@ -214,6 +214,25 @@ def test_linear_taps_equal_the_tapped_rows():
         BatchedTDNN(1, 8, 2, 1).predict_linear_taps(signals, np.array([0]), taps)
 
 
+@pytest.mark.parametrize("shape", [(2, 60, 18, 1), (1, 40, 14, 8), (8, 3, 14, 8), (3, 20, 2, 1)])
+def test_linear_taps_of_a_short_history_are_the_whole_episodes_bit_for_bit(shape):
+    """What keeps step-by-step labels those of the batch path: a history of one to a hundred rows
+    past the oldest tap predicts exactly what the whole episode does at those rows (the AMB coils'
+    two inputs with 60 taps, the collected bank's eight outputs, ...)."""
+    J, L, M, n_out = shape
+    rng = np.random.default_rng(7)
+    signals = rng.normal(size=(3000, J))
+    net = BatchedTDNN(M, J * L, 0, n_out, seed=0)
+    with torch.no_grad():
+        net.lin_w.normal_(generator=torch.Generator().manual_seed(1))
+    taps = [(np.arange(J), list(range(L)))]
+    whole = net.predict_linear_taps(signals, np.arange(M), taps)
+    for rows in (1, 2, 10, 100):
+        for end in range(L - 1 + rows, len(signals), 373):
+            part = net.predict_linear_taps(signals[end - (L - 1 + rows) : end], np.arange(M), taps)
+            np.testing.assert_array_equal(part[:, L - 1 :], whole[:, end - rows : end], err_msg=f"{rows} rows to {end}")
+
+
 def test_robust_fit_from_a_trusted_subset_admits_the_rows_it_explains():
     """Nearly half the rows from a regime the line cannot represent: a fit of all is tilted,
     one started from a tenth of the others finds the line and admits exactly its rows."""

@@ -133,7 +133,10 @@ class BatchedTDNN(nn.Module):
                 dense[:, :, last - lag] = w[:, col + k * len(idx) : col + (k + 1) * len(idx)]
             window = sliding_window_view(signals[:, idx], last - first + 1, axis=0)  # (T - span + 1, J, span)
             start = oldest - last  # the window row of output row `oldest`
-            out[:, oldest:] += np.einsum("tjl,mjlo->mto", window[start : start + len(signals) - oldest], dense)
+            # A contiguous copy: over the strided view einsum summed a row in another order when
+            # there was one row (a step-by-step history) than when there were many (an episode).
+            rows = np.ascontiguousarray(window[start : start + len(signals) - oldest])
+            out[:, oldest:] += np.einsum("tjl,mjlo->mto", rows, dense)
             col += len(idx) * len(lags)
         return np.minimum(np.maximum(out, lo), hi)
 
