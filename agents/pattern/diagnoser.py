@@ -200,6 +200,17 @@ class PatternDiagnoser(BaseDiagnoser):
         n = len(self.units[u].outputs)
         return window_features(r[..., :n], y[..., :n], self.params["feature_window"])
 
+    def _whole_windows(self, u: int, r: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Where unit ``u``'s feature window ending at a sample is all finite ``(..., T)`` (where
+        :meth:`_unit_features` is), of residuals and outputs ``(..., T, O)``, without building
+        the features of every window."""
+        n, L = len(self.units[u].outputs), self.params["feature_window"]
+        valid = np.isfinite(r[..., :n]).all(-1) & np.isfinite(y[..., :n]).all(-1)
+        ok = np.zeros(valid.shape, bool)
+        if valid.shape[-1] >= L:
+            ok[..., L - 1 :] = sliding_window_view(valid, L, axis=-1).all(-1)
+        return ok
+
     # -- training ---------------------------------------------------------------------------
     def train(self, make: EnvMaker, budget: Budget) -> None:
         """Runs per system state (its fault from a random onset on), half to fit the healthy
@@ -256,10 +267,10 @@ class PatternDiagnoser(BaseDiagnoser):
         r, _ = self._residuals(signals, from_start=True)
         energy = self._window_energy(r)  # (U, E, T)
         self.gate = np.zeros((2, len(self.units)))
+        since = 0 if self.layout.lead_in else None  # a plant at rest was healthy before its first sample
         for u, unit in enumerate(self.units):
             mode = unit_modes(unit, schema, modes)
             # Settled over the taps and the window: a fault's aftermath is not healthy energy.
-            since = 0 if self.layout.lead_in else None  # a plant at rest was healthy before its first sample
             rows = (
                 settled(mode, self.layout.max_lag + p["feature_window"], since) & (mode == 0) & np.isfinite(energy[u])
             )
@@ -387,12 +398,7 @@ class PatternDiagnoser(BaseDiagnoser):
         for u, unit in enumerate(self.units):
             n = len(unit.outputs)
             ru, yu = r[u][..., :n], y[u][..., :n]  # (E, T, O)
-            # The samples whose whole window is finite (where window_features is), found
-            # without building the features of every window: only the picked ones are.
-            valid = np.isfinite(ru).all(-1) & np.isfinite(yu).all(-1)
-            ok = np.zeros(valid.shape, bool)
-            if valid.shape[-1] >= L:
-                ok[:, L - 1 :] = sliding_window_view(valid, L, axis=-1).all(-1)
+            ok = self._whole_windows(u, ru, yu)  # only the picked samples' features are built
             mode = unit_modes(unit, schema, modes)
             ok &= mode >= 0
             ok[:, : schema.warmup] = False
@@ -468,19 +474,16 @@ class PatternDiagnoser(BaseDiagnoser):
         self.reset()
         r, y = self._residuals(np.asarray(signals, dtype=np.float64), from_start=True)
         ends = np.arange(K - 1, len(signals), K)  # the last sample of each decision's window
-        scored = ends >= max(schema.warmup, L - 1)
+        scored = ends >= schema.warmup
         decisions = np.zeros((len(ends), len(schema.components)), np.int64)
         probs, usable = [], []
         energy = self._window_energy(r)[:, ends]
         span = np.arange(1 - L, 1)
-        for u, unit in enumerate(self.units):
+        for u in range(len(self.units)):
             # A decision reads the features of the window that ends at it: built only for the
             # decisions that ask the classifier (a tenth of the samples or fewer), each from its
             # own window as predict() builds it.
-            n = len(unit.outputs)
-            finite = (np.isfinite(r[u][:, :n]) & np.isfinite(y[u][:, :n])).all(-1)
-            missing = np.concatenate([[0], np.cumsum(~finite)])
-            ok = scored & (missing[ends + 1] == missing[np.maximum(ends + 1 - L, 0)])  # a whole finite window
+            ok = self._whole_windows(u, r[u], y[u])[ends] & scored
             usable.append(ok)
             probs.append(np.tile(self._healthy(u), (len(ends), 1)))
             ask = ok & (energy[u] > self.gate[0, u])
