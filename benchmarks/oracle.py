@@ -16,15 +16,22 @@ The oracle knows the plant, the fault and its onset's signature: the signature o
 the difference of the noise-free faulty run and its fault-free twin (the same seed gives the same
 excitation), and the noise is the env's white measurement noise, ``Sigma = diag(sigma_s^2)``.
 Knowing the true input makes it a bound, not an achievable rate.
+
+The isolation bound (:func:`isolation_information`, :func:`accuracy_bound`) asks the same of naming
+a fault: the evidence against the nearest other fault mode, at whatever size explains the samples
+best, with the fault's own timing. The noise is taken as measurement noise alone, as if the oracle
+also knew the noise that a closed loop feeds back: where it does, the bound is loose.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from scipy.special import ndtr
 
 from agents.common.rollout import collect
 from agents.cusum.stats import cusum_threshold, siegmund_arl
@@ -98,26 +105,227 @@ def signature_information(
     Returns the curve (one value per sample from the first onset to the end of the last fault)
     and the first onset. The noise is that of ``env_kwargs`` (its ``snr_db``); the runs are noise-free.
     """
-    noisy = gym.make(env_id, disable_env_checker=True, **env_kwargs)
-    schema = schema_of(noisy)
-    sigmas = signal_sigmas(schema.signals, noisy.unwrapped.config.get("snr_db"))
-    noisy.close()
     if not scenario:
         raise ValueError("signature_information needs a scenario with at least one fault")
-    # Both runs side by side in few long blocks: the labels do not act on the plant.
-    T = schema.episode_length
-    block = max(k for k in range(1, min(T, 1000) + 1) if T % k == 0)
-    quiet = _EvaluationEnvs(env_id, {**env_kwargs, "snr_db": None, "decision_interval": block, "window": None})
-    runs = collect(quiet, [seed, seed], [[], list(scenario)])
+    quiet = _QuietRuns(env_id, env_kwargs)
+    runs = quiet.collect([seed, seed], [[], list(scenario)])
     resolved = runs.scenarios[1]
     onset, end = min(s.onset for s in resolved), max(s.end for s in resolved)
-    n = min(int(runs.length.min()), end)  # a run may stop early when the plant fails
-    d = (runs.signals[1, :n] - runs.signals[0, :n])[onset:]
-    seen = sigmas > 0  # noise-free signals: the oracle would see any change at once
-    if not seen.all() and np.any(np.abs(d[:, ~seen]) > 0):
-        return np.full(len(d), np.inf), onset
-    step = 0.5 * np.sum((d[:, seen] / sigmas[seen]) ** 2, axis=1)
-    return np.cumsum(step), onset
+    return quiet.information(runs.signals[1], runs.signals[0], onset, min(int(runs.length[1]), end)), onset
+
+
+#: The isolation bound's first pass over each other mode's sizes: multiples of the mode's default
+#: deviation from no fault, on both sides where its range allows.
+FIRST_SIZES = (0.05, 0.1, 0.15, 0.22, 0.33, 0.5, 0.7, 1.0, 1.4, 2.0, 3.0, 5.0)
+#: Golden-section steps between the best first-pass size's neighbours (the bracket shrinks to
+#: 0.618^steps of its width: well below a part in a thousand of the size).
+REFINE_STEPS = 18
+_GOLD = (np.sqrt(5.0) - 1.0) / 2.0
+
+
+def isolation_information(
+    env_id: str, env_kwargs: dict[str, Any], fault: FaultSpec, seed: int
+) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
+    """Cumulative information from the onset of one ``fault`` against no fault (its signature
+    information) and against its nearest other explanation: any other fault mode of the plant,
+    at the size that explains the samples so far best, with the fault's onset, duration and profile.
+
+    Per other mode: a first pass over :data:`FIRST_SIZES`, a golden-section search for the
+    size whose run is nearest the faulty one over the whole fault, then at every sample the size
+    nearest over the samples so far, the run linearised in the size about that search's (exact
+    for a plant linear in the fault's size; within the mode's range). Other timings and two
+    faults are left out: the oracle knows the fault's timing, and more explanations would only
+    make naming harder.
+
+    Returns the two curves (per sample from the onset to the fault's end), the onset, and which
+    of those samples the fault is on (an intermittent one is off at times).
+    """
+    quiet = _QuietRuns(env_id, env_kwargs)
+    runs = quiet.collect([seed, seed], [[], [fault]])
+    spec = runs.scenarios[1][0]
+    onset, end = spec.onset, min(int(runs.length[1]), spec.end)
+    on = runs.modes[1, onset:end, quiet.schema.component_names.index(spec.component)] != 0
+    faulty = runs.signals[1]
+    detect = quiet.information(faulty, runs.signals[0], onset, end)
+    best = np.full(end - onset, np.inf)
+    schema = quiet.schema
+    others = [(c, m) for c, m in schema.system_states[1:] if (c, m) != (spec.component, spec.mode)]
+    others = [(c, m, _first_sizes(schema.component(c).fault(m))) for c, m in others]
+    others = [o for o in others if o[2]]
+
+    def at(component: str, mode: str, k: float) -> FaultSpec:
+        m = schema.component(component).fault(mode)
+        magnitude = min(max(m.neutral + k * (m.default - m.neutral), m.low), m.high)  # exp(log(k)) may pass an end
+        return replace(spec, component=component, mode=mode, magnitude=float(magnitude))
+
+    def play(specs: list[FaultSpec]) -> list[np.ndarray]:
+        out: list[np.ndarray] = []
+        for i in range(0, len(specs), ALTERNATIVES_PER_BATCH):
+            part = specs[i : i + ALTERNATIVES_PER_BATCH]
+            out += list(quiet.collect([seed] * len(part), [[s] for s in part]).signals)
+        return out
+
+    def distances(specs: list[FaultSpec]) -> list[float]:
+        """Each alternative's information over the whole fault; every prefix's kept in ``best``."""
+        nonlocal best
+        out = []
+        for run in play(specs):
+            curve = quiet.information(faulty, run, onset, end)
+            best = np.minimum(best, curve)
+            out.append(float(curve[-1]))
+        return out
+
+    # First pass; per mode the bracket of its nearest size (its neighbours on the same side).
+    far = distances([at(c, m, k) for c, m, ks in others for k in ks])
+    brackets, i = [], 0
+    for _, _, ks in others:
+        j = int(np.argmin(far[i : i + len(ks)]))
+        i += len(ks)
+        side = [k for k in ks if np.sign(k) == np.sign(ks[j])]
+        at_j = side.index(ks[j])
+        brackets.append((side[max(at_j - 1, 0)], side[min(at_j + 1, len(side) - 1)]))
+    ks = _golden_search(brackets, lambda todo: distances([at(*others[n][:2], k) for n, k in todo]))
+    # Each mode at its nearest size and a step beside it, inwards from an end of its range: the
+    # run's slope in the size.
+    steps = []
+    for (c, m, _), k in zip(others, ks, strict=True):
+        lo, hi = _multiples(schema.component(c).fault(m))
+        steps.append(k * SLOPE_STEP if lo <= k * (1 + SLOPE_STEP) <= hi else -k * SLOPE_STEP)
+    pairs = play([at(c, m, k + d) for (c, m, _), k, step in zip(others, ks, steps, strict=True) for d in (0.0, step)])
+    w = 1.0 / np.where(quiet.sigmas > 0, quiet.sigmas, np.inf)
+    for n, ((c, m, _), k) in enumerate(zip(others, ks, strict=True)):
+        run, beside = pairs[2 * n], pairs[2 * n + 1]
+        best = np.minimum(best, quiet.information(faulty, run, onset, end))
+        r = np.nan_to_num((faulty - run)[onset:end]) * w
+        slope = np.nan_to_num((beside - run)[onset:end]) * w / steps[n]
+        if np.isnan(run[onset:end]).any() or np.isnan(beside[onset:end]).any() or not w.all():
+            continue  # a plant that failed, or noise-free signals: no linear neighbourhood
+        rr, rj, jj = (np.cumsum(np.sum(x * y, axis=1)) for x, y in ((r, r), (r, slope), (slope, slope)))
+        lo, hi = _multiples(schema.component(c).fault(m))
+        delta = np.clip(np.divide(rj, jj, out=np.zeros_like(rj), where=jj > 0), lo - k, hi - k)
+        best = np.minimum(best, np.maximum(0.5 * (rr - 2 * delta * rj + delta**2 * jj), 0.0))
+    return detect, best, onset, on
+
+
+def accuracy_bound(
+    detect: np.ndarray, isolate: np.ndarray, on: np.ndarray, gamma: float, start: int = 0
+) -> float | None:
+    """The most of a fault's samples (%) a diagnoser with false-alarm odds ``gamma`` can name,
+    from the curves of :func:`isolation_information`: among the samples ``on`` (from the onset)
+    where the fault is on, from ``start`` (an incipient fault's end of rise) on, the mean over
+    samples of 0 before the detection bound (:func:`transient_run_length` at ``gamma``), then
+    ``Phi(sqrt(I / 2))`` with ``I`` the information against the nearest other fault so far: the
+    best any test between two known signals in Gaussian noise does at even odds (a coin flip
+    where they coincide). ``None`` where no such sample is left. Curves shorter than ``on`` (cut
+    once they pass any false-alarm rate's needs) hold their last value.
+
+    A bound over a pair of faults: a diagnoser that favours one of two faults it cannot tell
+    apart names that one beyond its bound, and the other as far below.
+    """
+    on = np.asarray(on, dtype=bool)
+    counted = on.copy()
+    counted[: max(start, 0)] = False
+    if not counted.any():
+        return None
+    n = len(on)
+    first = transient_run_length(_held(detect, n), gamma)
+    if first is None:
+        return 0.0
+    p = ndtr(np.sqrt(_held(isolate, n) / 2.0))
+    p[: max(int(np.ceil(first)) - 1, 0)] = 0.0
+    return 100.0 * float(p[counted].mean())
+
+
+def _held(curve: np.ndarray, n: int) -> np.ndarray:
+    """``curve`` over ``n`` samples, its last value held (empty: no information)."""
+    curve = np.asarray(curve, dtype=np.float64)[:n]
+    if len(curve) == n:
+        return curve
+    return np.concatenate([curve, np.full(n - len(curve), curve[-1] if len(curve) else 0.0)])
+
+
+#: The step beside a mode's nearest size, relative, that gives the run's slope in the size.
+SLOPE_STEP = 1e-3
+
+
+def _golden_search(brackets: list[tuple[float, float]], distances: Any) -> list[float]:
+    """Per bracket ``(lo, hi)`` of multiples of one sign, the multiple in it of the least
+    distance, by golden-section search in ``log |multiple|`` (:data:`REFINE_STEPS` steps);
+    ``distances([(bracket index, multiple), ...])`` evaluates a batch at once."""
+    sign = [float(np.sign(lo)) for lo, _ in brackets]
+    ends = [[np.log(abs(lo)), np.log(abs(hi))] for lo, hi in brackets]
+    xs = [[a + (1 - _GOLD) * (b - a), a + _GOLD * (b - a)] for a, b in ends]
+    values = [[np.inf, np.inf] for _ in brackets]
+    todo = [(n, w) for w in (0, 1) for n in range(len(brackets))]
+    for _ in range(REFINE_STEPS):
+        found = distances([(n, sign[n] * np.exp(xs[n][w])) for n, w in todo])
+        for (n, w), value in zip(todo, found, strict=True):
+            values[n][w] = value
+        todo = []
+        for n, e in enumerate(ends):
+            (x1, x2), (f1, f2) = xs[n], values[n]
+            if f1 <= f2:  # the least lies in [a, x2]
+                e[1] = x2
+                xs[n], values[n] = [e[0] + (1 - _GOLD) * (x2 - e[0]), x1], [np.inf, f1]
+                todo.append((n, 0))
+            else:  # in [x1, b]
+                e[0] = x1
+                xs[n], values[n] = [x2, x1 + _GOLD * (e[1] - x1)], [f2, np.inf]
+                todo.append((n, 1))
+    return [sign[n] * np.exp(0.5 * (a + b)) for n, (a, b) in enumerate(ends)]
+
+
+#: Alternative runs played side by side in one vector env.
+ALTERNATIVES_PER_BATCH = 64
+
+
+def _multiples(mode: Any) -> tuple[float, float]:
+    """The range of ``mode``'s magnitudes as multiples of its default deviation from no fault."""
+    ends = sorted((x - mode.neutral) / (mode.default - mode.neutral) for x in (mode.low, mode.high))
+    return ends[0], ends[1]
+
+
+def _first_sizes(mode: Any) -> list[float]:
+    """:data:`FIRST_SIZES` multiples of ``mode``'s default deviation that its range holds, both
+    signs (negative multiples: the other direction)."""
+    out = []
+    for sign in (1.0, -1.0):
+        for k in FIRST_SIZES:
+            magnitude = mode.neutral + sign * k * (mode.default - mode.neutral)
+            if mode.low <= magnitude <= mode.high and magnitude != mode.neutral:
+                out.append(sign * k)
+    return out
+
+
+class _QuietRuns:
+    """Noise-free runs of an env, and the information between two of them in the noise of
+    ``env_kwargs`` (its ``snr_db``)."""
+
+    def __init__(self, env_id: str, env_kwargs: dict[str, Any]):
+        noisy = gym.make(env_id, disable_env_checker=True, **env_kwargs)
+        self.schema = schema_of(noisy)
+        self.sigmas = signal_sigmas(self.schema.signals, noisy.unwrapped.config.get("snr_db"))
+        noisy.close()
+        # The runs in few long blocks: the labels do not act on the plant.
+        T = self.schema.episode_length
+        block = max(k for k in range(1, min(T, 1000) + 1) if T % k == 0)
+        self.envs = _EvaluationEnvs(env_id, {**env_kwargs, "snr_db": None, "decision_interval": block, "window": None})
+
+    def collect(self, seeds: Sequence[int], scenarios: Sequence[Any]) -> Any:
+        return collect(self.envs, seeds, scenarios)
+
+    def information(self, a: np.ndarray, b: np.ndarray, onset: int, end: int) -> np.ndarray:
+        """Cumulative ``0.5 |(a - b) / sigma|^2`` over samples ``onset .. end - 1`` of two runs
+        ``(T, S)``; infinite from where one run has stopped (a plant that failed) and the other not,
+        or where a noise-free signal differs."""
+        d = a[onset:end] - b[onset:end]
+        gone = np.isnan(d).any(axis=1)
+        seen = self.sigmas > 0  # noise-free signals: the oracle would see any change at once
+        step = 0.5 * np.sum((np.nan_to_num(d[:, seen]) / self.sigmas[seen]) ** 2, axis=1)
+        step[gone & ~(np.isnan(a[onset:end]).all(axis=1) & np.isnan(b[onset:end]).all(axis=1))] = np.inf
+        if not seen.all():
+            step[np.any(np.abs(np.nan_to_num(d[:, ~seen])) > 0, axis=1)] = np.inf
+        return np.cumsum(step)
 
 
 class _EvaluationEnvs:

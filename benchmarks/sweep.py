@@ -196,6 +196,7 @@ def build_grid(settings: Settings) -> tuple[dict[str, TrainJob], list[Task]]:
 # -- running (in whichever process the backend chooses) --------------------------------------
 
 INFO_CAP = float(np.log(1e15))  # oracle curves are kept up to ARL0 1e15
+BOUND_CAP = 200.0  # isolation curves are kept to where even odds are sure (and ARL0 1e15 met)
 _ENVS: dict[str, gym.Env] = {}  # per process: the envs of the last few (id, kwargs), reused by their tasks
 _ENVS_KEPT = 8  # a suite's episodes each have their own SNR: keep a few, not one per task
 
@@ -260,6 +261,16 @@ def run_task(task: Task, blob: bytes | None) -> dict[str, Any]:
             reach = np.flatnonzero(info >= INFO_CAP)
             info = info[: reach[0] + 1] if len(reach) else info  # no false-alarm rate needs more
             result = {"onset": onset, "info": [float(f"{x:.6g}") for x in info]}
+        elif task.kind == "bound":
+            from benchmarks.oracle import isolation_information
+
+            *curves, onset, on = isolation_information(task.env, task.env_kwargs, task.scenario[0], task.seed)
+            edges = np.flatnonzero(np.diff(np.r_[0, on.astype(np.int8), 0]))  # where the fault goes on, off
+            result = {"onset": onset, "on": edges.reshape(-1, 2).tolist()}
+            for name, curve in zip(("info", "iso"), curves, strict=True):
+                reach = np.flatnonzero(curve >= BOUND_CAP)
+                curve = curve[: reach[0] + 1] if len(reach) else curve  # sure beyond: Phi(sqrt(cap / 2)) = 1
+                result[name] = [float(f"{x:.6g}") for x in curve]
         else:
             assert blob is not None, "an episode task needs its trained diagnoser"
             diagnoser = pickle.loads(blob)  # a fresh copy: no state from other tasks

@@ -1,13 +1,19 @@
-"""The oracle bound against a Monte Carlo matched CUSUM, and the signature of a known fault."""
+"""The oracle bound against a Monte Carlo matched CUSUM, the signature of a known fault, and the
+isolation bound against another fault that explains the samples as well."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.special import ndtr
 
 from agents.cusum.stats import cusum_threshold
 from benchmarks.oracle import (
+    FIRST_SIZES,
+    _QuietRuns,
+    accuracy_bound,
     information_run_length,
+    isolation_information,
     shift_run_length,
     signature_information,
     transient_run_length,
@@ -110,3 +116,52 @@ def test_signature_of_a_tf1_gain_grows_with_the_input():
     np.testing.assert_allclose(large, 16 * small, rtol=1e-4)  # the signature is linear in (g - 1)
     with pytest.raises(ValueError, match="at least one fault"):
         signature_information(SERIES, kwargs, [], 0)
+
+
+def test_accuracy_bound_by_hand():
+    gamma = 1e4
+    rate = 2.0  # nats a sample against no fault: detected by the matched CUSUM's run length
+    detect = np.cumsum(np.full(40, rate))
+    first = transient_run_length(detect, gamma)
+    assert 4 < first < 6
+    n0 = int(np.ceil(first)) - 1  # samples before the detection bound count nothing
+    on = np.ones(40, bool)
+    # Another fault that explains every sample as well: a coin flip from the detection on.
+    assert accuracy_bound(detect, np.zeros(40), on, gamma) == pytest.approx(100 * 0.5 * (40 - n0) / 40)
+    # Evidence against it growing by 0.5 nats a sample: Phi(sqrt(I / 2)) per sample.
+    iso = np.cumsum(np.full(40, 0.5))
+    p = ndtr(np.sqrt(iso / 2))
+    p[:n0] = 0
+    assert accuracy_bound(detect, iso, on, gamma) == pytest.approx(100 * p.mean())
+    # Only the samples where the fault is on count, from the end of a ramp on.
+    on[10:20] = False
+    assert accuracy_bound(detect, iso, on, gamma, start=5) == pytest.approx(100 * p[5:][on[5:]].mean())
+    # Curves cut once sure hold their last value; never detected: nothing named.
+    assert accuracy_bound(detect[:10], np.full(3, 400.0), np.ones(40, bool), gamma) == pytest.approx(
+        100 * (40 - n0) / 40
+    )
+    assert accuracy_bound(np.zeros(40), iso, np.ones(40, bool), gamma) == 0.0
+    assert accuracy_bound(detect, iso, np.zeros(40, bool), gamma) is None
+
+
+def test_isolation_of_a_tf1_gain_against_the_other_faults():
+    kwargs = {"snr_db": 40.0, "episode_length": 300}
+    fault = FaultSpec("tf1", "gain", onset=100, duration=80, magnitude=1.5)
+    detect, iso, onset, on = isolation_information(SERIES, kwargs, fault, 5)
+    info, _ = signature_information(SERIES, kwargs, [fault], 5)
+    assert onset == 100 and len(iso) == len(detect) == len(on) == 80 and on.all()
+    np.testing.assert_allclose(detect, info)
+    assert np.all(np.diff(iso) >= -1e-9 * iso[-1]) and iso.min() >= 0
+    # One sample of a gain fault is a bias of the right size (the plant is linear): no evidence
+    # against it yet, while the fault itself is plain.
+    assert iso[0] < 1e-6 * detect[0] and detect[0] > 1
+    # Never more evidence than against any one alternative the bound tries, here tf1 biases of
+    # the first pass's sizes.
+    quiet = _QuietRuns(SERIES, kwargs)
+    m = quiet.schema.component("tf1").fault("bias")
+    specs = [[FaultSpec("tf1", "bias", 100, 80, m.neutral + k * (m.default - m.neutral))] for k in FIRST_SIZES[:4]]
+    runs = quiet.collect([5] * (1 + len(specs)), [[fault], *specs])
+    for k in range(len(specs)):
+        assert np.all(iso <= quiet.information(runs.signals[0], runs.signals[1 + k], 100, 180) + 1e-9)
+    # A gain and a bias differ over the input's changes: the evidence grows past any doubt.
+    assert iso[-1] > 50

@@ -369,6 +369,32 @@ def test_plan_lays_out_one_training_per_agent_and_every_episode(tmp_path):
     assert len([t for t in p.tasks if t.kind == "oracle"]) == 10  # the faulty episodes
     variation = [t for t in suite_tasks if t.seed_index >= GROUP_BASE["healthy_variation"]]
     assert all(t.env_kwargs["params_spread"] == 0.05 and t.env_kwargs["episode_length"] == 300 for t in variation)
+    assert not [t for t in p.tasks if t.kind == "bound"] and "bound" not in _settings(tmp_path).to_dict()
+    bounded = plan(_settings(tmp_path, bound=True))
+    assert sorted(t.seed_index for t in bounded.tasks if t.kind == "bound") == list(range(8))  # single faults only
+    assert _settings(tmp_path, bound=True).to_dict()["bound"] is True
+
+
+def test_score_card_isolation_bound_by_hand():
+    """One tf1.bias run named from sample 5 of 20; its oracle detects it at once and another
+    fault explains it as well throughout: the bound is a coin flip over its 20 samples."""
+    s = schema(SERIES, episode_length=40, warmup=10)
+    data = _data()
+    data["timing"] = {**data["timing"], "min_duration": 15}  # two faults fit 40 samples
+    suite = check_suite(parse_suite(data), s)
+    a = FaultSpec("tf1", "bias", onset=20, duration=20, magnitude=0.5)
+    truth, lab = np.zeros((40, 2), np.int64), np.zeros((40, 2), np.int64)
+    truth[20:, 0] = 1
+    lab[25:, 0] = 1
+    episodes = [Episode(0, "single", HELD_OUT_SEED_BASE, (a,), {}, (0.2,))]
+    results = {0: _result(truth, lab, [a], s)}
+    bounds = {0: (np.full(20, 1e3), np.zeros(20), np.ones(20, bool))}
+    card = agent_card(suite, s, episodes, results, oracle={}, bounds=bounds)
+    bias = card["modes"]["tf1.bias"]
+    assert bias["accuracy_after_ramp"] == pytest.approx(75.0) and bias["bound_after_ramp"] == pytest.approx(50.0)
+    assert bias["bound_episodes"] == 1 and card["overall"]["bound_after_ramp"] == pytest.approx(50.0)
+    assert card["modes"]["tf2.gain"] == {"episodes": 0}
+    assert "bound_after_ramp" not in agent_card(suite, s, episodes, results, oracle={})["overall"]
 
 
 STATS = {"episodes", "detection_rate", "isolation_rate", "diagnostic_accuracy", "accuracy_after_ramp", "detected_within",
@@ -459,6 +485,23 @@ def _toml(data) -> str:
             lines.append(f"[{k}]")
             lines += [f"{json.dumps(kk)} = {value(vv)}" for kk, vv in v.items()]
     return "\n".join(lines) + "\n"
+
+
+def test_suite_cli_isolation_bound(tmp_path, capsys):
+    data = _settings(tmp_path).suite
+    file = tmp_path / "tiny.toml"
+    file.write_text(_toml(data))
+    out = tmp_path / "bound"
+    assert main(["suite", "--suite", str(file), "--agent", "always-healthy", "--bound", "--out", str(out)]) == 0
+    card = json.loads((out / "scorecard.json").read_text())["agents"]["always-healthy"]
+    bounds = [m["bound_after_ramp"] for m in card["modes"].values()]
+    assert all(0 <= b <= 100 for b in bounds) and card["overall"]["bound_after_ramp"] > 50
+    assert all(m["accuracy_after_ramp"] == 0 for m in card["modes"].values())  # it names nothing
+    assert "isolation bound %" in (out / "scorecard.md").read_text()
+    capsys.readouterr()
+    args = ["suite", "--suite", str(file), "--agent", "always-healthy", "--bound", "--out", str(out), "--retry-failed"]
+    assert main(args) == 0
+    assert "0 failed to run again, 0 to run" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(

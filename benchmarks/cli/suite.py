@@ -39,6 +39,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--budget", type=int, default=None, metavar="EPISODES", help="training episodes")
     p.add_argument("--no-oracle", action="store_true", help="skip the oracle bound (no delay / oracle figures)")
     p.add_argument(
+        "--bound",
+        action="store_true",
+        help="also the isolation bound: the most of each fault's samples any diagnoser could name (slower)",
+    )
+    p.add_argument(
         "--out",
         type=Path,
         default=None,
@@ -53,6 +58,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="the development split: the same distribution at training-range seeds (tune here, report the suite)",
     )
+    p.add_argument("--retry-failed", action="store_true", help="on resume, run the failed tasks again")
     p.add_argument("--show", action="store_true", help="print the suite's distribution and episode counts, run nothing")
 
 
@@ -81,6 +87,7 @@ def cmd_suite(args: argparse.Namespace) -> int:
         agent_params=key_values(args.agent_param, "--agent-param"),
         budget=args.budget,
         oracle=not args.no_oracle,
+        bound=args.bound,
         validation=args.validation,
     )
     p = plan(settings)
@@ -98,11 +105,17 @@ def cmd_suite(args: argparse.Namespace) -> int:
         + f"; agents {', '.join(args.agent)}"
     )
     with SweepStore(out, settings.to_dict()) as store:
-        done = store.finished()
-        pending = [t for t in p.tasks if t.id not in done]
-        err.print(
-            f"{out}: {len(p.tasks)} tasks, {len(p.tasks) - len(pending)} already done, {len(pending)} to run on {args.backend}"
+        done, finished = store.finished(failed=False), store.finished()
+        failed_before = len((finished - done) & {t.id for t in p.tasks})
+        pending = [t for t in p.tasks if t.id not in (done if args.retry_failed else finished)]
+        state = f"{len(p.tasks) - len(pending)} already done" + (
+            f", {failed_before} failed to run again"
+            if args.retry_failed
+            else f" ({failed_before} failed)"
+            if failed_before
+            else ""
         )
+        err.print(f"{out}: {len(p.tasks)} tasks, {state}, {len(pending)} to run on {args.backend}")
         seconds, interrupted = _run(store, p, pending, args, err)
     if interrupted:
         err.print("interrupted: every finished episode is stored; run the same command again to go on")

@@ -44,8 +44,10 @@ def headline(cards: dict[str, Any]) -> str:
 def summary_rows(cards: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
     """The first table: one row per diagnoser."""
     horizons = cards["suite"]["distribution"].get("delay_horizons", [1])
+    bound = any("bound_after_ramp" in c["overall"] for c in cards["agents"].values())
     head = [
-        "diagnoser", "accuracy %", "after ramp %", "worst mode %", "detected %", "isolated %",
+        "diagnoser", "accuracy %", "after ramp %", *(["isolation bound %"] if bound else []), "worst mode %",
+        "detected %", "isolated %",
         "detected within " + "/".join(map(str, horizons)) + " %", "median delay", "delay / oracle",
         "FP fault-free % [95% CI]", "FP healthy variation % [95% CI]", "healthy samples labelled a fault %",
         "two faults: both isolated %",
@@ -64,7 +66,8 @@ def summary_rows(cards: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
         if o["oracle_ratio_median"] is not None and not card["oracle_gamma_exact"]:
             ratio = "<= " + ratio
         rows.append([
-            agent, _num(o["diagnostic_accuracy"]), _num(o["accuracy_after_ramp"]), worst_text,
+            agent, _num(o["diagnostic_accuracy"]), _num(o["accuracy_after_ramp"]),
+            *([_num(o.get("bound_after_ramp"))] if bound else []), worst_text,
             _pct(o["detection_rate"]), _pct(o["isolation_rate"]), within, _num(o["delay_km_median"], 0), ratio,
             _fp(card["false_positives"]["fault_free"]), _fp(card["false_positives"]["healthy_variation"]),
             _pct(healthy_labelled_faulty(card), 2), _pct(card["double"]["both_isolated_rate"]),
@@ -74,18 +77,21 @@ def summary_rows(cards: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
 
 def mode_rows(card: dict[str, Any], horizons: list[int]) -> tuple[list[str], list[list[str]]]:
     """Per fault mode of one diagnoser."""
+    bound = "bound_after_ramp" in card["overall"]  # the suite ran with --bound
     head = [
         "fault", "episodes", "detected %", "isolated %", "accuracy %", "after ramp %",
+        *(["isolation bound %"] if bound else []),
         "within " + "/".join(map(str, horizons)) + " %", "median delay", "delay / oracle", "FP episodes %",
     ]  # fmt: skip
     rows = []
     for name, m in card["modes"].items():
         if not m["episodes"]:
-            rows.append([name, "0", *["-"] * 8])
+            rows.append([name, "0", *["-"] * (len(head) - 2)])
             continue
         rows.append([
             name, str(m["episodes"]), _pct(m["detection_rate"]), _pct(m["isolation_rate"]), _num(m["diagnostic_accuracy"]),
-            _num(m["accuracy_after_ramp"]), "/".join(_pct(m["detected_within"][str(h)], 0) for h in horizons),
+            _num(m["accuracy_after_ramp"]), *([_num(m["bound_after_ramp"])] if bound else []),
+            "/".join(_pct(m["detected_within"][str(h)], 0) for h in horizons),
             _num(m["delay_km_median"], 0), _num(m["oracle_ratio_median"], 2), _pct(m["false_positive_episodes"]),
         ])  # fmt: skip
     return head, rows
@@ -145,8 +151,9 @@ def markdown(cards: dict[str, Any]) -> str:
 
 
 def plot(cards: dict[str, Any], path: str | Path) -> Path:
-    """Four panels over every diagnoser: accuracy per mode, against size, share detected within
-    h, accuracy against onset phase."""
+    """Four panels over every diagnoser: accuracy per mode (after the ramp, with the isolation
+    bound where the suite ran with it), against size, share detected within h, accuracy against
+    onset phase."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -157,12 +164,21 @@ def plot(cards: dict[str, Any], path: str | Path) -> Path:
     ax = axes[0, 0]
     modes = list(next(iter(cards["agents"].values()))["modes"]) if cards["agents"] else []
     width = 0.8 / max(len(agents), 1)
+    marked = False
     for i, agent in enumerate(agents):
-        acc = [cards["agents"][agent]["modes"][m].get("diagnostic_accuracy") or 0.0 for m in modes]
+        card = cards["agents"][agent]["modes"]
+        acc = [card[m].get("accuracy_after_ramp") or 0.0 for m in modes]
         ax.barh(np.arange(len(modes)) + i * width, acc, height=width, label=agent)
+        bound = [
+            (y, card[m]["bound_after_ramp"]) for y, m in enumerate(modes) if card[m].get("bound_after_ramp") is not None
+        ]
+        if bound:  # the suite ran with --bound: what any diagnoser at this one's false-alarm rate could name
+            y, b = np.array(bound).T
+            ax.scatter(b, y + i * width, marker="|", s=120, color="k", label=None if marked else "isolation bound")
+            marked = True
     ax.set(
         yticks=np.arange(len(modes)) + 0.4 - width / 2,
-        xlabel="diagnostic accuracy %",
+        xlabel="accuracy % (incipient faults after the ramp)",
         xlim=(0, 100),
         title="per fault mode",
     )

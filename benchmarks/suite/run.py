@@ -40,10 +40,14 @@ class SuiteSettings:
     )  # over each agent's preset, to each agent that takes them
     budget: int | None = None  # training episodes; None: the diagnoser's default
     oracle: bool = True
+    bound: bool = False  # the isolation bound of every single-fault episode (benchmarks.oracle)
     validation: bool = False  # the development split (training-range seeds), not the held-out episodes
 
     def to_dict(self) -> dict[str, Any]:
-        return {"kind": "suite", **json.loads(json.dumps(asdict(self)))}
+        data = json.loads(json.dumps(asdict(self)))
+        if not data["bound"]:
+            del data["bound"]  # so that a store made before the bound existed resumes
+        return {"kind": "suite", **data}
 
 
 @dataclass
@@ -97,6 +101,13 @@ def plan(settings: SuiteSettings) -> Plan:
                 tasks.append(
                     Task("oracle", suite.env, None, None, _snr(kwargs, snr_db), None, e.faults, e.index, e.seed, kwargs)
                 )
+    if settings.bound and suite.timing is not None:
+        for e in episodes:
+            if len(e.faults) == 1:
+                kwargs = env_kwargs | e.env_kwargs
+                tasks.append(
+                    Task("bound", suite.env, None, None, _snr(kwargs, snr_db), None, e.faults, e.index, e.seed, kwargs)
+                )
     return Plan(suite, schema, env_kwargs, snr_db, episodes, jobs, keys, tasks)
 
 
@@ -104,6 +115,14 @@ def _snr(kwargs: dict[str, Any], nominal: Any) -> float | None:
     """The episode's SNR for the store's column (a number; None if per group or noise-free)."""
     value = kwargs.get("snr_db", nominal)
     return float(value) if isinstance(value, (int, float)) else None
+
+
+def _bound_arrays(result: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A bound task's detection and isolation curves and where its fault is on (from the onset)."""
+    on = np.zeros(max((b for _, b in result["on"]), default=0), bool)
+    for a, b in result["on"]:
+        on[a:b] = True
+    return np.array(result["info"]), np.array(result["iso"]), on
 
 
 def score_cards(folder: Any) -> dict[str, Any]:
@@ -118,18 +137,22 @@ def score_cards(folder: Any) -> dict[str, Any]:
     p = plan(settings)
     results: dict[str, dict[int, dict[str, Any]]] = {a: {} for a in settings.agents}
     oracle: dict[int, np.ndarray] = {}
+    bounds: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
     trained: dict[str, Any] = {}
     for r in rows:
         if r["kind"] == "oracle":
             if r["status"] == "done":
                 oracle[r["seed_index"]] = np.array(r["result"]["info"])
+        elif r["kind"] == "bound":
+            if r["status"] == "done":
+                bounds[r["seed_index"]] = _bound_arrays(r["result"])
         elif r["kind"] == "suite" and r["agent"] in results:
             results[r["agent"]][r["seed_index"]] = {"status": r["status"], "error": r["error"], **r["result"]}
     for job in manifest.get("trained", {}).values():
         trained[job["agent"]] = job
     cards = {}
     for agent in settings.agents:
-        card = agent_card(p.suite, p.schema, p.episodes, results[agent], oracle)
+        card = agent_card(p.suite, p.schema, p.episodes, results[agent], oracle, bounds)
         job = trained.get(agent, {})
         cards[agent] = {
             "params": job.get("params", p.jobs[p.keys[agent]].params),  # as trained (older runs: as planned now)

@@ -16,6 +16,13 @@ Definitions (on top of :mod:`benchmarks.metrics`, per episode and faulty compone
   ratio is an upper bound, ``oracle_gamma_exact`` false); a miss is an infinite ratio (so the
   median is ``None`` when more than half are misses), a fault the oracle itself cannot detect
   in its window is left out.
+- isolation bound (``fdd-bench suite --bound``): per single-fault episode, the most of its
+  fault's samples (after the ramp, as ``accuracy_after_ramp``) that a diagnoser held to this
+  one's false-alarm odds could name (:func:`benchmarks.oracle.accuracy_bound`): none before the
+  oracle's detection, then as well as the best test between the fault and its nearest other
+  fault (another mode at any size) at even odds. The oracle knows the plant, the input and the
+  fault's timing; per mode a diagnoser that favours one of two faults alike can pass it, over
+  the modes' mean it cannot.
 - false-positive episodes: episodes in which a component without a fault is labelled faulty
   after the warm-up, with an exact (Clopper-Pearson) 95% interval; the false-alarm rate as in
   :func:`benchmarks.metrics.false_alarm_rate` (per healthy component-sample before any fault).
@@ -37,7 +44,8 @@ accuracies in %, delays in samples, ``null`` where there is nothing to measure):
         overall and modes {"component.mode": ...}, each: episodes, detection_rate, isolation_rate,
             diagnostic_accuracy, accuracy_after_ramp, detected_within {h: share}, delay_km_median,
             detected_within_curve {h: [...], share: [...]}, oracle_ratio_median, oracle_episodes,
-            false_positive_episodes (share of these fault runs with another component flagged);
+            false_positive_episodes (share of these fault runs with another component flagged),
+            with the bound also bound_after_ramp, bound_episodes;
             overall also worst_mode (its rates and accuracies are means over the modes),
         double (the pairs whose second fault came before the plant failed): episodes, both_detected_rate,
             both_isolated_rate, diagnostic_accuracy, false_positive_episodes,
@@ -60,7 +68,7 @@ import numpy as np
 from scipy.stats import CensoredData, binomtest, ecdf
 
 from benchmarks.metrics import ComponentScore, false_alarm_rate
-from benchmarks.oracle import held_to, transient_run_length
+from benchmarks.oracle import accuracy_bound, held_to, transient_run_length
 from benchmarks.suite.episodes import Episode
 from benchmarks.suite.spec import Suite
 from fdd_envs import FaultSpec, PlantSchema
@@ -140,8 +148,16 @@ def _mean(values: Iterable[float | None]) -> float | None:
     return float(np.mean(kept)) if kept else None
 
 
-def fault_stats(runs: Sequence[Run], horizons: Sequence[int], oracle: dict[int, np.ndarray], gamma: float) -> dict:
-    """Detection, isolation, accuracy, delays and the oracle ratio over single-fault runs."""
+def fault_stats(
+    runs: Sequence[Run],
+    horizons: Sequence[int],
+    oracle: dict[int, np.ndarray],
+    gamma: float,
+    bounds: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None,
+) -> dict:
+    """Detection, isolation, accuracy, delays and the oracle ratio over single-fault runs; with
+    ``bounds`` (detection and isolation curves and where each fault is on, by episode), the
+    isolation bound."""
     if not runs:
         return {"episodes": 0}
     scores = [r.faulty_score() for r in runs]
@@ -160,6 +176,12 @@ def fault_stats(runs: Sequence[Run], horizons: Sequence[int], oracle: dict[int, 
         if bound is not None:
             ratios.append(math.inf if d is None else (d + 1) / bound)
     median_ratio = float(np.median(ratios)) if ratios else None
+    limits = []
+    for r in runs:
+        if bounds and r.episode.index in bounds:
+            spec = r.episode.faults[0]
+            start = spec.rise if spec.profile == "incipient" else 0
+            limits.append(accuracy_bound(*bounds[r.episode.index], gamma, start))
     curve = np.unique(np.geomspace(1, max(max(spans, default=1), 2), 25).astype(int))
     return {
         "episodes": len(runs),
@@ -176,6 +198,7 @@ def fault_stats(runs: Sequence[Run], horizons: Sequence[int], oracle: dict[int, 
         "oracle_ratio_median": None if median_ratio is None or math.isinf(median_ratio) else median_ratio,
         "oracle_episodes": len(ratios),
         "false_positive_episodes": float(np.mean([r.false_positive for r in runs])),
+        **({"bound_after_ramp": _mean(limits), "bound_episodes": len(limits)} if bounds else {}),
     }
 
 
@@ -211,8 +234,10 @@ def agent_card(
     episodes: Sequence[Episode],
     results: dict[int, dict[str, Any]],
     oracle: dict[int, np.ndarray],
+    bounds: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None,
 ) -> dict[str, Any]:
-    """The score card of one diagnoser: ``results`` by episode index (missing or failed: not played)."""
+    """The score card of one diagnoser: ``results`` by episode index (missing or failed: not played);
+    ``bounds``: the isolation bound's curves (:func:`fault_stats`)."""
     played = [Run(e, results[e.index], schema) for e in episodes if results.get(e.index, {}).get("status") == "done"]
     by_group: dict[str, list[Run]] = defaultdict(list)
     for r in played:
@@ -223,12 +248,14 @@ def agent_card(
     modes = {}
     for component, mode in schema.system_states[1:]:
         runs = [r for r in single if (r.episode.faults[0].component, r.episode.faults[0].mode) == (component, mode)]
-        modes[f"{component}.{mode}"] = fault_stats(runs, H, oracle, gamma)
+        modes[f"{component}.{mode}"] = fault_stats(runs, H, oracle, gamma, bounds)
     measured = [m for m in modes.values() if m["episodes"]]
-    overall = fault_stats(single, H, oracle, gamma)
+    overall = fault_stats(single, H, oracle, gamma, bounds)
     if measured:  # every mode counts once, whatever episodes failed
         for key in ("detection_rate", "isolation_rate", "diagnostic_accuracy", "accuracy_after_ramp"):
             overall[key] = _mean(m[key] for m in measured)
+        if bounds:
+            overall["bound_after_ramp"] = _mean(m["bound_after_ramp"] for m in measured)
         overall["worst_mode"] = min(
             ((k, m["diagnostic_accuracy"]) for k, m in modes.items() if m["episodes"]), key=lambda x: x[1]
         )[0]
