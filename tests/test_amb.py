@@ -360,6 +360,22 @@ def test_schema():
     assert env.signals[0].name == "x_m" and env.observation_space.shape == (100, 8)
     assert env.components[3].inputs == ("v1", "x_m") and env.components[3].outputs == ("i1",)
     assert not env.schema.starts_at_rest  # the rotor lifts off a bearing under a running controller
+    assert [s.name for s in env.schema.signals if s.clipped] == ["v1", "v2"]  # the amplifiers' rails
+
+
+def test_the_amplifier_voltages_stay_within_their_rails_and_reach_them():
+    """The clipped signals are held within +-full scale (v_bus) and meet it in a fault's transient."""
+    env = gym.make(AMB_ID, snr_db=None, decision_interval=1000, window=1000)
+    schema = env.unwrapped.schema
+    obs, _ = env.reset(seed=3, options={"faults": [FaultSpec("pa2", "bias", onset=8000, magnitude=0.5)]})
+    rows = [obs]
+    done = False
+    while not done:
+        obs, _, terminated, truncated, _ = env.step(np.zeros(5, np.int64))
+        rows.append(obs)
+        done = terminated or truncated
+    v = np.concatenate(rows)[:, schema.signal_index(["v1", "v2"])]
+    assert np.abs(v).max() <= AMBParams().v_bus * (1 + 1e-6) and np.isclose(np.abs(v).max(), AMBParams().v_bus)
 
 
 def test_render_rgb_array():

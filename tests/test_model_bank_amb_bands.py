@@ -1,11 +1,14 @@
 """The fault model bank on AMB-v0 with its suite settings (size-band decisions): partial
 amplifier failures against the healthy spread of the amplifiers, sensor faults the loop holds
-the rotor against, and a second fault during a first."""
+the rotor against, a second fault during a first, and an amplifier at its rails."""
 
 import gymnasium as gym
+import numpy as np
 import pytest
 
 from agents import EnvMaker, make_diagnoser
+from agents.bank.bands import residuals
+from agents.common.rollout import collect
 from agents.presets import preset
 from benchmarks.runner import run_episode
 from fdd_envs import FaultSpec
@@ -83,3 +86,24 @@ def test_a_coil_short_off_its_trained_size_is_a_short(bank, size):
     )
     assert _share(labels, act1, 2) > 0.8
     assert not labels[:ONSET].any()
+
+
+def test_an_amplifier_at_its_rails_leaves_no_residual(bank):
+    """A clipped output at its rail (an amplifier's +-v_bus) is void in every model's residual:
+    its model meets a limit it was not made for, healthy or not. By hand on the layout, then on
+    a pa2 bias's onset, where the amplifier's current loop drives it to the rail."""
+    layout = bank.models.layout
+    pa1, sensor = [u.name for u in layout.units].index("pa1"), 0
+    targets = np.zeros((len(layout.units), 4, layout.n_out))
+    targets[pa1, :, 0] = [1.0, -0.995, 0.98, 0.5]  # full scale 1: the rail within 1%
+    targets[sensor, :, 0] = 1.0  # the position sensor is not clipped
+    rail = layout.at_rail(targets)
+    assert rail[pa1, :, 0].tolist() == [True, True, False, False] and not rail[sensor].any()
+    runs = collect(EnvMaker(ENV, **KW), [7], [[FaultSpec("pa2", "bias", onset=ONSET, magnitude=0.5)]])
+    pred, target = bank.models.predict_all(runs.signals[0])
+    r = residuals(bank.models, pred, target)
+    pa2 = [u.name for u in layout.units].index("pa2")
+    at = layout.at_rail(target)[pa2, :, 0]
+    own = bank.models.unit_of == pa2
+    assert 0 < at.sum() < 200 and at[ONSET : ONSET + 200].any()
+    assert (r[own][:, at] == 0).all() and (np.abs(r[own][:, ~at]) > 0).mean() > 0.9

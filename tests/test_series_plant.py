@@ -53,6 +53,13 @@ def test_it_starts_at_rest_and_its_schema_says_so_saved_too():
     assert not schema_from_dict({k: v for k, v in data.items() if k != "starts_at_rest"}).starts_at_rest
     with pytest.raises(ValueError, match="starts_at_rest must be true or false, got 'yes'"):
         schema_from_dict({**data, "starts_at_rest": "yes"})
+    # Its signals are not clipped; a file saved before that was part of the schema reads the same.
+    assert not any(s.clipped for s in schema.signals)
+    old = {**data, "signals": [{k: v for k, v in s.items() if k != "clipped"} for s in data["signals"]]}
+    assert schema_from_dict(old) == schema
+    bad = {**data, "signals": [{**data["signals"][0], "clipped": 1}, *data["signals"][1:]]}
+    with pytest.raises(ValueError, match="signal 'u': clipped must be true or false, got 1"):
+        schema_from_dict(bad)
 
 
 def test_physics_in_float64_agrees_to_1e12():

@@ -3,7 +3,8 @@ no healthy unit of the plant reaches.
 
 Per unit and sample, causally (``decision="band"`` of :class:`~agents.bank.diagnoser.ModelBankDiagnoser`):
 
-1. every model's residual in the calibration's noise units, denoised; ``e`` the healthy one's,
+1. every model's residual in the calibration's noise units (void where a clipped output is at its
+   rail), denoised; ``e`` the healthy one's,
    ``d_m = e - r_m`` each fault model's signature (how far the fault at its trained size moves
    the prediction);
 2. this episode's noise power, from the first differences of the raw healthy residual before
@@ -268,9 +269,11 @@ def noise_power(rows: np.ndarray) -> np.ndarray:
 
 def residuals(layout: Any, pred: np.ndarray, target: np.ndarray) -> np.ndarray:
     """Every model's residual ``(M, n, O)`` in its unit's calibration noise units (0 where a
-    model's taps are not all there)."""
+    model's taps are not all there, and where a clipped output is at its rail: no model of the
+    unit's own behaviour holds there, healthy or faulty, and its residual of thousands of noise
+    units would fill every fit's memory)."""
     sigma = layout.sigma[layout.unit_of][:, None, :]
-    mask = layout.out_mask[layout.unit_of][:, None, :]
+    mask = layout.out_mask[layout.unit_of][:, None, :] * ~layout.at_rail(target)[layout.unit_of]
     return np.nan_to_num((target[layout.unit_of] - pred) / sigma) * mask
 
 

@@ -101,6 +101,9 @@ class BankModels:
     def scale(self) -> np.ndarray:
         return self.layout.scale
 
+    def at_rail(self, targets: np.ndarray) -> np.ndarray:
+        return self.layout.at_rail(targets)
+
     def _level_models(self) -> list[list[tuple[int, float]]]:
         """Per unit the fault models beyond one per mode, ``(mode index, magnitude)``: each mode
         at ``size_levels`` times its default magnitude's deviation from neutral, where the mode's

@@ -68,6 +68,9 @@ def settled(mode: np.ndarray, samples: int, before: int | None = None) -> np.nda
 
 
 TAP_KEYS = ("horizon", "in_taps", "out_taps")
+#: A clipped output within this share of its full scale is at its rail (AMB-v0's amplifiers: 1 V
+#: of 100, a hundred noise sigmas at the nominal SNR, six at 55 dB).
+RAIL_MARGIN = 0.01
 
 
 class UnitLayout:
@@ -118,6 +121,19 @@ class UnitLayout:
             self.out_mask[u, : len(unit.outputs)] = 1.0
         scale = np.array([s.full_scale for s in schema.signals])
         self.scale = np.where(scale > 0, scale, 1.0)
+        # Per unit the outputs the plant holds within +-full_scale (an amplifier's rails).
+        self.clipped = np.zeros((len(self.units), self.n_out), bool)
+        for u, unit in enumerate(self.units):
+            self.clipped[u, : len(unit.outputs)] = [
+                schema.signals[i].clipped for i in schema.signal_index(unit.outputs)
+            ]
+
+    def at_rail(self, targets: np.ndarray) -> np.ndarray:
+        """Where the unit targets ``(U, ..., T, O)`` (scaled by full scale) of a clipped output
+        are at its rail, within :data:`RAIL_MARGIN`: a unit's model there meets a limit it was not
+        made for (a healthy amplifier at its rails looks like one that lost its output stage)."""
+        clipped = self.clipped.reshape(len(self.units), *([1] * (targets.ndim - 2)), self.n_out)
+        return clipped & (np.abs(targets) >= 1.0 - RAIL_MARGIN)
 
     @property
     def lead_in(self) -> int:

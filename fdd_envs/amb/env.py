@@ -79,8 +79,8 @@ class AMB(Plant):
             Signal("u2", "V", cmd, "amplifier", "command of amplifier 2 (lower magnet), as received"),
             Signal("i1", "A", cur, "actuator", "coil-1 current (amplifier 1's current sensor)"),
             Signal("i2", "A", cur, "actuator", "coil-2 current (amplifier 2's current sensor)"),
-            Signal("v1", "V", p.v_bus, "amplifier", "output voltage of amplifier 1"),
-            Signal("v2", "V", p.v_bus, "amplifier", "output voltage of amplifier 2"),
+            Signal("v1", "V", p.v_bus, "amplifier", "output voltage of amplifier 1", clipped=True),
+            Signal("v2", "V", p.v_bus, "amplifier", "output voltage of amplifier 2", clipped=True),
             Signal("r", "m", pos, "reference", "position reference (measurement noise only)"),
         )
         sensor = (
@@ -285,7 +285,7 @@ class AMBEnv(FaultEnv):
     | 0 | x_m | m | 2.5e-4 | sensor | the controller's input (process noise too) |
     | 1, 2 | u1, u2 | V | 3 | amplifier | the amplifier's command input |
     | 3, 4 | i1, i2 | A | 3 | actuator | the current sensor, inside the current loop |
-    | 5, 6 | v1, v2 | V | 100 | amplifier | the coil voltage (times a failed stage's remaining share) and its sensor |
+    | 5, 6 | v1, v2 | V | 100 | amplifier | the coil voltage (times a failed stage's remaining share) and its sensor; held within the rails, +-100 V (``Signal.clipped``) |
     | 7 | r | m | 2.5e-4 | reference | the measurement only |
 
     ``sigma = full_scale * 10**(-snr_db/20)`` per group; each signal of each copy has its own

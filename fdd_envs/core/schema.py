@@ -91,6 +91,7 @@ class Signal:
     full_scale: float  # largest magnitude in normal operation; noise sigma is set against it
     group: str  # noise group: the SNR of this group applies to this signal
     doc: str = ""
+    clipped: bool = False  # the plant holds it within +-full_scale (an amplifier's rails)
 
 
 @dataclass(frozen=True)
@@ -227,6 +228,8 @@ def schema_from_dict(data: dict) -> PlantSchema:
     for s in schema.signals:
         if not isinstance(s.full_scale, (int, float)) or not 0 < s.full_scale < math.inf:
             raise ValueError(f"signal {s.name!r}: full_scale must be a positive finite number, got {s.full_scale!r}")
+        if not isinstance(s.clipped, bool):  # files saved before it was part of the schema: not clipped
+            raise ValueError(f"signal {s.name!r}: clipped must be true or false, got {s.clipped!r}")
     for c in schema.components:
         for f in c.faults:
             values = (f.default, f.low, f.high, f.neutral)
