@@ -130,21 +130,25 @@ def isolation_information(
     information) and against its nearest other explanation: any other fault mode of the plant,
     at the size that explains the samples so far best, with the fault's onset, duration and profile.
 
-    Per other mode: a first pass over :data:`FIRST_SIZES`, a golden-section search for the
-    size whose run is nearest the faulty one over the whole fault, then at every sample the size
-    nearest over the samples so far, the run linearised in the size about that search's (exact
-    for a plant linear in the fault's size; within the mode's range). Other timings and two
-    faults are left out: the oracle knows the fault's timing, and more explanations would only
-    make naming harder.
+    Per other mode, within its range (any size of it, not only those a suite draws): a first
+    pass over :data:`FIRST_SIZES`, a golden-section search for the size whose run is nearest the
+    faulty one over the whole fault, then the sizes nearest over the first samples (at
+    :data:`PREFIXES` log-spaced lengths), found on the run linearised in the size and played.
+    Every played run counts, sample by sample: the curve is the least information of any of
+    them so far. Other timings and two faults are left out: the oracle knows the fault's timing,
+    and more explanations would only make naming harder.
 
-    Returns the two curves (per sample from the onset to the fault's end), the onset, and which
-    of those samples the fault is on (an intermittent one is off at times).
+    Returns the two curves (per sample from the onset to the fault's end; empty where the plant
+    failed at the onset), the onset, and which of those samples the fault is on (an intermittent
+    one is off at times).
     """
     quiet = _QuietRuns(env_id, env_kwargs)
     runs = quiet.collect([seed, seed], [[], [fault]])
     spec = runs.scenarios[1][0]
     onset, end = spec.onset, min(int(runs.length[1]), spec.end)
     on = runs.modes[1, onset:end, quiet.schema.component_names.index(spec.component)] != 0
+    if end <= onset:
+        return np.zeros(0), np.zeros(0), onset, on
     faulty = runs.signals[1]
     detect = quiet.information(faulty, runs.signals[0], onset, end)
     best = np.full(end - onset, np.inf)
@@ -175,35 +179,35 @@ def isolation_information(
             out.append(float(curve[-1]))
         return out
 
-    # First pass; per mode the bracket of its nearest size (its neighbours on the same side).
+    # First pass; per mode the bracket of its nearest size, then a golden-section search in it.
     far = distances([at(c, m, k) for c, m, ks in others for k in ks])
     brackets, i = [], 0
-    for _, _, ks in others:
-        j = int(np.argmin(far[i : i + len(ks)]))
+    for c, m, ks in others:
+        brackets.append(_bracket(ks, far[i : i + len(ks)], schema.component(c).fault(m)))
         i += len(ks)
-        side = [k for k in ks if np.sign(k) == np.sign(ks[j])]
-        at_j = side.index(ks[j])
-        brackets.append((side[max(at_j - 1, 0)], side[min(at_j + 1, len(side) - 1)]))
     ks = _golden_search(brackets, lambda todo: distances([at(*others[n][:2], k) for n, k in todo]))
-    # Each mode at its nearest size and a step beside it, inwards from an end of its range: the
-    # run's slope in the size.
-    steps = []
-    for (c, m, _), k in zip(others, ks, strict=True):
-        lo, hi = _multiples(schema.component(c).fault(m))
-        steps.append(k * SLOPE_STEP if lo <= k * (1 + SLOPE_STEP) <= hi else -k * SLOPE_STEP)
-    pairs = play([at(c, m, k + d) for (c, m, _), k, step in zip(others, ks, steps, strict=True) for d in (0.0, step)])
+    # Per sample the size nearest over the samples so far, from each run linearised in the size
+    # about its search's (exact for a plant linear in the fault's size), played at log-spaced
+    # prefixes: only played runs set the curve, so a poor linearisation only loosens it.
+    beside = [
+        at(c, m, k + _slope_step(schema.component(c).fault(m), k)) for (c, m, _), k in zip(others, ks, strict=True)
+    ]
+    pairs = play([x for (c, m, _), k, b in zip(others, ks, beside, strict=True) for x in (at(c, m, k), b)])
     w = 1.0 / np.where(quiet.sigmas > 0, quiet.sigmas, np.inf)
+    prefixes = np.unique(np.geomspace(1, end - onset, PREFIXES).astype(int)) - 1
+    proposals = []
     for n, ((c, m, _), k) in enumerate(zip(others, ks, strict=True)):
-        run, beside = pairs[2 * n], pairs[2 * n + 1]
+        run, near = pairs[2 * n], pairs[2 * n + 1]
         best = np.minimum(best, quiet.information(faulty, run, onset, end))
+        step = _slope_step(schema.component(c).fault(m), k)
         r = np.nan_to_num((faulty - run)[onset:end]) * w
-        slope = np.nan_to_num((beside - run)[onset:end]) * w / steps[n]
-        if np.isnan(run[onset:end]).any() or np.isnan(beside[onset:end]).any() or not w.all():
-            continue  # a plant that failed, or noise-free signals: no linear neighbourhood
-        rr, rj, jj = (np.cumsum(np.sum(x * y, axis=1)) for x, y in ((r, r), (r, slope), (slope, slope)))
+        slope = np.nan_to_num((near - run)[onset:end]) * w / step
+        rj, jj = (np.cumsum(np.sum(x * y, axis=1)) for x, y in ((r, slope), (slope, slope)))
         lo, hi = _multiples(schema.component(c).fault(m))
-        delta = np.clip(np.divide(rj, jj, out=np.zeros_like(rj), where=jj > 0), lo - k, hi - k)
-        best = np.minimum(best, np.maximum(0.5 * (rr - 2 * delta * rj + delta**2 * jj), 0.0))
+        sizes = k + np.divide(rj[prefixes], jj[prefixes], out=np.zeros(len(prefixes)), where=jj[prefixes] > 0)
+        sizes = np.unique(np.clip(sizes, lo, hi).round(12))
+        proposals += [at(c, m, x) for x in sizes if abs(x) > 1e-9 and abs(x - k) > 1e-12]  # 0: no fault
+    distances(proposals)
     return detect, best, onset, on
 
 
@@ -213,14 +217,17 @@ def accuracy_bound(
     """The most of a fault's samples (%) a diagnoser with false-alarm odds ``gamma`` can name,
     from the curves of :func:`isolation_information`: among the samples ``on`` (from the onset)
     where the fault is on, from ``start`` (an incipient fault's end of rise) on, the mean over
-    samples of 0 before the detection bound (:func:`transient_run_length` at ``gamma``), then
+    samples of 0 before the detection bound (:func:`transient_run_length` at ``gamma``, the
+    matched CUSUM's mean run length), then
     ``Phi(sqrt(I / 2))`` with ``I`` the information against the nearest other fault so far: the
     best any test between two known signals in Gaussian noise does at even odds (a coin flip
     where they coincide). ``None`` where no such sample is left. Curves shorter than ``on`` (cut
     once they pass any false-alarm rate's needs) hold their last value.
 
-    A bound over a pair of faults: a diagnoser that favours one of two faults it cannot tell
-    apart names that one beyond its bound, and the other as far below.
+    What it bounds: a diagnoser not told which sizes of a mode to expect (the alternatives are
+    any size in the mode's range), at even odds between two faults. One that favours one of two
+    faults it cannot tell apart names that one beyond its bound and the other as far below; one
+    told a suite's size ranges can pass both where the ranges keep alike faults apart.
     """
     on = np.asarray(on, dtype=bool)
     counted = on.copy()
@@ -232,7 +239,7 @@ def accuracy_bound(
     if first is None:
         return 0.0
     p = ndtr(np.sqrt(_held(isolate, n) / 2.0))
-    p[: max(int(np.ceil(first)) - 1, 0)] = 0.0
+    p[: max(int(first) - 1, 0)] = 0.0  # the samples surely before the alarm (its run length is a mean)
     return 100.0 * float(p[counted].mean())
 
 
@@ -244,8 +251,32 @@ def _held(curve: np.ndarray, n: int) -> np.ndarray:
     return np.concatenate([curve, np.full(n - len(curve), curve[-1] if len(curve) else 0.0)])
 
 
-#: The step beside a mode's nearest size, relative, that gives the run's slope in the size.
-SLOPE_STEP = 1e-3
+#: The step beside a mode's nearest size, relative, that gives the run's slope in the size
+#: (well above the float32 observations' resolution).
+SLOPE_STEP = 1e-2
+#: Prefixes (log-spaced over the fault) at which each mode's per-prefix nearest size is played.
+PREFIXES = 16
+
+
+def _bracket(ks: list[float], far: list[float], mode: Any) -> tuple[float, float]:
+    """The multiples on either side of the nearest first-pass size ``ks[argmin far]``, on its
+    side of no fault; past the grid's ends, the mode's range's end on that side, or a tenth of
+    the grid's smallest size (a nearest size beyond the grid is then still found)."""
+    j = int(np.argmin(far))
+    side = [k for k in ks if np.sign(k) == np.sign(ks[j])]
+    at_j = side.index(ks[j])
+    lo, hi = _multiples(mode)
+    end = hi if ks[j] > 0 else lo
+    below = side[at_j - 1] if at_j > 0 else side[0] / 10
+    above = side[at_j + 1] if at_j + 1 < len(side) else end
+    return below, above
+
+
+def _slope_step(mode: Any, k: float) -> float:
+    """A step of :data:`SLOPE_STEP` times ``k`` beside multiple ``k``, inwards where outwards
+    leaves the mode's range."""
+    lo, hi = _multiples(mode)
+    return k * SLOPE_STEP if lo <= k * (1 + SLOPE_STEP) <= hi else -k * SLOPE_STEP
 
 
 def _golden_search(brackets: list[tuple[float, float]], distances: Any) -> list[float]:

@@ -10,6 +10,8 @@ from scipy.special import ndtr
 from agents.cusum.stats import cusum_threshold
 from benchmarks.oracle import (
     FIRST_SIZES,
+    _bracket,
+    _golden_search,
     _QuietRuns,
     accuracy_bound,
     information_run_length,
@@ -20,6 +22,7 @@ from benchmarks.oracle import (
     vector_run_length,
 )
 from fdd_envs import FaultSpec
+from fdd_envs.core.schema import FaultMode
 
 SERIES = "fdd_envs/SeriesPlant-v0"
 
@@ -120,28 +123,56 @@ def test_signature_of_a_tf1_gain_grows_with_the_input():
 
 def test_accuracy_bound_by_hand():
     gamma = 1e4
-    rate = 2.0  # nats a sample against no fault: detected by the matched CUSUM's run length
-    detect = np.cumsum(np.full(40, rate))
-    first = transient_run_length(detect, gamma)
-    assert 4 < first < 6
-    n0 = int(np.ceil(first)) - 1  # samples before the detection bound count nothing
+    detect = np.cumsum(np.full(40, 2.0))  # 2 nats a sample against no fault
+    assert 4 < transient_run_length(detect, gamma) < 5  # the alarm's mean run length: samples 0-2 surely before it
     on = np.ones(40, bool)
     # Another fault that explains every sample as well: a coin flip from the detection on.
-    assert accuracy_bound(detect, np.zeros(40), on, gamma) == pytest.approx(100 * 0.5 * (40 - n0) / 40)
+    assert accuracy_bound(detect, np.zeros(40), on, gamma) == pytest.approx(100 * 0.5 * 37 / 40)
     # Evidence against it growing by 0.5 nats a sample: Phi(sqrt(I / 2)) per sample.
     iso = np.cumsum(np.full(40, 0.5))
     p = ndtr(np.sqrt(iso / 2))
-    p[:n0] = 0
+    p[:3] = 0
     assert accuracy_bound(detect, iso, on, gamma) == pytest.approx(100 * p.mean())
+    assert ndtr(np.sqrt(iso[-1] / 2)) == pytest.approx(0.99922, abs=1e-5)  # 20 nats: Phi(3.16)
     # Only the samples where the fault is on count, from the end of a ramp on.
     on[10:20] = False
     assert accuracy_bound(detect, iso, on, gamma, start=5) == pytest.approx(100 * p[5:][on[5:]].mean())
     # Curves cut once sure hold their last value; never detected: nothing named.
-    assert accuracy_bound(detect[:10], np.full(3, 400.0), np.ones(40, bool), gamma) == pytest.approx(
-        100 * (40 - n0) / 40
-    )
+    assert accuracy_bound(detect[:10], np.full(3, 400.0), np.ones(40, bool), gamma) == pytest.approx(100 * 37 / 40)
     assert accuracy_bound(np.zeros(40), iso, np.ones(40, bool), gamma) == 0.0
     assert accuracy_bound(detect, iso, np.zeros(40, bool), gamma) is None
+
+
+def test_golden_search_and_its_brackets():
+    # The least of a distance in log |multiple|, per bracket and sign, in one batch per step.
+    calls = []
+
+    def per_bracket(todo):
+        targets = {0: 1.7, 1: 0.3}
+        calls.append(len(todo))
+        return [(np.log(abs(k)) - np.log(targets[n])) ** 2 for n, k in todo]
+
+    found = _golden_search([(1.0, 2.0), (-0.22, -0.5)], per_bracket)
+    assert found[0] == pytest.approx(1.7, rel=1e-3) and found[1] == pytest.approx(-0.3, rel=1e-3)
+    assert calls[0] == 4 and set(calls[1:]) == {2}  # both points first, then one per bracket a step
+    # A nearest size at the grid's last multiple: the bracket reaches the mode's range's end on
+    # that side; at its first, a tenth of it towards no fault.
+    gain = FaultMode("gain", 1.3, 0.0, 3.0, 1.0, "x")  # multiples of 0.3: -3.33 to 6.67
+    ks = [0.5, 1.0, 2.0, -0.5, -1.0, -3.0]
+    assert _bracket(ks, [5, 4, 3, 2, 1, 0], gain) == (-1.0, pytest.approx(-10 / 3))
+    assert _bracket(ks, [0, 1, 2, 3, 4, 5], gain) == (0.05, 1.0)
+    assert _bracket(ks, [3, 0, 3, 3, 3, 3], gain) == (0.5, 2.0)
+    assert _bracket(ks, [3, 3, 0, 3, 3, 3], gain) == (1.0, pytest.approx(20 / 3))
+
+
+def test_isolation_of_an_intermittent_fault_counts_its_on_samples():
+    kwargs = {"snr_db": 40.0, "episode_length": 300}
+    fault = FaultSpec(
+        "tf2", "bias", onset=100, duration=100, magnitude=0.5, profile="intermittent", period=20, duty=0.5
+    )
+    detect, iso, onset, on = isolation_information(SERIES, kwargs, fault, 2)
+    assert onset == 100 and len(on) == 100 and on.tolist() == ([True] * 10 + [False] * 10) * 5
+    assert np.all(iso <= detect + 1e-9) and iso[-1] > 0
 
 
 def test_isolation_of_a_tf1_gain_against_the_other_faults():

@@ -14,6 +14,7 @@ import fdd_envs
 from agents import HELD_OUT_SEED_BASE, TRAIN_SEED_BASE, EnvMaker, make_diagnoser
 from benchmarks.cli import main
 from benchmarks.metrics import score_episode
+from benchmarks.store import SweepStore
 from benchmarks.suite import SuiteSettings, check_suite, draw_episodes, load_suite, parse_suite, plan, read_suite
 from benchmarks.suite.episodes import GROUP_BASE, Episode
 from benchmarks.suite.score import FORMAT, agent_card, episode_detail, healthy_labelled_faulty, km_median, proportion
@@ -376,24 +377,35 @@ def test_plan_lays_out_one_training_per_agent_and_every_episode(tmp_path):
 
 
 def test_score_card_isolation_bound_by_hand():
-    """One tf1.bias run named from sample 5 of 20; its oracle detects it at once and another
-    fault explains it as well throughout: the bound is a coin flip over its 20 samples."""
+    """Two tf1.bias runs, one another fault explains as well throughout (a coin flip: 50%), one
+    named at once (100%); an incipient tf2.gain that another fault explains until its ramp ends
+    (100% from there, where the card counts it; 80% over its whole window). Each mode counts once."""
     s = schema(SERIES, episode_length=40, warmup=10)
     data = _data()
     data["timing"] = {**data["timing"], "min_duration": 15}  # two faults fit 40 samples
     suite = check_suite(parse_suite(data), s)
     a = FaultSpec("tf1", "bias", onset=20, duration=20, magnitude=0.5)
-    truth, lab = np.zeros((40, 2), np.int64), np.zeros((40, 2), np.int64)
-    truth[20:, 0] = 1
-    lab[25:, 0] = 1
-    episodes = [Episode(0, "single", HELD_OUT_SEED_BASE, (a,), {}, (0.2,))]
-    results = {0: _result(truth, lab, [a], s)}
-    bounds = {0: (np.full(20, 1e3), np.zeros(20), np.ones(20, bool))}
+    g = FaultSpec("tf2", "gain", onset=15, duration=25, magnitude=1.3, profile="incipient", rise=10)
+    episodes, results = [], {}
+    for index, spec, c in ((0, a, 0), (4, a, 0), (1, g, 1)):
+        truth, lab = np.zeros((40, 2), np.int64), np.zeros((40, 2), np.int64)
+        truth[spec.onset :, c] = 1 if c == 0 else 2
+        lab[spec.onset + 5 :, c] = truth[spec.onset + 5 :, c]
+        episodes.append(Episode(index, "single", HELD_OUT_SEED_BASE + index, (spec,), {}, (0.2,)))
+        results[index] = _result(truth, lab, [spec], s)
+    sure = np.full(25, 400.0)
+    sure[:10] = 0.0
+    bounds = {
+        0: (np.full(20, 1e3), np.zeros(20), np.ones(20, bool)),
+        4: (np.full(20, 1e3), np.full(20, 400.0), np.ones(20, bool)),
+        1: (np.full(25, 1e3), sure, np.ones(25, bool)),
+    }
     card = agent_card(suite, s, episodes, results, oracle={}, bounds=bounds)
-    bias = card["modes"]["tf1.bias"]
-    assert bias["accuracy_after_ramp"] == pytest.approx(75.0) and bias["bound_after_ramp"] == pytest.approx(50.0)
-    assert bias["bound_episodes"] == 1 and card["overall"]["bound_after_ramp"] == pytest.approx(50.0)
-    assert card["modes"]["tf2.gain"] == {"episodes": 0}
+    bias, gain = card["modes"]["tf1.bias"], card["modes"]["tf2.gain"]
+    assert bias["bound_after_ramp"] == pytest.approx(75.0) and bias["bound_episodes"] == 2
+    assert gain["bound_after_ramp"] == pytest.approx(100.0) and gain["accuracy_after_ramp"] == pytest.approx(100.0)
+    assert card["overall"]["bound_after_ramp"] == pytest.approx(87.5)  # (75 + 100) / 2, not (50 + 100 + 100) / 3
+    assert card["modes"]["tf1.gain"] == {"episodes": 0}
     assert "bound_after_ramp" not in agent_card(suite, s, episodes, results, oracle={})["overall"]
 
 
@@ -498,6 +510,10 @@ def test_suite_cli_isolation_bound(tmp_path, capsys):
     assert all(0 <= b <= 100 for b in bounds) and card["overall"]["bound_after_ramp"] > 50
     assert all(m["accuracy_after_ramp"] == 0 for m in card["modes"].values())  # it names nothing
     assert "isolation bound %" in (out / "scorecard.md").read_text()
+    with SweepStore(out) as store:
+        stored = [r["result"] for r in store.rows() if r["kind"] == "bound"]
+    assert len(stored) == 8 and all(len(r["iso"]) and r["on"] for r in stored)
+    assert any(r["iso"][0] < 1e-3 * r["info"][0] for r in stored)  # a gain's first sample: a bias's
     capsys.readouterr()
     args = ["suite", "--suite", str(file), "--agent", "always-healthy", "--bound", "--out", str(out), "--retry-failed"]
     assert main(args) == 0

@@ -33,6 +33,20 @@ def key_values(items: list[str], flag: str) -> dict[str, Any]:
     return out
 
 
+def pending_tasks(store: Any, tasks: list[Any], retry_failed: bool) -> tuple[list[Any], str]:
+    """The tasks a resumed run still has to do (with ``retry_failed``, the failed ones too) and
+    a line saying what is done."""
+    done, finished = store.finished(failed=False), store.finished()
+    failed = len((finished - done) & {t.id for t in tasks})
+    pending = [t for t in tasks if t.id not in (done if retry_failed else finished)]
+    state = f"{len(tasks) - len(pending)} already done"
+    if retry_failed:
+        state += f", {failed} failed to run again"
+    elif failed:
+        state += f" ({failed} failed)"
+    return pending, state
+
+
 def stdout_console():
     """A console for tables; wide when the output is a file or a pipe, where nothing wraps it."""
     from rich.console import Console

@@ -41,7 +41,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--bound",
         action="store_true",
-        help="also the isolation bound: the most of each fault's samples any diagnoser could name (slower)",
+        help="also the isolation bound: the most of each fault's samples a diagnoser could name (slower)",
     )
     p.add_argument(
         "--out",

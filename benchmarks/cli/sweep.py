@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.backends import BACKENDS, run_tasks
-from benchmarks.cli.common import UsageError, key_values, task_progress
+from benchmarks.cli.common import UsageError, key_values, pending_tasks, task_progress
 from benchmarks.results import check_output
 from benchmarks.store import SweepStore
 from benchmarks.sweep import Settings, Task, TrainJob, build_grid
@@ -126,16 +126,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     jobs, tasks = build_grid(settings)
     err = Console(stderr=True)
     with SweepStore(args.out, settings.to_dict()) as store:
-        done, finished = store.finished(failed=False), store.finished()
-        ids = {t.id for t in tasks}
-        failed_before = len((finished - done) & ids)
-        pending = [t for t in tasks if t.id not in (done if args.retry_failed else finished)]
-        if args.retry_failed:
-            state = f"{len(tasks) - len(pending)} already done, {failed_before} failed to run again"
-        else:
-            state = f"{len(tasks) - len(pending)} already done" + (
-                f" ({failed_before} failed)" if failed_before else ""
-            )
+        pending, state = pending_tasks(store, tasks, args.retry_failed)
         err.print(f"sweep {args.out}: {len(tasks)} tasks, {state}, {len(pending)} to run on {args.backend}")
         failed = 0
         t0 = time.perf_counter()

@@ -172,7 +172,7 @@ def plot(cards: dict[str, Any], path: str | Path) -> Path:
         bound = [
             (y, card[m]["bound_after_ramp"]) for y, m in enumerate(modes) if card[m].get("bound_after_ramp") is not None
         ]
-        if bound:  # the suite ran with --bound: what any diagnoser at this one's false-alarm rate could name
+        if bound:  # the suite ran with --bound: the most a diagnoser at this one's false-alarm rate could name
             y, b = np.array(bound).T
             ax.scatter(b, y + i * width, marker="|", s=120, color="k", label=None if marked else "isolation bound")
             marked = True

@@ -18,11 +18,10 @@ Definitions (on top of :mod:`benchmarks.metrics`, per episode and faulty compone
   in its window is left out.
 - isolation bound (``fdd-bench suite --bound``): per single-fault episode, the most of its
   fault's samples (after the ramp, as ``accuracy_after_ramp``) that a diagnoser held to this
-  one's false-alarm odds could name (:func:`benchmarks.oracle.accuracy_bound`): none before the
-  oracle's detection, then as well as the best test between the fault and its nearest other
-  fault (another mode at any size) at even odds. The oracle knows the plant, the input and the
-  fault's timing; per mode a diagnoser that favours one of two faults alike can pass it, over
-  the modes' mean it cannot.
+  one's false-alarm odds, and not told the sizes to expect, could name
+  (:func:`benchmarks.oracle.accuracy_bound`): none before the oracle's detection, then as well as
+  the best test between the fault and its nearest other fault (another mode at any size in its
+  range) at even odds. The oracle knows the plant, the input and the fault's timing.
 - false-positive episodes: episodes in which a component without a fault is labelled faulty
   after the warm-up, with an exact (Clopper-Pearson) 95% interval; the false-alarm rate as in
   :func:`benchmarks.metrics.false_alarm_rate` (per healthy component-sample before any fault).
