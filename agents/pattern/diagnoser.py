@@ -171,7 +171,7 @@ class PatternDiagnoser(BaseDiagnoser):
             r, y = self._residuals(self.layout.from_start(signals))
             return r[..., pad:, :], y[..., pad:, :]
         r, y = self._model_residuals(signals)
-        r[self.layout.at_rail(y)] = 0.0  # no unit's model holds at a clipped output's rail
+        r[self.layout.at_rail(y) & np.isfinite(r)] = 0.0  # no unit's model holds at a clipped output's rail
         return r, y
 
     def _model_residuals(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -356,7 +356,8 @@ class AMBEnv(FaultEnv):
     * v0: initial version. (Noise since drawn in the compiled loop from per-signal counter
       streams: a seed's noise samples differ from earlier builds. The transducer's default zero
       since at the rest position, the dissertation's, instead of the centre; ``params_spread``
-      added.)
+      added. The schema since declares v1 and v2 clipped at +-v_bus, ``Signal.clipped``; the
+      dynamics are unchanged.)
     """
 
     plant_cls = AMB
