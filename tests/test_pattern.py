@@ -6,7 +6,6 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from agents.common import units
 from agents.common.units import settled
 from agents.pattern import CollectedPatternDiagnoser, PatternDiagnoser
 from benchmarks.runner import evaluate, run_episode
@@ -41,22 +40,6 @@ def play_steps(diagnoser, faults, seed):
 def test_batch_decisions_equal_step_by_step(pattern):
     signals, labels = play_steps(pattern, [FaultSpec("tf2", "gain", onset=300)], seed=4)
     np.testing.assert_array_equal(pattern.predict_episode(signals), labels)
-
-
-def test_residuals_are_void_where_a_clipped_output_is_at_its_rail(pattern, monkeypatch):
-    """SeriesPlant's outputs are not clipped; with tf2's y2 declared so (and a rail 20% wide), the
-    samples where y2 is that near its full scale leave no residual on tf2, and the others as before."""
-    signals, _ = play_steps(pattern, [FaultSpec("tf2", "bias", onset=300, magnitude=4.0)], seed=4)
-    before, y = pattern._residuals(signals)
-    rail = np.abs(y[1, :, 0]) >= 0.8
-    assert rail.sum() > 10 and (~rail).sum() > 300  # the bias takes y2 that far at times
-    clipped = pattern.layout.clipped.copy()
-    clipped[1, 0] = True
-    monkeypatch.setattr(pattern.layout, "clipped", clipped)
-    monkeypatch.setattr(units, "RAIL_MARGIN", 0.2)
-    after, _ = pattern._residuals(signals)
-    assert (after[1, rail, 0] == 0).all() and np.array_equal(after[1, ~rail], before[1, ~rail], equal_nan=True)
-    assert np.array_equal(after[0], before[0], equal_nan=True)  # tf1's output is not clipped
 
 
 def _tapped_residuals(p, signals):

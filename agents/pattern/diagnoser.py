@@ -170,17 +170,11 @@ class PatternDiagnoser(BaseDiagnoser):
         if pad:
             r, y = self._residuals(self.layout.from_start(signals))
             return r[..., pad:, :], y[..., pad:, :]
-        r, y = self._model_residuals(signals)
-        r[self.layout.at_rail(y) & np.isfinite(r)] = 0.0  # no unit's model holds at a clipped output's rail
-        return r, y
-
-    def _model_residuals(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`_residuals` as the healthy models give them, rails and all."""
         if not self.params["hidden"]:
             return self._residuals_linear(signals)
         step = _chunk(signals.shape[-2] * len(self.units) * self.layout.n_feat)
         if signals.ndim == 3 and len(signals) > step:
-            parts = [self._model_residuals(signals[i : i + step]) for i in range(0, len(signals), step)]
+            parts = [self._residuals(signals[i : i + step]) for i in range(0, len(signals), step)]
             return np.concatenate([r for r, _ in parts], axis=1), np.concatenate([y for _, y in parts], axis=1)
         feats, targets = self.layout.features(signals)
         lead = feats.shape[1:-1]
