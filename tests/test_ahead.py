@@ -7,6 +7,8 @@ from gymnasium.utils import seeding
 
 import fdd_envs.core.ahead as ahead
 from fdd_envs import FaultSpec
+from fdd_envs.amb.env import AMB as AMBPlant
+from fdd_envs.amb.env import touchdown_info
 from fdd_envs.core.fault_state import fill_slots_on, fill_state
 from fdd_envs.core.faults import FaultTable, resolve_scenario
 from fdd_envs.core.noise import NoiseBank
@@ -45,6 +47,8 @@ def engine_episodes(env, seeds, actions, options=None):
                 "labelled": r.labelled[0],
                 "reward_components": r.reward_components[0],
             }
+            if isinstance(u.plant, AMBPlant):  # what AMB-v0's info reports of the plant's state
+                info |= {k: v[0].item() for k, v in touchdown_info(sim.state).items()}
             reward = float(r.reward_components[0].sum()) / C
             terminated, truncated = bool(r.terminated[0]), bool(r.truncated[0])
             out.append((sim.observation()[0].copy(), reward, terminated, truncated, info))
@@ -81,7 +85,7 @@ def assert_same(engine, played):
         assert r1 == r2 and te1 == te2 and tr1 == tr2, where  # the same float, not nearly
         assert i1["t"] == i2["t"], where
         np.testing.assert_array_equal(i1["modes"], i2["modes"], err_msg=where)
-        for key in ("active_faults", "labelled", "reward_components"):
+        for key in ("active_faults", "labelled", "reward_components", "lifted", "touchdown"):
             if key in i1:
                 np.testing.assert_array_equal(np.asarray(i1[key], object), np.asarray(i2[key], object), err_msg=where)
 
@@ -173,3 +177,28 @@ def test_slots_on_block_by_block_is_the_fault_states_on():
         )  # fmt: skip
         np.testing.assert_array_equal(on[j], one[0])
     assert on.any(axis=0).all() and not on.all(axis=0).any()
+
+
+def test_a_lifted_rotor_runs_its_decisions_in_few_calls_and_a_render_keeps_every_state(monkeypatch):
+    """Once the rotor has lifted off, AMB-v0's single env simulates runs of decisions alike
+    (healthy throughout, or with a fault on throughout) in one call each; a render draws the
+    state after each decision, so an env with a render mode keeps one call per decision. Both
+    give the engine's steps (above) and the same episode."""
+    calls = []
+    simulate = AMBPlant.simulate
+    monkeypatch.setattr(AMBPlant, "simulate", lambda self, *a: calls.append(a[1].shape[1]) or simulate(self, *a))
+    faults = [{"component": "pa2", "mode": "bias", "onset": 6050, "duration": 2000}]
+    played = []
+    for render_mode in (None, "rgb_array"):
+        env = gym.make(AMB, decision_interval=100, faults=faults, render_mode=render_mode)
+        calls.clear()
+        nvec = env.action_space.nvec
+        played.append(ahead_episodes(env, [0], actions(nvec)))
+        decisions = len(played[-1]) - 1
+        if render_mode is None:
+            assert len(calls) < decisions / 4 and max(calls) > 10 * 100  # the runs after lift-off
+        else:
+            assert set(calls) == {100} and len(calls) >= decisions
+        env.close()
+    assert_same(*played)
+    assert played[0][-1][4]["lifted"] and played[0][-1][4]["touchdown"] == -1

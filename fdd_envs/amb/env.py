@@ -202,6 +202,12 @@ class AMB(Plant):
     def initial_state(self, batch: int) -> np.ndarray:
         return phys.initial_state(self.params, batch)
 
+    def runs_ahead(self, state: np.ndarray) -> bool:
+        # The info reports lift-off (set once) and the first touchdown after it, which ends the
+        # episode: once lifted, only a failure changes what a decision reports.
+        s = state[0]
+        return self.terminate_on_touchdown and bool(s[phys.LIFTED] > 0) and bool(s[phys.TOUCHDOWN] < 0)
+
     def simulate(self, state, exo, modes, values, noise: NormalStreams, sick=None):
         state, measured = self._simulate(state, exo[..., 0], modes, values, noise, self._kernel, sick)
         failed = state[:, phys.TOUCHDOWN] >= 0 if self.terminate_on_touchdown else np.zeros(len(state), bool)

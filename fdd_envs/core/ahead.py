@@ -9,7 +9,9 @@ per-call cost a dozen times a decision for a few numbers each.
 What a step returns is what :class:`~fdd_envs.core.simulation.Simulation` gives step by step
 (the vector env's engine), bit for bit: the same calls on the same arrays, the reward in the
 same arithmetic (tests compare the two). A plant that ``plays_ahead`` is simulated a chunk per
-call; any other one decision per call (its ``failed``, its state after each decision).
+call; any other one decision per call (its ``failed``, its state after each decision), or, from
+a state its ``runs_ahead`` accepts, a run of decisions alike (healthy, or with a fault on) per
+call, unless the env renders (a frame draws the state after each decision).
 
 Blocks: block ``b`` is samples ``b K .. (b + 1) K - 1``; reset shows block 0 and the step
 that shows block ``b`` labels samples ``b K - 1 ..`` (see :mod:`fdd_envs.core.simulation`).
@@ -18,6 +20,7 @@ Block ``T / K`` lies past the episode (the final step's window, inputs and fault
 
 from __future__ import annotations
 
+import itertools
 from typing import Any
 
 import numpy as np
@@ -35,10 +38,10 @@ CHUNK_SAMPLES, CHUNK_DECISIONS = 2048, 32
 class Ahead:
     """A batch-of-one :class:`Simulation`, played a chunk ahead of its steps."""
 
-    def __init__(self, sim: Simulation):
+    def __init__(self, sim: Simulation, keep_states: bool = False):
         if sim.batch != 1:
             raise ValueError("Ahead plays a batch of one")
-        self.sim = sim
+        self.sim, self.keep_states = sim, keep_states
         schema = sim.schema
         self.K, self.T, self.W = schema.decision_interval, schema.episode_length, schema.window
         self.C, self.n_labels = len(schema.components), schema.n_labels
@@ -152,7 +155,11 @@ class Ahead:
             if counters is not None:
                 noise.counters[:] = counters
         parts, failed, states = [], [], []
-        for j in range(blocks):
+        j, ran = 0, self.keep_states  # runs are tried once per chunk, from the first block they may
+        while j < blocks:
+            if not ran and plant.runs_ahead(sim.state):
+                j, ran = self._runs(j, exo, modes, values, noise, parts, failed, states), True
+                continue
             rows = slice(j * K, (j + 1) * K)
             own = noise if counters is not None else noise[:, rows]
             sim.state, block, fail = plant.simulate(sim.state, exo[:, rows], modes[:, rows], values[:, rows], own, None)
@@ -162,6 +169,7 @@ class Ahead:
             states.append(sim.state)
             if self.failed:  # the episode ends at this block
                 break
+            j += 1
         measured = np.concatenate(parts, axis=1)
         # The engine's check after each block, on all of them at once: the state, the last sample.
         finite = np.isfinite(np.concatenate(states)).all(axis=1) & np.isfinite(measured[0, K - 1 :: K]).all(axis=1)
@@ -171,10 +179,42 @@ class Ahead:
             error_at, sim.state = b0 + j, states[j]
             self.error = (error_at, sim._diverged(np.array([error_at * K]), measured[:, (j + 1) * K - 1]))
             measured[:, j * K :] = 0.0  # never shown
-        if len(parts) < blocks:  # blocks never shown: their rows only keep the shapes
-            measured = np.concatenate([measured, np.zeros((1, (blocks - len(parts)) * K, measured.shape[2]))], 1)
-            failed += [True] * (blocks - len(parts))
+        if len(failed) < blocks:  # blocks never shown: their rows only keep the shapes
+            measured = np.concatenate(
+                [measured, np.zeros((1, (blocks - len(failed)) * K, measured.shape[2]), measured.dtype)], 1
+            )
+            failed += [True] * (blocks - len(failed))
         return measured, failed, None if plant.plays_ahead and error_at is None else states, error_at
+
+    def _runs(self, first: int, exo, modes, values, noise, parts: list, failed: list, states: list) -> int:
+        """Blocks ``first ..`` of the chunk in runs of blocks alike (each with a fault on, or
+        none), one call a run, appended to ``parts``, ``failed`` and ``states`` (a run's state at
+        its end for each of its blocks: what the env reports of it is theirs); returns the
+        first block not simulated: the start of a run that failed or left the finite numbers
+        (played again a block at a time)."""
+        sim, K = self.sim, self.K
+        plant = sim.units[0] if sim.units is not None else sim.plant
+        blocks = exo.shape[1] // K
+        sick = modes[0, first * K : blocks * K].reshape(blocks - first, -1).any(axis=1)
+        edges = [first, *(first + 1 + np.flatnonzero(sick[1:] != sick[:-1])).tolist(), blocks]
+        streams = isinstance(noise, NormalStreams)
+        for a, b in itertools.pairwise(edges):
+            rows = slice(a * K, b * K)
+            start, counters = sim.state, noise.counters.copy() if streams else None
+            own = noise if streams else noise[:, rows]
+            state, measured, fail = plant.simulate(
+                start, exo[:, rows], modes[:, rows], values[:, rows], own, sick[a - first : a - first + 1]
+            )
+            if fail[0] or not (np.isfinite(state).all() and np.isfinite(measured[0, K - 1 :: K]).all()):
+                sim.state = start
+                if streams:
+                    noise.counters[:] = counters
+                return a
+            sim.state = state
+            parts.append(measured)
+            failed += [False] * (b - a)
+            states += [state] * (b - a)
+        return blocks
 
     def _windows(self, measured: np.ndarray) -> np.ndarray:
         """The chunk's samples after the last ``W - K`` before it: block ``i``'s window is
@@ -219,7 +259,10 @@ class Ahead:
         span[:, 0] = last[with_fault]
         span[:, 1:] = modes.reshape(blocks, K, C)[with_fault, : K - 1]
         ok = (np.arange(K) >= lo[with_fault, None]) & (np.arange(K) < hi[with_fault, None])  # (s, K) scored
-        agree = ((span[..., None] == labels) & ok[:, :, None, None]).sum(axis=1)  # (s, C, L)
+        # (s, C, L): per block and component, the scored samples whose truth is each label.
+        keys = (np.arange(len(with_fault))[:, None, None] * C + np.arange(C)) * L + span
+        agree = np.bincount(keys[np.broadcast_to(ok[:, :, None], keys.shape)], minlength=len(keys) * C * L)
+        agree = agree.reshape(len(with_fault), C, L)
         n_healthy = ((span == 0) & ok[:, :, None]).sum(axis=1)  # (s, C)
         wrong = np.where(
             labels != 0,

@@ -6,6 +6,7 @@ the episode engine (:mod:`fdd_envs.core.simulation`) does the rest.
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
@@ -113,7 +114,8 @@ class FaultEnv(PlantEnvSetup, gym.Env[np.ndarray, np.ndarray]):
 
     def __init__(self, render_mode: str | None = None, **config: Any):
         self.observation_space, self.action_space = self._setup(render_mode, config, 1)
-        self._ahead = Ahead(self._sim)
+        # A render draws the plant's state after each decision: keep them all then.
+        self._ahead = Ahead(self._sim, keep_states=render_mode is not None)
         self._shape, self._nvec = (len(self.schema.components),), self.schema.n_labels
         self._running = False
 
@@ -138,7 +140,7 @@ class FaultEnv(PlantEnvSetup, gym.Env[np.ndarray, np.ndarray]):
         # The common action, an int64 array of the right shape, checked as Python ints.
         if type(action) is np.ndarray and action.dtype == np.int64 and action.shape == self._shape:
             labels = action.tolist()
-            if not all(0 <= label < n for label, n in zip(labels, self._nvec, strict=True)):
+            if min(labels) < 0 or any(map(operator.ge, labels, self._nvec)):
                 labels = check_labels(action, self.schema).tolist()  # raises
         else:
             labels = check_labels(action, self.schema).tolist()

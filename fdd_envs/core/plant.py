@@ -92,6 +92,15 @@ class Plant(ABC):
     def initial_state(self, batch: int) -> np.ndarray:
         """Plant state at the first sample, shape ``(batch, n_state)``."""
 
+    def runs_ahead(self, state: np.ndarray) -> bool:
+        """True where, from ``state`` (a batch of one), what the env reports of the state after
+        each decision (its info) can change only when the plant fails. The single env of a plant
+        that does not play ahead then simulates runs of decisions in one call, each run healthy
+        throughout or with a fault on throughout (``sick`` as one decision's call sets it): a
+        run gives what its decisions' calls give in turn, and one that fails is played again a
+        decision at a time. Default: False, one call per decision."""
+        return False
+
     @abstractmethod
     def simulate(
         self,
