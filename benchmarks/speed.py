@@ -4,7 +4,9 @@ Each row of the speed table with its reference measured in the same run:
 
 - ``SeriesPlant-v0`` single-env step via ``gym.make`` (its default wrappers), against
   ``CartPole-v1``'s step: steps/s and their ratio;
-- ``AMB-v0`` single env at K=100: samples/s as a multiple of real time (the plant's own ``dt``);
+- ``AMB-v0`` single env at K=100: samples/s as a multiple of real time (the plant's own ``dt``),
+  against the same env with a render mode, which calls the plant once a decision rather than once
+  a run of decisions alike;
 - ``IntruderWall-v0`` games via ``gym.make`` (a reset and its few steps), games/s;
 - the ``AMB-v0`` vector env of 1024 copies, samples/s, against gymnasium's ``CartPoleVectorEnv``
   of 1024 copies, steps/s (one AMB step is K samples);
@@ -250,12 +252,20 @@ def measure(repeats: int, seconds: float, quick: bool, log: Callable[[str], None
     amb = gym.make(AMB_ID)
     dt = amb.unwrapped.schema.dt
     amb.close()
-    r = paired_rates({"amb": _samples(single_steps(AMB_ID, decision_interval=AMB_K), AMB_K)}, repeats, seconds)
+    # The reference: the same env with a render mode, whose single env keeps the plant's state after
+    # every decision and so calls the plant once a decision (else once a run of decisions alike).
+    runs = {
+        "amb": _samples(single_steps(AMB_ID, decision_interval=AMB_K), AMB_K),
+        "per_decision": _samples(single_steps(AMB_ID, decision_interval=AMB_K, render_mode="rgb_array"), AMB_K),
+    }
+    r = paired_rates(runs, repeats, seconds)
     rows.append(
         _row(
             "AMB-v0 single env, K=100",
             "x real time",
             _scaled(r["amb"], dt),
+            "the same env with a render mode (a plant call per decision)",
+            _scaled(r["per_decision"], dt),
             samples_per_s=r["amb"]["wall"],
             samples_per_cpu_s=r["amb"]["cpu"],
             target=">= 30",

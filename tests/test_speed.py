@@ -27,6 +27,7 @@ def test_speed_quick_prints_and_writes_every_row(tmp_path, capsys):
     ]
     for what in (
         "SeriesPlant-v0 step",
+        "AMB-v0 single env",
         "AMB-v0 vector env",
         "bank on AMB-v0",
         "pattern on AMB-v0",
@@ -36,6 +37,7 @@ def test_speed_quick_prints_and_writes_every_row(tmp_path, capsys):
         row = rows[what]
         assert row["reference"] and all(row[k] > 0 for k in ("value", "value_cpu", "reference_value", "ratio"))
     assert rows["SeriesPlant-v0 step"]["reference"] == "CartPole-v1 step"
+    assert "render mode" in rows["AMB-v0 single env"]["reference"]
     assert rows["AMB-v0 single env"]["unit"] == rows["bank on AMB-v0"]["unit"] == "x real time"
     assert rows["pattern on AMB-v0"]["unit"] == "x real time"
     assert "CartPoleVectorEnv" in rows["AMB-v0 vector env"]["reference"]
