@@ -7,6 +7,7 @@ from gymnasium.utils import seeding
 
 import fdd_envs.core.ahead as ahead
 from fdd_envs import FaultSpec
+from fdd_envs.amb import physics as phys
 from fdd_envs.amb.env import AMB as AMBPlant
 from fdd_envs.amb.env import touchdown_info
 from fdd_envs.core.fault_state import fill_slots_on, fill_state
@@ -202,3 +203,37 @@ def test_a_lifted_rotor_runs_its_decisions_in_few_calls_and_a_render_keeps_every
         env.close()
     assert_same(*played)
     assert played[0][-1][4]["lifted"] and played[0][-1][4]["touchdown"] == -1
+
+
+@pytest.mark.parametrize("at", [6543, 8000])
+def test_a_rotor_that_leaves_the_finite_numbers_in_a_run_raises_where_the_engine_raises(at, monkeypatch):
+    """A plant state that turns NaN after lift-off (here forced from sample ``at`` on): the
+    played env raises the engine's error at the engine's step, runs or not."""
+    simulate = AMBPlant.simulate
+
+    def diverging(self, state, exo, modes, values, noise, sick=None):
+        first = int(state[0, phys.SAMPLE])
+        state, measured, failed = simulate(self, state, exo, modes, values, noise, sick)
+        if first + exo.shape[1] > at:
+            measured, state = measured.copy(), state.copy()
+            measured[:, max(at - first, 0) :, 0], state[:, phys.X] = np.nan, np.nan
+        return state, measured, failed
+
+    monkeypatch.setattr(AMBPlant, "simulate", diverging)
+
+    def steps_until_raised(step):
+        n = 0
+        with pytest.raises(ValueError) as raised:
+            while n < 1000:
+                n += 1
+                step()
+        return n, str(raised.value)
+
+    env = gym.make(AMB, decision_interval=100)
+    u = env.unwrapped
+    sim = Simulation(u.plant, u.config, u.schema, 1)
+    sim.start([seeding.np_random(0)[0]], [None])
+    engine = steps_until_raised(lambda: sim.step(np.zeros((1, 5), np.int64)))
+    env.reset(seed=0)
+    played = steps_until_raised(lambda: env.step(np.zeros(5, np.int64)))
+    assert played == engine and engine[0] == at // 100  # the step that shows the first NaN sample

@@ -49,7 +49,9 @@ class Ahead:
         self.last_block = self.T // self.K  # the one past the episode
         self._offsets = [c * max(self.n_labels) for c in range(self.C)]  # into a flat reward table
         self.t = 0  # samples up to the end of the window shown
-        self.state: np.ndarray | None = None  # the plant's state then (kept when it does not play ahead)
+        # The plant's state after the block shown (kept when it does not play ahead); within a run
+        # of decisions simulated in one call, the state at the run's end (its reported fields are the block's).
+        self.state: np.ndarray | None = None
 
     # -- the episode -----------------------------------------------------------------------
 

@@ -98,7 +98,10 @@ class Plant(ABC):
         that does not play ahead then simulates runs of decisions in one call, each run healthy
         throughout or with a fault on throughout (``sick`` as one decision's call sets it): a
         run gives what its decisions' calls give in turn, and one that fails is played again a
-        decision at a time. Default: False, one call per decision."""
+        decision at a time. The env then holds, between the steps of a run, the state at the run's
+        end; and a run is checked for finite numbers at its end only, so a state that leaves them
+        must stay out of them (NaN carried on, as arithmetic does). Default: False, one call per
+        decision."""
         return False
 
     @abstractmethod
