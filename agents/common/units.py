@@ -172,7 +172,8 @@ class UnitLayout:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Predictions ``(M, T, O)`` of the linear networks ``net`` (``models[u]``: unit ``u``'s
         model indices) and unit targets ``(U, T, O)`` of one episode's ``signals (T, S)``, from
-        strided windows of the signals instead of tapped rows (no rows of 100-odd taps to build
+        the signals themselves instead of tapped rows (:meth:`BatchedTDNN.predict_linear_taps
+        <agents.common.networks.BatchedTDNN.predict_linear_taps>`: no rows of 100-odd taps to build
         and hold in memory); NaN where a model's taps are not all there (before the oldest tap,
         or tapping a missing sample), and for a model no unit lists."""
         schema, x = self.schema, signals / self.scale
