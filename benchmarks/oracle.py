@@ -159,7 +159,7 @@ def isolation_information(
 
     def at(component: str, mode: str, k: float) -> FaultSpec:
         m = schema.component(component).fault(mode)
-        magnitude = min(max(m.neutral + k * (m.default - m.neutral), m.low), m.high)  # exp(log(k)) may pass an end
+        magnitude = min(max(m.magnitude_at(k), m.low), m.high)  # exp(log(k)) may pass an end
         return replace(spec, component=component, mode=mode, magnitude=float(magnitude))
 
     def play(specs: list[FaultSpec]) -> list[np.ndarray]:
@@ -189,21 +189,18 @@ def isolation_information(
     # Per sample the size nearest over the samples so far, from each run linearised in the size
     # about its search's (exact for a plant linear in the fault's size), played at log-spaced
     # prefixes: only played runs set the curve, so a poor linearisation only loosens it.
-    beside = [
-        at(c, m, k + _slope_step(schema.component(c).fault(m), k)) for (c, m, _), k in zip(others, ks, strict=True)
-    ]
-    pairs = play([x for (c, m, _), k, b in zip(others, ks, beside, strict=True) for x in (at(c, m, k), b)])
+    steps = [_slope_step(schema.component(c).fault(m), k) for (c, m, _), k in zip(others, ks, strict=True)]
+    pairs = play([x for (c, m, _), k, h in zip(others, ks, steps, strict=True) for x in (at(c, m, k), at(c, m, k + h))])
     w = 1.0 / np.where(quiet.sigmas > 0, quiet.sigmas, np.inf)
     prefixes = np.unique(np.geomspace(1, end - onset, PREFIXES).astype(int)) - 1
     proposals = []
-    for n, ((c, m, _), k) in enumerate(zip(others, ks, strict=True)):
+    for n, ((c, m, _), k, step) in enumerate(zip(others, ks, steps, strict=True)):
         run, near = pairs[2 * n], pairs[2 * n + 1]
         best = np.minimum(best, quiet.information(faulty, run, onset, end))
-        step = _slope_step(schema.component(c).fault(m), k)
         r = np.nan_to_num((faulty - run)[onset:end]) * w
         slope = np.nan_to_num((near - run)[onset:end]) * w / step
         rj, jj = (np.cumsum(np.sum(x * y, axis=1)) for x, y in ((r, slope), (slope, slope)))
-        lo, hi = _multiples(schema.component(c).fault(m))
+        lo, hi = schema.component(c).fault(m).multiples()
         sizes = k + np.divide(rj[prefixes], jj[prefixes], out=np.zeros(len(prefixes)), where=jj[prefixes] > 0)
         sizes = np.unique(np.clip(sizes, lo, hi).round(12))
         proposals += [at(c, m, x) for x in sizes if abs(x) > 1e-9 and abs(x - k) > 1e-12]  # 0: no fault
@@ -265,7 +262,7 @@ def _bracket(ks: list[float], far: list[float], mode: Any) -> tuple[float, float
     j = int(np.argmin(far))
     side = [k for k in ks if np.sign(k) == np.sign(ks[j])]
     at_j = side.index(ks[j])
-    lo, hi = _multiples(mode)
+    lo, hi = mode.multiples()
     end = hi if ks[j] > 0 else lo
     below = side[at_j - 1] if at_j > 0 else side[0] / 10
     above = side[at_j + 1] if at_j + 1 < len(side) else end
@@ -275,7 +272,7 @@ def _bracket(ks: list[float], far: list[float], mode: Any) -> tuple[float, float
 def _slope_step(mode: Any, k: float) -> float:
     """A step of :data:`SLOPE_STEP` times ``k`` beside multiple ``k``, inwards where outwards
     leaves the mode's range."""
-    lo, hi = _multiples(mode)
+    lo, hi = mode.multiples()
     return k * SLOPE_STEP if lo <= k * (1 + SLOPE_STEP) <= hi else -k * SLOPE_STEP
 
 
@@ -310,19 +307,13 @@ def _golden_search(brackets: list[tuple[float, float]], distances: Any) -> list[
 ALTERNATIVES_PER_BATCH = 64
 
 
-def _multiples(mode: Any) -> tuple[float, float]:
-    """The range of ``mode``'s magnitudes as multiples of its default deviation from no fault."""
-    ends = sorted((x - mode.neutral) / (mode.default - mode.neutral) for x in (mode.low, mode.high))
-    return ends[0], ends[1]
-
-
 def _first_sizes(mode: Any) -> list[float]:
     """:data:`FIRST_SIZES` multiples of ``mode``'s default deviation that its range holds, both
     signs (negative multiples: the other direction)."""
     out = []
     for sign in (1.0, -1.0):
         for k in FIRST_SIZES:
-            magnitude = mode.neutral + sign * k * (mode.default - mode.neutral)
+            magnitude = mode.magnitude_at(sign * k)
             if mode.low <= magnitude <= mode.high and magnitude != mode.neutral:
                 out.append(sign * k)
     return out

@@ -147,7 +147,7 @@ def variants(settings: Settings) -> list[tuple[str, str, dict[str, Any]]]:
 def scaled_fault(spec: FaultSpec, scale: float, schema: Any) -> FaultSpec:
     """``spec`` at ``scale`` times its mode's default deviation from neutral."""
     mode = schema.component(spec.component).fault(spec.mode)
-    value = mode.neutral + scale * (mode.default - mode.neutral)
+    value = mode.magnitude_at(scale)
     if not mode.low <= value <= mode.high:
         raise ValueError(
             f"--magnitude {scale} gives {spec.component}.{spec.mode} magnitude {value:g}, outside "

@@ -163,6 +163,8 @@ def test_golden_search_and_its_brackets():
     assert _bracket(ks, [0, 1, 2, 3, 4, 5], gain) == (0.05, 1.0)
     assert _bracket(ks, [3, 0, 3, 3, 3, 3], gain) == (0.5, 2.0)
     assert _bracket(ks, [3, 3, 0, 3, 3, 3], gain) == (1.0, pytest.approx(20 / 3))
+    assert gain.multiples() == (pytest.approx(-10 / 3), pytest.approx(20 / 3))
+    assert gain.magnitude_at(2.0) == pytest.approx(1.6) and gain.magnitude_at(-10 / 3) == pytest.approx(0.0)
 
 
 def test_isolation_of_an_intermittent_fault_counts_its_on_samples():

@@ -114,7 +114,7 @@ class BankModels:
             faults = () if unit.component is None else self.schema.components[unit.component].faults
             for i, f in enumerate(faults, start=1):
                 for k in self.config.size_levels:
-                    magnitude = f.neutral + k * (f.default - f.neutral)
+                    magnitude = f.magnitude_at(k)
                     if f.low <= magnitude <= f.high and magnitude != f.neutral:
                         extra.append((i, magnitude))
             out.append(extra)

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.backends import BACKENDS, run_tasks
-from benchmarks.cli.common import UsageError, key_values, stdout_console, task_progress
+from benchmarks.cli.common import UsageError, key_values, pending_tasks, stdout_console, task_progress
 from benchmarks.store import SweepStore
 from benchmarks.suite.spec import BUILTIN, read_suite
 
@@ -105,16 +105,7 @@ def cmd_suite(args: argparse.Namespace) -> int:
         + f"; agents {', '.join(args.agent)}"
     )
     with SweepStore(out, settings.to_dict()) as store:
-        done, finished = store.finished(failed=False), store.finished()
-        failed_before = len((finished - done) & {t.id for t in p.tasks})
-        pending = [t for t in p.tasks if t.id not in (done if args.retry_failed else finished)]
-        state = f"{len(p.tasks) - len(pending)} already done" + (
-            f", {failed_before} failed to run again"
-            if args.retry_failed
-            else f" ({failed_before} failed)"
-            if failed_before
-            else ""
-        )
+        pending, state = pending_tasks(store, p.tasks, args.retry_failed)
         err.print(f"{out}: {len(p.tasks)} tasks, {state}, {len(pending)} to run on {args.backend}")
         seconds, interrupted = _run(store, p, pending, args, err)
     if interrupted:

@@ -51,7 +51,7 @@ def variants(schema: PlantSchema, onsets: tuple[int, ...]) -> dict[str, list[lis
 
     def scaled(spec: FaultSpec, k: float) -> FaultSpec:
         mode = schema.component(spec.component).fault(spec.mode)
-        size = mode.neutral + k * (mode.default - mode.neutral)
+        size = mode.magnitude_at(k)
         return replace(spec, magnitude=float(np.clip(size, mode.low, mode.high)))
 
     out = {

@@ -160,7 +160,7 @@ class Ahead:
         j, ran = 0, self.keep_states  # runs are tried once per chunk, from the first block they may
         while j < blocks:
             if not ran and plant.runs_ahead(sim.state):
-                j, ran = self._runs(j, exo, modes, values, noise, parts, failed, states), True
+                j, ran = self._runs(plant, j, exo, modes, values, noise, parts, failed, states), True
                 continue
             rows = slice(j * K, (j + 1) * K)
             own = noise if counters is not None else noise[:, rows]
@@ -188,14 +188,13 @@ class Ahead:
             failed += [True] * (blocks - len(failed))
         return measured, failed, None if plant.plays_ahead and error_at is None else states, error_at
 
-    def _runs(self, first: int, exo, modes, values, noise, parts: list, failed: list, states: list) -> int:
+    def _runs(self, plant, first: int, exo, modes, values, noise, parts: list, failed: list, states: list) -> int:
         """Blocks ``first ..`` of the chunk in runs of blocks alike (each with a fault on, or
         none), one call a run, appended to ``parts``, ``failed`` and ``states`` (a run's state at
         its end for each of its blocks: what the env reports of it is theirs); returns the
         first block not simulated: the start of a run that failed or left the finite numbers
         (played again a block at a time)."""
         sim, K = self.sim, self.K
-        plant = sim.units[0] if sim.units is not None else sim.plant
         blocks = exo.shape[1] // K
         sick = modes[0, first * K : blocks * K].reshape(blocks - first, -1).any(axis=1)
         edges = [first, *(first + 1 + np.flatnonzero(sick[1:] != sick[:-1])).tolist(), blocks]

@@ -39,6 +39,17 @@ class FaultMode:
         if not self.low <= self.default <= self.high:
             raise ValueError(f"fault mode {self.name!r}: default {self.default} outside [{self.low}, {self.high}]")
 
+    def magnitude_at(self, multiple: float) -> float:
+        """The magnitude ``multiple`` times the default's deviation from ``neutral`` (negative: the
+        other direction), not held to the range: sizes relative to the default, as suites,
+        sweeps and the bank's size levels give them."""
+        return self.neutral + multiple * (self.default - self.neutral)
+
+    def multiples(self) -> tuple[float, float]:
+        """The range ``[low, high]`` as multiples of the default's deviation from ``neutral``, in order."""
+        ends = sorted((x - self.neutral) / (self.default - self.neutral) for x in (self.low, self.high))
+        return ends[0], ends[1]
+
 
 @dataclass(frozen=True)
 class Component:
