@@ -99,21 +99,50 @@ def test_fault_free_keeps_other_units_faults_out_of_what_is_healthy(pattern, pat
 
 def test_release_keeps_a_fault_through_healthy_looking_decisions(pattern):
     """A fault label goes back to healthy after ``hold`` healthy decisions, or ``release``."""
-    healthy, fault = pattern._healthy(0), np.eye(3)[1]
+    healthy, fault, none = pattern._healthy(0), np.eye(3)[1], np.full(3, np.nan)
     try:
         for release, back_after in ((None, 5), (20, 20)):
             pattern.params["release"] = release
             pattern.reset()
             for _ in range(5):
-                pattern._update(0, fault)
+                pattern._update(0, fault, none)
             assert pattern._unit_labels[0] == 1
             steps = 0
             while pattern._unit_labels[0] != 0 and steps < 100:
-                pattern._update(0, healthy)
+                pattern._update(0, healthy, none)
                 steps += 1
             assert steps == back_after
     finally:
         pattern.params["release"] = None
+
+
+def test_sure_is_asked_of_naming_a_fault_not_of_keeping_it(pattern):
+    """Between the gates an unsure classifier neither names a fault nor drops one it still
+    finds the most probable; below the first gate the unit is healthy."""
+    unsure = np.array([0.3, 0.6, 0.1])  # bias most probable, not sure of it
+    sure = pattern.params["sure"]
+    low, high = pattern.gate[:, 0]
+    between = np.array([(low + high) / 2])
+    gated = pattern._gated(0, unsure[None], between)[:, 0]
+    np.testing.assert_array_equal(gated[0], pattern._healthy(0))
+    np.testing.assert_array_equal(gated[1], unsure)
+    sure_bias = np.array([(1 - sure) / 2, sure, (1 - sure) / 2])
+    np.testing.assert_array_equal(pattern._gated(0, sure_bias[None], between)[0, 0], sure_bias)
+    assert np.isnan(pattern._gated(0, unsure[None], np.array([low / 2]))[1]).all()
+    pattern.reset()
+    for _ in range(20):
+        pattern._update(0, *gated)
+    assert pattern._unit_labels[0] == 0  # never named while unsure
+    for _ in range(5):
+        pattern._update(0, sure_bias, np.full(3, np.nan))
+    assert pattern._unit_labels[0] == 1
+    for _ in range(20):
+        pattern._update(0, *gated)
+    assert pattern._unit_labels[0] == 1  # kept while bias stays the most probable
+    gain_most = np.array([0.3, 0.1, 0.6])
+    for _ in range(5):
+        pattern._update(0, pattern._healthy(0), gain_most)
+    assert pattern._unit_labels[0] == 0  # not the fault named: the gated (healthy) decision counts
 
 
 def test_causal_a_later_change_leaves_earlier_labels(pattern):

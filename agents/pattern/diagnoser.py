@@ -74,7 +74,8 @@ class PatternDiagnoser(BaseDiagnoser):
             its healthy training samples is healthy without asking the classifier (a classifier
             wrong one decision in a million still raises a false alarm in most long episodes).
         sure: between the nominal plant's healthy energy and every unit's, a fault is named only
-            when the classifier gives it this probability.
+            when the classifier gives it this probability; one already named stays while the
+            classifier finds it the most probable.
         train_spread: healthy runs of units of the plant drawn within ``params_spread`` this
             (0: none): the healthy class is every unit, not the nominal one.
         snr_shift_db: healthy runs this many dB noisier and quieter than the env (0: none).
@@ -282,13 +283,18 @@ class PatternDiagnoser(BaseDiagnoser):
                 self.gate[g, u] = p["gate_margin"] * float(energy[u][kept].max()) if kept.any() else 0.0
 
     def _gated(self, u: int, probs: np.ndarray, energy: np.ndarray) -> np.ndarray:
-        """The classifier's probabilities ``(N, modes)`` where the energy ``(N,)`` asks for them:
-        healthy below the first gate, a fault between the gates only if it is sure of it."""
-        out = np.tile(self._healthy(u), (len(energy), 1))
+        """The classifier's probabilities ``(2, N, modes)`` where the energy ``(N,)`` asks for
+        them: ``[0]`` healthy below the first gate, a fault between the gates only if it is sure
+        of it; ``[1]`` between the gates where it is not sure, the probabilities that keep a
+        fault already named (:meth:`_update`), NaN elsewhere."""
+        out = np.tile(self._healthy(u), (2, len(energy), 1))
+        out[1] = np.nan
         low, high = self.gate[:, u]
         sure = probs[:, 1:].max(axis=1) >= self.params["sure"]
         use = (energy > high) | ((energy > low) & sure)
-        out[use] = probs[use]
+        out[0, use] = probs[use]
+        unsure = (energy > low) & ~use
+        out[1, unsure] = probs[unsure]
         return out
 
     def _classifier_runs(
@@ -462,7 +468,7 @@ class PatternDiagnoser(BaseDiagnoser):
                 f = self._unit_features(u, r[u][-L:], y[u][-L:])[-1:]
                 if np.isfinite(f).all():
                     probs = self._classify(u, f) if energy[u, 0] > self.gate[0, u] else self._healthy(u)[None]
-                    self._update(u, self._gated(u, probs, energy[u])[0])
+                    self._update(u, *self._gated(u, probs, energy[u])[:, 0])
         self.last_labels = self._component_labels()
         return self.last_labels
 
@@ -485,16 +491,17 @@ class PatternDiagnoser(BaseDiagnoser):
             # own window as predict() builds it.
             ok = self._whole_windows(u, r[u], y[u])[ends] & scored
             usable.append(ok)
-            probs.append(np.tile(self._healthy(u), (len(ends), 1)))
+            probs.append(np.tile(self._healthy(u), (2, len(ends), 1)))
+            probs[u][1] = np.nan
             ask = ok & (energy[u] > self.gate[0, u])
             if ask.any():
                 window = ends[ask][:, None] + span
                 f = self._unit_features(u, r[u][window], y[u][window])[:, -1]
-                probs[u][ask] = self._gated(u, self._classify(u, f), energy[u][ask])
+                probs[u][:, ask] = self._gated(u, self._classify(u, f), energy[u][ask])
         for n in range(len(ends)):
             for u in range(len(self.units)):
                 if usable[u][n]:
-                    self._update(u, probs[u][n])
+                    self._update(u, *probs[u][:, n])
             decisions[n] = self._component_labels()
         self.last_labels = decisions[-1].copy()
         return decisions
@@ -508,9 +515,16 @@ class PatternDiagnoser(BaseDiagnoser):
         with torch.no_grad():
             return torch.softmax(self.classifiers[u](torch.from_numpy(z)), dim=-1).numpy().astype(np.float64)
 
-    def _update(self, u: int, probs: np.ndarray) -> None:
-        """One decision of unit ``u``: hysteresis over the most probable mode."""
+    def _update(self, u: int, probs: np.ndarray, unsure: np.ndarray) -> None:
+        """One decision of unit ``u``: hysteresis over the most probable mode, of the gated
+        probabilities ``probs``, or of the classifier's own where it is not ``sure`` (``unsure``,
+        finite between the gates) and still finds the fault named most probable: being sure is
+        asked of naming a fault (a false alarm), not of keeping one while the residual stays
+        above what the nominal plant shows (a gain fault whose output nears zero)."""
         p = self.params
+        label = self._unit_labels[u]
+        if label != 0 and np.isfinite(unsure).all() and int(np.argmax(unsure)) == label:
+            probs = unsure
         self._probs[u] = probs
         best = int(np.argmax(probs))
         candidate = best if probs[best] >= p["unknown_below"] else len(self.units[u].modes)
