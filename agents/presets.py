@@ -85,6 +85,11 @@ BANK_SERIES_TABLES: dict[str, Any] = {"decision": "fuzzy", "horizon": 5, "in_tap
 #: Pattern recognition as the chapter-4 tables run it: a time-delay healthy model with 8 tanh units.
 PATTERN_SERIES_TABLES: dict[str, Any] = {"horizon": 5, "in_taps": 10, "out_taps": 3, "hidden": 8}
 
+#: Pattern recognition on SeriesPlant: features of 16 samples (1.6 s), as short as a short fault
+#: (20-50 samples) or an intermittent fault's on phase, which a 32-sample window (AMB-v0's 0.32 ms)
+#: would see only once it is mostly over.
+PATTERN_SERIES: dict[str, Any] = {"feature_window": 16}
+
 #: Pattern recognition on AMB-v0: the band bank's units (a static amplifier, a coil over 0.5 ms,
 #: the sensor as an output-error model of the currents), learning what healthy is from fault-free
 #: samples only: another unit's fault takes the rotor onto a backup bearing, where a healthy
@@ -114,6 +119,8 @@ PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     ("cusum", "SeriesPlant"): CUSUM_SERIES,
     ("pattern", "AMB"): PATTERN_AMB,
     ("pattern-collected", "AMB"): PATTERN_AMB_COLLECTED,
+    ("pattern", "SeriesPlant"): PATTERN_SERIES,
+    ("pattern-collected", "SeriesPlant"): PATTERN_SERIES,
     **{(f"sb3-{a}", "SeriesPlant"): SB3 for a in ("ppo", "a2c", "dqn")},
     **{(f"sb3-{a}", "AMB"): SB3_AMB for a in ("ppo", "a2c", "dqn")},
 }
