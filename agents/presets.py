@@ -85,9 +85,8 @@ BANK_SERIES_TABLES: dict[str, Any] = {"decision": "fuzzy", "horizon": 5, "in_tap
 #: Pattern recognition as the chapter-4 tables run it: a time-delay healthy model with 8 tanh units.
 PATTERN_SERIES_TABLES: dict[str, Any] = {"horizon": 5, "in_taps": 10, "out_taps": 3, "hidden": 8}
 
-#: Pattern recognition on SeriesPlant: features of 16 samples (1.6 s), as short as a short fault
-#: (20-50 samples) or an intermittent fault's on phase, which a 32-sample window (AMB-v0's 0.32 ms)
-#: would see only once it is mostly over.
+#: Pattern recognition on SeriesPlant: features of 16 samples (1.6 s): a short fault (20-50
+#: samples) is mostly over before a 32-sample window (AMB-v0's 0.32 ms) fills.
 PATTERN_SERIES: dict[str, Any] = {"feature_window": 16}
 
 #: Pattern recognition on AMB-v0: the band bank's units (a static amplifier, a coil over 0.5 ms,

@@ -139,6 +139,18 @@ def test_sure_is_asked_of_naming_a_fault_not_of_keeping_it(pattern):
     for _ in range(20):
         pattern._update(0, *gated)
     assert pattern._unit_labels[0] == 1  # kept while bias stays the most probable
+    barely = np.array([0.34, 0.35, 0.31])  # most probable, below unknown_below: still kept
+    for _ in range(20):
+        pattern._update(0, pattern._healthy(0), barely)
+    assert pattern._unit_labels[0] == 1
+    healthy_first = np.array([0.6, 0.35, 0.05])  # the named fault second: its gated decision counts
+    for _ in range(4):
+        pattern._update(0, pattern._healthy(0), healthy_first)
+    assert pattern._unit_labels[0] == 1  # hold: not yet
+    pattern._update(0, pattern._healthy(0), healthy_first)
+    assert pattern._unit_labels[0] == 0
+    for _ in range(5):
+        pattern._update(0, sure_bias, np.full(3, np.nan))
     gain_most = np.array([0.3, 0.1, 0.6])
     for _ in range(5):
         pattern._update(0, pattern._healthy(0), gain_most)

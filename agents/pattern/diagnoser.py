@@ -74,8 +74,8 @@ class PatternDiagnoser(BaseDiagnoser):
             its healthy training samples is healthy without asking the classifier (a classifier
             wrong one decision in a million still raises a false alarm in most long episodes).
         sure: between the nominal plant's healthy energy and every unit's, a fault is named only
-            when the classifier gives it this probability; one already named stays while the
-            classifier finds it the most probable.
+            when the classifier gives it this probability; there, one already named stays while
+            the classifier finds it the most probable, however sure.
         train_spread: healthy runs of units of the plant drawn within ``params_spread`` this
             (0: none): the healthy class is every unit, not the nominal one.
         snr_shift_db: healthy runs this many dB noisier and quieter than the env (0: none).
@@ -516,18 +516,19 @@ class PatternDiagnoser(BaseDiagnoser):
             return torch.softmax(self.classifiers[u](torch.from_numpy(z)), dim=-1).numpy().astype(np.float64)
 
     def _update(self, u: int, probs: np.ndarray, unsure: np.ndarray) -> None:
-        """One decision of unit ``u``: hysteresis over the most probable mode, of the gated
-        probabilities ``probs``, or of the classifier's own where it is not ``sure`` (``unsure``,
-        finite between the gates) and still finds the fault named most probable: being sure is
-        asked of naming a fault (a false alarm), not of keeping one while the residual stays
-        above what the nominal plant shows (a gain fault whose output nears zero)."""
+        """One decision of unit ``u``: hysteresis over the most probable mode of the gated
+        probabilities ``probs``; but where the classifier is not ``sure`` between the gates
+        (``unsure`` finite) and still finds the fault named the most probable, that fault is the
+        candidate: being sure is asked of naming a fault (a false alarm), not of keeping one while
+        the residual stays above what the nominal plant shows (a gain fault whose output nears zero)."""
         p = self.params
         label = self._unit_labels[u]
         if label != 0 and np.isfinite(unsure).all() and int(np.argmax(unsure)) == label:
-            probs = unsure
-        self._probs[u] = probs
-        best = int(np.argmax(probs))
-        candidate = best if probs[best] >= p["unknown_below"] else len(self.units[u].modes)
+            self._probs[u], candidate = unsure, int(label)
+        else:
+            self._probs[u] = probs
+            best = int(np.argmax(probs))
+            candidate = best if probs[best] >= p["unknown_below"] else len(self.units[u].modes)
         self._streak[u] = self._streak[u] + 1 if candidate == self._candidate[u] else 1
         self._candidate[u] = candidate
         back = candidate == 0 and self._unit_labels[u] != 0  # from a fault (or unknown) to healthy
