@@ -287,8 +287,7 @@ class PatternDiagnoser(BaseDiagnoser):
         them: ``[0]`` healthy below the first gate, a fault between the gates only if it is sure
         of it; ``[1]`` between the gates where it is not sure, the probabilities that keep a
         fault already named (:meth:`_update`), NaN elsewhere."""
-        out = np.tile(self._healthy(u), (2, len(energy), 1))
-        out[1] = np.nan
+        out = self._undecided(u, len(energy))
         low, high = self.gate[:, u]
         sure = probs[:, 1:].max(axis=1) >= self.params["sure"]
         use = (energy > high) | ((energy > low) & sure)
@@ -491,8 +490,7 @@ class PatternDiagnoser(BaseDiagnoser):
             # own window as predict() builds it.
             ok = self._whole_windows(u, r[u], y[u])[ends] & scored
             usable.append(ok)
-            probs.append(np.tile(self._healthy(u), (2, len(ends), 1)))
-            probs[u][1] = np.nan
+            probs.append(self._undecided(u, len(ends)))
             ask = ok & (energy[u] > self.gate[0, u])
             if ask.any():
                 window = ends[ask][:, None] + span
@@ -508,6 +506,13 @@ class PatternDiagnoser(BaseDiagnoser):
 
     def _healthy(self, u: int) -> np.ndarray:
         return np.eye(len(self.units[u].modes))[0]
+
+    def _undecided(self, u: int, n: int) -> np.ndarray:
+        """What :meth:`_gated` gives ``n`` decisions the classifier is not asked about ``(2, n,
+        modes)``: healthy, and nothing that keeps a fault."""
+        out = np.tile(self._healthy(u), (2, n, 1))
+        out[1] = np.nan
+        return out
 
     def _classify(self, u: int, feats: np.ndarray) -> np.ndarray:
         """Mode probabilities of unit ``u`` for feature rows ``(N, F)``."""
