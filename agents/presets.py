@@ -17,6 +17,8 @@ from typing import Any
 BANK_AMB_TABLES: dict[str, Any] = {
     "decision": "fuzzy",
     "size_levels": (),  # one model per mode, the dissertation's (over the suite preset's, when merged)
+    "baseline_units": (),  # no warm-up zero either (band decisions only)
+    "unexplaining_units": (),
     "horizon": 10,  # the sensor: 0.1 ms ahead from its older outputs and 0.2 ms of currents
     "in_taps": 20,
     "out_taps": 3,
@@ -72,12 +74,22 @@ BANK_AMB: dict[str, Any] = {
     # square of the turns left, and the magnets' force is not linear in the rotor's offset, so a
     # model trained at one size does not scale to the others.
     "size_levels": (-1.0, 2.0),
+    # The sensor's model maps the currents to a position through the magnets' force law, so a
+    # healthy unit of another mass, gap or pole area holds an offset from the start, what a small
+    # sensor bias makes once the loop settles: the sensor's zero is its own, from the warm-up.
+    "baseline_units": ("sensor",),
+    # So zeroed, the sensor alarms at other faults' onsets first and, over what healthy sensors
+    # make, strongest (the rotor moves while an amplifier with a new bias sits at its rail):
+    # its alarms explain no other unit's away.
+    "unexplaining_units": ("sensor",),
 }  # fmt: skip
 #: The whole-plant bank: one unit of 13 fault modes, whose joint fit of 13 signatures makes each
 #: calibration run dearer; 16 runs keep its training within the AMB budget.
 BANK_AMB_COLLECTED: dict[str, Any] = {
     **BANK_AMB, "collected": True, "unit_taps": {}, "horizon": 30, "in_taps": 40, "band_episodes": 16,
     "size_levels": (),  # a model per system state: no sizes beside them (the distributed bank's only)
+    "baseline_units": (),  # one unit of every output: the amplifiers have no zero of their own to learn
+    "unexplaining_units": (),
 }  # fmt: skip
 #: The bank as the dissertation's chapter-4 tables run it on SeriesPlant: time-delay networks
 #: with 10 tanh units and the Mamdani decisions.

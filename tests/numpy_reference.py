@@ -34,14 +34,17 @@ def explain_away(self, labels, evidence):
     unknown = np.array([len(m) for m in self.models])
     for i in range(len(labels)):
         on = labels[i] != 0
+        name = on & (labels[i] != unknown)  # an unknown explains nothing away
         self.quiet = np.where(on, 0, self.quiet + 1)
         gone = ~on & (self.quiet >= self.s.memory)  # an alarm's start is kept through shorter gaps
-        self.began = np.where(
-            on, np.where(self.began < 0, self.t_first + i, self.began), np.where(gone, -1, self.began)
-        )
+        start = (self.began < 0) | (name & ~self.named)  # an unknown's alarm begins again at its first name
+        self.began = np.where(on, np.where(start, self.t_first + i, self.began), np.where(gone, -1, self.began))
+        self.named = np.where(gone, False, self.named | name)
         if on.sum() < 2:
             continue
-        earlier = on[None, :] & (self.began[None, :] < self.began[:, None])  # [u, w]: w began before u
+        earlier = (name & self.explains)[None, :] & (
+            self.began[None, :] < self.began[:, None]
+        )  # [u, w]: w began before u
         strong = evidence[i][None, :] >= self.s.explain_away * evidence[i][:, None]
         hidden = on & (earlier & (strong | (labels[i] == unknown)[:, None])).any(axis=1)
         out[i] = np.where(hidden, 0, labels[i])
@@ -126,17 +129,17 @@ def band_step(self, raw):
 def band_candidate(self, f, suffix, known, joint=False):
     """Per sample and unit the fault mode that explains the active residual at a size beyond
     its healthy band and leaves the least, and whether there is one."""
-    s, sign = self.s, self.layout.size_sign
+    s, (lo, hi) = self.s, np.moveaxis(self.layout.size_range, -1, 0)
     a, se, J, ee = (f[k + suffix] for k in ("a", "se", "J", "ee"))
     beyond = np.abs(a) - s.z * se > s.band_margin * (self.cal.band_short if suffix else self.cal.band)
-    beyond &= a * sign >= 0  # a size the fault cannot have (a negative share lost)
+    beyond &= (lo <= a) & (a <= hi)  # a size the fault cannot have (a negative share lost)
     if joint:
         # Or beyond its band in the joint fit of all the unit's signatures: where healthy
         # spread already moves the residual as one fault would (an amplifier whose current
         # loop amplifies a gain mismatch looks like one whose loop gain is lost), the joint
         # fit gives each parameter its own share, and a lost loop gain stands out.
         aj, sej = f["a_joint"], f["se_joint"]
-        beyond |= (np.abs(aj) - s.z * sej > s.band_margin * self.cal.band_joint) & (aj * sign >= 0)
+        beyond |= (np.abs(aj) - s.z * sej > s.band_margin * self.cal.band_joint) & (lo <= aj) & (aj <= hi)
     left = J / np.maximum(ee, 1e-12)[..., None]  # the share of the active energy each mode leaves
     # Rounded: modes that explain alike (a bias and a gain at one operating point) tie exactly,
     # and the tie goes to the first, whatever the rounding of the sums (step and batch agree).
@@ -158,6 +161,7 @@ def band_fits(self, raw):
     n, outputs = raw.shape[1], raw.shape[2]
     t = self.t + np.arange(n)
     scale = self._noise(raw, t)  # (n, U)
+    raw = self._from_zero(raw, t)
     r = raw if self.denoiser is None else np.moveaxis(self.denoiser.step(np.moveaxis(raw, 0, 1)[None])[0], 1, 0)
     e = r[lay.base]  # (U, n, O)
     D = np.zeros((len(lay.base), self.table.shape[1] - 1, n, outputs))
@@ -170,7 +174,7 @@ def band_fits(self, raw):
     E_long = self.energy_long.step(ee[None])[0]
     loud = E > s.margin * scale * self.cal.envelope
     if s.active_long:
-        loud |= E_long > s.margin * scale * self.cal.envelope_long
+        loud |= (E_long > s.margin * scale * self.cal.envelope_long) & (E >= band_kernel.PAST_SHARE * E_long)
     # The fits run from the noise window on, so that the first labelled samples see full
     # memories rather than a few samples' fits (which any residual looks like some fault over).
     active = loud & (t >= min(s.warmup, s.noise_from))[:, None]

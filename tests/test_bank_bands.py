@@ -20,11 +20,16 @@ def _settings(**over):
     return BandSettings(**{**base, **over})
 
 
-def _filter(sign=(0.0, 0.0, 0.0), band=0.1, envelope=0.5, envelope_long=0.4, label_of=(0, 1, 2, 3), **over):
+def _filter(
+    size_range=((-np.inf, np.inf),) * 3, band=0.1, envelope=0.5, envelope_long=0.4, label_of=(0, 1, 2, 3), **over
+):
     """One unit, a healthy model and three fault models (residual rows 0..3), naming the modes
     ``label_of`` (the models of a mode's other sizes name it too)."""
     layout = SimpleNamespace(
-        base=np.array([0]), unit_of=np.array([0, 0, 0, 0]), label_of=np.array(label_of), size_sign=np.array([sign])
+        base=np.array([0]),
+        unit_of=np.array([0, 0, 0, 0]),
+        label_of=np.array(label_of),
+        size_range=np.array([size_range], float),
     )
     cal = BandCalibration(
         noise_power=np.ones(1), envelope=np.array([envelope]), spread_envelope=np.array([envelope]),
@@ -73,15 +78,19 @@ def test_a_mode_is_a_candidate_where_only_its_joint_size_leaves_the_band():
     assert (labels[ONSET + 10 :, 0] == 1).mean() > 0.95
 
 
-def test_a_size_the_fault_cannot_have_is_no_candidate():
-    """A one-sided mode (a share lost) fitted at a negative size explains nothing."""
+@pytest.mark.parametrize("size", [-0.6, 5.0])
+def test_a_size_the_fault_cannot_have_is_no_candidate(size):
+    """A one-sided mode (a share lost) fitted at a negative size, or a mode fitted beyond its
+    range's far end (a gain below zero), explains nothing; within the range it is the fault."""
     rng = np.random.default_rng(2)
     d = rng.normal(size=(3, T)) * 5
-    e = -0.6 * d[0] + 0.05 * rng.normal(size=T)
-    both = _filter().step(_raw(e, d, rng))
-    one_sided = _filter(sign=(1.0, 0.0, 0.0)).step(_raw(e, d, rng))
-    assert (both[ONSET + 10 :, 0] == 1).mean() > 0.95
-    assert not (one_sided[WARMUP:, 0] == 1).any()
+    e = size * d[0] + 0.05 * rng.normal(size=T)
+    free = _filter().step(_raw(e, d, rng))
+    bounded = _filter(size_range=((0.0, 4.0), (-np.inf, np.inf), (-np.inf, np.inf))).step(_raw(e, d, rng))
+    inside = _filter(size_range=((-1.0, 6.0), (-np.inf, np.inf), (-np.inf, np.inf))).step(_raw(e, d, rng))
+    assert (free[ONSET + 10 :, 0] == 1).mean() > 0.95
+    assert (inside[ONSET + 10 :, 0] == 1).mean() > 0.95
+    assert not (bounded[WARMUP:, 0] == 1).any()
 
 
 def test_the_long_window_marks_a_small_persistent_residual_active():
@@ -98,16 +107,103 @@ def test_the_long_window_marks_a_small_persistent_residual_active():
     assert not both[WARMUP:300].any()
 
 
+def test_the_long_window_lets_go_of_a_fault_that_has_ended():
+    """A large fault along signature 0 from ONSET for 150 samples, then noise: with the long
+    window on, the unit is healthy again within the short window and the hold, not after a
+    whole memory of the fault's old samples (whose fits would still name it); a small
+    persistent residual after it stays active."""
+    rng = np.random.default_rng(6)
+    d = rng.normal(size=(3, T)) * 5
+    end = ONSET + 150
+    e = rng.normal(size=T) * 0.3
+    e[ONSET:end] += 2.0 * d[0, ONSET:end]
+    labels = _filter(active_long=True).step(_raw(e, d, rng))
+    assert (labels[ONSET + 10 : end, 0] == 1).mean() > 0.95
+    assert not labels[end + 20 :, 0].any()  # the memory (100 samples) still holds the fault to end + 100
+    small = e.copy()
+    small[end:] += 0.8  # a persistent residual under the short window's envelope, over the long one's
+    active = _filter(envelope=4.0, active_long=True).fits(_raw(small, d, rng))["active"][:, 0]
+    assert active[end + 150 :].mean() > 0.95
+
+
+def test_a_baseline_unit_takes_its_warm_up_offset_as_its_zero():
+    """A healthy unit held off the nominal one from the start (a constant offset along the bias
+    signature 0, what a sensor's model sees in a unit of another mass) is a fault to the bank,
+    but not with its warm-up mean as its zero; a change from that zero at ONSET still is."""
+    rng = np.random.default_rng(7)
+    d = rng.normal(size=(3, T)) * 5
+    d[0] = 1.0
+    e = 0.3 * rng.normal(size=T) + 2.0 + 3.0 * (np.arange(T) >= ONSET)
+    raw = np.stack([e, *(e - x for x in d)])[..., None]
+    plain = _filter(band=0.5, memory=30, short_memory=6).step(raw)
+    # the zero from samples 30-59: by the warm-up's end a memory of 30 holds zeroed samples only
+    zeroed = _filter(band=0.5, baseline=(0,), zero_from=30, zero_to=60, memory=30, short_memory=6).step(raw)
+    assert (plain[WARMUP + 10 : ONSET, 0] == 1).mean() > 0.95
+    assert not zeroed[WARMUP:ONSET, 0].any()
+    assert (zeroed[ONSET + 10 :, 0] == 1).mean() > 0.95
+    # The zero is the mean of the samples not void (exactly 0: an output at its rail), which stay
+    # void; cut into blocks around the zero's end, the residuals come out the same.
+    raw[:, 40:45] = raw[:, 300:305] = 0.0
+    f = _filter(baseline=(0,), zero_from=30, zero_to=60)
+    t = np.arange(T)
+    whole = f._from_zero(raw, t)
+    np.testing.assert_allclose(f.zero[0], np.r_[raw[0, 30:40], raw[0, 45:60]].mean(axis=0))
+    assert (whole[:, 300:305] == 0).all() and (whole[:, :60] == raw[:, :60]).all()
+    np.testing.assert_allclose(whole[:, 60:300], raw[:, 60:300] - f.zero[0])
+    g = _filter(baseline=(0,), zero_from=30, zero_to=60)
+    parts = [g._from_zero(raw[:, a:b], t[a:b]) for a, b in ((0, 59), (59, 60), (60, 61), (61, T))]
+    np.testing.assert_array_equal(np.concatenate(parts, axis=1), whole)
+
+
+def _two_units(explains=(True, True)):
+    """The explain-away's state of two units of two fault modes each (unknown: 3), memory 100."""
+    return SimpleNamespace(
+        models=[np.arange(3), np.arange(3)], unknown=np.array([3, 3]), began=np.full(2, -1),
+        named=np.zeros(2, bool), explains=np.array(explains), quiet=np.zeros(2, np.int64), t_first=0,
+        s=SimpleNamespace(explain_away=3.0, memory=100),
+    )  # fmt: skip
+
+
+def test_an_unknown_explains_nothing_away():
+    """Unit 0 shows first as unknown, unit 1 names a fault later, ten times weaker (a sensor
+    signal lost slowly, whose loop moves the rotor under the coils first): unit 1 keeps its
+    label; a named fault on unit 0 instead explains it away, unless unit 0 explains nothing."""
+    f = _two_units()
+    labels = np.zeros((100, 2), np.int64)
+    labels[:, 0], labels[20:, 1] = 3, 1
+    evidence = np.tile([10.0, 1.0], (100, 1))
+    np.testing.assert_array_equal(BandFilter._explain_away(f, labels, evidence), labels)
+    labels[:, 0] = 2
+    assert not BandFilter._explain_away(_two_units(), labels, evidence)[:, 1].any()
+    unexplaining = _two_units(explains=(False, True))  # unexplaining_units: unit 0's alarms explain nothing away
+    np.testing.assert_array_equal(BandFilter._explain_away(unexplaining, labels, evidence), labels)
+
+
+@pytest.mark.parametrize("gap", [0, 150])
+def test_an_alarm_that_began_unknown_begins_again_at_its_first_name(gap):
+    """Unit 0 is unknown from sample 0, unit 1 names a fault from 20 on, unit 0 names one from 40
+    on, ten times stronger: unit 0's alarm begins at 40, after unit 1's, which keeps its label.
+    With a gap as long as the memory before unit 0's unknown (after a first named alarm), the
+    old name is forgotten too: the same again."""
+    n = gap + 100
+    labels = np.zeros((n, 2), np.int64)
+    if gap:
+        labels[:10, 0] = 2  # an earlier alarm of unit 0 that named a fault, then quiet for the gap
+    start = 10 + gap if gap else 0
+    labels[start:, 0] = 3
+    labels[start + 20 :, 1] = 1
+    labels[start + 40 :, 0] = 2
+    evidence = np.tile([10.0, 1.0], (n, 1))
+    out = BandFilter._explain_away(_two_units(), labels, evidence)
+    np.testing.assert_array_equal(out[:, 1], labels[:, 1])
+
+
 @pytest.mark.parametrize("gap", [5, 150])
 def test_an_alarm_keeps_its_start_through_a_gap_shorter_than_the_memory(gap):
     """Unit 0 alarms first, drops out for ``gap`` samples, and unit 1 alarms meanwhile, three
     times weaker: unit 0 stays the first alarm (unit 1 explained away) through a short gap; after
     a gap as long as the memory it is a new alarm."""
-    layout = SimpleNamespace(models=[np.arange(3), np.arange(3)])
-    f = SimpleNamespace(
-        models=layout.models, unknown=np.array([3, 3]), began=np.full(2, -1), quiet=np.zeros(2, np.int64), t_first=0,
-        s=SimpleNamespace(explain_away=3.0, memory=100),
-    )  # fmt: skip
+    f = _two_units()
     n = 100 + gap + 50
     labels = np.zeros((n, 2), np.int64)
     labels[:, 1] = 1

@@ -31,6 +31,8 @@ def _filter(rng, U=4):
         models=models,
         unknown=np.array([len(m) for m in models], np.int64),
         began=np.full(U, -1),
+        named=np.zeros(U, np.bool_),
+        explains=rng.random(U) < 0.8,
         quiet=np.zeros(U, np.int64),
         t_first=0,
         last=np.zeros(U, np.int64),
@@ -62,7 +64,7 @@ def test_the_compiled_explain_away_and_hold_give_the_numpy_loops_labels(seed):
     got, want = np.concatenate(got), np.concatenate(want)
     np.testing.assert_array_equal(got, want)
     assert (got != labels).any() and (labels != 0).sum(axis=1).max() >= 2  # both rules acted
-    for name in ("began", "quiet", "last", "since"):
+    for name in ("began", "named", "quiet", "last", "since"):
         np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name))
 
 
@@ -99,7 +101,8 @@ def test_the_compiled_haar_denoiser_gives_the_cumulative_sums_numbers(level):
 
 def _band_filter(seed, denoised):
     """Three units of 1-3 fault modes (and two outputs) with calibrations that let faults,
-    unknowns and healthy samples all occur, joint fit and long window on."""
+    unknowns and healthy samples all occur, joint fit and long window on; units 0 and 2 with
+    their own zero (from samples 100-149), unit 1 explaining nothing away."""
     from agents.bank.bands import BandCalibration, BandSettings
 
     counts = [2, 4, 3]  # models per unit, healthy first
@@ -108,7 +111,14 @@ def _band_filter(seed, denoised):
         base=np.r_[0, np.cumsum(counts)[:-1]],
         unit_of=unit_of,
         label_of=np.concatenate([np.arange(c) for c in counts]),
-        size_sign=np.array([[1, 0, 0], [0, 1, 0], [0, 0, 0]]),
+        # one-sided modes, a bounded one and free ones (padding: free)
+        size_range=np.array(
+            [
+                [[0, np.inf], [-np.inf, 2.0], [-np.inf, np.inf]],
+                [[-3.0, 3.0], [0, np.inf], [-np.inf, np.inf]],
+                [[-np.inf, np.inf]] * 3,
+            ]
+        ),
     )
     U, F = 3, 3
     cal = BandCalibration(
@@ -119,6 +129,7 @@ def _band_filter(seed, denoised):
     settings = BandSettings(
         window=3, memory=50, short_memory=10, margin=1.3, z=2.0, band_margin=1.2, explained=0.2, unknown_margin=3.0,
         hold=3, explain_away=3.0, joint=True, active_long=True, warmup=200, noise_from=20, noise_to=200,
+        baseline=(0, 2), zero_from=100, zero_to=150, unexplaining=(1,),
     )  # fmt: skip
     denoiser = WaveletDenoiser(16, "haar", 2) if denoised else None
     return BandFilter(layout, cal, settings, denoiser)
@@ -153,7 +164,7 @@ def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised):
     raw = _band_residuals(rng)
     T = raw.shape[1]
     fast, whole, slow = (_band_filter(seed, denoised) for _ in range(3))
-    cuts = np.unique(np.r_[0, rng.integers(0, T, 15), T])
+    cuts = np.unique(np.r_[0, rng.integers(0, T, 15), 149, 150, 151, T])  # around the zero's end too
     blocks = [fast.step(raw[:, a:b]) for a, b in itertools.pairwise(cuts)]
     got = np.concatenate(blocks)
     np.testing.assert_array_equal(got, whole.step(raw))

@@ -17,7 +17,7 @@ from agents.base import BaseDiagnoser
 from agents.common.units import collected_units, distributed_units
 from agents.presets import BANK_SERIES_TABLES
 from benchmarks.runner import DiagnoserError, evaluate, run_episode
-from fdd_envs import FaultSpec
+from fdd_envs import FaultSpec, schema_of
 
 from conftest import SERIES
 
@@ -121,6 +121,42 @@ def test_a_fault_of_the_other_sign_is_still_that_fault(bank):
     record = run_episode(env, bank, [FaultSpec("tf1", "bias", magnitude=-0.4)], seed=0)
     assert (record.labels[420:800, 0] == 1).mean() > 0.9
     assert record.scores[0].accuracy > 90
+
+
+def test_the_sizes_a_fault_can_have_come_from_its_range():
+    """In multiples of each model's trained deviation: a SeriesPlant gain of 1.25 in [0, 3] is
+    -4 to 8 of them, a bias of 0.4 in [-4, 4] +-10, each far end with half a trained size of
+    room; an amplifier failure (a share lost, trained at all of it) stops at 0 exactly; a
+    model of ``size_levels`` counts in its own trained size."""
+    from agents.bank.models import RANGE_ROOM, BankModels
+
+    series = BankModels(BankConfig(), schema_of(gym.make(SERIES))).size_range
+    np.testing.assert_allclose(series[0], [[-10 - RANGE_ROOM, 10 + RANGE_ROOM], [-4 - RANGE_ROOM, 8 + RANGE_ROOM]])
+    amb = BankModels(BankConfig(size_levels=(-1.0, 2.0)), schema_of(gym.make("fdd_envs/AMB-v0")))
+    pa1 = [amb.model_name(m) for m in np.flatnonzero(amb.unit_of == 1)][1:]
+    ranges = dict(zip(pa1, amb.size_range[1], strict=False))
+    np.testing.assert_allclose(ranges["pa1.failure"], [0.0, 1 + RANGE_ROOM])  # no level: -1 and 2 are outside [0, 1]
+    np.testing.assert_allclose(ranges["pa1.bias@-0.3"], [-5 - RANGE_ROOM, 5 + RANGE_ROOM])
+    np.testing.assert_allclose(ranges["pa1.gain@1.2"], [-5 - RANGE_ROOM, 10 + RANGE_ROOM])  # trained 0.8: -1 x -0.2
+    np.testing.assert_allclose(ranges["pa1.gain@0.6"], [-5 - RANGE_ROOM, 2.5 + RANGE_ROOM])
+
+
+def test_baseline_and_unexplaining_units_must_be_units_of_a_band_bank():
+    from agents.bank.models import BankModels
+
+    with pytest.raises(ValueError, match=r"baseline_units .* must be a list of unit names, got 'sensor'"):
+        BankConfig(baseline_units="sensor")
+    with pytest.raises(ValueError, match=r"baseline_units .* need band decisions, got decision='fuzzy'"):
+        BankConfig(baseline_units=["tf1"], decision="fuzzy")
+    config = BankConfig(baseline_units=("tf1", "sensor"))
+    with pytest.raises(ValueError, match=r"baseline_units names units \['sensor'\]; the units are \['tf1', 'tf2'\]"):
+        BankModels(config, schema_of(gym.make(SERIES))).band_settings(config)
+    config = BankConfig(baseline_units=["tf2"], unexplaining_units=("tf1",))
+    settings = BankModels(config, schema_of(gym.make(SERIES))).band_settings(config)
+    assert settings.baseline == (1,) and settings.unexplaining == (0,)
+    with pytest.raises(ValueError, match=r"unexplaining_units names units \['pa1'\]"):
+        config = BankConfig(unexplaining_units=["pa1"])
+        BankModels(config, schema_of(gym.make(SERIES))).band_settings(config)
 
 
 def test_explain_and_confidence(bank):

@@ -42,6 +42,12 @@ class BandState:
 #: (an amplifier's failure from its gain).
 JOINT_RIDGE = 1e-6
 
+#: The long window marks a sample active only while the short window holds at least this share of
+#: the memory's mean energy: a persistent residual (a settled sensor bias) fills both alike, while a
+#: fault that has ended leaves its energy in the older samples alone, and the memory's fits would
+#: go on naming it (or another mode that explains its samples) for a whole memory after its end.
+PAST_SHARE = 0.1
+
 #: What :func:`band_fits` writes per sample besides ``active``, ``worst`` and ``raw_labels``:
 #: ``(n, U)`` arrays, then ``(n, U, F)`` ones.
 PER_UNIT = ("E", "E_long", "ee", "n", "ee_short", "n_short", "evidence")
@@ -53,7 +59,7 @@ def band_fits(
     models: np.ndarray,
     n_models: np.ndarray,
     n_joint: np.ndarray,
-    size_sign: np.ndarray,
+    size_range: np.ndarray,
     scale: np.ndarray,
     cal: Any,
     s: Any,
@@ -63,7 +69,7 @@ def band_fits(
     """Steps 3-5 over the next samples of denoised residuals ``r (M, n, O)`` (noise units):
     ``models (U, F + 1)`` each unit's model indices (healthy first, -1 padding), ``n_models (U,)``,
     ``n_joint (U,)`` how many of its first models the joint fit takes (healthy included),
-    ``size_sign (U, F)``, ``scale (n, U)`` the episode's noise scale per sample, ``cal`` a
+    ``size_range (U, F, 2)`` the sizes each mode can have, ``scale (n, U)`` the episode's noise scale per sample, ``cal`` a
     :class:`~agents.bank.bands.BandCalibration`, ``s`` the :class:`~agents.bank.bands.BandSettings`.
     Returns per sample the arrays named in :data:`PER_UNIT` and :data:`PER_MODE` and, per unit,
     ``active``, ``worst`` (the output that strays most) and ``raw_labels``, the labels before
@@ -71,14 +77,14 @@ def band_fits(
     ``n_models`` for unknown); ``evidence`` is the active energy over its threshold. The fits (``a``, ``se``, ``J``,
     ``ee``, ``n`` and the short and joint ones) are made only where a unit is active from the
     warm-up's end on, the only samples a label or a band reads them at; they are 0 elsewhere."""
-    U, F = size_sign.shape
+    U, F = size_range.shape[:2]
     n = r.shape[1]
     out = {k: np.zeros((n, U)) for k in PER_UNIT}
     out |= {k: np.zeros((n, U, F)) for k in PER_MODE}
     labels, worst = np.zeros((n, U), np.int64), np.zeros((n, U), np.int64)
     active = np.zeros((n, U), np.bool_)
     _band_fits(
-        r, models, n_models, n_joint, size_sign, scale,
+        r, models, n_models, n_joint, size_range, scale,
         cal.envelope, cal.spread_envelope, cal.envelope_long, cal.band, cal.band_short, cal.band_joint,
         s.margin, s.z, s.band_margin, s.explained, short_explained, s.unknown_margin, JOINT_RIDGE,
         s.joint, s.active_long, min(s.warmup, s.noise_from), s.warmup, s.memory,
@@ -125,7 +131,7 @@ def _inv_small(G, F, inv):  # pragma: no cover (compiled)
 
 @numba.njit(cache=True)
 def _band_fits(  # pragma: no cover (compiled)
-    r, models, n_models, n_joint, size_sign, scale,
+    r, models, n_models, n_joint, size_range, scale,
     envelope, spread_envelope, envelope_long, band, band_short, band_joint,
     margin, z, band_margin, explained, short_explained, unknown_margin, ridge,
     joint, active_long, fit_from, warmup, memory,
@@ -133,7 +139,7 @@ def _band_fits(  # pragma: no cover (compiled)
     E_out, El_out, active_out, worst_out, ee_out, n_out, ee_s_out, n_s_out,
     a_out, se_out, J_out, a_s_out, se_s_out, J_s_out, aj_out, sej_out, labels_out, evidence_out,
 ):  # fmt: skip
-    U, F = size_sign.shape
+    U, F = size_range.shape[:2]
     Fj = sum_gram.shape[1]  # the joint fit's size: the most models of default size a unit has
     n, n_o = r.shape[1], r.shape[2]
     Lw, Lm, Ls = lengths[0], lengths[1], lengths[2]
@@ -167,7 +173,7 @@ def _band_fits(  # pragma: no cover (compiled)
             sc = scale[i, u]
             loud = E > margin * sc * envelope[u]
             if active_long:
-                loud = loud or El > margin * sc * envelope_long[u]
+                loud = loud or (El > margin * sc * envelope_long[u] and E >= PAST_SHARE * El)
             act = loud and t >= fit_from
             # Step 4: the products each fit sums, over the long and the short memory (an inactive
             # sample adds nothing: zeros).
@@ -276,12 +282,12 @@ def _band_fits(  # pragma: no cover (compiled)
                 left_min = min(left_min, left)
                 if f >= nf:
                     continue
-                sign = size_sign[u, f]
+                lo, hi = size_range[u, f, 0], size_range[u, f, 1]
                 a, se = a_out[i, u, f], se_out[i, u, f]
-                beyond = abs(a) - z * se > band_margin * band[u, f] and a * sign >= 0
+                beyond = abs(a) - z * se > band_margin * band[u, f] and lo <= a <= hi
                 if joint:
                     aj, sej = aj_out[i, u, f], sej_out[i, u, f]
-                    beyond = beyond or (abs(aj) - z * sej > band_margin * band_joint[u, f] and aj * sign >= 0)
+                    beyond = beyond or (abs(aj) - z * sej > band_margin * band_joint[u, f] and lo <= aj <= hi)
                 # Rounded: modes that explain alike (a bias and a gain at one operating point) tie
                 # exactly, and the tie goes to the first.
                 if beyond and left <= explained:
@@ -290,7 +296,7 @@ def _band_fits(  # pragma: no cover (compiled)
                         best, best_cost = f, cost
                 a, se = a_s_out[i, u, f], se_s_out[i, u, f]
                 left_s = J_s_out[i, u, f] / ee_s
-                if abs(a) - z * se > band_margin * band_short[u, f] and a * sign >= 0 and left_s <= short_explained:
+                if abs(a) - z * se > band_margin * band_short[u, f] and lo <= a <= hi and left_s <= short_explained:
                     cost = np.rint(left_s * 1e6) / 1e6
                     if cost < short_cost:
                         short, short_cost = f, cost

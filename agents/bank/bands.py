@@ -16,8 +16,9 @@ Per unit and sample, causally (``decision="band"`` of :class:`~agents.bank.diagn
    differs from the nominal one;
 4. over the active samples of the last ``memory`` samples, each fault model's size ``a_m``
    (least squares of ``e`` on ``d_m``), its standard error and the energy ``J_m`` it leaves;
-   sizes are free, of either sign where the fault can go either way: a fault of another size
-   or direction is still that fault (a share lost, of a coil or an amplifier, is never negative);
+   sizes are free within what the mode's range allows: a fault of another size or direction is
+   still that fault, but a share lost (of a coil or an amplifier) is never negative, and a gain
+   fitted below zero, where a block's output nears zero, is no gain fault;
    with ``joint``, also the sizes of all the unit's signatures fitted together;
 5. a mode is a candidate where ``|a_m|`` (or, with ``joint``, its joint size) is beyond its
    healthy band by ``z`` standard errors (the band: the largest such size in fault-free runs of
@@ -95,6 +96,10 @@ class BandSettings:
     warmup: int  # samples never labelled (the env's warm-up)
     noise_from: int  # first sample of the noise estimate (every tap filled)
     noise_to: int  # one past its last
+    baseline: tuple[int, ...] = ()  # units whose mean healthy residual over [zero_from, zero_to) is their zero
+    zero_from: int = 0
+    unexplaining: tuple[int, ...] = ()  # units whose alarms explain no other's away
+    zero_to: int = 0  # from here on (so that no fit from noise_to on holds a sample before, where the warm-up allows)
 
 
 class BandFilter:
@@ -123,9 +128,17 @@ class BandFilter:
         self.state = BandState(U, F, settings.window, settings.memory, settings.short_memory, F_joint)
         self.t = 0
         self.noise_scale = np.ones(U)  # the episode's noise power over the calibration's (>= 1)
+        self.zero: np.ndarray | None = None  # (U, O) the baseline units' own zero (others 0)
+        self._zero_sum: np.ndarray | None = None  # (U, O) the healthy residuals' sum towards it
+        self._zero_n: np.ndarray | None = None  # (U, O) and the count of samples not void
         self._noise_rows: list[np.ndarray] = []  # raw healthy residuals (n, U, O) of the noise window
         self.last = np.zeros(U, np.int64)  # the held label per unit
-        self.began = np.full(U, -1)  # the first sample of each unit's current alarm (-1: none)
+        self.began = np.full(
+            U, -1
+        )  # the first sample of each unit's current alarm (-1: none), or of its first named fault
+        self.named = np.zeros(U, np.bool_)  # whether the current alarm has named a fault yet
+        self.explains = np.ones(U, np.bool_)  # whose alarms may explain another's away
+        self.explains[list(settings.unexplaining)] = False
         self.quiet = np.zeros(U, np.int64)  # samples each unit has looked healthy in a row
         self.t_first = 0  # the first sample of the block being decided
         self.since = np.zeros(U, np.int64)  # samples it has been held through
@@ -155,9 +168,10 @@ class BandFilter:
         ``_joint``; see :func:`~agents.bank.band_kernel.band_fits`)."""
         t = self.t + np.arange(raw.shape[1])
         scale = self._noise(raw, t)  # (n, U)
+        raw = self._from_zero(raw, t)
         r = raw if self.denoiser is None else np.moveaxis(self.denoiser.step(np.moveaxis(raw, 0, 1)[None])[0], 1, 0)
         out = band_fits(
-            np.ascontiguousarray(r, dtype=np.float64), self.table, self.n_models, self.unknown, self.layout.size_sign,
+            np.ascontiguousarray(r, dtype=np.float64), self.table, self.n_models, self.unknown, self.layout.size_range,
             scale, self.cal, self.s, self.state, SHORT_EXPLAINED,
         )  # fmt: skip
         self.t += raw.shape[1]
@@ -181,18 +195,52 @@ class BandFilter:
             before[t >= s.noise_to] = self.noise_scale
         return before
 
+    def _from_zero(self, raw: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """The residuals ``raw (M, n, O)`` with the baseline units' own zero, their healthy
+        residual's mean from ``zero_from`` to ``zero_to``, subtracted from there on (every model
+        of the unit alike: the signatures stay as they were). Void samples (exactly 0: an output
+        at its rail, taps not yet filled) count in no mean and stay void."""
+        s = self.s
+        if not s.baseline:
+            return raw
+        inside = (t >= s.zero_from) & (t < s.zero_to)
+        if self._zero_sum is None:
+            self._zero_sum = np.zeros((len(self.layout.base), raw.shape[2]))
+            self._zero_n = np.zeros((len(self.layout.base), raw.shape[2]))
+        if inside.any():
+            rows = raw[self.layout.base][:, inside]  # (U, n, O)
+            self._zero_sum += rows.sum(axis=1)
+            self._zero_n += (rows != 0).sum(axis=1)
+        if self.zero is None and len(t) and t[-1] >= s.zero_to - 1:
+            self.zero = np.zeros_like(self._zero_sum)
+            units = list(s.baseline)
+            self.zero[units] = self._zero_sum[units] / np.maximum(self._zero_n[units], 1)
+        after = t >= s.zero_to
+        if self.zero is None or not after.any():
+            return raw
+        out = raw.copy()
+        block = out[:, after]
+        out[:, after] = np.where(block != 0, block - self.zero[self.layout.unit_of][:, None, :], 0.0)
+        return out
+
     def _explain_away(self, labels: np.ndarray, evidence: np.ndarray) -> np.ndarray:
-        """A unit's alarm is reported healthy while another unit's alarm that began earlier is on
-        and either that one's evidence (active energy over its threshold) is ``explain_away``
-        times this one's or this one is ``unknown``: a fault's effect reaching the unit through
-        the loop (the rotor moved under a coil), which its models were not made for. A weaker
-        second fault is then missed while the first lasts."""
+        """A unit's alarm is reported healthy while another unit's alarm that began earlier names
+        a fault and either that one's evidence (active energy over its threshold) is
+        ``explain_away`` times this one's or this one is ``unknown``: a fault's effect reaching
+        the unit through the loop (the rotor moved under a coil), which its models were not made
+        for. A weaker second fault is then missed while the first lasts. An ``unknown`` explains
+        nothing away, and an alarm that began as ``unknown`` begins again where it first names a
+        fault: it is no diagnosis, and a fault's consequences often show first as other units'
+        unknowns (a sensor signal lost over a few ms moves the rotor under the coils; an amplifier
+        whose bias drives it to its rail shows only after the rail, the rotor already moved)."""
         out = np.empty_like(labels)
         _explain_away(
             labels,
             evidence,
             self.unknown,
+            self.explains,
             self.began,
+            self.named,
             self.quiet,
             self.s.memory,
             self.t_first,
@@ -211,9 +259,11 @@ class BandFilter:
 # The two sample-by-sample recursions of the decisions, compiled: they carry a unit's state from
 # one sample to the next, so they do not vectorise over samples (in numpy: a Python loop per sample).
 @numba.njit(cache=True)
-def _explain_away(labels, evidence, unknown, began, quiet, settle, t_first, factor, out):  # pragma: no cover
-    """``BandFilter._explain_away`` over samples ``labels (n, U)``; updates ``began`` and
-    ``quiet`` in place. An alarm's start is kept through gaps shorter than ``settle`` samples:
+def _explain_away(
+    labels, evidence, unknown, explains, began, named, quiet, settle, t_first, factor, out
+):  # pragma: no cover
+    """``BandFilter._explain_away`` over samples ``labels (n, U)``; updates ``began``, ``named``
+    and ``quiet`` in place. An alarm's start is kept through gaps shorter than ``settle`` samples:
     a fault that a unit's models explain only at times (a coil short away from its trained
     size) is still the first alarm, not a newer one that any later consequence explains away."""
     n, U = labels.shape
@@ -223,12 +273,14 @@ def _explain_away(labels, evidence, unknown, began, quiet, settle, t_first, fact
             if labels[i, u] != 0:
                 on += 1
                 quiet[u] = 0
-                if began[u] < 0:
+                name = labels[i, u] != unknown[u]
+                if began[u] < 0 or (name and not named[u]):
                     began[u] = t_first + i
+                named[u] = named[u] or name
             else:
                 quiet[u] += 1
                 if quiet[u] >= settle:
-                    began[u] = -1
+                    began[u], named[u] = -1, False
             out[i, u] = labels[i, u]
         if on < 2:
             continue
@@ -236,7 +288,7 @@ def _explain_away(labels, evidence, unknown, began, quiet, settle, t_first, fact
             if labels[i, u] == 0:
                 continue
             for w in range(U):
-                earlier = labels[i, w] != 0 and began[w] < began[u]
+                earlier = explains[w] and labels[i, w] != 0 and labels[i, w] != unknown[w] and began[w] < began[u]
                 if earlier and (evidence[i, w] >= factor * evidence[i, u] or labels[i, u] == unknown[u]):
                     out[i, u] = 0
                     break

@@ -89,6 +89,8 @@ class BankConfig:
     explained: float = 0.2
     unknown_margin: float = 3.0
     hold: int = 3
+    baseline_units: tuple[str, ...] = ()
+    unexplaining_units: tuple[str, ...] = ()
     band_episodes: int = 48
     seed: int = 0
 
@@ -111,6 +113,8 @@ class BankConfig:
         if self.decision not in ("band", "fuzzy"):
             raise ValueError(f"decision must be 'band' or 'fuzzy', got {self.decision!r}")
         set_(self, "size_levels", self._checked_levels(self.size_levels))
+        set_(self, "baseline_units", self._checked_units("baseline_units", self.baseline_units))
+        set_(self, "unexplaining_units", self._checked_units("unexplaining_units", self.unexplaining_units))
         a_min, a_max, quantile, margin, below = self.a_min, self.a_max, self.quantile, self.margin, self.unknown_below
         if not 0 < a_min < a_max:
             raise ValueError(f"need 0 < a_min < a_max, got a_min={a_min!r}, a_max={a_max!r}")
@@ -142,6 +146,14 @@ class BankConfig:
                 f"{where} need a distributed bank with band decisions, got collected={self.collected}, decision={self.decision!r}"
             )
         return tuple(out)
+
+    def _checked_units(self, key: str, names: Any) -> tuple[str, ...]:
+        where = f"{key} (unit names)"
+        if not isinstance(names, (list, tuple)) or not all(isinstance(n, str) for n in names):
+            raise ValueError(f"{where} must be a list of unit names, got {names!r}")
+        if names and self.decision != "band":
+            raise ValueError(f"{where} need band decisions, got decision={self.decision!r}")
+        return tuple(names)
 
     def as_params(self) -> dict[str, Any]:
         """The settings as the diagnoser's ``params`` (what ``save`` writes), in keyword order;

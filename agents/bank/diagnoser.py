@@ -159,6 +159,18 @@ class ModelBankDiagnoser(BaseDiagnoser):
         unknown_margin: (band) an active residual this many times over the healthy units'
             largest that no model explains is ``unknown`` (a fault the bank does not know).
         hold: (band) samples a fault label holds through samples that look healthy.
+        baseline_units: (band) units (by name) whose healthy residual's mean over the second
+            half of the noise window, at the fault-free end of the warm-up, is subtracted from
+            their residuals after it: the unit's own zero (it ends a memory, an energy window and
+            the denoiser's window before the warm-up's end where the warm-up is that long). A model that predicts through the plant's parameters
+            (AMB-v0's sensor: the position from the currents, through the magnets' force law)
+            sees a healthy unit of another mass, gap or pole area as a constant offset, what a
+            small sensor bias makes once the loop settles; a fault is then a change from it.
+        unexplaining_units: (band) units (by name) whose alarms explain no other unit's away
+            (``explain_away``): one that every other fault's consequences reach first and, over
+            what its healthy units make, strongest (AMB-v0's sensor, with its own zero: the rotor
+            moves at an amplifier's onset while the amplifier sits at its rail) would otherwise
+            hide the faults that cause its alarms.
         band_episodes: (band) fault-free calibration runs of the nominal plant, and as many of
             the spread.
         seed: training seeds and network initialisation.
@@ -217,6 +229,8 @@ class ModelBankDiagnoser(BaseDiagnoser):
         explained: float = 0.2,
         unknown_margin: float = 3.0,
         hold: int = 3,
+        baseline_units: tuple[str, ...] | list[str] = (),
+        unexplaining_units: tuple[str, ...] | list[str] = (),
         band_episodes: int = 48,
         seed: int = 0,
     ):

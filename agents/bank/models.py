@@ -27,6 +27,10 @@ from agents.common.rollout import collect
 from agents.common.units import Unit, UnitLayout, settled, unit_modes
 from fdd_envs import FaultSpec, PlantSchema
 
+# Half a trained size of room beyond each end of a mode's range (but one at neutral): the learnt
+# signatures are not exactly linear in the size (the AMB's magnets' force law), so a size fitted
+# just past the range's end may still be the fault.
+RANGE_ROOM = 0.5
 SIGNATURE_FLOOR = 1.0  # mean square of a fault model's signature (noise units^2) below which its size is not fitted
 
 
@@ -38,7 +42,7 @@ class BankModels:
     unit and healthy first, then one per mode, then those of ``size_levels`` (``levels``, per
     unit ``(mode, magnitude)``): ``unit_of``, ``mode_of`` (the model's place in its unit) and
     ``label_of`` (the mode it names) ``(M,)``, ``base`` ``(U,)`` (each unit's healthy model),
-    ``size_sign`` ``(U, F)``. Fitted: ``net``, ``sigma`` ``(U, O)`` (healthy
+    ``size_range`` ``(U, F, 2)``. Fitted: ``net``, ``sigma`` ``(U, O)`` (healthy
     residual noise per unit output), ``level`` ``(M,)`` (fault-free residual energy level),
     ``signature`` ``(U, modes, O)`` (onset signatures) and ``bands`` (size-band decisions).
     """
@@ -60,7 +64,8 @@ class BankModels:
             ]
         )
         self.base = np.array([np.flatnonzero(self.unit_of == u)[0] for u in range(len(self.units))])
-        self.size_sign = self._size_signs()
+        self.size_range = self._size_ranges()
+        self.band_settings(config)  # unit names checked before any training, not after it
         self.net: BatchedTDNN | None = None
         self.sigma = np.zeros((0, 0))
         self.level = np.zeros(0)
@@ -127,23 +132,27 @@ class BankModels:
         name = f"{unit.name}.{unit.modes[self.label_of[m]]}"
         return name if slot < len(unit.modes) else f"{name}@{self.levels[u][slot - len(unit.modes)][1]:g}"
 
-    def _size_signs(self) -> np.ndarray:
-        """Per unit and fault model ``(U, F)``: 1 where a fitted size must be positive, the mode's
-        magnitude unable to cross its neutral value (a share of a coil or amplifier lost is in
-        [0, 1]; a sensor bias that a lost signal's model fits at a negative share is a bias), 0
-        where it can go either way."""
+    def _size_ranges(self) -> np.ndarray:
+        """Per unit and fault model ``(U, F, 2)``: the lowest and highest size (in multiples of
+        the model's trained deviation from neutral) the mode's range allows, each end widened
+        by :data:`RANGE_ROOM`. A size of no magnitude the plant can have is not that fault: a
+        gain fitted well below zero to a residual where the block's output nears zero is a bias,
+        a share lost fitted below zero a sensor bias. Where the range ends at neutral the size
+        stops there exactly (a share of a coil or amplifier lost is in [0, 1])."""
         F = max(int((self.unit_of == u).sum()) for u in range(len(self.units))) - 1
-        sign = np.zeros((len(self.units), F))
+        out = np.empty((len(self.units), F, 2))
+        out[...] = (-np.inf, np.inf)  # padding: no mode there
         for m in np.flatnonzero(self.mode_of > 0):
             u, unit = int(self.unit_of[m]), self.units[self.unit_of[m]]
             name, slot = unit.modes[self.label_of[m]], int(self.mode_of[m])
             comp, mode = (unit.name, name) if unit.component is not None else name.split(".", 1)
             f = self.schema.component(comp).fault(mode)
             trained = f.default if slot < len(unit.modes) else self.levels[u][slot - len(unit.modes)][1]
-            # Sizes are relative to the trained magnitude, so a fault that cannot pass its neutral
-            # value on the far side from its trained one never has a negative size.
-            sign[u, slot - 1] = float(f.low >= f.neutral if trained > f.neutral else f.high <= f.neutral)
-        return sign
+            ends = sorted((x - f.neutral) / (trained - f.neutral) for x in (f.low, f.high))
+            out[u, slot - 1] = [
+                0.0 if e == 0 else e - RANGE_ROOM if i == 0 else e + RANGE_ROOM for i, e in enumerate(ends)
+            ]
+        return out
 
     # -- training -----------------------------------------------------------------------------
     def fit(self, make: EnvMaker, budget: Budget) -> None:
@@ -223,13 +232,31 @@ class BankModels:
         # lift-off's transient stays out) and at least 64 once every tap is filled.
         filled = self.layout.filled
         noise_to = max(schema.warmup, filled + 65)
+        noise_from = max(filled + 1, noise_to - 2000)
+        # A baseline unit's zero ends a denoiser's window, a memory and an energy window before the
+        # noise window's end (no fit from there on holds a sample before it) where the warm-up
+        # allows, and comes from the noise window's second half: an AMB's rotor still settles after
+        # its lift-off in the first (the residual's mean there is off by 8 noise sigmas).
+        delay = p.wavelet_length if p.wavelet != "none" else 0
+        zero_to = max(noise_from + 64, noise_to - p.size_memory - p.active_window - delay)
         return BandSettings(
             window=p.active_window, memory=p.size_memory, short_memory=max(1, p.size_memory // 5),
             margin=p.active_margin, z=p.size_z,
             band_margin=p.band_margin, explained=p.explained, unknown_margin=p.unknown_margin, hold=p.hold,
             explain_away=p.explain_away, joint=p.joint, active_long=p.active_long,
-            warmup=schema.warmup, noise_from=max(filled + 1, noise_to - 2000), noise_to=noise_to,
+            warmup=schema.warmup, noise_from=noise_from, noise_to=noise_to,
+            baseline=self._unit_indices("baseline_units", p.baseline_units),
+            unexplaining=self._unit_indices("unexplaining_units", p.unexplaining_units),
+            zero_from=(noise_from + zero_to) // 2,
+            zero_to=zero_to,
         )  # fmt: skip
+
+    def _unit_indices(self, key: str, names: tuple[str, ...]) -> tuple[int, ...]:
+        units = [u.name for u in self.units]
+        missing = [n for n in names if n not in units]
+        if missing:
+            raise ValueError(f"{key} names units {missing}; the units are {units}")
+        return tuple(units.index(n) for n in names)
 
     def _fit_models(self, signals: np.ndarray, modes: np.ndarray, rng: np.random.Generator) -> None:
         """Sample ``max_rows`` rows per model, an episode at a time (long episodes, many taps),
