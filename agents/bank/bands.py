@@ -98,8 +98,8 @@ class BandSettings:
     noise_to: int  # one past its last
     baseline: tuple[int, ...] = ()  # units whose mean healthy residual over [zero_from, zero_to) is their zero
     zero_from: int = 0
-    unexplaining: tuple[int, ...] = ()  # units whose alarms explain no other's away
     zero_to: int = 0  # from here on (so that no fit from noise_to on holds a sample before, where the warm-up allows)
+    unexplaining: tuple[int, ...] = ()  # units whose alarms explain no other's away
 
 
 class BandFilter:
@@ -133,9 +133,8 @@ class BandFilter:
         self._zero_n: np.ndarray | None = None  # (U, O) and the count of samples not void
         self._noise_rows: list[np.ndarray] = []  # raw healthy residuals (n, U, O) of the noise window
         self.last = np.zeros(U, np.int64)  # the held label per unit
-        self.began = np.full(
-            U, -1
-        )  # the first sample of each unit's current alarm (-1: none), or of its first named fault
+        # The first sample of each unit's current alarm (-1: none), or of its first named fault.
+        self.began = np.full(U, -1)
         self.named = np.zeros(U, np.bool_)  # whether the current alarm has named a fault yet
         self.explains = np.ones(U, np.bool_)  # whose alarms may explain another's away
         self.explains[list(settings.unexplaining)] = False
@@ -219,8 +218,10 @@ class BandFilter:
         if self.zero is None or not after.any():
             return raw
         out = raw.copy()
-        block = out[:, after]
-        out[:, after] = np.where(block != 0, block - self.zero[self.layout.unit_of][:, None, :], 0.0)
+        models = np.flatnonzero(np.isin(self.layout.unit_of, s.baseline))  # the baseline units' models
+        block = out[models][:, after]
+        zero = self.zero[self.layout.unit_of[models]][:, None, :]
+        out[np.ix_(models, np.flatnonzero(after))] = np.where(block != 0, block - zero, 0.0)
         return out
 
     def _explain_away(self, labels: np.ndarray, evidence: np.ndarray) -> np.ndarray:

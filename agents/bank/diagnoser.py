@@ -162,10 +162,11 @@ class ModelBankDiagnoser(BaseDiagnoser):
         baseline_units: (band) units (by name) whose healthy residual's mean over the second
             half of the noise window, at the fault-free end of the warm-up, is subtracted from
             their residuals after it: the unit's own zero (it ends a memory, an energy window and
-            the denoiser's window before the warm-up's end where the warm-up is that long). A model that predicts through the plant's parameters
-            (AMB-v0's sensor: the position from the currents, through the magnets' force law)
-            sees a healthy unit of another mass, gap or pole area as a constant offset, what a
-            small sensor bias makes once the loop settles; a fault is then a change from it.
+            the denoiser's window before the warm-up's end where the warm-up is that long). A
+            model that predicts through the plant's parameters (AMB-v0's sensor: the position from
+            the currents, through the magnets' force law) sees a healthy unit of another mass, gap
+            or pole area as a constant offset, what a small sensor bias makes once the loop
+            settles; a fault is then a change from it.
         unexplaining_units: (band) units (by name) whose alarms explain no other unit's away
             (``explain_away``): one that every other fault's consequences reach first and, over
             what its healthy units make, strongest (AMB-v0's sensor, with its own zero: the rotor

@@ -148,10 +148,9 @@ class BankModels:
             comp, mode = (unit.name, name) if unit.component is not None else name.split(".", 1)
             f = self.schema.component(comp).fault(mode)
             trained = f.default if slot < len(unit.modes) else self.levels[u][slot - len(unit.modes)][1]
-            ends = sorted((x - f.neutral) / (trained - f.neutral) for x in (f.low, f.high))
-            out[u, slot - 1] = [
-                0.0 if e == 0 else e - RANGE_ROOM if i == 0 else e + RANGE_ROOM for i, e in enumerate(ends)
-            ]
+            k = (trained - f.neutral) / (f.default - f.neutral)  # the model's size in the mode's multiples
+            lo, hi = sorted(e / k for e in f.multiples())
+            out[u, slot - 1] = (lo - RANGE_ROOM if lo else 0.0, hi + RANGE_ROOM if hi else 0.0)
         return out
 
     # -- training -----------------------------------------------------------------------------
