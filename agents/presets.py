@@ -94,6 +94,10 @@ BANK_AMB_COLLECTED: dict[str, Any] = {
 #: The bank as the dissertation's chapter-4 tables run it on SeriesPlant: time-delay networks
 #: with 10 tanh units and the Mamdani decisions.
 BANK_SERIES_TABLES: dict[str, Any] = {"decision": "fuzzy", "horizon": 5, "in_taps": 6, "out_taps": 3, "hidden": 10}
+#: The bank on SeriesPlant: input taps over 15 s, 7.5 time constants of G1 (2 s). Over the default
+#: 10 s the truncated response is off by 0.7% of it, several noise sigmas at SNR 60: enough for a
+#: gain fault's learnt signature to fit its samples a little worse than a bias's.
+BANK_SERIES: dict[str, Any] = {"in_taps": 150}
 #: Pattern recognition as the chapter-4 tables run it: a time-delay healthy model with 8 tanh units.
 PATTERN_SERIES_TABLES: dict[str, Any] = {"horizon": 5, "in_taps": 10, "out_taps": 3, "hidden": 8}
 
@@ -127,6 +131,7 @@ SB3_AMB: dict[str, Any] = {**SB3, "vec_env": "dummy"}
 PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     ("bank", "AMB"): BANK_AMB,
     ("bank-collected", "AMB"): BANK_AMB_COLLECTED,
+    ("bank", "SeriesPlant"): BANK_SERIES,
     ("cusum", "SeriesPlant"): CUSUM_SERIES,
     ("pattern", "AMB"): PATTERN_AMB,
     ("pattern-collected", "AMB"): PATTERN_AMB_COLLECTED,

@@ -106,7 +106,7 @@ def band_step(self, raw):
     # The short memory follows a change (an onset, a ramp) the long one has not caught up
     # with; where the long one is full and no fault explains it even roughly, the residual
     # is not a fault the bank knows (another dynamics, which over a few samples looks like one).
-    left = (f["J"] / np.maximum(f["ee"], 1e-12)[..., None]).min(axis=-1)
+    left = (f["J_ramp"] / np.maximum(f["ee"], 1e-12)[..., None]).min(axis=-1)
     young = f["n"] < self.s.memory / 2
     found_short &= young | (left <= 2 * self.s.explained)
     best, found = np.where(found, best, short), found | found_short
@@ -130,7 +130,8 @@ def band_candidate(self, f, suffix, known, joint=False):
     """Per sample and unit the fault mode that explains the active residual at a size beyond
     its healthy band and leaves the least, and whether there is one."""
     s, (lo, hi) = self.s, np.moveaxis(self.layout.size_range, -1, 0)
-    a, se, J, ee = (f[k + suffix] for k in ("a", "se", "J", "ee"))
+    a, se, ee = (f[k + suffix] for k in ("a", "se", "ee"))
+    J = f["J_short"] if suffix else f["J_ramp"]  # the long memory ranks the modes at their best ramps
     beyond = np.abs(a) - s.z * se > s.band_margin * (self.cal.band_short if suffix else self.cal.band)
     beyond &= (lo <= a) & (a <= hi)  # a size the fault cannot have (a negative share lost)
     if joint:
@@ -158,6 +159,8 @@ def band_fits(self, raw):
         self.energy, self.energy_long = MovingMean(s.window), MovingMean(s.memory)
         self.means = [{k: MovingMean(m) for k in ("ed", "dd", "ee", "n")} for m in (s.memory, s.short_memory)]
         self.gram = MovingMean(s.memory)
+        self.ramp_sums = MovingMean(s.memory)
+        self.run_from, self.run_count = np.full(len(lay.base), -1), MovingMean(s.memory)
     n, outputs = raw.shape[1], raw.shape[2]
     t = self.t + np.arange(n)
     scale = self._noise(raw, t)  # (n, U)
@@ -192,6 +195,7 @@ def band_fits(self, raw):
         "scale": scale,
         "worst": np.argmax(np.abs(e), axis=-1).T,
     }  # worst: the output that strays most
+    out["J_ramp"] = None
     for means, suffix in zip(self.means, ("", "_short"), strict=True):
         m = {k: means[k].step(v[None])[0] for k, v in products.items()}
         if not suffix and s.joint:
@@ -212,8 +216,32 @@ def band_fits(self, raw):
             "J" + suffix: J,
             "n" + suffix: count[..., 0],
         }
+        if not suffix:
+            out["J_ramp"] = band_ramps(self, products, active, t, m["ee"], J) if s.ramps else J
     self.t += n
     return out
+
+
+def band_ramps(self, products, active, t, m_ee, J):
+    """What each mode leaves over the long memory at its best ramp, ``(n, U, F)``: a run of active
+    samples begins where the memory holds no other (the count of its active samples before the
+    sample, less the one leaving, is 0), and a sample ``k`` samples into its run weighs ``e.d``
+    by ``w = min(1, (k + 1) / rise)`` and ``d.d`` by ``w^2``."""
+    n, U = active.shape
+    # Active samples in the memory up to each sample, then without the sample itself.
+    held = self.run_count.step(active.astype(float)[None])[0] * self.s.memory - active
+    age = np.zeros((n, U))
+    for i in range(n):
+        starts = active[i] & (np.round(held[i]) == 0)
+        self.run_from = np.where(starts, t[i], self.run_from)
+        age[i] = t[i] - self.run_from + 1.0
+    w = np.where(active[..., None], np.minimum(1.0, age[..., None] / band_kernel.RISES), 0.0)  # (n, U, R)
+    ed, dd = products["ed"], products["dd"]  # (n, U, F), 0 where inactive
+    both = np.stack([w[..., None] * ed[:, :, None], (w**2)[..., None] * dd[:, :, None]], -1)  # (n, U, R, F, 2)
+    m = self.ramp_sums.step(both[None])[0]
+    fit = m[..., 0] ** 2 / np.where(m[..., 1] > 1e-12, m[..., 1], 1.0)
+    left = np.where(m[..., 1] > 1e-12, np.maximum(m_ee[..., None, None] - fit, 0.0), np.inf)
+    return np.minimum(J, left.min(axis=2))
 
 
 def band_joint(self, D, w, scale, m):

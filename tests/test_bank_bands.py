@@ -93,6 +93,23 @@ def test_a_size_the_fault_cannot_have_is_no_candidate(size):
     assert not (bounded[WARMUP:, 0] == 1).any()
 
 
+@pytest.mark.parametrize("rise", [1, 40])
+def test_a_ramping_fault_is_named_by_its_ramp_not_by_a_signature_that_grows(rise):
+    """A bias (a constant signature) ramping in over 40 samples, beside a gain whose signature
+    grows with its output: at one size over the memory the gain follows the ramp better and was
+    named; fitted at its best ramp, the bias is. An abrupt bias is named either way."""
+    rng = np.random.default_rng(3)
+    t = np.arange(T)
+    d = np.stack([np.full(T, 5.0), 5.0 + np.clip(t - ONSET, 0, None) / 16.0, 5.0 * rng.normal(size=T)])
+    e = 0.8 * np.clip((t - ONSET + 1) / rise, 0, 1) * d[0] + 0.05 * rng.normal(size=T)
+    constant, ramps = (_filter(ramps=r).step(_raw(e, d, rng))[ONSET:, 0] for r in (False, True))
+    assert (ramps == 1).mean() > 0.85 and (ramps == 2).mean() < 0.1
+    if rise == 1:
+        np.testing.assert_array_equal(constant, ramps)
+    else:
+        assert (constant == 2).mean() > 0.15
+
+
 def test_the_long_window_marks_a_small_persistent_residual_active():
     rng = np.random.default_rng(3)
     d = rng.normal(size=(3, T))

@@ -99,9 +99,9 @@ def test_the_compiled_haar_denoiser_gives_the_cumulative_sums_numbers(level):
     np.testing.assert_array_equal(blocks, whole.step(x))
 
 
-def _band_filter(seed, denoised):
+def _band_filter(seed, denoised, ramps):
     """Three units of 1-3 fault modes (and two outputs) with calibrations that let faults,
-    unknowns and healthy samples all occur, joint fit and long window on; units 0 and 2 with
+    unknowns and healthy samples all occur, joint fit and long window on (and ramps if asked); units 0 and 2 with
     their own zero (from samples 100-149), unit 1 explaining nothing away."""
     from agents.bank.bands import BandCalibration, BandSettings
 
@@ -129,7 +129,7 @@ def _band_filter(seed, denoised):
     settings = BandSettings(
         window=3, memory=50, short_memory=10, margin=1.3, z=2.0, band_margin=1.2, explained=0.2, unknown_margin=3.0,
         hold=3, explain_away=3.0, joint=True, active_long=True, warmup=200, noise_from=20, noise_to=200,
-        baseline=(0, 2), zero_from=100, zero_to=150, unexplaining=(1,),
+        baseline=(0, 2), zero_from=100, zero_to=150, unexplaining=(1,), ramps=ramps,
     )  # fmt: skip
     denoiser = WaveletDenoiser(16, "haar", 2) if denoised else None
     return BandFilter(layout, cal, settings, denoiser)
@@ -146,16 +146,18 @@ def _band_residuals(rng, T=3000):
         for start in range(300, T, 400):
             kind = rng.integers(3)
             seg = slice(start, start + int(rng.integers(50, 350)))
-            if kind == 0:  # a known fault: the healthy residual is a multiple of a signature
-                e[seg] += rng.choice([-1, 1]) * rng.uniform(0.2, 2.0) * d[int(rng.integers(n - 1)), seg]
+            if kind == 0:  # a known fault: the healthy residual is a multiple of a signature, ramping in
+                ramp = np.minimum(1.0, np.arange(1, seg.stop - seg.start + 1) / rng.choice([1, 7, 40]))[:, None]
+                size = rng.choice([-1, 1]) * rng.uniform(0.2, 2.0) * ramp
+                e[seg] += (size * d[int(rng.integers(n - 1)), seg])[: len(e[seg])]
             elif kind == 1:  # something else
                 e[seg] += 4 * np.sin(np.arange(T)[seg] / 3)[:, None]
         out += [e, *(e - d)]
     return np.stack(out)
 
 
-@pytest.mark.parametrize(("seed", "denoised"), [(0, False), (1, True), (2, True)])
-def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised):
+@pytest.mark.parametrize(("seed", "denoised", "ramps"), [(0, False, True), (1, True, True), (2, True, False)])
+def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised, ramps):
     """The compiled per-sample fits and candidates (running sums) against the numpy moving means
     and candidate rules they replaced, on three units at once: the same sizes, errors and
     energies to rounding, the same labels; and the compiled filter's labels do not depend on
@@ -163,7 +165,7 @@ def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised):
     rng = np.random.default_rng(seed)
     raw = _band_residuals(rng)
     T = raw.shape[1]
-    fast, whole, slow = (_band_filter(seed, denoised) for _ in range(3))
+    fast, whole, slow = (_band_filter(seed, denoised, ramps) for _ in range(3))
     cuts = np.unique(np.r_[0, rng.integers(0, T, 15), 149, 150, 151, T])  # around the zero's end too
     blocks = [fast.step(raw[:, a:b]) for a, b in itertools.pairwise(cuts)]
     got = np.concatenate(blocks)
@@ -171,7 +173,7 @@ def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised):
     want = ref.band_step(slow, raw)
     np.testing.assert_array_equal(got, want)
     assert len(np.unique(got)) >= 4  # healthy, faults of several modes and unknown all came out
-    f, g = _band_filter(seed, denoised).fits(raw), ref.band_fits(_band_filter(seed, denoised), raw)
+    f, g = _band_filter(seed, denoised, ramps).fits(raw), ref.band_fits(_band_filter(seed, denoised, ramps), raw)
     np.testing.assert_array_equal(f["active"], g["active"])
     for key in ("E", "E_long"):
         np.testing.assert_allclose(f[key], g[key], rtol=1e-7, atol=1e-9, err_msg=key)
@@ -179,6 +181,15 @@ def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised):
     assert read.mean() > 0.2
     for key in ("ee", "a", "se", "J", "a_short", "se_short", "J_short"):
         np.testing.assert_allclose(f[key][read], g[key][read], rtol=1e-7, atol=1e-9, err_msg=key)
+    # Compared as the share of the active energy each leaves, what the candidates are ranked by (to
+    # 1e-6): a ramp's first samples weigh 1/256 of the others, and the numpy means' differences of
+    # episode-long cumulative sums lose digits there (a memory of one active sample: 2e-9).
+    ee = np.maximum(f["ee"], 1e-12)[..., None]
+    np.testing.assert_allclose((f["J_ramp"] / ee)[read], (g["J_ramp"] / ee)[read], atol=1e-8, err_msg="J_ramp")
+    if ramps:
+        assert (f["J_ramp"][read] < f["J"][read] - 1e-6).mean() > 0.05  # the ramps fit better somewhere
+    else:
+        np.testing.assert_array_equal(f["J_ramp"], f["J"])
     # The joint fit over a few active samples is singular but for its ridge: rounding moves it there.
     posed = read & (f["n"] >= 10)
     for key in ("a_joint", "se_joint"):

@@ -68,7 +68,7 @@ class BandDecisions:
             own = band.models[u][1:]  # the unit's fault models, in the fits' order
             fits = ", ".join(
                 f"{self.models.model_name(m).split('.', 1)[1]} size {f['a'][u, i]:+.2f}x "
-                f"(left {100 * f['J'][u, i] / max(f['ee'][u], 1e-12):.0f}%)"
+                f"(left {100 * f['J_ramp'][u, i] / max(f['ee'][u], 1e-12):.0f}%)"
                 for i, m in enumerate(own)
             )
             parts.append(f"{unit.name}: {name} (energy {f['E'][u]:.3g} noise units; {fits})")

@@ -20,7 +20,9 @@ class BandState:
     """The ring buffers and running sums of one episode's decisions, ``U`` units of at most
     ``F`` fault models, ``F_joint`` of them in the joint fit; ``t`` samples seen."""
 
-    def __init__(self, U: int, F: int, window: int, memory: int, short_memory: int, F_joint: int | None = None):
+    def __init__(
+        self, U: int, F: int, window: int, memory: int, short_memory: int, F_joint: int | None = None, rises: int = 0
+    ):
         Fj = F if F_joint is None else F_joint
         self.t = np.zeros(1, np.int64)
         self.lengths = np.array([window, memory, short_memory], np.int64)
@@ -33,6 +35,10 @@ class BandState:
         self.sums = np.zeros((2, U, 2 * F + 2))  # the two rings' running sums
         # The joint fit's cross products d_f . d_g over the long memory.
         self.ring_gram, self.sum_gram = np.zeros((memory, U, Fj, Fj)), np.zeros((U, Fj, Fj))
+        # Where each unit's run of active samples began (-1: none), and over its first samples k
+        # the cumulative sums of e.d, (k + 1) e.d, d.d and (k + 1)^2 d.d that the ramps' fits read.
+        self.run_from = np.full(U, -1, np.int64)
+        self.ramp_sums = np.zeros((U, F, int(np.ceil(RISES.max())) if rises else 0, 4))
 
 
 #: The joint fit's ridge, a share of each signature's own energy. Signatures alike to a part in a
@@ -48,10 +54,15 @@ JOINT_RIDGE = 1e-6
 #: go on naming it (or another mode that explains its samples) for a whole memory after its end.
 PAST_SHARE = 0.1
 
+#: Rises of the ramps the long memory's fits may take [samples] (``BandSettings.ramps``): 1, an
+#: abrupt fault, then incipient ones. A fault that ramps in is fitted by no constant size while
+#: the memory holds its ramp, and the mode whose signature happens to follow the ramp is named.
+RISES = 2.0 ** (np.arange(17) / 2)
+
 #: What :func:`band_fits` writes per sample besides ``active``, ``worst`` and ``raw_labels``:
 #: ``(n, U)`` arrays, then ``(n, U, F)`` ones.
 PER_UNIT = ("E", "E_long", "ee", "n", "ee_short", "n_short", "evidence")
-PER_MODE = ("a", "se", "J", "a_short", "se_short", "J_short", "a_joint", "se_joint")
+PER_MODE = ("a", "se", "J", "J_ramp", "a_short", "se_short", "J_short", "a_joint", "se_joint")
 
 
 def band_fits(
@@ -74,7 +85,10 @@ def band_fits(
     Returns per sample the arrays named in :data:`PER_UNIT` and :data:`PER_MODE` and, per unit,
     ``active``, ``worst`` (the output that strays most) and ``raw_labels``, the labels before
     explain-away and hold (0 healthy, ``1 +`` the model's place among the unit's fault models, or
-    ``n_models`` for unknown); ``evidence`` is the active energy over its threshold. The fits (``a``, ``se``, ``J``,
+    ``n_models`` for unknown); ``evidence`` is the active energy over its threshold; ``J_ramp``
+    what each mode leaves over the long memory at its best ramp (``RISES``, from the first sample
+    of the unit's run of active samples; ``J`` where ``s.ramps`` is off): what the candidates are
+    ranked by and tested against ``explained`` with, the bands still reading the constant fit. The fits (``a``, ``se``, ``J``,
     ``ee``, ``n`` and the short and joint ones) are made only where a unit is active from the
     warm-up's end on, the only samples a label or a band reads them at; they are 0 elsewhere."""
     U, F = size_range.shape[:2]
@@ -87,11 +101,12 @@ def band_fits(
         r, models, n_models, n_joint, size_range, scale,
         cal.envelope, cal.spread_envelope, cal.envelope_long, cal.band, cal.band_short, cal.band_joint,
         s.margin, s.z, s.band_margin, s.explained, short_explained, s.unknown_margin, JOINT_RIDGE,
-        s.joint, s.active_long, min(s.warmup, s.noise_from), s.warmup, s.memory,
+        s.joint, s.active_long, min(s.warmup, s.noise_from), s.warmup, s.memory, RISES if s.ramps else RISES[:0],
         state.t, state.lengths, state.ring_E, state.sum_E, state.ring_El, state.sum_El,
         state.ring_long, state.ring_short, state.sums, state.ring_gram, state.sum_gram,
+        state.run_from, state.ramp_sums,
         out["E"], out["E_long"], active, worst, out["ee"], out["n"], out["ee_short"], out["n_short"],
-        out["a"], out["se"], out["J"], out["a_short"], out["se_short"], out["J_short"],
+        out["a"], out["se"], out["J"], out["J_ramp"], out["a_short"], out["se_short"], out["J_short"],
         out["a_joint"], out["se_joint"], labels, out["evidence"],
     )  # fmt: skip
     out |= {"active": active, "worst": worst, "raw_labels": labels}
@@ -104,6 +119,32 @@ def _resum(ring, total):  # pragma: no cover (compiled)
     total[:] = 0.0
     for i in range(ring.shape[0]):
         total += ring[i]
+
+
+@numba.njit(cache=True)
+def _ramp_left(J, m_ee, S_ed, S_dd, L, age, prefix, rises, fits):  # pragma: no cover (compiled)
+    """What a mode leaves over the memory at its best ramp (at most ``J``, its constant size's):
+    a sample ``k`` samples into the run weighs ``e.d`` by ``w = min(1, (k + 1) / rise)`` and ``d.d``
+    by ``w^2``; the memory's sums ``S_ed``, ``S_dd`` take w = 1 everywhere, less what the ramp's
+    samples still in the memory (``k`` from ``age - L + 1`` on) lack, from the run's ``prefix`` sums."""
+    P = prefix.shape[0]
+    first = max(age - L + 1, 0)  # the oldest of the run's samples the memory holds
+    if not fits or first >= P:  # (past every ramp: each fits as the constant size)
+        return J
+    for r in range(len(rises)):
+        last = min(age, int(np.ceil(rises[r])) - 2, P - 1)  # the last with w < 1
+        if last < first:
+            continue
+        R = rises[r]
+        c0, c1, d0, d2 = prefix[last, 0], prefix[last, 1], prefix[last, 2], prefix[last, 3]
+        if first > 0:
+            c0, c1 = c0 - prefix[first - 1, 0], c1 - prefix[first - 1, 1]
+            d0, d2 = d0 - prefix[first - 1, 2], d2 - prefix[first - 1, 3]
+        ed = (S_ed - c0 + c1 / R) / L
+        dd = (S_dd - d0 + d2 / (R * R)) / L
+        if dd > 1e-12:
+            J = min(J, max(m_ee - ed * ed / dd, 0.0))
+    return J
 
 
 @numba.njit(cache=True)
@@ -134,10 +175,11 @@ def _band_fits(  # pragma: no cover (compiled)
     r, models, n_models, n_joint, size_range, scale,
     envelope, spread_envelope, envelope_long, band, band_short, band_joint,
     margin, z, band_margin, explained, short_explained, unknown_margin, ridge,
-    joint, active_long, fit_from, warmup, memory,
+    joint, active_long, fit_from, warmup, memory, rises,
     t0, lengths, ring_E, sum_E, ring_El, sum_El, ring_long, ring_short, sums, ring_gram, sum_gram,
+    run_from, ramp_sums,
     E_out, El_out, active_out, worst_out, ee_out, n_out, ee_s_out, n_s_out,
-    a_out, se_out, J_out, a_s_out, se_s_out, J_s_out, aj_out, sej_out, labels_out, evidence_out,
+    a_out, se_out, J_out, Jr_out, a_s_out, se_s_out, J_s_out, aj_out, sej_out, labels_out, evidence_out,
 ):  # fmt: skip
     U, F = size_range.shape[:2]
     Fj = sum_gram.shape[1]  # the joint fit's size: the most models of default size a unit has
@@ -149,6 +191,7 @@ def _band_fits(  # pragma: no cover (compiled)
     gram = np.zeros((Fj, Fj))
     G = np.zeros((Fj, Fj))
     inv = np.zeros((Fj, Fj))
+    R, P = len(rises), ramp_sums.shape[2]
     for i in range(n):
         t = t0[0] + i
         pw, pm, ps = t % Lw, t % Lm, t % Ls
@@ -200,6 +243,21 @@ def _band_fits(  # pragma: no cover (compiled)
                             x += D[f, o] * D[g, o]
                         gram[f, g] = x
                 row[2 * F], row[2 * F + 1] = ee, 1.0
+            if R > 0:
+                # A run begins where the long memory holds no other active sample; over its first
+                # P samples (active or not: an inactive one adds 0) the ramps' sums grow.
+                if act and sums[0, u, 2 * F + 1] - ring_long[pm, u, 2 * F + 1] == 0.0:
+                    run_from[u] = t
+                k = t - run_from[u]
+                if run_from[u] >= 0 and k < P:
+                    for f in range(nf):
+                        ed, dd = row[f], row[F + f]
+                        for j in range(4):
+                            ramp_sums[u, f, k, j] = ramp_sums[u, f, k - 1, j] if k > 0 else 0.0
+                        ramp_sums[u, f, k, 0] += ed
+                        ramp_sums[u, f, k, 1] += (k + 1.0) * ed
+                        ramp_sums[u, f, k, 2] += dd
+                        ramp_sums[u, f, k, 3] += (k + 1.0) * (k + 1.0) * dd
             # A memory without an active sample (its count, a sum of 0s and 1s, is exact) holds
             # zeros only: an inactive sample changes nothing there, and its sums are set to exactly
             # 0 rather than what rounding left of the samples that went (a size fitted on nothing is 0).
@@ -217,6 +275,7 @@ def _band_fits(  # pragma: no cover (compiled)
                     for f in range(Fj):
                         for g in range(Fj):
                             sum_gram[u, f, g] = 0.0
+                    run_from[u] = -1  # the run has ended
             if act or sums[1, u, 2 * F + 1] > 0.0:
                 for k in range(2 * F + 2):
                     sums[1, u, k] += row[k] - ring_short[ps, u, k]
@@ -245,6 +304,11 @@ def _band_fits(  # pragma: no cover (compiled)
                         a_s_out[i, u, f], se_s_out[i, u, f], J_s_out[i, u, f] = a, se, J
                 if which == 0:
                     ee_out[i, u], n_out[i, u] = m_ee, m_n * L
+                    for f in range(F):
+                        Jr_out[i, u, f] = _ramp_left(
+                            J_out[i, u, f], m_ee, sums[0, u, f], sums[0, u, F + f], L, t - run_from[u],
+                            ramp_sums[u, f], rises, f < nf and run_from[u] >= 0,
+                        )  # fmt: skip
                 else:
                     ee_s_out[i, u], n_s_out[i, u] = m_ee, m_n * L
             # The joint fit of the unit's signatures (its first n_joint models') over the long memory.
@@ -278,7 +342,7 @@ def _band_fits(  # pragma: no cover (compiled)
             ee_l = max(ee_out[i, u], 1e-12)
             ee_s = max(ee_s_out[i, u], 1e-12)
             for f in range(F):
-                left = J_out[i, u, f] / ee_l
+                left = Jr_out[i, u, f] / ee_l
                 left_min = min(left_min, left)
                 if f >= nf:
                     continue

@@ -15,7 +15,9 @@ Per unit and sample, causally (``decision="band"`` of :class:`~agents.bank.diagn
    runs, times ``margin`` and the episode's noise) are *active*: a fault, or a healthy unit that
    differs from the nominal one;
 4. over the active samples of the last ``memory`` samples, each fault model's size ``a_m``
-   (least squares of ``e`` on ``d_m``), its standard error and the energy ``J_m`` it leaves;
+   (least squares of ``e`` on ``d_m``), its standard error and the energy ``J_m`` it leaves (with
+   ``ramps``, what it leaves at its best ramp: a size rising from 0 from the first sample of the
+   unit's run of active samples, then holding; the size and its error stay the constant fit's);
    sizes are free within what the mode's range allows: a fault of another size or direction is
    still that fault, but a share lost (of a coil or an amplifier) is never negative, and a gain
    fitted below zero, where a block's output nears zero, is no gain fault;
@@ -45,7 +47,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from agents.bank.band_kernel import BandState, band_fits
+from agents.bank.band_kernel import RISES, BandState, band_fits
 
 # The share of the active energy a mode may leave over the short memory: a fault leaves little but
 # the noise there, while any smooth residual (another dynamics) looks roughly like some fault.
@@ -100,6 +102,7 @@ class BandSettings:
     zero_from: int = 0
     zero_to: int = 0  # from here on (so that no fit from noise_to on holds a sample before, where the warm-up allows)
     unexplaining: tuple[int, ...] = ()  # units whose alarms explain no other's away
+    ramps: bool = False  # the long memory's fits rank the modes at their best ramp (band_kernel.RISES)
 
 
 class BandFilter:
@@ -125,7 +128,8 @@ class BandFilter:
         # The moving sums of steps 3-4, carried from one sample to the next (compiled).
         # The joint fit takes each mode's default model: a unit's first `unknown` models (healthy first).
         F_joint = int(self.unknown.max()) - 1 if settings.joint else 0
-        self.state = BandState(U, F, settings.window, settings.memory, settings.short_memory, F_joint)
+        rises = len(RISES) if settings.ramps else 0
+        self.state = BandState(U, F, settings.window, settings.memory, settings.short_memory, F_joint, rises)
         self.t = 0
         self.noise_scale = np.ones(U)  # the episode's noise power over the calibration's (>= 1)
         self.zero: np.ndarray | None = None  # (U, O) the baseline units' own zero (others 0)

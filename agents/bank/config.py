@@ -33,7 +33,7 @@ FLOAT_BOUNDS: dict[str, tuple[float | None, float | None]] = {
 #: Number settings that may be ``None`` (off).
 OPTIONAL = ("explain_away", "trim")
 #: Switches (true or false); the first three are kept as Python bools.
-SWITCHES = ("adapt", "clip_outputs", "explain_unknown", "onset_signatures", "joint", "active_long")
+SWITCHES = ("adapt", "clip_outputs", "explain_unknown", "onset_signatures", "joint", "active_long", "ramps")
 AS_BOOL = ("clip_outputs", "explain_unknown", "onset_signatures")
 
 
@@ -84,6 +84,7 @@ class BankConfig:
     size_z: float = 2.0
     joint: bool = False
     active_long: bool = False
+    ramps: bool = True
     band_spread: float = 0.05
     band_margin: float = 1.2
     explained: float = 0.2

@@ -152,6 +152,11 @@ class ModelBankDiagnoser(BaseDiagnoser):
             looks like one that lost its loop gain), each parameter gets its own share.
         active_long: (band) the residual energy over ``size_memory`` samples also marks active
             samples (a small persistent residual: a sensor bias the loop holds the rotor against).
+        ramps: (band) what each mode leaves over ``size_memory`` samples (what ``explained`` tests
+            and the candidates are ranked by) at its best ramp, a size rising from 0 over 1-256
+            samples from the unit's first active sample, rather than at one size: while the memory
+            holds an incipient fault's ramp no constant size fits it, and the mode whose signature
+            happens to follow the ramp was named. The bands still test the constant size.
         band_spread: (band) the units of the plant the healthy bands are learnt from: fault-free
             runs with ``params_spread`` this (0: the nominal plant only).
         band_margin: (band) the healthy bands times this.
@@ -225,6 +230,7 @@ class ModelBankDiagnoser(BaseDiagnoser):
         size_z: float = 2.0,
         joint: bool = False,
         active_long: bool = False,
+        ramps: bool = True,
         band_spread: float = 0.05,
         band_margin: float = 1.2,
         explained: float = 0.2,

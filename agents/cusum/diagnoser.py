@@ -7,12 +7,14 @@ Per component (distributed: each sees only its own inputs and outputs):
    CUSUM with reference ``k``; the threshold is the larger of Siegmund's threshold for the
    target false-alarm rate and 1.1 times the largest statistic seen on fault-free
    calibration runs (the residuals are not quite white, so the analytic value alone is low);
-3. from a few samples before the alarm the ARX model is run on the inputs alone; its
-   output error ``e`` is regressed on its output ``y_s``, ``e = alpha + beta y_s``: a bias
-   leaves ``alpha``, a gain fault ``beta``. The direction ``(|alpha|, beta std(y_s))`` in
-   noise units, over the first ``window`` samples after the alarm, is matched to each fault
-   mode's signature, learnt from simulated runs of that mode; no match above
-   ``unknown_below`` (cosine) gives ``unknown``;
+3. from the alarm on, the ARX model is run on the inputs alone, and its output error ``e`` is
+   fitted by each fault alone: a bias ``e = alpha w``, a gain fault ``e = beta w y_s`` (``y_s``
+   the model's output, ``w`` a ramp from 0 to 1 over a rise that is fitted too; 1 sample: an
+   abrupt fault). Each fit's likelihood ratio, in noise units and over the first ``window``
+   samples after the alarm, is a feature. Each mode's signature, learnt from simulated runs of
+   that mode, says which fault it is (its largest feature); the alarm is named the mode whose
+   fault fits best, the signatures' cosine telling apart modes of the same fault; a cosine below
+   ``unknown_below`` gives ``unknown``;
 4. the label returns to healthy when both CUSUM statistics, capped at ``cap`` times the
    threshold, have decayed to 0. An alarm that follows within ``rejoin`` samples isolates on
    the previous alarm's samples too: a gain fault leaves next to nothing while its input
@@ -33,29 +35,34 @@ from fdd_envs import FaultSpec
 
 
 def isolation_features(r: np.ndarray, p_x: np.ndarray, sigma: np.ndarray) -> np.ndarray:
-    """``(|alpha|, |beta| std(p_x))`` per output, in noise units, from ``r = alpha + beta p_x``.
+    """Per output, how far a bias and how far a gain fault explain ``r``, in noise units.
 
-    ``r`` is an output error and ``p_x`` the model output it is measured against.
+    ``r`` is an output error from a fault's first samples on and ``p_x`` the model output it is
+    measured against. Each fault is fitted alone, ``r = alpha w`` and ``r = beta w p_x``, where
+    ``w`` ramps from 0 to 1 over ``RISES`` samples (1: an abrupt fault), the rise fitted too: the
+    features are the fits' likelihood-ratio amplitudes, ``|sum r v| / sqrt(sum v^2)`` over
+    ``sigma`` (``v = w`` or ``w p_x``) at the best rise, so the larger one is the fault that
+    leaves less of ``r`` (over one output level they are equal: a gain there is a bias). A joint
+    fit ``r = alpha + beta p_x`` would not do: where ``p_x`` barely moves, its ``alpha`` takes up
+    the whole error of a gain fault.
     """
+    ramps = np.minimum(1.0, (np.arange(len(r)) + 1.0) / RISES[:, None])  # (rises, T)
     feats = []
     for o in range(r.shape[1]):
         ok = np.isfinite(r[:, o]) & np.isfinite(p_x[:, o])
-        ro, po = r[ok, o], p_x[ok, o]
-        if len(ro) < 2:
-            feats += [0.0, 0.0]
-            continue
-        spread = po.std()
-        if spread < 1e-9:  # one operating point: a gain fault looks like a bias
-            feats += [abs(ro.mean()) / sigma[o], 0.0]
-            continue
-        beta = np.cov(po, ro, bias=True)[0, 1] / spread**2
-        alpha = ro.mean() - beta * po.mean()
-        # Both unsigned: a bias of either sign, a gain above or below 1, is still that fault.
-        feats += [abs(alpha) / sigma[o], abs(beta) * spread / sigma[o]]
+        ro, w = r[ok, o], ramps[:, ok]
+        best = []
+        for v in (w, w * p_x[ok, o]):  # a bias's regressors, a gain's
+            power = (v * v).sum(axis=1)
+            fit = np.abs(v @ ro) / np.sqrt(np.where(power > 0, power, 1.0))
+            best.append(float(fit.max()) if len(ro) else 0.0)
+        # Unsigned: a bias of either sign, a gain above or below 1, is still that fault.
+        feats += [best[0] / sigma[o], best[1] / sigma[o]]
     return np.array(feats)
 
 
-PRE_ALARM = 3  # samples before the alarm where the fault may already have begun
+#: Rises of the faults the isolation fits [samples]: an abrupt fault, then incipient ones.
+RISES = 2.0 ** (np.arange(17) / 2)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -75,7 +82,7 @@ class CusumDiagnoser(BaseDiagnoser):
         false_alarm_rate: target false alarms per healthy sample per component.
         window: samples of residual used for isolation.
         cap: statistics are capped at ``cap * h`` so the label clears soon after a fault ends.
-        unknown_below: cosine to the best signature below which a fault is ``unknown``.
+        unknown_below: cosine to the named mode's signature below which a fault is ``unknown``.
         rejoin: an alarm starting fewer than this many samples after the last one cleared isolates
             from the last one's start (at most ``window`` samples back); 0: every alarm afresh.
         train_episodes: fault-free runs for the ARX fit.
@@ -178,7 +185,7 @@ class CusumDiagnoser(BaseDiagnoser):
             spec = scenario[0]
             c = names.index(spec.component)
             x, y = self._split(c, runs.signals[i])
-            feats = self._features(c, x, y, max(spec.onset - PRE_ALARM, 0), spec.end)
+            feats = self._features(c, x, y, spec.onset, spec.end)
             self.signatures[c][schema.components[c].mode_index(spec.mode) - 1] += _unit(feats)
         self.signatures = [np.array([_unit(s) for s in sig]) for sig in self.signatures]
 
@@ -189,8 +196,8 @@ class CusumDiagnoser(BaseDiagnoser):
         ]
 
     def _features(self, c: int, x: np.ndarray, y: np.ndarray, start: int, stop: int, extra: int = 0) -> np.ndarray:
-        """Isolation features of rows ``start`` to ``stop`` (at most ``extra`` + ``window`` + a few)."""
-        stop = min(stop, start + extra + PRE_ALARM + self.params["window"], len(y))
+        """Isolation features of rows ``start`` to ``stop`` (at most ``extra`` + ``window``)."""
+        stop = min(stop, start + extra + self.params["window"], len(y))
         start = max(start, self.models[c].max_lag)
         sim = self.models[c].simulate(x[:stop], y[:stop], start)
         return isolation_features((y[:stop] - sim)[start:], sim[start:], self.sigma[c])
@@ -207,8 +214,9 @@ class CusumDiagnoser(BaseDiagnoser):
         self._ended_at: list[int | None] = [None] * C  # where the last alarm cleared
         self._labels = np.zeros(C, np.int64)
         self._cos = [np.zeros(len(c.faults)) for c in self.schema.components]
+        self._fit = [np.zeros(len(c.faults)) for c in self.schema.components]  # each mode's fault's fit
         self._scale = [np.ones(len(c.outputs)) for c in self.schema.components]  # this episode's noise / calibration's
-        self._warm: list[list[np.ndarray]] = [[] for _ in range(C)]  # residuals of the warm-up, for it
+        self._warm: list[np.ndarray] = []  # the warm-up's signal rows, until it ends
 
     def predict(self, obs: np.ndarray) -> np.ndarray:
         schema = self._schema()
@@ -219,11 +227,14 @@ class CusumDiagnoser(BaseDiagnoser):
         t_new = self._t + np.arange(K)  # sample index of each new row
         self._t += K
         first = self._t - len(self._history)  # sample index of the first history row
+        if t_new[0] < schema.warmup:
+            self._warm.append(new[t_new < schema.warmup])
+            if t_new[-1] >= schema.warmup - 1:
+                self._begin(np.concatenate(self._warm))
+                self._warm = []
         for c in range(self.n_components):
             x, y = self._split(c, self._history)
-            z = self.models[c].residual(x, y)[-K:] / self.sigma[c]
-            self._adapt_noise(c, z, t_new)
-            z = z / self._scale[c]
+            z = self.models[c].residual(x, y)[-K:] / self.sigma[c] / self._scale[c]
             z[t_new < schema.warmup] = np.nan
             h = self.h[c]
             up, down = cusum_path(z, self.params["k"], self._g[c], cap=self.params["cap"] * h)
@@ -252,12 +263,11 @@ class CusumDiagnoser(BaseDiagnoser):
         keep = self._history_rows()
         decisions = np.zeros((n, self.n_components), np.int64)
         t = np.arange(T)
+        if T >= warmup:  # the steps' warm-up ends within the episode
+            self._begin(signals[:warmup])
         for c in range(self.n_components):
             x, y = self._split(c, signals[:T])
-            z = self.models[c].residual(x, y) / self.sigma[c]
-            w = min(T, warmup)
-            self._adapt_noise(c, z[:w], t[:w])  # the warm-up's rows; the scale set at its end
-            z = z / self._scale[c]
+            z = self.models[c].residual(x, y) / self.sigma[c] / self._scale[c]
             z[t < warmup] = np.nan
             h = self.h[c]
             up, down = cusum_path(z, self.params["k"], cap=self.params["cap"] * h)
@@ -288,7 +298,7 @@ class CusumDiagnoser(BaseDiagnoser):
         """Rows of signal history the isolation can reach back to."""
         p = self.params
         back = p["window"] if p["rejoin"] else 0  # a rejoined alarm's earlier samples
-        return max(m.max_lag for m in self.models) + PRE_ALARM + p["window"] + back + self._schema().decision_interval
+        return max(m.max_lag for m in self.models) + p["window"] + back + self._schema().decision_interval
 
     def _next_alarm(self, c: int, over_at: int | None, cleared: bool, end: int) -> None:
         """Component ``c``'s alarm after a decision ending before sample ``end``: ``over_at``, the
@@ -296,6 +306,8 @@ class CusumDiagnoser(BaseDiagnoser):
         if self._alarm_at[c] is None and over_at is not None:
             ended, start = self._ended_at[c], self._iso_from[c]
             again = ended is not None and start is not None and over_at - ended < self.params["rejoin"]
+            # Not from an estimate of the change's start (the CUSUM's last 0): with the statistics
+            # off 0 in healthy noise, it often takes in healthy samples, which no fault fits.
             self._iso_from[c] = max(start, over_at - self.params["window"]) if again else over_at
             self._alarm_at[c] = over_at
         elif self._alarm_at[c] is not None and cleared:
@@ -304,21 +316,39 @@ class CusumDiagnoser(BaseDiagnoser):
     def _isolate(self, c: int, x: np.ndarray, y: np.ndarray, first: int) -> int:
         """The label of component ``c``'s alarm from history rows ``x, y`` (row 0: sample ``first``)."""
         alarm, start = self._alarm_at[c], self._iso_from[c]
-        feats = self._features(c, x, y, max(start - PRE_ALARM - first, 0), len(y), extra=alarm - start)
+        feats = self._features(c, x, y, max(start - first, 0), len(y), extra=alarm - start)
         self._cos[c] = self.signatures[c] @ _unit(feats)
-        best = int(np.argmax(self._cos[c]))
+        self._fit[c] = feats[np.argmax(self.signatures[c], axis=1)]
+        best = int(np.argmax(self._weights(c)))
         return best + 1 if self._cos[c][best] >= self.params["unknown_below"] else self.schema.components[c].unknown
 
-    def _adapt_noise(self, c: int, z: np.ndarray, t: np.ndarray) -> None:
-        """Collect the residuals of the warm-up; at its end, scale the noise unit up where this
-        episode is noisier than the calibration (the MAD: robust to a start-up transient)."""
-        warmup = self._schema().warmup
-        before = (t < warmup) & np.isfinite(z).all(axis=1)
-        if before.any():
-            self._warm[c].append(z[before])
-        if self._warm[c] and t[-1] >= warmup - 1:
-            rows = np.concatenate(self._warm[c])
-            self._warm[c] = []
+    def _weights(self, c: int) -> np.ndarray:
+        """Each fault mode's weight in component ``c``'s last isolation, 1 for the one it names.
+
+        A mode is the fault its signature's largest feature fits; the alarm takes the mode whose
+        fault fits it best (the likelihood ratio), the signatures' cosine telling apart modes of
+        the same fault (the cosine alone would lean on how the signature runs' outputs moved):
+        a mode weighs its fault's fit over the best one's, to the 8th, times its cosine over the
+        best of its fault's modes', to the 4th.
+        """
+        own = np.argmax(self.signatures[c], axis=1)
+        fit, cos = self._fit[c], np.clip(self._cos[c], 0.0, None)
+        top = fit.max()
+        weights = (fit / top if top > 0 else np.ones(len(fit))) ** 8
+        for f in np.unique(own):
+            group = own == f
+            best = cos[group].max()
+            weights[group] *= (cos[group] / best if best > 0 else 1.0) ** 4
+        return weights
+
+    def _begin(self, warm: np.ndarray) -> None:
+        """At the warm-up's end (its signal rows ``warm``): each component's noise unit scaled up
+        where this episode is noisier than the calibration (the MAD of the warm-up's residuals:
+        robust to a start-up transient)."""
+        for c in range(self.n_components):
+            x, y = self._split(c, warm)
+            z = self.models[c].residual(x, y) / self.sigma[c]
+            rows = z[np.isfinite(z).all(axis=1)]
             if len(rows) >= 8:
                 mad = 1.4826 * np.median(np.abs(rows - np.median(rows, axis=0)), axis=0)
                 self._scale[c] = np.maximum(1.0, mad)
@@ -332,7 +362,7 @@ class CusumDiagnoser(BaseDiagnoser):
                 probs[0] = 1.0 - 0.5 * fault
                 probs[1:-1] = 0.5 * fault / len(component.faults)
             else:
-                w = np.clip(self._cos[c], 0.0, None) ** 4
+                w = self._weights(c)
                 probs[1:-1] = w / w.sum() if w.sum() > 0 else 0.0
                 probs[-1] = 1.0 - probs[1:-1].sum()
             out.append(probs)
@@ -345,10 +375,14 @@ class CusumDiagnoser(BaseDiagnoser):
             if self._alarm_at[c] is None:
                 parts.append(f"{component.name}: healthy (CUSUM {g:.1f} < h {h:.1f})")
             else:
-                cos = ", ".join(f"{f.name} {v:.2f}" for f, v in zip(component.faults, self._cos[c], strict=True))
+                fits = ", ".join(
+                    f"{f.name} {fit:.1f} (cosine {cos:.2f})"
+                    for f, fit, cos in zip(component.faults, self._fit[c], self._cos[c], strict=True)
+                )
                 label = component.labels[self._labels[c]]
                 parts.append(
-                    f"{component.name}: {label} (alarm at sample {self._alarm_at[c]}, CUSUM {g:.1f} >= h {h:.1f}; signature cosine {cos})"
+                    f"{component.name}: {label} (alarm at sample {self._alarm_at[c]}, CUSUM {g:.1f} >= h {h:.1f}; "
+                    f"fits in noise units {fits})"
                 )
         return "; ".join(parts)
 
