@@ -12,6 +12,7 @@ import pywt
 
 from agents.bank import band_kernel, bands
 from agents.common import residuals
+from agents.common.ramps import ramp_weights
 from agents.common.residuals import MovingMean
 from agents.cusum import diagnoser as cusum
 
@@ -235,7 +236,7 @@ def band_ramps(self, products, active, t, m_ee, J):
         starts = active[i] & (np.round(held[i]) == 0)
         self.run_from = np.where(starts, t[i], self.run_from)
         age[i] = t[i] - self.run_from + 1.0
-    w = np.where(active[..., None], np.minimum(1.0, age[..., None] / band_kernel.RISES), 0.0)  # (n, U, R)
+    w = np.where(active[..., None], ramp_weights(age), 0.0)  # (n, U, R)
     ed, dd = products["ed"], products["dd"]  # (n, U, F), 0 where inactive
     both = np.stack([w[..., None] * ed[:, :, None], (w**2)[..., None] * dd[:, :, None]], -1)  # (n, U, R, F, 2)
     m = self.ramp_sums.step(both[None])[0]

@@ -9,8 +9,9 @@ import pytest
 
 from agents.baselines import AlwaysHealthy
 from agents.common.arx import ArxModel
+from agents.common.ramps import RISES
 from agents.cusum import CusumDiagnoser
-from agents.cusum.diagnoser import RISES, isolation_features
+from agents.cusum.diagnoser import isolation_features
 from agents.cusum.stats import cusum_path, cusum_threshold, siegmund_arl
 from benchmarks.runner import evaluate, run_episode
 from fdd_envs import FaultSpec

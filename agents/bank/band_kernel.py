@@ -15,13 +15,22 @@ from typing import Any
 import numba
 import numpy as np
 
+from agents.common.ramps import RISES
+
 
 class BandState:
     """The ring buffers and running sums of one episode's decisions, ``U`` units of at most
     ``F`` fault models, ``F_joint`` of them in the joint fit; ``t`` samples seen."""
 
     def __init__(
-        self, U: int, F: int, window: int, memory: int, short_memory: int, F_joint: int | None = None, rises: int = 0
+        self,
+        U: int,
+        F: int,
+        window: int,
+        memory: int,
+        short_memory: int,
+        F_joint: int | None = None,
+        ramps: bool = False,
     ):
         Fj = F if F_joint is None else F_joint
         self.t = np.zeros(1, np.int64)
@@ -36,9 +45,10 @@ class BandState:
         # The joint fit's cross products d_f . d_g over the long memory.
         self.ring_gram, self.sum_gram = np.zeros((memory, U, Fj, Fj)), np.zeros((U, Fj, Fj))
         # Where each unit's run of active samples began (-1: none), and over its first samples k
-        # the cumulative sums of e.d, (k + 1) e.d, d.d and (k + 1)^2 d.d that the ramps' fits read.
+        # (those where the longest ramp is below 1) the cumulative sums of e.d, (k + 1) e.d, d.d
+        # and (k + 1)^2 d.d that the ramps' fits read.
         self.run_from = np.full(U, -1, np.int64)
-        self.ramp_sums = np.zeros((U, F, int(np.ceil(RISES.max())) if rises else 0, 4))
+        self.ramp_sums = np.zeros((U, F, int(np.ceil(RISES.max())) - 1 if ramps else 0, 4))
 
 
 #: The joint fit's ridge, a share of each signature's own energy. Signatures alike to a part in a
@@ -53,11 +63,6 @@ JOINT_RIDGE = 1e-6
 #: fault that has ended leaves its energy in the older samples alone, and the memory's fits would
 #: go on naming it (or another mode that explains its samples) for a whole memory after its end.
 PAST_SHARE = 0.1
-
-#: Rises of the ramps the long memory's fits may take [samples] (``BandSettings.ramps``): 1, an
-#: abrupt fault, then incipient ones. A fault that ramps in is fitted by no constant size while
-#: the memory holds its ramp, and the mode whose signature happens to follow the ramp is named.
-RISES = 2.0 ** (np.arange(17) / 2)
 
 #: What :func:`band_fits` writes per sample besides ``active``, ``worst`` and ``raw_labels``:
 #: ``(n, U)`` arrays, then ``(n, U, F)`` ones.
@@ -86,7 +91,7 @@ def band_fits(
     ``active``, ``worst`` (the output that strays most) and ``raw_labels``, the labels before
     explain-away and hold (0 healthy, ``1 +`` the model's place among the unit's fault models, or
     ``n_models`` for unknown); ``evidence`` is the active energy over its threshold; ``J_ramp``
-    what each mode leaves over the long memory at its best ramp (``RISES``, from the first sample
+    what each mode leaves over the long memory at its best ramp (:data:`~agents.common.ramps.RISES`, from the first sample
     of the unit's run of active samples; ``J`` where ``s.ramps`` is off): what the candidates are
     ranked by and tested against ``explained`` with, the bands still reading the constant fit. The fits (``a``, ``se``, ``J``,
     ``ee``, ``n`` and the short and joint ones) are made only where a unit is active from the

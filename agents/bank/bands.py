@@ -47,7 +47,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from agents.bank.band_kernel import RISES, BandState, band_fits
+from agents.bank.band_kernel import BandState, band_fits
 
 # The share of the active energy a mode may leave over the short memory: a fault leaves little but
 # the noise there, while any smooth residual (another dynamics) looks roughly like some fault.
@@ -102,7 +102,7 @@ class BandSettings:
     zero_from: int = 0
     zero_to: int = 0  # from here on (so that no fit from noise_to on holds a sample before, where the warm-up allows)
     unexplaining: tuple[int, ...] = ()  # units whose alarms explain no other's away
-    ramps: bool = False  # the long memory's fits rank the modes at their best ramp (band_kernel.RISES)
+    ramps: bool = False  # what the long memory's fits leave, at each mode's best ramp (agents.common.ramps)
 
 
 class BandFilter:
@@ -128,8 +128,7 @@ class BandFilter:
         # The moving sums of steps 3-4, carried from one sample to the next (compiled).
         # The joint fit takes each mode's default model: a unit's first `unknown` models (healthy first).
         F_joint = int(self.unknown.max()) - 1 if settings.joint else 0
-        rises = len(RISES) if settings.ramps else 0
-        self.state = BandState(U, F, settings.window, settings.memory, settings.short_memory, F_joint, rises)
+        self.state = BandState(U, F, settings.window, settings.memory, settings.short_memory, F_joint, settings.ramps)
         self.t = 0
         self.noise_scale = np.ones(U)  # the episode's noise power over the calibration's (>= 1)
         self.zero: np.ndarray | None = None  # (U, O) the baseline units' own zero (others 0)

@@ -29,6 +29,7 @@ import numpy as np
 
 from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker
 from agents.common.arx import ArxModel
+from agents.common.ramps import ramp_weights
 from agents.common.rollout import collect
 from agents.cusum.stats import cusum_path, cusum_threshold
 from fdd_envs import FaultSpec
@@ -39,14 +40,15 @@ def isolation_features(r: np.ndarray, p_x: np.ndarray, sigma: np.ndarray) -> np.
 
     ``r`` is an output error from a fault's first samples on and ``p_x`` the model output it is
     measured against. Each fault is fitted alone, ``r = alpha w`` and ``r = beta w p_x``, where
-    ``w`` ramps from 0 to 1 over ``RISES`` samples (1: an abrupt fault), the rise fitted too: the
+    ``w`` ramps from 0 to 1 over one of :data:`~agents.common.ramps.RISES` (1 sample: an abrupt
+    fault), the rise fitted too: the
     features are the fits' likelihood-ratio amplitudes, ``|sum r v| / sqrt(sum v^2)`` over
     ``sigma`` (``v = w`` or ``w p_x``) at the best rise, so the larger one is the fault that
     leaves less of ``r`` (over one output level they are equal: a gain there is a bias). A joint
     fit ``r = alpha + beta p_x`` would not do: where ``p_x`` barely moves, its ``alpha`` takes up
     the whole error of a gain fault.
     """
-    ramps = np.minimum(1.0, (np.arange(len(r)) + 1.0) / RISES[:, None])  # (rises, T)
+    ramps = ramp_weights(np.arange(1, len(r) + 1)).T  # (rises, T)
     feats = []
     for o in range(r.shape[1]):
         ok = np.isfinite(r[:, o]) & np.isfinite(p_x[:, o])
@@ -59,10 +61,6 @@ def isolation_features(r: np.ndarray, p_x: np.ndarray, sigma: np.ndarray) -> np.
         # Unsigned: a bias of either sign, a gain above or below 1, is still that fault.
         feats += [best[0] / sigma[o], best[1] / sigma[o]]
     return np.array(feats)
-
-
-#: Rises of the faults the isolation fits [samples]: an abrupt fault, then incipient ones.
-RISES = 2.0 ** (np.arange(17) / 2)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
