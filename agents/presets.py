@@ -82,6 +82,11 @@ BANK_AMB: dict[str, Any] = {
     # make, strongest (the rotor moves while an amplifier with a new bias sits at its rail):
     # its alarms explain no other unit's away.
     "unexplaining_units": ("sensor",),
+    # Once the loop settles, the sensor's bias, gain and partial loss all hold an offset (its zero
+    # makes a gain one) and leave the same to a few hundredths of a noise variance a sample: the
+    # mode named from the onset on stays until another leaves less by the 0.1% point of a
+    # chi-square of one degree, rather than swap with the sums' last digits.
+    "keep": 10.83,
 }  # fmt: skip
 #: The whole-plant bank: one unit of 13 fault modes, whose joint fit of 13 signatures makes each
 #: calibration run dearer; 16 runs keep its training within the AMB budget.
@@ -90,6 +95,7 @@ BANK_AMB_COLLECTED: dict[str, Any] = {
     "size_levels": (),  # a model per system state: no sizes beside them (the distributed bank's only)
     "baseline_units": (),  # one unit of every output: the amplifiers have no zero of their own to learn
     "unexplaining_units": (),
+    "keep": 0.0,  # not tried on the whole plant
 }  # fmt: skip
 #: The bank as the dissertation's chapter-4 tables run it on SeriesPlant: time-delay networks
 #: with 10 tanh units and the Mamdani decisions.

@@ -102,20 +102,21 @@ def band_step(self, raw):
     s, cal = self.s, self.cal
     F = self.table.shape[1] - 1
     known = np.arange(F)[None, :] < np.array([len(m) - 1 for m in self.models])[:, None]  # (U, F)
-    best, found = band_candidate(self, f, "", known, joint=s.joint)
-    short, found_short = band_candidate(self, f, "_short", known)
+    best, found, cost = band_candidate(self, f, "", known, joint=s.joint)
+    short, found_short, _ = band_candidate(self, f, "_short", known)
     # The short memory follows a change (an onset, a ramp) the long one has not caught up
     # with; where the long one is full and no fault explains it even roughly, the residual
     # is not a fault the bank knows (another dynamics, which over a few samples looks like one).
     left = (f["J_ramp"] / np.maximum(f["ee"], 1e-12)[..., None]).min(axis=-1)
     young = f["n"] < self.s.memory / 2
     found_short &= young | (left <= 2 * self.s.explained)
-    best, found = np.where(found, best, short), found | found_short
+    best, found = band_keep(self, f, best, found, cost, short, found_short)
     healthy_top = np.maximum(cal.spread_envelope, f["scale"] * cal.envelope)
     unknown = np.array([len(m) for m in self.models])
     active, strange = f["active"], f["E"] > s.unknown_margin * healthy_top
     raw_labels = np.where(active & found, best + 1, np.where(active & strange, unknown, 0))
     raw_labels[self.t_first + np.arange(len(raw_labels)) < s.warmup] = 0  # the warm-up is never labelled
+    raw_labels = self.label_of[np.arange(raw_labels.shape[1]), raw_labels]  # model -> mode
     if s.explain_away is not None:
         # Evidence over what healthy units reach: units differ in how much a residual their
         # healthy spread makes (an amplifier's fast current loop makes a huge one), and an
@@ -149,7 +150,35 @@ def band_candidate(self, f, suffix, known, joint=False):
     explained = bands.SHORT_EXPLAINED if suffix else s.explained
     cost = np.where(beyond & (left <= explained) & known[None], np.round(left, 6), np.inf)
     best = np.argmin(cost, axis=-1)  # (n, U)
-    return best, np.isfinite(np.take_along_axis(cost, best[..., None], axis=-1)[..., 0])
+    return best, np.isfinite(np.take_along_axis(cost, best[..., None], axis=-1)[..., 0]), cost
+
+
+def band_keep(self, f, best, found, cost, short, found_short):
+    """The long memory's candidate, or the short one's where it has none; but the mode named at a
+    unit's last active sample stays while one of its models is a candidate and the best leaves
+    less than ``keep`` noise variances over the memory below it. Sample by sample: what was
+    named carries over."""
+    s = self.s
+    U, F = best.shape[1], cost.shape[-1]
+    if not hasattr(self, "named"):
+        self.named = np.full(U, -1)
+    mode_of = self.label_of[:, 1 : F + 1]
+    t = self.t_first + np.arange(len(best))
+    best = best.copy()
+    for i in range(len(best)):
+        for u in range(U):
+            if not f["active"][i, u] or t[i] < s.warmup:
+                self.named[u] = -1
+                continue
+            if s.keep > 0 and found[i, u] and self.named[u] >= 0 and mode_of[u, best[i, u]] != self.named[u]:
+                own = np.where(mode_of[u] == self.named[u], cost[i, u], np.inf)
+                k = int(np.argmin(own))
+                gain = (f["J_ramp"][i, u, k] - f["J_ramp"][i, u, best[i, u]]) * s.memory
+                if np.isfinite(own[k]) and gain < s.keep * f["scale"][i, u]:
+                    best[i, u] = k
+            if found[i, u] or found_short[i, u]:
+                self.named[u] = mode_of[u, best[i, u] if found[i, u] else short[i, u]]
+    return np.where(found, best, short), found | found_short
 
 
 def band_fits(self, raw):

@@ -99,9 +99,10 @@ def test_the_compiled_haar_denoiser_gives_the_cumulative_sums_numbers(level):
     np.testing.assert_array_equal(blocks, whole.step(x))
 
 
-def _band_filter(seed, denoised, ramps):
-    """Three units of 1-3 fault modes (and two outputs) with calibrations that let faults,
-    unknowns and healthy samples all occur, joint fit and long window on (and ramps if asked); units 0 and 2 with
+def _band_filter(seed, denoised, ramps, keep=0.0):
+    """Three units of 1-3 fault models (and two outputs) with calibrations that let faults,
+    unknowns and healthy samples all occur, joint fit and long window on (and ramps and keeping
+    the mode named if asked); units 0 and 2 with
     their own zero (from samples 100-149), unit 1 explaining nothing away."""
     from agents.bank.bands import BandCalibration, BandSettings
 
@@ -130,6 +131,7 @@ def _band_filter(seed, denoised, ramps):
         window=3, memory=50, short_memory=10, margin=1.3, z=2.0, band_margin=1.2, explained=0.2, unknown_margin=3.0,
         hold=3, explain_away=3.0, joint=True, active_long=True, warmup=200, noise_from=20, noise_to=200,
         baseline=(0, 2), zero_from=100, zero_to=150, unexplaining=(1,), ramps=ramps,
+        keep=keep,
     )  # fmt: skip
     denoiser = WaveletDenoiser(16, "haar", 2) if denoised else None
     return BandFilter(layout, cal, settings, denoiser)
@@ -156,8 +158,10 @@ def _band_residuals(rng, T=3000):
     return np.stack(out)
 
 
-@pytest.mark.parametrize(("seed", "denoised", "ramps"), [(0, False, True), (1, True, True), (2, True, False)])
-def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised, ramps):
+@pytest.mark.parametrize(
+    ("seed", "denoised", "ramps", "keep"), [(0, False, True, 0.0), (1, True, True, 8.0), (2, True, False, 8.0)]
+)
+def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised, ramps, keep):
     """The compiled per-sample fits and candidates (running sums) against the numpy moving means
     and candidate rules they replaced, on three units at once: the same sizes, errors and
     energies to rounding, the same labels; and the compiled filter's labels do not depend on
@@ -165,7 +169,7 @@ def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised, r
     rng = np.random.default_rng(seed)
     raw = _band_residuals(rng)
     T = raw.shape[1]
-    fast, whole, slow = (_band_filter(seed, denoised, ramps) for _ in range(3))
+    fast, whole, slow = (_band_filter(seed, denoised, ramps, keep) for _ in range(3))
     cuts = np.unique(np.r_[0, rng.integers(0, T, 15), 149, 150, 151, T])  # around the zero's end too
     blocks = [fast.step(raw[:, a:b]) for a, b in itertools.pairwise(cuts)]
     got = np.concatenate(blocks)

@@ -48,6 +48,8 @@ class BandState:
         # (those where the longest ramp is below 1) the cumulative sums of e.d, (k + 1) e.d, d.d
         # and (k + 1)^2 d.d that the ramps' fits read.
         self.run_from = np.full(U, -1, np.int64)
+        # The mode each unit's long memory named at the last sample of its run of active ones (-1: none).
+        self.named = np.full(U, -1, np.int64)
         self.ramp_sums = np.zeros((U, F, int(np.ceil(RISES.max())) - 1 if ramps else 0, 4))
 
 
@@ -81,6 +83,7 @@ def band_fits(
     s: Any,
     state: BandState,
     short_explained: float,
+    mode_of: np.ndarray,
 ) -> dict[str, np.ndarray]:
     """Steps 3-5 over the next samples of denoised residuals ``r (M, n, O)`` (noise units):
     ``models (U, F + 1)`` each unit's model indices (healthy first, -1 padding), ``n_models (U,)``,
@@ -109,7 +112,7 @@ def band_fits(
         s.joint, s.active_long, min(s.warmup, s.noise_from), s.warmup, s.memory, RISES if s.ramps else RISES[:0],
         state.t, state.lengths, state.ring_E, state.sum_E, state.ring_El, state.sum_El,
         state.ring_long, state.ring_short, state.sums, state.ring_gram, state.sum_gram,
-        state.run_from, state.ramp_sums,
+        state.run_from, state.ramp_sums, mode_of, s.keep, state.named,
         out["E"], out["E_long"], active, worst, out["ee"], out["n"], out["ee_short"], out["n_short"],
         out["a"], out["se"], out["J"], out["J_ramp"], out["a_short"], out["se_short"], out["J_short"],
         out["a_joint"], out["se_joint"], labels, out["evidence"],
@@ -182,7 +185,7 @@ def _band_fits(  # pragma: no cover (compiled)
     margin, z, band_margin, explained, short_explained, unknown_margin, ridge,
     joint, active_long, fit_from, warmup, memory, rises,
     t0, lengths, ring_E, sum_E, ring_El, sum_El, ring_long, ring_short, sums, ring_gram, sum_gram,
-    run_from, ramp_sums,
+    run_from, ramp_sums, mode_of, keep, named,
     E_out, El_out, active_out, worst_out, ee_out, n_out, ee_s_out, n_s_out,
     a_out, se_out, J_out, Jr_out, a_s_out, se_s_out, J_s_out, aj_out, sej_out, labels_out, evidence_out,
 ):  # fmt: skip
@@ -197,6 +200,7 @@ def _band_fits(  # pragma: no cover (compiled)
     G = np.zeros((Fj, Fj))
     inv = np.zeros((Fj, Fj))
     R, P = len(rises), ramp_sums.shape[2]
+    cand = np.zeros(F)
     for i in range(n):
         t = t0[0] + i
         pw, pm, ps = t % Lw, t % Lm, t % Ls
@@ -292,6 +296,7 @@ def _band_fits(  # pragma: no cover (compiled)
             top = max(spread_envelope[u], sc * envelope[u])
             evidence_out[i, u] = E / max(margin * top, 1e-12)
             if not act or t < warmup:  # labelled healthy whatever the fits: none are made (0)
+                named[u] = -1
                 continue
             # Per memory: each mode's size alone, its error and what it leaves.
             for which in range(2):
@@ -347,6 +352,7 @@ def _band_fits(  # pragma: no cover (compiled)
             ee_l = max(ee_out[i, u], 1e-12)
             ee_s = max(ee_s_out[i, u], 1e-12)
             for f in range(F):
+                cand[f] = np.inf
                 left = Jr_out[i, u, f] / ee_l
                 left_min = min(left_min, left)
                 if f >= nf:
@@ -361,6 +367,7 @@ def _band_fits(  # pragma: no cover (compiled)
                 # exactly, and the tie goes to the first.
                 if beyond and left <= explained:
                     cost = np.rint(left * 1e6) / 1e6
+                    cand[f] = cost
                     if cost < best_cost:
                         best, best_cost = f, cost
                 a, se = a_s_out[i, u, f], se_s_out[i, u, f]
@@ -374,10 +381,21 @@ def _band_fits(  # pragma: no cover (compiled)
             young = n_out[i, u] < memory / 2
             if short >= 0 and not (young or left_min <= 2 * explained):
                 short = -1
+            # The mode named stays while it still explains the memory and no other leaves less by
+            # `keep` (noise variances over the memory): where two modes explain alike (a settled
+            # sensor bias and a gain of its zero), the rounding of the sums must not swap them.
+            if keep > 0 and best >= 0 and named[u] >= 0 and mode_of[u, best] != named[u]:
+                kept, kept_cost = -1, np.inf
+                for f in range(nf):
+                    if mode_of[u, f] == named[u] and cand[f] < kept_cost:
+                        kept, kept_cost = f, cand[f]
+                if kept >= 0 and (Jr_out[i, u, kept] - Jr_out[i, u, best]) * Lm < keep * sc:
+                    best = kept
             if best < 0:
                 best = short
             if best >= 0:
                 labels_out[i, u] = best + 1
+                named[u] = mode_of[u, best]
             elif E > unknown_margin * top:
                 labels_out[i, u] = n_models[u]
         # Once per turn of a ring, its sum afresh from the ring.

@@ -26,7 +26,9 @@ Per unit and sample, causally (``decision="band"`` of :class:`~agents.bank.diagn
    healthy band by ``z`` standard errors (the band: the largest such size in fault-free runs of
    units drawn within ``band_spread`` of the nominal plant, at least their mean plus
    ``TAIL_SIGMAS`` deviations, times ``band_margin``) and it explains the active residual (``J_m`` at most
-   ``explained`` of its energy); the label is the candidate that leaves the least, else
+   ``explained`` of its energy); the label is the candidate that leaves the least (with ``keep``,
+   the mode named at the unit's last active sample while it is a candidate and none leaves
+   ``keep`` noise variances over the memory less), else
    ``unknown`` where ``E`` exceeds ``unknown_margin`` times the healthy units' envelope (nothing
    the bank knows), else healthy;
 6. an alarm that an earlier, stronger one on another unit explains is reported healthy
@@ -103,6 +105,7 @@ class BandSettings:
     zero_to: int = 0  # from here on (so that no fit from noise_to on holds a sample before, where the warm-up allows)
     unexplaining: tuple[int, ...] = ()  # units whose alarms explain no other's away
     ramps: bool = False  # what the long memory's fits leave, at each mode's best ramp (agents.common.ramps)
+    keep: float = 0.0  # noise variances over the memory another mode must leave less to replace the one named
 
 
 class BandFilter:
@@ -125,6 +128,7 @@ class BandFilter:
         for u, m in enumerate(self.models):
             self.label_of[u, : len(m)] = layout.label_of[m]
             self.label_of[u, len(m)] = self.unknown[u]
+        self.mode_of = np.ascontiguousarray(self.label_of[:, 1 : F + 1])  # per fault model
         # The moving sums of steps 3-4, carried from one sample to the next (compiled).
         # The joint fit takes each mode's default model: a unit's first `unknown` models (healthy first).
         F_joint = int(self.unknown.max()) - 1 if settings.joint else 0
@@ -174,7 +178,7 @@ class BandFilter:
         r = raw if self.denoiser is None else np.moveaxis(self.denoiser.step(np.moveaxis(raw, 0, 1)[None])[0], 1, 0)
         out = band_fits(
             np.ascontiguousarray(r, dtype=np.float64), self.table, self.n_models, self.unknown, self.layout.size_range,
-            scale, self.cal, self.s, self.state, SHORT_EXPLAINED,
+            scale, self.cal, self.s, self.state, SHORT_EXPLAINED, self.mode_of,
         )  # fmt: skip
         self.t += raw.shape[1]
         return out | {"scale": scale}

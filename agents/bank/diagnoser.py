@@ -157,6 +157,11 @@ class ModelBankDiagnoser(BaseDiagnoser):
             samples from the unit's first active sample, rather than at one size: while the memory
             holds an incipient fault's ramp no constant size fits it, and the mode whose signature
             happens to follow the ramp was named. The bands still test the constant size.
+        keep: (band) noise variances over ``size_memory`` samples by which another mode must leave
+            less than the one named at the unit's last active sample to take its place (0: the
+            best fit alone names the mode at every sample). Where modes leave the same but for
+            rounding (a settled sensor bias and the gain its zero makes one), the label would
+            swap with the sums' last digits; where another fits clearly better, it still takes over.
         band_spread: (band) the units of the plant the healthy bands are learnt from: fault-free
             runs with ``params_spread`` this (0: the nominal plant only).
         band_margin: (band) the healthy bands times this.
@@ -231,6 +236,7 @@ class ModelBankDiagnoser(BaseDiagnoser):
         joint: bool = False,
         active_long: bool = False,
         ramps: bool = True,
+        keep: float = 0.0,
         band_spread: float = 0.05,
         band_margin: float = 1.2,
         explained: float = 0.2,
