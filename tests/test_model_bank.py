@@ -225,6 +225,12 @@ def test_bad_size_levels(params, message):
         ModelBankDiagnoser(**params)
 
 
+@pytest.mark.parametrize("keep", [-1.0, float("nan"), float("inf"), True, None])
+def test_bad_keep(keep):
+    with pytest.raises(ValueError, match=r"keep must be"):
+        ModelBankDiagnoser(keep=keep)
+
+
 def test_the_keywords_are_the_configs_fields():
     """The documented signature and the typed settings list the same keywords and defaults."""
     assert list(inspect.signature(ModelBankDiagnoser).parameters) == [f.name for f in dataclasses.fields(BankConfig)]

@@ -48,7 +48,7 @@ class BandState:
         # (those where the longest ramp is below 1) the cumulative sums of e.d, (k + 1) e.d, d.d
         # and (k + 1)^2 d.d that the ramps' fits read.
         self.run_from = np.full(U, -1, np.int64)
-        # The mode each unit's long memory named at the last sample of its run of active ones (-1: none).
+        # The mode each unit named at the last sample of its run of active ones (-1: none).
         self.named = np.full(U, -1, np.int64)
         self.ramp_sums = np.zeros((U, F, int(np.ceil(RISES.max())) - 1 if ramps else 0, 4))
 
