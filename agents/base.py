@@ -174,10 +174,14 @@ def check_ints(values: dict[str, Any], lows: dict[str, int]) -> None:
 def check_floats(
     values: dict[str, Any], bounds: dict[str, tuple[float | None, float | None]], optional: tuple[str, ...] = ()
 ) -> None:
-    """Each named value must be a finite number in ``[low, high]`` (or ``None``, for ``optional``)."""
+    """Each named value must be a finite number in ``[low, high]`` (or ``None``, for ``optional``);
+    not text, as the integers are not: a diagnoser keeps its parameters as given, and the number
+    in ``"0.2"`` would pass here only to fail where it is used (in a compiled kernel, deep in a fit)."""
     for key, (low, high) in bounds.items():
         if values[key] is None and key in optional:
             continue
+        if isinstance(values[key], str):
+            raise ValueError(f"{key} must be a number, got {values[key]!r}")
         check_float(key, values[key], low, high)
 
 

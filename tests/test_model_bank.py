@@ -225,7 +225,7 @@ def test_bad_size_levels(params, message):
         ModelBankDiagnoser(**params)
 
 
-@pytest.mark.parametrize("keep", [-1.0, float("nan"), float("inf"), True, None])
+@pytest.mark.parametrize("keep", [-1.0, float("nan"), float("inf"), True, None, "10"])
 def test_bad_keep(keep):
     with pytest.raises(ValueError, match=r"keep must be"):
         ModelBankDiagnoser(keep=keep)
