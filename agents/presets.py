@@ -83,9 +83,9 @@ BANK_AMB: dict[str, Any] = {
     # its alarms explain no other unit's away.
     "unexplaining_units": ("sensor",),
     # Once the loop settles, the sensor's bias, gain and partial loss all hold an offset (its zero
-    # makes a gain one) and leave the same to a few hundredths of a noise variance a sample: the
+    # makes a gain one) and leave nearly the same (a few noise variances over the memory): the
     # mode named from the onset on stays until another leaves less by the 0.1% point of a
-    # chi-square of one degree, rather than swap with the sums' last digits.
+    # chi-square of one degree, rather than swap on differences that small.
     "keep": 10.83,
 }  # fmt: skip
 #: The whole-plant bank: one unit of 13 fault modes, whose joint fit of 13 signatures makes each

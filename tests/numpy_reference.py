@@ -160,24 +160,24 @@ def band_keep(self, f, best, found, cost, short, found_short):
     named carries over."""
     s = self.s
     U, F = best.shape[1], cost.shape[-1]
-    if not hasattr(self, "named"):
-        self.named = np.full(U, -1)
+    if not hasattr(self, "keep_named"):  # (BandFilter.named is explain-away's)
+        self.keep_named = np.full(U, -1)
     mode_of = self.label_of[:, 1 : F + 1]
     t = self.t_first + np.arange(len(best))
     best = best.copy()
     for i in range(len(best)):
         for u in range(U):
             if not f["active"][i, u] or t[i] < s.warmup:
-                self.named[u] = -1
+                self.keep_named[u] = -1
                 continue
-            if s.keep > 0 and found[i, u] and self.named[u] >= 0 and mode_of[u, best[i, u]] != self.named[u]:
-                own = np.where(mode_of[u] == self.named[u], cost[i, u], np.inf)
+            if s.keep > 0 and found[i, u] and self.keep_named[u] >= 0 and mode_of[u, best[i, u]] != self.keep_named[u]:
+                own = np.where(mode_of[u] == self.keep_named[u], cost[i, u], np.inf)
                 k = int(np.argmin(own))
                 gain = (f["J_ramp"][i, u, k] - f["J_ramp"][i, u, best[i, u]]) * s.memory
                 if np.isfinite(own[k]) and gain < s.keep * f["scale"][i, u]:
                     best[i, u] = k
             if found[i, u] or found_short[i, u]:
-                self.named[u] = mode_of[u, best[i, u] if found[i, u] else short[i, u]]
+                self.keep_named[u] = mode_of[u, best[i, u] if found[i, u] else short[i, u]]
     return np.where(found, best, short), found | found_short
 
 

@@ -290,13 +290,15 @@ def test_a_model_of_another_size_names_its_mode_and_stays_out_of_the_joint_fit()
     assert (unknown[ONSET:, 0] == 3).mean() > 0.9
 
 
+@pytest.mark.parametrize("label_of", [(0, 1, 2, 3), (0, 2, 1, 1)])
 @pytest.mark.parametrize("wiggle", [0.1, 2.0])
-def test_the_mode_named_stays_until_another_leaves_clearly_less(wiggle):
+def test_the_mode_named_stays_until_another_leaves_clearly_less(wiggle, label_of):
     """A bias (a constant signature) named for 150 samples while a gain's signature (the constant
     plus a wiggle, an output that moves) fits badly; then its output barely moves and the residual
     is what the gain leaves, which the bias fits nearly: the best fit alone swaps the label to the
     gain; kept, the bias stays while the gain leaves less than ``keep`` noise variances over the
-    memory below it (0.3 here), not where it leaves far less."""
+    memory below it (0.3 here), not where it leaves far less. Modes named through ``label_of``
+    (the second layout: the gain's mode has two models)."""
     rng = np.random.default_rng(4)
     t = np.arange(T)
     switch = ONSET + 150
@@ -304,11 +306,13 @@ def test_the_mode_named_stays_until_another_leaves_clearly_less(wiggle):
     d = np.stack([np.full(T, 5.0), 5.0 + moves, 5.0 * rng.normal(size=T)])
     e = np.where(t < switch, 0.8 * d[0], 0.8 * d[1]) + 0.05 * rng.normal(size=T)
     raw = _raw(e, d, rng)
-    free, kept = (_filter(keep=k).step(raw)[:, 0] for k in (0.0, 8.0))
-    assert (free[ONSET + 10 : switch] == 1).mean() > 0.95 and (free[switch + 100 :] == 2).mean() > 0.95
+    bias, gain = label_of[1], label_of[2]
+    free, kept = (_filter(keep=k, label_of=label_of).step(raw)[:, 0] for k in (0.0, 8.0))
+    assert (free[ONSET + 10 : switch] == bias).mean() > 0.95 and (free[switch + 100 :] == gain).mean() > 0.95
     np.testing.assert_array_equal(kept[:switch], free[:switch])
     if wiggle < 1:
-        assert (kept[ONSET + 10 :] == 1).mean() > 0.95
+        assert (kept[ONSET + 10 :] == bias).mean() > 0.95
     else:  # a little later than the best fit alone: the gain's lead builds up as the memory turns over
-        assert (kept[switch + 100 :] == 2).mean() > 0.95 and (kept[switch:] != free[switch:]).sum() < 20
-    np.testing.assert_array_equal(kept, ref.band_step(_filter(keep=8.0), raw)[:, 0])  # the numpy reference's
+        assert (kept[switch + 100 :] == gain).mean() > 0.95 and (kept[switch:] != free[switch:]).sum() < 20
+    reference = ref.band_step(_filter(keep=8.0, label_of=label_of), raw)[:, 0]
+    np.testing.assert_array_equal(kept, reference)  # the numpy reference's

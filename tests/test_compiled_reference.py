@@ -137,21 +137,31 @@ def _band_filter(seed, denoised, ramps, keep=0.0):
     return BandFilter(layout, cal, settings, denoiser)
 
 
-def _band_residuals(rng, T=3000):
+def _band_residuals(rng, T=3000, alike=None):
     """Residuals ``(M, T, 2)``: noise, then per unit runs of a fault's signature at a random
-    size (either sign), of a shape no model has, or nothing."""
+    size (either sign), of a shape no model has, or nothing. With ``alike``, a unit's signatures
+    differ by that share of a common one, and a fault switches to another mode within its run
+    (several modes are candidates at once: what ``keep`` decides between)."""
     counts = [2, 4, 3]
     out = []
     for n in counts:
         e = rng.normal(size=(T, 2))
         d = 3 * rng.normal(size=(n - 1, T, 2))
+        if alike is not None:
+            d = 3 * rng.normal(size=(T, 2)) + alike * d
         for start in range(300, T, 400):
             kind = rng.integers(3)
             seg = slice(start, start + int(rng.integers(50, 350)))
             if kind == 0:  # a known fault: the healthy residual is a multiple of a signature, ramping in
                 ramp = np.minimum(1.0, np.arange(1, seg.stop - seg.start + 1) / rng.choice([1, 7, 40]))[:, None]
                 size = rng.choice([-1, 1]) * rng.uniform(0.2, 2.0) * ramp
-                e[seg] += (size * d[int(rng.integers(n - 1)), seg])[: len(e[seg])]
+                if alike is None:
+                    e[seg] += (size * d[int(rng.integers(n - 1)), seg])[: len(e[seg])]
+                else:
+                    k = len(e[seg])
+                    mode = np.full(k, rng.integers(n - 1))
+                    mode[int(rng.integers(k)) :] = rng.integers(n - 1)  # another mode from a sample on
+                    e[seg] += size[:k] * d[mode, np.arange(seg.start, seg.start + k)]
             elif kind == 1:  # something else
                 e[seg] += 4 * np.sin(np.arange(T)[seg] / 3)[:, None]
         out += [e, *(e - d)]
@@ -159,7 +169,7 @@ def _band_residuals(rng, T=3000):
 
 
 @pytest.mark.parametrize(
-    ("seed", "denoised", "ramps", "keep"), [(0, False, True, 0.0), (1, True, True, 8.0), (2, True, False, 8.0)]
+    ("seed", "denoised", "ramps", "keep"), [(0, False, True, 0.0), (1, True, True, 8.0), (6, True, False, 50.0)]
 )
 def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised, ramps, keep):
     """The compiled per-sample fits and candidates (running sums) against the numpy moving means
@@ -167,7 +177,7 @@ def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised, r
     energies to rounding, the same labels; and the compiled filter's labels do not depend on
     how the episode is cut into blocks."""
     rng = np.random.default_rng(seed)
-    raw = _band_residuals(rng)
+    raw = _band_residuals(rng, alike=0.25 if keep else None)
     T = raw.shape[1]
     fast, whole, slow = (_band_filter(seed, denoised, ramps, keep) for _ in range(3))
     cuts = np.unique(np.r_[0, rng.integers(0, T, 15), 149, 150, 151, T])  # around the zero's end too
@@ -177,6 +187,8 @@ def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised, r
     want = ref.band_step(slow, raw)
     np.testing.assert_array_equal(got, want)
     assert len(np.unique(got)) >= 4  # healthy, faults of several modes and unknown all came out
+    if keep:  # and it kept a mode somewhere that the best fit alone would have swapped
+        assert (got != _band_filter(seed, denoised, ramps).step(raw)).sum() > 10
     f, g = _band_filter(seed, denoised, ramps).fits(raw), ref.band_fits(_band_filter(seed, denoised, ramps), raw)
     np.testing.assert_array_equal(f["active"], g["active"])
     for key in ("E", "E_long"):

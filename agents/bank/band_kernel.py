@@ -381,9 +381,10 @@ def _band_fits(  # pragma: no cover (compiled)
             young = n_out[i, u] < memory / 2
             if short >= 0 and not (young or left_min <= 2 * explained):
                 short = -1
-            # The mode named stays while it still explains the memory and no other leaves less by
-            # `keep` (noise variances over the memory): where two modes explain alike (a settled
-            # sensor bias and a gain of its zero), the rounding of the sums must not swap them.
+            # The mode named stays while one of its models is still a candidate and no other leaves
+            # less by `keep` (noise variances over the memory, a likelihood ratio): where two modes
+            # explain nearly alike (a settled sensor bias and a gain of its zero), a difference of a
+            # few noise variances is no evidence for a swap.
             if keep > 0 and best >= 0 and named[u] >= 0 and mode_of[u, best] != named[u]:
                 kept, kept_cost = -1, np.inf
                 for f in range(nf):

@@ -159,9 +159,12 @@ class ModelBankDiagnoser(BaseDiagnoser):
             happens to follow the ramp was named. The bands still test the constant size.
         keep: (band) noise variances over ``size_memory`` samples by which another mode must leave
             less than the one named at the unit's last active sample to take its place (0: the
-            best fit alone names the mode at every sample). Where modes leave the same but for
-            rounding (a settled sensor bias and the gain its zero makes one), the label would
-            swap with the sums' last digits; where another fits clearly better, it still takes over.
+            best fit alone names the mode at every sample). The named mode is the last one labelled
+            before ``explain_away`` and ``hold`` (a sample labelled healthy or unknown changes it
+            not, an inactive one clears it), and it stays only while one of its models is still a
+            candidate. Where modes leave nearly the same (a settled sensor bias and the gain its
+            zero makes one: a few noise variances over the memory), the label swapped on such
+            differences; where another fits clearly better, it still takes over.
         band_spread: (band) the units of the plant the healthy bands are learnt from: fault-free
             runs with ``params_spread`` this (0: the nominal plant only).
         band_margin: (band) the healthy bands times this.
