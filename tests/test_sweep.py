@@ -173,14 +173,18 @@ def test_ray_joins_an_existing_cluster(tmp_path, serial):
 
 @pytest.mark.slow
 def test_ctrl_c_stops_a_process_sweep_at_once(tmp_path):
-    args = [sys.executable, "-m", "benchmarks.cli", *ARGS, "--out", str(tmp_path), "--backend", "process"]
-    proc = subprocess.Popen([*args, "--workers", "2"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    # 20 times the tiny sweep's seeds (560 tasks): on a fast machine the 28 of the tiny one were
+    # all done before the interrupt arrived.
+    args = [sys.executable, "-m", "benchmarks.cli", *ARGS, "--seeds", "40", "--out", str(tmp_path)]
+    proc = subprocess.Popen(
+        [*args, "--backend", "process", "--workers", "2"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     deadline = time.monotonic() + 60
     while _done(tmp_path) < 2 and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.01)
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=10) == 130
-    assert _done(tmp_path) < 28
+    assert _done(tmp_path) < 560
 
 
 MISBEHAVES = ["sweep", "--agent", "sweep_helpers:Misbehaves", "always-healthy", "--seeds", "2", "--faults", "tf1.bias",
