@@ -173,23 +173,21 @@ def test_ray_joins_an_existing_cluster(tmp_path, serial):
 
 @pytest.mark.slow
 def test_ctrl_c_stops_a_process_sweep_at_once(tmp_path):
-    # 20 times the tiny sweep's seeds (560 tasks, some seconds): interrupted once two are stored
-    # or after a second at most (while the sweep writes, its store may not be readable here), it
-    # must still be running; on a fast machine the tiny sweep's 28 were all done before.
-    args = [sys.executable, "-m", "benchmarks.cli", *ARGS, "--seeds", "40", "--out", str(tmp_path)]
+    args = [sys.executable, "-m", "benchmarks.cli", *ARGS, "--out", str(tmp_path), "--backend", "process"]
+    # A Ctrl-C's own default: a shell without job control starts its background jobs with SIGINT
+    # ignored, and a child inherits that (Python then installs no KeyboardInterrupt handler).
     proc = subprocess.Popen(
-        [*args, "--backend", "process", "--workers", "2"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        [*args, "--workers", "2"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
-    started = time.monotonic()
-    while not (tmp_path / "sweep.sqlite").exists() and proc.poll() is None and time.monotonic() < started + 60:
+    deadline = time.monotonic() + 60
+    while _done(tmp_path) < 2 and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.01)
-    begun = time.monotonic()
-    while _done(tmp_path) < 2 and proc.poll() is None and time.monotonic() < begun + 1.0:
-        time.sleep(0.01)
-    assert proc.poll() is None, "the sweep ended before it could be interrupted"
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=10) == 130
-    assert _done(tmp_path) < 560
+    assert _done(tmp_path) < 28
 
 
 MISBEHAVES = ["sweep", "--agent", "sweep_helpers:Misbehaves", "always-healthy", "--seeds", "2", "--faults", "tf1.bias",
