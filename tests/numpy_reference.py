@@ -278,9 +278,14 @@ def band_joint(self, D, w, scale, m):
     """Sizes of all the unit's fault signatures fitted together over the long memory (least
     squares of ``e`` on every ``d_m`` at once, from that memory's means ``m``): ``a_joint``,
     ``se_joint`` ``(n, U, F)``."""
+    # Each mode's default model alone (a unit's first models after healthy, one per mode): a
+    # mode's models at other sizes have nearly its signature, and with them the fit is all but
+    # singular. The others are given an all-zero signature.
+    default = np.arange(D.shape[1]) < self.unknown[:, None] - 1  # (U, F)
+    D = D * default[:, :, None, None]
     G = np.einsum("ufto,ugto->tufg", D, D) * w[..., None, None]
     G = self.gram.step(G[None])[0]
-    ed, m_ee, m_n = m["ed"], m["ee"], m["n"]
+    ed, m_ee, m_n = m["ed"] * default, m["ee"], m["n"]
     F, length = G.shape[-1], self.means[0]["n"].length
     # Where the memory holds no active sample G and ed are 0: the size is 0 and its error the
     # noise floor's. Elsewhere the fit, with a signature that is all zeros (a padded mode, a

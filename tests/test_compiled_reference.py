@@ -99,11 +99,13 @@ def test_the_compiled_haar_denoiser_gives_the_cumulative_sums_numbers(level):
     np.testing.assert_array_equal(blocks, whole.step(x))
 
 
-def _band_filter(seed, denoised, ramps, keep=0.0):
+def _band_filter(seed, denoised, ramps, keep=0.0, levels=False):
     """Three units of 1-3 fault models (and two outputs) with calibrations that let faults,
     unknowns and healthy samples all occur, joint fit and long window on (and ramps and keeping
     the mode named if asked); units 0 and 2 with
-    their own zero (from samples 100-149), unit 1 explaining nothing away."""
+    their own zero (from samples 100-149), unit 1 explaining nothing away. With ``levels``, a
+    mode of several models (``size_levels``): unit 1's third fault model is its first mode at
+    another size, unit 2's two are one mode (the joint fit takes each mode's first model alone)."""
     from agents.bank.bands import BandCalibration, BandSettings
 
     counts = [2, 4, 3]  # models per unit, healthy first
@@ -111,7 +113,7 @@ def _band_filter(seed, denoised, ramps, keep=0.0):
     layout = SimpleNamespace(
         base=np.r_[0, np.cumsum(counts)[:-1]],
         unit_of=unit_of,
-        label_of=np.concatenate([np.arange(c) for c in counts]),
+        label_of=np.r_[0, 1, 0, 1, 2, 1, 0, 1, 1] if levels else np.concatenate([np.arange(c) for c in counts]),
         # one-sided modes, a bounded one and free ones (padding: free)
         size_range=np.array(
             [
@@ -169,9 +171,10 @@ def _band_residuals(rng, T=3000, alike=None):
 
 
 @pytest.mark.parametrize(
-    ("seed", "denoised", "ramps", "keep"), [(0, False, True, 0.0), (1, True, True, 8.0), (6, True, False, 50.0)]
+    ("seed", "denoised", "ramps", "keep", "levels"),
+    [(0, False, True, 0.0, False), (1, True, True, 8.0, False), (6, True, False, 50.0, False), (3, True, True, 50.0, True)],
 )
-def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised, ramps, keep):
+def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised, ramps, keep, levels):
     """The compiled per-sample fits and candidates (running sums) against the numpy moving means
     and candidate rules they replaced, on three units at once: the same sizes, errors and
     energies to rounding, the same labels; and the compiled filter's labels do not depend on
@@ -179,7 +182,7 @@ def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised, r
     rng = np.random.default_rng(seed)
     raw = _band_residuals(rng, alike=0.25 if keep else None)
     T = raw.shape[1]
-    fast, whole, slow = (_band_filter(seed, denoised, ramps, keep) for _ in range(3))
+    fast, whole, slow = (_band_filter(seed, denoised, ramps, keep, levels) for _ in range(3))
     cuts = np.unique(np.r_[0, rng.integers(0, T, 15), 149, 150, 151, T])  # around the zero's end too
     blocks = [fast.step(raw[:, a:b]) for a, b in itertools.pairwise(cuts)]
     got = np.concatenate(blocks)
@@ -188,8 +191,8 @@ def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised, r
     np.testing.assert_array_equal(got, want)
     assert len(np.unique(got)) >= 4  # healthy, faults of several modes and unknown all came out
     if keep:  # and it kept a mode somewhere that the best fit alone would have swapped
-        assert (got != _band_filter(seed, denoised, ramps).step(raw)).sum() > 10
-    f, g = _band_filter(seed, denoised, ramps).fits(raw), ref.band_fits(_band_filter(seed, denoised, ramps), raw)
+        assert (got != _band_filter(seed, denoised, ramps, levels=levels).step(raw)).sum() > 10
+    f, g = (fits(_band_filter(seed, denoised, ramps, levels=levels), raw) for fits in (BandFilter.fits, ref.band_fits))
     np.testing.assert_array_equal(f["active"], g["active"])
     for key in ("E", "E_long"):
         np.testing.assert_allclose(f[key], g[key], rtol=1e-7, atol=1e-9, err_msg=key)
