@@ -172,7 +172,12 @@ def _band_residuals(rng, T=3000, alike=None):
 
 @pytest.mark.parametrize(
     ("seed", "denoised", "ramps", "keep", "levels"),
-    [(0, False, True, 0.0, False), (1, True, True, 8.0, False), (6, True, False, 50.0, False), (3, True, True, 50.0, True)],
+    [
+        (0, False, True, 0.0, False),
+        (1, True, True, 8.0, False),
+        (6, True, False, 50.0, False),
+        (3, True, True, 50.0, True),
+    ],
 )
 def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised, ramps, keep, levels):
     """The compiled per-sample fits and candidates (running sums) against the numpy moving means
