@@ -198,6 +198,16 @@ def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised, r
     if keep:  # and it kept a mode somewhere that the best fit alone would have swapped
         assert (got != _band_filter(seed, denoised, ramps, levels=levels).step(raw)).sum() > 10
     f, g = (fits(_band_filter(seed, denoised, ramps, levels=levels), raw) for fits in (BandFilter.fits, ref.band_fits))
+    # Fitted block by block keeping the last sample's fits alone (what labels need): those equal
+    # the every-sample fits at each block's end (0 where a unit is inactive), the labels throughout.
+    last = _band_filter(seed, denoised, ramps, levels=levels)
+    for a, b in itertools.pairwise(cuts):
+        h = last.fits(raw[:, a:b], every=False)
+        for key in ("raw_labels", "active", "worst", "evidence"):
+            np.testing.assert_array_equal(h[key], f[key][a:b], err_msg=key)
+        for key in set(f) - {"raw_labels", "active", "worst", "evidence", "scale"}:
+            assert len(h[key]) == 1, key
+            np.testing.assert_array_equal(h[key][0], f[key][b - 1], err_msg=key)
     np.testing.assert_array_equal(f["active"], g["active"])
     for key in ("E", "E_long"):
         np.testing.assert_allclose(f[key], g[key], rtol=1e-7, atol=1e-9, err_msg=key)

@@ -192,11 +192,8 @@ def test_robust_fit_ignores_outlying_rows_and_readout_refit_is_exact():
         Trend(10, gap=0)
 
 
-@pytest.mark.parametrize("many_outputs", [1, 10**9])
-def test_linear_taps_equal_the_tapped_rows(many_outputs, monkeypatch):
-    """Lags not contiguous, two groups, outputs clipped, a subset of the models; each row summed
-    from its taps (``many_outputs`` 1) and by the windows' dot product (10**9)."""
-    monkeypatch.setattr(networks, "MANY_OUTPUTS", many_outputs)
+def test_linear_taps_equal_the_tapped_rows():
+    """Lags not contiguous, two groups, outputs clipped, a subset of the models."""
     signals = np.random.default_rng(3).normal(size=(200, 4))
     taps = [(np.array([0, 2]), [0, 1, 4]), (np.array([3]), [2, 3])]
     rows = tapped(signals, taps[0][0], taps[1][0], taps[0][1], taps[1][1])  # (200, 8)
@@ -218,25 +215,8 @@ def test_linear_taps_equal_the_tapped_rows(many_outputs, monkeypatch):
         BatchedTDNN(1, 8, 2, 1).predict_linear_taps(signals, np.array([0]), taps)
 
 
-def test_linear_taps_summed_row_by_row_are_the_windows_dot_product_to_rounding(monkeypatch):
-    """The two ways of :meth:`BatchedTDNN.predict_linear_taps` (by the number of outputs) give
-    the same numbers but for the order of a row's sum: a whole-plant unit's eight outputs."""
-    signals = np.random.default_rng(5).normal(size=(500, 9))
-    taps = [(np.array([0]), list(range(40))), (np.arange(1, 9), [30, 31, 32])]
-    net = BatchedTDNN(14, 64, 0, 8, seed=0)
-    with torch.no_grad():
-        net.lin_w.normal_(generator=torch.Generator().manual_seed(2))
-        net.lin_b.normal_(generator=torch.Generator().manual_seed(3))
-    ways = []
-    for many_outputs in (1, 10**9):
-        monkeypatch.setattr(networks, "MANY_OUTPUTS", many_outputs)
-        ways.append(net.predict_linear_taps(signals, np.arange(14), taps)[:, 40:])
-    np.testing.assert_allclose(ways[0], ways[1], rtol=1e-12, atol=1e-12)
-    assert not np.array_equal(ways[0], ways[1])  # the order of the sums differs (else one way ran twice)
-
-
 @pytest.mark.parametrize("shape", [(2, 60, 18, 1), (1, 40, 14, 8), (8, 3, 14, 8), (3, 20, 2, 1)])
-def test_linear_taps_of_a_short_history_are_the_whole_episodes_bit_for_bit(shape):
+def test_linear_taps_of_a_short_history_are_the_whole_episodes_bit_for_bit(shape, monkeypatch):
     """What keeps step-by-step labels those of the batch path: a history of one to a hundred rows
     past the oldest tap predicts exactly what the whole episode does at those rows (the AMB coils'
     two inputs with 60 taps, the collected bank's eight outputs, ...)."""
@@ -252,6 +232,8 @@ def test_linear_taps_of_a_short_history_are_the_whole_episodes_bit_for_bit(shape
         for end in range(L - 1 + rows, len(signals), 373):
             part = net.predict_linear_taps(signals[end - (L - 1 + rows) : end], np.arange(M), taps)
             np.testing.assert_array_equal(part[:, L - 1 :], whole[:, end - rows : end], err_msg=f"{rows} rows to {end}")
+    monkeypatch.setattr(networks, "TAP_BLOCK", 7)  # the compiled loop's blocks of rows: any size, the same bits
+    np.testing.assert_array_equal(net.predict_linear_taps(signals, np.arange(M), taps)[:, L - 1 :], whole[:, L - 1 :])
 
 
 def test_robust_fit_from_a_trusted_subset_admits_the_rows_it_explains():

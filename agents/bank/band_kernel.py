@@ -84,6 +84,7 @@ def band_fits(
     state: BandState,
     short_explained: float,
     mode_of: np.ndarray,
+    every: bool = True,
 ) -> dict[str, np.ndarray]:
     """Steps 3-5 over the next samples of denoised residuals ``r (M, n, O)`` (noise units):
     ``models (U, F + 1)`` each unit's model indices (healthy first, -1 padding), ``n_models (U,)``,
@@ -98,11 +99,15 @@ def band_fits(
     of the unit's run of active samples; ``J`` where ``s.ramps`` is off): what the candidates are
     ranked by and tested against ``explained`` with, the bands still reading the constant fit. The fits (``a``, ``se``, ``J``,
     ``ee``, ``n`` and the short and joint ones) are made only where a unit is active from the
-    warm-up's end on, the only samples a label or a band reads them at; they are 0 elsewhere."""
+    warm-up's end on, the only samples a label or a band reads them at; they are 0 elsewhere.
+    With ``every`` off, the fits of :data:`PER_UNIT` (but ``evidence``) and :data:`PER_MODE` are
+    the last sample's alone, ``(1, U)`` and ``(1, U, F)``: what the labels of an episode need
+    (a whole episode's are tens of MB, written and never read)."""
     U, F = size_range.shape[:2]
     n = r.shape[1]
-    out = {k: np.zeros((n, U)) for k in PER_UNIT}
-    out |= {k: np.zeros((n, U, F)) for k in PER_MODE}
+    rows = n if every else min(n, 1)
+    out = {k: np.zeros((n if k == "evidence" else rows, U)) for k in PER_UNIT}
+    out |= {k: np.zeros((rows, U, F)) for k in PER_MODE}
     labels, worst = np.zeros((n, U), np.int64), np.zeros((n, U), np.int64)
     active = np.zeros((n, U), np.bool_)
     _band_fits(
@@ -201,10 +206,17 @@ def _band_fits(  # pragma: no cover (compiled)
     inv = np.zeros((Fj, Fj))
     R, P = len(rises), ramp_sums.shape[2]
     cand = np.zeros(F)
+    reuse = a_out.shape[0] < n  # the fits of the last sample alone: one row, written over
     for i in range(n):
         t = t0[0] + i
         pw, pm, ps = t % Lw, t % Lm, t % Ls
+        q = 0 if reuse else i  # the fits' row
         for u in range(U):
+            if reuse:  # as in a fresh row: 0 where no fit is made
+                E_out[0, u] = El_out[0, u] = ee_out[0, u] = n_out[0, u] = ee_s_out[0, u] = n_s_out[0, u] = 0.0
+                for f in range(F):
+                    a_out[0, u, f] = se_out[0, u, f] = J_out[0, u, f] = Jr_out[0, u, f] = 0.0
+                    a_s_out[0, u, f] = se_s_out[0, u, f] = J_s_out[0, u, f] = aj_out[0, u, f] = sej_out[0, u, f] = 0.0
             base = models[u, 0]
             nf = n_models[u] - 1
             nj = min(n_joint[u] - 1, Fj)  # of them, the joint fit's
@@ -292,7 +304,7 @@ def _band_fits(  # pragma: no cover (compiled)
                 if sums[1, u, 2 * F + 1] == 0.0:
                     for k in range(2 * F + 2):
                         sums[1, u, k] = 0.0
-            E_out[i, u], El_out[i, u], active_out[i, u] = E, El, act
+            E_out[q, u], El_out[q, u], active_out[i, u] = E, El, act
             top = max(spread_envelope[u], sc * envelope[u])
             evidence_out[i, u] = E / max(margin * top, 1e-12)
             if not act or t < warmup:  # labelled healthy whatever the fits: none are made (0)
@@ -309,18 +321,18 @@ def _band_fits(  # pragma: no cover (compiled)
                     J = max(m_ee - m_ed * m_ed / dd, 0.0)
                     se = np.sqrt(max(J, sc) / (share * L * dd))
                     if which == 0:
-                        a_out[i, u, f], se_out[i, u, f], J_out[i, u, f] = a, se, J
+                        a_out[q, u, f], se_out[q, u, f], J_out[q, u, f] = a, se, J
                     else:
-                        a_s_out[i, u, f], se_s_out[i, u, f], J_s_out[i, u, f] = a, se, J
+                        a_s_out[q, u, f], se_s_out[q, u, f], J_s_out[q, u, f] = a, se, J
                 if which == 0:
-                    ee_out[i, u], n_out[i, u] = m_ee, m_n * L
+                    ee_out[q, u], n_out[q, u] = m_ee, m_n * L
                     for f in range(F):
-                        Jr_out[i, u, f] = _ramp_left(
-                            J_out[i, u, f], m_ee, sums[0, u, f], sums[0, u, F + f], L, t - run_from[u],
+                        Jr_out[q, u, f] = _ramp_left(
+                            J_out[q, u, f], m_ee, sums[0, u, f], sums[0, u, F + f], L, t - run_from[u],
                             ramp_sums[u, f], rises, f < nf and run_from[u] >= 0,
                         )  # fmt: skip
                 else:
-                    ee_s_out[i, u], n_s_out[i, u] = m_ee, m_n * L
+                    ee_s_out[q, u], n_s_out[q, u] = m_ee, m_n * L
             # The joint fit of the unit's signatures (its first n_joint models') over the long memory.
             m_n = sums[0, u, 2 * F + 1] / Lm
             if joint:
@@ -336,32 +348,32 @@ def _band_fits(  # pragma: no cover (compiled)
                         a = 0.0
                         for g in range(nj):
                             a += inv[f, g] * (sums[0, u, g] / Lm)
-                        aj_out[i, u, f] = a
+                        aj_out[q, u, f] = a
                         fit += a * (sums[0, u, f] / Lm)
                     J = max(sums[0, u, 2 * F] / Lm - fit, 0.0)
                     var = max(J, sc) / (max(m_n, 1.0 / Lm) * Lm)
                     for f in range(F):
-                        sej_out[i, u, f] = np.sqrt(var * max(inv[f, f], 0.0)) if f < Fj else np.sqrt(var)
+                        sej_out[q, u, f] = np.sqrt(var * max(inv[f, f], 0.0)) if f < Fj else np.sqrt(var)
                 else:
                     for f in range(F):
-                        aj_out[i, u, f], sej_out[i, u, f] = 0.0, np.sqrt(sc)
+                        aj_out[q, u, f], sej_out[q, u, f] = 0.0, np.sqrt(sc)
             # Step 5: the candidate of each memory, then the label.
             best, best_cost = -1, np.inf
             short, short_cost = -1, np.inf
             left_min = np.inf
-            ee_l = max(ee_out[i, u], 1e-12)
-            ee_s = max(ee_s_out[i, u], 1e-12)
+            ee_l = max(ee_out[q, u], 1e-12)
+            ee_s = max(ee_s_out[q, u], 1e-12)
             for f in range(F):
                 cand[f] = np.inf
-                left = Jr_out[i, u, f] / ee_l
+                left = Jr_out[q, u, f] / ee_l
                 left_min = min(left_min, left)
                 if f >= nf:
                     continue
                 lo, hi = size_range[u, f, 0], size_range[u, f, 1]
-                a, se = a_out[i, u, f], se_out[i, u, f]
+                a, se = a_out[q, u, f], se_out[q, u, f]
                 beyond = abs(a) - z * se > band_margin * band[u, f] and lo <= a <= hi
                 if joint:
-                    aj, sej = aj_out[i, u, f], sej_out[i, u, f]
+                    aj, sej = aj_out[q, u, f], sej_out[q, u, f]
                     beyond = beyond or (abs(aj) - z * sej > band_margin * band_joint[u, f] and lo <= aj <= hi)
                 # Rounded: modes that explain alike (a bias and a gain at one operating point) tie
                 # exactly, and the tie goes to the first.
@@ -370,15 +382,15 @@ def _band_fits(  # pragma: no cover (compiled)
                     cand[f] = cost
                     if cost < best_cost:
                         best, best_cost = f, cost
-                a, se = a_s_out[i, u, f], se_s_out[i, u, f]
-                left_s = J_s_out[i, u, f] / ee_s
+                a, se = a_s_out[q, u, f], se_s_out[q, u, f]
+                left_s = J_s_out[q, u, f] / ee_s
                 if abs(a) - z * se > band_margin * band_short[u, f] and lo <= a <= hi and left_s <= short_explained:
                     cost = np.rint(left_s * 1e6) / 1e6
                     if cost < short_cost:
                         short, short_cost = f, cost
             # The short memory follows a change the long one has not caught up with; where the long
             # one is full and no fault explains it even roughly, the residual is not a known fault.
-            young = n_out[i, u] < memory / 2
+            young = n_out[q, u] < memory / 2
             if short >= 0 and not (young or left_min <= 2 * explained):
                 short = -1
             # The mode named stays while one of its models is still a candidate and no other leaves
@@ -390,7 +402,7 @@ def _band_fits(  # pragma: no cover (compiled)
                 for f in range(nf):
                     if mode_of[u, f] == named[u] and cand[f] < kept_cost:
                         kept, kept_cost = f, cand[f]
-                if kept >= 0 and (Jr_out[i, u, kept] - Jr_out[i, u, best]) * Lm < keep * sc:
+                if kept >= 0 and (Jr_out[q, u, kept] - Jr_out[q, u, best]) * Lm < keep * sc:
                     best = kept
             if best < 0:
                 best = short

@@ -155,7 +155,7 @@ class BandFilter:
         """Residuals ``raw (M, n, O)`` (noise units, not denoised) of the next ``n`` samples ->
         unit labels ``(n, U)`` (0 healthy, a mode index, or the unit's ``unknown``)."""
         self.t_first = self.t
-        f = self.fits(raw)
+        f = self.fits(raw, every=False)
         s = self.s
         raw_labels = self.label_of[np.arange(len(self.models)), f["raw_labels"]]  # model -> mode
         if s.explain_away is not None:
@@ -168,17 +168,18 @@ class BandFilter:
         self.worst = f["worst"]
         return labels
 
-    def fits(self, raw: np.ndarray) -> dict[str, np.ndarray]:
+    def fits(self, raw: np.ndarray, every: bool = True) -> dict[str, np.ndarray]:
         """Steps 1-5 over the next ``n`` samples: per sample ``E``, ``active``, the active energy
         ``ee`` and ``raw_labels`` ``(n, U)``; ``a``, ``se``, ``J`` ``(n, U, F)`` (and ``_short``,
-        ``_joint``; see :func:`~agents.bank.band_kernel.band_fits`)."""
+        ``_joint``; see :func:`~agents.bank.band_kernel.band_fits`); with ``every`` off, the
+        fits of the last sample alone (the labels, ``active``, ``worst`` and ``evidence`` of every one)."""
         t = self.t + np.arange(raw.shape[1])
         scale = self._noise(raw, t)  # (n, U)
         raw = self._from_zero(raw, t)
         r = raw if self.denoiser is None else np.moveaxis(self.denoiser.step(np.moveaxis(raw, 0, 1)[None])[0], 1, 0)
         out = band_fits(
             np.ascontiguousarray(r, dtype=np.float64), self.table, self.n_models, self.unknown, self.layout.size_range,
-            scale, self.cal, self.s, self.state, SHORT_EXPLAINED, self.mode_of,
+            scale, self.cal, self.s, self.state, SHORT_EXPLAINED, self.mode_of, every,
         )  # fmt: skip
         self.t += raw.shape[1]
         return out | {"scale": scale}

@@ -116,24 +116,16 @@ class BatchedTDNN(nn.Module):
         ``signals (T, S)`` with the column groups ``taps`` (signal indices, lags), for linear
         networks (no hidden units), without building the rows. ``(len(models), T, O)``, in
         float64; rows before the oldest tap are not filled (garbage); a missing (NaN) sample makes
-        NaN the rows that tap it (and, with few outputs, where a group's lags have holes, those
-        that skip it). A row sums its terms in an order that does not depend on the number of rows,
-        so a step-by-step history predicts the bits an episode does (tested).
-
-        Few outputs (models times outputs below :data:`MANY_OUTPUTS`): a dot product per group over
-        a strided window of the signals, ~3x faster than the rows for 60 taps. Many (a whole-plant
-        model of eight outputs): each row summed from the samples it taps in a compiled loop,
-        where the dot product's ``einsum`` ran ~10x slower."""
+        NaN the rows that tap it. A row sums its terms in an order that does not depend on the
+        number of rows, so a step-by-step history predicts the bits an episode does (tested); a
+        BLAS product would not (its blocking follows the number of rows)."""
         if self.w1.shape[2]:
             raise ValueError("predict_linear_taps is for networks without hidden units")
         with torch.no_grad():
             w = self.lin_w[models].double().numpy()  # (m, F, O)
             lo, hi = self.y_lo[models].double().numpy(), self.y_hi[models].double().numpy()
             bias = self.lin_b[models].double().numpy()  # (m, 1, O)
-        if w.shape[0] * w.shape[2] >= MANY_OUTPUTS:
-            out = _summed_taps(signals, w, bias, taps)
-        else:
-            out = _windowed_taps(signals, w, bias, taps)
+        out = _summed_taps(signals, w, bias, taps)
         return np.minimum(np.maximum(out, lo), hi)
 
     def arrays(self, prefix: str = "") -> dict[str, np.ndarray]:
@@ -284,52 +276,38 @@ def train_bank(
     return mse.numpy()
 
 
-#: Models times outputs from which :meth:`BatchedTDNN.predict_linear_taps` sums each row in a
-#: compiled loop rather than by a dot product over strided windows (which ``einsum`` runs slowly
-#: for wide outputs and fast for narrow ones).
-MANY_OUTPUTS = 16
-
-
-def _windowed_taps(signals: np.ndarray, w: np.ndarray, bias: np.ndarray, taps) -> np.ndarray:
-    """The linear predictions ``(m, T, O)`` of weights ``w (m, F, O)``: per group of taps, a dot
-    product over a contiguous copy of the strided windows of the signals."""
-    out = np.repeat(bias, len(signals), axis=1)  # (m, T, O)
-    col, oldest = 0, max(max(lags) for _, lags in taps)
-    for idx, lags in taps if len(signals) > oldest else ():  # (a shorter history: no full row)
-        first, last = min(lags), max(lags)
-        # Column k * len(idx) + j taps signal idx[j] at lags[k]; in a window of the samples
-        # t - last .. t - first, that sample sits at last - lags[k].
-        dense = np.zeros((w.shape[0], len(idx), last - first + 1, w.shape[2]))
-        for k, lag in enumerate(lags):
-            dense[:, :, last - lag] = w[:, col + k * len(idx) : col + (k + 1) * len(idx)]
-        window = sliding_window_view(signals[:, idx], last - first + 1, axis=0)  # (T - span + 1, J, span)
-        start = oldest - last  # the window row of output row `oldest`
-        # A contiguous copy: over the strided view einsum summed a row in another order when
-        # there was one row (a step-by-step history) than when there were many (an episode).
-        rows = np.ascontiguousarray(window[start : start + len(signals) - oldest])
-        out[:, oldest:] += np.einsum("tjl,mjlo->mto", rows, dense)
-        col += len(idx) * len(lags)
-    return out
+#: Samples per block of :func:`_tapped_sums`: a block of every output's rows stays in the cache
+#: while the columns are added to it one by one.
+TAP_BLOCK = 1024
 
 
 def _summed_taps(signals: np.ndarray, w: np.ndarray, bias: np.ndarray, taps) -> np.ndarray:
-    """The linear predictions ``(m, T, O)`` of weights ``w (m, F, O)``, each row summed in a
-    compiled loop from the samples it taps, column by column."""
+    """The linear predictions ``(m, T, O)`` of weights ``w (m, F, O)``: every row summed from
+    the samples it taps, column by column in a compiled loop."""
     signal = np.concatenate([np.tile(np.asarray(idx), len(lags)) for idx, lags in taps]).astype(np.int64)
     lag = np.concatenate([np.repeat(np.asarray(lags), len(idx)) for idx, lags in taps]).astype(np.int64)
     weights = np.ascontiguousarray(w[:, : len(signal)].transpose(1, 0, 2).reshape(len(signal), -1))  # (cols, m O)
-    rows = np.empty((len(signals), weights.shape[1]))
-    rows[:] = bias.reshape(-1)
-    _tapped_sums(np.ascontiguousarray(signals, dtype=np.float64), signal, lag, weights, int(lag.max()), rows)
-    return rows.reshape(len(signals), w.shape[0], w.shape[2]).transpose(1, 0, 2)
+    out = np.empty((weights.shape[1], len(signals)))  # (m O, T): a row's samples side by side
+    out[:] = bias.reshape(-1)[:, None]
+    x = np.ascontiguousarray(signals.T, dtype=np.float64)  # (S, T)
+    _tapped_sums(x, signal, lag, weights, int(lag.max()), TAP_BLOCK, out)
+    return out.reshape(w.shape[0], w.shape[2], len(signals)).transpose(0, 2, 1)
 
 
 @numba.njit(cache=True)
-def _tapped_sums(x, signal, lag, weights, oldest, out):  # pragma: no cover (compiled)
-    """``out[t] += x[t - lag[c], signal[c]] * weights[c]`` for every row ``t >= oldest``, column
-    by column: a row's sum never depends on how many rows there are."""
-    for t in range(oldest, x.shape[0]):
-        for c in range(len(signal)):
-            v = x[t - lag[c], signal[c]]
-            for n in range(weights.shape[1]):
-                out[t, n] += v * weights[c, n]
+def _tapped_sums(x, signal, lag, weights, oldest, block, out):  # pragma: no cover (compiled)
+    """``out[n, t] += x[signal[c], t - lag[c]] * weights[c, n]`` for every ``t >= oldest``, the
+    columns ``c`` in order: a row's sum never depends on how many rows there are, and over a
+    block of rows the loop runs along contiguous samples (vectorised)."""
+    T = x.shape[1]
+    for start in range(oldest, T, block):
+        stop = min(start + block, T)
+        for n in range(weights.shape[1]):
+            row = out[n]
+            for c in range(len(signal)):
+                w, xs = weights[c, n], x[signal[c]]
+                # Unsigned offsets: no negative-index wraparound test in the loop, which kept
+                # it from being vectorised (t - lag >= 0 from the oldest tap on).
+                src, dst = np.uint64(start - lag[c]), np.uint64(start)
+                for i in range(np.uint64(stop - start)):
+                    row[dst + i] += xs[src + i] * w
