@@ -32,7 +32,7 @@ def cusum_path(z, k, start=None, cap=np.inf):
 
 def explain_away(self, labels, evidence):
     out = labels.copy()
-    unknown = np.array([len(m) for m in self.models])
+    unknown = self.unknown  # a unit's modes plus one (a mode of size levels has several models)
     for i in range(len(labels)):
         on = labels[i] != 0
         name = on & (labels[i] != unknown)  # an unknown explains nothing away

@@ -26,10 +26,12 @@ def test_the_compiled_cusum_gives_the_numpy_recursions_bits():
 
 
 def _filter(rng, U=4):
-    models = [np.arange(m) for m in rng.integers(2, 5, U)]
+    """Units of 2-4 fault models, every other one with a mode of two models (size levels): its
+    unknown is then one below its number of models."""
+    models = [np.arange(m) for m in rng.integers(3, 6, U)]
     return SimpleNamespace(
         models=models,
-        unknown=np.array([len(m) for m in models], np.int64),
+        unknown=np.array([len(m) - u % 2 for u, m in enumerate(models)], np.int64),
         began=np.full(U, -1),
         named=np.zeros(U, np.bool_),
         explains=rng.random(U) < 0.8,
@@ -48,7 +50,7 @@ def test_the_compiled_explain_away_and_hold_give_the_numpy_loops_labels(seed):
     rng = np.random.default_rng(seed)
     fast, slow = _filter(rng), _filter(np.random.default_rng(seed))
     U, T = len(fast.models), 3000
-    unknown = np.array([len(m) for m in fast.models])
+    unknown = fast.unknown
     runs = np.repeat(rng.random((T // 20, U)) < 0.4, 20, axis=0)  # alarms lasting a while
     labels = np.where(runs, rng.integers(1, 6, (T, U)), 0)
     labels = np.where(labels == 5, unknown, np.minimum(labels, unknown))
@@ -188,10 +190,12 @@ def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised, r
     raw = _band_residuals(rng, alike=0.25 if keep else None)
     T = raw.shape[1]
     fast, whole, slow = (_band_filter(seed, denoised, ramps, keep, levels) for _ in range(3))
-    cuts = np.unique(np.r_[0, rng.integers(0, T, 15), 149, 150, 151, T])  # around the zero's end too
+    cuts = np.unique(np.r_[0, rng.integers(0, T, 15), 103, 111, 127, 138, 149, 150, 151, T])  # within and around the zero
     blocks = [fast.step(raw[:, a:b]) for a, b in itertools.pairwise(cuts)]
     got = np.concatenate(blocks)
     np.testing.assert_array_equal(got, whole.step(raw))
+    assert (fast.zero[[0, 2]] != 0).all() and (fast.zero[1] == 0).all()  # the units with their own zero
+    np.testing.assert_array_equal(fast.zero, whole.zero)  # summed alike, however the blocks were cut
     want = ref.band_step(slow, raw)
     np.testing.assert_array_equal(got, want)
     assert len(np.unique(got)) >= 4  # healthy, faults of several modes and unknown all came out

@@ -136,8 +136,7 @@ class BandFilter:
         self.t = 0
         self.noise_scale = np.ones(U)  # the episode's noise power over the calibration's (>= 1)
         self.zero: np.ndarray | None = None  # (U, O) the baseline units' own zero (others 0)
-        self._zero_sum: np.ndarray | None = None  # (U, O) the healthy residuals' sum towards it
-        self._zero_n: np.ndarray | None = None  # (U, O) and the count of samples not void
+        self._zero_rows: list[np.ndarray] = []  # the baseline window's raw healthy residuals (U, n, O)
         self._noise_rows: list[np.ndarray] = []  # raw healthy residuals (n, U, O) of the noise window
         self.last = np.zeros(U, np.int64)  # the held label per unit
         # The first sample of each unit's current alarm (-1: none), or of its first named fault.
@@ -211,17 +210,20 @@ class BandFilter:
         if not s.baseline:
             return raw
         inside = (t >= s.zero_from) & (t < s.zero_to)
-        if self._zero_sum is None:
-            self._zero_sum = np.zeros((len(self.layout.base), raw.shape[2]))
-            self._zero_n = np.zeros((len(self.layout.base), raw.shape[2]))
         if inside.any():
-            rows = raw[self.layout.base][:, inside]  # (U, n, O)
-            self._zero_sum += rows.sum(axis=1)
-            self._zero_n += (rows != 0).sum(axis=1)
+            self._zero_rows.append(raw[self.layout.base][:, inside])  # (U, n, O)
         if self.zero is None and len(t) and t[-1] >= s.zero_to - 1:
-            self.zero = np.zeros_like(self._zero_sum)
+            # Summed once over the whole window, not block by block: the same bits whether the
+            # episode came a decision at a time or at once.
+            rows = (
+                np.concatenate(self._zero_rows, axis=1)
+                if self._zero_rows
+                else np.zeros((len(self.layout.base), 0, raw.shape[2]))
+            )
+            self._zero_rows = []
+            self.zero = np.zeros((len(self.layout.base), raw.shape[2]))
             units = list(s.baseline)
-            self.zero[units] = self._zero_sum[units] / np.maximum(self._zero_n[units], 1)
+            self.zero[units] = rows[units].sum(axis=1) / np.maximum((rows[units] != 0).sum(axis=1), 1)
         after = t >= s.zero_to
         if self.zero is None or not after.any():
             return raw

@@ -185,8 +185,8 @@ class PatternDiagnoser(BaseDiagnoser):
         return (targets - pred) / self.sigma[:, *([None] * len(lead)), :], targets
 
     def _residuals_linear(self, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`_residuals` of linear healthy models, a run at a time from strided windows of
-        its signals (:meth:`UnitLayout.predict_linear`): no tapped rows in memory."""
+        """:meth:`_residuals` of linear healthy models, a run at a time summed from the samples
+        each row taps (:meth:`UnitLayout.predict_linear`): no tapped rows in memory."""
         runs = signals.reshape(-1, *signals.shape[-2:])
         U, n_out = len(self.units), self.layout.n_out
         r, y = (np.empty((U, len(runs), runs.shape[1], n_out)) for _ in range(2))
