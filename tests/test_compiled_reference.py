@@ -190,7 +190,9 @@ def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised, r
     raw = _band_residuals(rng, alike=0.25 if keep else None)
     T = raw.shape[1]
     fast, whole, slow = (_band_filter(seed, denoised, ramps, keep, levels) for _ in range(3))
-    cuts = np.unique(np.r_[0, rng.integers(0, T, 15), 103, 111, 127, 138, 149, 150, 151, T])  # within and around the zero
+    cuts = np.unique(
+        np.r_[0, rng.integers(0, T, 15), 103, 111, 127, 138, 149, 150, 151, T]
+    )  # within and around the zero
     blocks = [fast.step(raw[:, a:b]) for a, b in itertools.pairwise(cuts)]
     got = np.concatenate(blocks)
     np.testing.assert_array_equal(got, whole.step(raw))
