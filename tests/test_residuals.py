@@ -215,6 +215,30 @@ def test_linear_taps_equal_the_tapped_rows():
         BatchedTDNN(1, 8, 2, 1).predict_linear_taps(signals, np.array([0]), taps)
 
 
+def test_linear_taps_follow_the_weights_as_they_change():
+    """The weights laid out once for a step-by-step run are laid out again when the network
+    changes: trained in place, given another's state, or its clip set."""
+    signals = np.random.default_rng(4).normal(size=(120, 2))
+    taps = [(np.array([0, 1]), [0, 2, 5])]
+    net, other = BatchedTDNN(2, 6, 0, 1, seed=0), BatchedTDNN(2, 6, 0, 1, seed=0)
+    with torch.no_grad():
+        net.lin_w.normal_(generator=torch.Generator().manual_seed(0))
+        other.lin_w.normal_(generator=torch.Generator().manual_seed(1))
+    first = net.predict_linear_taps(signals, np.arange(2), taps)
+    np.testing.assert_array_equal(net.predict_linear_taps(signals, np.arange(2), taps), first)
+    with torch.no_grad():
+        net.lin_w.mul_(2.0)
+    np.testing.assert_allclose(net.predict_linear_taps(signals, np.arange(2), taps)[:, 5:], 2 * first[:, 5:])
+    net.load_state_dict(other.state_dict())
+    np.testing.assert_array_equal(
+        net.predict_linear_taps(signals, np.arange(2), taps), other.predict_linear_taps(signals, np.arange(2), taps)
+    )
+    with torch.no_grad():
+        net.y_hi.fill_(0.0)
+    assert net.predict_linear_taps(signals, np.arange(2), taps).max() <= 0.0
+    assert net.predict_linear_taps(signals, np.array([1]), taps).shape == (1, 120, 1)  # another set of models
+
+
 @pytest.mark.parametrize("shape", [(2, 60, 18, 1), (1, 40, 14, 8), (8, 3, 14, 8), (3, 20, 2, 1)])
 def test_linear_taps_of_a_short_history_are_the_whole_episodes_bit_for_bit(shape, monkeypatch):
     """What keeps step-by-step labels those of the batch path: a history of one to a hundred rows

@@ -13,7 +13,9 @@ model and the unused outputs masked out of the loss.
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -121,12 +123,30 @@ class BatchedTDNN(nn.Module):
         BLAS product would not (its blocking follows the number of rows)."""
         if self.w1.shape[2]:
             raise ValueError("predict_linear_taps is for networks without hidden units")
+        plan = self._taps_plan(models, taps)
+        out = _summed_taps(signals, plan)
+        return np.minimum(np.maximum(out, plan.lo), plan.hi)
+
+    def _taps_plan(self, models: np.ndarray, taps: Sequence[tuple[np.ndarray, Sequence[int]]]) -> TapsPlan:
+        """The weights of ``models`` laid out for :func:`_summed_taps`, made once per set of
+        models, taps and state of the parameters: a step-by-step run asks for them at every
+        decision, and converting them from the tensors cost more than the sums."""
+        key = (np.asarray(models).tobytes(), tuple((tuple(np.asarray(i).tolist()), tuple(lags)) for i, lags in taps))
+        # In-place changes (training, a loaded state) bump a tensor's version; a new tensor has another id.
+        state = tuple((id(p), p._version) for p in (self.lin_w, self.lin_b, self.y_lo, self.y_hi))
+        plans = _PLANS.setdefault(self, {})
+        if key in plans and plans[key][0] == state:
+            return plans[key][1]
         with torch.no_grad():
             w = self.lin_w[models].double().numpy()  # (m, F, O)
             lo, hi = self.y_lo[models].double().numpy(), self.y_hi[models].double().numpy()
             bias = self.lin_b[models].double().numpy()  # (m, 1, O)
-        out = _summed_taps(signals, w, bias, taps)
-        return np.minimum(np.maximum(out, lo), hi)
+        signal = np.concatenate([np.tile(np.asarray(idx), len(lags)) for idx, lags in taps]).astype(np.int64)
+        lag = np.concatenate([np.repeat(np.asarray(lags), len(idx)) for idx, lags in taps]).astype(np.int64)
+        weights = np.ascontiguousarray(w[:, : len(signal)].transpose(1, 0, 2).reshape(len(signal), -1))  # (cols, m O)
+        plan = TapsPlan(signal, lag, weights, bias.reshape(-1), w.shape[0], w.shape[2], lo, hi)
+        plans[key] = (state, plan)
+        return plan
 
     def arrays(self, prefix: str = "") -> dict[str, np.ndarray]:
         """The state dict as plain arrays (for ``state.npz``)."""
@@ -281,17 +301,35 @@ def train_bank(
 TAP_BLOCK = 1024
 
 
-def _summed_taps(signals: np.ndarray, w: np.ndarray, bias: np.ndarray, taps) -> np.ndarray:
-    """The linear predictions ``(m, T, O)`` of weights ``w (m, F, O)``: every row summed from
-    the samples it taps, column by column in a compiled loop."""
-    signal = np.concatenate([np.tile(np.asarray(idx), len(lags)) for idx, lags in taps]).astype(np.int64)
-    lag = np.concatenate([np.repeat(np.asarray(lags), len(idx)) for idx, lags in taps]).astype(np.int64)
-    weights = np.ascontiguousarray(w[:, : len(signal)].transpose(1, 0, 2).reshape(len(signal), -1))  # (cols, m O)
-    out = np.empty((weights.shape[1], len(signals)))  # (m O, T): a row's samples side by side
-    out[:] = bias.reshape(-1)[:, None]
+@dataclass(frozen=True)
+class TapsPlan:
+    """Linear models' weights laid out for :func:`_summed_taps`: column ``c`` taps signal
+    ``signal[c]`` at lag ``lag[c]`` with the weights ``weights[c]`` of every model and output
+    (``m`` models of ``n_out`` outputs, flattened); ``bias`` likewise; ``lo``, ``hi`` the clip."""
+
+    signal: np.ndarray
+    lag: np.ndarray
+    weights: np.ndarray  # (cols, m n_out)
+    bias: np.ndarray  # (m n_out,)
+    m: int
+    n_out: int
+    lo: np.ndarray  # (m, 1, n_out)
+    hi: np.ndarray
+
+
+#: Each network's plans (:meth:`BatchedTDNN._taps_plan`), outside the module so that they are
+#: neither pickled nor saved with it, and go with it.
+_PLANS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _summed_taps(signals: np.ndarray, plan: TapsPlan) -> np.ndarray:
+    """The linear predictions ``(m, T, O)`` of ``plan``: every row summed from the samples it
+    taps, column by column in a compiled loop."""
+    out = np.empty((len(plan.bias), len(signals)))  # (m O, T): a row's samples side by side
+    out[:] = plan.bias[:, None]
     x = np.ascontiguousarray(signals.T, dtype=np.float64)  # (S, T)
-    _tapped_sums(x, signal, lag, weights, int(lag.max()), TAP_BLOCK, out)
-    return out.reshape(w.shape[0], w.shape[2], len(signals)).transpose(0, 2, 1)
+    _tapped_sums(x, plan.signal, plan.lag, plan.weights, int(plan.lag.max()), TAP_BLOCK, out)
+    return out.reshape(plan.m, plan.n_out, len(signals)).transpose(0, 2, 1)
 
 
 @numba.njit(cache=True)
