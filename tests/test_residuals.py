@@ -217,7 +217,7 @@ def test_linear_taps_equal_the_tapped_rows():
 
 def test_linear_taps_follow_the_weights_as_they_change():
     """The weights laid out once for a step-by-step run are laid out again when the network
-    changes: trained in place, given another's state, or its clip set."""
+    changes: trained in place, given another's state, new weights, or its clip set."""
     signals = np.random.default_rng(4).normal(size=(120, 2))
     taps = [(np.array([0, 1]), [0, 2, 5])]
     net, other = BatchedTDNN(2, 6, 0, 1, seed=0), BatchedTDNN(2, 6, 0, 1, seed=0)
@@ -232,6 +232,12 @@ def test_linear_taps_follow_the_weights_as_they_change():
     net.load_state_dict(other.state_dict())
     np.testing.assert_array_equal(
         net.predict_linear_taps(signals, np.arange(2), taps), other.predict_linear_taps(signals, np.arange(2), taps)
+    )
+    net.lin_w.data = 3 * other.lin_w.data  # another storage
+    np.testing.assert_allclose(
+        net.predict_linear_taps(signals, np.arange(2), taps)[:, 5:],
+        3 * other.predict_linear_taps(signals, np.arange(2), taps)[:, 5:],
+        rtol=1e-5,  # (3 w rounded to float32)
     )
     with torch.no_grad():
         net.y_hi.fill_(0.0)

@@ -132,8 +132,9 @@ class BatchedTDNN(nn.Module):
         models, taps and state of the parameters: a step-by-step run asks for them at every
         decision, and converting them from the tensors cost more than the sums."""
         key = (np.asarray(models).tobytes(), tuple((tuple(np.asarray(i).tolist()), tuple(lags)) for i, lags in taps))
-        # In-place changes (training, a loaded state) bump a tensor's version; a new tensor has another id.
-        state = tuple((id(p), p._version) for p in (self.lin_w, self.lin_b, self.y_lo, self.y_hi))
+        # In-place changes (training, a loaded state) bump a tensor's version; a new tensor has
+        # another id or storage. A change through ``.data`` bumps neither (nothing here makes one).
+        state = tuple((id(p), p.data_ptr(), p._version) for p in (self.lin_w, self.lin_b, self.y_lo, self.y_hi))
         plans = _PLANS.setdefault(self, {})
         if key in plans and plans[key][0] == state:
             return plans[key][1]
