@@ -207,16 +207,12 @@ def _band_fits(  # pragma: no cover (compiled)
     R, P = len(rises), ramp_sums.shape[2]
     cand = np.zeros(F)
     reuse = a_out.shape[0] < n  # the fits of the last sample alone: one row, written over
+    written = np.zeros(U, np.bool_)  # whether that row holds a unit's fits (a sample with none: 0)
     for i in range(n):
         t = t0[0] + i
         pw, pm, ps = t % Lw, t % Lm, t % Ls
         q = 0 if reuse else i  # the fits' row
         for u in range(U):
-            if reuse:  # as in a fresh row: 0 where no fit is made
-                E_out[0, u] = El_out[0, u] = ee_out[0, u] = n_out[0, u] = ee_s_out[0, u] = n_s_out[0, u] = 0.0
-                for f in range(F):
-                    a_out[0, u, f] = se_out[0, u, f] = J_out[0, u, f] = Jr_out[0, u, f] = 0.0
-                    a_s_out[0, u, f] = se_s_out[0, u, f] = J_s_out[0, u, f] = aj_out[0, u, f] = sej_out[0, u, f] = 0.0
             base = models[u, 0]
             nf = n_models[u] - 1
             nj = min(n_joint[u] - 1, Fj)  # of them, the joint fit's
@@ -308,6 +304,14 @@ def _band_fits(  # pragma: no cover (compiled)
             top = max(spread_envelope[u], sc * envelope[u])
             evidence_out[i, u] = E / max(margin * top, 1e-12)
             if not act or t < warmup:  # labelled healthy whatever the fits: none are made (0)
+                if written[u]:  # as in a fresh row
+                    ee_out[0, u] = n_out[0, u] = ee_s_out[0, u] = n_s_out[0, u] = 0.0
+                    for f in range(F):
+                        a_out[0, u, f] = se_out[0, u, f] = J_out[0, u, f] = Jr_out[0, u, f] = 0.0
+                        a_s_out[0, u, f] = se_s_out[0, u, f] = J_s_out[0, u, f] = aj_out[0, u, f] = sej_out[0, u, f] = (
+                            0.0
+                        )
+                    written[u] = False
                 named[u] = -1
                 continue
             # Per memory: each mode's size alone, its error and what it leaves.
@@ -333,6 +337,7 @@ def _band_fits(  # pragma: no cover (compiled)
                         )  # fmt: skip
                 else:
                     ee_s_out[q, u], n_s_out[q, u] = m_ee, m_n * L
+            written[u] = reuse  # (every sample's own row needs no clearing)
             # The joint fit of the unit's signatures (its first n_joint models') over the long memory.
             m_n = sums[0, u, 2 * F + 1] / Lm
             if joint:

@@ -145,7 +145,7 @@ class BatchedTDNN(nn.Module):
         signal = np.concatenate([np.tile(np.asarray(idx), len(lags)) for idx, lags in taps]).astype(np.int64)
         lag = np.concatenate([np.repeat(np.asarray(lags), len(idx)) for idx, lags in taps]).astype(np.int64)
         weights = np.ascontiguousarray(w[:, : len(signal)].transpose(1, 0, 2).reshape(len(signal), -1))  # (cols, m O)
-        plan = TapsPlan(signal, lag, weights, bias.reshape(-1), w.shape[0], w.shape[2], lo, hi)
+        plan = TapsPlan(signal, lag, weights, bias.reshape(-1), lo, hi)
         plans[key] = (state, plan)
         return plan
 
@@ -306,14 +306,13 @@ TAP_BLOCK = 1024
 class TapsPlan:
     """Linear models' weights laid out for :func:`_summed_taps`: column ``c`` taps signal
     ``signal[c]`` at lag ``lag[c]`` with the weights ``weights[c]`` of every model and output
-    (``m`` models of ``n_out`` outputs, flattened); ``bias`` likewise; ``lo``, ``hi`` the clip."""
+    (``m`` models of ``n_out`` outputs, flattened); ``bias`` likewise; ``lo``, ``hi`` the clip
+    (whose shape gives ``m`` and ``n_out``)."""
 
     signal: np.ndarray
     lag: np.ndarray
     weights: np.ndarray  # (cols, m n_out)
     bias: np.ndarray  # (m n_out,)
-    m: int
-    n_out: int
     lo: np.ndarray  # (m, 1, n_out)
     hi: np.ndarray
 
@@ -330,7 +329,8 @@ def _summed_taps(signals: np.ndarray, plan: TapsPlan) -> np.ndarray:
     out[:] = plan.bias[:, None]
     x = np.ascontiguousarray(signals.T, dtype=np.float64)  # (S, T)
     _tapped_sums(x, plan.signal, plan.lag, plan.weights, int(plan.lag.max()), TAP_BLOCK, out)
-    return out.reshape(plan.m, plan.n_out, len(signals)).transpose(0, 2, 1)
+    m, _, n_out = plan.lo.shape
+    return out.reshape(m, n_out, len(signals)).transpose(0, 2, 1)
 
 
 @numba.njit(cache=True)
