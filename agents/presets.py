@@ -17,6 +17,7 @@ from typing import Any
 BANK_AMB_TABLES: dict[str, Any] = {
     "decision": "fuzzy",
     "size_levels": (),  # one model per mode, the dissertation's (over the suite preset's, when merged)
+    "self_sensing": 0,  # the sensor from the coil currents, as the dissertation's
     "baseline_units": (),  # no warm-up zero either (band decisions only)
     "unexplaining_units": (),
     "horizon": 10,  # the sensor: 0.1 ms ahead from its older outputs and 0.2 ms of currents
@@ -56,10 +57,13 @@ BANK_AMB_TABLES_COLLECTED: dict[str, Any] = {
 BANK_AMB: dict[str, Any] = {
     **{k: v for k, v in BANK_AMB_TABLES.items() if k in ("horizon", "in_taps", "out_taps", "hidden",
                                                          "fit_from", "trim", "train_env", "episodes", "calib_episodes")},
-    # The sensor as an output-error model (the position from the coil currents alone): with its
-    # own older outputs as taps a 0.1 ms prediction follows any offset, and a sensor bias or gain
-    # (the loop then holds the rotor off its rest position) leaves no residual once the loop settles.
+    # The sensor as an output-error model (with its own older outputs as taps a 0.1 ms prediction
+    # follows any offset, and a sensor bias or gain, which the loop then holds the rotor off its
+    # rest position with, leaves no residual once the loop settles), of the position the coils'
+    # flux gives (self-sensing, fitted over 10 ms of the lift-off's settling): the currents alone
+    # tell the position mostly through the controller, which reads the faulty sensor too.
     "unit_taps": {**BANK_AMB_TABLES["unit_taps"], "sensor": {"in_taps": 20, "out_taps": 0}},
+    "self_sensing": 1000,
     "decision": "band",
     # An amplifier's fast current loop turns a healthy unit's gain spread into a residual the
     # size of a lost loop gain's: the joint fit of its signatures tells them apart.
@@ -93,6 +97,7 @@ BANK_AMB: dict[str, Any] = {
 BANK_AMB_COLLECTED: dict[str, Any] = {
     **BANK_AMB, "collected": True, "unit_taps": {}, "horizon": 30, "in_taps": 40, "band_episodes": 16,
     "size_levels": (),  # a model per system state: no sizes beside them (the distributed bank's only)
+    "self_sensing": 0,  # the exogenous inputs to every output: no sensor unit to give the estimate
     "baseline_units": (),  # one unit of every output: the amplifiers have no zero of their own to learn
     "unexplaining_units": (),
     "keep": 0.0,  # not tried on the whole plant

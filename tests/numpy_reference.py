@@ -144,12 +144,15 @@ def band_candidate(self, f, suffix, known, joint=False):
         aj, sej = f["a_joint"], f["se_joint"]
         beyond |= (np.abs(aj) - s.z * sej > s.band_margin * self.cal.band_joint) & (lo <= aj) & (aj <= hi)
     left = J / np.maximum(ee, 1e-12)[..., None]  # the share of the active energy each mode leaves
-    # Rounded: modes that explain alike (a bias and a gain at one operating point) tie exactly,
-    # and the tie goes to the first, whatever the rounding of the sums (step and batch agree).
+    # Rounded: modes that explain alike (a bias and a gain at one operating point, a sensor's
+    # gain below one and its partial loss) tie exactly, whatever the rounding of the sums (step
+    # and batch agree), and the tie goes to the model fitted nearest its trained size, then the first.
     # Over a short memory any smooth residual looks like some fault: it must explain nearly all.
     explained = bands.SHORT_EXPLAINED if suffix else s.explained
     cost = np.where(beyond & (left <= explained) & known[None], np.round(left, 6), np.inf)
-    best = np.argmin(cost, axis=-1)  # (n, U)
+    octaves = np.abs(np.log2(np.maximum(np.abs(a), 1e-300)))
+    tied = cost == cost.min(axis=-1, keepdims=True)
+    best = np.argmin(np.where(tied & np.isfinite(cost), octaves, np.inf), axis=-1)  # (n, U)
     return best, np.isfinite(np.take_along_axis(cost, best[..., None], axis=-1)[..., 0]), cost
 
 

@@ -53,14 +53,40 @@ def test_healthy_units_within_the_spread_raise_no_alarm(bank, seed):
     assert not labels.any()
 
 
-@pytest.mark.parametrize("magnitude", [40e-6, -40e-6])
-def test_a_sensor_bias_is_a_sensor_fault_after_the_loop_settles(bank, magnitude):
-    """The loop holds the rotor off its rest position and the sensor's residual falls to about a
-    noise unit; it is still a sensor fault (a bias and a gain are one offset at one operating
-    point, so which of them is not asserted) and no other component's."""
+@pytest.mark.parametrize("magnitude", [40e-6, -30e-6])
+def test_a_sensor_bias_is_a_sensor_bias_after_the_loop_settles(bank, magnitude):
+    """The loop holds the rotor off its rest position; against the position the coils' flux gives
+    (self-sensing) the sensor still reads the bias, a constant, and no other component is at fault."""
     labels = _labels(bank, [FaultSpec("sensor", "bias", magnitude=magnitude, onset=ONSET, duration=T - ONSET)], seed=12)
-    assert float((labels[ONSET + 2000 :, 0] != 0).mean()) > 0.8
+    assert _share(labels, 0, 2, since=ONSET + 2000) > 0.8
     assert not labels[ONSET + 2000 :, 1:].any()
+
+
+@pytest.mark.parametrize("gain", [0.8, 1.45])
+def test_a_sensor_gain_either_way_is_a_gain(bank, gain):
+    """A gain moves the rotor as a bias would once settled, but over the loop's transient the
+    error against the flux position follows the distance the transducer reads (a bias stays
+    flat); below one it is the physics of a partial loss of the signal, named by the trained
+    size it is nearest (a loss of 20% is a gain of 0.8, not a malfunction)."""
+    labels = _labels(
+        bank, [FaultSpec("sensor", "gain", magnitude=gain, onset=ONSET + 37, duration=T - ONSET - 37)], seed=15
+    )
+    assert _share(labels, 0, 3, since=ONSET + 537) > 0.8
+    assert not labels[:ONSET, 0].any()
+
+
+def test_predict_episode_gives_the_step_by_step_labels_with_self_sensing(bank):
+    """The flux position is fitted and summed sample by sample in both paths (any cut into
+    blocks: tests/test_self_sensing.py), under a sensor fault that the estimate shows."""
+    env = gym.make(ENV, disable_env_checker=True, **KW)
+    try:
+        fault = [FaultSpec("sensor", "gain", magnitude=1.3, onset=ONSET + 3, duration=2000)]
+        step = run_episode(env, bank, fault, seed=16, batch=False)
+        batch = run_episode(env, bank, fault, seed=16, batch=True)
+    finally:
+        env.close()
+    assert (step.labels[:, 0] != 0).any()
+    np.testing.assert_array_equal(batch.labels, step.labels)
 
 
 def test_a_second_fault_shows_while_the_first_is_on(bank):
@@ -100,7 +126,7 @@ def test_an_amplifier_at_its_rails_leaves_no_residual(bank):
     rail = layout.at_rail(targets)
     assert rail[pa1, :, 0].tolist() == [True, True, False, False] and not rail[sensor].any()
     runs = collect(EnvMaker(ENV, **KW), [7], [[FaultSpec("pa2", "bias", onset=ONSET, magnitude=0.5)]])
-    pred, target = bank.models.predict_all(runs.signals[0])
+    pred, target = bank.models.predict_all(bank.models.sensed(runs.signals[0]))
     r = residuals(bank.models, pred, target)
     pa2 = [u.name for u in layout.units].index("pa2")
     at = layout.at_rail(target)[pa2, :, 0]

@@ -25,12 +25,15 @@ class BandDecisions:
         self.band = BandFilter(models, models.bands, models.band_settings(config), models.config.denoiser())
         self.unit_labels = np.zeros(len(models.units), np.int64)
         self.last_labels: np.ndarray | None = None
-        self._history = np.zeros((models.layout.lead_in, len(self.schema.signals)))  # before the first sample
+        self._history = np.zeros((models.layout.lead_in, len(models.layout.schema.signals)))  # before the first sample
+        self._sensing = None if models.sensing is None else models.sensing.stream()
         self._t = 0
 
     def predict(self, obs: np.ndarray) -> np.ndarray:
         K = self.schema.decision_interval
         new = np.asarray(obs, dtype=np.float64)[-K:]
+        if self._sensing is not None:
+            new = self._sensing.push(new)
         self._history = np.vstack([self._history, new])[-(self.models.max_lag + K) :]
         self._t += K
         pred, target = self.models.predict_all(self._history)
@@ -45,7 +48,7 @@ class BandDecisions:
         K = self.schema.decision_interval
         signals = np.asarray(signals, dtype=np.float64)
         n = len(signals) // K
-        pred, target = self.models.predict_all(signals[: n * K], from_start=True)
+        pred, target = self.models.predict_all(self.models.sensed(signals[: n * K]), from_start=True)
         labels = self.band.step(residuals(self.models, pred, target))[K - 1 :: K]
         self._t = n * K
         decisions = self.component_labels(labels, self.band.worst[K - 1 :: K])

@@ -363,8 +363,8 @@ def _band_fits(  # pragma: no cover (compiled)
                     for f in range(F):
                         aj_out[q, u, f], sej_out[q, u, f] = 0.0, np.sqrt(sc)
             # Step 5: the candidate of each memory, then the label.
-            best, best_cost = -1, np.inf
-            short, short_cost = -1, np.inf
+            best, best_cost, best_oct = -1, np.inf, np.inf
+            short, short_cost, short_oct = -1, np.inf, np.inf
             left_min = np.inf
             ee_l = max(ee_out[q, u], 1e-12)
             ee_s = max(ee_s_out[q, u], 1e-12)
@@ -380,19 +380,22 @@ def _band_fits(  # pragma: no cover (compiled)
                 if joint:
                     aj, sej = aj_out[q, u, f], sej_out[q, u, f]
                     beyond = beyond or (abs(aj) - z * sej > band_margin * band_joint[u, f] and lo <= aj <= hi)
-                # Rounded: modes that explain alike (a bias and a gain at one operating point) tie
-                # exactly, and the tie goes to the first.
+                # Rounded: modes that explain alike (a bias and a gain at one operating point, a
+                # sensor's gain below one and its partial loss: one physics) tie exactly, and the
+                # tie goes to the model fitted nearest its trained size (in octaves), then the first.
                 if beyond and left <= explained:
                     cost = np.rint(left * 1e6) / 1e6
                     cand[f] = cost
-                    if cost < best_cost:
-                        best, best_cost = f, cost
+                    octaves = abs(np.log2(max(abs(a), 1e-300)))
+                    if cost < best_cost or (cost == best_cost and octaves < best_oct):
+                        best, best_cost, best_oct = f, cost, octaves
                 a, se = a_s_out[q, u, f], se_s_out[q, u, f]
                 left_s = J_s_out[q, u, f] / ee_s
                 if abs(a) - z * se > band_margin * band_short[u, f] and lo <= a <= hi and left_s <= short_explained:
                     cost = np.rint(left_s * 1e6) / 1e6
-                    if cost < short_cost:
-                        short, short_cost = f, cost
+                    octaves = abs(np.log2(max(abs(a), 1e-300)))
+                    if cost < short_cost or (cost == short_cost and octaves < short_oct):
+                        short, short_cost, short_oct = f, cost, octaves
             # The short memory follows a change the long one has not caught up with; where the long
             # one is full and no fault explains it even roughly, the residual is not a known fault.
             young = n_out[q, u] < memory / 2

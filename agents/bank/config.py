@@ -21,7 +21,7 @@ from agents.common.residuals import MovingMean, WaveletDenoiser
 #: Integer settings and their smallest values.
 INT_LOWS = {
     "horizon": 1, "in_taps": 1, "out_taps": 0, "hidden": 0, "epochs": 0, "episodes": 1, "calib_episodes": 1,
-    "max_rows": 10, "adapt_noise": 0, "active_window": 1, "size_memory": 1, "hold": 0, "band_episodes": 1,
+    "max_rows": 10, "adapt_noise": 0, "self_sensing": 0, "active_window": 1, "size_memory": 1, "hold": 0, "band_episodes": 1,
 }  # fmt: skip
 #: Number settings and their bounds (``None``: unbounded on that side).
 FLOAT_BOUNDS: dict[str, tuple[float | None, float | None]] = {
@@ -56,6 +56,7 @@ class BankConfig:
     max_rows: int = 4000
     train_snr_db: float | None = None
     train_env: dict[str, Any] = field(default_factory=dict)
+    self_sensing: int = 0
     trim: float | None = None
     clip_outputs: bool = False
     fit_from: str = "healthy"
@@ -114,6 +115,8 @@ class BankConfig:
             set_(self, name, bool(getattr(self, name)))
         if self.decision not in ("band", "fuzzy"):
             raise ValueError(f"decision must be 'band' or 'fuzzy', got {self.decision!r}")
+        if self.self_sensing and self.decision != "band":
+            raise ValueError(f"self_sensing works with decision 'band', got decision {self.decision!r}")
         set_(self, "size_levels", self._checked_levels(self.size_levels))
         set_(self, "baseline_units", self._checked_units("baseline_units", self.baseline_units))
         set_(self, "unexplaining_units", self._checked_units("unexplaining_units", self.unexplaining_units))

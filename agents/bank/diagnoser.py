@@ -85,6 +85,9 @@ class ModelBankDiagnoser(BaseDiagnoser):
         train_env: other env settings for the training and calibration runs, e.g. a test
             signal (``{"excitation": {"amplitude": 3e-5}}`` on AMB-v0): closed-loop data at one
             operating point cannot tell a model's inputs apart; the models stay valid without it.
+        self_sensing: (band, distributed; AMB-v0) the sensor unit's only input becomes the rotor
+            position its coils' flux gives (:mod:`agents.common.self_sensing`), fitted per
+            episode over this many warm-up samples before the noise window; 0: off.
         trim: robust fit of the networks' linear part (drop rows over ``trim`` robust sigmas,
             e.g. at a saturation); ``None``: plain least squares.
         clip_outputs: saturate each model's outputs at the range of its training targets.
@@ -210,6 +213,7 @@ class ModelBankDiagnoser(BaseDiagnoser):
         max_rows: int = 4000,
         train_snr_db: float | None = None,
         train_env: dict[str, Any] | None = None,
+        self_sensing: int = 0,
         trim: float | None = None,
         clip_outputs: bool = False,
         fit_from: str = "healthy",

@@ -24,6 +24,7 @@ from agents.base import TRAIN_SEED_BASE, Budget, EnvMaker
 from agents.common.networks import BatchedTDNN, train_bank
 from agents.common.residuals import MovingMean, Trend, WaveletDenoiser
 from agents.common.rollout import collect
+from agents.common.self_sensing import FluxPosition, self_sensing_schema
 from agents.common.units import Unit, UnitLayout, settled, unit_modes
 from fdd_envs import FaultSpec, PlantSchema
 
@@ -50,8 +51,9 @@ class BankModels:
     def __init__(self, config: BankConfig, schema: PlantSchema):
         self.config, self.schema = config, schema
         self.layout = UnitLayout(
-            schema, config.collected, config.horizon, config.in_taps, config.out_taps, config.unit_taps
-        )
+            self_sensing_schema(schema) if config.self_sensing else schema,
+            config.collected, config.horizon, config.in_taps, config.out_taps, config.unit_taps,
+        )  # fmt: skip
         self.levels = self._level_models()
         n_slots = [len(unit.modes) + len(extra) for unit, extra in zip(self.units, self.levels, strict=True)]
         self.unit_of = np.array([u for u, n in enumerate(n_slots) for _ in range(n)])
@@ -65,13 +67,31 @@ class BankModels:
         )
         self.base = np.array([np.flatnonzero(self.unit_of == u)[0] for u in range(len(self.units))])
         self.size_range = self._size_ranges()
-        self.band_settings(config)  # unit names checked before any training, not after it
+        settings = self.band_settings(config)  # unit names checked before any training, not after it
+        # Self-sensing is fitted over the warm-up's samples just before the noise window, so that
+        # the sensor unit's noise is measured on the estimate it reads.
+        self.sensing = None
+        if config.self_sensing:
+            if config.collected:
+                raise ValueError("self_sensing is for the distributed bank (its sensor unit), not bank-collected")
+            start = settings.noise_from - config.self_sensing
+            if start < 0:
+                raise ValueError(
+                    f"self_sensing {config.self_sensing} needs that many warm-up samples before the noise window "
+                    f"(sample {settings.noise_from}); at most {settings.noise_from - 3} fit here"
+                )
+            self.sensing = FluxPosition(schema, start, settings.noise_from)
         self.net: BatchedTDNN | None = None
         self.sigma = np.zeros((0, 0))
         self.level = np.zeros(0)
         self.signature = np.zeros((0, 0, 0))
         self.bands: BandCalibration | None = None
         self.train_mse: Any = None
+
+    def sensed(self, signals: np.ndarray) -> np.ndarray:
+        """Episodes' signals ``(..., T, S)`` from their first sample as the layout reads them:
+        with the self-sensing estimate appended where the settings ask for it."""
+        return signals if self.sensing is None else self.sensing.episode(signals)
 
     # The layout's parts that the decisions and the band filter read.
     @property
@@ -199,9 +219,9 @@ class BankModels:
         # The models learn from the training signal (if any); the energy levels come from the plant as it runs.
         train_make = EnvMaker(make, **p.train_env) if p.train_env else make
         runs = collect(train_make, seeds[fit].tolist(), [scenarios[i] for i in pick[0]])
-        self._fit_models(runs.signals, _relabelled(runs.modes, [relabel[i] for i in pick[0]]), rng)
+        self._fit_models(self.sensed(runs.signals), _relabelled(runs.modes, [relabel[i] for i in pick[0]]), rng)
         runs = collect(make, seeds[~fit].tolist(), [scenarios[i] for i in pick[1]])
-        self._calibrate(runs.signals, _relabelled(runs.modes, [relabel[i] for i in pick[1]]))
+        self._calibrate(self.sensed(runs.signals), _relabelled(runs.modes, [relabel[i] for i in pick[1]]))
         if p.decision == "band":
             self._calibrate_bands(make, band_seed)
 
@@ -220,7 +240,7 @@ class BankModels:
     def _band_residuals(self, signals: np.ndarray, length: np.ndarray) -> list[np.ndarray]:
         out = []
         for sig, n in zip(signals, length, strict=True):
-            pred, target = self.predict_all(sig[:n], from_start=True)
+            pred, target = self.predict_all(self.sensed(sig[:n]), from_start=True)
             out.append(band_residuals(self, pred, target))
         return out
 
@@ -355,9 +375,10 @@ class BankModels:
     # -- the residual pipeline ----------------------------------------------------------------
     def predict_all(self, signals: np.ndarray, from_start: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Predictions of every model ``(M, T, O)`` and unit targets ``(U, T, O)`` of one
-        episode's ``signals (T, S)`` (NaN where a model's taps are not all there); with
-        ``from_start`` (the signals begin at the episode's first sample), taps before it read
-        the zeros of a plant that starts at rest (:attr:`UnitLayout.lead_in`)."""
+        episode's ``signals (T, S)`` as the layout reads them (:meth:`sensed`), NaN where a
+        model's taps are not all there; with ``from_start`` (the signals begin at the episode's
+        first sample), taps before it read the zeros of a plant that starts at rest
+        (:attr:`UnitLayout.lead_in`)."""
         pad = self.layout.lead_in if from_start else 0
         if pad:
             pred, target = self.predict_all(self.layout.from_start(signals))
@@ -489,7 +510,7 @@ class BankModels:
         healthy noise (root sum of squares over the unit's outputs; NaN before the taps fill, where the
         plant does not start at rest).
         """
-        pred, target = self.predict_all(np.asarray(signals, dtype=np.float64), from_start=True)
+        pred, target = self.predict_all(self.sensed(np.asarray(signals, dtype=np.float64)), from_start=True)
         sigma = self.sigma[self.unit_of][:, None, :]
         mask = self.out_mask[self.unit_of][:, None, :]
         r = (target[self.unit_of] - pred) / sigma * mask  # (M, T, O)

@@ -1,0 +1,160 @@
+"""Self-sensing: a magnetic bearing's rotor position from its coils' currents and voltages.
+
+A coil's flux linkage is ``psi = A i / gap`` and ``v - R i = d psi / dt``. Integrated from a
+known start, the flux and the measured current give the coil's gap, and the two magnets' gaps
+the rotor's position, whatever the position sensor reads. The fault model bank's sensor unit
+checks ``x_m`` against this estimate, ``x_flux``, instead of the coil currents alone: a position
+that the currents explain only through the controller (which reads ``x_m`` itself, faulty or
+not) leaves a sensor fault a residual of about one noise unit once the loop settles, while
+``x_m - x_flux`` holds the fault's whole effect (a bias: a constant; a gain: a share of the
+distance the transducer reads, which moves with the rotor).
+
+Each coil's resistance, start flux, magnet constant ``A`` and nominal gap are fitted per episode
+over a window of the warm-up while the rotor settles after its lift-off (its travel makes the
+gap identifiable; a unit of the plant with other parameters is fitted as it is), with the
+sensor healthy there. Before the window's end ``x_flux`` is ``x_m`` itself. The estimate is
+exact for the plant's model but for the noise: a coil fault (a short changes ``A``, an open
+circuit drives no current) moves it, as it moves that coil's own unit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from fdd_envs import PlantSchema
+from fdd_envs.core.schema import Signal
+
+#: The estimate's signal name in the bank's layout.
+SIGNAL = "x_flux"
+#: What it needs: the position sensor, and each magnet's current and voltage (upper, lower).
+NEEDS = ("x_m", "i1", "i2", "v1", "v2")
+#: The unit that reads the estimate instead of its own inputs.
+UNIT = "sensor"
+
+
+def self_sensing_schema(schema: PlantSchema) -> PlantSchema:
+    """``schema`` with :data:`SIGNAL` as its last signal and the sensor unit's only input.
+
+    Raises ``ValueError`` for a plant without the signals (:data:`NEEDS`) or the unit."""
+    missing = [n for n in NEEDS if n not in schema.signal_names]
+    if missing or UNIT not in schema.component_names:
+        raise ValueError(
+            f"self_sensing needs a magnetic bearing's signals {NEEDS} and a {UNIT!r} component; "
+            f"plant {schema.name!r} has signals {schema.signal_names} and components {schema.component_names}"
+        )
+    x_m = schema.signals[schema.signal_names.index("x_m")]
+    signal = Signal(SIGNAL, x_m.unit, x_m.full_scale, "self-sensing", "rotor position from the coils' flux")
+    components = tuple(replace(c, inputs=(SIGNAL,)) if c.name == UNIT else c for c in schema.components)
+    return replace(schema, signals=(*schema.signals, signal), components=components)
+
+
+@dataclass(frozen=True)
+class Coil:
+    """One coil's fit: resistance, flux at the window's last sample, magnet constant, nominal gap."""
+
+    resistance: float
+    flux: float
+    magnet: float
+    gap: float
+
+
+def fit_coil(x_next: np.ndarray, i: np.ndarray, v: np.ndarray, sign: float, dt: float, scale: float) -> Coil:
+    """Fit one coil over a window of healthy samples: ``x_next`` the sensor one sample later
+    (it reads the rotor at a step's start, the current is at its end), ``sign`` +1 for the upper
+    magnet (gap ``g0 - x``), -1 for the lower; ``scale`` the position's full scale (the gap is
+    sought within 1 to 4 times it).
+
+    With ``C``, ``D`` the running sums of ``v dt`` and ``i dt``, the flux ``psi0 + C - R D`` equals
+    ``A i / (g0 - sign x)``: linear in ``(psi0, R, A)`` for a given ``g0``, found by a bounded
+    scalar search."""
+    C, D = np.cumsum(v) * dt, np.cumsum(i) * dt
+
+    def solve(g0: float) -> tuple[np.ndarray, float]:
+        rows = np.stack([-np.ones_like(i), D, i / (g0 - sign * x_next)], axis=1)
+        coef = np.linalg.lstsq(rows, C, rcond=None)[0]
+        return coef, float(np.sum((rows @ coef - C) ** 2))
+
+    g0 = float(minimize_scalar(lambda g: solve(g)[1], bounds=(scale, 4 * scale), method="bounded").x)
+    (psi0, R, A), _ = solve(g0)
+    return Coil(resistance=float(R), flux=float(psi0 + C[-1] - R * D[-1]), magnet=float(A), gap=g0)
+
+
+class FluxPosition:
+    """The :data:`SIGNAL` column of one plant's episodes: fitted over samples ``[start, stop)``
+    (with ``stop`` itself for the sensor's next reading), ``x_m`` before ``stop``.
+
+    :meth:`stream` gives the per-episode state for signals that come a block at a time; the
+    result does not depend on how an episode is cut into blocks (:meth:`episode` is one block).
+    """
+
+    def __init__(self, schema: PlantSchema, start: int, stop: int):
+        if not 0 <= start < stop - 2:
+            raise ValueError(f"self_sensing needs a window of at least 3 samples, got [{start}, {stop})")
+        index = schema.signal_index(NEEDS)
+        self.columns, self.dt = index, schema.dt
+        self.scale = schema.signals[int(index[0])].full_scale
+        self.start, self.stop = start, stop
+
+    def stream(self) -> FluxStream:
+        return FluxStream(self)
+
+    def episode(self, signals: np.ndarray) -> np.ndarray:
+        """Signals ``(..., T, S)`` (episodes from their first sample) with the column appended."""
+        signals = np.asarray(signals, dtype=np.float64)
+        if signals.ndim == 3:
+            return np.stack([self.episode(s) for s in signals])
+        return self.stream().push(signals)
+
+
+class FluxStream:
+    """One episode's self-sensing state: :meth:`push` takes its next samples."""
+
+    def __init__(self, sensing: FluxPosition):
+        self.sensing = sensing
+        self.t = 0
+        self.window: list[np.ndarray] = []  # the fit window's rows, until fitted
+        self.coils: tuple[Coil, Coil] | None = None
+        self.flux = np.zeros(2)
+
+    def push(self, rows: np.ndarray) -> np.ndarray:
+        """``rows (n, S)``, the episode's next samples, with the :data:`SIGNAL` column appended."""
+        s = self.sensing
+        rows = np.asarray(rows, dtype=np.float64)
+        sel = rows[:, s.columns]  # x_m, i1, i2, v1, v2
+        out = sel[:, 0].copy()
+        t = self.t + np.arange(len(rows))
+        if self.coils is None:
+            keep = (t >= s.start) & (t <= s.stop)
+            self.window.extend(sel[keep])
+            if t[-1:].size and t[-1] >= s.stop:
+                self._fit(np.array(self.window))
+        if self.coils is not None:
+            on = t >= s.stop
+            out[on] = self._position(sel[on])
+        self.t += len(rows)
+        return np.concatenate([rows, out[:, None]], axis=1)
+
+    def _fit(self, window: np.ndarray) -> None:
+        s = self.sensing
+        x_next, rows = window[1:, 0], window[:-1]
+        self.coils = tuple(
+            fit_coil(x_next, rows[:, 1 + k], rows[:, 3 + k], sign, s.dt, s.scale) for k, sign in ((0, 1.0), (1, -1.0))
+        )
+        self.flux = np.array([c.flux for c in self.coils])
+        self.window = []
+
+    def _position(self, sel: np.ndarray) -> np.ndarray:
+        """The position of samples from the window's end on; the fluxes summed sample by sample."""
+        xs = []
+        for k, (coil, sign) in enumerate(zip(self.coils, (1.0, -1.0), strict=True)):
+            i, v = sel[:, 1 + k], sel[:, 3 + k]
+            psi = np.cumsum(np.concatenate([self.flux[k : k + 1], (v - coil.resistance * i) * self.sensing.dt]))
+            self.flux[k] = psi[-1]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                xs.append(sign * (coil.gap - coil.magnet * i / psi[1:]))
+        # Bounded: a coil that lost its current or its flux reads a gap of nothing or everything.
+        limit = 4 * self.sensing.scale
+        return np.clip(0.5 * (xs[0] + xs[1]), -limit, limit)

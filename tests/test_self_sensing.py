@@ -1,0 +1,108 @@
+"""Self-sensing on AMB-v0: the rotor position from the coils' flux against the sensor, healthy
+and faulty, nominal and another unit of the plant; its block invariance and its errors."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from agents import EnvMaker, make_diagnoser
+from agents.common.rollout import collect
+from agents.common.self_sensing import SIGNAL, FluxPosition, self_sensing_schema
+from fdd_envs import FaultSpec, schema_of
+
+ENV = "fdd_envs/AMB-v0"
+START, STOP, ONSET = 2000, 3000, 6000  # the bank's window at the default warm-up; a fault's onset
+UM = 1e-6
+
+
+@pytest.fixture(scope="module")
+def schema():
+    env = gym.make(ENV, disable_env_checker=True)
+    try:
+        return schema_of(env)
+    finally:
+        env.close()
+
+
+def _runs(scenarios, spread=0.0, seed=40):
+    maker = EnvMaker(ENV, params_spread=spread) if spread else EnvMaker(ENV)
+    return collect(maker, list(range(seed, seed + len(scenarios))), scenarios).signals
+
+
+def _window_means(error, at):
+    return np.array([error[t - 20 : t + 20].mean() for t in at])
+
+
+@pytest.mark.parametrize("spread", [0.0, 0.05])
+def test_a_healthy_rotor_is_where_the_sensor_reads_it(schema, spread):
+    """Fitted over 10 ms of the lift-off's settling, the flux position stays within two microns
+    of the sensor to the episode's end (0.12 s later), for the nominal plant and units drawn
+    within 5% (mass, gap, pole area, resistance: the fit finds each unit's own)."""
+    signals = _runs([[], [], []], spread)
+    x = FluxPosition(schema, START, STOP).episode(signals)
+    assert x.shape == (*signals.shape[:2], signals.shape[2] + 1)
+    np.testing.assert_array_equal(x[:, :STOP, -1], signals[:, :STOP, 0])  # the sensor itself before
+    for run in x:
+        error = run[:, 0] - run[:, -1]
+        assert np.abs(_window_means(error, [3500, 6000, 10000, 14900])).max() < 2 * UM
+        assert np.diff(error[STOP:]).std() / np.sqrt(2) < 0.3 * UM  # the noise of one sample
+
+
+def test_a_sensor_fault_is_the_sensor_against_the_flux(schema):
+    """A bias leaves its size, flat, through the loop's transient; a gain leaves ``(g - 1)`` times
+    the distance the transducer reads (``x + z``, z its zero, 0.25 mm), which moves with the rotor
+    while the loop settles it off the centre."""
+    bias, gain, z = -40 * UM, 1.3, 0.25e-3
+    on = {"onset": ONSET, "duration": 4000}
+    signals = _runs(
+        [[FaultSpec("sensor", "bias", magnitude=bias, **on)], [FaultSpec("sensor", "gain", magnitude=gain, **on)]]
+    )
+    x = FluxPosition(schema, START, STOP).episode(signals)
+    at = [ONSET + 40, ONSET + 300, ONSET + 1000, ONSET + 3900]
+    np.testing.assert_allclose(_window_means(x[0, :, 0] - x[0, :, -1], at), bias, atol=1 * UM)
+    rotor = x[1, :, -1]
+    expected = (gain - 1) * (np.array([rotor[t - 20 : t + 20].mean() for t in at]) + z)
+    np.testing.assert_allclose(_window_means(x[1, :, 0] - rotor, at), expected, atol=1.5 * UM)
+    assert np.ptp(expected) > 10 * UM  # the transient that a bias does not have
+    np.testing.assert_allclose(_window_means(x[1, :, 0] - rotor, [12000]), 0.0, atol=2 * UM)  # healthy again
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_estimate_does_not_depend_on_the_blocks(schema, seed):
+    signals = _runs([[FaultSpec("sensor", "gain", magnitude=0.8, onset=ONSET, duration=2000)]], seed=50 + seed)[0]
+    sensing = FluxPosition(schema, START, STOP)
+    whole = sensing.episode(signals)
+    stream, parts, t = sensing.stream(), [], 0
+    rng = np.random.default_rng(seed)
+    while t < len(signals):
+        n = int(rng.integers(1, 1500))
+        parts.append(stream.push(signals[t : t + n]))
+        t += n
+    np.testing.assert_array_equal(np.concatenate(parts), whole)
+
+
+def test_the_schema_gives_the_sensor_the_estimate_alone(schema):
+    sensed = self_sensing_schema(schema)
+    assert sensed.signal_names == (*schema.signal_names, SIGNAL)
+    assert sensed.component("sensor").inputs == (SIGNAL,)
+    assert [c.inputs for c in sensed.components[1:]] == [c.inputs for c in schema.components[1:]]
+
+
+def test_bad_self_sensing_settings_are_refused(schema):
+    series = gym.make("fdd_envs/SeriesPlant-v0", disable_env_checker=True)
+    try:
+        with pytest.raises(ValueError, match="self_sensing needs a magnetic bearing's signals"):
+            self_sensing_schema(schema_of(series))
+    finally:
+        series.close()
+    with pytest.raises(ValueError, match="at least 3 samples"):
+        FluxPosition(schema, 100, 101)
+    with pytest.raises(ValueError, match="self_sensing works with decision 'band'"):
+        make_diagnoser("bank", self_sensing=1000, decision="fuzzy")
+    with pytest.raises(ValueError, match="self_sensing must be"):
+        make_diagnoser("bank", self_sensing=-1)
+    env = EnvMaker(ENV, decision_interval=10)
+    with pytest.raises(ValueError, match="before the noise window"):
+        make_diagnoser("bank", self_sensing=4000, unit_taps={"sensor": {"in_taps": 1}}).fit(env)
+    with pytest.raises(ValueError, match="not bank-collected"):
+        make_diagnoser("bank-collected", self_sensing=1000).fit(env)
