@@ -117,11 +117,12 @@ PATTERN_SERIES_TABLES: dict[str, Any] = {"horizon": 5, "in_taps": 10, "out_taps"
 PATTERN_SERIES: dict[str, Any] = {"feature_window": 16}
 
 #: Pattern recognition on AMB-v0: the band bank's units (a static amplifier, a coil over 0.5 ms,
-#: the sensor as an output-error model of the currents), learning what healthy is from fault-free
+#: the sensor as an output-error model of the coils' flux position), learning what healthy is from fault-free
 #: samples only: another unit's fault takes the rotor onto a backup bearing, where a healthy
 #: unit's residual is no measure of its noise.
 PATTERN_AMB: dict[str, Any] = {
     "horizon": 10, "in_taps": 20, "out_taps": 3, "unit_taps": BANK_AMB["unit_taps"], "fit_from": "fault-free",
+    "self_sensing": BANK_AMB["self_sensing"],
 }  # fmt: skip
 #: The whole-plant twin: the collected bank's taps (the reference to every output, 0.3 ms ahead).
 PATTERN_AMB_COLLECTED: dict[str, Any] = {

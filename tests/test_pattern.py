@@ -298,7 +298,9 @@ def test_healthy_units_of_the_plant_and_a_noisier_env_raise_no_alarm(pattern_ful
      ({"release": 0}, "release must be an integer >= 1 or None, got 0"),
      ({"unit_taps": ["tf1"]}, r"unit_taps must map unit names to dicts of"),
      ({"unit_taps": {"tf1": 3}}, r"unit_taps must map unit names to dicts of"),
-     ({"fit_from": "faulty"}, r"fit_from must be one of \('healthy', 'fault-free'\), got 'faulty'")],
+     ({"fit_from": "faulty"}, r"fit_from must be one of \('healthy', 'fault-free'\), got 'faulty'"),
+     ({"self_sensing": -1}, "self_sensing must be"),
+     ({"self_sensing": 1000, "collected": True}, "not pattern-collected")],
 )  # fmt: skip
 def test_bad_parameters(kwargs, message):
     with pytest.raises(ValueError, match=message):
@@ -345,3 +347,8 @@ def test_amb_preset_detects_faults_and_stays_quiet_on_a_healthy_rotor():
     assert not run_episode(env, p, [], seed=22).labels.any()
     spread = gym.make("fdd_envs/AMB-v0", params_spread=0.05, **kw)
     assert not run_episode(spread, p, [], seed=23).labels.any()
+    # The sensor against the coils' flux position (self-sensing), summed alike step by step and in a batch.
+    bias = [FaultSpec("sensor", "bias", onset=6003, duration=9000, magnitude=40e-6)]
+    step, batch = (run_episode(env, p, bias, seed=24, batch=b) for b in (False, True))
+    np.testing.assert_array_equal(batch.labels, step.labels)
+    assert step.scores[0].isolation_delay is not None

@@ -81,6 +81,15 @@ def test_the_estimate_does_not_depend_on_the_blocks(schema, seed):
     np.testing.assert_array_equal(np.concatenate(parts), whole)
 
 
+def test_a_window_with_a_missing_sample_gives_no_estimate(schema):
+    """A plant that failed in the fit's window (its signals NaN from then on) has no estimate after it."""
+    signals = _runs([[]], seed=60)[0]
+    signals[2500:] = np.nan
+    x = FluxPosition(schema, START, STOP).episode(signals)
+    np.testing.assert_array_equal(x[:2500, -1], signals[:2500, 0])
+    assert np.isnan(x[STOP:, -1]).all()
+
+
 def test_the_schema_gives_the_sensor_the_estimate_alone(schema):
     sensed = self_sensing_schema(schema)
     assert sensed.signal_names == (*schema.signal_names, SIGNAL)
@@ -102,7 +111,7 @@ def test_bad_self_sensing_settings_are_refused(schema):
     with pytest.raises(ValueError, match="self_sensing must be"):
         make_diagnoser("bank", self_sensing=-1)
     env = EnvMaker(ENV, decision_interval=10)
-    with pytest.raises(ValueError, match="before the noise window"):
+    with pytest.raises(ValueError, match="warm-up samples before the last"):
         make_diagnoser("bank", self_sensing=4000, unit_taps={"sensor": {"in_taps": 1}}).fit(env)
     with pytest.raises(ValueError, match="not bank-collected"):
         make_diagnoser("bank-collected", self_sensing=1000).fit(env)

@@ -24,7 +24,7 @@ from agents.base import TRAIN_SEED_BASE, Budget, EnvMaker
 from agents.common.networks import BatchedTDNN, train_bank
 from agents.common.residuals import MovingMean, Trend, WaveletDenoiser
 from agents.common.rollout import collect
-from agents.common.self_sensing import FluxPosition, self_sensing_schema
+from agents.common.self_sensing import FluxPosition, self_sensing_schema, warmup_window
 from agents.common.units import Unit, UnitLayout, settled, unit_modes
 from fdd_envs import FaultSpec, PlantSchema
 
@@ -74,13 +74,8 @@ class BankModels:
         if config.self_sensing:
             if config.collected:
                 raise ValueError("self_sensing is for the distributed bank (its sensor unit), not bank-collected")
-            start = settings.noise_from - config.self_sensing
-            if start < 0:
-                raise ValueError(
-                    f"self_sensing {config.self_sensing} needs that many warm-up samples before the noise window "
-                    f"(sample {settings.noise_from}); at most {settings.noise_from - 3} fit here"
-                )
-            self.sensing = FluxPosition(schema, start, settings.noise_from)
+            quiet = schema.warmup - settings.noise_from
+            self.sensing = FluxPosition(schema, *warmup_window(schema.warmup, config.self_sensing, quiet))
         self.net: BatchedTDNN | None = None
         self.sigma = np.zeros((0, 0))
         self.level = np.zeros(0)

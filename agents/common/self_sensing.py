@@ -82,6 +82,24 @@ def fit_coil(x_next: np.ndarray, i: np.ndarray, v: np.ndarray, sign: float, dt: 
     return Coil(resistance=float(R), flux=float(psi0 + C[-1] - R * D[-1]), magnet=float(A), gap=g0)
 
 
+#: Samples at the warm-up's end after the fit: the rotor has settled there, and a diagnoser measures
+#: its healthy noise on the estimate (the fault model bank's noise window, at most as long).
+QUIET = 2000
+
+
+def warmup_window(warmup: int, samples: int, quiet: int = QUIET) -> tuple[int, int]:
+    """The fit's samples ``[start, stop)``: ``samples`` of them, ending ``quiet`` before the warm-up's
+    end (on AMB-v0 10 ms of the rotor's settling after its lift-off, whose travel makes the gap
+    identifiable). Raises ``ValueError`` where the warm-up is too short."""
+    start, stop = warmup - quiet - samples, warmup - quiet
+    if start < 0:
+        raise ValueError(
+            f"self_sensing {samples} needs that many warm-up samples before the last {quiet} "
+            f"(warm-up {warmup}); at most {max(0, warmup - quiet)} fit here"
+        )
+    return start, stop
+
+
 class FluxPosition:
     """The :data:`SIGNAL` column of one plant's episodes: fitted over samples ``[start, stop)``
     (with ``stop`` itself for the sensor's next reading), ``x_m`` before ``stop``.
@@ -140,9 +158,13 @@ class FluxStream:
     def _fit(self, window: np.ndarray) -> None:
         s = self.sensing
         x_next, rows = window[1:, 0], window[:-1]
-        self.coils = tuple(
-            fit_coil(x_next, rows[:, 1 + k], rows[:, 3 + k], sign, s.dt, s.scale) for k, sign in ((0, 1.0), (1, -1.0))
-        )
+        if np.isfinite(window).all():
+            self.coils = tuple(
+                fit_coil(x_next, rows[:, 1 + k], rows[:, 3 + k], sign, s.dt, s.scale)
+                for k, sign in ((0, 1.0), (1, -1.0))
+            )
+        else:  # the plant failed before the window's end: no estimate from then on
+            self.coils = (Coil(np.nan, np.nan, np.nan, np.nan),) * 2
         self.flux = np.array([c.flux for c in self.coils])
         self.window = []
 

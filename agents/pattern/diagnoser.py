@@ -27,6 +27,7 @@ from torch import nn
 from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker
 from agents.common.networks import BatchedTDNN, train_bank
 from agents.common.rollout import collect
+from agents.common.self_sensing import FluxPosition, self_sensing_schema, warmup_window
 from agents.common.units import TAP_KEYS, Unit, UnitLayout, settled, unit_modes
 from agents.pattern import scenarios
 from agents.pattern.features import window_features
@@ -84,6 +85,9 @@ class PatternDiagnoser(BaseDiagnoser):
             the whole plant is, and for the gate only runs that never had a fault
             (``"fault-free"``: where another unit's fault takes the plant into a regime its
             healthy model was never meant for, a rotor on its backup bearing).
+        self_sensing: (distributed; AMB-v0) the sensor unit's only input becomes the rotor position
+            its coils' flux gives (:mod:`agents.common.self_sensing`), fitted per episode over this
+            many samples before the warm-up's last 2000; 0: off.
         seed: training seeds and initialisation.
     """
 
@@ -115,6 +119,7 @@ class PatternDiagnoser(BaseDiagnoser):
         train_spread: float = 0.05,
         snr_shift_db: float = 10.0,
         fit_from: str = "healthy",
+        self_sensing: int = 0,
         seed: int = 0,
     ):
         if unit_taps is not None and not (
@@ -129,10 +134,10 @@ class PatternDiagnoser(BaseDiagnoser):
             episodes=episodes, max_rows=max_rows, hold=hold, release=release,
             unknown_below=unknown_below,
             healthy_weight=healthy_weight, spread_factor=spread_factor, gate_margin=gate_margin, sure=sure, train_spread=train_spread,
-            snr_shift_db=snr_shift_db, fit_from=fit_from, seed=seed,
+            snr_shift_db=snr_shift_db, fit_from=fit_from, self_sensing=self_sensing, seed=seed,
         )  # fmt: skip
         self.check_int_params(
-            {"horizon": 1, "in_taps": 1, "out_taps": 0, "hidden": 0, "epochs": 0, "feature_window": 4, "classifier_hidden": 1, "classifier_epochs": 1, "episodes": 2, "max_rows": 10, "hold": 1}
+            {"horizon": 1, "in_taps": 1, "out_taps": 0, "hidden": 0, "epochs": 0, "feature_window": 4, "classifier_hidden": 1, "classifier_epochs": 1, "episodes": 2, "max_rows": 10, "hold": 1, "self_sensing": 0}
         )  # fmt: skip
         self.check_float_params({"unknown_below": (0, 1), "healthy_weight": (0, None)}, optional=("healthy_weight",))
         if not 0 <= unknown_below < 1:
@@ -143,7 +148,10 @@ class PatternDiagnoser(BaseDiagnoser):
             raise ValueError(f"release must be an integer >= 1 or None, got {release!r}")
         if fit_from not in FIT_FROM:
             raise ValueError(f"fit_from must be one of {FIT_FROM}, got {fit_from!r}")
+        if self_sensing and collected:
+            raise ValueError("self_sensing is for the distributed diagnoser (its sensor unit), not pattern-collected")
         self.layout: UnitLayout | None = None
+        self.sensing: FluxPosition | None = None
         self.net: BatchedTDNN | None = None
         self.classifiers: list[nn.Module] = []
         self.gate = np.zeros((2, 0))  # per unit the healthy windowed residual energies (see _fit_gate)
@@ -151,10 +159,18 @@ class PatternDiagnoser(BaseDiagnoser):
 
     # -- layout -----------------------------------------------------------------------------
     def _layout(self) -> None:
-        p = self.params
+        p, schema = self.params, self._schema()
+        n = p.get("self_sensing", 0)
+        self.sensing = FluxPosition(schema, *warmup_window(schema.warmup, n)) if n else None
         self.layout = UnitLayout(
-            self._schema(), p["collected"], p["horizon"], p["in_taps"], p["out_taps"], p.get("unit_taps")
-        )
+            self_sensing_schema(schema) if n else schema,
+            p["collected"], p["horizon"], p["in_taps"], p["out_taps"], p.get("unit_taps"),
+        )  # fmt: skip
+
+    def _sensed(self, signals: np.ndarray) -> np.ndarray:
+        """Episodes' signals from their first sample as the layout reads them (with the
+        self-sensing estimate appended where asked for)."""
+        return signals if self.sensing is None else self.sensing.episode(signals)
 
     @property
     def units(self) -> list[Unit]:
@@ -235,7 +251,7 @@ class PatternDiagnoser(BaseDiagnoser):
         base += len(scenarios)
         self.timing["data_seconds"] = time.perf_counter() - t0
         t1 = time.perf_counter()
-        self._fit_models(model_runs.signals, model_runs.modes, rng)
+        self._fit_models(self._sensed(model_runs.signals), model_runs.modes, rng)
         self.timing["model_seconds"] = time.perf_counter() - t1
         t0 = time.perf_counter()
         signals, modes, nominal = self._classifier_runs(make, rng, per_state * p["spread_factor"], base)
@@ -327,7 +343,7 @@ class PatternDiagnoser(BaseDiagnoser):
                 nominal.append(np.ones(n // 2 + 1, bool))
                 seed += n // 2 + 1
         return (
-            np.concatenate([r.signals for r in parts]),
+            np.concatenate([self._sensed(r.signals) for r in parts]),
             np.concatenate([r.modes for r in parts]),
             np.concatenate(nominal),
         )
@@ -447,7 +463,8 @@ class PatternDiagnoser(BaseDiagnoser):
         super().reset()
         if self.net is None:
             raise RuntimeError(f"{type(self).__name__} must be fit(env) or loaded before use")
-        self._history = np.zeros((self.layout.lead_in, len(self._schema().signals)))  # before the first sample
+        self._history = np.zeros((self.layout.lead_in, len(self.layout.schema.signals)))  # before the first sample
+        self._stream = None if self.sensing is None else self.sensing.stream()
         self._t = 0
         self._unit_labels = np.zeros(len(self.units), np.int64)
         self._streak = np.zeros(len(self.units), np.int64)
@@ -458,6 +475,8 @@ class PatternDiagnoser(BaseDiagnoser):
         schema, p = self._schema(), self.params
         K, L = schema.decision_interval, p["feature_window"]
         new = np.asarray(obs, dtype=np.float64)[-K:]
+        if self._stream is not None:
+            new = self._stream.push(new)
         self._history = np.vstack([self._history, new])[-(self.layout.max_lag + L + K) :]
         self._t += K
         if self._t > schema.warmup:
@@ -477,7 +496,7 @@ class PatternDiagnoser(BaseDiagnoser):
         schema, L = self._schema(), self.params["feature_window"]
         K = schema.decision_interval
         self.reset()
-        r, y = self._residuals(np.asarray(signals, dtype=np.float64), from_start=True)
+        r, y = self._residuals(self._sensed(np.asarray(signals, dtype=np.float64)), from_start=True)
         ends = np.arange(K - 1, len(signals), K)  # the last sample of each decision's window
         scored = ends >= schema.warmup
         decisions = np.zeros((len(ends), len(schema.components)), np.int64)
