@@ -146,13 +146,17 @@ def band_candidate(self, f, suffix, known, joint=False):
     left = J / np.maximum(ee, 1e-12)[..., None]  # the share of the active energy each mode leaves
     # Rounded: modes that explain alike (a bias and a gain at one operating point, a sensor's
     # gain below one and its partial loss) tie exactly, whatever the rounding of the sums (step
-    # and batch agree), and the tie goes to the model fitted nearest its trained size, then the first.
+    # and batch agree), and the tie goes to the model fitted nearest its trained size (a fit of
+    # the other sign is near none), then the first.
     # Over a short memory any smooth residual looks like some fault: it must explain nearly all.
     explained = bands.SHORT_EXPLAINED if suffix else s.explained
     cost = np.where(beyond & (left <= explained) & known[None], np.round(left, 6), np.inf)
-    octaves = np.abs(np.log2(np.maximum(np.abs(a), 1e-300)))
-    tied = cost == cost.min(axis=-1, keepdims=True)
-    best = np.argmin(np.where(tied & np.isfinite(cost), octaves, np.inf), axis=-1)  # (n, U)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        octaves = np.where(a > 0, np.abs(np.log2(np.where(a > 0, a, 1.0))), np.inf)
+    tied = (cost == cost.min(axis=-1, keepdims=True)) & np.isfinite(cost)
+    # The first tied model nearest its trained size (all of them the other sign: the first tied).
+    near = np.where(tied, octaves, np.inf)
+    best = np.where(np.isfinite(near).any(-1), np.argmin(near, axis=-1), np.argmax(tied, axis=-1))  # (n, U)
     return best, np.isfinite(np.take_along_axis(cost, best[..., None], axis=-1)[..., 0]), cost
 
 

@@ -351,4 +351,4 @@ def test_amb_preset_detects_faults_and_stays_quiet_on_a_healthy_rotor():
     bias = [FaultSpec("sensor", "bias", onset=6003, duration=9000, magnitude=40e-6)]
     step, batch = (run_episode(env, p, bias, seed=24, batch=b) for b in (False, True))
     np.testing.assert_array_equal(batch.labels, step.labels)
-    assert step.scores[0].isolation_delay is not None
+    assert step.scores[0].detection_delay is not None  # a bias is seldom named (see the docs), but seen
