@@ -78,10 +78,12 @@ BANK_AMB: dict[str, Any] = {
     # square of the turns left, and the magnets' force is not linear in the rotor's offset, so a
     # model trained at one size does not scale to the others.
     "size_levels": (-1.0, 2.0),
-    # The sensor's model maps the currents to a position through the magnets' force law, so a
-    # healthy unit of another mass, gap or pole area holds an offset from the start, what a small
-    # sensor bias makes once the loop settles: the sensor's zero is its own, from the warm-up.
-    "baseline_units": ("sensor",),
+    # Each unit's zero is its own, from the warm-up, where a healthy unit of the plant's spread
+    # holds an offset from the start: the sensor's (a model of another mass, gap or pole area reads
+    # what a small sensor bias makes once the loop settles) and the coils' (one of another
+    # resistance holds its current off the nominal model's, as a shorted coil's is: 21 of 1000
+    # development runs of healthy variation labelled a coil short, none with the coils' zero).
+    "baseline_units": ("sensor", "act1", "act2"),
     # So zeroed, the sensor alarms at other faults' onsets first and, over what healthy sensors
     # make, strongest (the rotor moves while an amplifier with a new bias sits at its rail):
     # its alarms explain no other unit's away.
