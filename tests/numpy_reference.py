@@ -152,7 +152,7 @@ def band_candidate(self, f, suffix, known, joint=False):
     explained = bands.SHORT_EXPLAINED if suffix else s.explained
     cost = np.where(beyond & (left <= explained) & known[None], np.round(left, 6), np.inf)
     with np.errstate(divide="ignore", invalid="ignore"):
-        octaves = np.where(a > 0, np.abs(np.log2(np.where(a > 0, a, 1.0))), np.inf)
+        octaves = np.where(a > 0, np.rint(np.abs(np.log2(np.where(a > 0, a, 1.0))) * 1e9) / 1e9, np.inf)
     tied = (cost == cost.min(axis=-1, keepdims=True)) & np.isfinite(cost)
     # The first tied model nearest its trained size (all of them the other sign: the first tied).
     near = np.where(tied, octaves, np.inf)

@@ -75,6 +75,19 @@ def test_a_sensor_gain_either_way_is_a_gain(bank, gain):
     assert not labels[:ONSET, 0].any()
 
 
+def test_a_bank_fitted_with_self_sensing_refuses_the_fuzzy_decisions(bank):
+    """Its layout reads the estimate, which only the band decisions stream."""
+    saved = dict(bank.params)
+    bank.params.update(decision="fuzzy", size_levels=(), baseline_units=(), unexplaining_units=(), self_sensing=0)
+    try:
+        with pytest.raises(ValueError, match="fitted with self_sensing, which works with decision 'band' only"):
+            bank.reset()
+    finally:
+        bank.params.clear()
+        bank.params.update(saved)
+    bank.reset()
+
+
 def test_predict_episode_gives_the_step_by_step_labels_with_self_sensing(bank):
     """The flux position is fitted and summed sample by sample in both paths (any cut into
     blocks: tests/test_self_sensing.py), under a sensor fault that the estimate shows."""

@@ -7,7 +7,7 @@ import pytest
 
 from agents import EnvMaker, make_diagnoser
 from agents.common.rollout import collect
-from agents.common.self_sensing import SIGNAL, FluxPosition, self_sensing_schema
+from agents.common.self_sensing import SIGNAL, FluxPosition, self_sensing_schema, warmup_window
 from fdd_envs import FaultSpec, schema_of
 
 ENV = "fdd_envs/AMB-v0"
@@ -110,8 +110,13 @@ def test_bad_self_sensing_settings_are_refused(schema):
         make_diagnoser("bank", self_sensing=1000, decision="fuzzy")
     with pytest.raises(ValueError, match="self_sensing must be"):
         make_diagnoser("bank", self_sensing=-1)
+    for agent in ("bank", "pattern"):
+        with pytest.raises(ValueError, match=r"self_sensing must be 0 \(off\) or an integer >= 10 \(samples\), got 2"):
+            make_diagnoser(agent, self_sensing=2)
+    with pytest.raises(ValueError, match="not bank-collected"):
+        make_diagnoser("bank-collected", self_sensing=1000)
+    with pytest.raises(ValueError, match="must end within the warm-up"):
+        warmup_window(5000, 1000, quiet=-1)
     env = EnvMaker(ENV, decision_interval=10)
     with pytest.raises(ValueError, match="warm-up samples before the last"):
         make_diagnoser("bank", self_sensing=4000, unit_taps={"sensor": {"in_taps": 1}}).fit(env)
-    with pytest.raises(ValueError, match="not bank-collected"):
-        make_diagnoser("bank-collected", self_sensing=1000).fit(env)

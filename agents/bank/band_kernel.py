@@ -383,19 +383,19 @@ def _band_fits(  # pragma: no cover (compiled)
                 # Rounded: modes that explain alike (a bias and a gain at one operating point, a
                 # sensor's gain below one and its partial loss: one physics) tie exactly, and the
                 # tie goes to the model fitted nearest its trained size (in octaves; a fit of the
-                # other sign, beyond the neutral value from where it was trained, is near none),
-                # then the first.
+                # other sign, beyond the neutral value from where it was trained, is near none;
+                # rounded, as numpy's and numba's log2 differ in the last bit), then the first.
                 if beyond and left <= explained:
                     cost = np.rint(left * 1e6) / 1e6
                     cand[f] = cost
-                    octaves = abs(np.log2(a)) if a > 0 else np.inf
+                    octaves = np.rint(abs(np.log2(a)) * 1e9) / 1e9 if a > 0 else np.inf
                     if cost < best_cost or (cost == best_cost and octaves < best_oct):
                         best, best_cost, best_oct = f, cost, octaves
                 a, se = a_s_out[q, u, f], se_s_out[q, u, f]
                 left_s = J_s_out[q, u, f] / ee_s
                 if abs(a) - z * se > band_margin * band_short[u, f] and lo <= a <= hi and left_s <= short_explained:
                     cost = np.rint(left_s * 1e6) / 1e6
-                    octaves = abs(np.log2(a)) if a > 0 else np.inf
+                    octaves = np.rint(abs(np.log2(a)) * 1e9) / 1e9 if a > 0 else np.inf
                     if cost < short_cost or (cost == short_cost and octaves < short_oct):
                         short, short_cost, short_oct = f, cost, octaves
             # The short memory follows a change the long one has not caught up with; where the long

@@ -303,6 +303,8 @@ class ModelBankDiagnoser(BaseDiagnoser):
     def reset(self) -> None:
         super().reset()
         models, config = self._fitted(), self.config
+        if config.decision == "fuzzy" and models.sensing is not None:
+            raise ValueError("this bank was fitted with self_sensing, which works with decision 'band' only")
         if config.decision == "fuzzy":
             self.decisions = FuzzyDecisions(models, config, self._trace)
             return

@@ -72,8 +72,6 @@ class BankModels:
         # the sensor unit's noise is measured on the estimate it reads.
         self.sensing = None
         if config.self_sensing:
-            if config.collected:
-                raise ValueError("self_sensing is for the distributed bank (its sensor unit), not bank-collected")
             quiet = schema.warmup - settings.noise_from
             self.sensing = FluxPosition(schema, *warmup_window(schema.warmup, config.self_sensing, quiet))
         self.net: BatchedTDNN | None = None

@@ -12,9 +12,13 @@ distance the transducer reads, which moves with the rotor).
 Each coil's resistance, start flux, magnet constant ``A`` and nominal gap are fitted per episode
 over a window of the warm-up while the rotor settles after its lift-off (its travel makes the
 gap identifiable; a unit of the plant with other parameters is fitted as it is), with the
-sensor healthy there. Before the window's end ``x_flux`` is ``x_m`` itself. The estimate is
-exact for the plant's model but for the noise: a coil fault (a short changes ``A``, an open
-circuit drives no current) moves it, as it moves that coil's own unit.
+sensor healthy there. Before the window's end ``x_flux`` is ``x_m`` itself. The current, and with
+it the gap, is sampled at a plant step's end and the position sensor at its start, so
+``x_flux`` at a sample is where ``x_m`` reads the rotor one sample later (the sensor unit's taps
+take that up). Noise-free, the fit recovers the plant's model; noise biases it (at low SNR the
+current sensor's, which the current loop also acts on: a drift over the episode). A coil fault
+(a short changes ``A``, an open circuit drives no current) moves the estimate, as it moves that
+coil's own unit.
 """
 
 from __future__ import annotations
@@ -33,6 +37,14 @@ SIGNAL = "x_flux"
 NEEDS = ("x_m", "i1", "i2", "v1", "v2")
 #: The unit that reads the estimate instead of its own inputs.
 UNIT = "sensor"
+#: The fewest samples a fit takes (``self_sensing``, 0 off): three unknowns and a gap to search.
+MIN_SAMPLES = 10
+
+
+def check_samples(samples: object) -> None:
+    """``self_sensing`` must be 0 (off) or at least :data:`MIN_SAMPLES`."""
+    if not isinstance(samples, int) or isinstance(samples, bool) or not (samples == 0 or samples >= MIN_SAMPLES):
+        raise ValueError(f"self_sensing must be 0 (off) or an integer >= {MIN_SAMPLES} (samples), got {samples!r}")
 
 
 def self_sensing_schema(schema: PlantSchema) -> PlantSchema:
@@ -77,7 +89,11 @@ def fit_coil(x_next: np.ndarray, i: np.ndarray, v: np.ndarray, sign: float, dt: 
         coef = np.linalg.lstsq(rows, C, rcond=None)[0]
         return coef, float(np.sum((rows @ coef - C) ** 2))
 
-    g0 = float(minimize_scalar(lambda g: solve(g)[1], bounds=(scale, 4 * scale), method="bounded").x)
+    # To a millionth of the scale: the search's default tolerance (1e-5, absolute) is 2% of a gap.
+    search = minimize_scalar(
+        lambda g: solve(g)[1], bounds=(scale, 4 * scale), method="bounded", options={"xatol": 1e-6 * scale}
+    )
+    g0 = float(search.x)
     (psi0, R, A), _ = solve(g0)
     return Coil(resistance=float(R), flux=float(psi0 + C[-1] - R * D[-1]), magnet=float(A), gap=g0)
 
@@ -92,6 +108,10 @@ def warmup_window(warmup: int, samples: int, quiet: int = QUIET) -> tuple[int, i
     end (on AMB-v0 10 ms of the rotor's settling after its lift-off, whose travel makes the gap
     identifiable). Raises ``ValueError`` where the warm-up is too short."""
     start, stop = warmup - quiet - samples, warmup - quiet
+    if quiet < 0:
+        raise ValueError(
+            f"self_sensing's fit must end within the warm-up ({warmup} samples), got {quiet} samples before its end"
+        )
     if start < 0:
         raise ValueError(
             f"self_sensing {samples} needs that many warm-up samples before the last {quiet} "
@@ -177,6 +197,7 @@ class FluxStream:
             self.flux[k] = psi[-1]
             with np.errstate(divide="ignore", invalid="ignore"):
                 xs.append(sign * (coil.gap - coil.magnet * i / psi[1:]))
-        # Bounded: a coil that lost its current or its flux reads a gap of nothing or everything.
+        # Bounded: a coil that lost its current or its flux reads a gap of nothing or everything
+        # (NaN stays NaN: a current and a flux of exactly zero together read nothing at all).
         limit = 4 * self.sensing.scale
         return np.clip(0.5 * (xs[0] + xs[1]), -limit, limit)

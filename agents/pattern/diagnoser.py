@@ -27,7 +27,7 @@ from torch import nn
 from agents.base import TRAIN_SEED_BASE, BaseDiagnoser, Budget, EnvMaker
 from agents.common.networks import BatchedTDNN, train_bank
 from agents.common.rollout import collect
-from agents.common.self_sensing import FluxPosition, self_sensing_schema, warmup_window
+from agents.common.self_sensing import FluxPosition, check_samples, self_sensing_schema, warmup_window
 from agents.common.units import TAP_KEYS, Unit, UnitLayout, settled, unit_modes
 from agents.pattern import scenarios
 from agents.pattern.features import window_features
@@ -137,7 +137,7 @@ class PatternDiagnoser(BaseDiagnoser):
             snr_shift_db=snr_shift_db, fit_from=fit_from, self_sensing=self_sensing, seed=seed,
         )  # fmt: skip
         self.check_int_params(
-            {"horizon": 1, "in_taps": 1, "out_taps": 0, "hidden": 0, "epochs": 0, "feature_window": 4, "classifier_hidden": 1, "classifier_epochs": 1, "episodes": 2, "max_rows": 10, "hold": 1, "self_sensing": 0}
+            {"horizon": 1, "in_taps": 1, "out_taps": 0, "hidden": 0, "epochs": 0, "feature_window": 4, "classifier_hidden": 1, "classifier_epochs": 1, "episodes": 2, "max_rows": 10, "hold": 1}
         )  # fmt: skip
         self.check_float_params({"unknown_below": (0, 1), "healthy_weight": (0, None)}, optional=("healthy_weight",))
         if not 0 <= unknown_below < 1:
@@ -148,6 +148,7 @@ class PatternDiagnoser(BaseDiagnoser):
             raise ValueError(f"release must be an integer >= 1 or None, got {release!r}")
         if fit_from not in FIT_FROM:
             raise ValueError(f"fit_from must be one of {FIT_FROM}, got {fit_from!r}")
+        check_samples(self_sensing)
         if self_sensing and collected:
             raise ValueError("self_sensing is for the distributed diagnoser (its sensor unit), not pattern-collected")
         self.layout: UnitLayout | None = None
