@@ -74,10 +74,6 @@ BANK_AMB: dict[str, Any] = {
     # Healthy units' sensor residuals are heavy-tailed over the spread (most within the noise, one
     # in five off by what a sensor bias of 5-20 um makes): 16 runs seldom meet the tail.
     "band_episodes": 40,
-    # And as many 10 dB noisier: the current sensors' noise biases the self-sensing fit, so the
-    # sensor's residual drifts more in a noisier env than its noise grows (development split, 1000
-    # runs of healthy variation: 22 false positives, all the sensor's at 70-80 dB, then none).
-    "band_snr_shift_db": 10.0,
     # Each mode also at minus and twice its default deviation: a coil short's effect goes with the
     # square of the turns left, and the magnets' force is not linear in the rotor's offset, so a
     # model trained at one size does not scale to the others.
@@ -107,7 +103,6 @@ BANK_AMB_COLLECTED: dict[str, Any] = {
     "baseline_units": (),  # one unit of every output: the amplifiers have no zero of their own to learn
     "unexplaining_units": (),
     "keep": 0.0,  # not tried on the whole plant
-    "band_snr_shift_db": 0.0,  # nor this (it has no self-sensing to drift)
 }  # fmt: skip
 #: The bank as the dissertation's chapter-4 tables run it on SeriesPlant: time-delay networks
 #: with 10 tanh units and the Mamdani decisions.

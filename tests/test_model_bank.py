@@ -532,21 +532,3 @@ def test_the_training_truth_of_a_models_episodes_is_its_place():
     assert out.tolist() == [[[0, 0], [5, 0], [5, 1]], [[0, 0], [0, 2], [0, 2]]]
     assert modes[0, 1, 0] == 2  # the truth itself is left as it was
     assert _relabelled(modes, [None, None]) is modes
-
-
-def test_the_bands_noisier_runs_shift_every_noise_group():
-    """``band_snr_shift_db`` adds healthy runs that much noisier: a number and each group of a
-    dict shift alike; a noise-free env has nothing to shift, and no shift asks for no runs."""
-    from agents.bank.models import _noisier
-    from fdd_envs import schema_of
-
-    plant = gym.make(SERIES, disable_env_checker=True)
-    groups = sorted({s.group for s in schema_of(plant).signals})
-    plant.close()
-    by_group = {g: 60.0 - 5.0 * k for k, g in enumerate(groups)}
-    for snr, expected in ((60.0, 50.0), (by_group, {g: v - 10.0 for g, v in by_group.items()})):
-        assert _noisier(EnvMaker(SERIES, snr_db=snr), 10.0).config()["snr_db"] == expected
-        assert _noisier(EnvMaker(SERIES, snr_db=snr), 0.0) is None
-    assert _noisier(EnvMaker(SERIES, snr_db=None), 10.0) is None
-    with pytest.raises(ValueError, match=r"band_snr_shift_db must be in \[0, inf\], got -1.0"):
-        BankConfig(band_snr_shift_db=-1.0)

@@ -29,7 +29,7 @@ FLOAT_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "a_min": (0, None), "a_max": (0, None), "prior": (0, None), "detect": (0, None), "margin": (0, 1),
     "quantile": (0, 1), "unknown_below": (0, 1), "explain_away": (None, None), "trim": (0, None),
     "active_margin": (0, None), "size_z": (0, None), "band_margin": (0, None), "explained": (0, 1), "keep": (0, None),
-    "unknown_margin": (0, None), "band_spread": (0, 0.5), "band_snr_shift_db": (0, None),
+    "unknown_margin": (0, None), "band_spread": (0, 0.5),
 }  # fmt: skip
 #: Number settings that may be ``None`` (off).
 OPTIONAL = ("explain_away", "trim")
@@ -89,7 +89,6 @@ class BankConfig:
     ramps: bool = True
     keep: float = 0.0
     band_spread: float = 0.05
-    band_snr_shift_db: float = 0.0
     band_margin: float = 1.2
     explained: float = 0.2
     unknown_margin: float = 3.0

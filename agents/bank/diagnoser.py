@@ -170,10 +170,6 @@ class ModelBankDiagnoser(BaseDiagnoser):
             differences; where another fits clearly better, it still takes over.
         band_spread: (band) the units of the plant the healthy bands are learnt from: fault-free
             runs with ``params_spread`` this (0: the nominal plant only).
-        band_snr_shift_db: (band) as many runs of those units again, this many dB noisier than the
-            env (0: none): the bands then hold a noisier env than the training one, where a
-            residual's bias can grow faster than the noise it is measured in (AMB-v0's
-            self-sensing: the current noise biases its fit).
         band_margin: (band) the healthy bands times this.
         explained: (band) the share of the active residual energy a fault model may leave.
         unknown_margin: (band) an active residual this many times over the healthy units'
@@ -249,7 +245,6 @@ class ModelBankDiagnoser(BaseDiagnoser):
         ramps: bool = True,
         keep: float = 0.0,
         band_spread: float = 0.05,
-        band_snr_shift_db: float = 0.0,
         band_margin: float = 1.2,
         explained: float = 0.2,
         unknown_margin: float = 3.0,

@@ -206,8 +206,7 @@ class BankModels:
         # same healthy units calibrate a bank with or without them), then the size levels' runs.
         n_plain = len(schema.system_states) * (n_fit + n_cal)
         band_seed = base + n_plain
-        n_band = (3 if p.band_snr_shift_db else 2) * p.band_episodes
-        seeds = np.r_[np.arange(base, band_seed), band_seed + n_band + np.arange(len(scenarios) - n_plain)]
+        seeds = np.r_[np.arange(base, band_seed), band_seed + 2 * p.band_episodes + np.arange(len(scenarios) - n_plain)]
         fit = np.tile(np.r_[np.ones(n_fit, bool), np.zeros(n_cal, bool)], len(states))
         pick = [np.flatnonzero(fit), np.flatnonzero(~fit)]
         # The models learn from the training signal (if any); the energy levels come from the plant as it runs.
@@ -225,15 +224,11 @@ class BankModels:
         p, n = self.config, self.config.band_episodes
         nominal = collect(make, list(range(seed, seed + n)), [[]] * n)
         spread_make = make.spread(p.band_spread) if p.band_spread > 0 else None
-        units = [] if spread_make is None else [collect(spread_make, list(range(seed + n, seed + 2 * n)), [[]] * n)]
-        noisier = _noisier(spread_make or make, p.band_snr_shift_db)
-        if noisier is not None:
-            units.append(collect(noisier, list(range(seed + 2 * n, seed + 3 * n)), [[]] * n))
-        healthy = [r for runs in units for r in self._band_residuals(runs.signals, runs.length)]
+        spread = None if spread_make is None else collect(spread_make, list(range(seed + n, seed + 2 * n)), [[]] * n)
+        runs = [self._band_residuals(r.signals, r.length) for r in (nominal, spread) if r is not None]
         self.bands = calibrate_bands(
-            self, self._band_residuals(nominal.signals, nominal.length), healthy,
-            self.band_settings(self.config), self.config.denoiser,
-        )  # fmt: skip
+            self, runs[0], runs[1] if len(runs) > 1 else [], self.band_settings(self.config), self.config.denoiser
+        )
 
     def _band_residuals(self, signals: np.ndarray, length: np.ndarray) -> list[np.ndarray]:
         out = []
@@ -557,17 +552,6 @@ class BankModels:
         if any(k.startswith("band.") for k in state):
             models.bands = BandCalibration.from_arrays(state, "band.")
         return models
-
-
-def _noisier(make: EnvMaker, shift_db: float) -> EnvMaker | None:
-    """A maker of ``make``'s env ``shift_db`` noisier (every noise group), or ``None`` for no shift
-    or a noise-free env."""
-    snr = make.config().get("snr_db") if shift_db else None
-    if snr is None:
-        return None
-    if isinstance(snr, dict):
-        return EnvMaker(make, snr_db={group: db - shift_db for group, db in snr.items()})
-    return EnvMaker(make, snr_db=snr - shift_db)
 
 
 def _relabelled(modes: np.ndarray, moves: list[tuple[int, int, int] | None]) -> np.ndarray:
