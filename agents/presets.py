@@ -60,8 +60,9 @@ BANK_AMB: dict[str, Any] = {
     # The sensor as an output-error model (with its own older outputs as taps a 0.1 ms prediction
     # follows any offset, and a sensor bias or gain, which the loop then holds the rotor off its
     # rest position with, leaves no residual once the loop settles), of the position the coils'
-    # flux gives (self-sensing, fitted over 10 ms of the lift-off's settling): the currents alone
-    # tell the position mostly through the controller, which reads the faulty sensor too.
+    # flux gives (self-sensing, fitted while the rotor settles after its lift-off, whose travel
+    # makes the gap identifiable): the currents alone tell the position mostly through the
+    # controller, which reads the faulty sensor too.
     "unit_taps": {**BANK_AMB_TABLES["unit_taps"], "sensor": {"in_taps": 20, "out_taps": 0}},
     "self_sensing": 1000,
     "decision": "band",
@@ -81,8 +82,7 @@ BANK_AMB: dict[str, Any] = {
     # Each unit's zero is its own, from the warm-up, where a healthy unit of the plant's spread
     # holds an offset from the start: the sensor's (a model of another mass, gap or pole area reads
     # what a small sensor bias makes once the loop settles) and the coils' (one of another
-    # resistance holds its current off the nominal model's, as a shorted coil's is: 21 of 1000
-    # development runs of healthy variation labelled a coil short, none with the coils' zero).
+    # resistance holds its current off the nominal model's, as a shorted coil's is).
     "baseline_units": ("sensor", "act1", "act2"),
     # So zeroed, the sensor alarms at other faults' onsets first and, over what healthy sensors
     # make, strongest (the rotor moves while an amplifier with a new bias sits at its rail):

@@ -22,7 +22,7 @@ from agents.common.self_sensing import check_samples
 #: Integer settings and their smallest values.
 INT_LOWS = {
     "horizon": 1, "in_taps": 1, "out_taps": 0, "hidden": 0, "epochs": 0, "episodes": 1, "calib_episodes": 1,
-    "max_rows": 10, "adapt_noise": 0, "self_sensing": 0, "active_window": 1, "size_memory": 1, "hold": 0, "band_episodes": 1,
+    "max_rows": 10, "adapt_noise": 0, "active_window": 1, "size_memory": 1, "hold": 0, "band_episodes": 1,
 }  # fmt: skip
 #: Number settings and their bounds (``None``: unbounded on that side).
 FLOAT_BOUNDS: dict[str, tuple[float | None, float | None]] = {
