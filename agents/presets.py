@@ -60,9 +60,12 @@ BANK_AMB: dict[str, Any] = {
     # The sensor as an output-error model (with its own older outputs as taps a 0.1 ms prediction
     # follows any offset, and a sensor bias or gain, which the loop then holds the rotor off its
     # rest position with, leaves no residual once the loop settles), of the position the coils'
-    # flux gives (self-sensing, fitted while the rotor settles after its lift-off, whose travel
-    # makes the gap identifiable): the currents alone tell the position mostly through the
-    # controller, which reads the faulty sensor too.
+    # flux gives (self-sensing): the currents alone tell the position mostly through the
+    # controller, which reads the faulty sensor too. Fitted over the 10 ms before the noise
+    # window, while the rotor settles after its lift-off (its travel makes the gap identifiable);
+    # over the whole warm-up the estimate drifts less, but in the noise units it then sets, what
+    # is left of its error, which a sensor gain's model scales, names a long gain above 1 a bias
+    # once the loop has settled.
     "unit_taps": {**BANK_AMB_TABLES["unit_taps"], "sensor": {"in_taps": 20, "out_taps": 0}},
     "self_sensing": 1000,
     "decision": "band",

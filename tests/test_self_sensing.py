@@ -67,6 +67,24 @@ def test_a_sensor_fault_is_the_sensor_against_the_flux(schema):
     np.testing.assert_allclose(_window_means(x[1, :, 0] - rotor, [12000]), 0.0, atol=2 * UM)  # healthy again
 
 
+def test_a_noisy_current_does_not_bias_the_fit(schema):
+    """At 55 dB the current sensor's noise, which the current loop feeds into the voltage too, is
+    in the fit's target, not its regressors, so it does not bias the fit: over the warm-up before
+    the noise window, each coil's resistance comes out within 0.5% of the plant's (1 ohm) and the
+    two coils' within 0.2% on average over six runs (with the current as a regressor the upper
+    coil's came out 0.4% high in each of them), and the flux position stays within 4 um of the
+    sensor to the episode's end (it drifted 2-6 um, one way)."""
+    signals = collect(EnvMaker(ENV, snr_db=55.0), list(range(70, 76)), [[]] * 6).signals
+    fits = []
+    for run in signals:
+        stream = FluxPosition(schema, 0, STOP).stream()
+        x = stream.push(run)
+        fits.append([c.resistance for c in stream.coils])
+        assert np.abs(_window_means(x[:, 0] - x[:, -1], [6000, 10000, 14900])).max() < 4 * UM
+    np.testing.assert_allclose(fits, 1.0, rtol=5e-3)
+    np.testing.assert_allclose(np.mean(fits, axis=0), 1.0, rtol=2e-3)
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_the_estimate_does_not_depend_on_the_blocks(schema, seed):
     signals = _runs([[FaultSpec("sensor", "gain", magnitude=0.8, onset=ONSET, duration=2000)]], seed=50 + seed)[0]

@@ -12,13 +12,14 @@ distance the transducer reads, which moves with the rotor).
 Each coil's resistance, start flux, magnet constant ``A`` and nominal gap are fitted per episode
 over a window of the warm-up while the rotor settles after its lift-off (its travel makes the
 gap identifiable; a unit of the plant with other parameters is fitted as it is), with the
-sensor healthy there. Before the window's end ``x_flux`` is ``x_m`` itself. The current, and with
-it the gap, is sampled at a plant step's end and the position sensor at its start, so
+sensor healthy there. Before the window's end ``x_flux`` is ``x_m`` itself. The current, and
+with it the gap, is sampled at a plant step's end and the position sensor at its start, so
 ``x_flux`` at a sample is where ``x_m`` reads the rotor one sample later (the sensor unit's taps
-take that up). Noise-free, the fit recovers the plant's model; noise biases it (at low SNR the
-current sensor's, which the current loop also acts on: a drift over the episode). A coil fault
-(a short changes ``A``, an open circuit drives no current) moves the estimate, as it moves that
-coil's own unit.
+take that up). Noise-free, the fit recovers the plant's model. The measured current is the fit's
+target, so its noise does not bias the fit; what noise leaves is the fit's random error, a
+resistance off by a little, which the summed flux turns into a drift over the episode: the
+longer the window, the less of it. A coil fault (a short changes ``A``, an open circuit drives
+no current) moves the estimate, as it moves that coil's own unit.
 """
 
 from __future__ import annotations
@@ -79,22 +80,27 @@ def fit_coil(x_next: np.ndarray, i: np.ndarray, v: np.ndarray, sign: float, dt: 
     magnet (gap ``g0 - x``), -1 for the lower; ``scale`` the position's full scale (the gap is
     sought within 1 to 4 times it).
 
-    With ``C``, ``D`` the running sums of ``v dt`` and ``i dt``, the flux ``psi0 + C - R D`` equals
-    ``A i / (g0 - sign x)``: linear in ``(psi0, R, A)`` for a given ``g0``, found by a bounded
-    scalar search."""
+    With ``C``, ``D`` the running sums of ``v dt`` and ``i dt``, the current is
+    ``(g0 - sign x) (psi0 + C - R D) / A``: linear in ``(psi0 / A, 1 / A, R / A)`` for a given
+    ``g0``, found by a bounded scalar search. The measured current is the target, not a regressor:
+    its noise, which the current loop also feeds into ``v``, would otherwise bias ``A`` and with it
+    ``R``, and a resistance off by a little drifts the flux over an episode."""
     C, D = np.cumsum(v) * dt, np.cumsum(i) * dt
 
     def solve(g0: float) -> tuple[np.ndarray, float]:
-        rows = np.stack([-np.ones_like(i), D, i / (g0 - sign * x_next)], axis=1)
-        coef = np.linalg.lstsq(rows, C, rcond=None)[0]
-        return coef, float(np.sum((rows @ coef - C) ** 2))
+        gap = g0 - sign * x_next
+        rows = np.stack([gap, gap * C, gap * D], axis=1)
+        coef = np.linalg.lstsq(rows, i, rcond=None)[0]
+        return coef, float(np.sum((rows @ coef - i) ** 2))
 
     # To a millionth of the scale: the search's default tolerance (1e-5, absolute) is 2% of a gap.
     search = minimize_scalar(
         lambda g: solve(g)[1], bounds=(scale, 4 * scale), method="bounded", options={"xatol": 1e-6 * scale}
     )
     g0 = float(search.x)
-    (psi0, R, A), _ = solve(g0)
+    (a_flux, a_inverse, a_resistance), _ = solve(g0)
+    A, R = 1.0 / a_inverse, -a_resistance / a_inverse
+    psi0 = a_flux * A
     return Coil(resistance=float(R), flux=float(psi0 + C[-1] - R * D[-1]), magnet=float(A), gap=g0)
 
 
