@@ -61,13 +61,12 @@ BANK_AMB: dict[str, Any] = {
     # follows any offset, and a sensor bias or gain, which the loop then holds the rotor off its
     # rest position with, leaves no residual once the loop settles), of the position the coils'
     # flux gives (self-sensing): the currents alone tell the position mostly through the
-    # controller, which reads the faulty sensor too. Fitted over the 10 ms before the noise
-    # window, while the rotor settles after its lift-off (its travel makes the gap identifiable);
-    # over the whole warm-up the estimate drifts less, but in the noise units it then sets, what
-    # is left of its error, which a sensor gain's model scales, names a long gain above 1 a bias
-    # once the loop has settled.
+    # controller, which reads the faulty sensor too. Fitted over the whole warm-up before the
+    # noise window (3000 samples: the rotor's rest, its lift-off, whose travel makes the gap
+    # identifiable, and its settling): the fit's random error, which the summed flux turns into a
+    # drift over the episode, shrinks with the window.
     "unit_taps": {**BANK_AMB_TABLES["unit_taps"], "sensor": {"in_taps": 20, "out_taps": 0}},
-    "self_sensing": 1000,
+    "self_sensing": 3000,
     "decision": "band",
     # An amplifier's fast current loop turns a healthy unit's gain spread into a residual the
     # size of a lost loop gain's: the joint fit of its signatures tells them apart.
@@ -127,7 +126,10 @@ PATTERN_SERIES: dict[str, Any] = {"feature_window": 16}
 #: unit's residual is no measure of its noise.
 PATTERN_AMB: dict[str, Any] = {
     "horizon": 10, "in_taps": 20, "out_taps": 3, "unit_taps": BANK_AMB["unit_taps"], "fit_from": "fault-free",
-    "self_sensing": BANK_AMB["self_sensing"],
+    # Over the last 1000 samples before the noise window, not the bank's whole warm-up: on the
+    # development split the longer fit cost its classifier a share of the lost sensor signal's
+    # samples.
+    "self_sensing": 1000,
 }  # fmt: skip
 #: The whole-plant twin: the collected bank's taps (the reference to every output, 0.3 ms ahead).
 PATTERN_AMB_COLLECTED: dict[str, Any] = {
