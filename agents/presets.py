@@ -117,8 +117,12 @@ BANK_SERIES: dict[str, Any] = {"in_taps": 150}
 PATTERN_SERIES_TABLES: dict[str, Any] = {"horizon": 5, "in_taps": 10, "out_taps": 3, "hidden": 8}
 
 #: Pattern recognition on SeriesPlant: features of 16 samples (1.6 s): a short fault (20-50
-#: samples) is mostly over before a 32-sample window (AMB-v0's 0.32 ms) fills.
-PATTERN_SERIES: dict[str, Any] = {"feature_window": 16}
+#: samples) is mostly over before a 32-sample window (AMB-v0's 0.32 ms) fills. The healthy runs of
+#: other units at other noise levels too, and a fault named at once where the classifier is all
+#: but certain of it, rather than after five decisions where it is fairly sure: healthy units
+#: within the spread leave offsets that a classifier 97% sure called a bias, while five decisions
+#: are a good part of a short fault.
+PATTERN_SERIES: dict[str, Any] = {"feature_window": 16, "shift_spread": True, "sure": 0.999, "hold": 1}
 
 #: Pattern recognition on AMB-v0: the band bank's units (a static amplifier, a coil over 0.5 ms,
 #: the sensor as an output-error model of the coils' flux position), learning what healthy is from fault-free

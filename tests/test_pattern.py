@@ -6,8 +6,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from agents import EnvMaker
 from agents.common.units import settled
 from agents.pattern import CollectedPatternDiagnoser, PatternDiagnoser
+from agents.presets import preset
 from benchmarks.runner import evaluate, run_episode
 from fdd_envs import FaultSpec
 
@@ -291,6 +293,25 @@ def test_healthy_units_of_the_plant_and_a_noisier_env_raise_no_alarm(pattern_ful
     assert record.scores[1].accuracy >= 80
 
 
+@pytest.fixture(scope="module")
+def pattern_preset():
+    """As the suite runs it on SeriesPlant-v0 (its preset)."""
+    return PatternDiagnoser(**preset("pattern", "SeriesPlant")).fit(SERIES)
+
+
+def test_the_preset_learns_other_units_at_other_noise_levels_as_healthy(pattern_preset):
+    """Its healthy runs of units within the spread are at the env's SNR and 10 dB either way, as
+    healthy variation draws them together, and none of six such runs 10 dB noisier raises an alarm;
+    a fault still shows there."""
+    runs = pattern_preset._classifier_runs(EnvMaker(SERIES), np.random.default_rng(0), 4, 10**6)
+    assert (~runs[2]).sum() == 4 + 2 * 3  # the spread's runs: 4 at the env's SNR, 3 at each shift
+    env = gym.make(SERIES, params_spread=0.05, snr_db=50.0)
+    for seed in range(6):
+        assert not any(s.false_positive for s in run_episode(env, pattern_preset, [], seed=seed).scores), seed
+    record = run_episode(env, pattern_preset, [FaultSpec("tf2", "bias", magnitude=1.2)], seed=9)
+    assert record.scores[1].detection_delay is not None and record.scores[1].accuracy >= 70, record.scores[1]
+
+
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [({"hold": 0}, "hold must be an integer >= 1"), ({"healthy_weight": 0}, "healthy_weight must be > 0"),
@@ -300,7 +321,8 @@ def test_healthy_units_of_the_plant_and_a_noisier_env_raise_no_alarm(pattern_ful
      ({"unit_taps": {"tf1": 3}}, r"unit_taps must map unit names to dicts of"),
      ({"fit_from": "faulty"}, r"fit_from must be one of \('healthy', 'fault-free'\), got 'faulty'"),
      ({"self_sensing": -1}, "self_sensing must be"),
-     ({"self_sensing": 1000, "collected": True}, "not pattern-collected")],
+     ({"self_sensing": 1000, "collected": True}, "not pattern-collected"),
+     ({"shift_spread": "yes"}, r"shift_spread must be True or False, got 'yes'")],
 )  # fmt: skip
 def test_bad_parameters(kwargs, message):
     with pytest.raises(ValueError, match=message):

@@ -80,6 +80,9 @@ class PatternDiagnoser(BaseDiagnoser):
         train_spread: healthy runs of units of the plant drawn within ``params_spread`` this
             (0: none): the healthy class is every unit, not the nominal one.
         snr_shift_db: healthy runs this many dB noisier and quieter than the env (0: none).
+        shift_spread: those of units drawn within ``train_spread`` too (a unit's offset from the
+            nominal model reads as more or fewer noise units as the noise changes, and the classifier
+            learns that as healthy; where a fault hides within what they show, it is missed).
         fit_from: the samples that count as healthy for the healthy models, their noise units
             and the gate: every sample its unit is healthy (``"healthy"``), or only those where
             the whole plant is, and for the gate only runs that never had a fault
@@ -118,6 +121,7 @@ class PatternDiagnoser(BaseDiagnoser):
         sure: float = 0.97,
         train_spread: float = 0.05,
         snr_shift_db: float = 10.0,
+        shift_spread: bool = False,
         fit_from: str = "healthy",
         self_sensing: int = 0,
         seed: int = 0,
@@ -134,7 +138,7 @@ class PatternDiagnoser(BaseDiagnoser):
             episodes=episodes, max_rows=max_rows, hold=hold, release=release,
             unknown_below=unknown_below,
             healthy_weight=healthy_weight, spread_factor=spread_factor, gate_margin=gate_margin, sure=sure, train_spread=train_spread,
-            snr_shift_db=snr_shift_db, fit_from=fit_from, self_sensing=self_sensing, seed=seed,
+            snr_shift_db=snr_shift_db, shift_spread=shift_spread, fit_from=fit_from, self_sensing=self_sensing, seed=seed,
         )  # fmt: skip
         self.check_int_params(
             {"horizon": 1, "in_taps": 1, "out_taps": 0, "hidden": 0, "epochs": 0, "feature_window": 4, "classifier_hidden": 1, "classifier_epochs": 1, "episodes": 2, "max_rows": 10, "hold": 1}
@@ -146,6 +150,8 @@ class PatternDiagnoser(BaseDiagnoser):
             raise ValueError(f"healthy_weight must be > 0, got {healthy_weight!r}")
         if release is not None and (isinstance(release, bool) or not isinstance(release, int) or release < 1):
             raise ValueError(f"release must be an integer >= 1 or None, got {release!r}")
+        if not isinstance(shift_spread, bool):
+            raise ValueError(f"shift_spread must be True or False, got {shift_spread!r}")
         if fit_from not in FIT_FROM:
             raise ValueError(f"fit_from must be one of {FIT_FROM}, got {fit_from!r}")
         check_samples(self_sensing)
@@ -329,20 +335,20 @@ class PatternDiagnoser(BaseDiagnoser):
         parts = [collect(make, range(seed, seed + len(faulty) + n), faulty + [[]] * n)]
         nominal = [np.ones(len(faulty) + n, bool)]
         seed += len(faulty) + n
-        if p["train_spread"] > 0:
-            spread = make.spread(p["train_spread"])
-            if spread is not None:
-                parts.append(collect(spread, range(seed, seed + n), [[]] * n))
-                nominal.append(np.zeros(n, bool))
-                seed += n
+        spread = make.spread(p["train_spread"]) if p["train_spread"] > 0 else None
+        if spread is not None:
+            parts.append(collect(spread, range(seed, seed + n), [[]] * n))
+            nominal.append(np.zeros(n, bool))
+            seed += n
         snr = make.config().get("snr_db") if p["snr_shift_db"] else None
         if isinstance(snr, (int, float)):
-            for shift in (-p["snr_shift_db"], p["snr_shift_db"]):
-                parts.append(
-                    collect(EnvMaker(make, snr_db=snr + shift), range(seed, seed + n // 2 + 1), [[]] * (n // 2 + 1))
-                )
-                nominal.append(np.ones(n // 2 + 1, bool))
-                seed += n // 2 + 1
+            shifted = ((make, True), *(((spread, False),) if spread is not None and p["shift_spread"] else ()))
+            for maker, is_nominal in shifted:
+                for shift in (-p["snr_shift_db"], p["snr_shift_db"]):
+                    k = n // 2 + 1
+                    parts.append(collect(EnvMaker(maker, snr_db=snr + shift), range(seed, seed + k), [[]] * k))
+                    nominal.append(np.full(k, is_nominal))
+                    seed += k
         return (
             np.concatenate([self._sensed(r.signals) for r in parts]),
             np.concatenate([r.modes for r in parts]),
