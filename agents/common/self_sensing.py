@@ -10,16 +10,17 @@ not) leaves a sensor fault a residual of about one noise unit once the loop sett
 distance the transducer reads, which moves with the rotor).
 
 Each coil's resistance, start flux, magnet constant ``A`` and nominal gap are fitted per episode
-over a window of the warm-up (the bank's on AMB-v0 from the start: the rotor at rest on its backup bearing,
-its lift-off and its settling; the travel makes the gap identifiable, and a unit of the plant with
-other parameters is fitted as it is), with the sensor healthy there. Before the window's end
-``x_flux`` is ``x_m`` itself. The current, and with it the gap, is sampled at a plant step's end
-and the position sensor at its start, so ``x_flux`` at a sample is where ``x_m`` reads the rotor
-one sample later (the sensor unit's taps take that up). Noise-free, the fit recovers the plant's
-model. The measured current is the fit's target, so its noise does not bias the fit; what noise
-leaves is the fit's random error, a resistance off by a little, which the summed flux turns into a
-drift over the episode: the longer the window, the less of it. A coil fault (a short changes
-``A``, an open circuit drives no current) moves the estimate, as it moves that coil's own unit.
+over a window of the warm-up (the bank's, on AMB-v0, from the start: the rotor at rest on its
+backup bearing, its lift-off and its settling; the travel makes the gap identifiable, and a unit
+of the plant with other parameters is fitted as it is), with the sensor healthy there. Before the
+window's end ``x_flux`` is ``x_m`` itself. The current, and with it the gap, is sampled at a plant
+step's end and the position sensor at its start, so ``x_flux`` at a sample is where ``x_m`` reads
+the rotor one sample later (the sensor unit's taps take that up). Noise-free, the fit recovers the
+plant's model. The measured current is the fit's target, so its noise does not bias the fit; what
+noise leaves is the fit's random error, a resistance off by a little, which the summed flux turns
+into a drift over the episode: the longer the window, the less of it. A coil fault (a short
+changes ``A``, an open circuit drives no current) moves the estimate, as it moves that coil's own
+unit.
 """
 
 from __future__ import annotations
@@ -111,7 +112,8 @@ QUIET = 2000
 
 def warmup_window(warmup: int, samples: int, quiet: int = QUIET) -> tuple[int, int]:
     """The fit's samples ``[start, stop)``: ``samples`` of them, ending ``quiet`` before the warm-up's
-    end (on AMB-v0 the rotor's travel in its lift-off makes the gap identifiable). Raises ``ValueError`` where the warm-up is too short."""
+    end (on AMB-v0 the rotor's travel in its lift-off makes the gap identifiable). Raises
+    ``ValueError`` where the warm-up is too short."""
     start, stop = warmup - quiet - samples, warmup - quiet
     if quiet < 0:
         raise ValueError(
