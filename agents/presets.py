@@ -136,7 +136,7 @@ PATTERN_AMB: dict[str, Any] = {
     "self_sensing": 1000,
     # A fault named after two decisions (0.2 ms) rather than five, where the classifier gives it
     # 99%: five decisions are most of a lost amplifier's flight to the backup bearing, and the
-    # surer classifier keeps out the false alarms that a shorter hold lets through.
+    # surer classifier is for the false alarms that a shorter hold lets through.
     "hold": 2, "sure": 0.99,
 }  # fmt: skip
 #: The whole-plant twin: the collected bank's taps (the reference to every output, 0.3 ms ahead).

@@ -84,7 +84,7 @@ def test_a_sensor_gain_either_way_is_a_gain(bank, gain):
     strict=True,
     reason="once the transient has left the fits' memory a settled gain and a bias leave the same, but for "
     "the flux position's error, which a gain model above 1 scales: a long gain of 1.45 is named a bias "
-    "from about 3000-4500 samples after its onset on",
+    "from about 3000-5000 samples after its onset on",
 )
 def test_a_long_sensor_gain_above_one_stays_a_gain_after_the_loop_settles(bank):
     assert _share(_gain_labels(bank, 1.45), 0, 3, since=ONSET + 537) > 0.8

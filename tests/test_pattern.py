@@ -301,8 +301,8 @@ def pattern_preset():
 
 def test_the_preset_learns_other_units_at_other_noise_levels_as_healthy(pattern_preset):
     """Its healthy runs of units within the spread are at the env's SNR and 10 dB either way, as
-    healthy variation draws them together, and none of six such runs 10 dB noisier raises an alarm;
-    a fault still shows there."""
+    healthy variation draws them together (``shift_spread``); and the preset raises no alarm on six
+    such runs 10 dB noisier, where a fault still shows."""
     runs = pattern_preset._classifier_runs(EnvMaker(SERIES), np.random.default_rng(0), 4, 10**6)
     assert (~runs[2]).sum() == 4 + 2 * 3  # the spread's runs: 4 at the env's SNR, 3 at each shift
     env = gym.make(SERIES, params_spread=0.05, snr_db=50.0)

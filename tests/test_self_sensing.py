@@ -11,7 +11,7 @@ from agents.common.self_sensing import SIGNAL, FluxPosition, self_sensing_schema
 from fdd_envs import FaultSpec, schema_of
 
 ENV = "fdd_envs/AMB-v0"
-START, STOP, ONSET = 2000, 3000, 6000  # the bank's window at the default warm-up; a fault's onset
+START, STOP, ONSET = 2000, 3000, 6000  # pattern recognition's window (the bank's starts at 0); an onset
 UM = 1e-6
 
 
@@ -72,7 +72,7 @@ def test_a_noisy_current_does_not_bias_the_fit(schema):
     in the fit's target, not its regressors, so it does not bias the fit: over the warm-up before
     the noise window, each coil's resistance comes out within 0.5% of the plant's (1 ohm) and the
     two coils' within 0.2% on average over six runs (with the current as a regressor the upper
-    coil's came out 0.4% high in each of them), and the flux position stays within 4 um of the
+    coil's came out 0.2-0.65% high in each of them), and the flux position stays within 4 um of the
     sensor to the episode's end (it drifted 2-6 um, one way)."""
     signals = collect(EnvMaker(ENV, snr_db=55.0), list(range(70, 76)), [[]] * 6).signals
     fits = []
@@ -105,6 +105,16 @@ def test_a_window_with_a_missing_sample_gives_no_estimate(schema):
     signals[2500:] = np.nan
     x = FluxPosition(schema, START, STOP).episode(signals)
     np.testing.assert_array_equal(x[:2500, -1], signals[:2500, 0])
+    assert np.isnan(x[STOP:, -1]).all()
+
+
+def test_a_coil_without_current_in_the_window_gives_no_estimate(schema):
+    """A coil that carries no current over the fit tells no gap: NaN from the window's end, no
+    division by its zero fit (a warning is an error here)."""
+    signals = _runs([[]], seed=61)[0]
+    signals[:, schema.signal_names.index("i1")] = 0.0
+    x = FluxPosition(schema, START, STOP).episode(signals)
+    np.testing.assert_array_equal(x[:STOP, -1], signals[:STOP, 0])
     assert np.isnan(x[STOP:, -1]).all()
 
 

@@ -16,7 +16,7 @@ of the plant with other parameters is fitted as it is), with the sensor healthy 
 window's end ``x_flux`` is ``x_m`` itself. The current, and with it the gap, is sampled at a plant
 step's end and the position sensor at its start, so ``x_flux`` at a sample is where ``x_m`` reads
 the rotor one sample later (the sensor unit's taps take that up). Noise-free, the fit recovers the
-plant's model. The measured current is the fit's target, so its noise does not bias the fit; what
+plant's model. The measured current is the fit's target, so its noise hardly biases the fit; what
 noise leaves is the fit's random error, a resistance off by a little, which the summed flux turns
 into a drift over the episode: the longer the window, the less of it. A coil fault (a short
 changes ``A``, an open circuit drives no current) moves the estimate, as it moves that coil's own
@@ -75,6 +75,10 @@ class Coil:
     gap: float
 
 
+#: A coil whose fit failed: the estimate is NaN from the window's end on.
+NO_COIL = Coil(np.nan, np.nan, np.nan, np.nan)
+
+
 def fit_coil(x_next: np.ndarray, i: np.ndarray, v: np.ndarray, sign: float, dt: float, scale: float) -> Coil:
     """Fit one coil over a window of healthy samples: ``x_next`` the sensor one sample later
     (it reads the rotor at a step's start, the current is at its end), ``sign`` +1 for the upper
@@ -85,7 +89,8 @@ def fit_coil(x_next: np.ndarray, i: np.ndarray, v: np.ndarray, sign: float, dt: 
     ``(g0 - sign x) (psi0 + C - R D) / A``: linear in ``(psi0 / A, 1 / A, R / A)`` for a given
     ``g0``, found by a bounded scalar search. The measured current is the target, not a regressor:
     its noise, which the current loop also feeds into ``v``, would otherwise bias ``A`` and with it
-    ``R``, and a resistance off by a little drifts the flux over an episode."""
+    ``R`` (it still enters ``D`` and ``v``, a bias about a tenth as large), and a resistance off by
+    a little drifts the flux over an episode."""
     C, D = np.cumsum(v) * dt, np.cumsum(i) * dt
 
     def solve(g0: float) -> tuple[np.ndarray, float]:
@@ -100,6 +105,8 @@ def fit_coil(x_next: np.ndarray, i: np.ndarray, v: np.ndarray, sign: float, dt: 
     )
     g0 = float(search.x)
     (a_flux, a_inverse, a_resistance), _ = solve(g0)
+    if not (np.isfinite([a_flux, a_inverse, a_resistance]).all() and a_inverse != 0.0):
+        return NO_COIL  # no current in the window (a coil that carries none tells no gap)
     A, R = 1.0 / a_inverse, -a_resistance / a_inverse
     psi0 = a_flux * A
     return Coil(resistance=float(R), flux=float(psi0 + C[-1] - R * D[-1]), magnet=float(A), gap=g0)
@@ -191,7 +198,7 @@ class FluxStream:
                 for k, sign in ((0, 1.0), (1, -1.0))
             )
         else:  # the plant failed before the window's end: no estimate from then on
-            self.coils = (Coil(np.nan, np.nan, np.nan, np.nan),) * 2
+            self.coils = (NO_COIL,) * 2
         self.flux = np.array([c.flux for c in self.coils])
         self.window = []
 

@@ -324,7 +324,8 @@ class PatternDiagnoser(BaseDiagnoser):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per fault state ``n`` runs of sizes, directions, onsets and profiles over the range
         of :mod:`agents.pattern.scenarios`; ``n`` healthy runs of the nominal plant and ``n`` of units
-        drawn within ``params_spread``, at the env's noise and ``snr_shift_db`` away. Returns
+        drawn within ``params_spread`` at the env's noise, and about ``n`` of the nominal plant (and,
+        with ``shift_spread``, of the spread's units) ``snr_shift_db`` either way. Returns
         their signals, truth and whether each is the nominal plant."""
         schema, p = self._schema(), self.params
         faulty = [
