@@ -69,7 +69,7 @@ def test_a_sensor_fault_is_the_sensor_against_the_flux(schema):
 
 def test_a_noisy_current_does_not_bias_the_fit(schema):
     """At 55 dB the current sensor's noise, which the current loop feeds into the voltage too, is
-    in the fit's target, not its regressors, so it does not bias the fit: over the warm-up before
+    in the fit's target, not its regressors, so it hardly biases the fit: over the warm-up before
     the noise window, each coil's resistance comes out within 0.5% of the plant's (1 ohm) and the
     two coils' within 0.2% on average over six runs (with the current as a regressor the upper
     coil's came out 0.2-0.65% high in each of them), and the flux position stays within 4 um of the

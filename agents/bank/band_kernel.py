@@ -161,6 +161,14 @@ def _ramp_left(J, m_ee, S_ed, S_dd, L, age, prefix, rises, fits):  # pragma: no 
 
 
 @numba.njit(cache=True)
+def _octaves(a):  # pragma: no cover (compiled)
+    """How far a fitted size ``a`` is from its model's trained size, in octaves, for ties: a fit of
+    the other sign (beyond the neutral value from where it was trained) is near none; rounded, as
+    numpy's and numba's log2 differ in the last bit."""
+    return np.rint(abs(np.log2(a)) * 1e9) / 1e9 if a > 0 else np.inf
+
+
+@numba.njit(cache=True)
 def _inv_small(G, F, inv):  # pragma: no cover (compiled)
     """Inverse of the symmetric positive definite ``G (F, F)`` into ``inv``: the adjugate up to
     3 x 3 (a distributed unit's modes), else LAPACK."""
@@ -382,20 +390,18 @@ def _band_fits(  # pragma: no cover (compiled)
                     beyond = beyond or (abs(aj) - z * sej > band_margin * band_joint[u, f] and lo <= aj <= hi)
                 # Rounded: modes that explain alike (a bias and a gain at one operating point, a
                 # sensor's gain below one and its partial loss: one physics) tie exactly, and the
-                # tie goes to the model fitted nearest its trained size (in octaves; a fit of the
-                # other sign, beyond the neutral value from where it was trained, is near none;
-                # rounded, as numpy's and numba's log2 differ in the last bit), then the first.
+                # tie goes to the model fitted nearest its trained size (_octaves), then the first.
                 if beyond and left <= explained:
                     cost = np.rint(left * 1e6) / 1e6
                     cand[f] = cost
-                    octaves = np.rint(abs(np.log2(a)) * 1e9) / 1e9 if a > 0 else np.inf
+                    octaves = _octaves(a)
                     if cost < best_cost or (cost == best_cost and octaves < best_oct):
                         best, best_cost, best_oct = f, cost, octaves
                 a, se = a_s_out[q, u, f], se_s_out[q, u, f]
                 left_s = J_s_out[q, u, f] / ee_s
                 if abs(a) - z * se > band_margin * band_short[u, f] and lo <= a <= hi and left_s <= short_explained:
                     cost = np.rint(left_s * 1e6) / 1e6
-                    octaves = np.rint(abs(np.log2(a)) * 1e9) / 1e9 if a > 0 else np.inf
+                    octaves = _octaves(a)
                     if cost < short_cost or (cost == short_cost and octaves < short_oct):
                         short, short_cost, short_oct = f, cost, octaves
             # The short memory follows a change the long one has not caught up with; where the long

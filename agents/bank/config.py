@@ -116,11 +116,9 @@ class BankConfig:
             set_(self, name, bool(getattr(self, name)))
         if self.decision not in ("band", "fuzzy"):
             raise ValueError(f"decision must be 'band' or 'fuzzy', got {self.decision!r}")
-        check_samples(self.self_sensing)
+        check_samples(self.self_sensing, "bank-collected" if self.collected else None)
         if self.self_sensing and self.decision != "band":
             raise ValueError(f"self_sensing works with decision 'band', got decision {self.decision!r}")
-        if self.self_sensing and self.collected:
-            raise ValueError("self_sensing is for the distributed bank (its sensor unit), not bank-collected")
         set_(self, "size_levels", self._checked_levels(self.size_levels))
         set_(self, "baseline_units", self._checked_units("baseline_units", self.baseline_units))
         set_(self, "unexplaining_units", self._checked_units("unexplaining_units", self.unexplaining_units))

@@ -43,10 +43,14 @@ UNIT = "sensor"
 MIN_SAMPLES = 10
 
 
-def check_samples(samples: object) -> None:
-    """``self_sensing`` must be 0 (off) or at least :data:`MIN_SAMPLES`."""
+def check_samples(samples: object, collected: str | None = None) -> None:
+    """``self_sensing`` must be 0 (off) or at least :data:`MIN_SAMPLES`, and off for a collected
+    diagnoser (``collected``: its name; the estimate is its sensor unit's, which a unit of the
+    whole plant is not)."""
     if not isinstance(samples, int) or isinstance(samples, bool) or not (samples == 0 or samples >= MIN_SAMPLES):
         raise ValueError(f"self_sensing must be 0 (off) or an integer >= {MIN_SAMPLES} (samples), got {samples!r}")
+    if samples and collected:
+        raise ValueError(f"self_sensing is for the distributed diagnoser (its sensor unit), not {collected}")
 
 
 def self_sensing_schema(schema: PlantSchema) -> PlantSchema:

@@ -154,9 +154,7 @@ class PatternDiagnoser(BaseDiagnoser):
             raise ValueError(f"shift_spread must be True or False, got {shift_spread!r}")
         if fit_from not in FIT_FROM:
             raise ValueError(f"fit_from must be one of {FIT_FROM}, got {fit_from!r}")
-        check_samples(self_sensing)
-        if self_sensing and collected:
-            raise ValueError("self_sensing is for the distributed diagnoser (its sensor unit), not pattern-collected")
+        check_samples(self_sensing, "pattern-collected" if collected else None)
         self.layout: UnitLayout | None = None
         self.sensing: FluxPosition | None = None
         self.net: BatchedTDNN | None = None
@@ -343,7 +341,9 @@ class PatternDiagnoser(BaseDiagnoser):
             seed += n
         snr = make.config().get("snr_db") if p["snr_shift_db"] else None
         if isinstance(snr, (int, float)):
-            shifted = ((make, True), *(((spread, False),) if spread is not None and p["shift_spread"] else ()))
+            shifted = [(make, True)]
+            if spread is not None and p["shift_spread"]:
+                shifted.append((spread, False))
             for maker, is_nominal in shifted:
                 for shift in (-p["snr_shift_db"], p["snr_shift_db"]):
                     k = n // 2 + 1
