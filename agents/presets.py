@@ -152,6 +152,13 @@ CUSUM_SERIES: dict[str, Any] = {"window": 200, "rejoin": 200}
 #: The policies learn from residual observations (the ARX models' residuals beside the window):
 #: from the raw window alone they would have to learn the plant's dynamics to see a fault.
 SB3: dict[str, Any] = {"observation": "residuals"}
+#: PPO on SeriesPlant-v0 also reads each fault's fits from its best onset over 200 samples (a
+#: window of residuals leaves the policy to sum a fault's evidence over time, which it learns
+#: poorly), is charged twice a false alarm's lost sample (it decides every sample in an episode
+#: where it trained every tenth) and trains three times as long.
+PPO_SERIES: dict[str, Any] = {
+    **SB3, "evidence_window": 200, "reward": {"false_alarm": 2.0, "missed": 0.0}, "timesteps": 600_000,
+}  # fmt: skip
 #: On AMB-v0 a touchdown ends an episode early, which the batched training env does not allow.
 SB3_AMB: dict[str, Any] = {**SB3, "vec_env": "dummy"}
 
@@ -164,7 +171,8 @@ PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     ("pattern-collected", "AMB"): PATTERN_AMB_COLLECTED,
     ("pattern", "SeriesPlant"): PATTERN_SERIES,
     ("pattern-collected", "SeriesPlant"): PATTERN_SERIES,
-    **{(f"sb3-{a}", "SeriesPlant"): SB3 for a in ("ppo", "a2c", "dqn")},
+    **{(f"sb3-{a}", "SeriesPlant"): SB3 for a in ("a2c", "dqn")},
+    ("sb3-ppo", "SeriesPlant"): PPO_SERIES,
     **{(f"sb3-{a}", "AMB"): SB3_AMB for a in ("ppo", "a2c", "dqn")},
 }
 #: The settings the dissertation's tables are reproduced with (``fdd-bench reproduce``).

@@ -424,7 +424,7 @@ def ppo_rates(repeats: int, quick: bool) -> dict[str, dict[str, float]]:
     spaces: list[gym.Space] = []
 
     def ours(timesteps: int) -> int:
-        fitted = make_diagnoser("sb3-ppo", **params, timesteps=timesteps).fit(EnvMaker(SERIES_ID))
+        fitted = make_diagnoser("sb3-ppo", **(params | {"timesteps": timesteps})).fit(EnvMaker(SERIES_ID))
         spaces[:] = [fitted.model.observation_space, fitted.model.action_space]
         return timesteps
 

@@ -13,7 +13,7 @@ from stable_baselines3.common.env_checker import check_env
 
 from agents import Budget, EnvMaker, make_diagnoser
 from agents.baselines import AlwaysHealthy
-from agents.rl.residual_models import ArxResiduals, ResidualModel
+from agents.rl.residual_models import EVIDENCE, ArxResiduals, ResidualModel, onset_fits
 from agents.rl.sb3 import (
     VALIDATION_SEED_BASE,
     EncodedObservation,
@@ -92,6 +92,76 @@ def test_encoder_scales_by_full_scale(schema, arx):
     np.testing.assert_allclose(x[:, 4:], raw(window).reshape(40, 3))
     r = np.nan_to_num(arx.residuals(window))
     np.testing.assert_allclose(x[:, :4], np.arcsinh(r) / 3, rtol=1e-5)
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_onset_fits_find_a_bias_and_a_gain_fault_where_they_start(sign):
+    """Hand-made residuals, no noise: a change at sample 120 of 200, fitted from every onset."""
+    T, onset = 200, 120
+    p = np.where(np.arange(T) // 20 % 2, 1.0, -1.0) + 0.5  # an input that changes sign, mean 0.5
+    bias = np.where(np.arange(T) >= onset, 3.0 * sign, 0.0)
+    gain = np.where(np.arange(T) >= onset, 2.0 * sign * p, 0.0)
+    fits = dict(zip(EVIDENCE, onset_fits(np.stack([bias, gain]), np.stack([p, p])).T, strict=True))
+    n = T - onset
+    # The bias: best fitted from its onset, alpha = 3, ratio 3 sqrt(n); the gain fault's fit is less.
+    assert fits["bias_fit"][0] == pytest.approx(3.0 * np.sqrt(n))
+    assert fits["bias_size"][0] == pytest.approx(3.0 * sign)
+    assert fits["bias_age"][0] == pytest.approx(n / T)
+    b, g = fits["bias_fit"][0], fits["gain_fit"][0]
+    assert g < b and fits["contrast"][0] == pytest.approx((b - g) / (b + g + 1))
+    # The gain fault: beta = 2 from its onset, ratio 2 sqrt(sum p^2), and the bias fits worse.
+    assert fits["gain_fit"][1] == pytest.approx(2.0 * np.sqrt(np.sum(p[onset:] ** 2)))
+    assert fits["gain_size"][1] == pytest.approx(2.0 * sign)
+    assert fits["gain_age"][1] == pytest.approx(n / T)
+    b, g = fits["bias_fit"][1], fits["gain_fit"][1]
+    assert b < g and fits["contrast"][1] == pytest.approx((b - g) / (b + g + 1))
+
+
+def test_onset_fits_skip_missing_samples_and_a_silent_regressor():
+    e = np.ones((1, 50))
+    e[0, 10:15] = np.nan  # a gap: those samples count for neither fit
+    fits = dict(zip(EVIDENCE, onset_fits(e, np.zeros((1, 50))).T, strict=True))
+    assert fits["bias_fit"][0] == pytest.approx(np.sqrt(45)) and fits["bias_size"][0] == pytest.approx(1.0)
+    assert fits["gain_fit"][0] == 0.0 and fits["gain_size"][0] == 0.0  # p = 0: no gain fault to fit
+
+
+def test_the_evidence_names_a_bias_and_a_gain_fault_of_each_block(schema, arx):
+    """On the plant, 200 samples into a fault of either block at its default size: the faulty
+    block's contrast has the fault's sign in both residuals, and its fault's fit is far above the
+    noise, where a healthy run's one-step fits stay near it."""
+    env = gym.make(SERIES, decision_interval=1000, window=1000)
+    layout = (2, 2, len(EVIDENCE))  # (block, one-step or output error, column)
+    for seed in range(11, 14):
+        for c, component in enumerate(("tf1", "tf2")):
+            for mode, sign in (("bias", 1), ("gain", -1)):
+                signals, _ = env.reset(seed=seed, options={"faults": [FaultSpec(component, mode, onset=500)]})
+                fits = arx.evidence_batch(signals[None, 450:700])[0].reshape(layout)
+                contrast = fits[c, :, EVIDENCE.index("contrast")]
+                assert np.all(np.sign(contrast) == sign), (seed, component, mode, contrast)
+                assert fits[c, 0, EVIDENCE.index(f"{mode}_fit")] > 10
+        healthy, _ = env.reset(seed=seed, options={"faults": []})
+        fits = arx.evidence_batch(healthy[None, 450:700])[0]
+        assert arx.n_evidence == fits.size == 4 * len(EVIDENCE)
+        one_step = fits.reshape(layout)[:, 0]
+        assert np.all(one_step[:, [EVIDENCE.index("bias_fit"), EVIDENCE.index("gain_fit")]] < 5)
+    env.close()
+
+
+def test_the_encoder_adds_the_evidence_of_its_longer_window(schema, arx):
+    env = gym.make(SERIES, decision_interval=1000, window=1000)
+    signals, _ = env.reset(seed=3, options={"faults": [FaultSpec("tf1", "gain", onset=300)]})
+    env.close()
+    windows = np.stack([signals[t : t + 200] for t in range(200, 800, 100)])
+    encoder = WindowEncoder(schema, 40, arx, evidence_window=200)
+    assert encoder.span == 200 and encoder.space.shape == (arx.n_evidence + 280,)
+    x = encoder.batch(windows)
+    np.testing.assert_allclose(x, np.stack([encoder(w) for w in windows]), rtol=1e-6, atol=1e-7)
+    # The per-sample part is the 40-sample encoder's of the last 40 samples.
+    np.testing.assert_allclose(x[:, arx.n_evidence :], WindowEncoder(schema, 40, arx).batch(windows), rtol=1e-6)
+    ages = x[:, : arx.n_evidence].reshape(-1, len(EVIDENCE))[:, [2, 5]]
+    assert np.all((ages > 0) & (ages <= 1))
+    with pytest.raises(ValueError, match="evidence_window needs a residual model with evidence_batch"):
+        WindowEncoder(schema, 40, LoopOnly(arx), evidence_window=200)
 
 
 class LoopOnly:
@@ -252,6 +322,8 @@ def test_sb3_training_leaves_no_log_folder(tmp_path, monkeypatch):
         ({"gamma": 1.5}, r"gamma must be in \[0, 1\], got 1.5"),
         ({"net_arch": [64, 0]}, "net_arch must be positive layer sizes"),
         ({"algo_kwargs": 3}, "algo_kwargs must be a dict"),
+        ({"evidence_window": -1}, "evidence_window must be a non-negative integer, got -1"),
+        ({"evidence_window": 50}, "evidence_window needs observation='residuals', got observation='raw'"),
     ],
 )
 def test_bad_params(params, message):
@@ -445,6 +517,22 @@ def test_predict_episode_gives_the_step_by_step_labels(tiny, kwargs, faults, see
     np.testing.assert_allclose(after[1], np.concatenate(d.confidence()), rtol=1e-6)
 
 
+def test_a_policy_on_the_evidence_saves_loads_and_labels_episodes_as_step_by_step(tmp_path):
+    """The evidence's longer window is the buffer of both paths, and the saved settings rebuild
+    the observation (a wider policy input) on load."""
+    d = PPODiagnoser(
+        observation="residuals", evidence_window=60, timesteps=2048, n_envs=4, residual_episodes=5, train_spread=0.0
+    ).fit(SERIES)
+    assert d.policy_spaces()[0].shape == (d.residual_model.n_evidence + 40 * 7,)
+    loaded = load_policy(d.save(tmp_path)).fit(EnvMaker(SERIES))
+    env = gym.make(SERIES)
+    faults = [FaultSpec("tf1", "bias", magnitude=0.8, onset=120)]
+    batch = run_episode(env, loaded, faults, 4, batch=True)
+    step = run_episode(env, d, faults, 4, batch=False)
+    np.testing.assert_array_equal(batch.labels, step.labels)
+    env.close()
+
+
 def test_predict_episode_maps_dqn_actions_to_labels(schema):
     dqn = make_diagnoser("sb3-dqn", timesteps=600, n_envs=2, algo_kwargs={"learning_starts": 100}).fit(SERIES)
     env = gym.make(SERIES)
@@ -482,6 +570,7 @@ def test_train_cli_writes_policy_and_history(tmp_path, capsys):
         (["train", "--timesteps", "10", "--agent", "cusum"], "invalid choice: 'cusum'"),
         (["train", "--timesteps", "10", "--env", "nope"], "unknown env 'nope'"),
         (["train", "--timesteps", "10", "--window", "3"], "window must be >= decision_interval 10, got 3"),
+        (["train", "--timesteps", "10", "--evidence-window", "50"], "evidence_window needs observation='residuals'"),
     ],
 )
 def test_train_cli_bad_arguments(argv, message, capsys):

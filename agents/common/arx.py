@@ -131,6 +131,12 @@ class ArxModel:
         b = self.theta[self.na : -1].reshape(self.nb + 1, inputs.shape[2], -1)  # (lag, input, output)
         return np.einsum("ktji,jio->kto", lagged_batch(inputs, self.nb)[:, start:], b) + self.theta[-1]
 
+    def drive_batch(self, inputs: np.ndarray) -> np.ndarray:
+        """The inputs' part of the one-step prediction of ``(n, T, n_in)`` windows, ``(n, T, n_out)``:
+        what a gain fault of the output scales in the one-step residual (``r = (g - 1)`` times it)."""
+        self._check()
+        return self._input_part_batch(inputs)
+
     def residual_batch(self, inputs: np.ndarray, outputs: np.ndarray) -> np.ndarray:
         """:meth:`residual` of ``(n, T, ·)`` windows at once, ``(n, T, n_out)``."""
         self._check()

@@ -18,6 +18,38 @@ from agents.common.arx import ArxModel
 from agents.common.rollout import collect
 from fdd_envs import PlantSchema
 
+#: The evidence columns per output (:meth:`ArxResiduals.evidence_batch`).
+EVIDENCE = ("bias_fit", "bias_size", "bias_age", "gain_fit", "gain_size", "gain_age", "contrast")
+
+
+def onset_fits(e: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """A bias and a gain fault fitted to ``e`` from their best onset on, ``(n, T)`` -> ``(n, 7)``.
+
+    ``e`` is a residual in noise units and ``p`` what a gain fault scales in it (NaN in either:
+    the sample counts for neither fit).
+    For each onset ``tau`` the fit ``e[tau:] = alpha`` (a bias) and ``e[tau:] = beta p[tau:]``
+    (a gain fault) leave ``|sum e v| / sqrt(sum v^2)`` of likelihood ratio (``v = 1`` or ``p``):
+    the generalised likelihood ratio of a change at an unknown time, one cumulative sum per fault
+    over the onsets. Columns: per fault the best onset's ratio, its size (``alpha``, ``beta``) and
+    its age (samples since the onset over ``T``), and how much better the bias fits than the gain,
+    ``(b - g) / (b + g + 1)`` of their ratios, in (-1, 1): both grow with a fault's size and time,
+    and which is larger names the fault.
+    """
+    n, T = e.shape
+    ok = np.isfinite(e) & np.isfinite(p)
+    e, p = np.where(ok, e, 0.0), np.where(ok, p, 0.0)
+    rows = np.arange(n)
+    out = []
+    for v in (ok.astype(np.float64), p):
+        fit = np.cumsum((e * v)[:, ::-1], axis=1)  # [:, j]: the sums from onset T - 1 - j to the end
+        power = np.cumsum((v * v)[:, ::-1], axis=1)
+        ratio = np.abs(fit) / np.sqrt(np.where(power > 0, power, np.inf))
+        best = np.argmax(ratio, axis=1)
+        size = fit[rows, best] / np.where(power[rows, best] > 0, power[rows, best], 1.0)
+        out += [ratio[rows, best], size, (best + 1) / T]
+    out.append((out[0] - out[3]) / (out[0] + out[3] + 1.0))
+    return np.stack(out, axis=1)
+
 
 @runtime_checkable
 class ResidualModel(Protocol):
@@ -26,7 +58,9 @@ class ResidualModel(Protocol):
     A model may also have ``residuals_batch(windows)``: ``(n, W, n_signals)`` ->
     ``(n, W, n_residuals)``, the same numbers for every window at once. The encoder of a vector
     env calls it, when it is there, once per step instead of :meth:`residuals` once per copy
-    (a Python loop over the copies at every step of training); it is optional.
+    (a Python loop over the copies at every step of training); it is optional. So is
+    ``evidence_batch(windows)`` with ``n_evidence``: ``(n, W, n_signals)`` -> ``(n, n_evidence)``,
+    features of the whole window (an encoder's ``evidence_window`` asks for it).
     """
 
     n_residuals: int  # residual channels (columns of :meth:`residuals`)
@@ -110,6 +144,34 @@ class ArxResiduals:
             e[:, : m.max_lag] = np.nan
             output_error.append(e / s)
         return np.concatenate(one_step + output_error, axis=2)
+
+    @property
+    def n_evidence(self) -> int:
+        return 2 * len(EVIDENCE) * sum(len(c.outputs) for c in self.schema.components)
+
+    def evidence_batch(self, windows: np.ndarray) -> np.ndarray:
+        """Per output of every component, a bias's and a gain fault's fits from their best onset in
+        the window, ``(n, W, S)`` -> ``(n, n_evidence)``: :func:`onset_fits` of the one-step residual
+        (which a gain fault leaves as ``(g - 1)`` times the inputs' part of the prediction), then of
+        the output error over the window (``(g - 1)`` times the model's output), per output.
+
+        The one-step residual is white, so its fits are likelihood ratios in noise units; the
+        output error carries a gain fault's whole effect, and a healthy unit off the nominal one's
+        too. A window of a few hundred samples so sums a fault's evidence since its onset, which
+        the per-sample residuals of a short window leave to the policy to add up.
+        """
+        if not self.sigma:
+            raise RuntimeError("fit the residual model first")
+        parts = []
+        for m, x, y, s in zip(self.models, self._x, self._y, self.sigma, strict=True):
+            inputs, outputs = windows[..., x], windows[..., y]
+            r = m.residual_batch(inputs, outputs)
+            drive = m.drive_batch(inputs)
+            sim = m.simulate_batch(inputs, outputs, m.max_lag)[:, m.max_lag :]
+            for o in range(outputs.shape[2]):
+                parts.append(onset_fits(r[:, :, o] / s[o], drive[:, :, o]))
+                parts.append(onset_fits((outputs[:, m.max_lag :, o] - sim[..., o]) / s[o], sim[..., o]))
+        return np.concatenate(parts, axis=1)
 
     def get_state(self) -> dict[str, np.ndarray]:
         state = {}

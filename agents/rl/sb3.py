@@ -8,7 +8,9 @@ so a policy learns to diagnose from the reward alone. The pieces:
   ``"residuals"`` adds, per component output, a residual in noise units from a
   :class:`~agents.rl.residual_models.ResidualModel` (ARX models fitted on fault-free runs; a model bank
   can plug in), compressed by ``arcsinh``, beside the scaled window (a gain fault's residual grows with the
-  signal level, so the policy needs both to tell a gain from a bias).
+  signal level, so the policy needs both to tell a gain from a bias); with ``evidence_window``, also
+  each fault's fits from its best onset over that many samples (a fault's evidence summed since it
+  began, which a policy learns poorly to add up from a window of residuals).
 - :class:`SystemStateActions`: a ``Discrete`` action over the collected system states
   (``schema.system_states``: healthy, then every single fault) mapped to per-component labels
   with ``schema.state_labels``, for DQN (which needs a ``Discrete`` action). It cannot say
@@ -48,7 +50,7 @@ from agents.base import (
     current_class_path,
     read_config,
 )
-from agents.rl.residual_models import ArxResiduals, ResidualModel
+from agents.rl.residual_models import EVIDENCE, ArxResiduals, ResidualModel
 from fdd_envs import PlantSchema, schema_of
 from fdd_envs.core.schema import check_same_plant
 
@@ -86,21 +88,38 @@ ALGO_DEFAULTS: dict[str, dict[str, Any]] = {
 
 
 class WindowEncoder:
-    """A window of signals ``(W, S)`` -> the flat float32 vector the policy sees."""
+    """A window of signals ``(W, S)`` -> the flat float32 vector the policy sees.
 
-    def __init__(self, schema: PlantSchema, window: int, residual_model: ResidualModel | None = None):
+    With ``evidence_window`` (and a residual model that has ``evidence_batch``) the vector also
+    holds the model's fault fits over the last ``evidence_window`` samples (see
+    :meth:`~agents.rl.residual_models.ArxResiduals.evidence_batch`); the per-sample part reads the
+    last ``window`` of them. :attr:`span` is the samples it needs.
+    """
+
+    def __init__(
+        self, schema: PlantSchema, window: int, residual_model: ResidualModel | None = None, evidence_window: int = 0
+    ):
         self.window = window
+        self.evidence_window = evidence_window if residual_model is not None else 0
+        if self.evidence_window and not hasattr(residual_model, "evidence_batch"):
+            raise ValueError(f"evidence_window needs a residual model with evidence_batch, {residual_model!r} has none")
         self.scale = np.array([s.full_scale for s in schema.signals])
         self.residual_model = residual_model
         per_row = len(schema.signals) + (residual_model.n_residuals if residual_model else 0)
-        self.space = spaces.Box(-np.inf, np.inf, (window * per_row,), np.float32)
+        extra = residual_model.n_evidence if self.evidence_window else 0
+        self.space = spaces.Box(-np.inf, np.inf, (window * per_row + extra,), np.float32)
+
+    @property
+    def span(self) -> int:
+        return max(self.window, self.evidence_window)
 
     def __call__(self, window: np.ndarray) -> np.ndarray:
         return self.batch(np.asarray(window)[None])[0]
 
     def batch(self, windows: np.ndarray) -> np.ndarray:
         """Windows ``(n, W', S)`` -> ``(n, D)``: every copy of a vector env in one pass."""
-        windows = np.asarray(windows, np.float64)[:, -self.window :]
+        long = np.asarray(windows, np.float64)
+        windows = long[:, -self.window :]
         parts = [windows / self.scale]
         if self.residual_model is not None:
             batch = getattr(self.residual_model, "residuals_batch", None)  # optional (see ResidualModel)
@@ -108,7 +127,14 @@ class WindowEncoder:
             # Residuals span 1 to ~1000 noise units: arcsinh keeps the sign and every scale in view
             # without a large fault swamping the input layer (2 at 4 sigma, 6 at 200 sigma, /3).
             parts.insert(0, np.arcsinh(np.nan_to_num(r, nan=0.0)) / 3.0)
-        return np.concatenate(parts, axis=2).astype(np.float32).reshape(len(windows), -1)
+        flat = np.concatenate(parts, axis=2).reshape(len(windows), -1)
+        if self.evidence_window:
+            evidence = self.residual_model.evidence_batch(long[:, -self.evidence_window :])
+            # The fits and sizes span decades; the ages and the contrast are shares already.
+            fits = np.tile([name.endswith(("_fit", "_size")) for name in EVIDENCE], evidence.shape[1] // len(EVIDENCE))
+            evidence[:, fits] = np.arcsinh(evidence[:, fits]) / 3.0
+            flat = np.concatenate([np.nan_to_num(evidence), flat], axis=1)
+        return flat.astype(np.float32)
 
 
 class EncodedObservation(gym.ObservationWrapper):
@@ -173,7 +199,10 @@ class Sb3Diagnoser(BaseDiagnoser):
         algorithm: ``ppo``, ``a2c`` (MultiDiscrete labels) or ``dqn`` (Discrete system states).
         observation: ``raw`` or ``residuals`` (see the module docstring).
         decision_interval: samples per training decision (the training env's K).
-        window: samples the policy sees (the training env's window, >= K).
+        window: samples the policy sees sample by sample (>= K).
+        evidence_window: with ``residuals``, samples over which each fault's fits from its best
+            onset are added to the observation (0: none); the training env's window is the
+            larger of the two.
         timesteps: training decisions in all (over the vec env copies).
         n_envs: env copies stepped together.
         gamma: discount (0: a label does not act on the plant).
@@ -206,6 +235,7 @@ class Sb3Diagnoser(BaseDiagnoser):
         observation: str = "raw",
         decision_interval: int = 10,
         window: int = 40,
+        evidence_window: int = 0,
         timesteps: int = 200_000,
         n_envs: int = 8,
         gamma: float = 0.0,
@@ -223,7 +253,7 @@ class Sb3Diagnoser(BaseDiagnoser):
     ):
         super().__init__(
             algorithm=algorithm, observation=observation, decision_interval=decision_interval, window=window,
-            timesteps=timesteps, n_envs=n_envs, gamma=gamma, reward=reward, net_arch=list(net_arch),
+            evidence_window=evidence_window, timesteps=timesteps, n_envs=n_envs, gamma=gamma, reward=reward, net_arch=list(net_arch),
             residual_episodes=residual_episodes, arx_na=arx_na, arx_nb=arx_nb, algo_kwargs=algo_kwargs,
             vec_env=vec_env, torch_threads=torch_threads,
             train_faults=dict(TRAIN_FAULTS if train_faults is None else train_faults), train_spread=train_spread, seed=seed,
@@ -237,6 +267,10 @@ class Sb3Diagnoser(BaseDiagnoser):
             value = self.params[key]
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"{key} must be a positive integer, got {value!r}")
+        if not isinstance(evidence_window, int) or isinstance(evidence_window, bool) or evidence_window < 0:
+            raise ValueError(f"evidence_window must be a non-negative integer, got {evidence_window!r}")
+        if evidence_window and observation != "residuals":
+            raise ValueError(f"evidence_window needs observation='residuals', got observation={observation!r}")
         if window < decision_interval:
             raise ValueError(f"window must be >= decision_interval {decision_interval}, got {window}")
         self.check_float_params({"gamma": (0, 1)})
@@ -315,7 +349,7 @@ class Sb3Diagnoser(BaseDiagnoser):
         """Env config of training as the policy sees it: this diagnoser's K and window (and
         reward, if given)."""
         p = self.params
-        out: dict[str, Any] = {"decision_interval": p["decision_interval"], "window": p["window"]}
+        out: dict[str, Any] = {"decision_interval": p["decision_interval"], "window": self.span}
         if p["reward"] is not None:
             out["reward"] = dict(p["reward"])
         return out
@@ -369,7 +403,12 @@ class Sb3Diagnoser(BaseDiagnoser):
         return model
 
     def encoder(self) -> WindowEncoder:
-        return WindowEncoder(self._schema(), self.params["window"], self.residual_model)
+        return WindowEncoder(self._schema(), self.params["window"], self.residual_model, self.params["evidence_window"])
+
+    @property
+    def span(self) -> int:
+        """Samples a decision reads: the window, or the evidence's if longer."""
+        return max(self.params["window"], self.params.get("evidence_window", 0))
 
     # -- diagnosis --------------------------------------------------------------------------
     def reset(self) -> None:
@@ -382,8 +421,8 @@ class Sb3Diagnoser(BaseDiagnoser):
             raise RuntimeError("Sb3Diagnoser must be fit (or loaded) before predict")
         new = np.asarray(obs, np.float64)[-self._schema().decision_interval :]
         if self._buffer is None:  # as the env does: before the first sample, the plant was as at it
-            self._buffer = np.repeat(new[:1], self.params["window"], axis=0)
-        self._buffer = np.vstack([self._buffer, new])[-self.params["window"] :]
+            self._buffer = np.repeat(new[:1], self.span, axis=0)
+        self._buffer = np.vstack([self._buffer, new])[-self.span :]
         self._x = self._encoder(self._buffer)
         action, _ = self.model.predict(self._x, deterministic=True)
         labels = np.asarray(action, np.int64).reshape(-1)
@@ -399,7 +438,7 @@ class Sb3Diagnoser(BaseDiagnoser):
         if self.model is None:
             raise RuntimeError("Sb3Diagnoser must be fit (or loaded) before predict_episode")
         self.reset()
-        schema, W = self._schema(), self.params["window"]
+        schema, W = self._schema(), self.span
         K = schema.decision_interval
         signals = np.asarray(signals, np.float64)
         n = len(signals) // K

@@ -41,6 +41,9 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--out", type=Path, default=None, metavar="DIR", help="save the policy and train.json here")
     p.add_argument("--decision-interval", type=int, default=10, metavar="K", help="samples per decision (10)")
     p.add_argument("--window", type=int, default=40, metavar="W", help="samples the policy sees (40)")
+    p.add_argument(
+        "--evidence-window", type=int, default=0, metavar="N", help="with --obs residuals: fault fits over N samples"
+    )
     p.add_argument("--n-envs", type=int, default=8, metavar="N", help="env copies in the SB3 vec env (8)")
     p.add_argument("--false-alarm", type=float, default=None, metavar="X", help="reward penalty, false alarm")
     p.add_argument("--missed", type=float, default=None, metavar="X", help="reward penalty, missed fault")
@@ -80,6 +83,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         "observation": args.obs,
         "decision_interval": args.decision_interval,
         "window": args.window,
+        "evidence_window": args.evidence_window,
         "timesteps": args.timesteps,
         "n_envs": args.n_envs,
         "reward": reward,
