@@ -13,7 +13,8 @@ from stable_baselines3.common.env_checker import check_env
 
 from agents import Budget, EnvMaker, make_diagnoser
 from agents.baselines import AlwaysHealthy
-from agents.rl.residual_models import EVIDENCE, ArxResiduals, ResidualModel, onset_fits
+from agents.common.onset_fits import EVIDENCE, onset_fits
+from agents.rl.residual_models import ArxResiduals, ResidualModel
 from agents.rl.sb3 import (
     VALIDATION_SEED_BASE,
     EncodedObservation,

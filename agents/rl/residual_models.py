@@ -15,40 +15,9 @@ import numpy as np
 
 from agents.base import EnvMaker
 from agents.common.arx import ArxModel
+from agents.common.onset_fits import EVIDENCE, onset_fits
 from agents.common.rollout import collect
 from fdd_envs import PlantSchema
-
-#: The evidence columns per output (:meth:`ArxResiduals.evidence_batch`).
-EVIDENCE = ("bias_fit", "bias_size", "bias_age", "gain_fit", "gain_size", "gain_age", "contrast")
-
-
-def onset_fits(e: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """A bias and a gain fault fitted to ``e`` from their best onset on, ``(n, T)`` -> ``(n, 7)``.
-
-    ``e`` is a residual in noise units and ``p`` what a gain fault scales in it (NaN in either:
-    the sample counts for neither fit).
-    For each onset ``tau`` the fit ``e[tau:] = alpha`` (a bias) and ``e[tau:] = beta p[tau:]``
-    (a gain fault) leave ``|sum e v| / sqrt(sum v^2)`` of likelihood ratio (``v = 1`` or ``p``):
-    the generalised likelihood ratio of a change at an unknown time, one cumulative sum per fault
-    over the onsets. Columns: per fault the best onset's ratio, its size (``alpha``, ``beta``) and
-    its age (samples since the onset over ``T``), and how much better the bias fits than the gain,
-    ``(b - g) / (b + g + 1)`` of their ratios, in (-1, 1): both grow with a fault's size and time,
-    and which is larger names the fault.
-    """
-    n, T = e.shape
-    ok = np.isfinite(e) & np.isfinite(p)
-    e, p = np.where(ok, e, 0.0), np.where(ok, p, 0.0)
-    rows = np.arange(n)
-    out = []
-    for v in (ok.astype(np.float64), p):
-        fit = np.cumsum((e * v)[:, ::-1], axis=1)  # [:, j]: the sums from onset T - 1 - j to the end
-        power = np.cumsum((v * v)[:, ::-1], axis=1)
-        ratio = np.abs(fit) / np.sqrt(np.where(power > 0, power, np.inf))
-        best = np.argmax(ratio, axis=1)
-        size = fit[rows, best] / np.where(power[rows, best] > 0, power[rows, best], 1.0)
-        out += [ratio[rows, best], size, (best + 1) / T]
-    out.append((out[0] - out[3]) / (out[0] + out[3] + 1.0))
-    return np.stack(out, axis=1)
 
 
 @runtime_checkable

@@ -50,7 +50,8 @@ from agents.base import (
     current_class_path,
     read_config,
 )
-from agents.rl.residual_models import EVIDENCE, ArxResiduals, ResidualModel
+from agents.common.onset_fits import compress
+from agents.rl.residual_models import ArxResiduals, ResidualModel
 from fdd_envs import PlantSchema, schema_of
 from fdd_envs.core.schema import check_same_plant
 
@@ -129,11 +130,8 @@ class WindowEncoder:
             parts.insert(0, np.arcsinh(np.nan_to_num(r, nan=0.0)) / 3.0)
         flat = np.concatenate(parts, axis=2).reshape(len(windows), -1)
         if self.evidence_window:
-            evidence = self.residual_model.evidence_batch(long[:, -self.evidence_window :])
-            # The fits and sizes span decades; the ages and the contrast are shares already.
-            fits = np.tile([name.endswith(("_fit", "_size")) for name in EVIDENCE], evidence.shape[1] // len(EVIDENCE))
-            evidence[:, fits] = np.arcsinh(evidence[:, fits]) / 3.0
-            flat = np.concatenate([np.nan_to_num(evidence), flat], axis=1)
+            evidence = compress(self.residual_model.evidence_batch(long[:, -self.evidence_window :]))
+            flat = np.concatenate([evidence, flat], axis=1)
         return flat.astype(np.float32)
 
 
