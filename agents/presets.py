@@ -154,8 +154,9 @@ CUSUM_SERIES: dict[str, Any] = {"window": 200, "rejoin": 200}
 SB3: dict[str, Any] = {"observation": "residuals"}
 #: PPO on SeriesPlant-v0 also reads each fault's fits from its best onset over 200 samples (a
 #: window of residuals leaves the policy to sum a fault's evidence over time, which it learns
-#: poorly), is charged twice a false alarm's lost sample (it decides every sample in an episode
-#: where it trained every tenth) and trains three times as long.
+#: poorly), is charged 2 for a false alarm on top of the sample it loses (3 against a missed
+#: fault's 1: it decides every sample in an episode where it trained every tenth) and trains
+#: three times as long.
 PPO_SERIES: dict[str, Any] = {
     **SB3, "evidence_window": 200, "reward": {"false_alarm": 2.0, "missed": 0.0}, "timesteps": 600_000,
 }  # fmt: skip

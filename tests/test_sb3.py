@@ -124,6 +124,8 @@ def test_onset_fits_skip_missing_samples_and_a_silent_regressor():
     fits = dict(zip(EVIDENCE, onset_fits(e, np.zeros((1, 50))).T, strict=True))
     assert fits["bias_fit"][0] == pytest.approx(np.sqrt(45)) and fits["bias_size"][0] == pytest.approx(1.0)
     assert fits["gain_fit"][0] == 0.0 and fits["gain_size"][0] == 0.0  # p = 0: no gain fault to fit
+    with pytest.raises(ValueError, match="onset_fits needs at least one sample"):
+        onset_fits(np.zeros((2, 0)), np.zeros((2, 0)))
 
 
 def test_the_evidence_names_a_bias_and_a_gain_fault_of_each_block(schema, arx):
@@ -163,6 +165,10 @@ def test_the_encoder_adds_the_evidence_of_its_longer_window(schema, arx):
     assert np.all((ages > 0) & (ages <= 1))
     with pytest.raises(ValueError, match="evidence_window needs a residual model with evidence_batch"):
         WindowEncoder(schema, 40, LoopOnly(arx), evidence_window=200)
+    with pytest.raises(ValueError, match="windows of 50 samples, the encoder reads 200"):
+        encoder.batch(windows[:, -50:])
+    with pytest.raises(ValueError, match="env window 40 < encoder window 200"):
+        EncodedObservation(gym.make(SERIES, decision_interval=10, window=40), encoder)
 
 
 class LoopOnly:
@@ -325,6 +331,10 @@ def test_sb3_training_leaves_no_log_folder(tmp_path, monkeypatch):
         ({"algo_kwargs": 3}, "algo_kwargs must be a dict"),
         ({"evidence_window": -1}, "evidence_window must be a non-negative integer, got -1"),
         ({"evidence_window": 50}, "evidence_window needs observation='residuals', got observation='raw'"),
+        (
+            {"evidence_window": 2, "observation": "residuals"},
+            r"evidence_window must be 0 or more than the ARX lags \(2\), got 2",
+        ),
     ],
 )
 def test_bad_params(params, message):

@@ -24,6 +24,8 @@ def onset_fits(e: np.ndarray, p: np.ndarray) -> np.ndarray:
     and which is larger names the fault.
     """
     n, T = e.shape
+    if T == 0:
+        raise ValueError("onset_fits needs at least one sample, got none")
     ok = np.isfinite(e) & np.isfinite(p)
     e, p = np.where(ok, e, 0.0), np.where(ok, p, 0.0)
     rows = np.arange(n)

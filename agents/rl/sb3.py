@@ -120,6 +120,8 @@ class WindowEncoder:
     def batch(self, windows: np.ndarray) -> np.ndarray:
         """Windows ``(n, W', S)`` -> ``(n, D)``: every copy of a vector env in one pass."""
         long = np.asarray(windows, np.float64)
+        if long.shape[1] < self.span:
+            raise ValueError(f"windows of {long.shape[1]} samples, the encoder reads {self.span}")
         windows = long[:, -self.window :]
         parts = [windows / self.scale]
         if self.residual_model is not None:
@@ -140,8 +142,8 @@ class EncodedObservation(gym.ObservationWrapper):
 
     def __init__(self, env: gym.Env, encoder: WindowEncoder):
         super().__init__(env)
-        if env.observation_space.shape[0] < encoder.window:
-            raise ValueError(f"env window {env.observation_space.shape[0]} < encoder window {encoder.window}")
+        if env.observation_space.shape[0] < encoder.span:
+            raise ValueError(f"env window {env.observation_space.shape[0]} < encoder window {encoder.span}")
         self.encoder = encoder
         self.observation_space = encoder.space
 
@@ -269,6 +271,10 @@ class Sb3Diagnoser(BaseDiagnoser):
             raise ValueError(f"evidence_window must be a non-negative integer, got {evidence_window!r}")
         if evidence_window and observation != "residuals":
             raise ValueError(f"evidence_window needs observation='residuals', got observation={observation!r}")
+        if 0 < evidence_window <= max(arx_na, arx_nb):
+            raise ValueError(
+                f"evidence_window must be 0 or more than the ARX lags ({max(arx_na, arx_nb)}), got {evidence_window}"
+            )
         if window < decision_interval:
             raise ValueError(f"window must be >= decision_interval {decision_interval}, got {window}")
         self.check_float_params({"gamma": (0, 1)})
