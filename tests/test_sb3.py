@@ -330,6 +330,7 @@ def test_sb3_training_leaves_no_log_folder(tmp_path, monkeypatch):
         ({"net_arch": [64, 0]}, "net_arch must be positive layer sizes"),
         ({"algo_kwargs": 3}, "algo_kwargs must be a dict"),
         ({"evidence_window": -1}, "evidence_window must be a non-negative integer, got -1"),
+        ({"hold_labels": 1}, "hold_labels must be True or False, got 1"),
         ({"evidence_window": 50}, "evidence_window needs observation='residuals', got observation='raw'"),
         (
             {"evidence_window": 2, "observation": "residuals"},
@@ -541,6 +542,28 @@ def test_a_policy_on_the_evidence_saves_loads_and_labels_episodes_as_step_by_ste
     batch = run_episode(env, loaded, faults, 4, batch=True)
     step = run_episode(env, d, faults, 4, batch=False)
     np.testing.assert_array_equal(batch.labels, step.labels)
+    env.close()
+
+
+@pytest.mark.parametrize("env_interval", [1, 4, 10])
+def test_held_labels_change_only_where_the_training_interval_decides(env_interval):
+    """With ``hold_labels`` the policy acts every 10 samples (its training K) whatever the env's
+    K, step by step as in one batch; at the env's K = 10 that is every decision."""
+    d = PPODiagnoser(
+        observation="residuals", hold_labels=True, timesteps=4096, n_envs=4, residual_episodes=5,
+        train_faults={}, train_spread=0.0,
+    ).fit(SERIES)  # fmt: skip
+    env = gym.make(SERIES, decision_interval=env_interval)
+    d.attach(schema_of(env))
+    faults = [FaultSpec("tf1", "bias", magnitude=0.8, onset=123)]
+    batch = run_episode(env, d, faults, 4, batch=True)
+    step = run_episode(env, d, faults, 4, batch=False)
+    np.testing.assert_array_equal(batch.labels, step.labels)
+    labels = d.predict_episode(batch.signals)  # one row per decision; decision b has seen (b + 1) K samples
+    changed = np.flatnonzero((np.diff(labels, axis=0) != 0).any(axis=1)) + 1
+    assert len(changed) > 0 and (labels != 0).any()
+    seen = (changed + 1) * env_interval
+    assert np.all(seen % 10 < env_interval), seen  # a sample of the training grid's among the decision's new ones
     env.close()
 
 

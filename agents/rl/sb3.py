@@ -203,6 +203,9 @@ class Sb3Diagnoser(BaseDiagnoser):
         evidence_window: with ``residuals``, samples over which each fault's fits from its best
             onset are added to the observation (0: none); the training env's window is the
             larger of the two.
+        hold_labels: on an env of a finer decision interval, act every ``decision_interval``
+            samples as in training and hold the label between (False: act at every decision,
+            where a policy's rare flip shows as often as it is asked).
         timesteps: training decisions in all (over the vec env copies).
         n_envs: env copies stepped together.
         gamma: discount (0: a label does not act on the plant).
@@ -236,6 +239,7 @@ class Sb3Diagnoser(BaseDiagnoser):
         decision_interval: int = 10,
         window: int = 40,
         evidence_window: int = 0,
+        hold_labels: bool = False,
         timesteps: int = 200_000,
         n_envs: int = 8,
         gamma: float = 0.0,
@@ -253,7 +257,7 @@ class Sb3Diagnoser(BaseDiagnoser):
     ):
         super().__init__(
             algorithm=algorithm, observation=observation, decision_interval=decision_interval, window=window,
-            evidence_window=evidence_window, timesteps=timesteps, n_envs=n_envs, gamma=gamma, reward=reward, net_arch=list(net_arch),
+            evidence_window=evidence_window, hold_labels=hold_labels, timesteps=timesteps, n_envs=n_envs, gamma=gamma, reward=reward, net_arch=list(net_arch),
             residual_episodes=residual_episodes, arx_na=arx_na, arx_nb=arx_nb, algo_kwargs=algo_kwargs,
             vec_env=vec_env, torch_threads=torch_threads,
             train_faults=dict(TRAIN_FAULTS if train_faults is None else train_faults), train_spread=train_spread, seed=seed,
@@ -271,6 +275,8 @@ class Sb3Diagnoser(BaseDiagnoser):
             raise ValueError(f"evidence_window must be a non-negative integer, got {evidence_window!r}")
         if evidence_window and observation != "residuals":
             raise ValueError(f"evidence_window needs observation='residuals', got observation={observation!r}")
+        if not isinstance(hold_labels, bool):
+            raise ValueError(f"hold_labels must be True or False, got {hold_labels!r}")
         if 0 < evidence_window <= max(arx_na, arx_nb):
             raise ValueError(
                 f"evidence_window must be 0 or more than the ARX lags ({max(arx_na, arx_nb)}), got {evidence_window}"
@@ -419,14 +425,26 @@ class Sb3Diagnoser(BaseDiagnoser):
         super().reset()
         self._buffer = None
         self._encoder = self.encoder()
+        self._x: np.ndarray | None = None
+        self._seen = 0  # samples seen this episode
+        self._acted = 0  # training-interval decisions acted on (hold_labels)
 
     def predict(self, obs: np.ndarray) -> np.ndarray:
         if self.model is None:
             raise RuntimeError("Sb3Diagnoser must be fit (or loaded) before predict")
-        new = np.asarray(obs, np.float64)[-self._schema().decision_interval :]
+        K = self._schema().decision_interval
+        new = np.asarray(obs, np.float64)[-K:]
         if self._buffer is None:  # as the env does: before the first sample, the plant was as at it
             self._buffer = np.repeat(new[:1], self.span, axis=0)
         self._buffer = np.vstack([self._buffer, new])[-self.span :]
+        self._seen += K
+        if self.params.get("hold_labels"):
+            grid = self._seen // self.params["decision_interval"]
+            if grid == self._acted:  # no decision of the training interval in these samples
+                held = np.zeros(len(self._schema().components), np.int64) if self._x is None else self.last_labels
+                self.last_labels = held.copy()
+                return held.copy()
+            self._acted = grid
         self._x = self._encoder(self._buffer)
         action, _ = self.model.predict(self._x, deterministic=True)
         labels = np.asarray(action, np.int64).reshape(-1)
@@ -451,19 +469,32 @@ class Sb3Diagnoser(BaseDiagnoser):
         # The buffer predict keeps: the first sample W times (as the env pads), then every sample.
         padded = np.vstack([np.repeat(signals[:1], W, axis=0), signals[: n * K]])
         starts = (np.arange(n) + 1) * K  # decision b sees padded[starts[b] : starts[b] + W]
-        windows = sliding_window_view(padded, W, axis=0)[starts].transpose(0, 2, 1)
+        acts = np.arange(n)  # the decisions the policy acts on
+        if self.params.get("hold_labels"):
+            grid = starts // self.params["decision_interval"]
+            acts = np.flatnonzero(np.diff(grid, prepend=0) > 0)
+            self._acted = int(grid[-1])
+        self._seen = n * K
+        self._buffer = padded[-W:].copy()
+        labels = np.zeros((n, len(schema.components)), np.int64)
+        if len(acts) == 0:
+            self.last_labels = labels[-1].copy()
+            return labels
+        windows = sliding_window_view(padded, W, axis=0)[starts[acts]].transpose(0, 2, 1)
         x = self._encoder.batch(windows)
         actions, _ = self.model.predict(x, deterministic=True)
-        labels = np.asarray(actions, np.int64).reshape(n, -1)
+        acted = np.asarray(actions, np.int64).reshape(len(acts), -1)
         if self.params["algorithm"] == "dqn":
-            labels = state_table(schema)[labels[:, 0]]
-        self._buffer, self._x = windows[-1].copy(), x[-1]
+            acted = state_table(schema)[acted[:, 0]]
+        last = np.searchsorted(acts, np.arange(n), side="right") - 1  # each decision's latest act
+        labels[last >= 0] = acted[last[last >= 0]]
+        self._x = x[-1]
         self.last_labels = labels[-1].copy()
         return labels
 
     def confidence(self) -> list[np.ndarray]:
         """The policy's label probabilities (PPO, A2C); one-hot on the labels for DQN."""
-        if self.params["algorithm"] == "dqn" or self.last_labels is None:
+        if self.params["algorithm"] == "dqn" or self.last_labels is None or self._x is None:
             return super().confidence()
         import torch
 
