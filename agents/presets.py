@@ -160,6 +160,9 @@ SB3: dict[str, Any] = {"observation": "residuals"}
 PPO_SERIES: dict[str, Any] = {
     **SB3, "evidence_window": 200, "reward": {"false_alarm": 2.0, "missed": 0.0}, "timesteps": 600_000,
 }  # fmt: skip
+#: DQN on SeriesPlant-v0 reads the same fits (development split: 51.1% -> 69.1%, false-positive
+#: episodes fault-free 45 -> 3 of 300).
+DQN_SERIES: dict[str, Any] = {**SB3, "evidence_window": 200}
 #: On AMB-v0 a touchdown ends an episode early, which the batched training env does not allow.
 SB3_AMB: dict[str, Any] = {**SB3, "vec_env": "dummy"}
 
@@ -172,8 +175,9 @@ PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     ("pattern-collected", "AMB"): PATTERN_AMB_COLLECTED,
     ("pattern", "SeriesPlant"): PATTERN_SERIES,
     ("pattern-collected", "SeriesPlant"): PATTERN_SERIES,
-    **{(f"sb3-{a}", "SeriesPlant"): SB3 for a in ("a2c", "dqn")},
+    ("sb3-a2c", "SeriesPlant"): SB3,
     ("sb3-ppo", "SeriesPlant"): PPO_SERIES,
+    ("sb3-dqn", "SeriesPlant"): DQN_SERIES,
     **{(f"sb3-{a}", "AMB"): SB3_AMB for a in ("ppo", "a2c", "dqn")},
 }
 #: The settings the dissertation's tables are reproduced with (``fdd-bench reproduce``).
