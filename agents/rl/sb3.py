@@ -101,7 +101,7 @@ class WindowEncoder:
         self, schema: PlantSchema, window: int, residual_model: ResidualModel | None = None, evidence_window: int = 0
     ):
         self.window = window
-        self.evidence_window = evidence_window if residual_model is not None else 0
+        self.evidence_window = evidence_window
         if self.evidence_window and not hasattr(residual_model, "evidence_batch"):
             raise ValueError(f"evidence_window needs a residual model with evidence_batch, {residual_model!r} has none")
         self.scale = np.array([s.full_scale for s in schema.signals])
@@ -257,7 +257,8 @@ class Sb3Diagnoser(BaseDiagnoser):
     ):
         super().__init__(
             algorithm=algorithm, observation=observation, decision_interval=decision_interval, window=window,
-            evidence_window=evidence_window, hold_labels=hold_labels, timesteps=timesteps, n_envs=n_envs, gamma=gamma, reward=reward, net_arch=list(net_arch),
+            evidence_window=evidence_window, hold_labels=hold_labels, timesteps=timesteps, n_envs=n_envs, gamma=gamma,
+            reward=reward, net_arch=list(net_arch),
             residual_episodes=residual_episodes, arx_na=arx_na, arx_nb=arx_nb, algo_kwargs=algo_kwargs,
             vec_env=vec_env, torch_threads=torch_threads,
             train_faults=dict(TRAIN_FAULTS if train_faults is None else train_faults), train_spread=train_spread, seed=seed,
@@ -418,7 +419,7 @@ class Sb3Diagnoser(BaseDiagnoser):
     @property
     def span(self) -> int:
         """Samples a decision reads: the window, or the evidence's if longer."""
-        return max(self.params["window"], self.params.get("evidence_window", 0))
+        return max(self.params["window"], self.params["evidence_window"])
 
     # -- diagnosis --------------------------------------------------------------------------
     def reset(self) -> None:
@@ -438,7 +439,7 @@ class Sb3Diagnoser(BaseDiagnoser):
             self._buffer = np.repeat(new[:1], self.span, axis=0)
         self._buffer = np.vstack([self._buffer, new])[-self.span :]
         self._seen += K
-        if self.params.get("hold_labels"):
+        if self.params["hold_labels"]:
             grid = self._seen // self.params["decision_interval"]
             if grid == self._acted:  # no decision of the training interval in these samples
                 held = np.zeros(len(self._schema().components), np.int64) if self._x is None else self.last_labels
@@ -470,7 +471,7 @@ class Sb3Diagnoser(BaseDiagnoser):
         padded = np.vstack([np.repeat(signals[:1], W, axis=0), signals[: n * K]])
         starts = (np.arange(n) + 1) * K  # decision b sees padded[starts[b] : starts[b] + W]
         acts = np.arange(n)  # the decisions the policy acts on
-        if self.params.get("hold_labels"):
+        if self.params["hold_labels"]:
             grid = starts // self.params["decision_interval"]
             acts = np.flatnonzero(np.diff(grid, prepend=0) > 0)
             self._acted = int(grid[-1])
