@@ -156,13 +156,15 @@ SB3: dict[str, Any] = {"observation": "residuals"}
 #: window of residuals leaves the policy to sum a fault's evidence over time, which it learns
 #: poorly), is charged 2 for a false alarm on top of the sample it loses (3 against a missed
 #: fault's 1: it decides every sample in an episode where it trained every tenth) and trains
-#: three times as long.
+#: three times as long. An alarm starts and ends on three decisions in a row
+#: (:mod:`agents.common.confirm`): the rare single-decision flips of a policy asked at every sample
+#: were most of its false alarms.
 PPO_SERIES: dict[str, Any] = {
     **SB3, "evidence_window": 200, "reward": {"false_alarm": 2.0, "missed": 0.0}, "timesteps": 600_000,
+    "confirm": 3,
 }  # fmt: skip
-#: DQN on SeriesPlant-v0 reads the same fits (development split: 51.1% -> 69.1%, false-positive
-#: episodes fault-free 45 -> 3 of 300).
-DQN_SERIES: dict[str, Any] = {**SB3, "evidence_window": 200}
+#: DQN on SeriesPlant-v0 reads the same fits and confirms its alarms alike.
+DQN_SERIES: dict[str, Any] = {**SB3, "evidence_window": 200, "confirm": 3}
 #: On AMB-v0 a touchdown ends an episode early, which the batched training env does not allow.
 SB3_AMB: dict[str, Any] = {**SB3, "vec_env": "dummy"}
 

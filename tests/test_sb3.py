@@ -13,6 +13,7 @@ from stable_baselines3.common.env_checker import check_env
 
 from agents import Budget, EnvMaker, make_diagnoser
 from agents.baselines import AlwaysHealthy
+from agents.common.confirm import confirmed
 from agents.common.onset_fits import EVIDENCE, onset_fits
 from agents.rl.residual_models import ArxResiduals, ResidualModel
 from agents.rl.sb3 import (
@@ -126,6 +127,25 @@ def test_onset_fits_skip_missing_samples_and_a_silent_regressor():
     assert fits["gain_fit"][0] == 0.0 and fits["gain_size"][0] == 0.0  # p = 0: no gain fault to fit
     with pytest.raises(ValueError, match="onset_fits needs at least one sample"):
         onset_fits(np.zeros((2, 0)), np.zeros((2, 0)))
+    with pytest.raises(ValueError, match=r"e and p of one shape \(n, T\), got \(2, 5\) and \(2, 4\)"):
+        onset_fits(np.zeros((2, 5)), np.zeros((2, 4)))
+
+
+def test_onset_fits_are_the_best_of_a_fit_from_every_onset():
+    """Against the definition, onset by onset: random residuals with gaps, the first best onset."""
+    rng = np.random.default_rng(5)
+    e, p = rng.normal(size=(6, 80)) + np.r_[np.zeros(50), np.full(30, 2.0)], rng.normal(size=(6, 80))
+    e[rng.random(e.shape) < 0.1], p[rng.random(p.shape) < 0.1] = np.nan, np.nan
+    got = onset_fits(e, p)
+    for i in range(6):
+        ok = np.isfinite(e[i]) & np.isfinite(p[i])
+        for k, v in enumerate((ok * 1.0, np.where(ok, p[i], 0.0))):
+            fits = [np.nansum((e[i] * v)[tau:]) for tau in range(80)]
+            power = [np.sum(v[tau:] ** 2) for tau in range(80)]
+            ratio = [abs(f) / np.sqrt(q) if q > 0 else 0.0 for f, q in zip(fits, power, strict=True)]
+            # From the end back the first best (onsets before a gap tie with the one after it).
+            tau = max(t for t in range(80) if ratio[t] >= max(ratio) - 1e-9)
+            np.testing.assert_allclose(got[i, 3 * k : 3 * k + 3], [ratio[tau], fits[tau] / power[tau], (80 - tau) / 80])
 
 
 def test_the_evidence_names_a_bias_and_a_gain_fault_of_each_block(schema, arx):
@@ -331,6 +351,8 @@ def test_sb3_training_leaves_no_log_folder(tmp_path, monkeypatch):
         ({"algo_kwargs": 3}, "algo_kwargs must be a dict"),
         ({"evidence_window": -1}, "evidence_window must be a non-negative integer, got -1"),
         ({"hold_labels": 1}, "hold_labels must be True or False, got 1"),
+        ({"confirm": 0}, "confirm must be a positive integer, got 0"),
+        ({"confirm": True}, "confirm must be a positive integer, got True"),
         ({"evidence_window": 50}, "evidence_window needs observation='residuals', got observation='raw'"),
         (
             {"evidence_window": 2, "observation": "residuals"},
@@ -564,6 +586,24 @@ def test_held_labels_change_only_where_the_training_interval_decides(env_interva
     assert len(changed) > 0 and (labels != 0).any()
     seen = (changed + 1) * env_interval
     assert np.all(seen % 10 < env_interval), seen  # a sample of the training grid's among the decision's new ones
+    env.close()
+
+
+def test_confirmed_labels_are_the_policy_labels_confirmed_step_by_step_and_in_a_batch():
+    """``confirm`` filters the labels the same policy gives: step and batch alike."""
+    d = PPODiagnoser(
+        observation="residuals", timesteps=4096, n_envs=4, residual_episodes=5, train_faults={}, train_spread=0.0
+    ).fit(SERIES)
+    env = gym.make(SERIES, decision_interval=2)
+    d.attach(schema_of(env))
+    faults = [FaultSpec("tf1", "bias", magnitude=0.8, onset=123, profile="intermittent", period=20)]
+    raw = run_episode(env, d, faults, 4, batch=True)
+    d.params["confirm"] = 3
+    batch = run_episode(env, d, faults, 4, batch=True)
+    step = run_episode(env, d, faults, 4, batch=False)
+    np.testing.assert_array_equal(batch.labels, step.labels)
+    np.testing.assert_array_equal(batch.labels[::2], confirmed(raw.labels[::2], 3))
+    assert (raw.labels != batch.labels).any()
     env.close()
 
 

@@ -4,6 +4,7 @@ since it began, as features a learnt decision reads (the RL policies' observatio
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 #: The columns of :func:`onset_fits`, per residual.
@@ -23,22 +24,39 @@ def onset_fits(e: np.ndarray, p: np.ndarray) -> np.ndarray:
     ``(b - g) / (b + g + 1)`` of their ratios, in (-1, 1): both grow with a fault's size and time,
     and which is larger names the fault.
     """
-    n, T = e.shape
-    if T == 0:
+    e, p = (np.ascontiguousarray(a, np.float64) for a in (e, p))
+    if e.shape != p.shape or e.ndim != 2:
+        raise ValueError(f"onset_fits needs e and p of one shape (n, T), got {e.shape} and {p.shape}")
+    if e.shape[1] == 0:
         raise ValueError("onset_fits needs at least one sample, got none")
-    ok = np.isfinite(e) & np.isfinite(p)
-    e, p = np.where(ok, e, 0.0), np.where(ok, p, 0.0)
-    rows = np.arange(n)
-    out = []
-    for v in (ok.astype(np.float64), p):
-        fit = np.cumsum((e * v)[:, ::-1], axis=1)  # [:, j]: the sums from onset T - 1 - j to the end
-        power = np.cumsum((v * v)[:, ::-1], axis=1)
-        ratio = np.abs(fit) / np.sqrt(np.where(power > 0, power, np.inf))
-        best = np.argmax(ratio, axis=1)
-        size = fit[rows, best] / np.where(power[rows, best] > 0, power[rows, best], 1.0)
-        out += [ratio[rows, best], size, (best + 1) / T]
-    out.append((out[0] - out[3]) / (out[0] + out[3] + 1.0))
-    return np.stack(out, axis=1)
+    out = np.empty((len(e), len(EVIDENCE)))
+    _fits(e, p, out)
+    return out
+
+
+@numba.njit(cache=True)
+def _fits(e: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
+    """:func:`onset_fits` into ``out``: per row and fault, the sums from each onset to the end
+    taken from the last sample back, the first best onset kept (small windows, called per
+    decision: one pass, no temporaries)."""
+    n, T = e.shape
+    for i in range(n):
+        for k in range(2):  # 0: a bias (v = 1), 1: a gain fault (v = p)
+            fit = power = 0.0
+            best, best_fit, best_power, best_j = -1.0, 0.0, 0.0, 0
+            for j in range(T):
+                t = T - 1 - j
+                if np.isfinite(e[i, t]) and np.isfinite(p[i, t]):
+                    v = 1.0 if k == 0 else p[i, t]
+                    fit += e[i, t] * v
+                    power += v * v
+                ratio = abs(fit) / np.sqrt(power) if power > 0 else 0.0
+                if ratio > best:
+                    best, best_fit, best_power, best_j = ratio, fit, power, j
+            out[i, 3 * k] = best
+            out[i, 3 * k + 1] = best_fit / best_power if best_power > 0 else best_fit
+            out[i, 3 * k + 2] = (best_j + 1) / T
+        out[i, 6] = (out[i, 0] - out[i, 3]) / (out[i, 0] + out[i, 3] + 1.0)
 
 
 def compress(evidence: np.ndarray) -> np.ndarray:

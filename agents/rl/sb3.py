@@ -50,6 +50,7 @@ from agents.base import (
     current_class_path,
     read_config,
 )
+from agents.common.confirm import Confirmer
 from agents.common.onset_fits import compress
 from agents.rl.residual_models import ArxResiduals, ResidualModel
 from fdd_envs import PlantSchema, schema_of
@@ -206,6 +207,8 @@ class Sb3Diagnoser(BaseDiagnoser):
         hold_labels: on an env of a finer decision interval, act every ``decision_interval``
             samples as in training and hold the label between (False: act at every decision,
             where a policy's rare flip shows as often as it is asked).
+        confirm: decisions in a row that must name a fault before a component's alarm starts, and
+            name none before it ends (:mod:`agents.common.confirm`; 1: every decision's label as it is).
         timesteps: training decisions in all (over the vec env copies).
         n_envs: env copies stepped together.
         gamma: discount (0: a label does not act on the plant).
@@ -240,6 +243,7 @@ class Sb3Diagnoser(BaseDiagnoser):
         window: int = 40,
         evidence_window: int = 0,
         hold_labels: bool = False,
+        confirm: int = 1,
         timesteps: int = 200_000,
         n_envs: int = 8,
         gamma: float = 0.0,
@@ -257,7 +261,7 @@ class Sb3Diagnoser(BaseDiagnoser):
     ):
         super().__init__(
             algorithm=algorithm, observation=observation, decision_interval=decision_interval, window=window,
-            evidence_window=evidence_window, hold_labels=hold_labels, timesteps=timesteps, n_envs=n_envs, gamma=gamma,
+            evidence_window=evidence_window, hold_labels=hold_labels, confirm=confirm, timesteps=timesteps, n_envs=n_envs, gamma=gamma,
             reward=reward, net_arch=list(net_arch),
             residual_episodes=residual_episodes, arx_na=arx_na, arx_nb=arx_nb, algo_kwargs=algo_kwargs,
             vec_env=vec_env, torch_threads=torch_threads,
@@ -268,9 +272,17 @@ class Sb3Diagnoser(BaseDiagnoser):
         _check_choice("algorithm", algorithm, ALGORITHMS)
         _check_choice("observation", observation, OBSERVATIONS)
         _check_choice("vec_env", vec_env, VEC_ENVS)
-        for key in ("decision_interval", "window", "timesteps", "n_envs", "residual_episodes", "torch_threads"):
+        for key in (
+            "decision_interval",
+            "window",
+            "confirm",
+            "timesteps",
+            "n_envs",
+            "residual_episodes",
+            "torch_threads",
+        ):
             value = self.params[key]
-            if not isinstance(value, int) or value < 1:
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"{key} must be a positive integer, got {value!r}")
         if not isinstance(evidence_window, int) or isinstance(evidence_window, bool) or evidence_window < 0:
             raise ValueError(f"evidence_window must be a non-negative integer, got {evidence_window!r}")
@@ -429,6 +441,7 @@ class Sb3Diagnoser(BaseDiagnoser):
         self._x: np.ndarray | None = None
         self._seen = 0  # samples seen this episode
         self._acted = 0  # training-interval decisions acted on (hold_labels)
+        self._confirm = Confirmer(self.params["confirm"], len(self._schema().components))
 
     def predict(self, obs: np.ndarray) -> np.ndarray:
         if self.model is None:
@@ -451,8 +464,8 @@ class Sb3Diagnoser(BaseDiagnoser):
         labels = np.asarray(action, np.int64).reshape(-1)
         if self.params["algorithm"] == "dqn":
             labels = self._schema().state_labels(int(labels[0]))
-        self.last_labels = labels
-        return labels
+        self.last_labels = self._confirm.push(labels)
+        return self.last_labels.copy()
 
     def predict_episode(self, signals: np.ndarray) -> np.ndarray:
         """The labels step-by-step :meth:`predict` gives over an episode ``signals (T, S)``, one row
@@ -487,6 +500,7 @@ class Sb3Diagnoser(BaseDiagnoser):
         acted = np.asarray(actions, np.int64).reshape(len(acts), -1)
         if self.params["algorithm"] == "dqn":
             acted = state_table(schema)[acted[:, 0]]
+        acted = self._confirm.episode(acted)
         last = np.searchsorted(acts, np.arange(n), side="right") - 1  # each decision's latest act
         labels[last >= 0] = acted[last[last >= 0]]
         self._x = x[-1]
