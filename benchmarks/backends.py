@@ -30,6 +30,7 @@ from typing import Any
 
 from benchmarks import sweep
 from benchmarks.sweep import Task, TaskTimeout, TrainJob, run_task, train_job
+from fdd_envs.core.blas import use_one_blas_thread
 
 BACKENDS = ("serial", "process", "ray")
 #: Imported once in the forkserver, so a new worker starts warm (a time limit counts no imports).
@@ -140,6 +141,7 @@ def _worker(conn: Connection, sweep_pid: int) -> None:
     _exit_with(sweep_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the sweep's to handle: it stops us
     sweep.IN_WORKER = True
+    use_one_blas_thread()  # each worker has a core: OpenBLAS's own threads would spin on the others
     while True:
         try:
             fn, args = conn.recv()
@@ -296,11 +298,13 @@ def run_process(
 
 def _ray_task(task: Task, blob: Any) -> dict[str, Any]:
     sweep.IN_WORKER = True
+    use_one_blas_thread()  # a Ray task has one CPU
     return run_task(task, blob)
 
 
 def _ray_train(job: TrainJob) -> dict[str, Any]:
     sweep.IN_WORKER = True
+    use_one_blas_thread()
     return train_job(job)
 
 

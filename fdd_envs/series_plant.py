@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import contextlib
 import functools
-from collections.abc import Iterator
 from dataclasses import asdict, dataclass, fields
 from typing import Any, ClassVar
 
@@ -13,6 +11,7 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
+from fdd_envs.core.blas import one_blas_thread
 from fdd_envs.core.config import check_float, check_range
 from fdd_envs.core.env import FaultEnv
 from fdd_envs.core.excitation import aprbs
@@ -77,7 +76,9 @@ def discretize(p: SeriesPlantParams, g1: np.ndarray) -> tuple[np.ndarray, np.nda
         A[1:, 0] = coupling * g  # as continuous_series(p, g) builds it, without tf2ss each time
         M[:n, :n], M[:n, n:] = A, B
         M *= p.dt
-    with _one_lapack_thread():
+    # A 5x5 expm: one thread gives the same bits, and an incipient tf1 gain fault discretises a
+    # new gain every sample.
+    with one_blas_thread():
         E = scipy.linalg.expm(mats)
     return E[:, :n, :n], E[:, :n, n:]
 
@@ -88,44 +89,6 @@ def _unit_gain_series(p: SeriesPlantParams) -> tuple[np.ndarray, np.ndarray]:
     A, B, *_ = continuous_series(p, 1.0)
     A.flags.writeable = B.flags.writeable = False
     return A, B
-
-
-def _scipy_openblas_local_threads() -> Any:
-    """``openblas_set_num_threads_local`` of the OpenBLAS that scipy.linalg links, or None."""
-    import ctypes
-    import glob
-    import os
-
-    here = os.path.dirname(os.path.dirname(scipy.linalg.__file__))
-    for path in glob.glob(os.path.join(os.path.dirname(here), "scipy.libs", "libscipy_openblas*.so*")):
-        try:
-            fn = ctypes.CDLL(path).openblas_set_num_threads_local
-        except (OSError, AttributeError):
-            continue
-        fn.argtypes, fn.restype = [ctypes.c_int], ctypes.c_int
-        return fn
-    return None
-
-
-_SET_LOCAL_THREADS = _scipy_openblas_local_threads()
-
-
-@contextlib.contextmanager
-def _one_lapack_thread() -> Iterator[None]:
-    """Run scipy's LAPACK on this thread alone (this thread's setting only, put back after).
-
-    ``expm`` of a 5x5 matrix solves a 5x5 system: waking OpenBLAS's worker threads for a
-    problem this small costs far more than it saves, the more so on a loaded machine, and an
-    incipient tf1 gain fault discretises a new gain every sample. One thread gives the same bits.
-    """
-    if _SET_LOCAL_THREADS is None:
-        yield
-        return
-    previous = _SET_LOCAL_THREADS(1)
-    try:
-        yield
-    finally:
-        _SET_LOCAL_THREADS(previous)
 
 
 class SeriesPlant(Plant):

@@ -52,6 +52,7 @@ from agents.bank.fuzzy_decisions import FuzzyDecisions
 from agents.bank.models import BankModels
 from agents.base import BaseDiagnoser, Budget, EnvMaker
 from agents.common.units import Unit
+from fdd_envs.core.blas import one_blas_thread
 
 
 class ModelBankDiagnoser(BaseDiagnoser):
@@ -323,9 +324,11 @@ class ModelBankDiagnoser(BaseDiagnoser):
 
     def predict_episode(self, signals: np.ndarray) -> np.ndarray:
         """All decisions of an episode ``signals (T, S)`` at once, ``(T // K, C)``: the labels of
-        ``reset()`` and ``predict()`` on each window, many times faster."""
+        ``reset()`` and ``predict()`` on each window, many times faster (on one BLAS thread: the
+        models' products over an episode are too small to gain from more)."""
         self.reset()
-        decisions = self._episode().predict_episode(signals)
+        with one_blas_thread():
+            decisions = self._episode().predict_episode(signals)
         self.last_labels = self._episode().last_labels
         return decisions
 

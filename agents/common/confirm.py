@@ -55,6 +55,7 @@ class Confirmer:
         """The labels given after a decision whose labels are ``raw (C,)``."""
         raw = np.asarray(raw, np.int64)
         if self.n <= 1:
+            self._fresh = False
             self.given = raw.copy()
             return raw.copy()
         faulty = raw != 0

@@ -43,7 +43,7 @@ def _fits(e: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
     for i in range(n):
         for k in range(2):  # 0: a bias (v = 1), 1: a gain fault (v = p)
             fit = power = 0.0
-            best, best_fit, best_power, best_j = -1.0, 0.0, 0.0, 0
+            best, best_fit, best_power, best_j = 0.0, 0.0, 0.0, 0
             for j in range(T):
                 t = T - 1 - j
                 if np.isfinite(e[i, t]) and np.isfinite(p[i, t]):
@@ -51,7 +51,7 @@ def _fits(e: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
                     fit += e[i, t] * v
                     power += v * v
                 ratio = abs(fit) / np.sqrt(power) if power > 0 else 0.0
-                if ratio > best:
+                if j == 0 or ratio > best:
                     best, best_fit, best_power, best_j = ratio, fit, power, j
             out[i, 3 * k] = best
             out[i, 3 * k + 1] = best_fit / best_power if best_power > 0 else best_fit

@@ -96,12 +96,18 @@ def fit_coil(x_next: np.ndarray, i: np.ndarray, v: np.ndarray, sign: float, dt: 
     ``R`` (it still enters ``D`` and ``v``, a bias about a tenth as large), and a resistance off by
     a little drifts the flux over an episode."""
     C, D = np.cumsum(v) * dt, np.cumsum(i) * dt
+    # The regressors at a gap g0, (g0 - sign x) [1, C, D], are g0 W - sign X over the fixed
+    # columns [W, X] = [1, C, D, x, x C, x D]: one QR of those for the whole search, and each
+    # candidate gap a least-squares problem of 6 rows.
+    W = np.stack([np.ones_like(C), C, D], axis=1)
+    Q, Rm = np.linalg.qr(np.hstack([W, x_next[:, None] * W]))
+    qi = Q.T @ i
+    rest = max(float(i @ i - qi @ qi), 0.0)  # what no gap's regressors explain
 
     def solve(g0: float) -> tuple[np.ndarray, float]:
-        gap = g0 - sign * x_next
-        rows = np.stack([gap, gap * C, gap * D], axis=1)
-        coef = np.linalg.lstsq(rows, i, rcond=None)[0]
-        return coef, float(np.sum((rows @ coef - i) ** 2))
+        M = g0 * Rm[:, :3] - sign * Rm[:, 3:]
+        coef = np.linalg.lstsq(M, qi, rcond=None)[0]
+        return coef, rest + float(np.sum((M @ coef - qi) ** 2))
 
     # To a millionth of the scale: the search's default tolerance (1e-5, absolute) is 2% of a gap.
     search = minimize_scalar(
@@ -171,7 +177,7 @@ class FluxStream:
     def __init__(self, sensing: FluxPosition):
         self.sensing = sensing
         self.t = 0
-        self.window: list[np.ndarray] = []  # the fit window's rows, until fitted
+        self.window: list[np.ndarray] = []  # the fit window's rows, block by block, until fitted
         self.coils: tuple[Coil, Coil] | None = None
         self.flux = np.zeros(2)
 
@@ -184,9 +190,9 @@ class FluxStream:
         t = self.t + np.arange(len(rows))
         if self.coils is None:
             keep = (t >= s.start) & (t <= s.stop)
-            self.window.extend(sel[keep])
+            self.window.append(sel[keep])
             if t[-1:].size and t[-1] >= s.stop:
-                self._fit(np.array(self.window))
+                self._fit(np.concatenate(self.window))
         if self.coils is not None:
             on = t >= s.stop
             out[on] = self._position(sel[on])

@@ -207,8 +207,10 @@ class Sb3Diagnoser(BaseDiagnoser):
         hold_labels: on an env of a finer decision interval, act every ``decision_interval``
             samples as in training and hold the label between (False: act at every decision,
             where a policy's rare flip shows as often as it is asked).
-        confirm: decisions in a row that must name a fault before a component's alarm starts, and
-            name none before it ends (:mod:`agents.common.confirm`; 1: every decision's label as it is).
+        confirm: the policy's decisions in a row that must name a fault before a component's alarm
+            starts, and name none before it ends (:mod:`agents.common.confirm`; 1: every label as it
+            is); with ``hold_labels``, the decisions it acts on (one every ``decision_interval``
+            samples). :meth:`confidence` and :meth:`explain` give the policy's own probabilities.
         timesteps: training decisions in all (over the vec env copies).
         n_envs: env copies stepped together.
         gamma: discount (0: a label does not act on the plant).
