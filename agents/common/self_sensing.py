@@ -31,6 +31,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from fdd_envs import PlantSchema
+from fdd_envs.core.blas import one_blas_thread
 from fdd_envs.core.schema import Signal
 
 #: The estimate's signal name in the bank's layout.
@@ -203,10 +204,11 @@ class FluxStream:
         s = self.sensing
         x_next, rows = window[1:, 0], window[:-1]
         if np.isfinite(window).all():
-            self.coils = tuple(
-                fit_coil(x_next, rows[:, 1 + k], rows[:, 3 + k], sign, s.dt, s.scale)
-                for k, sign in ((0, 1.0), (1, -1.0))
-            )
+            with one_blas_thread():  # a QR of thousands of rows by six: threads cost more than they gain
+                self.coils = tuple(
+                    fit_coil(x_next, rows[:, 1 + k], rows[:, 3 + k], sign, s.dt, s.scale)
+                    for k, sign in ((0, 1.0), (1, -1.0))
+                )
         else:  # the plant failed before the window's end: no estimate from then on
             self.coils = (NO_COIL,) * 2
         self.flux = np.array([c.flux for c in self.coils])
