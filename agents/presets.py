@@ -156,11 +156,11 @@ SB3: dict[str, Any] = {"observation": "residuals"}
 #: window of residuals leaves the policy to sum a fault's evidence over time, which it learns
 #: poorly), is charged 2 for a false alarm on top of the sample it loses (3 against a missed
 #: fault's 1: it decides every sample in an episode where it trained every tenth) and trains
-#: three times as long. An alarm starts and ends on three decisions in a row
+#: six times as long. An alarm starts and ends on three decisions in a row
 #: (:mod:`agents.common.confirm`): the rare single-decision flips of a policy asked at every sample
 #: were most of its false alarms.
 PPO_SERIES: dict[str, Any] = {
-    **SB3, "evidence_window": 200, "reward": {"false_alarm": 2.0, "missed": 0.0}, "timesteps": 600_000,
+    **SB3, "evidence_window": 200, "reward": {"false_alarm": 2.0, "missed": 0.0}, "timesteps": 1_200_000,
     "confirm": 3,
 }  # fmt: skip
 #: DQN on SeriesPlant-v0 reads the same fits and confirms its alarms alike.
