@@ -1,13 +1,27 @@
 import numpy as np
 import pytest
+import scipy
 
 from fdd_envs.core import blas
 
 
+def _bundled_openblas() -> int:
+    """How many of numpy and scipy were built with the OpenBLAS their wheels bundle."""
+    return sum(
+        m.show_config(mode="dicts")["Build Dependencies"]["blas"]["name"] == "scipy-openblas" for m in (np, scipy)
+    )
+
+
+def test_the_bundled_openblas_of_numpy_and_scipy_is_found():
+    # A numpy or scipy built on another BLAS (MKL, a system OpenBLAS) has no such library: there
+    # one_blas_thread leaves the threads alone. The wheels this project installs bundle it.
+    assert len(blas._SETTERS) == _bundled_openblas()
+
+
 @pytest.fixture
 def setters():
-    if not blas._SETTERS:
-        pytest.skip("no OpenBLAS of numpy's or scipy's found here")
+    if not blas._SETTERS:  # only with another BLAS (the test above): nothing to set
+        pytest.skip("numpy and scipy bundle no OpenBLAS here")
     return blas._SETTERS
 
 

@@ -137,20 +137,24 @@ class ArxModel:
         self._check()
         return self._input_part_batch(inputs)
 
-    def residual_batch(self, inputs: np.ndarray, outputs: np.ndarray) -> np.ndarray:
-        """:meth:`residual` of ``(n, T, ·)`` windows at once, ``(n, T, n_out)``."""
+    def residual_batch(self, inputs: np.ndarray, outputs: np.ndarray, drive: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`residual` of ``(n, T, ·)`` windows at once, ``(n, T, n_out)`` (``drive``: their
+        :meth:`drive_batch`, if already at hand)."""
         self._check()
-        pred = self._input_part_batch(inputs)
+        pred = self._input_part_batch(inputs) if drive is None else drive.copy()
         pred += np.einsum("ktjo,jo->kto", lagged_batch(outputs, self.na)[:, :, 1:], self.theta[: self.na])
         return outputs - pred
 
-    def simulate_batch(self, inputs: np.ndarray, outputs: np.ndarray, start: int) -> np.ndarray:
-        """:meth:`simulate` of ``(n, T, ·)`` windows at once: one ``lfilter`` per output over all of them."""
+    def simulate_batch(
+        self, inputs: np.ndarray, outputs: np.ndarray, start: int, drive: np.ndarray | None = None
+    ) -> np.ndarray:
+        """:meth:`simulate` of ``(n, T, ·)`` windows at once: one ``lfilter`` per output over all of
+        them (``drive``: their :meth:`drive_batch`, if already at hand)."""
         self._check()
         sim = outputs.astype(np.float64)  # a copy
         if start >= outputs.shape[1]:
             return sim
-        drive = np.nan_to_num(self._input_part_batch(inputs, start))
+        drive = np.nan_to_num(self._input_part_batch(inputs, start) if drive is None else drive[:, start:])
         if not self.na:
             sim[:, start:] = drive
             return sim

@@ -33,8 +33,6 @@ def _filled(values: np.ndarray, where: np.ndarray, first: np.ndarray | int = 0) 
 def confirmed(raw: np.ndarray, n: int) -> np.ndarray:
     """Per column of ``raw (decisions, C)`` (0: healthy), the labels given (see the module)."""
     raw = np.asarray(raw, np.int64)
-    if n <= 1 or len(raw) == 0:
-        return raw.copy()
     faulty = raw != 0
     alarm = _filled(faulty, _runs(faulty) >= n, False)
     return np.where(alarm, _filled(raw, faulty), 0)
@@ -54,10 +52,6 @@ class Confirmer:
     def push(self, raw: np.ndarray) -> np.ndarray:
         """The labels given after a decision whose labels are ``raw (C,)``."""
         raw = np.asarray(raw, np.int64)
-        if self.n <= 1:
-            self._fresh = False
-            self.given = raw.copy()
-            return raw.copy()
         faulty = raw != 0
         self._run = np.where((faulty == self._faulty) & ~self._fresh, self._run + 1, 1)
         self._fresh = False

@@ -134,9 +134,9 @@ class ArxResiduals:
         parts = []
         for m, x, y, s in zip(self.models, self._x, self._y, self.sigma, strict=True):
             inputs, outputs = windows[..., x], windows[..., y]
-            r = m.residual_batch(inputs, outputs)
             drive = m.drive_batch(inputs)
-            sim = m.simulate_batch(inputs, outputs, m.max_lag)[:, m.max_lag :]
+            r = m.residual_batch(inputs, outputs, drive)
+            sim = m.simulate_batch(inputs, outputs, m.max_lag, drive)[:, m.max_lag :]
             for o in range(outputs.shape[2]):
                 parts.append(onset_fits(r[:, :, o] / s[o], drive[:, :, o]))
                 parts.append(onset_fits((outputs[:, m.max_lag :, o] - sim[..., o]) / s[o], sim[..., o]))
