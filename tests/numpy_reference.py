@@ -97,6 +97,13 @@ def haar_last(self, data, n):
 def band_step(self, raw):
     """Residuals ``raw (M, n, O)`` (noise units, not denoised) of the next ``n`` samples ->
     unit labels ``(n, U)`` (0 healthy, a mode index, or the unit's ``unknown``)."""
+    if self.s.restart and raw.shape[1] > 1:  # a sample's restart changes the next one's memory
+        labels, worst = [], []
+        for i in range(raw.shape[1]):
+            labels.append(band_step(self, raw[:, i : i + 1]))
+            worst.append(self.worst)
+        self.worst = np.concatenate(worst)
+        return np.concatenate(labels)
     self.t_first = self.t
     f = band_fits(self, raw)
     s, cal = self.s, self.cal
@@ -109,9 +116,27 @@ def band_step(self, raw):
     # is not a fault the bank knows (another dynamics, which over a few samples looks like one).
     left = (f["J_ramp"] / np.maximum(f["ee"], 1e-12)[..., None]).min(axis=-1)
     young = f["n"] < self.s.memory / 2
-    found_short &= young | (left <= 2 * self.s.explained)
-    best, found = band_keep(self, f, best, found, cost, short, found_short)
+    pick = short[..., None]
+    da = np.take_along_axis(f["a_short"] - f["a"], pick, -1)[..., 0]
+    se = np.sqrt(np.take_along_axis(f["se_short"] ** 2 + f["se"] ** 2, pick, -1)[..., 0])
+    steady = ~young & ~(left <= 2 * self.s.explained)
+    changed = np.abs(da) > s.z * se
     healthy_top = np.maximum(cal.spread_envelope, f["scale"] * cal.envelope)
+    held = f["ee"] * s.memory / np.maximum(f["n"], 1.0)  # the memory's mean active energy
+    jump = ~found_short & steady & (f["E"] > s.unknown_margin * healthy_top) & (f["E"] * s.explained > held)
+    found_short &= ~steady | changed
+    if s.restart:  # one sample at a time (above)
+        t = self.t - 1
+        labelled = (f["active"] & (self.t_first + np.arange(len(short)) >= s.warmup)[:, None])[-1]
+        # The last sample some mode explained the unit's memory at, in its run of labelled ones.
+        at = getattr(self, "explained_at", np.full(len(left[-1]), -1))
+        recent = (at >= 0) & (t - at <= s.short_memory)
+        for u in np.flatnonzero((found_short & steady)[-1] & labelled):
+            band_restart(self, u, t, s.short_memory)
+        for u in np.flatnonzero(jump[-1] & labelled & recent):
+            band_restart(self, u, t, s.window)
+        self.explained_at = np.where(labelled, np.where(left[-1] <= s.explained, t, at), -1)
+    best, found = band_keep(self, f, best, found, cost, short, found_short)
     unknown = np.array([len(m) for m in self.models])
     active, strange = f["active"], f["E"] > s.unknown_margin * healthy_top
     raw_labels = np.where(active & found, best + 1, np.where(active & strange, unknown, 0))
@@ -158,6 +183,28 @@ def band_candidate(self, f, suffix, known, joint=False):
     near = np.where(tied, octaves, np.inf)
     best = np.where(np.isfinite(near).any(-1), np.argmin(near, axis=-1), np.argmax(tied, axis=-1))  # (n, U)
     return best, np.isfinite(np.take_along_axis(cost, best[..., None], axis=-1)[..., 0]), cost
+
+
+def band_restart(self, u, t, keep):
+    """Unit ``u``'s long memory from its last ``keep`` samples on, after sample ``t``: the older
+    samples dropped from every mean of the memory, the run from the oldest active sample left,
+    and the ramps' products of the samples kept weighted from there."""
+    s = self.s
+    old = slice(0, s.memory - 1 - keep)  # the buffers hold the last memory - 1 samples, t's last
+    means = [*self.means[0].values(), self.run_count, self.ramp_sums, *([self.gram] if s.joint else [])]
+    for mean in means:
+        if mean._buffer is not None:
+            mean._buffer[:, old, u] = 0.0
+    if not s.ramps:  # (the run is the ramps')
+        return
+    active = self.run_count._buffer[0, -keep:, u] > 0
+    self.run_from[u] = t - keep + 1 + int(np.argmax(active)) if active.any() else -1
+    if self.run_from[u] >= 0:
+        age = t - keep + 1 + np.arange(keep) - self.run_from[u] + 1.0
+        w = np.where(active[:, None] & (age[:, None] >= 1), ramp_weights(age), 0.0)  # (keep, R)
+        ed, dd = (self.means[0][k]._buffer[0, -keep:, u] for k in ("ed", "dd"))  # (keep, F)
+        both = np.stack([w[:, :, None] * ed[:, None], (w**2)[:, :, None] * dd[:, None]], -1)
+        self.ramp_sums._buffer[0, -keep:, u] = both
 
 
 def band_keep(self, f, best, found, cost, short, found_short):

@@ -101,7 +101,7 @@ def test_the_compiled_haar_denoiser_gives_the_cumulative_sums_numbers(level):
     np.testing.assert_array_equal(blocks, whole.step(x))
 
 
-def _band_filter(seed, denoised, ramps, keep=0.0, levels=False):
+def _band_filter(seed, denoised, ramps, keep=0.0, levels=False, restart=False):
     """Three units of 1-3 fault models (and two outputs) with calibrations that let faults,
     unknowns and healthy samples all occur, joint fit and long window on (and ramps and keeping
     the mode named if asked); units 0 and 2 with
@@ -135,7 +135,7 @@ def _band_filter(seed, denoised, ramps, keep=0.0, levels=False):
         window=3, memory=50, short_memory=10, margin=1.3, z=2.0, band_margin=1.2, explained=0.2, unknown_margin=3.0,
         hold=3, explain_away=3.0, joint=True, active_long=True, warmup=200, noise_from=20, noise_to=200,
         baseline=(0, 2), zero_from=100, zero_to=150, unexplaining=(1,), ramps=ramps,
-        keep=keep,
+        keep=keep, restart=restart,
     )  # fmt: skip
     denoiser = WaveletDenoiser(16, "haar", 2) if denoised else None
     return BandFilter(layout, cal, settings, denoiser)
@@ -234,3 +234,61 @@ def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised, r
     posed = read & (f["n"] >= 10)
     for key in ("a_joint", "se_joint"):
         np.testing.assert_allclose(f[key][posed], g[key][posed], rtol=1e-6, atol=1e-9, err_msg=key)
+
+
+def _offset_residuals(rng, offset, T=3000):
+    """Residuals ``(M, T, 2)`` of units whose healthy residual from sample 250 on holds ``offset``
+    times their first signature (a healthy unit off the nominal one, active but within its
+    band), then runs of large faults of any mode (abrupt or ramping in) or of a shape no model has."""
+    out = []
+    for n in [2, 4, 3]:
+        e = rng.normal(size=(T, 2))
+        d = 3 * rng.normal(size=(n - 1, T, 2))
+        e[250:] += offset * d[0, 250:]
+        for start in range(400, T - 300, 500):
+            seg = slice(start, start + int(rng.integers(100, 300)))
+            if rng.integers(3) < 2:
+                ramp = np.minimum(1.0, np.arange(1, seg.stop - seg.start + 1) / rng.choice([1, 20]))[:, None]
+                e[seg] += rng.choice([-1, 1]) * rng.uniform(2.0, 4.0) * ramp * d[int(rng.integers(n - 1)), seg]
+            else:
+                e[seg] += 6 * np.sin(np.arange(T)[seg] / 3)[:, None]
+        out += [e, *(e - d)]
+    return np.stack(out)
+
+
+@pytest.mark.parametrize(
+    ("seed", "ramps", "offset", "cal", "trigger"),
+    [
+        # An offset under the noise (active beside it): the short memory's fit restarts.
+        (0, True, 0.3, {"envelope": 2.2}, 10),
+        (1, False, 0.3, {"envelope": 2.2}, 10),
+        # One the memory's first mode explains, within a wider band: the short window's jump does.
+        (2, True, 0.8, {"band": 0.8}, 3),
+        (3, False, 0.8, {"band": 0.8}, 3),
+    ],
+)
+def test_the_compiled_restarts_give_the_numpy_labels(seed, ramps, offset, cal, trigger, monkeypatch):
+    """Units whose memory is active before each fault (a healthy offset): the long memories
+    restart at the changes, the same whatever the blocks and in the numpy code."""
+    rng = np.random.default_rng(seed)
+    raw = _offset_residuals(rng, offset)
+    T = raw.shape[1]
+
+    def band_filter(restart):
+        f = _band_filter(seed, False, ramps, restart=restart)
+        for key, value in cal.items():
+            setattr(f.cal, key, np.full_like(getattr(f.cal, key), value))
+        return f
+
+    fast, whole, slow = (band_filter(True) for _ in range(3))
+    cuts = np.unique(np.r_[0, rng.integers(0, T, 15), T])
+    got = np.concatenate([fast.step(raw[:, a:b]) for a, b in itertools.pairwise(cuts)])
+    np.testing.assert_array_equal(got, whole.step(raw))
+    kept = []
+    monkeypatch.setattr(ref, "band_restart", lambda *a: kept.append(a[-1]) or RESTART(*a))
+    np.testing.assert_array_equal(got, ref.band_step(slow, raw))
+    assert trigger in kept  # the memory restarted, from the last `trigger` samples
+    assert (got != band_filter(False).step(raw)).any()  # and that changed labels
+
+
+RESTART = ref.band_restart

@@ -271,19 +271,61 @@ def test_predict_episode_gives_the_step_by_step_labels(which, bank, collected):
 
 
 @pytest.mark.parametrize(
-    ("faults", "seed"),
-    [([], 0), ([FaultSpec("tf1", "bias", onset=250, duration=150)], 4), ([FaultSpec("tf2", "gain")], 6)],
+    ("faults", "seed", "env_kwargs"),
+    [
+        ([], 0, {}),
+        ([FaultSpec("tf1", "bias", onset=250, duration=150)], 4, {}),
+        ([FaultSpec("tf2", "gain")], 6, {}),
+        # A unit within the spread: its memory restarts at the onset (on the jump of the residual
+        # in the first, on the short memory's fit in the second).
+        ([FaultSpec("tf2", "bias", onset=500, duration=300, magnitude=1.2)], 1, {"params_spread": 0.05}),
+        ([FaultSpec("tf1", "gain", onset=500, duration=300, magnitude=0.7)], 2, {"params_spread": 0.05}),
+    ],
 )
-def test_the_batch_labels_are_the_numpy_step_by_step_labels(bank, faults, seed, monkeypatch):
+def test_the_batch_labels_are_the_numpy_step_by_step_labels(bank, faults, seed, env_kwargs, monkeypatch):
     """The compiled recursions and sliced means over a whole episode at once against the
     step-by-step path on the numpy code they replaced (tests/numpy_reference.py)."""
-    env = gym.make(SERIES)
+    env = gym.make(SERIES, **env_kwargs)
     batch = run_episode(env, bank, faults, seed, batch=True)
+    restarts = []
     with monkeypatch.context() as m:
         numpy_reference.numpy_paths(m)
+        m.setattr(numpy_reference, "band_restart", lambda *a: restarts.append(a[-1]) or restart(*a))
         step = run_episode(env, bank, faults, seed, batch=False)
     assert (step.labels != 0).any() == bool(faults)
+    assert bool(restarts) == bool(env_kwargs)  # the nominal plant's memories never restart here
     np.testing.assert_array_equal(batch.labels, step.labels)
+
+
+restart = numpy_reference.band_restart
+
+
+@pytest.fixture(scope="module")
+def bank_without_restart():
+    return ModelBankDiagnoser(restart=False).fit(SERIES)
+
+
+@pytest.mark.parametrize(
+    ("spec", "seed"),
+    [
+        (FaultSpec("tf2", "bias", onset=500, duration=300, magnitude=1.2), 1),
+        (FaultSpec("tf2", "gain", onset=500, duration=300, magnitude=1.5), 2),
+        (FaultSpec("tf1", "gain", onset=500, duration=300, magnitude=0.7), 2),
+    ],
+)
+def test_a_fault_on_a_unit_within_the_spread_is_fitted_from_its_onset(bank, bank_without_restart, spec, seed):
+    """A healthy unit drawn within the plant's spread leaves an offset that keeps its memory
+    active before a fault's onset; fitted over both, no mode explains the blend for up to a
+    memory. Restarting the memory at the change names the fault on more of its samples, with
+    no alarm before it."""
+    env = gym.make(SERIES, params_spread=0.05)
+    c = [comp.name for comp in bank.schema.components].index(spec.component)
+    right = []
+    for diagnoser in (bank, bank_without_restart):
+        record = run_episode(env, diagnoser, [spec], seed)
+        assert not record.labels[: spec.onset].any()
+        right.append(((record.labels[:, c] == record.truth[:, c]) & (record.truth[:, c] != 0)).sum())
+    assert right[0] > right[1]
 
 
 def test_a_missing_sample_leaves_out_only_the_predictions_that_tap_it(bank):

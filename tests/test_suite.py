@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 from importlib import resources
@@ -18,7 +19,7 @@ from benchmarks.store import SweepStore
 from benchmarks.suite import SuiteSettings, check_suite, draw_episodes, load_suite, parse_suite, plan, read_suite
 from benchmarks.suite.episodes import GROUP_BASE, Episode
 from benchmarks.suite.score import FORMAT, agent_card, episode_detail, healthy_labelled_faulty, km_median, proportion
-from benchmarks.suite.spec import BUILTIN
+from benchmarks.suite.spec import BUILTIN, GROUPS
 from benchmarks.sweep import eval_seeds
 from fdd_envs import FaultSpec, schema_of
 from fdd_envs.core.faults import PROFILES
@@ -114,8 +115,8 @@ def test_two_faults_must_fit_one_episode():
 def test_a_suite_file_on_disk_and_its_errors(tmp_path):
     good = tmp_path / "mine.toml"
     text = resources.files("benchmarks.suite").joinpath("data", "seriesplant.toml").read_text()
-    good.write_text(text.replace('version = "1"', 'version = "1-mine"'))
-    assert load_suite(good).version == "1-mine"
+    good.write_text(text.replace('version = "2"', 'version = "2-mine"'))
+    assert load_suite(good).version == "2-mine"
     bad = tmp_path / "bad.toml"
     bad.write_text("name = [")
     with pytest.raises(ValueError, match="bad.toml is not valid TOML"):
@@ -140,7 +141,18 @@ def test_episodes_are_deterministic_and_a_smaller_suite_is_a_prefix(series_episo
     small = draw_episodes(suite, s, 60.0, scale=0.25)
     by_index = {e.index: e for e in full}
     assert small and all(by_index[e.index] == e for e in small)
-    assert {e.group for e in small} == {"single", "double", "fault_free", "healthy_variation"}
+    assert {e.group for e in small} == {"single", "double", "fault_free", "healthy_variation", "varied"}
+
+
+def test_the_varied_group_leaves_every_other_episode_as_it_was():
+    """Version 2 adds the varied plant's faults; a suite without them draws version 1's episodes."""
+    s = schema(SERIES)
+    data = read_suite(env=SERIES)
+    without = copy.deepcopy(data)
+    del without["episodes"]["varied_per_mode"]
+    new, old = (draw_episodes(check_suite(parse_suite(d), s), s, 60.0) for d in (data, without))
+    assert {e.group for e in old} == set(GROUPS) - {"varied"}
+    assert [e for e in new if e.group != "varied"] == old
 
 
 def test_episodes_span_what_the_plant_can_do(series_episodes):
@@ -173,6 +185,11 @@ def test_episodes_span_what_the_plant_can_do(series_episodes):
     snrs = np.array([e.env_kwargs["snr_db"] for e in variation])
     assert all(not e.faults and e.env_kwargs["params_spread"] == 0.05 for e in variation)
     assert np.abs(snrs - 60.0).max() <= 10.0 and snrs.min() < 53 and snrs.max() > 67
+    varied = [e for e in episodes if e.group == "varied"]
+    assert len(varied) == 4 * suite.episodes["varied"] and all(len(e.faults) == 1 for e in varied)
+    assert {(e.faults[0].component, e.faults[0].mode) for e in varied} == set(s.system_states[1:])
+    assert all(e.env_kwargs["params_spread"] == 0.05 and abs(e.env_kwargs["snr_db"] - 60.0) <= 10.0 for e in varied)
+    assert {f.profile for e in varied for f in e.faults} == set(PROFILES)
 
 
 def test_suite_seeds_are_held_out_by_construction(series_episodes):
@@ -318,6 +335,12 @@ def test_score_card_by_hand():
     truth, lab = traces()
     episodes.append(ep(GROUP_BASE["healthy_variation"], "healthy_variation", []))
     results[GROUP_BASE["healthy_variation"]] = _result(truth, lab, [], s)
+    v = FaultSpec("tf2", "bias", onset=20, duration=20, magnitude=1.0)
+    truth, lab = traces()
+    truth[20:, 1] = 1
+    lab[30:, 1] = 1
+    episodes.append(ep(GROUP_BASE["varied"], "varied", [v], [0.3]))
+    results[GROUP_BASE["varied"]] = _result(truth, lab, [v], s)  # on a varied plant: right from 10, 50%
     episodes.append(ep(GROUP_BASE["fault_free"] + 2, "fault_free", []))  # never played (failed)
     results[GROUP_BASE["fault_free"] + 2] = {"status": "failed", "error": "boom"}
     episodes.append(ep(GROUP_BASE["fault_free"] + 3, "fault_free", []))  # not run yet
@@ -338,15 +361,19 @@ def test_score_card_by_hand():
     assert card["false_positives"]["healthy_variation"]["count"] == 0
     assert card["false_alarm_rate"]["fault_free"] == pytest.approx(2 / (2 * 2 * 30))  # 2 of 120 component-samples
     assert card["oracle_gamma"] == pytest.approx(60.0) and card["oracle_gamma_exact"]
-    assert card["episodes_played"] == 6 and card["episodes_failed"] == 1 and card["errors"] == ["boom"]
+    varied = card["varied"]  # scored on its own: none of the figures above counts it
+    assert varied["episodes"] == 1 and varied["diagnostic_accuracy"] == pytest.approx(50.0)
+    assert varied["modes"]["tf2.bias"] == pytest.approx(50.0) and varied["modes"]["tf1.bias"] is None
+    assert varied["delay_km_median"] == 10.0 and varied["worst_mode"] == "tf2.bias"
+    assert card["episodes_played"] == 7 and card["episodes_failed"] == 1 and card["errors"] == ["boom"]
     assert card["episodes_missing"] == 1
     sizes = {r["key"]: r for r in card["by_size"]}
     assert set(sizes) == {"+1", "-4", "+3"} and sizes["-4"]["detection_rate"] == 0.0
     conf = np.array(card["confusion"]["tf2"]["counts"])
     assert conf[2, 1] == 25 and conf[0, 1] == 2  # the gain's samples labelled bias; the false alarm
-    # Healthy component-samples after the warm-up in the 6 played runs: 40 + 50 + 35 + 3 * 60 = 305;
+    # Healthy component-samples after the warm-up in the 7 played runs: 40 + 50 + 35 + 3 * 60 + 40 = 345;
     # labelled a fault: the fault-free run's 2 (the tf1.bias run's early label 3 is on a faulty sample).
-    assert healthy_labelled_faulty(card) == pytest.approx(2 / 305)
+    assert healthy_labelled_faulty(card) == pytest.approx(2 / 345)
     assert healthy_labelled_faulty({"confusion": {}}) is None
 
 
@@ -358,18 +385,26 @@ TINY = {"episode_length": 300, "warmup": 50, "fault_onset": 100, "fault_duration
 def _settings(tmp_path, **kwargs):
     data = _data(env_kwargs=TINY)
     data["timing"] = {**data["timing"], "min_duration": 10}
-    data["episodes"] = {"single_per_mode": 2, "double": 2, "fault_free": 3, "healthy_variation": 2}
+    data["episodes"] = {
+        "single_per_mode": 2,
+        "double": 2,
+        "fault_free": 3,
+        "healthy_variation": 2,
+        "varied_per_mode": 1,
+    }
     return SuiteSettings(suite=data, agents=("cusum", "always-healthy"), agent_params={}, budget=4, **kwargs)
 
 
 def test_plan_lays_out_one_training_per_agent_and_every_episode(tmp_path):
     p = plan(_settings(tmp_path))
-    assert len(p.episodes) == 8 + 2 + 3 + 2 and len(p.jobs) == 2
+    assert len(p.episodes) == 8 + 2 + 3 + 2 + 4 and len(p.jobs) == 2
     suite_tasks = [t for t in p.tasks if t.kind == "suite"]
     assert len(suite_tasks) == 2 * len(p.episodes) and len({t.id for t in p.tasks}) == len(p.tasks)
-    assert len([t for t in p.tasks if t.kind == "oracle"]) == 10  # the faulty episodes
+    assert len([t for t in p.tasks if t.kind == "oracle"]) == 14  # the faulty episodes
     variation = [t for t in suite_tasks if t.seed_index >= GROUP_BASE["healthy_variation"]]
     assert all(t.env_kwargs["params_spread"] == 0.05 and t.env_kwargs["episode_length"] == 300 for t in variation)
+    varied = [t for t in suite_tasks if t.seed_index >= GROUP_BASE["varied"]]
+    assert len(varied) == 2 * 4 and all(len(t.scenario) == 1 for t in varied)
     assert not [t for t in p.tasks if t.kind == "bound"] and "bound" not in _settings(tmp_path).to_dict()
     bounded = plan(_settings(tmp_path, bound=True))
     assert sorted(t.seed_index for t in bounded.tasks if t.kind == "bound") == list(range(8))  # single faults only
@@ -413,7 +448,7 @@ STATS = {"episodes", "detection_rate", "isolation_rate", "diagnostic_accuracy", 
          "delay_km_median", "detected_within_curve", "oracle_ratio_median", "oracle_episodes", "false_positive_episodes"}  # fmt: skip
 CARD = {"params", "train_seconds", "train_error", "episodes_played", "episodes_failed", "episodes_missing", "errors",
         "diagnose_seconds_per_episode", "overall", "modes", "double", "false_positives", "false_alarm_rate",
-        "oracle_gamma", "oracle_gamma_exact", "by_size", "by_onset_phase", "by_profile", "confusion"}  # fmt: skip
+        "oracle_gamma", "oracle_gamma_exact", "by_size", "by_onset_phase", "by_profile", "confusion", "varied"}  # fmt: skip
 
 
 def check_card_format(card, schema):
@@ -430,12 +465,15 @@ def check_card_format(card, schema):
         "episodes",
         "distribution",
     }
-    assert set(card["suite"]["episodes"]) == {"single", "double", "fault_free", "healthy_variation"}
+    assert set(card["suite"]["episodes"]) == {"single", "double", "fault_free", "healthy_variation", "varied"}
     for agent in card["agents"].values():
         assert set(agent) == CARD
         assert set(agent["overall"]) == STATS | {"worst_mode"}
         assert set(agent["modes"]) == {f"{c}.{m}" for c, m in schema.system_states[1:]}
         assert all(set(m) == STATS for m in agent["modes"].values())
+        varied = agent["varied"]
+        if varied["episodes"]:
+            assert set(varied) == STATS | {"worst_mode", "modes"} and set(varied["modes"]) == set(agent["modes"])
         for group in ("fault_free", "healthy_variation"):
             assert set(agent["false_positives"][group]) == {"episodes", "count", "rate", "ci95"}
         for key in ("by_size", "by_onset_phase", "by_profile"):
@@ -463,7 +501,7 @@ def test_suite_cli_end_to_end_resumes_and_agrees_across_backends(tmp_path, capsy
     assert main([*args, "--out", str(tmp_path / "serial")]) == 0
     card = json.loads((tmp_path / "serial" / "scorecard.json").read_text())
     assert card["format"] == FORMAT and card["complete"]
-    assert card["suite"]["version"] == "1" and card["suite"]["distribution"]["name"] == "SeriesPlant"
+    assert card["suite"]["version"] == "2" and card["suite"]["distribution"]["name"] == "SeriesPlant"
     assert set(card["agents"]) == {"cusum", "always-healthy"}
     check_card_format(card, schema(SERIES))
     healthy = card["agents"]["always-healthy"]
@@ -547,6 +585,6 @@ def test_suite_cli_refuses_an_output_that_is_a_file(tmp_path, capsys):
 def test_suite_show_prints_the_distribution(capsys):
     assert main(["suite", "--env", "fdd_envs/AMB-v0", "--show"]) == 0
     shown = json.loads(capsys.readouterr().out)
-    assert shown["version"] == "1" and "sensor.bias" in shown["sizes"]
+    assert shown["version"] == "2" and "sensor.bias" in shown["sizes"]
     assert math.isclose(shown["variation"]["params_spread"], 0.05)
     assert set(BUILTIN) == set(fdd_envs.ENV_IDS)

@@ -50,6 +50,9 @@ class BandState:
         self.run_from = np.full(U, -1, np.int64)
         # The mode each unit named at the last sample of its run of active ones (-1: none).
         self.named = np.full(U, -1, np.int64)
+        # The last sample at which some mode explained each unit's memory in a run of labelled
+        # samples (-1: none; restarts).
+        self.explained_at = np.full(U, -1, np.int64)
         self.ramp_sums = np.zeros((U, F, int(np.ceil(RISES.max())) - 1 if ramps else 0, 4))
 
 
@@ -117,7 +120,7 @@ def band_fits(
         s.joint, s.active_long, min(s.warmup, s.noise_from), s.warmup, s.memory, RISES if s.ramps else RISES[:0],
         state.t, state.lengths, state.ring_E, state.sum_E, state.ring_El, state.sum_El,
         state.ring_long, state.ring_short, state.sums, state.ring_gram, state.sum_gram,
-        state.run_from, state.ramp_sums, mode_of, s.keep, state.named,
+        state.run_from, state.ramp_sums, mode_of, s.keep, state.named, s.restart, state.explained_at,
         out["E"], out["E_long"], active, worst, out["ee"], out["n"], out["ee_short"], out["n_short"],
         out["a"], out["se"], out["J"], out["J_ramp"], out["a_short"], out["se_short"], out["J_short"],
         out["a_joint"], out["se_joint"], labels, out["evidence"],
@@ -161,6 +164,42 @@ def _ramp_left(J, m_ee, S_ed, S_dd, L, age, prefix, rises, fits):  # pragma: no 
 
 
 @numba.njit(cache=True)
+def _restart(
+    u, t, pm, Lm, Ls, F, nf, ring_long, sums, ring_gram, sum_gram, run_from, ramp_sums
+):  # pragma: no cover (compiled)
+    """Unit ``u``'s long memory from its last ``Ls`` samples on, at sample ``t`` (ring slot
+    ``pm``): the older samples' rows dropped and the sums taken afresh; its run of active samples
+    from the oldest active one left, with the ramps' sums over the run rebuilt from the rows."""
+    for j in range(Lm):
+        if (pm - j) % Lm >= Ls:
+            ring_long[j, u, :] = 0.0
+            ring_gram[j, u, :, :] = 0.0
+    sums[0, u, :] = 0.0
+    sum_gram[u, :, :] = 0.0
+    for j in range(Lm):
+        sums[0, u, :] += ring_long[j, u, :]
+        sum_gram[u, :, :] += ring_gram[j, u, :, :]
+    run_from[u] = -1
+    for back in range(Ls - 1, -1, -1):
+        if ring_long[(pm - back) % Lm, u, 2 * F + 1] == 1.0:
+            run_from[u] = t - back
+            break
+    P = ramp_sums.shape[2]
+    if run_from[u] < 0 or P == 0:
+        return
+    for k in range(min(t - run_from[u] + 1, P)):
+        row = ring_long[(run_from[u] + k) % Lm, u]
+        for f in range(nf):
+            ed, dd = row[f], row[F + f]
+            for j in range(4):
+                ramp_sums[u, f, k, j] = ramp_sums[u, f, k - 1, j] if k > 0 else 0.0
+            ramp_sums[u, f, k, 0] += ed
+            ramp_sums[u, f, k, 1] += (k + 1.0) * ed
+            ramp_sums[u, f, k, 2] += dd
+            ramp_sums[u, f, k, 3] += (k + 1.0) * (k + 1.0) * dd
+
+
+@numba.njit(cache=True)
 def _octaves(a):  # pragma: no cover (compiled)
     """How far a fitted size ``a`` is from its model's trained size, in octaves, for ties: a fit of
     the other sign (beyond the neutral value from where it was trained) is near none; rounded, as
@@ -198,7 +237,7 @@ def _band_fits(  # pragma: no cover (compiled)
     margin, z, band_margin, explained, short_explained, unknown_margin, ridge,
     joint, active_long, fit_from, warmup, memory, rises,
     t0, lengths, ring_E, sum_E, ring_El, sum_El, ring_long, ring_short, sums, ring_gram, sum_gram,
-    run_from, ramp_sums, mode_of, keep, named,
+    run_from, ramp_sums, mode_of, keep, named, restart, explained_at,
     E_out, El_out, active_out, worst_out, ee_out, n_out, ee_s_out, n_s_out,
     a_out, se_out, J_out, Jr_out, a_s_out, se_s_out, J_s_out, aj_out, sej_out, labels_out, evidence_out,
 ):  # fmt: skip
@@ -321,6 +360,7 @@ def _band_fits(  # pragma: no cover (compiled)
                         )
                     written[u] = False
                 named[u] = -1
+                explained_at[u] = -1
                 continue
             # Per memory: each mode's size alone, its error and what it leaves.
             for which in range(2):
@@ -404,11 +444,29 @@ def _band_fits(  # pragma: no cover (compiled)
                     octaves = _octaves(a)
                     if cost < short_cost or (cost == short_cost and octaves < short_oct):
                         short, short_cost, short_oct = f, cost, octaves
-            # The short memory follows a change the long one has not caught up with; where the long
-            # one is full and no fault explains it even roughly, the residual is not a known fault.
+            # The short memory follows a change the long one has not caught up with: a young alarm,
+            # or a size the long memory's fit is z errors from (a fault on a healthy unit whose own
+            # offset from the nominal one kept the memory active before the onset). Where the long
+            # one is full and steady and no fault explains it even roughly, the residual is not a
+            # known fault.
             young = n_out[q, u] < memory / 2
             if short >= 0 and not (young or left_min <= 2 * explained):
-                short = -1
+                da = a_s_out[q, u, short] - a_out[q, u, short]
+                if abs(da) <= z * np.sqrt(se_s_out[q, u, short] ** 2 + se_out[q, u, short] ** 2):
+                    short = -1
+                elif restart:
+                    _restart(u, t, pm, Lm, Ls, F, nf, ring_long, sums, ring_gram, sum_gram, run_from, ramp_sums)
+            elif restart and not (young or left_min <= 2 * explained) and E > unknown_margin * top:
+                # Or, where the memory was explained within the short memory, a residual far beyond
+                # what healthy units make that jumps over what the memory holds (the short memory
+                # still a blend of both): from the short window on. (A residual that no mode has
+                # explained, another dynamics, is not restarted on: over a few samples it would
+                # look like a fault.)
+                held = sums[0, u, 2 * F] / max(sums[0, u, 2 * F + 1], 1.0)
+                if 0 <= explained_at[u] and t - explained_at[u] <= Ls and E * explained > held:
+                    _restart(u, t, pm, Lm, Lw, F, nf, ring_long, sums, ring_gram, sum_gram, run_from, ramp_sums)
+            if left_min <= explained:
+                explained_at[u] = t
             # The mode named stays while one of its models is still a candidate and no other leaves
             # less by `keep` (noise variances over the memory, a likelihood ratio): where two modes
             # explain nearly alike (a settled sensor bias and a gain of its zero), a difference of a

@@ -43,6 +43,7 @@ sample's label is the same whether the episode comes a decision at a time or all
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
@@ -106,6 +107,7 @@ class BandSettings:
     unexplaining: tuple[int, ...] = ()  # units whose alarms explain no other's away
     ramps: bool = False  # what the long memory's fits leave, at each mode's best ramp (agents.common.ramps)
     keep: float = 0.0  # noise variances over the memory another mode must leave less to replace the one named
+    restart: bool = False  # a change the short memory follows restarts the long one from the short one's samples
 
 
 class BandFilter:
@@ -347,6 +349,9 @@ def calibrate(
     nominal plant and of healthy units drawn within the spread (``denoiser()``: a fresh one)."""
     U = len(layout.base)
     F = max(int((layout.unit_of == u).sum()) - 1 for u in range(U))
+    # Without restarts: calibrating with bands of 0, every mode is a candidate and the memories
+    # would restart where no diagnosis would.
+    settings = dataclasses.replace(settings, restart=False)
     start = max(settings.warmup, settings.noise_from) + settings.window  # every labelled sample with filled taps
     inf = np.full(U, np.inf)
     blind = BandCalibration(np.ones(U), inf, inf, np.zeros((U, F)), np.zeros((U, F)), inf, np.full((U, F), np.inf))

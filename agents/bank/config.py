@@ -34,7 +34,7 @@ FLOAT_BOUNDS: dict[str, tuple[float | None, float | None]] = {
 #: Number settings that may be ``None`` (off).
 OPTIONAL = ("explain_away", "trim")
 #: Switches (true or false); the first three are kept as Python bools.
-SWITCHES = ("adapt", "clip_outputs", "explain_unknown", "onset_signatures", "joint", "active_long", "ramps")
+SWITCHES = ("adapt", "clip_outputs", "explain_unknown", "onset_signatures", "joint", "active_long", "ramps", "restart")
 AS_BOOL = ("clip_outputs", "explain_unknown", "onset_signatures")
 
 
@@ -87,6 +87,7 @@ class BankConfig:
     joint: bool = False
     active_long: bool = False
     ramps: bool = True
+    restart: bool = True
     keep: float = 0.0
     band_spread: float = 0.05
     band_margin: float = 1.2

@@ -255,7 +255,7 @@ class BankModels:
             window=p.active_window, memory=p.size_memory, short_memory=max(1, p.size_memory // 5),
             margin=p.active_margin, z=p.size_z,
             band_margin=p.band_margin, explained=p.explained, unknown_margin=p.unknown_margin, hold=p.hold,
-            explain_away=p.explain_away, joint=p.joint, active_long=p.active_long, ramps=p.ramps, keep=p.keep,
+            explain_away=p.explain_away, joint=p.joint, active_long=p.active_long, ramps=p.ramps, keep=p.keep, restart=p.restart,
             warmup=schema.warmup, noise_from=noise_from, noise_to=noise_to,
             baseline=self._unit_indices("baseline_units", p.baseline_units),
             unexplaining=self._unit_indices("unexplaining_units", p.unexplaining_units),

@@ -122,7 +122,7 @@ def _suite_line(p: Any, settings: Any) -> dict[str, Any]:
     from benchmarks.suite.episodes import counts
 
     n = counts(p.suite, settings.scale)
-    n["single"] = sum(e.group == "single" for e in p.episodes)
+    n |= {g: sum(e.group == g for e in p.episodes) for g in ("single", "varied")}
     return {
         "name": p.suite.name,
         "version": p.suite.version,

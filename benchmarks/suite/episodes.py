@@ -4,8 +4,9 @@ Episode ``k`` of a group has index ``GROUP_BASE[group] + k`` and env seed
 ``HELD_OUT_SEED_BASE + index`` (every training, calibration and ``fdd-bench run`` seed lies
 below it). What the episode is (its faults, sizes, timing, unit of the plant and SNR) is drawn
 from a generator of its index alone, so a scaled-down suite is a prefix of each group of the
-full one and any episode can be replayed on its own. Single-fault episodes go round the fault
-modes (``k % modes``), so every mode has the same number.
+full one and any episode can be replayed on its own. Single-fault episodes, on the nominal
+plant and on a varied one, go round the fault modes (``k % modes``), so every mode has the same
+number.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ class Episode:
 
 
 def counts(suite: Suite, scale: float) -> dict[str, int]:
-    """Episodes per group at ``scale`` times the suite's size ("single" per fault mode)."""
+    """Episodes per group at ``scale`` times the suite's size ("single" and "varied" per fault mode)."""
     if not scale > 0:
         raise ValueError(f"scale must be > 0, got {scale!r}")
     return {g: 0 if n == 0 else max(1, round(n * scale)) for g, n in suite.episodes.items()}
@@ -55,7 +56,8 @@ def draw_episodes(
     (from :data:`VALIDATION_SEED_BASE`), so that tuning never meets the held-out episodes."""
     n = counts(suite, scale)
     faults = schema.system_states[1:]
-    ks = {"single": range(n["single"] * len(faults)), **{g: range(n[g]) for g in GROUPS[1:]}}
+    per_mode = ("single", "varied")
+    ks = {g: range(n[g] * (len(faults) if g in per_mode else 1)) for g in GROUPS}
     return [_episode(suite, schema, snr_db, group, k, validation) for group in GROUPS for k in ks[group]]
 
 
@@ -65,21 +67,18 @@ def _episode(suite: Suite, schema: PlantSchema, snr_db: Any, group: str, k: int,
     rng = np.random.default_rng(np.random.SeedSequence(index, spawn_key=key))
     draws: list[tuple[FaultSpec, float]] = []
     env_kwargs: dict[str, Any] = {}
-    if group == "single":
+    if group in ("single", "varied"):
         states = schema.system_states[1:]
         component, mode = states[k % len(states)]
         draws = [_fault(rng, suite, schema, component, mode)]
+        if group == "varied":
+            env_kwargs = _varied(rng, suite, snr_db)
     elif group == "double":
         a, b = (schema.components[int(c)] for c in rng.choice(len(schema.components), 2, replace=False))
         modes = [c.faults[int(rng.integers(len(c.faults)))].name for c in (a, b)]
         draws = _two_faults(rng, suite, schema, (a.name, modes[0]), (b.name, modes[1]))
     elif group == "healthy_variation":
-        spread = suite.variation.params_spread
-        if spread:
-            env_kwargs["params_spread"] = spread
-        shift = float(rng.uniform(-1.0, 1.0)) * suite.variation.snr_shift_db
-        if shift and snr_db is not None:
-            env_kwargs["snr_db"] = _shifted(snr_db, shift)
+        env_kwargs = _varied(rng, suite, snr_db)
     return Episode(
         index=index,
         group=group,
@@ -88,6 +87,19 @@ def _episode(suite: Suite, schema: PlantSchema, snr_db: Any, group: str, k: int,
         env_kwargs=env_kwargs,
         sizes=tuple(q for _, q in draws),
     )
+
+
+def _varied(rng: np.random.Generator, suite: Suite, snr_db: Any) -> dict[str, Any]:
+    """Another unit of the plant (its parameters drawn within the spread from the episode's seed)
+    at another SNR: the env settings of a varied episode."""
+    env_kwargs: dict[str, Any] = {}
+    spread = suite.variation.params_spread
+    if spread:
+        env_kwargs["params_spread"] = spread
+    shift = float(rng.uniform(-1.0, 1.0)) * suite.variation.snr_shift_db
+    if shift and snr_db is not None:
+        env_kwargs["snr_db"] = _shifted(snr_db, shift)
+    return env_kwargs
 
 
 def _shifted(snr_db: Any, shift: float) -> Any:

@@ -14,6 +14,7 @@ GROUP_WORDS = {
     "double": "two-fault",
     "fault_free": "fault-free",
     "healthy_variation": "healthy-variation",
+    "varied": "varied-plant single-fault",
 }
 
 
@@ -50,14 +51,14 @@ def summary_rows(cards: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
         "detected %", "isolated %",
         "detected within " + "/".join(map(str, horizons)) + " %", "median delay", "delay / oracle",
         "FP fault-free % [95% CI]", "FP healthy variation % [95% CI]", "healthy samples labelled a fault %",
-        "two faults: both isolated %",
+        "two faults: both isolated %", "varied plant: after ramp %",
     ]  # fmt: skip
     rows = []
     for agent, card in cards["agents"].items():
         o = card["overall"]
         if not o.get("episodes"):
             fps = [_fp(card["false_positives"][g]) for g in ("fault_free", "healthy_variation")]
-            rows.append([agent, *["-"] * (len(head) - 5), *fps, _pct(healthy_labelled_faulty(card), 2), "-"])
+            rows.append([agent, *["-"] * (len(head) - 6), *fps, _pct(healthy_labelled_faulty(card), 2), "-", "-"])
             continue
         worst = o.get("worst_mode")
         worst_text = "-" if worst is None else f"{worst} {card['modes'][worst]['diagnostic_accuracy']:.1f}"
@@ -71,6 +72,7 @@ def summary_rows(cards: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
             _pct(o["detection_rate"]), _pct(o["isolation_rate"]), within, _num(o["delay_km_median"], 0), ratio,
             _fp(card["false_positives"]["fault_free"]), _fp(card["false_positives"]["healthy_variation"]),
             _pct(healthy_labelled_faulty(card), 2), _pct(card["double"]["both_isolated_rate"]),
+            _num(card.get("varied", {}).get("accuracy_after_ramp")),
         ])  # fmt: skip
     return head, rows
 

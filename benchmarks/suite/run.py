@@ -103,7 +103,7 @@ def plan(settings: SuiteSettings) -> Plan:
                 )
     if settings.bound and suite.timing is not None:
         for e in episodes:
-            if len(e.faults) == 1:
+            if e.group == "single":
                 kwargs = env_kwargs | e.env_kwargs
                 tasks.append(
                     Task("bound", suite.env, None, None, _snr(kwargs, snr_db), None, e.faults, e.index, e.seed, kwargs)
@@ -171,7 +171,7 @@ def score_cards(folder: Any) -> dict[str, Any]:
             "scale": settings.scale,
             "split": "validation" if settings.validation else "held-out",
             "episodes": counts(p.suite, settings.scale)
-            | {"single": len([e for e in p.episodes if e.group == "single"])},
+            | {g: sum(e.group == g for e in p.episodes) for g in ("single", "varied")},
             "distribution": settings.suite,
         },
         "versions": manifest.get("versions", {}),

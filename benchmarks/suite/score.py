@@ -35,7 +35,7 @@ accuracies in %, delays in samples, ``null`` where there is nothing to measure):
 
     format, started, complete (every episode of every agent run: played or failed), versions {package: version}
     suite: name, version, env, env_kwargs, snr_db (nominal), scale, split ("held-out" or "validation"),
-           episodes {single, double, fault_free, healthy_variation}, distribution (the suite file's data)
+           episodes {single, double, fault_free, healthy_variation, varied}, distribution (the suite file's data)
     agents: {name: card}, each card:
         params, train_seconds, train_error, episodes_played, episodes_failed (raised or timed out),
         episodes_missing (not run yet), errors [first five],
@@ -46,6 +46,8 @@ accuracies in %, delays in samples, ``null`` where there is nothing to measure):
             false_positive_episodes (share of these fault runs with another component flagged),
             with the bound also bound_after_ramp, bound_episodes;
             overall also worst_mode (its rates and accuracies are means over the modes),
+        varied (one fault on another unit of the plant at another SNR): overall's statistics,
+            with modes {"component.mode": accuracy_after_ramp},
         double (the pairs whose second fault came before the plant failed): episodes, both_detected_rate,
             both_isolated_rate, diagnostic_accuracy, false_positive_episodes,
         false_positives {fault_free, healthy_variation}: episodes, count, rate, ci95 [low, high],
@@ -227,6 +229,28 @@ def _breakdown(runs: Sequence[Run], key, horizons, oracle, gamma) -> list[dict[s
     return rows
 
 
+def _per_mode(
+    runs: Sequence[Run], schema: PlantSchema, horizons, oracle, gamma, bounds=None
+) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """The statistics of single-fault ``runs`` over all of them, every mode counting once
+    whatever episodes failed (with the worst mode), and per mode."""
+    modes = {}
+    for component, mode in schema.system_states[1:]:
+        own = [r for r in runs if (r.episode.faults[0].component, r.episode.faults[0].mode) == (component, mode)]
+        modes[f"{component}.{mode}"] = fault_stats(own, horizons, oracle, gamma, bounds)
+    measured = [m for m in modes.values() if m["episodes"]]
+    overall = fault_stats(runs, horizons, oracle, gamma, bounds)
+    if measured:
+        for key in ("detection_rate", "isolation_rate", "diagnostic_accuracy", "accuracy_after_ramp"):
+            overall[key] = _mean(m[key] for m in measured)
+        if bounds:
+            overall["bound_after_ramp"] = _mean(m["bound_after_ramp"] for m in measured)
+        overall["worst_mode"] = min(
+            ((k, m["diagnostic_accuracy"]) for k, m in modes.items() if m["episodes"]), key=lambda x: x[1]
+        )[0]
+    return overall, modes
+
+
 def agent_card(
     suite: Suite,
     schema: PlantSchema,
@@ -244,20 +268,8 @@ def agent_card(
     gamma, exact = held_to([s for r in by_group["fault_free"] for s in r.scores])
     H = suite.delay_horizons
     single = by_group["single"]
-    modes = {}
-    for component, mode in schema.system_states[1:]:
-        runs = [r for r in single if (r.episode.faults[0].component, r.episode.faults[0].mode) == (component, mode)]
-        modes[f"{component}.{mode}"] = fault_stats(runs, H, oracle, gamma, bounds)
-    measured = [m for m in modes.values() if m["episodes"]]
-    overall = fault_stats(single, H, oracle, gamma, bounds)
-    if measured:  # every mode counts once, whatever episodes failed
-        for key in ("detection_rate", "isolation_rate", "diagnostic_accuracy", "accuracy_after_ramp"):
-            overall[key] = _mean(m[key] for m in measured)
-        if bounds:
-            overall["bound_after_ramp"] = _mean(m["bound_after_ramp"] for m in measured)
-        overall["worst_mode"] = min(
-            ((k, m["diagnostic_accuracy"]) for k, m in modes.items() if m["episodes"]), key=lambda x: x[1]
-        )[0]
+    overall, modes = _per_mode(single, schema, H, oracle, gamma, bounds)
+    varied, varied_modes = _per_mode(by_group["varied"], schema, H, oracle, gamma)
     # Pairs whose second fault came at all (a plant that failed under the first ends the episode).
     double = [r for r in by_group["double"] if all(r.scores[c].faulty for c in r.faulty)]
     both = [[r.scores[c] for c in r.faulty] for r in double]
@@ -271,6 +283,9 @@ def agent_card(
         "errors": sorted({r.get("error", "") for r in results.values() if r.get("status") != "done"})[:5],
         "overall": overall,
         "modes": modes,
+        # One fault on another unit of the plant at another SNR: the same statistics, per mode
+        # its accuracy after the ramp.
+        "varied": varied | {"modes": {k: m.get("accuracy_after_ramp") for k, m in varied_modes.items()}},
         "double": {
             "episodes": len(double),
             "both_detected_rate": _mean(float(all(s.detection_delay is not None for s in b)) for b in both),

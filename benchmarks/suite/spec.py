@@ -9,7 +9,9 @@ format, section by section (see ``data/amb.toml`` for a commented example):
   would give a diagnoser its task), ``delay_horizons`` (samples: "detected within h");
 - ``[episodes]``: how many of each group, ``single_per_mode`` (one fault), ``double`` (two faults
   on different components), ``fault_free``, ``healthy_variation`` (no fault, another unit of the
-  plant and another SNR: any alarm is a false positive);
+  plant and another SNR: any alarm is a false positive), and ``varied_per_mode`` (optional, 0
+  if left out: one fault as ``single_per_mode`` draws it, on another unit of the plant at another
+  SNR as ``healthy_variation`` draws them: no plant is the nominal one);
 - ``[timing]`` (absent: faults have no time, as the intruder game's changes): ``onset`` (the
   first onset, from the warm-up's end: ``"warmup"`` or a sample), ``min_duration``, ``to_end``
   (the share of faults running to the episode's end), ``double_overlap``;
@@ -34,7 +36,9 @@ from fdd_envs.core.config import check_float, check_int
 from fdd_envs.core.faults import PROFILES
 
 SCALES = ("linear", "log")
-GROUPS = ("single", "double", "fault_free", "healthy_variation")
+#: The keys of ``[episodes]``, in GROUPS' order (``varied_per_mode`` may be left out).
+EPISODE_KEYS = ("single_per_mode", "double", "fault_free", "healthy_variation", "varied_per_mode")
+GROUPS = ("single", "double", "fault_free", "healthy_variation", "varied")
 BUILTIN = {
     "fdd_envs/SeriesPlant-v0": "seriesplant.toml",
     "fdd_envs/AMB-v0": "amb.toml",
@@ -79,7 +83,7 @@ class Suite:
     description: str
     env_kwargs: dict[str, Any]
     delay_horizons: tuple[int, ...]
-    episodes: dict[str, int]  # per group of GROUPS; "single" counts per fault mode
+    episodes: dict[str, int]  # per group of GROUPS; "single" and "varied" count per fault mode
     timing: Timing | None
     variation: Variation
     sizes: dict[str, SizeRange] = field(default_factory=dict)
@@ -118,7 +122,9 @@ def load_suite(source: str | Path | None = None, env: str | None = None) -> Suit
     return parse_suite(read_suite(source, env))
 
 
-def _table(data: dict[str, Any], key: str, keys: tuple[str, ...], required: bool = True) -> dict[str, Any] | None:
+def _table(
+    data: dict[str, Any], key: str, keys: tuple[str, ...], required: bool = True, optional: tuple[str, ...] = ()
+) -> dict[str, Any] | None:
     if key not in data:
         if required:
             raise ValueError(f"missing [{key}]")
@@ -129,7 +135,7 @@ def _table(data: dict[str, Any], key: str, keys: tuple[str, ...], required: bool
     unknown = set(table) - set(keys)
     if unknown:
         raise ValueError(f"unknown keys in [{key}]: {sorted(unknown)}; allowed: {', '.join(keys)}")
-    missing = [k for k in keys if k not in table]
+    missing = [k for k in keys if k not in table and k not in optional]
     if missing:
         raise ValueError(f"[{key}] lacks {', '.join(missing)}")
     return table
@@ -150,10 +156,11 @@ def parse_suite(data: dict[str, Any]) -> Suite:
     horizons = data.get("delay_horizons", [1])
     if not isinstance(horizons, list) or not horizons:
         raise ValueError(f"delay_horizons must be a list of sample counts, got {horizons!r}")
-    counts = _table(data, "episodes", ("single_per_mode", "double", "fault_free", "healthy_variation"))
+    counts = dict(_table(data, "episodes", EPISODE_KEYS, optional=("varied_per_mode",)))
     episodes = {
         "single": check_int("episodes.single_per_mode", counts["single_per_mode"], 0),
-        **{g: check_int(f"episodes.{g}", counts[g], 0) for g in GROUPS[1:]},
+        **{g: check_int(f"episodes.{g}", counts[g], 0) for g in GROUPS[1:-1]},
+        "varied": check_int("episodes.varied_per_mode", counts.get("varied_per_mode", 0), 0),
     }
     timing_table = _table(data, "timing", ("onset", "min_duration", "to_end", "double_overlap"), required=False)
     timing = None
