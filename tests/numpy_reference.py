@@ -124,18 +124,18 @@ def band_step(self, raw):
     healthy_top = np.maximum(cal.spread_envelope, f["scale"] * cal.envelope)
     held = f["ee"] * s.memory / np.maximum(f["n"], 1.0)  # the memory's mean active energy
     jump = ~found_short & steady & (f["E"] > s.unknown_margin * healthy_top) & (f["E"] * s.explained > held)
-    found_short &= ~steady | changed
+    found_short &= ~steady | (changed & s.restart)
     if s.restart:  # one sample at a time (above)
         t = self.t - 1
         labelled = (f["active"] & (self.t_first + np.arange(len(short)) >= s.warmup)[:, None])[-1]
-        # The last sample some mode explained the unit's memory at, in its run of labelled ones.
+        # The last labelled sample at which some mode explained the unit's memory, even roughly.
         at = getattr(self, "explained_at", np.full(len(left[-1]), -1))
         recent = (at >= 0) & (t - at <= s.short_memory)
         for u in np.flatnonzero((found_short & steady)[-1] & labelled):
             band_restart(self, u, t, s.short_memory)
         for u in np.flatnonzero(jump[-1] & labelled & recent):
             band_restart(self, u, t, s.window)
-        self.explained_at = np.where(labelled, np.where(left[-1] <= s.explained, t, at), -1)
+        self.explained_at = np.where(labelled & (left[-1] <= 2 * s.explained), t, at)
     best, found = band_keep(self, f, best, found, cost, short, found_short)
     unknown = np.array([len(m) for m in self.models])
     active, strange = f["active"], f["E"] > s.unknown_margin * healthy_top

@@ -236,16 +236,19 @@ def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised, r
         np.testing.assert_allclose(f[key][posed], g[key][posed], rtol=1e-6, atol=1e-9, err_msg=key)
 
 
-def _offset_residuals(rng, offset, T=3000):
+def _offset_residuals(rng, offset, T=3000, gaps=False):
     """Residuals ``(M, T, 2)`` of units whose healthy residual from sample 250 on holds ``offset``
     times their first signature (a healthy unit off the nominal one, active but within its
-    band), then runs of large faults of any mode (abrupt or ramping in) or of a shape no model has."""
+    band), then runs of large faults of any mode (abrupt or ramping in) or of a shape no model
+    has; with ``gaps``, every residual 0 over the two samples before each (inactive samples)."""
     out = []
     for n in [2, 4, 3]:
         e = rng.normal(size=(T, 2))
         d = 3 * rng.normal(size=(n - 1, T, 2))
         e[250:] += offset * d[0, 250:]
         for start in range(400, T - 300, 500):
+            if gaps:
+                e[start - 2 : start] = d[:, start - 2 : start] = 0.0
             seg = slice(start, start + int(rng.integers(100, 300)))
             if rng.integers(3) < 2:
                 ramp = np.minimum(1.0, np.arange(1, seg.stop - seg.start + 1) / rng.choice([1, 20]))[:, None]
@@ -257,21 +260,23 @@ def _offset_residuals(rng, offset, T=3000):
 
 
 @pytest.mark.parametrize(
-    ("seed", "ramps", "offset", "cal", "trigger"),
+    ("seed", "ramps", "offset", "cal", "trigger", "gaps"),
     [
         # An offset under the noise (active beside it): the short memory's fit restarts.
-        (0, True, 0.3, {"envelope": 2.2}, 10),
-        (1, False, 0.3, {"envelope": 2.2}, 10),
-        # One the memory's first mode explains, within a wider band: the short window's jump does.
-        (2, True, 0.8, {"band": 0.8}, 3),
-        (3, False, 0.8, {"band": 0.8}, 3),
+        (0, True, 0.3, {"envelope": 2.2}, 10, False),
+        (1, False, 0.3, {"envelope": 2.2}, 10, False),
+        # One the memory's first mode explains, within a wider band: the short window's jump does,
+        # also after a few inactive samples (which leave the memory as it was).
+        (2, True, 0.8, {"band": 0.8}, 3, False),
+        (3, False, 0.8, {"band": 0.8}, 3, False),
+        (2, True, 0.8, {"band": 0.8}, 3, True),
     ],
 )
-def test_the_compiled_restarts_give_the_numpy_labels(seed, ramps, offset, cal, trigger, monkeypatch):
+def test_the_compiled_restarts_give_the_numpy_labels(seed, ramps, offset, cal, trigger, gaps, monkeypatch):
     """Units whose memory is active before each fault (a healthy offset): the long memories
-    restart at the changes, the same whatever the blocks and in the numpy code."""
+    restart at the changes, the same labels and fits whatever the blocks and in the numpy code."""
     rng = np.random.default_rng(seed)
-    raw = _offset_residuals(rng, offset)
+    raw = _offset_residuals(rng, offset, gaps=gaps)
     T = raw.shape[1]
 
     def band_filter(restart):
@@ -284,11 +289,23 @@ def test_the_compiled_restarts_give_the_numpy_labels(seed, ramps, offset, cal, t
     cuts = np.unique(np.r_[0, rng.integers(0, T, 15), T])
     got = np.concatenate([fast.step(raw[:, a:b]) for a, b in itertools.pairwise(cuts)])
     np.testing.assert_array_equal(got, whole.step(raw))
-    kept = []
+    kept, fits = [], []
     monkeypatch.setattr(ref, "band_restart", lambda *a: kept.append(a[-1]) or RESTART(*a))
-    np.testing.assert_array_equal(got, ref.band_step(slow, raw))
+    want = []
+    for i in range(T):  # the numpy code a sample at a time, its fits after each
+        want.append(ref.band_step(slow, raw[:, i : i + 1]))
+        fits.append(slow.fit)
+    np.testing.assert_array_equal(got, np.concatenate(want))
     assert trigger in kept  # the memory restarted, from the last `trigger` samples
     assert (got != band_filter(False).step(raw)).any()  # and that changed labels
+    f = band_filter(True).fits(raw)
+    read = f["active"] & (np.arange(T) >= 200)[:, None]
+    for key in ("n", "ee", "a", "se"):
+        g = np.array([fit[key] for fit in fits])
+        np.testing.assert_allclose(f[key][read], g[read], rtol=1e-7, atol=1e-9, err_msg=key)
+    ee = np.maximum(f["ee"], 1e-12)[..., None]
+    g = np.array([fit["J_ramp"] for fit in fits])
+    np.testing.assert_allclose((f["J_ramp"] / ee)[read], (g / ee)[read], atol=1e-8, err_msg="J_ramp")
 
 
 RESTART = ref.band_restart

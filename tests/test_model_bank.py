@@ -328,6 +328,14 @@ def test_a_fault_on_a_unit_within_the_spread_is_fitted_from_its_onset(bank, bank
     assert right[0] > right[1]
 
 
+def test_the_bands_are_calibrated_without_restarts(bank, bank_without_restart):
+    """Calibrated with bands of 0, every mode is a candidate: restarts there would move the bands."""
+    for name in ("band", "band_short", "envelope", "spread_envelope", "envelope_long"):
+        np.testing.assert_array_equal(
+            getattr(bank.models.bands, name), getattr(bank_without_restart.models.bands, name)
+        )
+
+
 def test_a_missing_sample_leaves_out_only_the_predictions_that_tap_it(bank):
     env = gym.make(SERIES)
     signals = run_episode(env, bank, [], seed=0).signals

@@ -371,9 +371,11 @@ def test_score_card_by_hand():
     assert set(sizes) == {"+1", "-4", "+3"} and sizes["-4"]["detection_rate"] == 0.0
     conf = np.array(card["confusion"]["tf2"]["counts"])
     assert conf[2, 1] == 25 and conf[0, 1] == 2  # the gain's samples labelled bias; the false alarm
-    # Healthy component-samples after the warm-up in the 7 played runs: 40 + 50 + 35 + 3 * 60 + 40 = 345;
-    # labelled a fault: the fault-free run's 2 (the tf1.bias run's early label 3 is on a faulty sample).
-    assert healthy_labelled_faulty(card) == pytest.approx(2 / 345)
+    # Healthy component-samples after the warm-up in the played runs but the varied plant's:
+    # 40 + 50 + 35 + 3 * 60 = 305; labelled a fault: the fault-free run's 2 (the tf1.bias run's
+    # early label 3 is on a faulty sample).
+    assert healthy_labelled_faulty(card) == pytest.approx(2 / 305)
+    assert np.array(card["confusion"]["tf2"]["counts"])[1].sum() == 0  # the varied plant's tf2.bias counts in none
     assert healthy_labelled_faulty({"confusion": {}}) is None
 
 
@@ -504,6 +506,10 @@ def test_suite_cli_end_to_end_resumes_and_agrees_across_backends(tmp_path, capsy
     assert card["suite"]["version"] == "2" and card["suite"]["distribution"]["name"] == "SeriesPlant"
     assert set(card["agents"]) == {"cusum", "always-healthy"}
     check_card_format(card, schema(SERIES))
+    summary = (tmp_path / "serial" / "scorecard.md").read_text().split("\n")
+    assert summary[2].split("|")[-2].strip() == "varied plant: after ramp %"
+    row = next(line for line in summary if line.startswith("| cusum |"))
+    assert row.split("|")[-2].strip() == f"{card['agents']['cusum']['varied']['accuracy_after_ramp']:.1f}"
     healthy = card["agents"]["always-healthy"]
     assert healthy["overall"]["detection_rate"] == 0.0 and healthy["false_positives"]["fault_free"]["count"] == 0
     for name in ("scorecard.md", "scorecard.png", "confusion-cusum.png"):

@@ -50,8 +50,8 @@ class BandState:
         self.run_from = np.full(U, -1, np.int64)
         # The mode each unit named at the last sample of its run of active ones (-1: none).
         self.named = np.full(U, -1, np.int64)
-        # The last sample at which some mode explained each unit's memory in a run of labelled
-        # samples (-1: none; restarts).
+        # The last sample at which some mode explained each unit's memory, even roughly (-1: none;
+        # restarts).
         self.explained_at = np.full(U, -1, np.int64)
         self.ramp_sums = np.zeros((U, F, int(np.ceil(RISES.max())) - 1 if ramps else 0, 4))
 
@@ -179,13 +179,15 @@ def _restart(
     for j in range(Lm):
         sums[0, u, :] += ring_long[j, u, :]
         sum_gram[u, :, :] += ring_gram[j, u, :, :]
+    P = ramp_sums.shape[2]
+    if P == 0:  # (the run is the ramps')
+        return
     run_from[u] = -1
     for back in range(Ls - 1, -1, -1):
         if ring_long[(pm - back) % Lm, u, 2 * F + 1] == 1.0:
             run_from[u] = t - back
             break
-    P = ramp_sums.shape[2]
-    if run_from[u] < 0 or P == 0:
+    if run_from[u] < 0:
         return
     for k in range(min(t - run_from[u] + 1, P)):
         row = ring_long[(run_from[u] + k) % Lm, u]
@@ -360,7 +362,6 @@ def _band_fits(  # pragma: no cover (compiled)
                         )
                     written[u] = False
                 named[u] = -1
-                explained_at[u] = -1
                 continue
             # Per memory: each mode's size alone, its error and what it leaves.
             for which in range(2):
@@ -445,17 +446,17 @@ def _band_fits(  # pragma: no cover (compiled)
                     if cost < short_cost or (cost == short_cost and octaves < short_oct):
                         short, short_cost, short_oct = f, cost, octaves
             # The short memory follows a change the long one has not caught up with: a young alarm,
-            # or a size the long memory's fit is z errors from (a fault on a healthy unit whose own
-            # offset from the nominal one kept the memory active before the onset). Where the long
-            # one is full and steady and no fault explains it even roughly, the residual is not a
-            # known fault.
+            # or (with restarts) a size the long memory's fit is z errors from, a fault on a healthy
+            # unit whose own offset from the nominal one kept the memory active before the onset,
+            # from where the long memory starts again. Where the long one is full and steady and no
+            # fault explains it even roughly, the residual is not a known fault.
             young = n_out[q, u] < memory / 2
             if short >= 0 and not (young or left_min <= 2 * explained):
                 da = a_s_out[q, u, short] - a_out[q, u, short]
-                if abs(da) <= z * np.sqrt(se_s_out[q, u, short] ** 2 + se_out[q, u, short] ** 2):
-                    short = -1
-                elif restart:
+                if restart and abs(da) > z * np.sqrt(se_s_out[q, u, short] ** 2 + se_out[q, u, short] ** 2):
                     _restart(u, t, pm, Lm, Ls, F, nf, ring_long, sums, ring_gram, sum_gram, run_from, ramp_sums)
+                else:
+                    short = -1
             elif restart and not (young or left_min <= 2 * explained) and E > unknown_margin * top:
                 # Or, where the memory was explained within the short memory, a residual far beyond
                 # what healthy units make that jumps over what the memory holds (the short memory
@@ -465,7 +466,7 @@ def _band_fits(  # pragma: no cover (compiled)
                 held = sums[0, u, 2 * F] / max(sums[0, u, 2 * F + 1], 1.0)
                 if 0 <= explained_at[u] and t - explained_at[u] <= Ls and E * explained > held:
                     _restart(u, t, pm, Lm, Lw, F, nf, ring_long, sums, ring_gram, sum_gram, run_from, ramp_sums)
-            if left_min <= explained:
+            if left_min <= 2 * explained:
                 explained_at[u] = t
             # The mode named stays while one of its models is still a candidate and no other leaves
             # less by `keep` (noise variances over the memory, a likelihood ratio): where two modes

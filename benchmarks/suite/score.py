@@ -46,8 +46,8 @@ accuracies in %, delays in samples, ``null`` where there is nothing to measure):
             false_positive_episodes (share of these fault runs with another component flagged),
             with the bound also bound_after_ramp, bound_episodes;
             overall also worst_mode (its rates and accuracies are means over the modes),
-        varied (one fault on another unit of the plant at another SNR): overall's statistics,
-            with modes {"component.mode": accuracy_after_ramp},
+        varied (one fault on another unit of the plant at another SNR): overall's statistics (no
+            bound), with modes {"component.mode": accuracy_after_ramp}; nothing else counts these runs,
         double (the pairs whose second fault came before the plant failed): episodes, both_detected_rate,
             both_isolated_rate, diagnostic_accuracy, false_positive_episodes,
         false_positives {fault_free, healthy_variation}: episodes, count, rate, ci95 [low, high],
@@ -55,7 +55,7 @@ accuracies in %, delays in samples, ``null`` where there is nothing to measure):
         by_size, by_onset_phase, by_profile: [{key, episodes, detection_rate, isolation_rate,
             diagnostic_accuracy, accuracy_after_ramp, delay_km_median}] (size keys: the sign of the
             magnitude against neutral and the quartile of its interval, "+1" the smallest above),
-        confusion {component: {truth [modes], labels [labels], counts [[...]]}}
+        confusion {component: {truth [modes], labels [labels], counts [[...]]}} (every episode but the varied plant's)
 """
 
 from __future__ import annotations
@@ -310,7 +310,7 @@ def agent_card(
         ),
         "by_onset_phase": _breakdown(single, lambda r: r.episode.faults[0].onset % K if timed else None, H, oracle, gamma),
         "by_profile": _breakdown(single, lambda r: r.episode.faults[0].profile if timed else None, H, oracle, gamma),
-        "confusion": _confusion(played, schema),
+        "confusion": _confusion([r for r in played if r.episode.group != "varied"], schema),
     }  # fmt: skip
     return card
 
@@ -322,8 +322,8 @@ def _spread(values: Iterable[float | None]) -> dict[str, float] | None:
 
 def healthy_labelled_faulty(card: dict[str, Any]) -> float | None:
     """The share of the samples whose component is healthy labelled anything but healthy, over
-    every played episode and component after the warm-up, from ``card["confusion"]`` (``None``:
-    no such sample)."""
+    every played episode (but the varied plant's) and component after the warm-up, from
+    ``card["confusion"]`` (``None``: no such sample)."""
     counts = [np.asarray(c["counts"], np.int64) for c in card.get("confusion", {}).values()]
     healthy = sum(int(c[0].sum()) for c in counts)
     return sum(int(c[0, 1:].sum()) for c in counts) / healthy if healthy else None
