@@ -190,15 +190,21 @@ def _restart(
     if run_from[u] < 0:
         return
     for k in range(min(t - run_from[u] + 1, P)):
-        row = ring_long[(run_from[u] + k) % Lm, u]
-        for f in range(nf):
-            ed, dd = row[f], row[F + f]
-            for j in range(4):
-                ramp_sums[u, f, k, j] = ramp_sums[u, f, k - 1, j] if k > 0 else 0.0
-            ramp_sums[u, f, k, 0] += ed
-            ramp_sums[u, f, k, 1] += (k + 1.0) * ed
-            ramp_sums[u, f, k, 2] += dd
-            ramp_sums[u, f, k, 3] += (k + 1.0) * (k + 1.0) * dd
+        _ramp_step(ramp_sums, u, k, nf, F, ring_long[(run_from[u] + k) % Lm, u])
+
+
+@numba.njit(cache=True)
+def _ramp_step(ramp_sums, u, k, nf, F, row):  # pragma: no cover (compiled)
+    """The ramps' sums of unit ``u`` over its run's first ``k + 1`` samples, from those over ``k``
+    and the sample's products ``row`` (``e.d`` and ``d.d`` per fault model)."""
+    for f in range(nf):
+        ed, dd = row[f], row[F + f]
+        for j in range(4):
+            ramp_sums[u, f, k, j] = ramp_sums[u, f, k - 1, j] if k > 0 else 0.0
+        ramp_sums[u, f, k, 0] += ed
+        ramp_sums[u, f, k, 1] += (k + 1.0) * ed
+        ramp_sums[u, f, k, 2] += dd
+        ramp_sums[u, f, k, 3] += (k + 1.0) * (k + 1.0) * dd
 
 
 @numba.njit(cache=True)
@@ -316,14 +322,7 @@ def _band_fits(  # pragma: no cover (compiled)
                     run_from[u] = t
                 k = t - run_from[u]
                 if run_from[u] >= 0 and k < P:
-                    for f in range(nf):
-                        ed, dd = row[f], row[F + f]
-                        for j in range(4):
-                            ramp_sums[u, f, k, j] = ramp_sums[u, f, k - 1, j] if k > 0 else 0.0
-                        ramp_sums[u, f, k, 0] += ed
-                        ramp_sums[u, f, k, 1] += (k + 1.0) * ed
-                        ramp_sums[u, f, k, 2] += dd
-                        ramp_sums[u, f, k, 3] += (k + 1.0) * (k + 1.0) * dd
+                    _ramp_step(ramp_sums, u, k, nf, F, row)
             # A memory without an active sample (its count, a sum of 0s and 1s, is exact) holds
             # zeros only: an inactive sample changes nothing there, and its sums are set to exactly
             # 0 rather than what rounding left of the samples that went (a size fitted on nothing is 0).
