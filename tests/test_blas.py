@@ -1,5 +1,4 @@
 import numpy as np
-import pytest
 import scipy
 
 from fdd_envs.core import blas
@@ -18,14 +17,9 @@ def test_the_bundled_openblas_of_numpy_and_scipy_is_found():
     assert len(blas._SETTERS) == _bundled_openblas()
 
 
-@pytest.fixture
-def setters():
-    if not blas._SETTERS:  # only with another BLAS (the test above): nothing to set
-        pytest.skip("numpy and scipy bundle no OpenBLAS here")
-    return blas._SETTERS
-
-
-def test_one_blas_thread_runs_this_thread_on_one_and_puts_the_count_back(setters):
+def test_one_blas_thread_runs_this_thread_on_one_and_puts_the_count_back():
+    # With another BLAS there is no setter (the test above) and the context sets nothing.
+    setters = blas._SETTERS
     before = [set_threads(3) for set_threads in setters]  # each returns the count it replaces
     with blas.one_blas_thread():
         inside = [set_threads(1) for set_threads in setters]
@@ -33,7 +27,7 @@ def test_one_blas_thread_runs_this_thread_on_one_and_puts_the_count_back(setters
     assert inside == [1] * len(setters) and after == [3] * len(setters)
 
 
-def test_the_same_products_on_one_thread(setters):
+def test_the_same_products_on_one_thread():
     rng = np.random.default_rng(0)
     a, b, y = rng.normal(size=(3000, 12)), rng.normal(size=(12, 8)), rng.normal(size=3000)
     many = a @ b, np.linalg.lstsq(a, y, rcond=None)[0]

@@ -449,14 +449,14 @@ def _band_fits(  # pragma: no cover (compiled)
             # unit whose own offset from the nominal one kept the memory active before the onset,
             # from where the long memory starts again. Where the long one is full and steady and no
             # fault explains it even roughly, the residual is not a known fault.
-            young = n_out[q, u] < memory / 2
-            if short >= 0 and not (young or left_min <= 2 * explained):
+            steady = not (n_out[q, u] < memory / 2 or left_min <= 2 * explained)  # full, and explains nothing
+            if short >= 0 and steady:
                 da = a_s_out[q, u, short] - a_out[q, u, short]
                 if restart and abs(da) > z * np.sqrt(se_s_out[q, u, short] ** 2 + se_out[q, u, short] ** 2):
                     _restart(u, t, pm, Lm, Ls, F, nf, ring_long, sums, ring_gram, sum_gram, run_from, ramp_sums)
                 else:
                     short = -1
-            elif restart and not (young or left_min <= 2 * explained) and E > unknown_margin * top:
+            elif restart and steady and E > unknown_margin * top:
                 # Or, where the memory was explained within the short memory, a residual far beyond
                 # what healthy units make that jumps over what the memory holds (the short memory
                 # still a blend of both): from the short window on. (A residual that no mode has
