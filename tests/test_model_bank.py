@@ -203,6 +203,8 @@ def test_registry_and_errors():
         ModelBankDiagnoser(level_on="x")
     with pytest.raises(ValueError, match="fit_from must be 'healthy' or 'fault-free', got 'all'"):
         ModelBankDiagnoser(fit_from="all")
+    with pytest.raises(ValueError, match="restart must be true or false, got 1"):
+        ModelBankDiagnoser(restart=1)
     with pytest.raises(DiagnoserError, match="must be fit"):
         run_episode(gym.make(SERIES), ModelBankDiagnoser(), [], seed=0)
 

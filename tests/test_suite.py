@@ -69,6 +69,22 @@ BAD = {
     ),
     "bad duty": ({"intermittent": {"period_min": 20, "duty": [0.7, 0.3]}}, "low <= high"),
     "no odds": ({"profiles": {"abrupt": 0, "incipient": 0, "intermittent": 0}}, "profile odds > 0"),
+    "negative varied": (
+        {
+            "episodes": {
+                "single_per_mode": 4,
+                "double": 2,
+                "fault_free": 3,
+                "healthy_variation": 2,
+                "varied_per_mode": -1,
+            }
+        },
+        r"episodes.varied_per_mode must be in \[0, inf\], got -1",
+    ),
+    "unknown group": (
+        {"episodes": {"single_per_mode": 4, "double": 2, "fault_free": 3, "healthy_variation": 2, "varied": 2}},
+        r"unknown keys in \[episodes\]: \['varied'\]; allowed: .*varied_per_mode",
+    ),
 }
 
 
