@@ -429,6 +429,21 @@ def test_plan_lays_out_one_training_per_agent_and_every_episode(tmp_path):
     assert _settings(tmp_path, bound=True).to_dict()["bound"] is True
 
 
+def test_a_decision_interval_over_the_suites_labels_the_same_episodes_every_k_samples(tmp_path):
+    base, every5 = plan(_settings(tmp_path)), plan(_settings(tmp_path, decision_interval=5))
+    assert base.schema.decision_interval == 1 and every5.schema.decision_interval == 5
+    assert [(e.seed, e.faults, e.env_kwargs) for e in every5.episodes] == [
+        (e.seed, e.faults, e.env_kwargs) for e in base.episodes
+    ]
+    assert all(t.env_kwargs["decision_interval"] == 5 for t in every5.tasks)
+    assert every5.keys != base.keys  # trained for the new interval: another job
+    # A store of a run without the setting resumes: the default leaves it out of the manifest.
+    assert "decision_interval" not in _settings(tmp_path).to_dict()
+    assert _settings(tmp_path, decision_interval=5).to_dict()["decision_interval"] == 5
+    with pytest.raises(ValueError, match="episode_length 300 must be a multiple of decision_interval 7"):
+        plan(_settings(tmp_path, decision_interval=7))
+
+
 def test_score_card_isolation_bound_by_hand():
     """Two tf1.bias runs, one another fault explains as well throughout (a coin flip: 50%), one
     named at once (100%); an incipient tf2.gain that another fault explains until its ramp ends
@@ -478,6 +493,7 @@ def check_card_format(card, schema):
         "env",
         "env_kwargs",
         "snr_db",
+        "decision_interval",
         "scale",
         "split",
         "episodes",
@@ -520,9 +536,13 @@ def test_suite_cli_end_to_end_resumes_and_agrees_across_backends(tmp_path, capsy
     card = json.loads((tmp_path / "serial" / "scorecard.json").read_text())
     assert card["format"] == FORMAT and card["complete"]
     assert card["suite"]["version"] == "2" and card["suite"]["distribution"]["name"] == "SeriesPlant"
+    assert card["suite"]["decision_interval"] == 1
     assert set(card["agents"]) == {"cusum", "always-healthy"}
     check_card_format(card, schema(SERIES))
     summary = (tmp_path / "serial" / "scorecard.md").read_text().split("\n")
+    assert summary[0].startswith(
+        "## suite SeriesPlant v2 on fdd_envs/SeriesPlant-v0, SNR 60.0 dB, a decision every sample,"
+    )
     assert summary[2].split("|")[-2].strip() == "varied plant: after ramp %"
     row = next(line for line in summary if line.startswith("| cusum |"))
     assert row.split("|")[-2].strip() == f"{card['agents']['cusum']['varied']['accuracy_after_ramp']:.1f}"
@@ -585,6 +605,8 @@ def test_suite_cli_isolation_bound(tmp_path, capsys):
     [
         (["--scale", "0"], "--scale must be > 0"),
         (["--budget", "0"], "--budget must be >= 1"),
+        (["--decision-interval", "0"], "--decision-interval must be >= 1, got 0"),
+        (["--decision-interval", "7"], "must be a multiple of decision_interval 7"),
         (["--env", "CartPole-v1"], "no built-in suite for env 'CartPole-v1'"),
         (["--suite", "/nonexistent.toml"], "cannot read suite file"),
         (["--agent", "cusum", "cusum"], "an agent is listed twice"),

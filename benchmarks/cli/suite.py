@@ -34,6 +34,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scale", type=float, default=1.0, metavar="X", help="episodes per group times X (default 1)")
     p.add_argument("--snr", type=float, default=None, metavar="DB", help="nominal SNR in dB (env default if left out)")
     p.add_argument(
+        "--decision-interval",
+        type=int,
+        default=None,
+        metavar="K",
+        help="samples per decision (the env's decision_interval) over the suite's: the same episodes, labelled every K samples",
+    )
+    p.add_argument(
         "--agent-param", action="append", default=[], metavar="KEY=VALUE", help="diagnoser argument over its preset"
     )
     p.add_argument("--budget", type=int, default=None, metavar="EPISODES", help="training episodes")
@@ -73,6 +80,8 @@ def cmd_suite(args: argparse.Namespace) -> int:
         raise UsageError(f"--budget must be >= 1, got {args.budget}")
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {args.workers}")
+    if args.decision_interval is not None and args.decision_interval < 1:
+        raise UsageError(f"--decision-interval must be >= 1, got {args.decision_interval}")
     err = Console(stderr=True)
     if args.show:
         data = read_suite(args.suite, args.env)
@@ -84,6 +93,7 @@ def cmd_suite(args: argparse.Namespace) -> int:
         args.suite,
         scale=args.scale,
         snr_db=args.snr,
+        decision_interval=args.decision_interval,
         agent_params=key_values(args.agent_param, "--agent-param"),
         budget=args.budget,
         oracle=not args.no_oracle,
@@ -128,6 +138,7 @@ def _suite_line(p: Any, settings: Any) -> dict[str, Any]:
         "version": p.suite.version,
         "env": p.suite.env,
         "snr_db": p.snr_db,
+        "decision_interval": p.schema.decision_interval,
         "scale": settings.scale,
         "episodes": n,
     }

@@ -34,10 +34,12 @@ def _fp(entry: dict[str, Any]) -> str:
 
 
 def headline(cards: dict[str, Any]) -> str:
-    """One line: the suite, its version, env, SNR and size."""
+    """One line: the suite, its version, env, SNR, decision interval and size."""
     s = cards["suite"]
     sizes = ", ".join(f"{n} {GROUP_WORDS[g]}" for g, n in s["episodes"].items() if n)
     snr = "" if s["snr_db"] is None else f", SNR {s['snr_db']} dB"
+    K = s.get("decision_interval")
+    snr += "" if K is None else ", a decision every sample" if K == 1 else f", a decision every {K} samples"
     split = " (VALIDATION split)" if s.get("split") == "validation" else ""
     return f"suite {s['name']} v{s['version']}{split} on {s['env']}{snr}, scale {s['scale']:g}: {sizes} episodes"
 

@@ -35,6 +35,7 @@ class SuiteSettings:
     agents: tuple[str, ...]
     scale: float = 1.0
     snr_db: float | None = None  # the nominal SNR; None: the env's default
+    decision_interval: int | None = None  # samples per decision over the suite's; None: the suite's
     agent_params: dict[str, Any] = field(
         default_factory=dict
     )  # over each agent's preset, to each agent that takes them
@@ -45,8 +46,9 @@ class SuiteSettings:
 
     def to_dict(self) -> dict[str, Any]:
         data = json.loads(json.dumps(asdict(self)))
-        if not data["bound"]:
-            del data["bound"]  # so that a store made before the bound existed resumes
+        for key in ("bound", "decision_interval"):
+            if not data[key]:
+                del data[key]  # so that a store made before the setting existed resumes
         return {"kind": "suite", **data}
 
 
@@ -72,6 +74,8 @@ def plan(settings: SuiteSettings) -> Plan:
     if len(set(settings.agents)) != len(settings.agents):
         raise ValueError(f"an agent is listed twice: {list(settings.agents)}")
     env_kwargs = dict(suite.env_kwargs) | ({} if settings.snr_db is None else {"snr_db": settings.snr_db})
+    if settings.decision_interval is not None:
+        env_kwargs["decision_interval"] = settings.decision_interval
     probe = gym.make(suite.env, disable_env_checker=True, **env_kwargs)  # checks the env arguments
     schema = schema_of(probe)
     snr_db = getattr(probe.unwrapped, "config", {}).get("snr_db")
@@ -168,6 +172,7 @@ def score_cards(folder: Any) -> dict[str, Any]:
             "env": p.suite.env,
             "env_kwargs": p.env_kwargs,
             "snr_db": p.snr_db,
+            "decision_interval": p.schema.decision_interval,
             "scale": settings.scale,
             "split": "validation" if settings.validation else "held-out",
             "episodes": counts(p.suite, settings.scale)
