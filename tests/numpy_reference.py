@@ -131,9 +131,16 @@ def band_step(self, raw):
         # The last labelled sample at which some mode explained the unit's memory, even roughly.
         at = getattr(self, "explained_at", np.full(len(left[-1]), -1))
         recent = (at >= 0) & (t - at <= s.short_memory)
-        for u in np.flatnonzero((found_short & steady)[-1] & labelled):
+        # From where a fault explains every sample since (its onset), else from the short memory
+        # where its fault's size changed, else at a jump.
+        onset = np.zeros(len(labelled), np.int64)
+        for u in np.flatnonzero(steady[-1] & labelled & recent):
+            onset[u] = band_change_point(self, f, u)
+            if onset[u]:
+                band_restart(self, u, t, onset[u])
+        for u in np.flatnonzero((found_short & steady)[-1] & labelled & (onset == 0)):
             band_restart(self, u, t, s.short_memory)
-        for u in np.flatnonzero(jump[-1] & labelled & recent):
+        for u in np.flatnonzero(jump[-1] & labelled & recent & (onset == 0)):
             band_restart(self, u, t, s.window)
         self.explained_at = np.where(labelled & (left[-1] <= 2 * s.explained), t, at)
     best, found = band_keep(self, f, best, found, cost, short, found_short)
@@ -183,6 +190,34 @@ def band_candidate(self, f, suffix, known, joint=False):
     near = np.where(tied, octaves, np.inf)
     best = np.where(np.isfinite(near).any(-1), np.argmin(near, axis=-1), np.argmax(tied, axis=-1))  # (n, U)
     return best, np.isfinite(np.take_along_axis(cost, best[..., None], axis=-1)[..., 0]), cost
+
+
+def band_change_point(self, f, u):
+    """The most of unit ``u``'s last samples, up to a short memory and from a short window on,
+    that one of its fault models explains (as a short-memory candidate) at a size z errors from the
+    long memory's fit of it at the last sample ``f``; 0 if none."""
+    s = self.s
+    nf = len(self.models[u]) - 1
+    lo, hi = self.layout.size_range[u, :nf, 0], self.layout.size_range[u, :nf, 1]
+    rows = {k: self.means[0][k]._buffer[0, -s.short_memory :, u] for k in ("ed", "dd", "ee", "n")}
+    a_long, se_long, scale = f["a"][-1, u, :nf], f["se"][-1, u, :nf], f["scale"][-1, u]
+    found, total = 0, {k: 0.0 for k in rows}
+    for k in range(1, s.short_memory + 1):
+        total = {key: total[key] + rows[key][-k] for key in rows}
+        if k < s.window or total["n"] < s.window:
+            continue
+        ed, ee, n = total["ed"][:nf], total["ee"], total["n"]
+        dd = np.maximum(total["dd"][:nf], 1e-12)
+        a = ed / dd
+        J = np.maximum(ee - ed**2 / dd, 0.0)
+        se = np.sqrt(np.maximum(J, scale * k) / (n * dd))
+        ok = (J / max(ee, 1e-12) <= bands.SHORT_EXPLAINED) & (
+            np.abs(a) - s.z * se > s.band_margin * self.cal.band_short[u, :nf]
+        )
+        ok &= (lo <= a) & (a <= hi) & (np.abs(a - a_long) > s.z * np.sqrt(se**2 + se_long**2))
+        if ok.any():
+            found = k
+    return found
 
 
 def band_restart(self, u, t, keep):

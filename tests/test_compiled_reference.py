@@ -236,11 +236,12 @@ def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised, r
         np.testing.assert_allclose(f[key][posed], g[key][posed], rtol=1e-6, atol=1e-9, err_msg=key)
 
 
-def _offset_residuals(rng, offset, T=3000, gaps=False):
+def _offset_residuals(rng, offset, T=3000, gaps=False, sizes=(2.0, 4.0), switch=False):
     """Residuals ``(M, T, 2)`` of units whose healthy residual from sample 250 on holds ``offset``
     times their first signature (a healthy unit off the nominal one, active but within its
-    band), then runs of large faults of any mode (abrupt or ramping in) or of a shape no model
-    has; with ``gaps``, every residual 0 over the two samples before each (inactive samples)."""
+    band), then runs of large faults (``sizes`` times a signature) of any mode (abrupt or ramping
+    in; with ``switch``, another mode from the run's middle on) or of a shape no model has; with
+    ``gaps``, every residual 0 over the two samples before each (inactive samples)."""
     out = []
     for n in [2, 4, 3]:
         e = rng.normal(size=(T, 2))
@@ -252,7 +253,11 @@ def _offset_residuals(rng, offset, T=3000, gaps=False):
             seg = slice(start, start + int(rng.integers(100, 300)))
             if rng.integers(3) < 2:
                 ramp = np.minimum(1.0, np.arange(1, seg.stop - seg.start + 1) / rng.choice([1, 20]))[:, None]
-                e[seg] += rng.choice([-1, 1]) * rng.uniform(2.0, 4.0) * ramp * d[int(rng.integers(n - 1)), seg]
+                mode = np.full(seg.stop - seg.start, rng.integers(n - 1))
+                if switch:
+                    mode[len(mode) // 2 :] = (mode[0] + 1 + rng.integers(max(n - 2, 1))) % (n - 1)
+                size = rng.choice([-1, 1]) * rng.uniform(*sizes) * ramp
+                e[seg] += size * d[mode, np.arange(seg.start, seg.stop)]
             else:
                 e[seg] += 6 * np.sin(np.arange(T)[seg] / 3)[:, None]
         out += [e, *(e - d)]
@@ -262,21 +267,24 @@ def _offset_residuals(rng, offset, T=3000, gaps=False):
 @pytest.mark.parametrize(
     ("seed", "ramps", "offset", "cal", "trigger", "gaps"),
     [
-        # An offset under the noise (active beside it): the short memory's fit restarts.
-        (0, True, 0.3, {"envelope": 2.2}, 10, False),
-        (1, False, 0.3, {"envelope": 2.2}, 10, False),
-        # One the memory's first mode explains, within a wider band: the short window's jump does,
-        # also after a few inactive samples (which leave the memory as it was).
-        (2, True, 0.8, {"band": 0.8}, 3, False),
-        (3, False, 0.8, {"band": 0.8}, 3, False),
-        (2, True, 0.8, {"band": 0.8}, 3, True),
+        # Faults that leave only the noise and change mode halfway: the memory, explained until
+        # then, restarts at the change point.
+        (0, True, 0.3, {"envelope": 2.2}, "change", False),
+        (1, False, 0.3, {"envelope": 2.2}, "change", False),
+        # One the memory's first mode explains, within a wider band: the short window's jump does
+        # where no change point is found, also after a few inactive samples (which leave the
+        # memory as it was).
+        (2, True, 0.8, {"band": 0.8}, "jump", False),
+        (3, False, 0.8, {"band": 0.8}, "jump", False),
+        (2, True, 0.8, {"band": 0.8}, "jump", True),
     ],
 )
 def test_the_compiled_restarts_give_the_numpy_labels(seed, ramps, offset, cal, trigger, gaps, monkeypatch):
     """Units whose memory is active before each fault (a healthy offset): the long memories
     restart at the changes, the same labels and fits whatever the blocks and in the numpy code."""
     rng = np.random.default_rng(seed)
-    raw = _offset_residuals(rng, offset, gaps=gaps)
+    change = trigger == "change"
+    raw = _offset_residuals(rng, offset, gaps=gaps, sizes=(8.0, 12.0) if change else (2.0, 4.0), switch=change)
     T = raw.shape[1]
 
     def band_filter(restart):
@@ -289,14 +297,20 @@ def test_the_compiled_restarts_give_the_numpy_labels(seed, ramps, offset, cal, t
     cuts = np.unique(np.r_[0, rng.integers(0, T, 15), T])
     got = np.concatenate([fast.step(raw[:, a:b]) for a, b in itertools.pairwise(cuts)])
     np.testing.assert_array_equal(got, whole.step(raw))
-    kept, fits = [], []
+    kept, onsets, fits = [], [], []
     monkeypatch.setattr(ref, "band_restart", lambda *a: kept.append(a[-1]) or RESTART(*a))
+    monkeypatch.setattr(ref, "band_change_point", lambda *a: onsets.append(CHANGE_POINT(*a)) or onsets[-1])
     want = []
     for i in range(T):  # the numpy code a sample at a time, its fits after each
         want.append(ref.band_step(slow, raw[:, i : i + 1]))
         fits.append(slow.fit)
     np.testing.assert_array_equal(got, np.concatenate(want))
-    assert trigger in kept  # the memory restarted, from the last `trigger` samples
+    found = [k for k in onsets if k]
+    assert all(3 <= k <= 10 for k in found)  # from a short window to a short memory back
+    if trigger == "change":
+        assert len(found) >= 3
+    else:  # the rest of the restarts, from the last short window
+        assert len(kept) > len(found) and kept.count(3) > found.count(3)
     assert (got != band_filter(False).step(raw)).any()  # and that changed labels
     f = band_filter(True).fits(raw)
     read = f["active"] & (np.arange(T) >= 200)[:, None]
@@ -308,4 +322,4 @@ def test_the_compiled_restarts_give_the_numpy_labels(seed, ramps, offset, cal, t
     np.testing.assert_allclose((f["J_ramp"] / ee)[read], (g / ee)[read], atol=1e-8, err_msg="J_ramp")
 
 
-RESTART = ref.band_restart
+RESTART, CHANGE_POINT = ref.band_restart, ref.band_change_point

@@ -194,6 +194,41 @@ def _restart(
 
 
 @numba.njit(cache=True)
+def _change_point(  # pragma: no cover (compiled)
+    u, pm, Lm, Ls, Lw, F, nf, ring_long, a, se, band_short, size_range, z, band_margin, sc, short_explained
+):  # fmt: skip
+    """The most samples back, within the short memory and from ``Lw`` on, from which one of unit
+    ``u``'s fault models explains every sample since (as the short memory's candidates do: at a
+    size beyond its short band by ``z`` errors, leaving at most ``short_explained`` of their
+    energy) at a size ``z`` errors from the long memory's fit ``a``, ``se`` of it: where a fault
+    began after an older residual (a healthy unit's own offset, the last on-phase of an
+    intermittent fault), its onset; 0 where there is none."""
+    S = np.zeros(2 * F + 2)
+    found = 0
+    for k in range(1, Ls + 1):
+        slot = (pm - k + 1) % Lm
+        for j in range(2 * F + 2):
+            S[j] += ring_long[slot, u, j]
+        n = S[2 * F + 1]
+        if k < Lw or n < Lw:
+            continue
+        for f in range(nf):
+            dd = max(S[F + f], 1e-12)
+            ak = S[f] / dd
+            J = max(S[2 * F] - S[f] * S[f] / dd, 0.0)
+            sek = np.sqrt(max(J, sc * k) / (n * dd))
+            if (
+                J / max(S[2 * F], 1e-12) <= short_explained
+                and abs(ak) - z * sek > band_margin * band_short[u, f]
+                and size_range[u, f, 0] <= ak <= size_range[u, f, 1]
+                and abs(ak - a[f]) > z * np.sqrt(sek * sek + se[f] * se[f])
+            ):
+                found = k
+                break
+    return found
+
+
+@numba.njit(cache=True)
 def _ramp_step(ramp_sums, u, k, nf, F, row):  # pragma: no cover (compiled)
     """The ramps' sums of unit ``u`` over its run's first ``k + 1`` samples, from those over ``k``
     and the sample's products ``row`` (``e.d`` and ``d.d`` per fault model)."""
@@ -445,18 +480,32 @@ def _band_fits(  # pragma: no cover (compiled)
                     if cost < short_cost or (cost == short_cost and octaves < short_oct):
                         short, short_cost, short_oct = f, cost, octaves
             # The short memory follows a change the long one has not caught up with: a young alarm,
-            # or (with restarts) a size the long memory's fit is z errors from, a fault on a healthy
-            # unit whose own offset from the nominal one kept the memory active before the onset,
-            # from where the long memory starts again. Where the long one is full and steady and no
-            # fault explains it even roughly, the residual is not a known fault.
+            # or (with restarts) a size the long memory's fit is z errors from. Where the long one
+            # is full and no fault explains it even roughly, the residual is not a known fault; with
+            # restarts the memory then starts again: from the change point, the most samples back
+            # (within the short memory) that one fault explains alone, where the memory was
+            # explained even roughly within the short memory (a residual no mode has explained,
+            # another dynamics, looks like some fault over a few samples); else from the short
+            # memory's samples where its fault's size changed. A fault on a healthy unit whose own
+            # offset from the nominal one kept the memory active before the onset, an intermittent
+            # fault's next on-phase.
             steady = not (n_out[q, u] < memory / 2 or left_min <= 2 * explained)  # full, and explains nothing
+            onset = 0
+            if restart and steady and 0 <= explained_at[u] and t - explained_at[u] <= Ls:
+                onset = _change_point(
+                    u, pm, Lm, Ls, Lw, F, nf, ring_long, a_out[q, u], se_out[q, u], band_short, size_range, z,
+                    band_margin, sc, short_explained,
+                )  # fmt: skip
+                if onset > 0:
+                    _restart(u, t, pm, Lm, onset, F, nf, ring_long, sums, ring_gram, sum_gram, run_from, ramp_sums)
             if short >= 0 and steady:
                 da = a_s_out[q, u, short] - a_out[q, u, short]
                 if restart and abs(da) > z * np.sqrt(se_s_out[q, u, short] ** 2 + se_out[q, u, short] ** 2):
-                    _restart(u, t, pm, Lm, Ls, F, nf, ring_long, sums, ring_gram, sum_gram, run_from, ramp_sums)
+                    if onset == 0:  # the short memory's samples, where nothing else was found
+                        _restart(u, t, pm, Lm, Ls, F, nf, ring_long, sums, ring_gram, sum_gram, run_from, ramp_sums)
                 else:
                     short = -1
-            elif restart and steady and E > unknown_margin * top:
+            elif restart and steady and onset == 0 and E > unknown_margin * top:
                 # Or, where the memory was explained within the short memory, a residual far beyond
                 # what healthy units make that jumps over what the memory holds (the short memory
                 # still a blend of both): from the short window on. (A residual that no mode has

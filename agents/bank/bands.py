@@ -107,7 +107,7 @@ class BandSettings:
     unexplaining: tuple[int, ...] = ()  # units whose alarms explain no other's away
     ramps: bool = False  # what the long memory's fits leave, at each mode's best ramp (agents.common.ramps)
     keep: float = 0.0  # noise variances over the memory another mode must leave less to replace the one named
-    restart: bool = False  # the long memory starts again at a change (the short memory's fit, an energy jump)
+    restart: bool = False  # the long memory starts again at a change (its change point, an energy jump)
 
 
 class BandFilter:

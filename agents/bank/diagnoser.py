@@ -162,14 +162,17 @@ class ModelBankDiagnoser(BaseDiagnoser):
             holds an incipient fault's ramp no constant size fits it, and the mode whose signature
             happens to follow the ramp was named. The bands still test the constant size.
         restart: (band) the long memory (and the unit's run of active samples) starts again at a
-            change, where it explains nothing even roughly: from the short memory's samples where
-            that names a fault at a size ``size_z`` errors from the long memory's fit of it (and
-            the short memory's label is then taken), from the short window's where its energy
-            jumps over ``unknown_margin`` times what healthy units make and ``1 / explained`` times
-            the memory's mean, the memory having been explained, even roughly, within the last
-            short memory. A fault on a healthy unit that differs from the nominal one is then
-            fitted from its onset on, not over the unit's own offset before it as well. Off: the
-            decisions as they were before restarts.
+            change, where it explains nothing even roughly. Where it was explained, even roughly,
+            within the last short memory: from the change point, the most of the short memory's
+            last samples (a short window at least) that one fault explains alone (as the short
+            memory's candidates: beyond the short band, leaving almost nothing) at a size
+            ``size_z`` errors from the long memory's fit of it. Else from the short memory's
+            samples where they name a fault so (and the short memory's label is then taken); else,
+            explained within the last short memory, from the short window's where its energy
+            jumps over ``unknown_margin`` times what healthy units make and ``1 / explained``
+            times the memory's mean. A fault on a healthy unit that differs from the nominal one
+            is then fitted from its onset on, not over the unit's own offset before it as well.
+            Off: the decisions as they were before restarts.
         keep: (band) noise variances over ``size_memory`` samples by which another mode must leave
             less than the one named at the unit's last active sample to take its place (0: the
             best fit alone names the mode at every sample). The named mode is the last one labelled
