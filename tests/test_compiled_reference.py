@@ -241,9 +241,11 @@ def _offset_residuals(rng, offset, T=3000, gaps=False, sizes=(2.0, 4.0), switch=
     times their first signature (a healthy unit off the nominal one, active but within its
     band), then runs of large faults (``sizes`` times a signature) of any mode (abrupt or ramping
     in; with ``switch``, another mode from the run's middle on) or of a shape no model has; with
-    ``gaps``, every residual 0 over the two samples before each (inactive samples)."""
-    out = []
+    ``gaps``, every residual 0 over the two samples before each (inactive samples). Also, per
+    unit, the samples where a fault's residual changes: its onset, its ramp's end, its switch."""
+    out, changes = [], []
     for n in [2, 4, 3]:
+        changes.append([])
         e = rng.normal(size=(T, 2))
         d = 3 * rng.normal(size=(n - 1, T, 2))
         e[250:] += offset * d[0, 250:]
@@ -252,16 +254,18 @@ def _offset_residuals(rng, offset, T=3000, gaps=False, sizes=(2.0, 4.0), switch=
                 e[start - 2 : start] = d[:, start - 2 : start] = 0.0
             seg = slice(start, start + int(rng.integers(100, 300)))
             if rng.integers(3) < 2:
-                ramp = np.minimum(1.0, np.arange(1, seg.stop - seg.start + 1) / rng.choice([1, 20]))[:, None]
+                rise = rng.choice([1, 20])
+                ramp = np.minimum(1.0, np.arange(1, seg.stop - seg.start + 1) / rise)[:, None]
                 mode = np.full(seg.stop - seg.start, rng.integers(n - 1))
                 if switch:
                     mode[len(mode) // 2 :] = (mode[0] + 1 + rng.integers(max(n - 2, 1))) % (n - 1)
+                changes[-1] += [start, start + rise - 1, start + len(mode) // 2]
                 size = rng.choice([-1, 1]) * rng.uniform(*sizes) * ramp
                 e[seg] += size * d[mode, np.arange(seg.start, seg.stop)]
             else:
                 e[seg] += 6 * np.sin(np.arange(T)[seg] / 3)[:, None]
         out += [e, *(e - d)]
-    return np.stack(out)
+    return np.stack(out), changes
 
 
 @pytest.mark.parametrize(
@@ -284,7 +288,9 @@ def test_the_compiled_restarts_give_the_numpy_labels(seed, ramps, offset, cal, t
     restart at the changes, the same labels and fits whatever the blocks and in the numpy code."""
     rng = np.random.default_rng(seed)
     change = trigger == "change"
-    raw = _offset_residuals(rng, offset, gaps=gaps, sizes=(8.0, 12.0) if change else (2.0, 4.0), switch=change)
+    raw, changes = _offset_residuals(
+        rng, offset, gaps=gaps, sizes=(20.0, 30.0) if change else (2.0, 4.0), switch=change
+    )
     T = raw.shape[1]
 
     def band_filter(restart):
@@ -298,19 +304,26 @@ def test_the_compiled_restarts_give_the_numpy_labels(seed, ramps, offset, cal, t
     got = np.concatenate([fast.step(raw[:, a:b]) for a, b in itertools.pairwise(cuts)])
     np.testing.assert_array_equal(got, whole.step(raw))
     kept, onsets, fits = [], [], []
-    monkeypatch.setattr(ref, "band_restart", lambda *a: kept.append(a[-1]) or RESTART(*a))
-    monkeypatch.setattr(ref, "band_change_point", lambda *a: onsets.append(CHANGE_POINT(*a)) or onsets[-1])
+    monkeypatch.setattr(ref, "band_restart", lambda *a: kept.append((a[1], a[2], a[3])) or RESTART(*a))
+    # (unit, sample, samples back) of every change point looked for
+    track = lambda self, f, u: onsets.append((u, self.t - 1, CHANGE_POINT(self, f, u))) or onsets[-1][-1]  # noqa: E731
+    monkeypatch.setattr(ref, "band_change_point", track)
     want = []
     for i in range(T):  # the numpy code a sample at a time, its fits after each
         want.append(ref.band_step(slow, raw[:, i : i + 1]))
         fits.append(slow.fit)
     np.testing.assert_array_equal(got, np.concatenate(want))
-    found = [k for k in onsets if k]
-    assert all(3 <= k <= 10 for k in found)  # from a short window to a short memory back
-    if trigger == "change":
+    found = [o for o in onsets if o[2]]
+    assert set(found) <= set(kept)  # each restarted from its change point
+    if change:
         assert len(found) >= 3
+        for u, t, k in found:  # the samples kept: none from before the fault's last change, and
+            # short of a short memory, from that change on (or from an earlier restart after it)
+            last = max(c for c in changes[u] if c <= t)
+            after = [t0 - n + 1 for v, t0, n in kept if v == u and last <= t0 - n + 1 and t0 < t]
+            assert t - k + 1 >= last and (k == 10 or t - k + 1 == max([last, *after]))
     else:  # the rest of the restarts, from the last short window
-        assert len(kept) > len(found) and kept.count(3) > found.count(3)
+        assert len(kept) > len(found) and [r[2] for r in kept].count(3) > [o[2] for o in found].count(3)
     assert (got != band_filter(False).step(raw)).any()  # and that changed labels
     f = band_filter(True).fits(raw)
     read = f["active"] & (np.arange(T) >= 200)[:, None]
