@@ -8,6 +8,7 @@ import numpy as np
 import numpy_reference as ref
 import pytest
 
+from agents.bank.band_kernel import _change_point
 from agents.bank.bands import BandFilter
 from agents.common.residuals import MovingMean, WaveletDenoiser
 from agents.cusum.stats import cusum_path
@@ -336,3 +337,19 @@ def test_the_compiled_restarts_give_the_numpy_labels(seed, ramps, offset, cal, t
 
 
 RESTART, CHANGE_POINT = ref.band_restart, ref.band_change_point
+
+
+@pytest.mark.parametrize(("fault", "want"), [(2, 0), (3, 3), (7, 7), (10, 10), (15, 10)])
+def test_the_change_point_is_where_one_fault_explains_every_sample_since(fault, want):
+    """One fault model, its signature of unit energy: the last ``fault`` samples a size 5 of it
+    (exactly: it leaves nothing), the older ones a residual it does not explain. The change point
+    is the fault's first sample, from a short window (3) to a short memory (10) back."""
+    Lm, Ls, Lw, F = 20, 10, 3, 1
+    ring = np.zeros((Lm, 1, 2 * F + 2))
+    pm = 13  # the ring slot of the last sample
+    for back in range(Lm):  # rows (e.d, d.d, |e|^2, active)
+        ring[(pm - back) % Lm, 0] = [5.0, 1.0, 25.0, 1.0] if back < fault else [0.0, 1.0, 25.0, 1.0]
+    args = (np.zeros(F), np.full(F, 0.1), np.full((1, F), 0.5), np.array([[[-np.inf, np.inf]]]), 2.0, 1.2, 1.0, 0.005)
+    assert _change_point(0, pm, Lm, Ls, Lw, F, F, ring, *args) == want
+    # Not where the long memory's fit is already that size (no change).
+    assert _change_point(0, pm, Lm, Ls, Lw, F, F, ring, np.full(F, 5.0), *args[1:]) == 0
