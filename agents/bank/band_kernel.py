@@ -194,6 +194,19 @@ def _restart(
 
 
 @numba.njit(cache=True)
+def _short_candidate(a, se, left, band, lo, hi, z, band_margin, short_explained):  # pragma: no cover (compiled)
+    """Whether a fit over a short memory names its mode: a size ``a`` (error ``se``) beyond the
+    short band by ``z`` errors and within the mode's range, leaving at most ``short_explained``."""
+    return abs(a) - z * se > band_margin * band and lo <= a <= hi and left <= short_explained
+
+
+@numba.njit(cache=True)
+def _apart(a, se, b, se_b, z):  # pragma: no cover (compiled)
+    """Whether two fitted sizes differ by more than ``z`` errors of their difference."""
+    return abs(a - b) > z * np.sqrt(se * se + se_b * se_b)
+
+
+@numba.njit(cache=True)
 def _change_point(  # pragma: no cover (compiled)
     u, pm, Lm, Ls, Lw, F, nf, ring_long, a, se, band_short, size_range, z, band_margin, sc, short_explained
 ):  # fmt: skip
@@ -217,11 +230,9 @@ def _change_point(  # pragma: no cover (compiled)
             ak = S[f] / dd
             J = max(S[2 * F] - S[f] * S[f] / dd, 0.0)
             sek = np.sqrt(max(J, sc * k) / (n * dd))
-            if (
-                J / max(S[2 * F], 1e-12) <= short_explained
-                and abs(ak) - z * sek > band_margin * band_short[u, f]
-                and size_range[u, f, 0] <= ak <= size_range[u, f, 1]
-                and abs(ak - a[f]) > z * np.sqrt(sek * sek + se[f] * se[f])
+            lo, hi, left = size_range[u, f, 0], size_range[u, f, 1], J / max(S[2 * F], 1e-12)
+            if _short_candidate(ak, sek, left, band_short[u, f], lo, hi, z, band_margin, short_explained) and _apart(
+                ak, sek, a[f], se[f], z
             ):
                 found = k
                 break
@@ -474,7 +485,7 @@ def _band_fits(  # pragma: no cover (compiled)
                         best, best_cost, best_oct = f, cost, octaves
                 a, se = a_s_out[q, u, f], se_s_out[q, u, f]
                 left_s = J_s_out[q, u, f] / ee_s
-                if abs(a) - z * se > band_margin * band_short[u, f] and lo <= a <= hi and left_s <= short_explained:
+                if _short_candidate(a, se, left_s, band_short[u, f], lo, hi, z, band_margin, short_explained):
                     cost = np.rint(left_s * 1e6) / 1e6
                     octaves = _octaves(a)
                     if cost < short_cost or (cost == short_cost and octaves < short_oct):
@@ -491,7 +502,8 @@ def _band_fits(  # pragma: no cover (compiled)
             # fault's next on-phase.
             steady = not (n_out[q, u] < memory / 2 or left_min <= 2 * explained)  # full, and explains nothing
             onset = 0
-            if restart and steady and 0 <= explained_at[u] and t - explained_at[u] <= Ls:
+            recent = 0 <= explained_at[u] and t - explained_at[u] <= Ls  # explained within the short memory
+            if restart and steady and recent:
                 onset = _change_point(
                     u, pm, Lm, Ls, Lw, F, nf, ring_long, a_out[q, u], se_out[q, u], band_short, size_range, z,
                     band_margin, sc, short_explained,
@@ -499,8 +511,9 @@ def _band_fits(  # pragma: no cover (compiled)
                 if onset > 0:
                     _restart(u, t, pm, Lm, onset, F, nf, ring_long, sums, ring_gram, sum_gram, run_from, ramp_sums)
             if short >= 0 and steady:
-                da = a_s_out[q, u, short] - a_out[q, u, short]
-                if restart and abs(da) > z * np.sqrt(se_s_out[q, u, short] ** 2 + se_out[q, u, short] ** 2):
+                if restart and _apart(
+                    a_s_out[q, u, short], se_s_out[q, u, short], a_out[q, u, short], se_out[q, u, short], z
+                ):
                     if onset == 0:  # the short memory's samples, where nothing else was found
                         _restart(u, t, pm, Lm, Ls, F, nf, ring_long, sums, ring_gram, sum_gram, run_from, ramp_sums)
                 else:
@@ -512,7 +525,7 @@ def _band_fits(  # pragma: no cover (compiled)
                 # explained, another dynamics, is not restarted on: over a few samples it would
                 # look like a fault.)
                 held = sums[0, u, 2 * F] / max(sums[0, u, 2 * F + 1], 1.0)
-                if 0 <= explained_at[u] and t - explained_at[u] <= Ls and E * explained > held:
+                if recent and E * explained > held:
                     _restart(u, t, pm, Lm, Lw, F, nf, ring_long, sums, ring_gram, sum_gram, run_from, ramp_sums)
             if left_min <= 2 * explained:
                 explained_at[u] = t

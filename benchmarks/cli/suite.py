@@ -72,7 +72,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def cmd_suite(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from benchmarks.suite.run import plan, suite_settings
+    from benchmarks.suite.run import plan, suite_section, suite_settings
 
     if not args.scale > 0:
         raise UsageError(f"--scale must be > 0, got {args.scale}")
@@ -106,7 +106,7 @@ def cmd_suite(args: argparse.Namespace) -> int:
     from benchmarks.suite.report import headline
 
     err.print(
-        headline({"suite": _suite_line(p, settings)})
+        headline({"suite": suite_section(p, settings) | {"split": None}})  # the split said below
         + (
             "; validation seeds from 2**39 (the development split)"
             if args.validation
@@ -126,22 +126,6 @@ def cmd_suite(args: argparse.Namespace) -> int:
     _print_summary(cards, summary_rows)
     err.print(f"ran {len(pending)} tasks in {seconds:.0f} s; wrote {out / 'scorecard.json'}, scorecard.md and PNGs")
     return 130 if interrupted else 0
-
-
-def _suite_line(p: Any, settings: Any) -> dict[str, Any]:
-    from benchmarks.suite.episodes import counts
-
-    n = counts(p.suite, settings.scale)
-    n |= {g: sum(e.group == g for e in p.episodes) for g in ("single", "varied")}
-    return {
-        "name": p.suite.name,
-        "version": p.suite.version,
-        "env": p.suite.env,
-        "snr_db": p.snr_db,
-        "decision_interval": p.schema.decision_interval,
-        "scale": settings.scale,
-        "episodes": n,
-    }
 
 
 def _check_folder(out: Path) -> None:

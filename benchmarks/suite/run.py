@@ -129,6 +129,23 @@ def _bound_arrays(result: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.nd
     return np.array(result["info"]), np.array(result["iso"]), on
 
 
+def suite_section(p: Plan, settings: SuiteSettings) -> dict[str, Any]:
+    """The score card's ``suite``: what was played, as the heading and the card describe it."""
+    return {
+        "name": p.suite.name,
+        "version": p.suite.version,
+        "env": p.suite.env,
+        "env_kwargs": p.env_kwargs,
+        "snr_db": p.snr_db,
+        "decision_interval": p.schema.decision_interval,
+        "scale": settings.scale,
+        "split": "validation" if settings.validation else "held-out",
+        "episodes": counts(p.suite, settings.scale)
+        | {g: sum(e.group == g for e in p.episodes) for g in ("single", "varied")},
+        "distribution": settings.suite,
+    }
+
+
 def score_cards(folder: Any) -> dict[str, Any]:
     """The score card (one JSON-ready dict, every agent) of the suite run stored in ``folder``."""
     with SweepStore(folder) as store:
@@ -166,19 +183,7 @@ def score_cards(folder: Any) -> dict[str, Any]:
         }
     return {
         "format": FORMAT,
-        "suite": {
-            "name": p.suite.name,
-            "version": p.suite.version,
-            "env": p.suite.env,
-            "env_kwargs": p.env_kwargs,
-            "snr_db": p.snr_db,
-            "decision_interval": p.schema.decision_interval,
-            "scale": settings.scale,
-            "split": "validation" if settings.validation else "held-out",
-            "episodes": counts(p.suite, settings.scale)
-            | {g: sum(e.group == g for e in p.episodes) for g in ("single", "varied")},
-            "distribution": settings.suite,
-        },
+        "suite": suite_section(p, settings),
         "versions": manifest.get("versions", {}),
         "started": manifest.get("started"),
         "complete": all(len(results[a]) == len(p.episodes) for a in settings.agents),
