@@ -309,6 +309,7 @@ def _band_fits(  # pragma: no cover (compiled)
     cand = np.zeros(F)
     reuse = a_out.shape[0] < n  # the fits of the last sample alone: one row, written over
     written = np.zeros(U, np.bool_)  # whether that row holds a unit's fits (a sample with none: 0)
+    dirty = False  # whether row and gram hold an active sample's products
     for i in range(n):
         t = t0[0] + i
         pw, pm, ps = t % Lw, t % Lm, t % Ls
@@ -339,11 +340,14 @@ def _band_fits(  # pragma: no cover (compiled)
             # Step 4: the products each fit sums, over the long and the short memory (an inactive
             # sample adds nothing: zeros).
             # (Element loops rather than slices here and below: a slice is a view, counted in and out.)
-            for k in range(2 * F + 2):
-                row[k] = 0.0
-            for f in range(Fj):
-                for g in range(Fj):
-                    gram[f, g] = 0.0
+            # An inactive sample's products are 0: cleared only after an active one wrote them.
+            if act or dirty:
+                for k in range(2 * F + 2):
+                    row[k] = 0.0
+                for f in range(Fj):
+                    for g in range(Fj):
+                        gram[f, g] = 0.0
+            dirty = act
             if act:
                 for f in range(nf):
                     for o in range(n_o):

@@ -73,25 +73,33 @@ def _haar_newest(data, n, level, threshold, out):  # pragma: no cover (compiled)
     B, m, C = data.shape
     top = 2**level
     inv = np.array([2 ** (-lev / 2) for lev in range(level + 1)])  # 1 / 2**(l/2)
+    # The channels innermost, where the rows are contiguous; each channel's sums still add its
+    # samples in the same order (newest first), so every output keeps its bits.
+    y, new, old = np.empty(C), np.empty(C), np.empty(C)
     for b in range(B):
         for j in range(n):
             t = m - n + j  # the sample
+            y[:] = 0.0
+            for k in range(top):
+                for c in range(C):
+                    y[c] += data[b, t - k, c]
             for c in range(C):
-                total = 0.0
-                for k in range(top):
-                    total += data[b, t - k, c]
-                y = total * (1.0 / top)
-                half = 1
-                for lev in range(1, level + 1):
-                    new, old = 0.0, 0.0
-                    for k in range(half):
-                        new += data[b, t - k, c]
-                        old += data[b, t - half - k, c]
-                    d = (old - new) * inv[lev]
+                y[c] *= 1.0 / top
+            half = 1
+            for lev in range(1, level + 1):
+                new[:] = 0.0
+                old[:] = 0.0
+                for k in range(half):
+                    for c in range(C):
+                        new[c] += data[b, t - k, c]
+                        old[c] += data[b, t - half - k, c]
+                for c in range(C):
+                    d = (old[c] - new[c]) * inv[lev]
                     shrunk = max(abs(d) - threshold, 0.0)
-                    y -= (shrunk if d > 0 else -shrunk) * inv[lev]
-                    half *= 2
-                out[b, j, c] = y
+                    y[c] -= (shrunk if d > 0 else -shrunk) * inv[lev]
+                half *= 2
+            for c in range(C):
+                out[b, j, c] = y[c]
 
 
 class Ewma:
