@@ -121,8 +121,11 @@ PATTERN_SERIES_TABLES: dict[str, Any] = {"horizon": 5, "in_taps": 10, "out_taps"
 #: other units at other noise levels too, and a fault named at once where the classifier is all
 #: but certain of it, rather than after five decisions where it is fairly sure: healthy units
 #: within the spread leave offsets that a classifier 97% sure called a bias, while five decisions
-#: are a good part of a short fault.
-PATTERN_SERIES: dict[str, Any] = {"feature_window": 16, "shift_spread": True, "sure": 0.999, "hold": 1}
+#: are a good part of a short fault. The healthy models tap 150 samples, as the bank's: over 100,
+#: G1's response is cut off at 0.7% of it, several noise sigmas at SNR 60.
+PATTERN_SERIES: dict[str, Any] = {
+    "feature_window": 16, "shift_spread": True, "sure": 0.999, "hold": 1, "in_taps": BANK_SERIES["in_taps"],
+}  # fmt: skip
 
 #: Pattern recognition on AMB-v0: the band bank's units (a static amplifier, a coil over 0.5 ms,
 #: the sensor as an output-error model of the coils' flux position), learning what healthy is from fault-free
