@@ -111,8 +111,11 @@ BANK_AMB_COLLECTED: dict[str, Any] = {
 BANK_SERIES_TABLES: dict[str, Any] = {"decision": "fuzzy", "horizon": 5, "in_taps": 6, "out_taps": 3, "hidden": 10}
 #: The bank on SeriesPlant: input taps over 15 s, 7.5 time constants of G1 (2 s). Over the default
 #: 10 s the truncated response is off by 0.7% of it, several noise sigmas at SNR 60: enough for a
-#: gain fault's learnt signature to fit its samples a little worse than a bias's.
-BANK_SERIES: dict[str, Any] = {"in_taps": 150}
+#: gain fault's learnt signature to fit its samples a little worse than a bias's. The size bands
+#: from 384 healthy units of the spread rather than 48: a few dozen seldom reach its corners, where
+#: a unit's transient mismatch fits a ramp of a fault's signature beyond the band, and a band
+#: estimated from them named such units' ramps (the calibration costs about a second).
+BANK_SERIES: dict[str, Any] = {"in_taps": 150, "band_episodes": 384}
 #: Pattern recognition as the chapter-4 tables run it: a time-delay healthy model with 8 tanh units.
 PATTERN_SERIES_TABLES: dict[str, Any] = {"horizon": 5, "in_taps": 10, "out_taps": 3, "hidden": 8}
 

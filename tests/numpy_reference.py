@@ -12,7 +12,7 @@ import pywt
 
 from agents.bank import band_kernel, bands
 from agents.common import residuals
-from agents.common.ramps import ramp_weights
+from agents.common.ramps import RISES, ramp_weights
 from agents.common.residuals import MovingMean
 from agents.cusum import diagnoser as cusum
 
@@ -168,6 +168,11 @@ def band_candidate(self, f, suffix, known, joint=False):
     J = f["J_short"] if suffix else f["J_ramp"]  # the long memory ranks the modes at their best ramps
     beyond = np.abs(a) - s.z * se > s.band_margin * (self.cal.band_short if suffix else self.cal.band)
     beyond &= (lo <= a) & (a <= hi)  # a size the fault cannot have (a negative share lost)
+    if not suffix:
+        # Or the best ramp's size now beyond what healthy units' best ramps reach.
+        ar, ser = f["a_ramp"], f["se_ramp"]
+        ramp = (ser > 0) & (np.abs(ar) - s.z * ser > s.band_margin * self.cal.band_ramp)
+        beyond |= ramp & (lo <= ar) & (ar <= hi)
     if joint:
         # Or beyond its band in the joint fit of all the unit's signatures: where healthy
         # spread already moves the residual as one fault would (an amplifier whose current
@@ -336,16 +341,22 @@ def band_fits(self, raw):
             "n" + suffix: count[..., 0],
         }
         if not suffix:
-            out["J_ramp"] = band_ramps(self, products, active, t, m["ee"], J) if s.ramps else J
+            out["J_ramp"], out["a_ramp"], out["se_ramp"] = (
+                band_ramps(self, products, active, t, m["ee"], J, scale, share, length)
+                if s.ramps
+                else (J, np.zeros_like(J), np.zeros_like(J))
+            )
     self.t += n
     return out
 
 
-def band_ramps(self, products, active, t, m_ee, J):
+def band_ramps(self, products, active, t, m_ee, J, scale, share, length):
     """What each mode leaves over the long memory at its best ramp, ``(n, U, F)``: a run of active
     samples begins where the memory holds no other (the count of its active samples before the
     sample, less the one leaving, is 0), and a sample ``k`` samples into its run weighs ``e.d``
-    by ``w = min(1, (k + 1) / rise)`` and ``d.d`` by ``w^2``."""
+    by ``w = min(1, (k + 1) / rise)`` and ``d.d`` by ``w^2``. Also the best ramp's size and its
+    error where it has risen to it and leaves ``RAMP_EVIDENCE`` noise variances less than the
+    constant size (else 0; a ramp counts while the memory holds one of its samples with ``w < 1``)."""
     n, U = active.shape
     # Active samples in the memory up to each sample, then without the sample itself.
     held = self.run_count.step(active.astype(float)[None])[0] * self.s.memory - active
@@ -360,7 +371,26 @@ def band_ramps(self, products, active, t, m_ee, J):
     m = self.ramp_sums.step(both[None])[0]
     fit = m[..., 0] ** 2 / np.where(m[..., 1] > 1e-12, m[..., 1], 1.0)
     left = np.where(m[..., 1] > 1e-12, np.maximum(m_ee[..., None, None] - fit, 0.0), np.inf)
-    return np.minimum(J, left.min(axis=2))
+    # Ramps with a sample of w < 1 in the memory (k from its oldest run sample there to now).
+    last_k = age - 1.0  # (n, U): the newest sample's place in its run
+    first = np.maximum(last_k - self.s.memory + 1, 0.0)
+    P = np.ceil(RISES.max()) - 1
+    reach = np.minimum(np.minimum(last_k[..., None], np.ceil(RISES) - 2), P - 1)  # (n, U, R)
+    valid = active[..., None] & (first[..., None] < P) & (first[..., None] <= reach)
+    known = np.arange(J.shape[-1])[None, :] < (np.array([len(mm) - 1 for mm in self.models]))[:, None]  # (U, F)
+    left_v = np.where(valid[..., None] & known[None, :, None, :], left, np.inf)  # (n, U, R, F)
+    # The first of the least, rounded to a billionth of the memory's energy (as the kernel).
+    best = np.argmin(np.rint(left_v * (1e9 / np.maximum(m_ee, 1e-12))[..., None, None]), axis=2)  # (n, U, F)
+    least = np.take_along_axis(left_v, best[:, :, None, :], 2)[:, :, 0]
+    rise = RISES[best]
+    better = (
+        (least < J) & (age[..., None] >= rise) & ((J - least) * length > band_kernel.RAMP_EVIDENCE * scale[..., None])
+    )
+    mb = np.take_along_axis(m, best[:, :, None, :, None], 2)[:, :, 0]  # (n, U, F, 2)
+    dd_b = np.where(mb[..., 1] > 1e-12, mb[..., 1], 1.0)
+    a_now = np.where(better, mb[..., 0] / dd_b, 0.0)
+    se_now = np.where(better, np.sqrt(np.maximum(least, scale[..., None]) / (share * length * dd_b)), 0.0)
+    return np.minimum(J, left.min(axis=2)), a_now, se_now
 
 
 def band_joint(self, D, w, scale, m):

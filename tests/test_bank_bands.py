@@ -35,7 +35,7 @@ def _filter(
     cal = BandCalibration(
         noise_power=np.ones(1), envelope=np.array([envelope]), spread_envelope=np.array([envelope]),
         band=np.full((1, 3), band), band_short=np.full((1, 3), band), envelope_long=np.array([envelope_long]),
-        band_joint=np.full((1, 3), band),
+        band_joint=np.full((1, 3), band), band_ramp=np.full((1, 3), band),
     )  # fmt: skip
     return BandFilter(layout, cal, _settings(**over), None)
 
@@ -109,6 +109,33 @@ def test_a_ramping_fault_is_named_by_its_ramp_not_by_a_signature_that_grows(rise
         np.testing.assert_array_equal(constant, ramps)
     else:
         assert (constant == 2).mean() > 0.15
+
+
+def test_an_incipient_fault_is_named_at_its_size_now_not_its_mean_over_the_memory():
+    """A bias ramping in over 150 samples to a size just beyond its band: over the memory the
+    constant size is the ramp's mean, below its size now, and names the fault only some 50
+    samples after the ramp's size now leaves the band (the short memory's band is wider); an
+    offset inside the band (abrupt: its best ramp is the constant size) is named by neither."""
+    rng = np.random.default_rng(7)
+    t = np.arange(T)
+    d = np.stack([np.full(T, 20.0), 20.0 * rng.normal(size=T), 20.0 * rng.normal(size=T)])
+    e = 0.35 * np.clip((t - ONSET + 1) / 150, 0, 1) * d[0] + 0.05 * rng.normal(size=T)
+
+    def first(band_ramp, e):
+        banks = [_filter(band=0.2, ramps=True) for _ in range(2)]
+        for bank in banks:
+            bank.cal.band_short[:] = 0.5  # a short memory's healthy sizes spread wider (fewer samples)
+            bank.cal.band_ramp[:] = band_ramp
+        raw = _raw(e, d, rng)
+        labels = banks[0].step(raw)[:, 0]
+        np.testing.assert_array_equal(labels, ref.band_step(banks[1], raw)[:, 0])  # the numpy reference's
+        assert not np.isin(labels[ONSET:], [2, 3]).any()
+        return int(np.argmax(labels == 1)) if (labels == 1).any() else None
+
+    now, mean = first(0.2, e), first(np.inf, e)
+    assert now is not None and mean is not None and ONSET + 80 < now < mean - 30
+    offset = np.where(t >= ONSET, 0.15 * d[0], 0.0) + 0.05 * rng.normal(size=T)
+    assert first(0.2, offset) is None and first(np.inf, offset) is None
 
 
 def test_the_long_window_marks_a_small_persistent_residual_active():

@@ -130,7 +130,7 @@ def _band_filter(seed, denoised, ramps, keep=0.0, levels=False, restart=False):
     cal = BandCalibration(
         noise_power=np.full(U, 2.0), envelope=np.full(U, 3.0), spread_envelope=np.full(U, 4.0),
         band=np.full((U, F), 0.3), band_short=np.full((U, F), 0.5), envelope_long=np.full(U, 2.5),
-        band_joint=np.full((U, F), 0.4),
+        band_joint=np.full((U, F), 0.4), band_ramp=np.full((U, F), 0.1),
     )  # fmt: skip
     settings = BandSettings(
         window=3, memory=50, short_memory=10, margin=1.3, z=2.0, band_margin=1.2, explained=0.2, unknown_margin=3.0,
@@ -229,8 +229,21 @@ def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised, r
     np.testing.assert_allclose((f["J_ramp"] / ee)[read], (g["J_ramp"] / ee)[read], atol=1e-8, err_msg="J_ramp")
     if ramps:
         assert (f["J_ramp"][read] < f["J"][read] - 1e-6).mean() > 0.05  # the ramps fit better somewhere
+        # The best ramp's size and its error, where a ramp fits clearly better than the constant
+        # size (at a near tie, rounding may pick the other in either code): given by both codes
+        # alike (but at the edge of the evidence test), and equal to rounding.
+        clear = read[..., None] & (f["J"] - f["J_ramp"] > 1e-4 * ee) & (g["J"] - g["J_ramp"] > 1e-4 * ee)
+        given = [clear & (h["se_ramp"] > 0) for h in (f, g)]
+        both = given[0] & given[1]
+        assert both.sum() >= 20 and (given[0] ^ given[1]).sum() <= 0.05 * both.sum()
+        for key in ("a_ramp", "se_ramp"):
+            np.testing.assert_allclose(f[key][both], g[key][both], rtol=1e-6, atol=1e-9, err_msg=key)
+        # Where it does not, neither code gives the ramp a size.
+        np.testing.assert_array_equal(f["se_ramp"][~read[..., None] & (f["se_ramp"] > 0)], [])
     else:
         np.testing.assert_array_equal(f["J_ramp"], f["J"])
+        for key in ("a_ramp", "se_ramp"):
+            assert not f[key].any() and not g[key].any(), key
     # The joint fit over a few active samples is singular but for its ridge: rounding moves it there.
     posed = read & (f["n"] >= 10)
     for key in ("a_joint", "se_joint"):

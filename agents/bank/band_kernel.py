@@ -69,10 +69,16 @@ JOINT_RIDGE = 1e-6
 #: go on naming it (or another mode that explains its samples) for a whole memory after its end.
 PAST_SHARE = 0.1
 
+#: A ramp's size is tested against the ramp band only where the ramp fits the memory better than
+#: the constant size by this many noise variances (a likelihood ratio; chi-squared with one degree
+#: of freedom at 0.1%): the best of many ramps fits a healthy unit's transient mismatch a little
+#: better by chance, and its size strays further than the constant one.
+RAMP_EVIDENCE = 10.83
+
 #: What :func:`band_fits` writes per sample besides ``active``, ``worst`` and ``raw_labels``:
 #: ``(n, U)`` arrays, then ``(n, U, F)`` ones.
 PER_UNIT = ("E", "E_long", "ee", "n", "ee_short", "n_short", "evidence")
-PER_MODE = ("a", "se", "J", "J_ramp", "a_short", "se_short", "J_short", "a_joint", "se_joint")
+PER_MODE = ("a", "se", "J", "J_ramp", "a_ramp", "se_ramp", "a_short", "se_short", "J_short", "a_joint", "se_joint")
 
 
 def band_fits(
@@ -100,7 +106,9 @@ def band_fits(
     ``n_models`` for unknown); ``evidence`` is the active energy over its threshold; ``J_ramp``
     what each mode leaves over the long memory at its best ramp (:data:`~agents.common.ramps.RISES`, from the first sample
     of the unit's run of active samples; ``J`` where ``s.ramps`` is off): what the candidates are
-    ranked by and tested against ``explained`` with, the bands still reading the constant fit. The fits (``a``, ``se``, ``J``,
+    ranked by and tested against ``explained`` with; ``a_ramp``, ``se_ramp`` the best ramp's size
+    and its error where the ramp has risen to it and fits clearly better than the constant size
+    (else 0), tested against the ramp band besides the constant size against its band. The fits (``a``, ``se``, ``J``,
     ``ee``, ``n`` and the short and joint ones) are made only where a unit is active from the
     warm-up's end on, the only samples a label or a band reads them at; they are 0 elsewhere.
     With ``every`` off, the fits of :data:`PER_UNIT` (but ``evidence``) and :data:`PER_MODE` are
@@ -115,14 +123,14 @@ def band_fits(
     active = np.zeros((n, U), np.bool_)
     _band_fits(
         r, models, n_models, n_joint, size_range, scale,
-        cal.envelope, cal.spread_envelope, cal.envelope_long, cal.band, cal.band_short, cal.band_joint,
+        cal.envelope, cal.spread_envelope, cal.envelope_long, cal.band, cal.band_short, cal.band_joint, cal.band_ramp,
         s.margin, s.z, s.band_margin, s.explained, short_explained, s.unknown_margin, JOINT_RIDGE,
         s.joint, s.active_long, min(s.warmup, s.noise_from), s.warmup, s.memory, RISES if s.ramps else RISES[:0],
         state.t, state.lengths, state.ring_E, state.sum_E, state.ring_El, state.sum_El,
         state.ring_long, state.ring_short, state.sums, state.ring_gram, state.sum_gram,
         state.run_from, state.ramp_sums, mode_of, s.keep, state.named, s.restart, state.explained_at,
         out["E"], out["E_long"], active, worst, out["ee"], out["n"], out["ee_short"], out["n_short"],
-        out["a"], out["se"], out["J"], out["J_ramp"], out["a_short"], out["se_short"], out["J_short"],
+        out["a"], out["se"], out["J"], out["J_ramp"], out["a_ramp"], out["se_ramp"], out["a_short"], out["se_short"], out["J_short"],
         out["a_joint"], out["se_joint"], labels, out["evidence"],
     )  # fmt: skip
     out |= {"active": active, "worst": worst, "raw_labels": labels}
@@ -138,15 +146,24 @@ def _resum(ring, total):  # pragma: no cover (compiled)
 
 
 @numba.njit(cache=True)
-def _ramp_left(J, m_ee, S_ed, S_dd, L, age, prefix, rises, fits):  # pragma: no cover (compiled)
+def _ramp_left(J, m_ee, S_ed, S_dd, L, age, prefix, rises, fits, sc, share, fit):  # pragma: no cover (compiled)
     """What a mode leaves over the memory at its best ramp (at most ``J``, its constant size's):
     a sample ``k`` samples into the run weighs ``e.d`` by ``w = min(1, (k + 1) / rise)`` and ``d.d``
     by ``w^2``; the memory's sums ``S_ed``, ``S_dd`` take w = 1 everywhere, less what the ramp's
-    samples still in the memory (``k`` from ``age - L + 1`` on) lack, from the run's ``prefix`` sums."""
+    samples still in the memory (``k`` from ``age - L + 1`` on) lack, from the run's ``prefix`` sums.
+    ``fit`` gets that ramp's full size and its error where the ramp has reached it by the newest
+    sample and fits the memory better than the constant size by :data:`RAMP_EVIDENCE` noise
+    variances; else 0, 0."""
+    fit[0], fit[1] = 0.0, 0.0
     P = prefix.shape[0]
     first = max(age - L + 1, 0)  # the oldest of the run's samples the memory holds
     if not fits or first >= P:  # (past every ramp: each fits as the constant size)
         return J
+    # The best ramp picked by what it leaves rounded to a billionth of the memory's energy, the
+    # shorter on a tie: ramps of neighbouring rises tie as a fault's ramp passes between them, and
+    # which one is picked decides whether it has risen yet.
+    J_constant, best_key, best_ed, best_dd, best_rise = J, np.inf, 0.0, 0.0, 0.0
+    unit = 1e9 / max(m_ee, 1e-12)
     for r in range(len(rises)):
         last = min(age, int(np.ceil(rises[r])) - 2, P - 1)  # the last with w < 1
         if last < first:
@@ -159,7 +176,15 @@ def _ramp_left(J, m_ee, S_ed, S_dd, L, age, prefix, rises, fits):  # pragma: no 
         ed = (S_ed - c0 + c1 / R) / L
         dd = (S_dd - d0 + d2 / (R * R)) / L
         if dd > 1e-12:
-            J = min(J, max(m_ee - ed * ed / dd, 0.0))
+            Jr = max(m_ee - ed * ed / dd, 0.0)
+            J = min(J, Jr)
+            key = np.rint(Jr * unit)
+            if key < best_key:
+                best_key, best_ed, best_dd, best_rise = key, ed, dd, R
+    if best_rise > 0:
+        Jb = max(m_ee - best_ed * best_ed / best_dd, 0.0)
+        if Jb < J_constant and age + 1.0 >= best_rise and (J_constant - Jb) * L > RAMP_EVIDENCE * sc:
+            fit[0], fit[1] = best_ed / best_dd, np.sqrt(max(Jb, sc) / (share * L * best_dd))
     return J
 
 
@@ -287,13 +312,13 @@ def _inv_small(G, F, inv):  # pragma: no cover (compiled)
 @numba.njit(cache=True)
 def _band_fits(  # pragma: no cover (compiled)
     r, models, n_models, n_joint, size_range, scale,
-    envelope, spread_envelope, envelope_long, band, band_short, band_joint,
+    envelope, spread_envelope, envelope_long, band, band_short, band_joint, band_ramp,
     margin, z, band_margin, explained, short_explained, unknown_margin, ridge,
     joint, active_long, fit_from, warmup, memory, rises,
     t0, lengths, ring_E, sum_E, ring_El, sum_El, ring_long, ring_short, sums, ring_gram, sum_gram,
     run_from, ramp_sums, mode_of, keep, named, restart, explained_at,
     E_out, El_out, active_out, worst_out, ee_out, n_out, ee_s_out, n_s_out,
-    a_out, se_out, J_out, Jr_out, a_s_out, se_s_out, J_s_out, aj_out, sej_out, labels_out, evidence_out,
+    a_out, se_out, J_out, Jr_out, ar_out, ser_out, a_s_out, se_s_out, J_s_out, aj_out, sej_out, labels_out, evidence_out,
 ):  # fmt: skip
     U, F = size_range.shape[:2]
     Fj = sum_gram.shape[1]  # the joint fit's size: the most models of default size a unit has
@@ -307,6 +332,7 @@ def _band_fits(  # pragma: no cover (compiled)
     inv = np.zeros((Fj, Fj))
     R, P = len(rises), ramp_sums.shape[2]
     cand = np.zeros(F)
+    ramp_fit = np.zeros(2)
     reuse = a_out.shape[0] < n  # the fits of the last sample alone: one row, written over
     written = np.zeros(U, np.bool_)  # whether that row holds a unit's fits (a sample with none: 0)
     dirty = False  # whether row and gram hold an active sample's products
@@ -406,6 +432,7 @@ def _band_fits(  # pragma: no cover (compiled)
                     ee_out[0, u] = n_out[0, u] = ee_s_out[0, u] = n_s_out[0, u] = 0.0
                     for f in range(F):
                         a_out[0, u, f] = se_out[0, u, f] = J_out[0, u, f] = Jr_out[0, u, f] = 0.0
+                        ar_out[0, u, f] = ser_out[0, u, f] = 0.0
                         a_s_out[0, u, f] = se_s_out[0, u, f] = J_s_out[0, u, f] = aj_out[0, u, f] = sej_out[0, u, f] = (
                             0.0
                         )
@@ -431,8 +458,9 @@ def _band_fits(  # pragma: no cover (compiled)
                     for f in range(F):
                         Jr_out[q, u, f] = _ramp_left(
                             J_out[q, u, f], m_ee, sums[0, u, f], sums[0, u, F + f], L, t - run_from[u],
-                            ramp_sums[u, f], rises, f < nf and run_from[u] >= 0,
+                            ramp_sums[u, f], rises, f < nf and run_from[u] >= 0, sc, share, ramp_fit,
                         )  # fmt: skip
+                        ar_out[q, u, f], ser_out[q, u, f] = ramp_fit[0], ramp_fit[1]
                 else:
                     ee_s_out[q, u], n_s_out[q, u] = m_ee, m_n * L
             written[u] = reuse  # (every sample's own row needs no clearing)
@@ -475,6 +503,12 @@ def _band_fits(  # pragma: no cover (compiled)
                 lo, hi = size_range[u, f, 0], size_range[u, f, 1]
                 a, se = a_out[q, u, f], se_out[q, u, f]
                 beyond = abs(a) - z * se > band_margin * band[u, f] and lo <= a <= hi
+                # Or the size its best ramp has risen to, beyond what healthy units' best ramps reach:
+                # while the memory holds an incipient fault's ramp, the constant size is its mean
+                # over the memory, below the size the fault has come to.
+                ar, ser = ar_out[q, u, f], ser_out[q, u, f]
+                if ser > 0:
+                    beyond = beyond or (abs(ar) - z * ser > band_margin * band_ramp[u, f] and lo <= ar <= hi)
                 if joint:
                     aj, sej = aj_out[q, u, f], sej_out[q, u, f]
                     beyond = beyond or (abs(aj) - z * sej > band_margin * band_joint[u, f] and lo <= aj <= hi)

@@ -17,7 +17,7 @@ Per unit and sample, causally (``decision="band"`` of :class:`~agents.bank.diagn
 4. over the active samples of the last ``memory`` samples, each fault model's size ``a_m``
    (least squares of ``e`` on ``d_m``), its standard error and the energy ``J_m`` it leaves (with
    ``ramps``, what it leaves at its best ramp: a size rising from 0 from the first sample of the
-   unit's run of active samples, then holding; the size and its error stay the constant fit's);
+   unit's run of active samples, then holding, and that ramp's size and error once it has risen);
    sizes are free within what the mode's range allows: a fault of another size or direction is
    still that fault, but a share lost (of a coil or an amplifier) is never negative, and a gain
    fitted below zero, where a block's output nears zero, is no gain fault;
@@ -25,7 +25,9 @@ Per unit and sample, causally (``decision="band"`` of :class:`~agents.bank.diagn
 5. a mode is a candidate where ``|a_m|`` (or, with ``joint``, its joint size) is beyond its
    healthy band by ``z`` standard errors (the band: the largest such size in fault-free runs of
    units drawn within ``band_spread`` of the nominal plant, at least their mean plus
-   ``TAIL_SIGMAS`` deviations, times ``band_margin``) and it explains the active residual (``J_m`` at most
+   ``TAIL_SIGMAS`` deviations, times ``band_margin``), or with ``ramps`` where the size its best ramp
+   has risen to is beyond what those units' best ramps reach (an incipient fault's size, above its
+   mean over the memory), and it explains the active residual (``J_m`` at most
    ``explained`` of its energy); the label is the candidate that leaves the least (with ``keep``,
    the mode named at the unit's last active sample while it is a candidate and none leaves
    ``keep`` noise variances over the memory less), else
@@ -72,6 +74,7 @@ class BandCalibration:
     band_short: np.ndarray  # (U, F) the same over the short memory
     envelope_long: np.ndarray  # (U,) largest |e|^2 over the size memory, fault-free (active_long: the spread's)
     band_joint: np.ndarray  # (U, F) the healthy units' largest |a| - z se of the joint fit (inf: no joint test)
+    band_ramp: np.ndarray  # (U, F) the same of the best ramps' sizes (inf: no ramp test)
 
     def arrays(self, prefix: str) -> dict[str, np.ndarray]:
         return {prefix + k: np.asarray(v) for k, v in vars(self).items()}
@@ -80,7 +83,9 @@ class BandCalibration:
     def from_arrays(cls, state: dict[str, np.ndarray], prefix: str) -> BandCalibration:
         # Banks saved before the long-window test had no long envelope: without one, it never fires.
         U, F = state[prefix + "band"].shape
-        missing = {"envelope_long": np.full(U, np.inf), "band_joint": np.full((U, F), np.inf)}
+        missing = {k: np.full(U, np.inf) for k in ("envelope_long",)} | {
+            k: np.full((U, F), np.inf) for k in ("band_joint", "band_ramp")
+        }
         return cls(**{k: state.get(prefix + k, missing.get(k)) for k in cls.__dataclass_fields__})
 
 
@@ -354,7 +359,8 @@ def calibrate(
     settings = dataclasses.replace(settings, restart=False)
     start = max(settings.warmup, settings.noise_from) + settings.window  # every labelled sample with filled taps
     inf = np.full(U, np.inf)
-    blind = BandCalibration(np.ones(U), inf, inf, np.zeros((U, F)), np.zeros((U, F)), inf, np.full((U, F), np.inf))
+    never = np.full((U, F), np.inf)
+    blind = BandCalibration(np.ones(U), inf, inf, np.zeros((U, F)), np.zeros((U, F)), inf, never, never)
     envelope, envelope_long, powers = np.zeros(U), np.zeros(U), []
     for raw in nominal:
         f = BandFilter(layout, blind, settings, denoiser()).fits(raw)
@@ -365,7 +371,7 @@ def calibrate(
     power = np.nanmedian(np.array(powers), axis=0) if powers else np.ones(U)
     power = np.where(np.isfinite(power) & (power > 0), power, 1.0)
     zeros = np.zeros((U, F))
-    cal = BandCalibration(power, envelope, envelope, zeros, zeros, envelope_long, zeros)
+    cal = BandCalibration(power, envelope, envelope, zeros, zeros, envelope_long, zeros, never)
     if settings.active_long and spread:
         # The long window looks for a persistent residual beyond what healthy units make (the
         # spread moves the currents that hold the rotor as a sensor bias of a few um would):
@@ -373,7 +379,8 @@ def calibrate(
         highs = [BandFilter(layout, cal, settings, denoiser()).fits(raw)["E_long"] for raw in spread]
         highs = [h[start + settings.memory :].max(axis=0, initial=0.0) for h in highs]
         cal.envelope_long = np.maximum(envelope_long, _tail(np.array(highs)))
-    top, runs = envelope.copy(), {k: [] for k in ("", "_short", *(("_joint",) if settings.joint else ()))}
+    extra = (*(("_joint",) if settings.joint else ()), *(("_ramp",) if settings.ramps else ()))
+    top, runs = envelope.copy(), {k: [] for k in ("", "_short", *extra)}
     for raw in spread or nominal:
         f = BandFilter(layout, cal, settings, denoiser()).fits(raw)
         top = np.maximum(top, f["E"][start:].max(axis=0, initial=0.0))
@@ -382,8 +389,11 @@ def calibrate(
             low[~f["active"][start:]] = 0.0
             highs.append(low.max(axis=0, initial=0.0))
     bands = {k: _tail(np.array(v)) if v else np.zeros((U, F)) for k, v in runs.items()}
-    bands.setdefault("_joint", np.full((U, F), np.inf))  # no joint fit: no joint test
-    return BandCalibration(power, envelope, top, bands[""], bands["_short"], cal.envelope_long, bands["_joint"])
+    bands.setdefault("_joint", never)  # no joint fit: no joint test
+    bands.setdefault("_ramp", never)  # no ramps: no ramp test
+    return BandCalibration(
+        power, envelope, top, bands[""], bands["_short"], cal.envelope_long, bands["_joint"], bands["_ramp"]
+    )
 
 
 def _tail(highs: np.ndarray) -> np.ndarray:
