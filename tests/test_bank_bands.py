@@ -138,6 +138,37 @@ def test_an_incipient_fault_is_named_at_its_size_now_not_its_mean_over_the_memor
     assert first(0.2, offset) is None and first(np.inf, offset) is None
 
 
+def test_a_ramp_gives_its_size_once_it_has_risen_and_at_least_the_noise_in_its_error():
+    """The compiled ramp fit on a noise-free ramp of rise 32 to a size of 20 (a unit signature):
+    while it rises every longer ramp fits it as well, and the shortest of them has not risen, so no
+    size is given; once it has, the size is 20 and its error the noise floor's (the fit leaves
+    nothing, the error does not vanish)."""
+    from agents.bank.band_kernel import _ramp_left
+    from agents.common.ramps import RISES
+
+    L, size, rise = 100, 20.0, 32.0
+    P = int(np.ceil(RISES.max())) - 1
+
+    def fit_at(age):
+        k = np.arange(age + 1)
+        e = size * np.minimum(1.0, (k + 1) / rise)  # e.d with d = 1 at every sample
+        prefix = np.stack([np.cumsum(e), np.cumsum((k + 1) * e), k + 1.0, np.cumsum((k + 1.0) ** 2)], -1)
+        prefix = np.vstack([prefix, np.zeros((P - len(prefix), 4))])
+        held = e[max(age - L + 1, 0) :]  # the memory's samples of the run
+        m_ee, S_ed, S_dd = (held**2).sum() / L, held.sum(), float(len(held))
+        J = max(m_ee - (S_ed / L) ** 2 / (S_dd / L), 0.0)
+        fit, share = np.zeros(2), len(held) / L
+        left = _ramp_left(J, m_ee, S_ed, S_dd, L, age, prefix, RISES, True, 1.0, share, fit)
+        w = np.minimum(1.0, (np.arange(age + 1)[max(age - L + 1, 0) :] + 1) / rise)
+        return J, left, fit, np.sqrt(1.0 / (share * (w**2).sum()))
+
+    J, left, fit, _ = fit_at(20)
+    assert left < 1e-9 * J and (fit == 0).all()  # fitted, but not yet risen
+    J, left, fit, floor = fit_at(60)
+    assert left < 1e-9 * J
+    np.testing.assert_allclose(fit, [size, floor], rtol=1e-9)
+
+
 def test_the_long_window_marks_a_small_persistent_residual_active():
     rng = np.random.default_rng(3)
     d = rng.normal(size=(3, T))

@@ -235,11 +235,14 @@ def test_the_compiled_band_fits_give_the_numpy_fits_and_labels(seed, denoised, r
         clear = read[..., None] & (f["J"] - f["J_ramp"] > 1e-4 * ee) & (g["J"] - g["J_ramp"] > 1e-4 * ee)
         given = [clear & (h["se_ramp"] > 0) for h in (f, g)]
         both = given[0] & given[1]
-        assert both.sum() >= 20 and (given[0] ^ given[1]).sum() <= 0.05 * both.sum()
+        assert both.sum() >= 20 and (given[0] ^ given[1]).sum() <= 2
         for key in ("a_ramp", "se_ramp"):
             np.testing.assert_allclose(f[key][both], g[key][both], rtol=1e-6, atol=1e-9, err_msg=key)
-        # Where it does not, neither code gives the ramp a size.
-        np.testing.assert_array_equal(f["se_ramp"][~read[..., None] & (f["se_ramp"] > 0)], [])
+        # Where no label reads the fits (inactive, or in the warm-up: the kernel makes none there),
+        # neither code gives the ramp a size.
+        labelled = (np.arange(T) >= 200)[:, None, None]
+        for h in (f, g):
+            assert not ((h["se_ramp"] > 0) & ~read[..., None] & labelled).any()
     else:
         np.testing.assert_array_equal(f["J_ramp"], f["J"])
         for key in ("a_ramp", "se_ramp"):

@@ -181,6 +181,31 @@ def test_a_bank_saved_under_the_old_module_path_loads(saved, tmp_path):
     np.testing.assert_array_equal(run_episode(env, ModelBankDiagnoser.load(folder), faults, seed=2).labels, want)
 
 
+def test_a_bank_without_ramps_saves_and_loads(tmp_path):
+    """Without ramps it has no ramp band (inf): a bound the load's checks allow, as the joint band's."""
+    bank = make_diagnoser("bank", ramps=False, **TINY_BANK).fit(SERIES)
+    assert np.isinf(bank.models.bands.band_ramp).all()
+    env, faults = gym.make(SERIES), [FaultSpec("tf2", "gain")]
+    want = run_episode(env, bank, faults, seed=3).labels
+    loaded = ModelBankDiagnoser.load(bank.save(tmp_path / "bank"))
+    np.testing.assert_array_equal(run_episode(env, loaded, faults, seed=3).labels, want)
+
+
+def test_a_bank_saved_before_the_ramp_band_loads_without_it(saved, tmp_path):
+    """A bank saved before the ramp band has none (inf): it names no fault by a ramp's size, as it did
+    not then, and its other bands are as saved."""
+    folder = shutil.copytree(saved["bank"], tmp_path / "bank")
+    _drop_array("band.band_ramp")(folder)
+    config = json.loads((folder / "config.json").read_text())
+    del config["state"]["band.band_ramp"]  # nor in the layout saved with it
+    (folder / "config.json").write_text(json.dumps(config))
+    old, new = ModelBankDiagnoser.load(folder), ModelBankDiagnoser.load(saved["bank"])
+    assert np.isinf(old.models.bands.band_ramp).all() and np.isfinite(new.models.bands.band_ramp).all()
+    np.testing.assert_array_equal(old.models.bands.band, new.models.bands.band)
+    record = run_episode(gym.make(SERIES), old, [FaultSpec("tf1", "gain")], seed=4)
+    assert record.length == 1000
+
+
 class FitsItsOwnWay(BaseDiagnoser):
     """Overrides fit without recording the schema."""
 

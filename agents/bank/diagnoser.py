@@ -207,8 +207,8 @@ class ModelBankDiagnoser(BaseDiagnoser):
     """
 
     name: ClassVar[str] = "bank"
-    # +-inf: no output clip; no joint fit (joint=False), so no joint band.
-    UNBOUNDED_STATE: ClassVar[tuple[str, ...]] = ("y_lo", "y_hi", "band_joint")
+    # +-inf: no output clip; no joint fit (joint=False) or no ramps (ramps=False), so no such band.
+    UNBOUNDED_STATE: ClassVar[tuple[str, ...]] = ("y_lo", "y_hi", "band_joint", "band_ramp")
     collected_default: ClassVar[bool] = False
 
     def __init__(
