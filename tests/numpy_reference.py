@@ -169,7 +169,7 @@ def band_candidate(self, f, suffix, known, joint=False):
     beyond = np.abs(a) - s.z * se > s.band_margin * (self.cal.band_short if suffix else self.cal.band)
     beyond &= (lo <= a) & (a <= hi)  # a size the fault cannot have (a negative share lost)
     if not suffix:
-        # Or the best ramp's size now beyond what healthy units' best ramps reach.
+        # Or the size its best ramp has risen to beyond what healthy units' best ramps reach.
         ar, ser = f["a_ramp"], f["se_ramp"]
         ramp = (ser > 0) & (np.abs(ar) - s.z * ser > s.band_margin * self.cal.band_ramp)
         beyond |= ramp & (lo <= ar) & (ar <= hi)

@@ -81,11 +81,11 @@ class BandCalibration:
 
     @classmethod
     def from_arrays(cls, state: dict[str, np.ndarray], prefix: str) -> BandCalibration:
-        # Banks saved before the long-window test had no long envelope: without one, it never fires.
+        # Banks saved before the long-window test had no long envelope, and before the joint fit or
+        # the ramps' sizes no band for them: without one, that test never fires.
         U, F = state[prefix + "band"].shape
-        missing = {k: np.full(U, np.inf) for k in ("envelope_long",)} | {
-            k: np.full((U, F), np.inf) for k in ("band_joint", "band_ramp")
-        }
+        missing = {"envelope_long": np.full(U, np.inf), "band_joint": np.full((U, F), np.inf)}
+        missing["band_ramp"] = np.full((U, F), np.inf)
         return cls(**{k: state.get(prefix + k, missing.get(k)) for k in cls.__dataclass_fields__})
 
 
@@ -359,8 +359,11 @@ def calibrate(
     settings = dataclasses.replace(settings, restart=False)
     start = max(settings.warmup, settings.noise_from) + settings.window  # every labelled sample with filled taps
     inf = np.full(U, np.inf)
-    never = np.full((U, F), np.inf)
-    blind = BandCalibration(np.ones(U), inf, inf, np.zeros((U, F)), np.zeros((U, F)), inf, never, never)
+
+    def never() -> np.ndarray:  # a test that never fires (a fresh array each: none shares another's)
+        return np.full((U, F), np.inf)
+
+    blind = BandCalibration(np.ones(U), inf, inf, np.zeros((U, F)), np.zeros((U, F)), inf, never(), never())
     envelope, envelope_long, powers = np.zeros(U), np.zeros(U), []
     for raw in nominal:
         f = BandFilter(layout, blind, settings, denoiser()).fits(raw)
@@ -371,7 +374,7 @@ def calibrate(
     power = np.nanmedian(np.array(powers), axis=0) if powers else np.ones(U)
     power = np.where(np.isfinite(power) & (power > 0), power, 1.0)
     zeros = np.zeros((U, F))
-    cal = BandCalibration(power, envelope, envelope, zeros, zeros, envelope_long, zeros, never)
+    cal = BandCalibration(power, envelope, envelope, zeros, zeros, envelope_long, zeros, never())
     if settings.active_long and spread:
         # The long window looks for a persistent residual beyond what healthy units make (the
         # spread moves the currents that hold the rotor as a sensor bias of a few um would):
@@ -389,8 +392,8 @@ def calibrate(
             low[~f["active"][start:]] = 0.0
             highs.append(low.max(axis=0, initial=0.0))
     bands = {k: _tail(np.array(v)) if v else np.zeros((U, F)) for k, v in runs.items()}
-    bands.setdefault("_joint", never)  # no joint fit: no joint test
-    bands.setdefault("_ramp", never)  # no ramps: no ramp test
+    bands.setdefault("_joint", never())  # no joint fit: no joint test
+    bands.setdefault("_ramp", never())  # no ramps: no ramp test
     return BandCalibration(
         power, envelope, top, bands[""], bands["_short"], cal.envelope_long, bands["_joint"], bands["_ramp"]
     )
