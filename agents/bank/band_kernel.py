@@ -162,7 +162,7 @@ def _ramp_left(J, m_ee, S_ed, S_dd, L, age, prefix, rises, fits, sc, share, fit)
     # The best ramp picked by what it leaves rounded to a billionth of the memory's energy, the
     # shorter on a tie: ramps of neighbouring rises tie as a fault's ramp passes between them, and
     # which one is picked decides whether it has risen yet.
-    J_constant, best_key, best_ed, best_dd, best_rise = J, np.inf, 0.0, 0.0, 0.0
+    J_constant, best_key, best_J, best_ed, best_dd, best_rise = J, np.inf, J, 0.0, 0.0, 0.0
     unit = 1e9 / max(m_ee, 1e-12)
     for r in range(len(rises)):
         last = min(age, int(np.ceil(rises[r])) - 2, P - 1)  # the last with w < 1
@@ -180,11 +180,9 @@ def _ramp_left(J, m_ee, S_ed, S_dd, L, age, prefix, rises, fits, sc, share, fit)
             J = min(J, Jr)
             key = np.rint(Jr * unit)
             if key < best_key:
-                best_key, best_ed, best_dd, best_rise = key, ed, dd, R
-    if best_rise > 0:
-        Jb = max(m_ee - best_ed * best_ed / best_dd, 0.0)
-        if Jb < J_constant and age + 1.0 >= best_rise and (J_constant - Jb) * L > RAMP_EVIDENCE * sc:
-            fit[0], fit[1] = best_ed / best_dd, np.sqrt(max(Jb, sc) / (share * L * best_dd))
+                best_key, best_J, best_ed, best_dd, best_rise = key, Jr, ed, dd, R
+    if best_J < J_constant and age + 1.0 >= best_rise and (J_constant - best_J) * L > RAMP_EVIDENCE * sc:
+        fit[0], fit[1] = best_ed / best_dd, np.sqrt(max(best_J, sc) / (share * L * best_dd))
     return J
 
 
@@ -219,10 +217,17 @@ def _restart(
 
 
 @numba.njit(cache=True)
+def _beyond(a, se, band, lo, hi, z, band_margin):  # pragma: no cover (compiled)
+    """Whether a fitted size ``a`` (error ``se``) lies beyond its healthy ``band`` (times
+    ``band_margin``) by ``z`` errors, within the mode's range ``lo``-``hi``."""
+    return abs(a) - z * se > band_margin * band and lo <= a <= hi
+
+
+@numba.njit(cache=True)
 def _short_candidate(a, se, left, band, lo, hi, z, band_margin, short_explained):  # pragma: no cover (compiled)
-    """Whether a fit over a short memory names its mode: a size ``a`` (error ``se``) beyond the
-    short band by ``z`` errors and within the mode's range, leaving at most ``short_explained``."""
-    return abs(a) - z * se > band_margin * band and lo <= a <= hi and left <= short_explained
+    """Whether a fit over a short memory names its mode: a size beyond the short band (see
+    :func:`_beyond`), leaving at most ``short_explained``."""
+    return _beyond(a, se, band, lo, hi, z, band_margin) and left <= short_explained
 
 
 @numba.njit(cache=True)
@@ -502,16 +507,18 @@ def _band_fits(  # pragma: no cover (compiled)
                     continue
                 lo, hi = size_range[u, f, 0], size_range[u, f, 1]
                 a, se = a_out[q, u, f], se_out[q, u, f]
-                beyond = abs(a) - z * se > band_margin * band[u, f] and lo <= a <= hi
+                beyond = _beyond(a, se, band[u, f], lo, hi, z, band_margin)
                 # Or the size its best ramp has risen to, beyond what healthy units' best ramps reach:
                 # while the memory holds an incipient fault's ramp, the constant size is its mean
                 # over the memory, below the size the fault has come to.
-                ar, ser = ar_out[q, u, f], ser_out[q, u, f]
-                if ser > 0:
-                    beyond = beyond or (abs(ar) - z * ser > band_margin * band_ramp[u, f] and lo <= ar <= hi)
+                if ser_out[q, u, f] > 0:
+                    beyond = beyond or _beyond(
+                        ar_out[q, u, f], ser_out[q, u, f], band_ramp[u, f], lo, hi, z, band_margin
+                    )
                 if joint:
-                    aj, sej = aj_out[q, u, f], sej_out[q, u, f]
-                    beyond = beyond or (abs(aj) - z * sej > band_margin * band_joint[u, f] and lo <= aj <= hi)
+                    beyond = beyond or _beyond(
+                        aj_out[q, u, f], sej_out[q, u, f], band_joint[u, f], lo, hi, z, band_margin
+                    )
                 # Rounded: modes that explain alike (a bias and a gain at one operating point, a
                 # sensor's gain below one and its partial loss: one physics) tie exactly, and the
                 # tie goes to the model fitted nearest its trained size (_octaves), then the first.

@@ -160,7 +160,9 @@ class ModelBankDiagnoser(BaseDiagnoser):
             and the candidates are ranked by) at its best ramp, a size rising from 0 over 1-256
             samples from the unit's first active sample, rather than at one size: while the memory
             holds an incipient fault's ramp no constant size fits it, and the mode whose signature
-            happens to follow the ramp was named. The bands still test the constant size.
+            happens to follow the ramp was named. The size the best ramp has risen to is also
+            tested, against a band of the healthy units' ramps (where it fits clearly better than
+            one size): over an incipient fault's ramp the constant size is its mean.
         restart: (band) the long memory (and the unit's run of active samples) starts again at a
             change, where it explains nothing even roughly. Where it was explained, even roughly,
             within the last short memory: from the change point, the most of the short memory's
