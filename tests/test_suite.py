@@ -632,3 +632,14 @@ def test_suite_show_prints_the_distribution(capsys):
     assert shown["version"] == "2" and "sensor.bias" in shown["sizes"]
     assert math.isclose(shown["variation"]["params_spread"], 0.05)
     assert set(BUILTIN) == set(fdd_envs.ENV_IDS)
+
+
+def test_suite_show_says_what_the_run_would_play(capsys):
+    argv = ["suite", "--env", "fdd_envs/SeriesPlant-v0", "--show", "--scale", "0.5", "--snr", "50"]
+    assert main([*argv, "--decision-interval", "5", "--validation"]) == 0
+    run = json.loads(capsys.readouterr().out)["run"]
+    assert (run["snr_db"], run["decision_interval"], run["split"]) == (50.0, 5, "validation")
+    assert run["episodes"]["fault_free"] == 150 and run["episodes"]["single"] == 4 * 20  # 20 per mode
+    assert main(argv) == 0
+    run = json.loads(capsys.readouterr().out)["run"]
+    assert run["decision_interval"] == 1 and run["split"] == "held-out"

@@ -11,7 +11,7 @@ from typing import Any
 from benchmarks.backends import BACKENDS, run_tasks
 from benchmarks.cli.common import UsageError, key_values, pending_tasks, stdout_console, task_progress
 from benchmarks.store import SweepStore
-from benchmarks.suite.spec import BUILTIN, read_suite
+from benchmarks.suite.spec import BUILTIN
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -83,10 +83,6 @@ def cmd_suite(args: argparse.Namespace) -> int:
     if args.decision_interval is not None and args.decision_interval < 1:
         raise UsageError(f"--decision-interval must be >= 1, got {args.decision_interval}")
     err = Console(stderr=True)
-    if args.show:
-        data = read_suite(args.suite, args.env)
-        print(json.dumps(data, indent=2))
-        return 0
     settings = suite_settings(
         args.env,
         args.agent,
@@ -101,6 +97,11 @@ def cmd_suite(args: argparse.Namespace) -> int:
         validation=args.validation,
     )
     p = plan(settings)
+    if args.show:
+        # The distribution as its file gives it, and what this command would play of it.
+        section = suite_section(p, settings)
+        print(json.dumps(section.pop("distribution") | {"run": section}, indent=2))
+        return 0
     out = args.out or Path("results") / f"suite-{p.suite.name.lower()}{'-validation' if args.validation else ''}"
     _check_folder(out)
     from benchmarks.suite.report import headline
