@@ -404,10 +404,12 @@ def test_ray_records_a_dying_and_a_hanging_task(tmp_path, monkeypatch):
     tests = os.path.dirname(os.path.abspath(__file__))  # sweep_helpers, for Ray's workers
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join(p for p in (tests, os.environ.get("PYTHONPATH")) if p))
     args = [*MISBEHAVES, "--agent-grid", "how=die,hang,exit", "--backend", "ray", "--workers", "2"]
-    assert main([*args, "--task-timeout", "5", "--out", str(tmp_path)]) == 0
+    # Generous: a Ray worker's start and imports count in a task's time, and under another
+    # tenant's load 5 s timed out tasks that finish (the hanging one waits the limit out either way).
+    assert main([*args, "--task-timeout", "20", "--out", str(tmp_path)]) == 0
     status = _by_status(tmp_path, 16)
     assert len(status["done"]) == 10
     errors = {r["agent"]: r["error"] for r in status["failed"]}
     assert "the worker died" in errors["sweep_helpers:Misbehaves[how=die]"]
-    assert "timed out after 5 s" in errors["sweep_helpers:Misbehaves[how=hang]"]
+    assert FAILURES["hang"].format(limit=20) in errors["sweep_helpers:Misbehaves[how=hang]"]
     assert "SystemExit: 4" in errors["sweep_helpers:Misbehaves[how=exit]"]
