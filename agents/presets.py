@@ -169,8 +169,15 @@ PPO_SERIES: dict[str, Any] = {
     **SB3, "evidence_window": 200, "reward": {"false_alarm": 2.0, "missed": 0.0}, "timesteps": 1_200_000,
     "confirm": 3,
 }  # fmt: skip
-#: DQN on SeriesPlant-v0 reads the same fits and confirms its alarms alike.
-DQN_SERIES: dict[str, Any] = {**SB3, "evidence_window": 200, "confirm": 3}
+#: DQN on SeriesPlant-v0 reads the same fits, confirms its alarms alike, and also reads the fits of a
+#: fault model bank (the SeriesPlant-v0 bank's settings) over the episode so far, which weigh each
+#: fault against what healthy units of the spread reach (a window of residuals left the policy to
+#: learn that); half its training copies run the nominal plant, whose residuals are smaller than any
+#: unit's of the spread, and it trains three times its default timesteps.
+DQN_SERIES: dict[str, Any] = {
+    **SB3, "evidence_window": 200, "confirm": 3, "bank_evidence": BANK_SERIES, "train_nominal": 0.5,
+    "timesteps": 600_000,
+}  # fmt: skip
 #: On AMB-v0 a touchdown ends an episode early, which the batched training env does not allow.
 SB3_AMB: dict[str, Any] = {**SB3, "vec_env": "dummy"}
 

@@ -241,13 +241,15 @@ def test_wrapped_envs_pass_sb3_check_env(schema, arx):
         EncodedObservation(gym.make(SERIES, decision_interval=10), WindowEncoder(schema, 40))
 
 
-def test_fault_vec_adapter_matches_dummy_vec_env_sample_for_sample(schema):
-    """The batched adapter and SB3's DummyVecEnv of single envs see the same episodes."""
+@pytest.mark.parametrize("nominal", [0.0, 0.5])
+def test_fault_vec_adapter_matches_dummy_vec_env_sample_for_sample(schema, nominal):
+    """The batched adapter and SB3's DummyVecEnv of single envs see the same episodes (with
+    ``train_nominal``, the first copies the nominal plant's, the adapter over two batched envs)."""
     rng = np.random.default_rng(0)
     actions = rng.integers(0, 5, (205, 3))
     out = {}
     for kind in ("dummy", "fault"):
-        d = Sb3Diagnoser(vec_env=kind, algorithm="dqn")
+        d = Sb3Diagnoser(vec_env=kind, algorithm="dqn", train_nominal=nominal)
         d.schema = schema
         vec = d.make_vec_env(EnvMaker(SERIES), 3, 77)
         obs, steps = [vec.reset()], []
@@ -266,6 +268,28 @@ def test_fault_vec_adapter_matches_dummy_vec_env_sample_for_sample(schema):
             np.testing.assert_array_equal(i1[0]["terminal_observation"], i2[0]["terminal_observation"])
             assert i2[0]["TimeLimit.truncated"]
     assert [k for k, (_, d, _) in enumerate(out["fault"][1]) if d.any()] == [99, 199]
+
+
+def test_train_nominal_runs_its_share_of_the_copies_on_the_nominal_plant(schema):
+    """With train_nominal=0.5 of 4 copies, copies 0-1 see the nominal plant, 2-3 units of the
+    spread: a fault-free copy's window matches a nominal env's of its seed only in the first two."""
+    d = Sb3Diagnoser(observation="raw", train_nominal=0.5, train_faults={"p_healthy": 1.0})
+    d.schema = schema
+    vec = d.make_vec_env(EnvMaker(SERIES), 4, 500)
+    vec.reset()
+    obs = vec.step(np.zeros((4, 2), np.int64))[0]
+    vec.close()
+    nominal = EnvMaker(SERIES, **d.training_overrides(), random_faults={"p_healthy": 1.0})
+    same = []
+    for i in range(4):
+        env = nominal()
+        env.reset(seed=500 + i)
+        window = env.step(np.zeros(2, np.int64))[0]
+        same.append(np.allclose(d.encoder(10)(window), obs[i]))
+        env.close()
+    assert same == [True, True, False, False]
+    with pytest.raises(ValueError, match="train_nominal must be a share in"):
+        Sb3Diagnoser(train_nominal=1.5)
 
 
 def test_encoded_vec_env_gives_the_per_copy_wrappers_observations_with_copies_ending_apart(schema, arx):

@@ -236,6 +236,8 @@ CHEAP = {
         "n_envs": 2,
         "residual_episodes": 2,
         "algo_kwargs": {"n_steps": 64, "batch_size": 64},
+        "bank_evidence": {"episodes": 2, "calib_episodes": 1, "epochs": 5, "band_episodes": 2},
+        "train_nominal": 0.5,
     },
     "intruder": {"train_games": 4, "epochs": 10},
 }

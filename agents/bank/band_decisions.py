@@ -30,17 +30,27 @@ class BandDecisions:
         self._t = 0
 
     def predict(self, obs: np.ndarray) -> np.ndarray:
-        K = self.schema.decision_interval
-        new = np.asarray(obs, dtype=np.float64)[-K:]
+        self.push(np.asarray(obs, dtype=np.float64)[-self.schema.decision_interval :])
+        return self.last_labels
+
+    def push(self, new: np.ndarray) -> None:
+        """Decide on the next samples ``new (k, S)``: :attr:`last_labels` after the last, and the
+        filter's fits of it in ``band.fit``."""
+        k = len(new)
         if self._sensing is not None:
             new = self._sensing.push(new)
-        self._history = np.vstack([self._history, new])[-(self.models.max_lag + K) :]
-        self._t += K
+        self._history = np.vstack([self._history, new])[-(self.models.max_lag + k) :]
+        self._t += k
         pred, target = self.models.predict_all(self._history)
-        labels = self.band.step(residuals(self.models, pred[:, -K:], target[:, -K:]))
+        labels = self.band.step(residuals(self.models, pred[:, -k:], target[:, -k:]))
         self.unit_labels = labels[-1]
         self.last_labels = self.component_labels(labels[-1:], self.band.worst[-1:])[0]
-        return self.last_labels
+
+    def episode_fits(self, signals: np.ndarray) -> dict[str, np.ndarray]:
+        """The filter's fits at every sample of a whole episode ``signals (T, S)`` from this fresh
+        state (what :meth:`push` leaves in ``band.fit`` after each sample)."""
+        pred, target = self.models.predict_all(self.models.sensed(np.asarray(signals, np.float64)), from_start=True)
+        return self.band.fits(residuals(self.models, pred, target))
 
     def predict_episode(self, signals: np.ndarray) -> np.ndarray:
         """All decisions of the episode ``signals (T, S)``, ``(T // K, C)``: the labels of

@@ -10,7 +10,9 @@ so a policy learns to diagnose from the reward alone. The pieces:
   can plug in), compressed by ``arcsinh``, beside the scaled window (a gain fault's residual grows with the
   signal level, so the policy needs both to tell a gain from a bias); with ``evidence_window``, also
   each fault's fits from its best onset over that many samples (a fault's evidence summed since it
-  began, which a policy learns poorly to add up from a window of residuals).
+  began, which a policy learns poorly to add up from a window of residuals); with ``bank_evidence``,
+  a fault model bank's fits over the episode so far (:mod:`agents.rl.bank_evidence`), which weigh each
+  fault against what healthy units of the plant's spread reach.
 - :class:`SystemStateActions`: a ``Discrete`` action over the collected system states
   (``schema.system_states``: healthy, then every single fault) mapped to per-component labels
   with ``schema.state_labels``, for DQN (which needs a ``Discrete`` action). It cannot say
@@ -30,6 +32,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
@@ -40,6 +43,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.lib.stride_tricks import sliding_window_view
 
+from agents.bank.diagnoser import ModelBankDiagnoser
 from agents.base import (
     TRAIN_SEED_BASE,
     BaseDiagnoser,
@@ -52,11 +56,14 @@ from agents.base import (
 )
 from agents.common.confirm import Confirmer
 from agents.common.onset_fits import compress
+from agents.rl.bank_evidence import BankEvidence, EvidenceStream
 from agents.rl.residual_models import ArxResiduals, ResidualModel
 from fdd_envs import PlantSchema, schema_of
 from fdd_envs.core.schema import check_same_plant
 
 OBSERVATIONS = ("raw", "residuals")
+#: The state arrays of ``bank_evidence``'s bank, beside the residual model's.
+BANK_PREFIX = "bank_"
 ALGORITHMS = ("ppo", "a2c", "dqn")
 VEC_ENVS = ("fault", "dummy", "subproc")
 #: The training distribution of the policies (the env's ``random_faults``): a fault in 70% of
@@ -96,10 +103,22 @@ class WindowEncoder:
     holds the model's fault fits over the last ``evidence_window`` samples (see
     :meth:`~agents.rl.residual_models.ArxResiduals.evidence_batch`); the per-sample part reads the
     last ``window`` of them. :attr:`span` is the samples it needs.
+
+    With ``bank`` it also holds a fault model bank's evidence, which depends on the whole episode
+    so far, not on the window: the encoder then keeps one stream per env copy (:meth:`start` at
+    an episode's start, :meth:`restart` for one copy), and every window it encodes brings the
+    stream its last ``new`` samples (the env's decision interval: each observation, the reset's
+    too, adds that many).
     """
 
     def __init__(
-        self, schema: PlantSchema, window: int, residual_model: ResidualModel | None = None, evidence_window: int = 0
+        self,
+        schema: PlantSchema,
+        window: int,
+        residual_model: ResidualModel | None = None,
+        evidence_window: int = 0,
+        bank: BankEvidence | None = None,
+        new: int = 1,
     ):
         self.window = window
         self.evidence_window = evidence_window
@@ -107,9 +126,31 @@ class WindowEncoder:
             raise ValueError(f"evidence_window needs a residual model with evidence_batch, {residual_model!r} has none")
         self.scale = np.array([s.full_scale for s in schema.signals])
         self.residual_model = residual_model
+        self.bank, self.new = bank, new
+        self._streams: list[EvidenceStream] = []
         per_row = len(schema.signals) + (residual_model.n_residuals if residual_model else 0)
-        extra = residual_model.n_evidence if self.evidence_window else 0
+        extra = (residual_model.n_evidence if self.evidence_window else 0) + (bank.n_evidence if bank else 0)
         self.space = spaces.Box(-np.inf, np.inf, (window * per_row + extra,), np.float32)
+
+    def start(self, n: int) -> None:
+        """``n`` env copies start an episode (the bank's streams afresh; nothing without a bank)."""
+        self._streams = [self.bank.stream() for _ in range(n)] if self.bank is not None else []
+
+    def restart(self, copy: int) -> None:
+        """Copy ``copy`` starts its next episode."""
+        if self.bank is not None:
+            self._streams[copy] = self.bank.stream()
+
+    def feed(self, new: np.ndarray, copies: Sequence[int] | None = None) -> np.ndarray:
+        """The next samples ``new (m, k, S)`` of ``copies`` (default ``0 .. m-1``) into their bank
+        streams -> each one's evidence after them ``(m, n_evidence)``."""
+        if self.bank is None:
+            return np.zeros((len(new), 0))
+        if copies is None:
+            copies = range(len(new))
+            if not self._streams:  # a single env's windows, never started: a fresh episode
+                self.start(len(new))
+        return np.stack([self._streams[c].push(w) for c, w in zip(copies, new, strict=True)])
 
     @property
     def span(self) -> int:
@@ -118,8 +159,12 @@ class WindowEncoder:
     def __call__(self, window: np.ndarray) -> np.ndarray:
         return self.batch(np.asarray(window)[None])[0]
 
-    def batch(self, windows: np.ndarray) -> np.ndarray:
-        """Windows ``(n, W', S)`` -> ``(n, D)``: every copy of a vector env in one pass."""
+    def batch(
+        self, windows: np.ndarray, copies: Sequence[int] | None = None, bank_rows: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Windows ``(n, W', S)`` -> ``(n, D)``: every copy of a vector env in one pass (with a
+        bank, the windows of ``copies``, fed to their streams; or, given, the bank's evidence
+        ``bank_rows (n, n_evidence)`` instead, a stream's whole episode already computed)."""
         long = np.asarray(windows, np.float64)
         if long.shape[1] < self.span:
             raise ValueError(f"windows of {long.shape[1]} samples, the encoder reads {self.span}")
@@ -135,6 +180,9 @@ class WindowEncoder:
         if self.evidence_window:
             evidence = compress(self.residual_model.evidence_batch(long[:, -self.evidence_window :]))
             flat = np.concatenate([evidence, flat], axis=1)
+        if self.bank is not None:
+            rows = self.feed(long[:, -self.new :], copies) if bank_rows is None else bank_rows
+            flat = np.concatenate([rows, flat], axis=1)
         return flat.astype(np.float32)
 
 
@@ -147,6 +195,10 @@ class EncodedObservation(gym.ObservationWrapper):
             raise ValueError(f"env window {env.observation_space.shape[0]} < encoder window {encoder.span}")
         self.encoder = encoder
         self.observation_space = encoder.space
+
+    def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
+        self.encoder.start(1)
+        return super().reset(**kwargs)
 
     def observation(self, observation: np.ndarray) -> np.ndarray:
         return self.encoder(observation)
@@ -193,6 +245,16 @@ def _check_choice(name: str, value: Any, allowed: tuple[str, ...]) -> None:
         raise ValueError(f"{name} must be one of {', '.join(allowed)}, got {value!r}")
 
 
+def healthy_in_warmup(labels: np.ndarray, last: np.ndarray, K: int, warmup: int) -> np.ndarray:
+    """Labels ``(n, C)`` of decisions after samples ``last (n,)``, healthy where all they label
+    (sample ``last`` to ``last + K - 1``) is in the env's warm-up: the reward never scores it, so a
+    policy has learnt nothing there, and what it said would carry through ``confirm`` into the
+    scored samples."""
+    out = np.array(labels, np.int64)
+    out[np.asarray(last) + K <= warmup] = 0
+    return out
+
+
 class Sb3Diagnoser(BaseDiagnoser):
     """A stable-baselines3 policy as a diagnoser.
 
@@ -204,6 +266,9 @@ class Sb3Diagnoser(BaseDiagnoser):
         evidence_window: with ``residuals``, samples over which each fault's fits from its best
             onset are added to the observation (0: none); the training env's window is the
             larger of the two.
+        bank_evidence: settings of a fault model bank (:class:`~agents.bank.diagnoser.ModelBankDiagnoser`'s,
+            ``decision="band"``) trained first, whose fits over the episode so far are added to
+            the observation (:mod:`agents.rl.bank_evidence`); ``None``: none.
         hold_labels: on an env of a finer decision interval, act every ``decision_interval``
             samples as in training and hold the label between (False: act at every decision,
             where a policy's rare flip shows as often as it is asked).
@@ -226,6 +291,9 @@ class Sb3Diagnoser(BaseDiagnoser):
         train_faults: the training env's ``random_faults`` (default :data:`TRAIN_FAULTS`: sizes
             from half to three times the default deviation, both directions, every profile,
             onsets anywhere, durations from a few decisions to the episode's end).
+        train_nominal: the share of the training env copies that run the nominal plant, the others
+            units within ``train_spread`` (0: all of them; a policy that never saw the nominal
+            plant, where the residuals are smallest, may take it for none it knows).
         train_spread: the training env's ``params_spread``: the policy learns from units of the
             plant within this tolerance (0: the nominal plant only).
         seed: seed of the policy and offset of the training seeds.
@@ -244,6 +312,7 @@ class Sb3Diagnoser(BaseDiagnoser):
         decision_interval: int = 10,
         window: int = 40,
         evidence_window: int = 0,
+        bank_evidence: dict[str, Any] | None = None,
         hold_labels: bool = False,
         confirm: int = 1,
         timesteps: int = 200_000,
@@ -258,19 +327,24 @@ class Sb3Diagnoser(BaseDiagnoser):
         vec_env: str = "fault",
         torch_threads: int = 1,
         train_faults: dict[str, Any] | None = None,
+        train_nominal: float = 0.0,
         train_spread: float = 0.05,
         seed: int = 0,
     ):
         super().__init__(
             algorithm=algorithm, observation=observation, decision_interval=decision_interval, window=window,
-            evidence_window=evidence_window, hold_labels=hold_labels, confirm=confirm, timesteps=timesteps, n_envs=n_envs, gamma=gamma,
+            evidence_window=evidence_window, bank_evidence=bank_evidence, hold_labels=hold_labels, confirm=confirm, timesteps=timesteps, n_envs=n_envs, gamma=gamma,
             reward=reward, net_arch=list(net_arch),
             residual_episodes=residual_episodes, arx_na=arx_na, arx_nb=arx_nb, algo_kwargs=algo_kwargs,
             vec_env=vec_env, torch_threads=torch_threads,
-            train_faults=dict(TRAIN_FAULTS if train_faults is None else train_faults), train_spread=train_spread, seed=seed,
+            train_faults=dict(TRAIN_FAULTS if train_faults is None else train_faults), train_nominal=train_nominal, train_spread=train_spread, seed=seed,
         )  # fmt: skip
         if not (isinstance(train_spread, (int, float)) and 0 <= train_spread <= 0.5):
             raise ValueError(f"train_spread must be in [0, 0.5], got {train_spread!r}")
+        if not (
+            isinstance(train_nominal, (int, float)) and not isinstance(train_nominal, bool) and 0 <= train_nominal <= 1
+        ):
+            raise ValueError(f"train_nominal must be a share in [0, 1], got {train_nominal!r}")
         _check_choice("algorithm", algorithm, ALGORITHMS)
         _check_choice("observation", observation, OBSERVATIONS)
         _check_choice("vec_env", vec_env, VEC_ENVS)
@@ -303,10 +377,17 @@ class Sb3Diagnoser(BaseDiagnoser):
             raise ValueError(f"gamma must be in [0, 1], got {gamma!r}")
         if not net_arch or not all(isinstance(n, int) and n > 0 for n in net_arch):
             raise ValueError(f"net_arch must be positive layer sizes, got {net_arch!r}")
+        if bank_evidence is not None and not isinstance(bank_evidence, dict):
+            raise ValueError(f"bank_evidence must be a dict of bank settings or None, got {bank_evidence!r}")
+        if bank_evidence is not None and bank_evidence.get("decision", "band") != "band":
+            raise ValueError(f"bank_evidence needs the bank's decision 'band', got {bank_evidence['decision']!r}")
+        if bank_evidence is not None:
+            _bank(bank_evidence)  # its settings checked now, not after the residual models' fit
         if algo_kwargs is not None and not isinstance(algo_kwargs, dict):
             raise ValueError(f"algo_kwargs must be a dict of {algorithm} arguments, got {algo_kwargs!r}")
         self.model: Any = None
         self.residual_model: ResidualModel | None = None
+        self.bank: BankEvidence | None = None
         self.loaded = False
         self._callback: Any = None
         self._buffer: np.ndarray | None = None
@@ -341,6 +422,8 @@ class Sb3Diagnoser(BaseDiagnoser):
         if p["observation"] == "residuals":
             model = ArxResiduals(schema, p["arx_na"], p["arx_nb"])
             self.residual_model = model.fit(make, range(base, base + p["residual_episodes"]))
+        if p["bank_evidence"] is not None:
+            self.bank = BankEvidence(_bank(p["bank_evidence"]).fit(make))
         callbacks = [] if self._callback is None else [self._callback]
         if budget.seconds is not None:
             callbacks.append(_stop_after(budget.seconds))
@@ -381,7 +464,7 @@ class Sb3Diagnoser(BaseDiagnoser):
 
     def wrap(self, env: gym.Env) -> gym.Env:
         """An env as the policy sees it (encoded observation; system-state actions for DQN)."""
-        env = EncodedObservation(env, self.encoder())
+        env = EncodedObservation(env, self.encoder(self.params["decision_interval"]))
         return SystemStateActions(env) if self.params["algorithm"] == "dqn" else env
 
     def make_vec_env(self, make: EnvMaker, n: int, seed: int):
@@ -391,18 +474,21 @@ class Sb3Diagnoser(BaseDiagnoser):
         from agents.rl.vec_env import EncodedVecEnv, FaultVecEnvAdapter
 
         train_make = EnvMaker(make, **self.training_overrides(), **self.training_distribution())
+        nominal = round(n * self.params["train_nominal"]) if self.params["train_spread"] > 0 else 0
+        # The first copies run the nominal plant, the others units of the spread.
+        makers = [(EnvMaker(train_make, params_spread=0.0), nominal), (train_make, n - nominal)]
+        makers = [(m, k) for m, k in makers if k]
         kind = self.params["vec_env"]
-        batched = train_make.vector(n) if kind == "fault" else None
-        encoder = self.encoder()
-        if batched is not None:
+        batched = [m.vector(k) for m, k in makers] if kind == "fault" else [None]
+        encoder = self.encoder(self.params["decision_interval"])
+        each = [m for m, k in makers for _ in range(k)]
+        if all(b is not None for b in batched):
             table = state_table(self._schema()) if self.params["algorithm"] == "dqn" else None
             vec = FaultVecEnvAdapter(batched, encoder, encoder.space, table)
         elif kind == "subproc":  # each worker encodes its own copy's windows, in parallel
-            vec = SubprocVecEnv([partial(_wrapped, self, train_make) for _ in range(n)])
+            vec = SubprocVecEnv([partial(_wrapped, self, m) for m in each])
         else:
-            vec = EncodedVecEnv(
-                DummyVecEnv([partial(_labelled, self, train_make) for _ in range(n)]), encoder, encoder.space
-            )
+            vec = EncodedVecEnv(DummyVecEnv([partial(_labelled, self, m) for m in each]), encoder, encoder.space)
         vec.seed(seed)
         return vec
 
@@ -427,8 +513,10 @@ class Sb3Diagnoser(BaseDiagnoser):
         model.set_logger(Logger(folder=None, output_formats=[]))
         return model
 
-    def encoder(self) -> WindowEncoder:
-        return WindowEncoder(self._schema(), self.params["window"], self.residual_model, self.params["evidence_window"])
+    def encoder(self, new: int = 1) -> WindowEncoder:
+        """The policy's encoder, on observations that each add ``new`` samples (the env's interval)."""
+        p = self.params
+        return WindowEncoder(self._schema(), p["window"], self.residual_model, p["evidence_window"], self.bank, new)
 
     @property
     def span(self) -> int:
@@ -439,7 +527,8 @@ class Sb3Diagnoser(BaseDiagnoser):
     def reset(self) -> None:
         super().reset()
         self._buffer = None
-        self._encoder = self.encoder()
+        self._encoder = self.encoder(self._schema().decision_interval)
+        self._encoder.start(1)
         self._x: np.ndarray | None = None
         self._seen = 0  # samples seen this episode
         self._acted = 0  # training-interval decisions acted on (hold_labels)
@@ -457,6 +546,7 @@ class Sb3Diagnoser(BaseDiagnoser):
         if self.params["hold_labels"]:
             grid = self._seen // self.params["decision_interval"]
             if grid == self._acted:  # no decision of the training interval in these samples
+                self._encoder.feed(self._buffer[None, -K:])  # the bank's streams see every sample
                 held = np.zeros(len(self._schema().components), np.int64) if self._x is None else self.last_labels
                 self.last_labels = held.copy()
                 return held.copy()
@@ -466,6 +556,7 @@ class Sb3Diagnoser(BaseDiagnoser):
         labels = np.asarray(action, np.int64).reshape(-1)
         if self.params["algorithm"] == "dqn":
             labels = self._schema().state_labels(int(labels[0]))
+        labels = healthy_in_warmup(labels[None], np.array([self._seen - 1]), K, self._schema().warmup)[0]
         self.last_labels = self._confirm.push(labels)
         return self.last_labels.copy()
 
@@ -497,12 +588,15 @@ class Sb3Diagnoser(BaseDiagnoser):
             self.last_labels = labels[-1].copy()
             return labels
         windows = sliding_window_view(padded, W, axis=0)[starts[acts]].transpose(0, 2, 1)
-        x = self._encoder.batch(windows)
+        rows = None
+        if self.bank is not None:  # the bank's evidence after each acting decision's last sample
+            rows = self.bank.stream().episode(signals[: n * K])[starts[acts] - 1]
+        x = self._encoder.batch(windows, bank_rows=rows)
         actions, _ = self.model.predict(x, deterministic=True)
         acted = np.asarray(actions, np.int64).reshape(len(acts), -1)
         if self.params["algorithm"] == "dqn":
             acted = state_table(schema)[acted[:, 0]]
-        acted = self._confirm.episode(acted)
+        acted = self._confirm.episode(healthy_in_warmup(acted, starts[acts] - 1, K, schema.warmup))
         last = np.searchsorted(acts, np.arange(n), side="right") - 1  # each decision's latest act
         labels[last >= 0] = acted[last[last >= 0]]
         self._x = x[-1]
@@ -532,13 +626,24 @@ class Sb3Diagnoser(BaseDiagnoser):
         return f"{'; '.join(labels)} [{reason}]"
 
     # -- persistence ------------------------------------------------------------------------
+    #: The bank's arrays that may be infinite (its own, under the ``bank_`` prefix).
+    UNBOUNDED_STATE = ModelBankDiagnoser.UNBOUNDED_STATE
+
     def get_state(self) -> dict[str, np.ndarray]:
-        return {} if self.residual_model is None else self.residual_model.get_state()
+        state = {} if self.residual_model is None else self.residual_model.get_state()
+        if self.bank is not None:
+            state |= {BANK_PREFIX + k: v for k, v in self.bank.bank.get_state().items()}
+        return state
 
     def set_state(self, state: dict[str, np.ndarray]) -> None:
         if self.params["observation"] == "residuals":
             self.residual_model = ArxResiduals(self._schema(), self.params["arx_na"], self.params["arx_nb"])
-            self.residual_model.set_state(state)
+            self.residual_model.set_state({k: v for k, v in state.items() if not k.startswith(BANK_PREFIX)})
+        if self.params["bank_evidence"] is not None:
+            bank = _bank(self.params["bank_evidence"])
+            bank.schema = self._schema()
+            bank.set_state({k[len(BANK_PREFIX) :]: v for k, v in state.items() if k.startswith(BANK_PREFIX)})
+            self.bank = BankEvidence(bank)
 
     def save(self, path: str | Path) -> Path:
         """``config.json`` and ``state.npz`` (see BaseDiagnoser) and SB3's ``policy.zip``."""
@@ -637,6 +742,13 @@ def _first_line(exc: BaseException) -> str:
 
 def _zero(_: float) -> float:
     return 0.0
+
+
+def _bank(params: dict[str, Any]) -> ModelBankDiagnoser:
+    try:
+        return ModelBankDiagnoser(**params)
+    except TypeError as exc:
+        raise ValueError(f"bank_evidence {params} are not the bank's settings: {exc}") from None
 
 
 def _wrapped(diagnoser: Sb3Diagnoser, make: EnvMaker) -> gym.Env:

@@ -33,7 +33,9 @@ class FaultVecEnvAdapter(VecEnv):
     """``FaultVectorEnv`` -> SB3 ``VecEnv``.
 
     Args:
-        vec: the batched env (``gym.make_vec(id, vectorization_mode="vector_entry_point")``).
+        vec: the batched env (``gym.make_vec(id, vectorization_mode="vector_entry_point")``), or
+            several stepped side by side as one (their copies in order: e.g. the nominal plant and
+            units of a spread).
         encode: one copy's observation window -> the policy's flat observation (with a
             ``batch`` method, ``(n, W, S) -> (n, D)``, every copy in one call).
         observation_space: the space of ``encode``'s output.
@@ -42,24 +44,45 @@ class FaultVecEnvAdapter(VecEnv):
 
     def __init__(
         self,
-        vec: gym.vector.VectorEnv,
+        vec: gym.vector.VectorEnv | Sequence[gym.vector.VectorEnv],
         encode: Callable[[np.ndarray], np.ndarray],
         observation_space: spaces.Space,
         action_table: np.ndarray | None = None,
     ):
-        self.vec, self.encode, self.table = vec, encode, action_table
-        actions = vec.single_action_space if action_table is None else spaces.Discrete(len(action_table))
+        self.vecs = [vec] if isinstance(vec, gym.vector.VectorEnv) else list(vec)
+        self.vec, self.encode, self.table = self.vecs[0], encode, action_table
+        self._splits = np.cumsum([v.num_envs for v in self.vecs])[:-1]
+        actions = self.vec.single_action_space if action_table is None else spaces.Discrete(len(action_table))
         self._actions: np.ndarray | None = None
-        super().__init__(vec.num_envs, observation_space, actions)
+        super().__init__(int(sum(v.num_envs for v in self.vecs)), observation_space, actions)
+
+    def _reset_all(self, seeds: list | None) -> np.ndarray:
+        parts = np.split(np.arange(self.num_envs), self._splits)
+        obs = [
+            v.reset(seed=None if seeds is None else [seeds[i] for i in p])[0]
+            for v, p in zip(self.vecs, parts, strict=True)
+        ]
+        return np.concatenate(obs)
+
+    def _step_all(self, labels: np.ndarray) -> tuple[np.ndarray, ...]:
+        steps = [v.step(a) for v, a in zip(self.vecs, np.split(labels, self._splits), strict=True)]
+        return tuple(np.concatenate([s[k] for s in steps]) for k in range(4))
 
     def _encoded(self, obs: np.ndarray) -> np.ndarray:
         batch = getattr(self.encode, "batch", None)  # an encoder of every copy at once
         return batch(obs) if batch is not None else np.stack([self.encode(o) for o in obs])
 
+    def _start(self) -> None:
+        """Every copy starts an episode: an encoder that keeps state per copy starts afresh."""
+        start = getattr(self.encode, "start", None)
+        if start is not None:
+            start(self.num_envs)
+
     def reset(self) -> np.ndarray:
         seeds = None if all(s is None for s in self._seeds) else list(self._seeds)
-        obs, _ = self.vec.reset(seed=seeds)
+        obs = self._reset_all(seeds)
         self._reset_seeds()
+        self._start()
         return self._encoded(obs)
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -67,7 +90,8 @@ class FaultVecEnvAdapter(VecEnv):
 
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         labels = self._actions if self.table is None else self.table[self._actions.astype(np.int64)]
-        obs, rewards, terminated, truncated, _ = self.vec.step(labels)
+        obs, rewards, terminated, truncated = self._step_all(labels)
+        encoded = self._encoded(obs)
         done = terminated | truncated
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         if done.any():
@@ -78,13 +102,16 @@ class FaultVecEnvAdapter(VecEnv):
                     "that runs on (AMB: --env-param terminate_on_touchdown=false)"
                 )
             for i, info in enumerate(infos):
-                info["terminal_observation"] = self.encode(obs[i])
+                info["terminal_observation"] = encoded[i]
                 info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
-            obs, *_ = self.vec.step(labels)  # NEXT_STEP autoreset: every copy starts its next episode
-        return self._encoded(obs), rewards.astype(np.float32), done, infos
+            obs, *_ = self._step_all(labels)  # NEXT_STEP autoreset: every copy starts its next episode
+            self._start()
+            encoded = self._encoded(obs)
+        return encoded, rewards.astype(np.float32), done, infos
 
     def close(self) -> None:
-        self.vec.close()
+        for v in self.vecs:
+            v.close()
 
     def _indices(self, indices: Any) -> Sequence[int]:
         if indices is None:
@@ -113,7 +140,8 @@ class EncodedVecEnv(VecEnvWrapper):
 
     Args:
         venv: the vec env of raw windows ``(W, S)``.
-        encode: with ``batch``, ``(n, W, S) -> (n, D)``.
+        encode: with ``batch``, ``(n, W, S) -> (n, D)`` (and ``batch(windows, copies=...)`` for some
+            copies), ``start(n)`` and ``restart(copy)`` (a :class:`~agents.rl.sb3.WindowEncoder`).
         observation_space: the space of ``encode``'s output.
     """
 
@@ -122,13 +150,17 @@ class EncodedVecEnv(VecEnvWrapper):
         self.encode = encode
 
     def reset(self) -> np.ndarray:
-        return self.encode.batch(self.venv.reset())
+        obs = self.venv.reset()
+        self.encode.start(self.num_envs)
+        return self.encode.batch(obs)
 
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         obs, rewards, dones, infos = self.venv.step_wait()
         ended = [i for i, info in enumerate(infos) if "terminal_observation" in info]
         if ended:
-            last = self.encode.batch(np.stack([infos[i]["terminal_observation"] for i in ended]))
+            # A finished copy's last window ends its episode's stream; its obs starts the next.
+            last = self.encode.batch(np.stack([infos[i]["terminal_observation"] for i in ended]), copies=ended)
             for i, o in zip(ended, last, strict=True):
                 infos[i]["terminal_observation"] = o
+                self.encode.restart(i)
         return self.encode.batch(obs), rewards, dones, infos
