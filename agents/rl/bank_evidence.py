@@ -20,6 +20,7 @@ import numpy as np
 
 from agents.bank.band_decisions import BandDecisions
 from agents.bank.bands import BandCalibration
+from agents.bank.diagnoser import ModelBankDiagnoser
 
 #: The per-fault-model features, in order, then the per-unit ones.
 PER_MODEL = (
@@ -76,7 +77,7 @@ class BankEvidence:
         bank: a fitted :class:`~agents.bank.diagnoser.ModelBankDiagnoser` of size-band decisions.
     """
 
-    def __init__(self, bank):
+    def __init__(self, bank: ModelBankDiagnoser):
         if bank.config.decision != "band":
             raise ValueError(f"bank evidence needs a bank of decision 'band', got {bank.config.decision!r}")
         self.bank = bank
