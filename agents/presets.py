@@ -158,22 +158,23 @@ CUSUM_SERIES: dict[str, Any] = {"window": 200, "rejoin": 200}
 #: The policies learn from residual observations (the ARX models' residuals beside the window):
 #: from the raw window alone they would have to learn the plant's dynamics to see a fault.
 SB3: dict[str, Any] = {"observation": "residuals"}
-#: PPO on SeriesPlant-v0 also reads each fault's fits from its best onset over 200 samples (a
-#: window of residuals leaves the policy to sum a fault's evidence over time, which it learns
-#: poorly), is charged 2 for a false alarm on top of the sample it loses (3 against a missed
-#: fault's 1: it decides every sample in an episode where it trained every tenth) and trains
-#: six times as long. An alarm starts and ends on three decisions in a row
+#: PPO on SeriesPlant-v0 reads, beside the window of signals, the fits of a fault model bank (the
+#: SeriesPlant-v0 bank's settings) over the episode so far, which weigh each fault against what
+#: healthy units of the spread reach: from a window of ARX residuals and their fits over 200 samples
+#: it learnt that poorly, and with them beside the bank's it named tf1 a bias in nominal fault-free
+#: runs where the bank saw nothing. Half its training copies run the nominal plant, whose residuals
+#: are smaller than any unit's of the spread. It is charged 2 for a false alarm on top of the sample
+#: it loses (3 against a missed fault's 1: it decides every sample in an episode where it trained
+#: every tenth) and trains six times as long. An alarm starts and ends on three decisions in a row
 #: (:mod:`agents.common.confirm`): the rare single-decision flips of a policy asked at every sample
 #: were most of its false alarms.
 PPO_SERIES: dict[str, Any] = {
-    **SB3, "evidence_window": 200, "reward": {"false_alarm": 2.0, "missed": 0.0}, "timesteps": 1_200_000,
-    "confirm": 3,
+    **SB3, "reward": {"false_alarm": 2.0, "missed": 0.0}, "timesteps": 1_200_000, "confirm": 3,
+    "observation": "raw", "bank_evidence": BANK_SERIES, "train_nominal": 0.5,
 }  # fmt: skip
-#: DQN on SeriesPlant-v0 reads the same fits, confirms its alarms alike, and also reads the fits of a
-#: fault model bank (the SeriesPlant-v0 bank's settings) over the episode so far, which weigh each
-#: fault against what healthy units of the spread reach (a window of residuals left the policy to
-#: learn that); half its training copies run the nominal plant, whose residuals are smaller than any
-#: unit's of the spread, and it trains three times its default timesteps.
+#: DQN on SeriesPlant-v0 reads the ARX fits, confirms its alarms alike, and also reads the bank's
+#: fits beside them (the same did not hurt DQN: it cannot say ``unknown``); half its training copies
+#: run the nominal plant, and it trains three times its default timesteps.
 DQN_SERIES: dict[str, Any] = {
     **SB3, "evidence_window": 200, "confirm": 3, "bank_evidence": BANK_SERIES, "train_nominal": 0.5,
     "timesteps": 600_000,

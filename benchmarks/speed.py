@@ -403,12 +403,12 @@ class SpacesTwin(gym.Env):
 
 def ppo_rates(repeats: int, quick: bool) -> dict[str, dict[str, float]]:
     """PPO's training timesteps per wall and CPU second: the ``sb3-ppo`` diagnoser with its
-    SeriesPlant-v0 suite preset (the onset fits in its observation) against SB3's PPO with the
+    SeriesPlant-v0 suite preset (the bank's fits in its observation) against SB3's PPO with the
     same PPO settings and number of envs on ``CartPole-v1`` (``cartpole``) and on a :class:`SpacesTwin` of the
     diagnoser's own observation and action spaces (``twin``: the part of the gap that is the
     learning of wider spaces, not the env). Each is timed at two lengths and the rate taken from
     their difference, so that what does not grow with the timesteps (the residual models' fit,
-    making the envs and the networks) falls out; the medians over the repeats, alternating."""
+    making the envs and the networks, the bank's training) falls out; the medians over the repeats, alternating."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
 

@@ -4,7 +4,7 @@ A reinforcement-learning diagnoser can act on residuals instead of raw signals (
 learned decision sits on top of analytic redundancy). Anything with the small
 :class:`ResidualModel` interface serves; :class:`ArxResiduals` (one ARX model per component,
 fitted on fault-free runs, as the CUSUM baseline does) is the one built in. A trained fault
-model bank can plug in the same way.
+model bank's fits come in beside them instead (``bank_evidence``: :mod:`agents.rl.bank_evidence`).
 """
 
 from __future__ import annotations

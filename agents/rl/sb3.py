@@ -6,8 +6,7 @@ so a policy learns to diagnose from the reward alone. The pieces:
 - :class:`WindowEncoder` and :class:`EncodedObservation`: the observation the policy sees, flat and
   scaled: ``"raw"`` is the window of signals divided by each signal's full scale;
   ``"residuals"`` adds, per component output, a residual in noise units from a
-  :class:`~agents.rl.residual_models.ResidualModel` (ARX models fitted on fault-free runs; a model bank
-  can plug in), compressed by ``arcsinh``, beside the scaled window (a gain fault's residual grows with the
+  :class:`~agents.rl.residual_models.ResidualModel` (ARX models fitted on fault-free runs), compressed by ``arcsinh``, beside the scaled window (a gain fault's residual grows with the
   signal level, so the policy needs both to tell a gain from a bias); with ``evidence_window``, also
   each fault's fits from its best onset over that many samples (a fault's evidence summed since it
   began, which a policy learns poorly to add up from a window of residuals); with ``bank_evidence``,
