@@ -82,9 +82,10 @@ class BankEvidence:
             raise ValueError(f"bank evidence needs a bank of decision 'band', got {bank.config.decision!r}")
         self.bank = bank
         self.models = bank._fitted()
-        self.valid = np.zeros_like(self.models.bands.band, dtype=bool)
-        for u, unit in enumerate(BandDecisions(self.models, bank.config).band.models):
-            self.valid[u, : len(unit) - 1] = True
+        self.cal, self.z = self.models.bands, self.models.band_settings(bank.config).z
+        # Each unit's fault models: its models after the healthy one, the rest of the row padding.
+        fault_models = np.bincount(self.models.unit_of, minlength=len(self.cal.band)) - 1
+        self.valid = np.arange(self.cal.band.shape[1]) < fault_models[:, None]
 
     @property
     def n_evidence(self) -> int:
@@ -95,8 +96,8 @@ class BankEvidence:
         """A fresh episode."""
         return EvidenceStream(self)
 
-    def features(self, fit: dict[str, np.ndarray], decisions: BandDecisions) -> np.ndarray:
-        return evidence(fit, decisions.band.cal, decisions.band.s.z, self.valid)
+    def features(self, fit: dict[str, np.ndarray]) -> np.ndarray:
+        return evidence(fit, self.cal, self.z, self.valid)
 
 
 class EvidenceStream:
@@ -113,7 +114,7 @@ class EvidenceStream:
         if len(new):
             self.decisions.push(np.asarray(new, np.float64))
             fit = {k: np.asarray(v)[None] for k, v in self.decisions.band.fit.items()}
-            self.last = self.source.features(fit, self.decisions)[0]
+            self.last = self.source.features(fit)[0]
         return self.last
 
     def episode(self, signals: np.ndarray) -> np.ndarray:
@@ -121,7 +122,7 @@ class EvidenceStream:
         ``(T, n_evidence)``: row ``t`` the features after sample ``t``."""
         if self.decisions.band.t:
             raise RuntimeError("episode() runs on a fresh stream")
-        out = self.source.features(self.decisions.episode_fits(signals), self.decisions)
+        out = self.source.features(self.decisions.episode_fits(signals))
         if len(out):
             self.last = out[-1]
         return out

@@ -145,10 +145,9 @@ class WindowEncoder:
         streams -> each one's evidence after them ``(m, n_evidence)``."""
         if self.bank is None:
             return np.zeros((len(new), 0))
-        if copies is None:
-            copies = range(len(new))
-            if not self._streams:  # a single env's windows, never started: a fresh episode
-                self.start(len(new))
+        if not self._streams:
+            raise RuntimeError("WindowEncoder with a bank: start(n) its streams at the episode's start first")
+        copies = range(len(new)) if copies is None else copies
         return np.stack([self._streams[c].push(w) for c, w in zip(copies, new, strict=True)])
 
     @property
@@ -376,11 +375,11 @@ class Sb3Diagnoser(BaseDiagnoser):
             raise ValueError(f"gamma must be in [0, 1], got {gamma!r}")
         if not net_arch or not all(isinstance(n, int) and n > 0 for n in net_arch):
             raise ValueError(f"net_arch must be positive layer sizes, got {net_arch!r}")
-        if bank_evidence is not None and not isinstance(bank_evidence, dict):
-            raise ValueError(f"bank_evidence must be a dict of bank settings or None, got {bank_evidence!r}")
-        if bank_evidence is not None and bank_evidence.get("decision", "band") != "band":
-            raise ValueError(f"bank_evidence needs the bank's decision 'band', got {bank_evidence['decision']!r}")
         if bank_evidence is not None:
+            if not isinstance(bank_evidence, dict):
+                raise ValueError(f"bank_evidence must be a dict of bank settings or None, got {bank_evidence!r}")
+            if bank_evidence.get("decision", "band") != "band":
+                raise ValueError(f"bank_evidence needs the bank's decision 'band', got {bank_evidence['decision']!r}")
             _bank(bank_evidence)  # its settings checked now, not after the residual models' fit
         if algo_kwargs is not None and not isinstance(algo_kwargs, dict):
             raise ValueError(f"algo_kwargs must be a dict of {algorithm} arguments, got {algo_kwargs!r}")
