@@ -15,6 +15,7 @@ from agents import Budget, EnvMaker, make_diagnoser
 from agents.baselines import AlwaysHealthy
 from agents.common.confirm import confirmed
 from agents.common.onset_fits import EVIDENCE, onset_fits
+from agents.presets import preset
 from agents.rl.residual_models import ArxResiduals, ResidualModel
 from agents.rl.sb3 import (
     VALIDATION_SEED_BASE,
@@ -650,14 +651,44 @@ def test_budget_seconds_stops_training_and_episodes_set_timesteps():
 def test_train_cli_writes_policy_and_history(tmp_path, capsys):
     out = tmp_path / "run"
     fast = ["--env-param", "decision_interval=10"]  # runs at the policy's K: 10x fewer predictions
-    code = main(["train", "--timesteps", "512", "--n-envs", "2", "--eval-every", "256", "--eval-seeds", "1",
-                 "--missed", "0.5", "--out", str(out), *fast])  # fmt: skip
+    code = main(["train", "--no-preset", "--timesteps", "512", "--n-envs", "2", "--eval-every", "256",
+                 "--eval-seeds", "1", "--missed", "0.5", "--out", str(out), *fast])  # fmt: skip
     assert code == 0
     meta = json.loads((out / "train.json").read_text())
     assert meta["params"]["reward"] == {"false_alarm": 0.0, "missed": 0.5}
     assert [h["timesteps"] for h in meta["history"]] == [256, 512]  # PPO rollouts of 2 x 256
     assert meta["timesteps"] == 512 and len(meta["rows"]) == 5 and len(meta["load_average"]) == 2
     assert main(["run", "--agent", f"sb3:{out}", "--seeds", "1", "--faults", "tf1.bias", *fast]) == 0
+
+
+class _Trained(Exception):
+    """Raised where training would begin, with the diagnoser's parameters."""
+
+
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [
+        # The suite's preset for the plant (agents.presets), the flags over it, then --agent-param.
+        ([], preset("sb3-ppo", "SeriesPlant") | {"reward": {"false_alarm": 2.0, "missed": 0.0}}),
+        (["--timesteps", "5000", "--seed", "3", "--missed", "0.5", "--agent-param", "confirm=2"],
+         preset("sb3-ppo", "SeriesPlant") | {"timesteps": 5000, "seed": 3, "confirm": 2,
+                                             "reward": {"false_alarm": 2.0, "missed": 0.5}}),
+        (["--agent", "sb3-dqn", "--obs", "raw", "--evidence-window", "0"],
+         preset("sb3-dqn", "SeriesPlant") | {"observation": "raw", "evidence_window": 0}),
+        (["--env", "fdd_envs/AMB-v0"], preset("sb3-ppo", "AMB")),
+        (["--no-preset", "--timesteps", "100"], {"observation": "raw", "timesteps": 100, "bank_evidence": None,
+                                                 "reward": {"false_alarm": 0.0, "missed": 0.0}}),
+    ],
+)  # fmt: skip
+def test_train_cli_trains_the_suites_preset_under_the_flags(argv, expected, monkeypatch):
+    def train(self, make, budget):
+        raise _Trained(self.params)
+
+    monkeypatch.setattr("agents.rl.sb3.Sb3Diagnoser.train", train)
+    with pytest.raises(_Trained) as raised:
+        main(["train", *argv])
+    params = raised.value.args[0]
+    assert {key: params[key] for key in expected} == expected
 
 
 @pytest.mark.parametrize(

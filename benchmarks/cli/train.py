@@ -6,6 +6,9 @@ seeds 0..N-1 of ``fdd-bench run``) on a fault-free run and one run per fault mod
 validation policy (fewest scenarios with false positives, then highest mean diagnostic
 accuracy) is kept. ``--out DIR`` saves it for ``fdd-bench run --agent sb3:DIR`` and writes
 ``train.json`` (the validation history, wall time, machine load).
+
+It trains the policy the suite scores: the agent's preset for the plant (:mod:`agents.presets`),
+under the flags given and then ``--agent-param`` (``--no-preset``: the diagnoser's own defaults).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import numpy as np
 
 import fdd_envs
 from agents import EnvMaker, make_diagnoser
+from agents.presets import preset
 from benchmarks.cli.common import UsageError, key_values
 from benchmarks.results import check_output, write_json
 from benchmarks.runner import evaluate
@@ -36,18 +40,21 @@ def add_parser(sub: Any) -> None:
     p.set_defaults(func=cmd_train)
     p.add_argument("--env", default="fdd_envs/SeriesPlant-v0", help="env id (see `fdd-bench list`)")
     p.add_argument("--agent", default="sb3-ppo", choices=AGENTS, help="algorithm (default sb3-ppo)")
-    p.add_argument("--timesteps", type=int, required=True, metavar="N", help="training decisions, all copies")
-    p.add_argument("--obs", default="raw", choices=("raw", "residuals"), help="observation (default raw)")
-    p.add_argument("--out", type=Path, default=None, metavar="DIR", help="save the policy and train.json here")
-    p.add_argument("--decision-interval", type=int, default=10, metavar="K", help="samples per decision (10)")
-    p.add_argument("--window", type=int, default=40, metavar="W", help="samples the policy sees (40)")
+    p.add_argument("--timesteps", type=int, default=None, metavar="N", help="training decisions, all copies (preset's)")
     p.add_argument(
-        "--evidence-window", type=int, default=0, metavar="N", help="with --obs residuals: fault fits over N samples"
+        "--no-preset", dest="preset", action="store_false", help="the diagnoser's defaults, not the suite's preset"
     )
-    p.add_argument("--n-envs", type=int, default=8, metavar="N", help="env copies in the SB3 vec env (8)")
+    p.add_argument("--obs", default=None, choices=("raw", "residuals"), help="observation (preset's, or raw)")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR", help="save the policy and train.json here")
+    p.add_argument("--decision-interval", type=int, default=None, metavar="K", help="samples per decision (10)")
+    p.add_argument("--window", type=int, default=None, metavar="W", help="samples the policy sees (40)")
+    p.add_argument(
+        "--evidence-window", type=int, default=None, metavar="N", help="with --obs residuals: fault fits over N samples"
+    )
+    p.add_argument("--n-envs", type=int, default=None, metavar="N", help="env copies in the SB3 vec env (8)")
     p.add_argument("--false-alarm", type=float, default=None, metavar="X", help="reward penalty, false alarm")
     p.add_argument("--missed", type=float, default=None, metavar="X", help="reward penalty, missed fault")
-    p.add_argument("--seed", type=int, default=0, help="policy seed and training-seed offset (0)")
+    p.add_argument("--seed", type=int, default=None, help="policy seed and training-seed offset (0)")
     p.add_argument("--eval-every", type=int, default=None, metavar="N", help="timesteps between validations")
     p.add_argument("--eval-seeds", type=int, default=3, metavar="N", help="validation seeds per scenario (3)")
     p.add_argument("--snr", type=float, default=None, metavar="DB", help="SNR in dB (env default if left out)")
@@ -73,23 +80,22 @@ def cmd_train(args: argparse.Namespace) -> int:
         env_kwargs["snr_db"] = args.snr
     probe = gym.make(args.env, disable_env_checker=True, **env_kwargs)
     schema = schema_of(probe)
-    reward = dict(probe.unwrapped.config["reward"])
+    env_reward = dict(probe.unwrapped.config["reward"])
     probe.close()
-    if args.false_alarm is not None:
-        reward["false_alarm"] = args.false_alarm
-    if args.missed is not None:
-        reward["missed"] = args.missed
-    params = {
+    params = preset(args.agent, schema.name) if args.preset else {}
+    flags = {
         "observation": args.obs,
         "decision_interval": args.decision_interval,
         "window": args.window,
         "evidence_window": args.evidence_window,
         "timesteps": args.timesteps,
         "n_envs": args.n_envs,
-        "reward": reward,
         "seed": args.seed,
-        **key_values(args.agent_param, "--agent-param"),
     }
+    params |= {key: value for key, value in flags.items() if value is not None}
+    penalties = {"false_alarm": args.false_alarm, "missed": args.missed}
+    params["reward"] = env_reward | params.get("reward", {}) | {k: v for k, v in penalties.items() if v is not None}
+    params |= key_values(args.agent_param, "--agent-param")
     diagnoser = make_diagnoser(args.agent, **params)
     scenarios = [[], *([FaultSpec(c, m)] for c, m in schema.system_states[1:])]
     seeds = list(range(VALIDATION_SEED_BASE, VALIDATION_SEED_BASE + args.eval_seeds))
@@ -108,13 +114,14 @@ def cmd_train(args: argparse.Namespace) -> int:
     err = Console(stderr=True)
     load = [os.getloadavg()[0]]
     t0, cpu0 = time.perf_counter(), time.process_time()
-    monitor = _monitor(validate, fast_kwargs, args.eval_every or max(1, args.timesteps // 10), err)
+    monitor = _monitor(validate, fast_kwargs, args.eval_every or max(1, diagnoser.params["timesteps"] // 10), err)
     diagnoser.fit(EnvMaker(args.env, **env_kwargs), callback=monitor)
     train_seconds, cpu_seconds = time.perf_counter() - t0, time.process_time() - cpu0
     load.append(os.getloadavg()[0])
     with err.status("validating the kept policy at the env's own decision interval"):
         rows = validate(env_kwargs)
-    Console().print(render_rows(rows, f"{args.agent} ({args.obs}) on {args.env}: validation seeds"))
+    title = f"{args.agent} ({diagnoser.params['observation']}) on {args.env}: validation seeds"
+    Console().print(render_rows(rows, title))
     summary = _summary(rows)
     err.print(
         f"{diagnoser.model.num_timesteps} timesteps in {train_seconds:.0f} s, {cpu_seconds:.0f} s CPU (load average {load[0]:.1f} -> "
