@@ -7,7 +7,16 @@ import pytest
 
 from agents import EnvMaker, make_diagnoser
 from agents.common.rollout import collect
-from agents.common.self_sensing import SIGNAL, FluxPosition, self_sensing_schema, warmup_window
+from agents.common.self_sensing import (
+    AGREE,
+    DISAGREE,
+    SIGNAL,
+    VOTE_SAMPLES,
+    FluxPosition,
+    self_sensing_schema,
+    vote,
+    warmup_window,
+)
 from fdd_envs import FaultSpec, schema_of
 
 ENV = "fdd_envs/AMB-v0"
@@ -67,6 +76,66 @@ def test_a_sensor_fault_is_the_sensor_against_the_flux(schema):
     np.testing.assert_allclose(_window_means(x[1, :, 0] - rotor, [12000]), 0.0, atol=2 * UM)  # healthy again
 
 
+@pytest.mark.parametrize(("mode", "size"), [("open_circuit", 0.7), ("short_circuit", 0.25)])
+@pytest.mark.parametrize("coil", ["act1", "act2"])
+def test_a_coils_fault_is_not_the_sensors_during_it_or_after_it(schema, coil, mode, size):
+    """A coil's fault moves its own flux position, for good (its summed flux keeps the offset),
+    but the other coil and the sensor still agree: the estimate is that coil, within a few microns
+    of the healthy sensor during the fault (once the vote's mean has passed its onset) and to the
+    episode's end after it, where the two coils' mean is tens of microns off."""
+    fault = FaultSpec(coil, mode, magnitude=size, onset=ONSET, duration=1500)  # the upper coil's whole loss lands
+    run = _runs([[fault]], seed=45)[0]
+    x = FluxPosition(schema, START, STOP).episode(run)
+    at = [ONSET + 300, ONSET + 1400, ONSET + 2000, 10000, 14900]
+    assert np.abs(_window_means(x[:, 0] - x[:, -1], at)).max() < 2 * UM
+    healthy_coil = 1 if coil == "act1" else 0  # vote's columns: upper coil, lower coil
+    stream = FluxPosition(schema, START, STOP).stream()
+    stream.push(run[:ONSET])
+    coils = _coil_positions(stream, run[ONSET:])
+    assert np.abs(coils[1500:, 0] - coils[1500:, 1]).mean() > 20 * UM  # the faulty coil stays off
+    np.testing.assert_allclose(x[ONSET + 1500 :, -1], coils[1500:, healthy_coil], atol=1e-12)
+
+
+def _coil_positions(stream, rows):
+    """Each coil's own position over ``rows``, from a fitted stream's state (which it advances)."""
+    sel, out = rows[:, stream.sensing.columns], []
+    for k, (coil, sign) in enumerate(zip(stream.coils, (1.0, -1.0), strict=True)):
+        psi = stream.flux[k] + np.cumsum((sel[:, 3 + k] - coil.resistance * sel[:, 1 + k]) * stream.sensing.dt)
+        out.append(sign * (coil.gap - coil.magnet * sel[:, 1 + k] / psi))
+    return np.clip(np.stack(out, axis=1), -4 * stream.sensing.scale, 4 * stream.sensing.scale)
+
+
+def test_a_sensor_bias_shows_while_a_coil_is_faulty(schema):
+    """Two faults: the sensor against the healthy coil still holds the sensor's bias."""
+    bias = 40 * UM
+    faults = [FaultSpec("act2", "open_circuit", onset=ONSET, duration=6000),
+              FaultSpec("sensor", "bias", magnitude=bias, onset=ONSET + 2000, duration=2000)]  # fmt: skip
+    x = FluxPosition(schema, START, STOP).episode(_runs([faults], seed=46)[0])
+    np.testing.assert_allclose(_window_means(x[:, 0] - x[:, -1], [ONSET + 2300, ONSET + 3900]), bias, atol=2 * UM)
+    assert np.abs(_window_means(x[:, 0] - x[:, -1], [ONSET + 1000, ONSET + 4500])).max() < 2 * UM
+
+
+def test_the_vote_keeps_the_coil_that_agrees_with_the_sensor():
+    """Per sample (after the means' history): coils together -> their mean; apart, one with the
+    sensor -> that one, and the other off; apart and neither with the sensor -> the mean, or the
+    coil not found off before; together again -> the mean; NaN -> no vote."""
+    n, scale = VOTE_SAMPLES + 5, 1.0
+    far, near = 2 * DISAGREE, AGREE / 2
+    cases = {  # (upper, lower, sensor, off before) -> (expected, off after)
+        (0.1, 0.1 + DISAGREE / 2, 0.1, -1): (0.1 + DISAGREE / 4, -1),
+        (0.1, 0.1 + far, 0.1 + near, -1): (0.1, 1),
+        (0.1 + far, 0.1, 0.1 - near, -1): (0.1, 0),
+        (0.1, 0.1 + far, 0.1 + far / 2, -1): (0.1 + far / 2, -1),  # a sensor fault: no coil found off
+        (0.1, 0.1 + far, 0.1 + far / 2, 1): (0.1, 1),  # ... after the lower one was
+        (0.1, 0.1 + DISAGREE / 2, 0.1 + far, 1): (0.1 + DISAGREE / 4, -1),  # the coils agree again
+        (0.1, np.nan, 0.1, -1): (np.nan, -1),
+    }
+    for (a, b, m, off), (expected, after) in cases.items():
+        out, off_after = vote(np.tile([a, b], (n, 1)), np.full(n, m), scale, off)
+        assert out.shape == (n - VOTE_SAMPLES + 1,) and off_after == after, (a, b, m, off)
+        np.testing.assert_allclose(out, expected, err_msg=str((a, b, m, off)))
+
+
 def test_a_noisy_current_does_not_bias_the_fit(schema):
     """At 55 dB the current sensor's noise, which the current loop feeds into the voltage too, is
     in the fit's target, not its regressors, so it hardly biases the fit: over the warm-up before
@@ -85,9 +154,14 @@ def test_a_noisy_current_does_not_bias_the_fit(schema):
     np.testing.assert_allclose(np.mean(fits, axis=0), 1.0, rtol=2e-3)
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_the_estimate_does_not_depend_on_the_blocks(schema, seed):
-    signals = _runs([[FaultSpec("sensor", "gain", magnitude=0.8, onset=ONSET, duration=2000)]], seed=50 + seed)[0]
+@pytest.mark.parametrize(
+    ("seed", "fault"),
+    [(0, FaultSpec("sensor", "gain", magnitude=0.8, onset=ONSET, duration=2000)),
+     (1, FaultSpec("sensor", "gain", magnitude=0.8, onset=ONSET, duration=2000)),
+     (2, FaultSpec("act2", "open_circuit", onset=ONSET, duration=2000))],  # the vote's state, block to block
+)  # fmt: skip
+def test_the_estimate_does_not_depend_on_the_blocks(schema, seed, fault):
+    signals = _runs([[fault]], seed=50 + seed)[0]
     sensing = FluxPosition(schema, START, STOP)
     whole = sensing.episode(signals)
     stream, parts, t = sensing.stream(), [], 0

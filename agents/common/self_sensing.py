@@ -18,9 +18,15 @@ step's end and the position sensor at its start, so ``x_flux`` at a sample is wh
 the rotor one sample later (the sensor unit's taps take that up). Noise-free, the fit recovers the
 plant's model. The measured current is the fit's target, so its noise hardly biases the fit; what
 noise leaves is the fit's random error, a resistance off by a little, which the summed flux turns
-into a drift over the episode: the longer the window, the less of it. A coil fault (a short
-changes ``A``, an open circuit drives no current) moves the estimate, as it moves that coil's own
-unit.
+into a drift over the episode: the longer the window, the less of it.
+
+A coil fault (a short changes ``A``, an open circuit drives no current) moves that coil's position,
+and for good: its summed flux keeps the offset after the fault has ended. The sensor and the two
+coils are three readings of one position, so where the coils disagree and one of them agrees with
+the sensor, the other is the one that is off (a 2-of-3 vote, :func:`vote`), and the estimate is the
+healthy coil until the two agree again: the sensor is then checked against it alone, and a coil's
+fault is not taken for the sensor's. Where the coils agree, or they disagree with no coil found off
+(a sensor fault: neither agrees with it), the estimate is their mean.
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from scipy.optimize import minimize_scalar
 
 from fdd_envs import PlantSchema
@@ -42,6 +49,12 @@ NEEDS = ("x_m", "i1", "i2", "v1", "v2")
 UNIT = "sensor"
 #: The fewest samples a fit takes (``self_sensing``, 0 off): three unknowns and a gap to search.
 MIN_SAMPLES = 10
+#: The vote's thresholds, in the position's full scale, over a causal mean of :data:`VOTE_SAMPLES`:
+#: two coils further apart than :data:`DISAGREE` (12.5 um on AMB-v0; healthy units' coils stay
+#: within about a fifth of it at the nominal SNR, where a coil's fault moves its own 0.1-0.8 full
+#: scales off), and a coil within :data:`AGREE` of the sensor (a fifth of the smallest sensor bias
+#: the suite draws). The mean keeps a noisier plant's samples from voting.
+DISAGREE, AGREE, VOTE_SAMPLES = 0.05, 0.02, 32
 
 
 def check_samples(samples: object, collected: str | None = None) -> None:
@@ -145,6 +158,28 @@ def warmup_window(warmup: int, samples: int, quiet: int = QUIET) -> tuple[int, i
     return start, stop
 
 
+def vote(x_coils: np.ndarray, x_m: np.ndarray, scale: float, off: int = -1) -> tuple[np.ndarray, int]:
+    """The position of each sample from its coils' ``x_coils (n, 2)`` and the sensor ``x_m (n,)``,
+    the first :data:`VOTE_SAMPLES` ``- 1`` rows only the history of the causal means; ``off`` the
+    coil found off before them (-1: none). Returns the positions ``(n - VOTE_SAMPLES + 1,)`` and
+    the coil found off after the last.
+
+    The coils' mean, but where they disagree and one agrees with the sensor, the other is off, and
+    stays off until the two agree again (its summed flux keeps its offset; a sensor fault that
+    begins meanwhile is then the sensor against the healthy coil, not against the mean)."""
+    gaps = np.stack([x_coils[:, 0] - x_coils[:, 1], x_coils[:, 0] - x_m, x_coils[:, 1] - x_m], axis=1)
+    with np.errstate(invalid="ignore"):
+        means = np.abs(sliding_window_view(gaps, VOTE_SAMPLES, axis=0).mean(axis=-1)) / scale
+        found = (means[:, 0] > DISAGREE) & (np.minimum(means[:, 1], means[:, 2]) <= AGREE)
+        agree = ~(means[:, 0] > DISAGREE)  # NaN too: no vote
+    event = np.where(found, np.where(means[:, 1] <= means[:, 2], 1, 0), np.where(agree, -1, -2))  # -2: as before
+    at = np.maximum.accumulate(np.where(event != -2, np.arange(len(event)), -1))
+    state = np.where(at >= 0, event[np.maximum(at, 0)], off)
+    x = x_coils[VOTE_SAMPLES - 1 :]
+    out = np.where(state == 0, x[:, 1], np.where(state == 1, x[:, 0], 0.5 * (x[:, 0] + x[:, 1])))
+    return out, int(state[-1]) if len(state) else off
+
+
 class FluxPosition:
     """The :data:`SIGNAL` column of one plant's episodes: fitted over samples ``[start, stop)``
     (with ``stop`` itself for the sensor's next reading), ``x_m`` before ``stop``.
@@ -181,6 +216,9 @@ class FluxStream:
         self.window: list[np.ndarray] = []  # the fit window's rows, block by block, until fitted
         self.coils: tuple[Coil, Coil] | None = None
         self.flux = np.zeros(2)
+        self._off = -1  # the coil the vote found off (-1: none)
+        # The last samples' coil positions and sensor reading: the vote's causal means' history.
+        self._recent = np.full((VOTE_SAMPLES - 1, 3), np.nan)
 
     def push(self, rows: np.ndarray) -> np.ndarray:
         """``rows (n, S)``, the episode's next samples, with the :data:`SIGNAL` column appended."""
@@ -226,4 +264,9 @@ class FluxStream:
         # Bounded: a coil that lost its current or its flux reads a gap of nothing or everything
         # (NaN stays NaN: a current and a flux of exactly zero together read nothing at all).
         limit = 4 * self.sensing.scale
-        return np.clip(0.5 * (xs[0] + xs[1]), -limit, limit)
+        rows = np.vstack(
+            [self._recent, np.column_stack([np.clip(xs[0], -limit, limit), np.clip(xs[1], -limit, limit), sel[:, 0]])]
+        )
+        self._recent = rows[len(rows) - (VOTE_SAMPLES - 1) :]
+        x, self._off = vote(rows[:, :2], rows[:, 2], self.sensing.scale, self._off)
+        return x
