@@ -661,6 +661,31 @@ def test_train_cli_writes_policy_and_history(tmp_path, capsys):
     assert main(["run", "--agent", f"sb3:{out}", "--seeds", "1", "--faults", "tf1.bias", *fast]) == 0
 
 
+def test_train_keeps_the_best_validation_and_the_later_of_ties():
+    from rich.console import Console
+    from rich.progress import Progress
+
+    from benchmarks.cli.train import _monitor
+
+    scores = iter([(90.0, 0), (95.0, 0), (95.0, 0), (99.0, 1)])  # (accuracy, false positives) per validation
+
+    def validate(kwargs):
+        accuracy, fp = next(scores)
+        return [{"mode": "healthy", "false_positives": fp, "diagnostic_accuracy": 0.0},
+                {"mode": "tf1.bias", "false_positives": 0, "diagnostic_accuracy": accuracy}]  # fmt: skip
+
+    console = Console(file=io.StringIO())
+    monitor = _monitor(validate, {}, 100, console)
+    monitor.model = type("Model", (), {"policy": type("Policy", (), {"state_dict": lambda self: {}})()})()
+    monitor.bar = Progress(console=console)
+    monitor.task, monitor.t0 = monitor.bar.add_task("training", total=400), 0.0
+    for step in (100, 200, 300, 400):
+        monitor.num_timesteps = step
+        monitor._validate()
+    assert monitor.best_step == 300  # the false positive at 400 outweighs its accuracy; 300 ties 200
+    assert [h["timesteps"] for h in monitor.history] == [100, 200, 300, 400]
+
+
 class _Trained(Exception):
     """Raised where training would begin, with the diagnoser's parameters."""
 

@@ -4,7 +4,8 @@ A rich progress bar on stderr follows the timesteps; every ``--eval-every`` time
 policy is scored on held-out validation seeds (never the training seeds, never the evaluation
 seeds 0..N-1 of ``fdd-bench run``) on a fault-free run and one run per fault mode; the best
 validation policy (fewest scenarios with false positives, then highest mean diagnostic
-accuracy) is kept. ``--out DIR`` saves it for ``fdd-bench run --agent sb3:DIR`` and writes
+accuracy; of policies that tie, the later: a few validation runs tie often, and the later policy
+has learnt from more) is kept. ``--out DIR`` saves it for ``fdd-bench run --agent sb3:DIR`` and writes
 ``train.json`` (the validation history, wall time, machine load).
 
 It trains the policy the suite scores: the agent's preset for the plant (:mod:`agents.presets`),
@@ -194,7 +195,7 @@ def _monitor(validate: Any, kwargs: dict[str, Any], every: int, console: Any) ->
             entry = {"timesteps": int(self.num_timesteps), "seconds": time.perf_counter() - self.t0, **summary}
             self.history.append(entry)
             key = (-summary["fp_rows"], summary["accuracy"])
-            if self.best is None or key > self.best:
+            if self.best is None or key >= self.best:
                 self.best, self.best_step = key, int(self.num_timesteps)
                 self._best_params = copy.deepcopy(self.model.policy.state_dict())
             text = f"accuracy {summary['accuracy']:.1f}%, FP scenarios {summary['fp_rows']}"
