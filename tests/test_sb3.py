@@ -701,6 +701,8 @@ class _Trained(Exception):
         (["--agent", "sb3-dqn", "--obs", "raw", "--evidence-window", "0"],
          preset("sb3-dqn", "SeriesPlant") | {"observation": "raw", "evidence_window": 0}),
         (["--env", "fdd_envs/AMB-v0"], preset("sb3-ppo", "AMB")),
+        (["--false-alarm", "1.0"], {"reward": {"false_alarm": 1.0, "missed": 0.0}}),
+        (["--no-preset", "--agent-param", "confirm=2"], {"confirm": 2, "observation": "raw", "train_nominal": 0.0}),
         (["--no-preset", "--timesteps", "100"], {"observation": "raw", "timesteps": 100, "bank_evidence": None,
                                                  "reward": {"false_alarm": 0.0, "missed": 0.0}}),
     ],

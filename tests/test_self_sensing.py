@@ -76,14 +76,16 @@ def test_a_sensor_fault_is_the_sensor_against_the_flux(schema):
     np.testing.assert_allclose(_window_means(x[1, :, 0] - rotor, [12000]), 0.0, atol=2 * UM)  # healthy again
 
 
-@pytest.mark.parametrize(("mode", "size"), [("open_circuit", 0.7), ("short_circuit", 0.25)])
+@pytest.mark.parametrize(
+    ("mode", "size"), [("open_circuit", 0.7), ("short_circuit", 0.25)]
+)  # the upper coil's whole loss lands
 @pytest.mark.parametrize("coil", ["act1", "act2"])
 def test_a_coils_fault_is_not_the_sensors_during_it_or_after_it(schema, coil, mode, size):
     """A coil's fault moves its own flux position, for good (its summed flux keeps the offset),
     but the other coil and the sensor still agree: the estimate is that coil, within a few microns
     of the healthy sensor during the fault (once the vote's mean has passed its onset) and to the
     episode's end after it, where the two coils' mean is tens of microns off."""
-    fault = FaultSpec(coil, mode, magnitude=size, onset=ONSET, duration=1500)  # the upper coil's whole loss lands
+    fault = FaultSpec(coil, mode, magnitude=size, onset=ONSET, duration=1500)
     run = _runs([[fault]], seed=45)[0]
     x = FluxPosition(schema, START, STOP).episode(run)
     at = [ONSET + 300, ONSET + 1400, ONSET + 2000, 10000, 14900]
@@ -136,6 +138,23 @@ def test_the_vote_keeps_the_coil_that_agrees_with_the_sensor():
         np.testing.assert_allclose(out, expected, err_msg=str((a, b, m, off)))
 
 
+def test_the_vote_holds_a_coil_off_until_the_coils_agree_again():
+    """One block: the coils agree (the mean), the lower drifts off while the sensor stays with the
+    upper (the upper kept), the sensor then moves to read what the lower reads (still the upper:
+    a coil found off stays off), a NaN (no vote, the state holds), the coils agree again (the mean)."""
+    far, w = 2 * DISAGREE, VOTE_SAMPLES
+    segments = [((0.1, 0.1, 0.1), 3 * w), ((0.1, 0.1 + far, 0.1), 3 * w), ((0.1, 0.1 + far, 0.1 + far), 3 * w),
+                ((0.1, np.nan, 0.1), 1), ((0.1, 0.1 + far, 0.1 + far), 3 * w), ((0.1, 0.1, 0.1 + far), 3 * w)]  # fmt: skip
+    rows = np.concatenate([np.tile(values, (length, 1)) for values, length in segments])
+    out, off = vote(rows[:, :2], rows[:, 2], 1.0)
+    at = np.cumsum([length for _, length in segments]) - VOTE_SAMPLES  # each segment's last output
+    np.testing.assert_allclose(out[at[[0, 1, 2, 4, 5]]], [0.1, 0.1, 0.1, 0.1, 0.1])
+    np.testing.assert_allclose(out[at[2] + np.arange(1, w + 1)], 0.1)  # through the NaN: the upper coil still
+    assert off == -1
+    _, held = vote(rows[: at[2] + VOTE_SAMPLES], rows[: at[2] + VOTE_SAMPLES, 2], 1.0)
+    assert held == 1  # the lower coil found off, held through the sensor's move
+
+
 def test_a_noisy_current_does_not_bias_the_fit(schema):
     """At 55 dB the current sensor's noise, which the current loop feeds into the voltage too, is
     in the fit's target, not its regressors, so it hardly biases the fit: over the warm-up before
@@ -158,10 +177,11 @@ def test_a_noisy_current_does_not_bias_the_fit(schema):
     ("seed", "fault"),
     [(0, FaultSpec("sensor", "gain", magnitude=0.8, onset=ONSET, duration=2000)),
      (1, FaultSpec("sensor", "gain", magnitude=0.8, onset=ONSET, duration=2000)),
-     (2, FaultSpec("act2", "open_circuit", onset=ONSET, duration=2000))],  # the vote's state, block to block
+     (2, (FaultSpec("act2", "open_circuit", onset=ONSET, duration=6000),  # the vote's state, block to block
+          FaultSpec("sensor", "bias", magnitude=40 * UM, onset=ONSET + 2000, duration=2000)))],
 )  # fmt: skip
 def test_the_estimate_does_not_depend_on_the_blocks(schema, seed, fault):
-    signals = _runs([[fault]], seed=50 + seed)[0]
+    signals = _runs([list(fault) if isinstance(fault, tuple) else [fault]], seed=50 + seed)[0]
     sensing = FluxPosition(schema, START, STOP)
     whole = sensing.episode(signals)
     stream, parts, t = sensing.stream(), [], 0
@@ -169,6 +189,7 @@ def test_the_estimate_does_not_depend_on_the_blocks(schema, seed, fault):
     while t < len(signals):
         n = int(rng.integers(1, 1500))
         parts.append(stream.push(signals[t : t + n]))
+        parts.append(stream.push(signals[t + n : t + n]))  # an empty block changes nothing
         t += n
     np.testing.assert_array_equal(np.concatenate(parts), whole)
 

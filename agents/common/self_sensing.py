@@ -165,19 +165,29 @@ def vote(x_coils: np.ndarray, x_m: np.ndarray, scale: float, off: int = -1) -> t
     the coil found off after the last.
 
     The coils' mean, but where they disagree and one agrees with the sensor, the other is off, and
-    stays off until the two agree again (its summed flux keeps its offset; a sensor fault that
-    begins meanwhile is then the sensor against the healthy coil, not against the mean)."""
+    stays off until the two agree again, whatever the sensor does meanwhile: its summed flux keeps
+    its offset, and a sensor fault that begins then (one that comes to read what the faulty coil
+    reads included) is the sensor against the healthy coil, not against the mean.
+
+    The coils' estimate of a sample is where the sensor reads the rotor one sample later: compared
+    with the sensor of the same sample, the difference is the rotor's travel over one sample, well
+    within :data:`AGREE`."""
     gaps = np.stack([x_coils[:, 0] - x_coils[:, 1], x_coils[:, 0] - x_m, x_coils[:, 1] - x_m], axis=1)
     with np.errstate(invalid="ignore"):
         means = np.abs(sliding_window_view(gaps, VOTE_SAMPLES, axis=0).mean(axis=-1)) / scale
         found = (means[:, 0] > DISAGREE) & (np.minimum(means[:, 1], means[:, 2]) <= AGREE)
-        agree = ~(means[:, 0] > DISAGREE)  # NaN too: no vote
-    event = np.where(found, np.where(means[:, 1] <= means[:, 2], 1, 0), np.where(agree, -1, -2))  # -2: as before
-    at = np.maximum.accumulate(np.where(event != -2, np.arange(len(event)), -1))
-    state = np.where(at >= 0, event[np.maximum(at, 0)], off)
+        agree = means[:, 0] <= DISAGREE  # NaN neither agrees nor votes
+    # Per sample: -1 the coils agree, 0 or 1 that coil is found off, -2 neither (the state holds).
+    event = np.where(found, np.where(means[:, 1] <= means[:, 2], 1, 0), np.where(agree, -1, -2))
+    state = np.empty(len(event), np.int64)
+    edges = np.flatnonzero(np.diff(event)) + 1  # runs of one event: few, however long the block
+    for start, stop in zip(np.r_[0, edges], np.r_[edges, len(event)], strict=True):
+        e = event[start]
+        if e == -1 or (e >= 0 and off == -1):
+            off = int(e)
+        state[start:stop] = off
     x = x_coils[VOTE_SAMPLES - 1 :]
-    out = np.where(state == 0, x[:, 1], np.where(state == 1, x[:, 0], 0.5 * (x[:, 0] + x[:, 1])))
-    return out, int(state[-1]) if len(state) else off
+    return np.where(state == 0, x[:, 1], np.where(state == 1, x[:, 0], 0.5 * (x[:, 0] + x[:, 1]))), off
 
 
 class FluxPosition:
@@ -254,6 +264,8 @@ class FluxStream:
 
     def _position(self, sel: np.ndarray) -> np.ndarray:
         """The position of samples from the window's end on; the fluxes summed sample by sample."""
+        if not len(sel):
+            return np.empty(0)
         xs = []
         for k, (coil, sign) in enumerate(zip(self.coils, (1.0, -1.0), strict=True)):
             i, v = sel[:, 1 + k], sel[:, 3 + k]

@@ -8,8 +8,9 @@ accuracy; of policies that tie, the later: a few validation runs tie often, and 
 has learnt from more) is kept. ``--out DIR`` saves it for ``fdd-bench run --agent sb3:DIR`` and writes
 ``train.json`` (the validation history, wall time, machine load).
 
-It trains the policy the suite scores: the agent's preset for the plant (:mod:`agents.presets`),
+It trains with the suite's settings: the agent's preset for the plant (:mod:`agents.presets`),
 under the flags given and then ``--agent-param`` (``--no-preset``: the diagnoser's own defaults).
+The suite scores the policy of the last step; this keeps the best validated one.
 """
 
 from __future__ import annotations
@@ -47,15 +48,19 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument("--obs", default=None, choices=("raw", "residuals"), help="observation (preset's, or raw)")
     p.add_argument("--out", type=Path, default=None, metavar="DIR", help="save the policy and train.json here")
-    p.add_argument("--decision-interval", type=int, default=None, metavar="K", help="samples per decision (10)")
-    p.add_argument("--window", type=int, default=None, metavar="W", help="samples the policy sees (40)")
+    p.add_argument(
+        "--decision-interval", type=int, default=None, metavar="K", help="samples per decision (preset's, or 10)"
+    )
+    p.add_argument("--window", type=int, default=None, metavar="W", help="samples the policy sees (preset's, or 40)")
     p.add_argument(
         "--evidence-window", type=int, default=None, metavar="N", help="with --obs residuals: fault fits over N samples"
     )
-    p.add_argument("--n-envs", type=int, default=None, metavar="N", help="env copies in the SB3 vec env (8)")
+    p.add_argument(
+        "--n-envs", type=int, default=None, metavar="N", help="env copies in the SB3 vec env (preset's, or 8)"
+    )
     p.add_argument("--false-alarm", type=float, default=None, metavar="X", help="reward penalty, false alarm")
     p.add_argument("--missed", type=float, default=None, metavar="X", help="reward penalty, missed fault")
-    p.add_argument("--seed", type=int, default=None, help="policy seed and training-seed offset (0)")
+    p.add_argument("--seed", type=int, default=None, help="policy seed and training-seed offset (preset's, or 0)")
     p.add_argument("--eval-every", type=int, default=None, metavar="N", help="timesteps between validations")
     p.add_argument("--eval-seeds", type=int, default=3, metavar="N", help="validation seeds per scenario (3)")
     p.add_argument("--snr", type=float, default=None, metavar="DB", help="SNR in dB (env default if left out)")
