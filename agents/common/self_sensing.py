@@ -33,8 +33,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+import numba
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 from scipy.optimize import minimize_scalar
 
 from fdd_envs import PlantSchema
@@ -172,22 +172,31 @@ def vote(x_coils: np.ndarray, x_m: np.ndarray, scale: float, off: int = -1) -> t
     The coils' estimate of a sample is where the sensor reads the rotor one sample later: compared
     with the sensor of the same sample, the difference is the rotor's travel over one sample, well
     within :data:`AGREE`."""
-    gaps = np.stack([x_coils[:, 0] - x_coils[:, 1], x_coils[:, 0] - x_m, x_coils[:, 1] - x_m], axis=1)
-    with np.errstate(invalid="ignore"):
-        means = np.abs(sliding_window_view(gaps, VOTE_SAMPLES, axis=0).mean(axis=-1)) / scale
-        found = (means[:, 0] > DISAGREE) & (np.minimum(means[:, 1], means[:, 2]) <= AGREE)
-        agree = means[:, 0] <= DISAGREE  # NaN neither agrees nor votes
-    # Per sample: -1 the coils agree, 0 or 1 that coil is found off, -2 neither (the state holds).
-    event = np.where(found, np.where(means[:, 1] <= means[:, 2], 1, 0), np.where(agree, -1, -2))
-    state = np.empty(len(event), np.int64)
-    edges = np.flatnonzero(np.diff(event)) + 1  # runs of one event: few, however long the block
-    for start, stop in zip(np.r_[0, edges], np.r_[edges, len(event)], strict=True):
-        e = event[start]
-        if e == -1 or (e >= 0 and off == -1):
-            off = int(e)
-        state[start:stop] = off
-    x = x_coils[VOTE_SAMPLES - 1 :]
-    return np.where(state == 0, x[:, 1], np.where(state == 1, x[:, 0], 0.5 * (x[:, 0] + x[:, 1]))), off
+    x_coils, x_m = np.ascontiguousarray(x_coils, np.float64), np.ascontiguousarray(x_m, np.float64)
+    out = np.empty(max(len(x_m) - VOTE_SAMPLES + 1, 0))
+    return out, int(_vote(x_coils, x_m, 1.0 / scale, off, out))
+
+
+@numba.njit(cache=True)
+def _vote(x: np.ndarray, x_m: np.ndarray, inv_scale: float, off: int, out: np.ndarray) -> int:
+    """:func:`vote` into ``out``, sample by sample: each mean sums its window oldest first, so a
+    sample's vote is the same bit for bit however the samples come in blocks (a NaN in a window
+    makes its means NaN: no comparison holds, and the state holds)."""
+    w = VOTE_SAMPLES
+    for t in range(len(out)):
+        d12 = d1 = d2 = 0.0
+        for j in range(t, t + w):
+            d12 += x[j, 0] - x[j, 1]
+            d1 += x[j, 0] - x_m[j]
+            d2 += x[j, 1] - x_m[j]
+        d12, d1, d2 = abs(d12) / w * inv_scale, abs(d1) / w * inv_scale, abs(d2) / w * inv_scale
+        if d12 <= DISAGREE:
+            off = -1
+        elif d12 > DISAGREE and off == -1 and (d1 <= AGREE or d2 <= AGREE):
+            off = 1 if d1 <= d2 else 0
+        now = x[t + w - 1]
+        out[t] = now[1] if off == 0 else now[0] if off == 1 else 0.5 * (now[0] + now[1])
+    return off
 
 
 class FluxPosition:
